@@ -1,0 +1,1 @@
+"""agents of the ztt toolkit."""

@@ -1,0 +1,59 @@
+"""The paper's baseline controllers (PID, SMC, SMC-NDO) and closed-loop runners."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from baselines.base import Controller, Gains, NoController
+from baselines.closed_loop import (
+    BatchResult,
+    ClosedLoopResult,
+    LoopBatch,
+    simulate,
+    simulate_batch,
+)
+from baselines.pid import PID, PIDGains
+from baselines.smc import SMC, SMCGains
+from baselines.smc_ndo import SMCNDO, SMCNDOGains
+
+#: Controller classes by name.
+CONTROLLERS: dict[str, type[Controller]] = {
+    "none": NoController, "pid": PID, "smc": SMC, "smc_ndo": SMCNDO,
+}
+#: Gain classes by controller name.
+GAINS: dict[str, type[Gains]] = {"pid": PIDGains, "smc": SMCGains, "smc_ndo": SMCNDOGains}
+
+
+def make_controller(name: str, gains: Gains | dict[str, Any] | None = None,
+                    dt: float = 1e-4) -> Controller:
+    """Build a controller by name (``"none"``, ``"pid"``, ``"smc"``, ``"smc_ndo"``).
+
+    Parameters
+    ----------
+    name : str
+        Controller name.
+    gains : Gains or dict, optional
+        Gains (a dict is passed to the gain class); default the paper's Table 2.
+    dt : float
+        Sample period [s].
+
+    Raises
+    ------
+    ValueError
+        On an unknown name or invalid gains.
+    """
+    key = str(name).lower().replace("-", "_")
+    if key not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}; allowed: {sorted(CONTROLLERS)}")
+    if key == "none":
+        return NoController(None, dt)
+    if isinstance(gains, dict):
+        gains = GAINS[key].from_dict(gains)
+    return CONTROLLERS[key](gains, dt)  # type: ignore[call-arg]
+
+
+__all__ = [
+    "BatchResult", "CONTROLLERS", "ClosedLoopResult", "Controller", "GAINS", "Gains",
+    "LoopBatch", "NoController", "PID", "PIDGains", "SMC", "SMCGains", "SMCNDO", "SMCNDOGains",
+    "make_controller", "simulate", "simulate_batch",
+]

@@ -1,0 +1,170 @@
+"""The interface every baseline controller implements."""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar
+
+import numpy as np
+
+from baselines import kernels as K
+from ztt_env.params import NominalModel, nominal_model
+
+__all__ = ["Controller", "Gains", "check_gain"]
+
+
+def check_gain(name: str, value: Any, *, strictly_positive: bool = True) -> tuple[float, ...]:
+    """Validate one gain (a float or 3 per-axis floats); return it as a 3-tuple.
+
+    Raises
+    ------
+    ValueError
+        If the gain is not finite, has the wrong shape, or is not positive
+        (``> 0`` if ``strictly_positive``, else ``>= 0``); the message names
+        the gain and its value.
+    """
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.repeat(arr, 3)
+    if arr.shape != (3,):
+        raise ValueError(f"gain {name}={value!r} must be a float or 3 per-axis floats")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"gain {name}={value!r} must be finite")
+    if strictly_positive and np.any(arr <= 0.0):
+        raise ValueError(f"gain {name}={value!r} must be > 0")
+    if not strictly_positive and np.any(arr < 0.0):
+        raise ValueError(f"gain {name}={value!r} must be >= 0")
+    return tuple(float(x) for x in arr)
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Base class of the typed gain sets (fields are per-axis 3-tuples)."""
+
+    #: Names of gains that must be > 0 (the others must be >= 0).
+    _strict: ClassVar[tuple[str, ...]] = ()
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            object.__setattr__(self, f.name, check_gain(
+                f.name, getattr(self, f.name), strictly_positive=f.name in self._strict))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the gains as a JSON-serialisable dict (scalar when equal on all axes)."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = v[0] if v[0] == v[1] == v[2] else list(v)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Gains:
+        """Build gains from a dict; unknown keys raise ``ValueError``."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"unknown {cls.__name__} gain(s) {unknown}; allowed {sorted(names)}")
+        return cls(**data)
+
+
+class Controller(ABC):
+    """A per-axis baseline controller (MODEL.md §3).
+
+    Subclasses set :attr:`kind` (the code of the compiled law) and implement
+    :meth:`_fill` (write their gains into the packed vector) and :meth:`_law`
+    (the per-step law in plain Python, used by :meth:`__call__`).
+
+    The nominal model ``m, c, k`` always comes from the paper's identified
+    transfer functions (:func:`ztt_env.nominal_model`), never from the plant.
+    """
+
+    kind: ClassVar[int] = K.KIND_NONE
+    name: ClassVar[str] = "none"
+
+    def __init__(self, gains: Gains | None = None, dt: float = 1e-4,
+                 anti_windup: bool = True) -> None:
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and 0 < dt <= 1e-2):
+            raise ValueError(f"dt={dt!r} must be in (0, 0.01] s")
+        self.gains = gains
+        self.dt = float(dt)
+        self.anti_windup = bool(anti_windup)
+        self.model: NominalModel = nominal_model()
+        self.reset()
+
+    # ------------------------------------------------------------------ packing
+    def pack(self) -> np.ndarray:
+        """Return the packed parameters for the compiled loop, shape (N_CTRL,)."""
+        cp = np.zeros(K.N_CTRL)
+        cp[K.C_KIND] = self.kind
+        cp[K.C_DT] = self.dt
+        cp[K.C_AW] = float(self.anti_windup)
+        for ax in range(3):
+            g = K.C_AXIS + K.C_STRIDE * ax
+            cp[g + K.G_M] = self.model.m[ax]
+            cp[g + K.G_C] = self.model.c[ax]
+            cp[g + K.G_K] = self.model.k[ax]
+        self._fill(cp)
+        return cp
+
+    def _fill(self, cp: np.ndarray) -> None:  # noqa: B027 - optional hook
+        """Write the gains into ``cp`` (the base controller has none)."""
+
+    # ------------------------------------------------------------- Python law
+    def reset(self) -> None:
+        """Clear the controller state (integrators, observer)."""
+        self.state = np.zeros(K.N_CSTATE)
+
+    def __call__(self, q_meas: Sequence[float], vel: Sequence[float], ref_pos: Sequence[float],
+                 ref_vel: Sequence[float], ref_acc: Sequence[float]) -> np.ndarray:
+        """Compute the effort for one sample (plain Python, for checks and hardware).
+
+        Parameters
+        ----------
+        q_meas, vel : array_like, shape (3,)
+            Measured pose [m, rad] and its velocity estimate [m/s, rad/s].
+        ref_pos, ref_vel, ref_acc : array_like, shape (3,)
+            Reference position, velocity and acceleration (SI).
+
+        Returns
+        -------
+        numpy.ndarray, shape (3,)
+            Effort (effort units). Call :meth:`observe` afterwards with the
+            effort actually applied and the saturation flag.
+        """
+        args = [np.asarray(a, dtype=float) for a in (q_meas, vel, ref_pos, ref_vel, ref_acc)]
+        for nm, a in zip(("q_meas", "vel", "ref_pos", "ref_vel", "ref_acc"), args):
+            if a.shape != (3,) or not np.all(np.isfinite(a)):
+                raise ValueError(f"{nm}={a!r} must be 3 finite values")
+        self._last = (args[0].copy(), args[1].copy())
+        u = np.array([self._law(ax, *(a[ax] for a in args)) for ax in range(3)])
+        self.state[K.S_UBASE:K.S_UBASE + 3] = u
+        return u
+
+    def observe(self, applied_effort: Sequence[float], saturated: bool) -> None:
+        """Tell the controller the effort applied over the sample and whether it clipped."""
+        self.state[K.S_SATPREV] = 1.0 if saturated else 0.0
+
+    @abstractmethod
+    def _law(self, ax: int, q: float, qd: float, r: float, rd: float, rdd: float) -> float:
+        """One axis of the law; may update ``self.state``."""
+
+    @property
+    def disturbance_estimate(self) -> np.ndarray:
+        """The NDO's current estimate ``d_hat`` (3,) [effort units]; zeros without an NDO."""
+        return self.state[K.S_DHAT:K.S_DHAT + 3].copy()
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.gains!r})"
+
+
+class NoController(Controller):
+    """No base controller: zero effort (the residual is the whole effort)."""
+
+    kind = K.KIND_NONE
+    name = "none"
+
+    def _law(self, ax: int, q: float, qd: float, r: float, rd: float, rdd: float) -> float:
+        return 0.0

@@ -1,0 +1,298 @@
+"""Closed-loop runs of the baselines on the simulated stage (one compiled call each)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from baselines import kernels as K
+from baselines.base import Controller
+from ztt_env.metrics import TrackingMetrics, tracking_metrics
+from ztt_env.params import StageParams
+from ztt_env.plant.api import check_series, resolve_seeds
+from ztt_env.plant.kernel import reset_plant
+from ztt_env.plant.packing import pack_batch
+from ztt_env.plant.state import PlantState, empty_state
+from ztt_env.references import Reference
+
+__all__ = ["ClosedLoopResult", "BatchResult", "LoopBatch", "simulate", "simulate_batch",
+           "DEFAULT_GUARD"]
+
+#: True-pose error beyond which a run is declared diverged and stopped [m or rad].
+DEFAULT_GUARD = 1e-3
+
+
+def _ref_arrays(ref: Reference) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return (np.ascontiguousarray(ref.pos[None]), np.ascontiguousarray(ref.vel[None]),
+            np.ascontiguousarray(ref.acc[None]))
+
+
+class LoopBatch:
+    """Plants and controllers of a batch, with their state, stepped in closed loop.
+
+    This is the low-level object the runners and the Gymnasium env share: it
+    owns packed parameters and explicit state and advances them through
+    :func:`baselines.kernels.closed_loop`.
+
+    Parameters
+    ----------
+    params : sequence of StageParams, length n_envs
+    controllers : sequence of Controller, length n_envs
+    seeds : numpy.ndarray of uint64, shape (n_envs,)
+        Generator states (see :func:`ztt_env.plant.api.resolve_seeds`).
+    """
+
+    def __init__(self, params: Sequence[StageParams], controllers: Sequence[Controller],
+                 seeds: np.ndarray) -> None:
+        if len(params) != len(controllers):
+            raise ValueError(f"{len(params)} plants but {len(controllers)} controllers")
+        self.n_envs = len(params)
+        self.pp = pack_batch(list(params))
+        self.cp = np.stack([c.pack() for c in controllers])
+        self.st: PlantState = empty_state(self.n_envs)
+        self.cs = np.zeros((self.n_envs, K.N_CSTATE))
+        self.acc = np.zeros((self.n_envs, K.N_ACC))
+        self.reset_all(seeds)
+
+    def reset_all(self, seeds: np.ndarray) -> None:
+        """Reset every plant (at rest, zero pose) and controller with new generator states."""
+        self.st.rng[:] = seeds
+        for i in range(self.n_envs):
+            self.reset_one(i)
+
+    def reset_one(self, i: int, seed_state: np.uint64 | None = None,
+                  packed_params: np.ndarray | None = None) -> None:
+        """Reset plant and controller ``i``; optionally reseed and swap its parameters."""
+        if packed_params is not None:
+            self.pp[i] = packed_params
+        if seed_state is not None:
+            self.st.rng[i] = seed_state
+        reset_plant(self.pp, self.st, i)
+        self.cs[i] = 0.0
+        self.acc[i] = 0.0
+
+    def run(self, ref_pos: np.ndarray, ref_vel: np.ndarray, ref_acc: np.ndarray,
+            ref_idx: np.ndarray, k0: np.ndarray, n_steps: int, residual: np.ndarray,
+            metric_start: np.ndarray, guard: float = DEFAULT_GUARD,
+            record: bool = False) -> dict[str, np.ndarray] | None:
+        """Advance every member by ``n_steps`` samples (see :func:`kernels.closed_loop`).
+
+        Returns
+        -------
+        dict or None
+            With ``record``: arrays ``q_true, q_meas, effort, volts, d_hat``
+            (n_envs, n_steps, 3) and ``flags`` (n_envs, n_steps).
+        """
+        n = self.n_envs
+        shape = (n, n_steps if record else 0, 3)
+        recs = [np.zeros(shape) for _ in range(4)]
+        flags = np.zeros(shape[:2], dtype=np.int8)
+        dhat = np.zeros(shape)
+        K.closed_loop(self.pp, self.st, self.cp, self.cs, ref_pos, ref_vel, ref_acc, ref_idx,
+                      k0, int(n_steps), residual, metric_start, float(guard), self.acc,
+                      recs[0], recs[1], recs[2], recs[3], flags, dhat)
+        if not record:
+            return None
+        return {"q_true": recs[0], "q_meas": recs[1], "effort": recs[2], "volts": recs[3],
+                "flags": flags, "d_hat": dhat}
+
+
+@dataclass(frozen=True)
+class ClosedLoopResult:
+    """One closed-loop run of a reference (SI units; arrays (n_steps, 3)).
+
+    Attributes
+    ----------
+    reference : Reference
+    controller : str
+    t : numpy.ndarray, shape (n_steps,)
+        Time [s].
+    q_true, q_meas : numpy.ndarray
+        True and measured pose at ``t`` [m, rad].
+    effort : numpy.ndarray
+        Total effort over each sample (effort units).
+    volts : numpy.ndarray
+        Amplifier outputs per actuator [V].
+    flags : numpy.ndarray of int8, shape (n_steps,)
+        Bit 1 saturation, bit 2 probe out of range.
+    d_hat : numpy.ndarray
+        NDO disturbance estimate (zeros without an NDO) [effort units].
+    diverged : bool
+        The true error left the guard and the run stopped early (the rest of
+        the arrays is zero).
+    metrics : TrackingMetrics
+        MODEL.md §5 metrics over the reference proper.
+    """
+
+    reference: Reference
+    controller: str
+    t: np.ndarray
+    q_true: np.ndarray
+    q_meas: np.ndarray
+    effort: np.ndarray
+    volts: np.ndarray
+    flags: np.ndarray
+    d_hat: np.ndarray
+    diverged: bool
+    metrics: TrackingMetrics
+
+    @property
+    def error_measured(self) -> np.ndarray:
+        """Measured-pose tracking error ``q_meas - ref`` (n_steps, 3) [m, rad]."""
+        return self.q_meas - self.reference.pos
+
+    @property
+    def error_true(self) -> np.ndarray:
+        """True-pose tracking error ``q_true - ref`` (n_steps, 3) [m, rad]."""
+        return self.q_true - self.reference.pos
+
+
+def _controllers_for(controller: Controller | Sequence[Controller], n: int) -> list[Controller]:
+    if isinstance(controller, Controller):
+        return [controller] * n
+    ctrls = list(controller)
+    if len(ctrls) != n:
+        raise ValueError(f"got {len(ctrls)} controllers for a batch of {n}")
+    for c in ctrls:
+        if not isinstance(c, Controller):
+            raise ValueError(f"controller {c!r} is not a baselines Controller")
+    return ctrls
+
+
+def _check_reference(reference: Reference) -> None:
+    if not isinstance(reference, Reference):
+        raise ValueError(f"reference must be a ztt_env.references.Reference, got "
+                         f"{type(reference).__name__}")
+
+
+def simulate(reference: Reference, controller: Controller,
+             params: StageParams | None = None, seed: int = 0,
+             residual: np.ndarray | None = None,
+             guard: float = DEFAULT_GUARD) -> ClosedLoopResult:
+    """Run one reference in closed loop, recording every sample.
+
+    Parameters
+    ----------
+    reference : Reference
+        The trajectory to track (its ``dt`` must equal the plant's).
+    controller : Controller
+        A baseline (its gains are packed; its Python state is not touched).
+    params : StageParams, optional
+        Plant parameters (default ``StageParams()``).
+    seed : int
+        Sensor-noise seed.
+    residual : numpy.ndarray, shape (n_steps, 3), optional
+        Additive effort per sample (e.g. a learned correction).
+    guard : float
+        Divergence guard on the true error [m or rad].
+
+    Returns
+    -------
+    ClosedLoopResult
+    """
+    _check_reference(reference)
+    params = StageParams() if params is None else params
+    if abs(reference.dt - params.dt) > 1e-15 or abs(controller.dt - params.dt) > 1e-15:
+        raise ValueError(f"reference dt={reference.dt!r}, controller dt={controller.dt!r} and "
+                         f"plant dt={params.dt!r} must agree")
+    n = reference.n_steps
+    res = (np.zeros((1, 0, 3)) if residual is None
+           else check_series("residual", residual, 1, n))
+    batch = LoopBatch([params], [controller], resolve_seeds(seed, 1))
+    pos, vel, acc = _ref_arrays(reference)
+    zeros = np.zeros(1, dtype=np.int64)
+    out = batch.run(pos, vel, acc, zeros, zeros, n, res,
+                    np.array([reference.metric_start], dtype=np.int64), guard, record=True)
+    assert out is not None
+    eff = out["effort"][0]
+    m = tracking_metrics(reference.pos, out["q_meas"][0], out["q_true"][0], eff,
+                         out["flags"][0], reference.metric_start)
+    return ClosedLoopResult(reference, controller.name, reference.t, out["q_true"][0],
+                            out["q_meas"][0], eff, out["volts"][0], out["flags"][0],
+                            out["d_hat"][0], bool(batch.acc[0, K.A_DIVERGED]), m)
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """Running metrics of a batch of closed-loop runs (SI; arrays (n_runs, 3)).
+
+    Attributes
+    ----------
+    rmse_measured, rmse_true, max_error_measured, max_error_true : numpy.ndarray
+        Per run and axis [m, rad], over the reference proper.
+    effort_rms, effort_max : numpy.ndarray
+        Total effort statistics (effort units).
+    saturation_count, probe_out_count : numpy.ndarray of int, shape (n_runs,)
+    diverged : numpy.ndarray of bool, shape (n_runs,)
+        The run left the guard; its metrics cover only the samples before.
+    """
+
+    rmse_measured: np.ndarray
+    rmse_true: np.ndarray
+    max_error_measured: np.ndarray
+    max_error_true: np.ndarray
+    effort_rms: np.ndarray
+    effort_max: np.ndarray
+    saturation_count: np.ndarray
+    probe_out_count: np.ndarray
+    diverged: np.ndarray
+
+
+def simulate_batch(reference: Reference, controllers: Controller | Sequence[Controller],
+                   params: StageParams | Sequence[StageParams] | None = None,
+                   seeds: int | Sequence[int] = 0, n_runs: int | None = None,
+                   guard: float = DEFAULT_GUARD) -> BatchResult:
+    """Run many (controller gains × plant parameters × seeds) on one reference at once.
+
+    Nothing is recorded per sample; metrics are accumulated in the compiled
+    loop, so a batch of hundreds of long runs fits in memory.
+
+    Parameters
+    ----------
+    reference : Reference
+    controllers : Controller or sequence of Controller
+        One for all runs or one per run.
+    params : StageParams or sequence of StageParams, optional
+        One for all runs or one per run (default ``StageParams()``).
+    seeds : int or sequence of int
+        A sequence gives run ``i`` the noise of ``simulate(..., seed=seeds[i])``.
+    n_runs : int, optional
+        Batch size when every argument is a single object.
+    guard : float
+        Divergence guard [m or rad].
+
+    Returns
+    -------
+    BatchResult
+    """
+    _check_reference(reference)
+    sizes = [len(x) for x in (controllers, params, seeds)
+             if isinstance(x, Sequence) and not isinstance(x, (str, StageParams))]
+    n = n_runs if n_runs is not None else (max(sizes) if sizes else 1)
+    if any(s != n for s in sizes):
+        raise ValueError(f"batch arguments have lengths {sizes}; they must all be {n}")
+    ctrls = _controllers_for(controllers, n)
+    plist = ([StageParams() if params is None else params] * n
+             if params is None or isinstance(params, StageParams) else list(params))
+    seed_states = (resolve_seeds(list(seeds), n) if isinstance(seeds, Sequence)
+                   else np.array([resolve_seeds(int(seeds), 1)[0]] * n, dtype=np.uint64))
+    batch = LoopBatch(plist, ctrls, seed_states)
+    pos, vel, acc = _ref_arrays(reference)
+    zeros = np.zeros(n, dtype=np.int64)
+    batch.run(pos, vel, acc, zeros, zeros, reference.n_steps, np.zeros((n, 0, 3)),
+              np.full(n, reference.metric_start, dtype=np.int64), guard)
+    a = batch.acc
+    cnt = np.maximum(a[:, K.A_N], 1.0)[:, None]
+    return BatchResult(
+        rmse_measured=np.sqrt(a[:, K.A_SSE_MEAS:K.A_SSE_MEAS + 3] / cnt),
+        rmse_true=np.sqrt(a[:, K.A_SSE_TRUE:K.A_SSE_TRUE + 3] / cnt),
+        max_error_measured=a[:, K.A_MAX_MEAS:K.A_MAX_MEAS + 3].copy(),
+        max_error_true=a[:, K.A_MAX_TRUE:K.A_MAX_TRUE + 3].copy(),
+        effort_rms=np.sqrt(a[:, K.A_SSU:K.A_SSU + 3] / cnt),
+        effort_max=a[:, K.A_MAXU:K.A_MAXU + 3].copy(),
+        saturation_count=a[:, K.A_SAT].astype(np.int64),
+        probe_out_count=a[:, K.A_PROBE].astype(np.int64),
+        diverged=a[:, K.A_DIVERGED] != 0.0,
+    )

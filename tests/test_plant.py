@@ -1,0 +1,330 @@
+"""Physics of the plant chain (MODEL.md §2), checked against independent computations."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from ztt_env import RandomizationSpec, StageParams
+from ztt_env.metrics import hysteresis_pct
+from ztt_env.paper import paper_results
+from ztt_env.plant import Plant, pack_params, simulate_open_loop
+
+AXES = ("Z", "theta_x", "theta_y")
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "paper" / "paper_results.json"
+
+
+def paper_tf(ax: int) -> tuple[np.ndarray, np.ndarray]:
+    tf = paper_results()["system_identification"]["transfer_functions"][AXES[ax]]
+    return np.array(tf["num"]) * 1e-6, np.array(tf["den"])  # SI: m (or rad) per effort unit
+
+
+def test_shipped_paper_copy_matches_shared() -> None:
+    if not SHARED.exists():
+        pytest.skip(f"{SHARED} not present (users have no shared/)")
+    shipped = paper_results()
+    assert shipped == json.loads(SHARED.read_text())
+
+
+def test_defaults_follow_paper_tf() -> None:
+    p = StageParams()
+    for ax in range(3):
+        num, den = paper_tf(ax)
+        assert p.omega[ax] ** 2 == pytest.approx(den[2], rel=1e-12)
+        assert 2 * p.zeta[ax] * p.omega[ax] == pytest.approx(den[1], rel=1e-12)
+        assert p.dc_gain[ax] == pytest.approx(num[0] / den[2], rel=1e-12)
+    assert np.allclose(np.asarray(p.jinv), paper_results()["inverse_kinematics_Jinv"]["rows"])
+    assert p.adc_lsb == pytest.approx(50e-6 / 65536)
+
+
+# --------------------------------------------------------------- linear plant vs TF
+FREQS = [1.0, 5.0, 20.0, 60.0, 100.0, 113.4, 140.0, 173.1, 184.2, 220.0, 250.0]
+
+
+@pytest.mark.parametrize("ax", [0, 1, 2])
+def test_frequency_response_matches_transfer_function(ax: int) -> None:
+    """Lock-in FRF of the ideal plant vs the continuous TF (scipy.signal.freqs).
+
+    The effort is held over each sample (ZOH), so the sampled response is the
+    continuous TF times the hold's response (1 - e^{-jwT}) / (jwT); aliasing is
+    below 1e-3 here. Tolerance: 1 % in gain, 1 degree in phase.
+    """
+    p = StageParams.ideal()
+    dt = p.dt
+    num, den = paper_tf(ax)
+    n_settle = int(1.5 / dt)  # > 10 time constants 2/den1
+    for f in FREQS:
+        n_per = int(round(max(1.0, 4.0 / f) / dt))
+        n = n_settle + n_per
+        t = np.arange(n) * dt
+        u = np.zeros((n, 3))
+        u[:, ax] = np.sin(2 * np.pi * f * t)
+        y = simulate_open_loop(u, p, seed=0).q_true[0, n_settle:, ax]
+        tt = t[n_settle:]
+        basis = np.column_stack([np.sin(2 * np.pi * f * tt), np.cos(2 * np.pi * f * tt)])
+        a, b = np.linalg.lstsq(basis, y, rcond=None)[0]
+        g_sim = complex(a, b)  # y = Re{g e^{jwt}}/j form: a sin + b cos
+        w = 2 * np.pi * f
+        _, h = signal.freqs(num, den, worN=[w])
+        hold = (1 - np.exp(-1j * w * dt)) / (1j * w * dt)
+        g_ref = h[0] * hold
+        # a sin(wt) + b cos(wt) = Im{(a + j b) e^{jwt}}: complex gain a + j b
+        assert abs(g_sim) == pytest.approx(abs(g_ref), rel=0.01), f"gain at {f} Hz"
+        dphi = np.degrees(np.angle(g_sim / g_ref))
+        assert abs(dphi) < 1.0, f"phase at {f} Hz off by {dphi:.3f} deg"
+
+
+@pytest.mark.parametrize("ax", [0, 1, 2])
+def test_step_response_matches_scipy_zoh(ax: int) -> None:
+    p = StageParams.ideal()
+    num, den = paper_tf(ax)
+    n = 3000
+    u = np.zeros((n, 3))
+    u[:, ax] = 2.0
+    y = simulate_open_loop(u, p, seed=0).q_true[0, :, ax]
+    ss = signal.tf2ss(num * 1e6, den)  # well-conditioned: µm (µrad) per effort unit
+    ad, bd, cd, dd, _ = signal.cont2discrete(ss, p.dt, method="zoh")
+    _, yd, _ = signal.dlsim((ad, bd, cd, dd, p.dt), u[:, ax])
+    yd = 1e-6 * yd
+    yd = np.squeeze(yd)
+    scale = np.max(np.abs(yd))
+    # row k holds the pose at t_k, as dlsim's y[k]
+    assert np.max(np.abs(y - yd)) / scale < 1e-9
+
+
+def test_dc_gain_without_coupling_or_hysteresis() -> None:
+    p = StageParams.ideal()
+    u_const = np.array([3.0, -5.0, 2.0])
+    res = simulate_open_loop(np.tile(u_const, (30000, 1)), p, seed=0)
+    q = res.q_true[0, -1]
+    assert np.allclose(q, np.asarray(p.dc_gain) * u_const, rtol=1e-9, atol=0)
+    assert np.allclose(res.q_meas[0, -1], q, rtol=1e-9)  # ideal sensors
+
+
+def test_kinematics_inverse_and_coupling() -> None:
+    p = StageParams.ideal(cross_coupling=True)
+    jinv = np.asarray(p.jinv)
+    assert np.allclose(jinv @ np.linalg.inv(jinv), np.eye(3), atol=1e-12)
+    c = np.asarray(p.coupling)
+    expected = np.linalg.inv(jinv) @ (np.eye(3) + c) @ jinv @ np.diag(p.dc_gain)
+    measured = np.zeros((3, 3))
+    for i in range(3):
+        u = np.zeros((30000, 3))
+        u[:, i] = 1.0
+        measured[:, i] = simulate_open_loop(u, p, seed=0).q_true[0, -1]
+    assert np.allclose(measured, expected, rtol=1e-8, atol=1e-15)
+    off = ~np.eye(3, dtype=bool)
+    assert np.all(measured[off] != 0.0)
+    # θx <-> θy coupling is the largest: ~11 % of the θx diagonal with C = ±0.03
+    assert np.abs(measured[off]).max() > 0.05 * np.abs(np.diag(measured)).min()
+    # and without coupling the off-diagonal responses vanish
+    p0 = p.replace(cross_coupling=False)
+    u = np.zeros((30000, 3))
+    u[:, 1] = 1.0
+    q = simulate_open_loop(u, p0, seed=0).q_true[0, -1]
+    assert abs(q[0]) < 1e-18 and abs(q[2]) < 1e-18
+
+
+# --------------------------------------------------------------------- hysteresis
+def _voltage_cycle_efforts(p: StageParams, volts: np.ndarray) -> np.ndarray:
+    """Efforts that put the same voltage ``volts`` (n,) on all three actuators."""
+    alloc = (1 / p.stroke_per_volt) * np.asarray(p.jinv) @ np.diag(p.dc_gain)
+    dv = np.column_stack([volts - p.v_bias] * 3)
+    return np.linalg.solve(alloc, dv.T).T
+
+
+def test_bouc_wen_full_cycle_width_and_stroke() -> None:
+    p = StageParams(sensor_noise=False, quantization=False, cross_coupling=False)
+    n = 40000  # 4 s per sweep: quasi-static against the 113 Hz mode
+    up = np.linspace(50.0, 100.0, n // 2)
+    cyc = np.concatenate([up, np.linspace(100.0, 0.0, n), np.linspace(0.0, 100.0, n),
+                          np.linspace(100.0, 0.0, n)])
+    res = simulate_open_loop(_voltage_cycle_efforts(p, cyc), p, seed=0)
+    v = res.volts[0, :, 0]
+    assert v.min() == pytest.approx(0.0, abs=1e-9) and v.max() == pytest.approx(100.0)
+    delta = (np.asarray(p.jinv) @ res.q_true[0].T).T[:, 0]  # quasi-static stroke of PEA 1
+    last = slice(len(cyc) - 2 * n, len(cyc))
+    stroke = delta[last].max() - delta[last].min()
+    assert stroke == pytest.approx(90e-6, rel=0.01)  # 90 µm at 100 V
+    width = hysteresis_pct(v[last], delta[last])
+    # MODEL.md: about 11 % of range at full stroke (measured: 11.1 %)
+    assert 9.5 < width < 12.5, width
+
+
+def test_bouc_wen_small_signal_loop_is_narrower() -> None:
+    p = StageParams(sensor_noise=False, quantization=False, cross_coupling=False)
+    n = 20000
+    t = np.arange(3 * n) / n
+    v = 50.0 + 5.0 * np.sin(2 * np.pi * t)
+    res = simulate_open_loop(_voltage_cycle_efforts(p, v), p, seed=0)
+    delta = (np.asarray(p.jinv) @ res.q_true[0].T).T[:, 0]
+    width = hysteresis_pct(res.volts[0, n:, 0], delta[n:])
+    assert 0.5 < width < 5.0, width  # "a few % at small signal"
+
+
+# ------------------------------------------------------------------------ sensors
+def test_quantisation_step_and_probe_clip() -> None:
+    p = StageParams(sensor_noise=False, hysteresis=False)
+    n = 4000
+    u = np.zeros((n, 3))
+    u[:, 0] = np.linspace(0.0, 3.0, n)  # slow Z ramp of ~2 µm
+    res = simulate_open_loop(u, p, seed=0)
+    gaps = p.gap0 + res.q_meas[0] @ p.probe_geometry.T
+    codes = gaps / p.adc_lsb
+    assert np.max(np.abs(codes - np.round(codes))) < 1e-6
+    dg = np.diff(gaps[:, 0])
+    steps = dg[np.abs(dg) > 0.5 * p.adc_lsb] / p.adc_lsb
+    assert steps.size > 10
+    assert np.allclose(steps, np.round(steps), atol=1e-6)
+    assert not res.probe_out.any()
+    # drive Z past the 25 µm half-range: the reading clips and the flag rises
+    u2 = np.tile([40.0 / 0.743 * 1.0, 0.0, 0.0], (8000, 1))
+    res2 = simulate_open_loop(u2, p, seed=0)
+    assert res2.probe_out[0, -1]
+    gaps2 = p.gap0 + res2.q_meas[0, -1] @ p.probe_geometry.T
+    assert np.all(gaps2 <= p.probe_range + 1e-15)
+    assert np.any(np.isclose(gaps2, p.probe_range, atol=p.adc_lsb))
+
+
+def test_noise_level_at_rest() -> None:
+    p = StageParams(quantization=True)
+    res = simulate_open_loop(np.zeros((200000, 3)), p, seed=3)
+    q = res.q_meas[0]
+    minv = np.linalg.inv(p.probe_geometry)
+    expected = p.noise_std * np.sqrt(np.sum(minv**2, axis=1))  # σ through the geometry
+    assert expected[0] == pytest.approx(p.noise_std / np.sqrt(3), rel=1e-9)
+    assert expected[1] == pytest.approx(p.noise_std / (p.probe_radius * np.sqrt(1.5)), rel=1e-9)
+    assert np.allclose(q.std(axis=0), expected, rtol=0.10)
+    assert np.allclose(q.mean(axis=0), 0.0, atol=0.05 * expected.max())
+    # white: the lag-1 autocorrelation of the Z reading is ~0
+    z = q[:, 0] - q[:, 0].mean()
+    assert abs(np.dot(z[1:], z[:-1]) / np.dot(z, z)) < 0.02
+
+
+def test_noise_is_gaussian() -> None:
+    p = StageParams(quantization=False)
+    z = simulate_open_loop(np.zeros((200000, 3)), p, seed=1).q_meas[0, :, 0]
+    z = (z - z.mean()) / z.std()
+    kurt = np.mean(z**4)
+    assert kurt == pytest.approx(3.0, abs=0.1)
+    assert np.mean(np.abs(z) > 3) == pytest.approx(2 * (1 - 0.99865), rel=0.25)
+
+
+def test_velocity_estimate_tracks_true_rate() -> None:
+    p = StageParams.ideal()
+    n = 20000
+    t = np.arange(n) * p.dt
+    u = np.zeros((n, 3))
+    u[:, 0] = np.sin(2 * np.pi * 2.0 * t)
+    res = simulate_open_loop(u, p, seed=0)
+    vel_true = np.gradient(res.q_true[0, :, 0], p.dt)
+    # 500 Hz low-pass + half-sample delay: small lag at 2 Hz
+    err = res.vel[0, 5000:, 0] - vel_true[5000:]
+    assert np.sqrt(np.mean(err**2)) < 0.02 * np.sqrt(np.mean(vel_true[5000:] ** 2))
+
+
+# --------------------------------------------------------------------- saturation
+def test_amplifier_saturation_clips_and_flags() -> None:
+    p = StageParams()
+    u = np.tile([-2000.0, 0.0, 0.0], (100, 1))  # Z effort far beyond the stroke
+    res = simulate_open_loop(u, p, seed=0)
+    assert res.saturated.all()
+    assert res.volts.min() >= p.v_min and res.volts.max() <= p.v_max
+    assert np.isclose(res.volts[0, -1], p.v_max).all() or np.isclose(res.volts[0, -1],
+                                                                     p.v_min).any()
+    small = simulate_open_loop(np.zeros((100, 3)), p, seed=0)
+    assert not small.saturated.any()
+    noclip = simulate_open_loop(u, p.replace(amplifier_clip=False), seed=0)
+    assert not noclip.saturated.any() and noclip.volts.max() > p.v_max
+
+
+# ---------------------------------------------------------------- determinism, batch
+def test_same_seed_bit_identical_different_seed_differs() -> None:
+    u = np.random.default_rng(0).normal(0, 3, size=(5000, 3))
+    a = simulate_open_loop(u, seed=7)
+    b = simulate_open_loop(u, seed=7)
+    c = simulate_open_loop(u, seed=8)
+    assert np.array_equal(a.q_meas, b.q_meas) and np.array_equal(a.q_true, b.q_true)
+    assert not np.array_equal(a.q_meas, c.q_meas)
+    assert np.array_equal(a.q_true, c.q_true)  # noise does not feed the open-loop plant
+
+
+def test_batch_equals_single_runs() -> None:
+    rng = np.random.default_rng(1)
+    params = [StageParams().randomize(rng) for _ in range(4)]
+    seeds = [11, 12, 13, 14]
+    u = rng.normal(0, 3, size=(4, 3000, 3))
+    batch = Plant(params, seed=seeds).run(u)
+    for i in range(4):
+        single = Plant(params[i], seed=seeds[i]).run(u[i])
+        assert np.array_equal(batch.q_meas[i], single.q_meas[0])
+        assert np.array_equal(batch.volts[i], single.volts[0])
+        assert np.array_equal(batch.flags[i], single.flags[0])
+
+
+def test_step_and_advance_agree_with_run() -> None:
+    u = np.random.default_rng(2).normal(0, 3, size=(200, 3))
+    run = Plant(seed=5).run(u)
+    stepped = Plant(seed=5)
+    meas = [stepped.step(u[k])[0][0] for k in range(200)]
+    assert np.array_equal(np.array(meas)[:-1], run.q_meas[0, 1:])
+    adv = Plant(seed=5)
+    adv.advance(u)
+    assert np.array_equal(adv.state.q_meas, stepped.state.q_meas)
+
+
+# --------------------------------------------------------------------- randomize
+def test_randomize_seeded_and_valid() -> None:
+    p = StageParams()
+    a = p.randomize(np.random.default_rng(3))
+    b = p.randomize(np.random.default_rng(3))
+    c = p.randomize(np.random.default_rng(4))
+    assert a == b and a != c and a != p
+    for ax in range(3):
+        assert abs(a.omega[ax] / p.omega[ax] - 1) <= 0.1 + 1e-12
+    off = ~np.eye(3, dtype=bool)
+    assert np.all(np.abs(np.asarray(a.coupling)[off]) <= 0.05)
+    assert 0.5 * p.noise_std <= a.noise_std <= 2 * p.noise_std
+    assert p.randomize(0, RandomizationSpec.none()).omega == p.omega
+
+
+# --------------------------------------------------------------------- bad input
+@pytest.mark.parametrize(
+    ("changes", "match"),
+    [
+        ({"dt": -1e-4}, r"dt=-0\.0001"),
+        ({"zeta": (0.1, 1.5, 0.1)}, r"zeta=.*1\.5"),
+        ({"omega": (1.0, 2.0)}, r"omega must have shape \(3,\)"),
+        ({"noise_std": float("nan")}, r"noise_std=nan"),
+        ({"v_bias": 120.0}, r"v_bias=120\.0 is outside the allowed range"),
+        ({"adc_bits": 40}, r"adc_bits=40"),
+        ({"gap0": 60e-6}, r"gap0=6e-05"),
+        ({"bw_gamma": 0.05}, r"bw_gamma=0\.05"),
+        ({"coupling": ((0.1, 0, 0), (0, 0, 0), (0, 0, 0))}, r"coupling diagonal"),
+        ({"nonsense": 1}, r"unknown StageParams field.*nonsense"),
+    ],
+)
+def test_bad_params_raise(changes: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        StageParams().replace(**changes)
+
+
+def test_bad_efforts_raise() -> None:
+    with pytest.raises(ValueError, match=r"shape \(10, 2\)"):
+        simulate_open_loop(np.zeros((10, 2)))
+    u = np.zeros((10, 3))
+    u[4, 1] = np.nan
+    with pytest.raises(ValueError, match=r"non-finite value nan at index \(0, 4, 1\)"):
+        simulate_open_loop(u)
+    with pytest.raises(ValueError, match=r"seed sequence has shape"):
+        Plant(n_envs=2, seed=[1, 2, 3])
+
+
+def test_packed_vector_is_finite() -> None:
+    assert np.all(np.isfinite(pack_params(StageParams())))
+    assert math.isclose(pack_params(StageParams.ideal())[16], StageParams().stroke_per_volt)

@@ -1,0 +1,1 @@
+"""tuning of the ztt toolkit."""

@@ -1,0 +1,41 @@
+"""The paper's published numbers, read from the copy shipped with the package.
+
+The file ``ztt_env/data/paper_results.json`` is a verbatim copy of the project's
+``shared/paper/paper_results.json``; a test checks the two agree whenever the
+shared file is present. Nothing in the package retypes these numbers.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from functools import lru_cache
+from importlib import resources
+from typing import Any
+
+__all__ = ["paper_results", "AXES", "CONTROLLER_KEYS"]
+
+#: Cartesian axis names, in the order used by every ``(..., 3)`` array.
+AXES: tuple[str, str, str] = ("Z", "theta_x", "theta_y")
+
+#: Controller names as the paper's Table 3 spells them, keyed by ztt's names.
+CONTROLLER_KEYS: dict[str, str] = {"pid": "PID", "smc": "SMC", "smc_ndo": "SMC-NDO"}
+
+
+@lru_cache(maxsize=1)
+def _load() -> dict[str, Any]:
+    text = resources.files("ztt_env").joinpath("data/paper_results.json").read_text("utf-8")
+    return json.loads(text)
+
+
+def paper_results() -> dict[str, Any]:
+    """Return the paper's results as a nested dictionary (a fresh deep copy).
+
+    Returns
+    -------
+    dict
+        The content of ``paper_results.json``: Table 3 RMSEs (µm / µrad),
+        hysteresis %, resolution, identified transfer functions, ``Jinv``,
+        Table 2 gains, workspace and hardware facts.
+    """
+    return copy.deepcopy(_load())

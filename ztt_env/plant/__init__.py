@@ -1,0 +1,20 @@
+"""The simulated stage: packed parameters, batched state and compiled kernels."""
+
+from ztt_env.plant.api import OpenLoopResult, Plant, simulate_open_loop
+from ztt_env.plant.kernel import FLAG_PROBE, FLAG_SAT
+from ztt_env.plant.packing import N_PARAMS, bouc_wen_span, pack_batch, pack_params
+from ztt_env.plant.state import PlantState, empty_state
+
+__all__ = [
+    "FLAG_PROBE",
+    "FLAG_SAT",
+    "N_PARAMS",
+    "OpenLoopResult",
+    "Plant",
+    "PlantState",
+    "bouc_wen_span",
+    "empty_state",
+    "pack_batch",
+    "pack_params",
+    "simulate_open_loop",
+]

@@ -1,0 +1,174 @@
+"""Pack :class:`~ztt_env.params.StageParams` into a flat array for the kernels.
+
+Everything the compiled step needs that can be computed once is computed here:
+the allocation matrix, ``J_true``, the exact zero-order-hold modal matrices,
+the probe geometry and its inverse, the Bouc–Wen stroke rescaling ρ and the
+filter coefficients. A batch of plants is a ``(n_envs, N_PARAMS)`` array, so
+each plant of a batch may have its own (e.g. randomised) parameters.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.linalg
+from numba import njit
+
+from ztt_env.params import StageParams
+
+__all__ = ["N_PARAMS", "pack_params", "pack_batch", "bouc_wen_span"]
+
+# Index layout of the packed vector (offsets of each block).
+I_A = 0  # allocation matrix A (3x3, row-major): v - v_bias = A u   [V / effort unit]
+I_VBIAS = 9
+I_VMIN = 10
+I_VMAX = 11
+I_LAG_A = 12  # amplifier lag coefficient a = 1 - exp(-2 pi f dt)
+I_BW_ALPHA = 13
+I_BW_BETA = 14
+I_BW_GAMMA = 15
+I_STROKE = 16  # d_p / rho   [m/V]
+I_JTRUE = 17  # J_true (3x3, row-major)  [m or rad per m of actuator]
+I_PHI = 26  # per axis 2x2 ZOH state matrix (row-major), 3 x 4
+I_GAM = 38  # per axis 2x1 ZOH input vector, 3 x 2
+I_GAP0 = 44
+I_RANGE = 45
+I_LSB = 46
+I_NOISE = 47
+I_M = 48  # probe geometry (3x3): gap - gap0 = M q
+I_MINV = 57  # inverse of M
+I_VEL_A = 66  # velocity low-pass coefficient
+I_DT = 67
+I_SW_HYST = 68
+I_SW_CLIP = 69
+I_SW_LAG = 70
+I_SW_NOISE = 71
+I_SW_QUANT = 72
+I_SW_PCLIP = 73
+I_SW_VFILT = 74
+I_QMAX = 75  # top ADC code (2**bits - 1)
+N_PARAMS = 76
+
+
+@njit(cache=True)
+def bouc_wen_span(alpha: float, beta: float, gamma: float, v_lo: float, v_hi: float,
+                  n_per_sweep: int = 20000, n_cycles: int = 4) -> float:
+    """Return the span of ``v - h`` over a settled full ``v_lo``–``v_hi`` cycle [V].
+
+    The discrete Bouc–Wen law is swept up and down ``n_cycles`` times in steps
+    of ``(v_hi - v_lo) / n_per_sweep`` volts, starting at mid-range with
+    ``h = 0``; the span on the last cycle is returned. Dividing it by
+    ``v_hi - v_lo`` gives the stroke rescaling ρ of MODEL.md §2.3.
+    """
+    dv = (v_hi - v_lo) / n_per_sweep
+    v = 0.5 * (v_lo + v_hi)
+    h = 0.0
+    top = 0.0
+    bottom = 0.0
+    # first half sweep up from the middle, then full cycles
+    for c in range(n_cycles):
+        steps_up = n_per_sweep // 2 if c == 0 else n_per_sweep
+        for _ in range(steps_up):
+            h = h + alpha * dv - beta * dv * h - gamma * dv * abs(h)
+            v += dv
+        top = v - h
+        for _ in range(n_per_sweep):
+            d = -dv
+            h = h + alpha * d - beta * dv * h - gamma * d * abs(h)
+            v += d
+        bottom = v - h
+    return top - bottom
+
+
+def _zoh_axis(omega: float, zeta: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    a = np.array([[0.0, 1.0], [-omega * omega, -2.0 * zeta * omega]])
+    b = np.array([[0.0], [omega * omega]])
+    big = np.zeros((3, 3))
+    big[:2, :2] = a * dt
+    big[:2, 2:] = b * dt
+    e = scipy.linalg.expm(big)
+    return e[:2, :2], e[:2, 2]
+
+
+def pack_params(p: StageParams) -> np.ndarray:
+    """Pack one parameter object into a float64 vector of length ``N_PARAMS``.
+
+    Parameters
+    ----------
+    p : StageParams
+        The stage parameters.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N_PARAMS,)
+    """
+    if not isinstance(p, StageParams):
+        raise ValueError(f"expected StageParams, got {type(p).__name__}")
+    out = np.zeros(N_PARAMS)
+    jinv = np.asarray(p.jinv)
+    alloc = (1.0 / p.stroke_per_volt) * jinv @ np.diag(p.dc_gain)
+    out[I_A:I_A + 9] = alloc.ravel()
+    out[I_VBIAS] = p.v_bias
+    out[I_VMIN] = p.v_min
+    out[I_VMAX] = p.v_max
+    out[I_LAG_A] = 1.0 - math.exp(-2.0 * math.pi * p.amp_lag_hz * p.dt)
+    out[I_BW_ALPHA] = p.bw_alpha
+    out[I_BW_BETA] = p.bw_beta
+    out[I_BW_GAMMA] = p.bw_gamma
+    rho = 1.0
+    if p.hysteresis:
+        rho = bouc_wen_span(p.bw_alpha, p.bw_beta, p.bw_gamma, p.v_min, p.v_max) / (
+            p.v_max - p.v_min)
+    out[I_STROKE] = p.stroke_per_volt / rho
+    out[I_JTRUE:I_JTRUE + 9] = p.j_true.ravel()
+    for ax in range(3):
+        phi, gam = _zoh_axis(p.omega[ax], p.zeta[ax], p.dt)
+        out[I_PHI + 4 * ax:I_PHI + 4 * ax + 4] = phi.ravel()
+        out[I_GAM + 2 * ax:I_GAM + 2 * ax + 2] = gam
+    out[I_GAP0] = p.gap0
+    out[I_RANGE] = p.probe_range
+    out[I_LSB] = p.adc_lsb
+    out[I_NOISE] = p.noise_std
+    geom = p.probe_geometry
+    out[I_M:I_M + 9] = geom.ravel()
+    out[I_MINV:I_MINV + 9] = np.linalg.inv(geom).ravel()
+    out[I_VEL_A] = 1.0 - math.exp(-2.0 * math.pi * p.vel_cutoff_hz * p.dt)
+    out[I_DT] = p.dt
+    out[I_SW_HYST] = float(p.hysteresis)
+    out[I_SW_CLIP] = float(p.amplifier_clip)
+    out[I_SW_LAG] = float(p.amplifier_lag)
+    out[I_SW_NOISE] = float(p.sensor_noise)
+    out[I_SW_QUANT] = float(p.quantization)
+    out[I_SW_PCLIP] = float(p.probe_clip)
+    out[I_SW_VFILT] = float(p.velocity_filter)
+    out[I_QMAX] = float(2 ** int(p.adc_bits) - 1)
+    return out
+
+
+def pack_batch(params: StageParams | list[StageParams] | tuple[StageParams, ...],
+               n_envs: int | None = None) -> np.ndarray:
+    """Pack one or many parameter objects into a ``(n_envs, N_PARAMS)`` array.
+
+    Parameters
+    ----------
+    params : StageParams or sequence of StageParams
+        One object (repeated ``n_envs`` times) or one per plant.
+    n_envs : int, optional
+        Batch size when ``params`` is a single object (default 1).
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_envs, N_PARAMS)
+    """
+    if isinstance(params, StageParams):
+        n = 1 if n_envs is None else int(n_envs)
+        if n < 1:
+            raise ValueError(f"n_envs={n_envs!r} must be >= 1")
+        return np.tile(pack_params(params), (n, 1))
+    plist = list(params)
+    if n_envs is not None and len(plist) != n_envs:
+        raise ValueError(f"got {len(plist)} parameter objects for n_envs={n_envs}")
+    if not plist:
+        raise ValueError("params must not be empty")
+    return np.stack([pack_params(p) for p in plist])
