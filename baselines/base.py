@@ -135,7 +135,7 @@ class Controller(ABC):
             effort actually applied and the saturation flag.
         """
         args = [np.asarray(a, dtype=float) for a in (q_meas, vel, ref_pos, ref_vel, ref_acc)]
-        for nm, a in zip(("q_meas", "vel", "ref_pos", "ref_vel", "ref_acc"), args):
+        for nm, a in zip(("q_meas", "vel", "ref_pos", "ref_vel", "ref_acc"), args, strict=True):
             if a.shape != (3,) or not np.all(np.isfinite(a)):
                 raise ValueError(f"{nm}={a!r} must be 3 finite values")
         self._last = (args[0].copy(), args[1].copy())

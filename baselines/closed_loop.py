@@ -76,7 +76,8 @@ class LoopBatch:
     def run(self, ref_pos: np.ndarray, ref_vel: np.ndarray, ref_acc: np.ndarray,
             ref_idx: np.ndarray, k0: np.ndarray, n_steps: int, residual: np.ndarray,
             metric_start: np.ndarray, guard: float = DEFAULT_GUARD,
-            record: bool = False) -> dict[str, np.ndarray] | None:
+            record: bool = False,
+            disturbance: np.ndarray | None = None) -> dict[str, np.ndarray] | None:
         """Advance every member by ``n_steps`` samples (see :func:`kernels.closed_loop`).
 
         Returns
@@ -90,8 +91,9 @@ class LoopBatch:
         recs = [np.zeros(shape) for _ in range(4)]
         flags = np.zeros(shape[:2], dtype=np.int8)
         dhat = np.zeros(shape)
+        dist = np.zeros((n, 0, 3)) if disturbance is None else disturbance
         K.closed_loop(self.pp, self.st, self.cp, self.cs, ref_pos, ref_vel, ref_acc, ref_idx,
-                      k0, int(n_steps), residual, metric_start, float(guard), self.acc,
+                      k0, int(n_steps), residual, dist, metric_start, float(guard), self.acc,
                       recs[0], recs[1], recs[2], recs[3], flags, dhat)
         if not record:
             return None
@@ -170,6 +172,7 @@ def _check_reference(reference: Reference) -> None:
 def simulate(reference: Reference, controller: Controller,
              params: StageParams | None = None, seed: int = 0,
              residual: np.ndarray | None = None,
+             disturbance: np.ndarray | None = None,
              guard: float = DEFAULT_GUARD) -> ClosedLoopResult:
     """Run one reference in closed loop, recording every sample.
 
@@ -184,7 +187,10 @@ def simulate(reference: Reference, controller: Controller,
     seed : int
         Sensor-noise seed.
     residual : numpy.ndarray, shape (n_steps, 3), optional
-        Additive effort per sample (e.g. a learned correction).
+        Additive effort per sample (e.g. a learned correction); the controller
+        knows it (the NDO sees the total effort).
+    disturbance : numpy.ndarray, shape (n_steps, 3), optional
+        Effort added at the plant input that the controller does not know.
     guard : float
         Divergence guard on the true error [m or rad].
 
@@ -200,11 +206,14 @@ def simulate(reference: Reference, controller: Controller,
     n = reference.n_steps
     res = (np.zeros((1, 0, 3)) if residual is None
            else check_series("residual", residual, 1, n))
+    dist = (None if disturbance is None
+            else check_series("disturbance", disturbance, 1, n))
     batch = LoopBatch([params], [controller], resolve_seeds(seed, 1))
     pos, vel, acc = _ref_arrays(reference)
     zeros = np.zeros(1, dtype=np.int64)
     out = batch.run(pos, vel, acc, zeros, zeros, n, res,
-                    np.array([reference.metric_start], dtype=np.int64), guard, record=True)
+                    np.array([reference.metric_start], dtype=np.int64), guard, record=True,
+                    disturbance=dist)
     assert out is not None
     eff = out["effort"][0]
     m = tracking_metrics(reference.pos, out["q_meas"][0], out["q_true"][0], eff,

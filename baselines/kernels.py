@@ -135,7 +135,7 @@ def _ndo_update(cp: np.ndarray, cs: np.ndarray, ax: int, q: float, qd: float,
 def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
                 ref_pos: np.ndarray, ref_vel: np.ndarray, ref_acc: np.ndarray,
                 ref_idx: np.ndarray, k0: np.ndarray, n_steps: int, residual: np.ndarray,
-                metric_start: np.ndarray, guard: float, acc: np.ndarray,
+                disturbance: np.ndarray, metric_start: np.ndarray, guard: float, acc: np.ndarray,
                 rec_q_true: np.ndarray, rec_q_meas: np.ndarray, rec_u: np.ndarray,
                 rec_volts: np.ndarray, rec_flags: np.ndarray, rec_dhat: np.ndarray) -> None:
     """Run plants and controllers of a batch in closed loop for ``n_steps`` samples.
@@ -158,7 +158,11 @@ def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
         Samples to run.
     residual : numpy.ndarray, shape (n_envs, R, 3)
         Additive effort: ``R == 0`` none, ``R == 1`` held over the chunk,
-        ``R == n_steps`` one per sample.
+        ``R == n_steps`` one per sample. The controller knows it (the NDO
+        sees the total effort).
+    disturbance : numpy.ndarray, shape (n_envs, D, 3)
+        Effort added at the plant input that the controller does not know
+        (same ``D`` convention as ``residual``).
     metric_start : numpy.ndarray of int64, shape (n_envs,)
         Reference index from which samples enter the running metrics ``acc``.
     guard : float
@@ -175,9 +179,11 @@ def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
     n = pp.shape[0]
     rec = rec_q_true.shape[1] > 0
     n_res = residual.shape[1]
+    n_dist = disturbance.shape[1]
     t_ref = ref_pos.shape[1]
     vbuf = np.empty(3)
     ub = np.empty(3)
+    la = np.empty(N_ACC)  # local copy of one plant's accumulators
     for i in range(n):
         if acc[i, A_DIVERGED] != 0.0:
             continue
@@ -190,6 +196,8 @@ def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
         vel = sv[6]
         x = sv[0]
         ri = ref_idx[i]
+        for j in range(N_ACC):
+            la[j] = acc[i, j]
         for k in range(n_steps):
             kr = k0[i] + k
             if kr >= t_ref:
@@ -214,22 +222,17 @@ def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
                 for ax in range(3):
                     em = qm[ax] - ref_pos[ri, kr, ax]
                     et = x[ax] - ref_pos[ri, kr, ax]
-                    acc[i, A_SSE_MEAS + ax] += em * em
-                    acc[i, A_SSE_TRUE + ax] += et * et
-                    if abs(em) > acc[i, A_MAX_MEAS + ax]:
-                        acc[i, A_MAX_MEAS + ax] = abs(em)
-                    if abs(et) > acc[i, A_MAX_TRUE + ax]:
-                        acc[i, A_MAX_TRUE + ax] = abs(et)
-                acc[i, A_SSU] += u0 * u0
-                acc[i, A_SSU + 1] += u1 * u1
-                acc[i, A_SSU + 2] += u2 * u2
-                if abs(u0) > acc[i, A_MAXU]:
-                    acc[i, A_MAXU] = abs(u0)
-                if abs(u1) > acc[i, A_MAXU + 1]:
-                    acc[i, A_MAXU + 1] = abs(u1)
-                if abs(u2) > acc[i, A_MAXU + 2]:
-                    acc[i, A_MAXU + 2] = abs(u2)
-                acc[i, A_N] += 1.0
+                    la[A_SSE_MEAS + ax] += em * em
+                    la[A_SSE_TRUE + ax] += et * et
+                    la[A_MAX_MEAS + ax] = max(la[A_MAX_MEAS + ax], abs(em))
+                    la[A_MAX_TRUE + ax] = max(la[A_MAX_TRUE + ax], abs(et))
+                la[A_SSU] += u0 * u0
+                la[A_SSU + 1] += u1 * u1
+                la[A_SSU + 2] += u2 * u2
+                la[A_MAXU] = max(la[A_MAXU], abs(u0))
+                la[A_MAXU + 1] = max(la[A_MAXU + 1], abs(u1))
+                la[A_MAXU + 2] = max(la[A_MAXU + 2], abs(u2))
+                la[A_N] += 1.0
             if rec:
                 for ax in range(3):
                     rec_q_true[i, k, ax] = x[ax]
@@ -244,7 +247,18 @@ def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
             v0 = vel[0]
             v1 = vel[1]
             v2 = vel[2]
-            f, rs = plant_step(p, sv, rs, u0, u1, u2, vbuf)
+            w0 = u0
+            w1 = u1
+            w2 = u2
+            if n_dist == 1:
+                w0 += disturbance[i, 0, 0]
+                w1 += disturbance[i, 0, 1]
+                w2 += disturbance[i, 0, 2]
+            elif n_dist > 1:
+                w0 += disturbance[i, k, 0]
+                w1 += disturbance[i, k, 1]
+                w2 += disturbance[i, k, 2]
+            f, rs = plant_step(p, sv, rs, w0, w1, w2, vbuf)
             if int(c[C_KIND]) == KIND_SMC_NDO:
                 _ndo_update(c, s, 0, q0, v0, u0)
                 _ndo_update(c, s, 1, q1, v1, u1)
@@ -252,9 +266,9 @@ def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
             s[S_SATPREV] = 1.0 if (f & FLAG_SAT) else 0.0
             if in_win:
                 if f & FLAG_SAT:
-                    acc[i, A_SAT] += 1.0
+                    la[A_SAT] += 1.0
                 if f & FLAG_PROBE:
-                    acc[i, A_PROBE] += 1.0
+                    la[A_PROBE] += 1.0
             if rec:
                 for ax in range(3):
                     rec_volts[i, k, ax] = vbuf[ax]
@@ -264,6 +278,8 @@ def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
                 if not abs(x[ax] - ref_pos[ri, kr, ax]) <= guard:
                     bad = True
             if bad:
-                acc[i, A_DIVERGED] = 1.0
+                la[A_DIVERGED] = 1.0
                 break
         st.rng[i] = rs
+        for j in range(N_ACC):
+            acc[i, j] = la[j]

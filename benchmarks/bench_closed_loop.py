@@ -1,0 +1,51 @@
+"""Closed-loop throughput (plant + controller in one compiled loop), one core.
+
+Prints closed-loop steps per second for one run and for a batch of 256 runs,
+per controller; asserts nothing. Run: ``python benchmarks/bench_closed_loop.py``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+from baselines import make_controller, simulate, simulate_batch  # noqa: E402
+from ztt_env import StageParams  # noqa: E402
+from ztt_env.references import make_reference  # noqa: E402
+
+
+def _best(fn, repeats: int = 3) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def main() -> None:
+    """Measure and print closed-loop steps per second."""
+    p = StageParams()
+    long_ref = make_reference("spiral", duration=100.0)  # ~1 M samples
+    short_ref = make_reference("spiral", duration=2.0)
+    warm = make_reference("spiral", duration=0.1)
+    n_batch = 256
+    print("closed loop, full plant chain, one core")
+    print(f"{'controller':10s} {'single (M steps/s)':>20s} {'batch 256 (M steps/s)':>23s}")
+    for name in ("pid", "smc", "smc_ndo"):
+        ctrl = make_controller(name)
+        simulate(warm, ctrl, p)
+        simulate_batch(warm, ctrl, p, seeds=list(range(4)))
+        t1 = _best(lambda ctrl=ctrl: simulate(long_ref, ctrl, p, seed=0))
+        tb = _best(lambda ctrl=ctrl: simulate_batch(short_ref, ctrl, p,
+                                                    seeds=list(range(n_batch))))
+        single = long_ref.n_steps / t1
+        batch = n_batch * short_ref.n_steps / tb
+        print(f"{name:10s} {single / 1e6:20.2f} {batch / 1e6:23.2f}")
+    print("targets: >= 3 M steps/s single (recording every sample), >= 8 M batched")
+
+
+if __name__ == "__main__":
+    main()

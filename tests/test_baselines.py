@@ -1,0 +1,210 @@
+"""The paper's controllers: laws, observer, disturbance rejection and the paper check."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from baselines import (
+    PID,
+    SMC,
+    SMCNDO,
+    PIDGains,
+    SMCGains,
+    SMCNDOGains,
+    make_controller,
+    simulate,
+    simulate_batch,
+)
+from ztt_env import StageParams, nominal_model
+from ztt_env.paper import AXES, paper_results
+from ztt_env.plant import Plant
+from ztt_env.references import DEFAULT_AMPLITUDE, EVALUATION_NAMES, Reference, make_reference
+
+CTRLS = ("pid", "smc", "smc_ndo")
+
+
+def smooth_ref(dt: float, seconds: float, amp: np.ndarray, f: float = 1.0) -> Reference:
+    n = int(round(seconds / dt))
+    t = np.arange(n) * dt
+    w = 2 * np.pi * f
+    pos = amp * (1 - np.cos(w * t))[:, None]
+    vel = amp * w * np.sin(w * t)[:, None]
+    acc = amp * w * w * np.cos(w * t)[:, None]
+    return Reference("cosine", dt, pos, vel, acc, n // 4, {})
+
+
+def test_paper_gains_are_defaults() -> None:
+    g = paper_results()["table2_gains"]
+    assert PIDGains.paper() == PIDGains() and PIDGains.paper().ki == (g["PID"]["ki"],) * 3
+    assert SMCNDOGains.paper().l == (g["SMC-NDO"]["l"],) * 3
+    assert SMCGains.paper().lambda_i == (g["SMC"]["lambda_i"],) * 3
+
+
+def test_nominal_model_from_transfer_functions() -> None:
+    m = nominal_model()
+    tfs = paper_results()["system_identification"]["transfer_functions"]
+    for ax, name in enumerate(AXES):
+        assert m.m[ax] == pytest.approx(1 / (tfs[name]["num"][0] * 1e-6))
+        assert m.k[ax] / m.m[ax] == pytest.approx(tfs[name]["den"][2])
+    # MODEL.md: the NDO converges at l/m ~ 38, 58, 145 1/s
+    assert np.allclose(100 / m.m, [37.74, 57.92, 145.4], rtol=1e-3)
+
+
+@pytest.mark.parametrize("name", ["smc", "smc_ndo"])
+def test_smc_tracks_ideal_plant_up_to_sampling_error(name: str) -> None:
+    """On the ideal plant the only error left is the ZOH sampling error: O(dt).
+
+    The laws are continuous-time (paper Eqs. 4-6, 9-14) applied at 10 kHz with a
+    held effort, so exact tracking is reached only as dt -> 0: the error
+    halves with dt (first-order convergence) and is ~1e-4 of the motion at
+    10 kHz for SMC, ~1e-5 for SMC-NDO.
+    """
+    amp = np.array([2e-6, 50e-6, 30e-6])
+    errs = []
+    for dt in (1e-4, 5e-5):
+        ref = smooth_ref(dt, 3.0, amp)
+        r = simulate(ref, make_controller(name, dt=dt),
+                     StageParams.ideal(dt=dt, velocity_filter=False))
+        errs.append(np.abs(r.error_true[ref.n_steps // 2:]).max(axis=0) / amp)
+    ratio = errs[0] / errs[1]
+    assert np.allclose(ratio, 2.0, rtol=0.05), ratio
+    assert np.all(errs[0] < (1.2e-4 if name == "smc" else 1.2e-5)), errs[0]
+
+
+def test_pid_ramp_error_is_velocity_error_constant() -> None:
+    p = StageParams.ideal()
+    n = 60000
+    t = np.arange(n) * p.dt
+    v = np.array([2e-6, 20e-6, 20e-6])  # m/s, rad/s
+    ramp = np.clip(t - 0.5, 0, None)[:, None] * v
+    vel = (t >= 0.5)[:, None] * v
+    ref = Reference("ramp", p.dt, ramp, vel, np.zeros_like(ramp), 0, {})
+    r = simulate(ref, PID(), p)
+    e_ss = r.error_true[-1]
+    kv = np.asarray(p.dc_gain) * PIDGains.paper().ki[0]  # K_v = G0 ki [1/s]
+    assert np.allclose(e_ss, -v / kv, rtol=0.05), (e_ss, -v / kv)
+
+
+@pytest.mark.parametrize("ax", [0, 1, 2])
+def test_ndo_converges_at_l_over_m(ax: int) -> None:
+    """Observer alone: the stage is pushed by an unknown step; d_hat -> d at l/m.
+
+    Raw backward-difference velocity (the 500 Hz filter's lag lets the plant's
+    own ringing into d_hat, which then decays at the modal rate instead).
+    """
+    p = StageParams.ideal(velocity_filter=False)
+    plant = Plant(p, seed=0)
+    ctrl = SMCNDO()
+    z3 = np.zeros(3)
+    k0, n = 100, 3000
+    dhat = np.empty(n)
+    for k in range(n):
+        ctrl(plant.state.q_meas[0], plant.state.vel[0], z3, z3, z3)
+        dhat[k] = ctrl.disturbance_estimate[ax]
+        ctrl.observe(z3, False)  # the observer is told no effort is applied
+        d = np.zeros(3)
+        if k >= k0:
+            d[ax] = 1.0
+        plant.step(d)
+    err = 1.0 - dhat[k0 + 2:]
+    tt = np.arange(err.size) * p.dt
+    mask = (err > 1e-3) & (err < 0.5)
+    rate = -np.polyfit(tt[mask], np.log(err[mask]), 1)[0]
+    expected = SMCNDOGains.paper().l[ax] / nominal_model().m[ax]
+    assert rate == pytest.approx(expected, rel=0.10)
+
+
+def _step_disturbance_response(name: str, ax: int) -> tuple[float, float]:
+    p = StageParams.ideal()
+    n, k0 = 20000, 5000
+    zeros = np.zeros((n, 3))
+    ref = Reference("rest", p.dt, zeros, zeros, zeros, 0, {})
+    d = np.zeros((n, 3))
+    d[k0:, ax] = 1.0
+    e = np.abs(simulate(ref, make_controller(name), p, disturbance=d).error_true[k0:, ax])
+    return float(e.max()), float(e.sum() * p.dt)
+
+
+@pytest.mark.parametrize("ax", [0, 1, 2])
+def test_step_disturbance_rejection(ax: int) -> None:
+    """A unit step of unknown effort on one axis (ideal plant).
+
+    Measured: the NDO lowers the peak error of the SMC by 10-12 %; the
+    integrated error of SMC and SMC-NDO agree within 10 %. PID rejects an input
+    step best here: it keeps the flexure's stiffness, which SMC cancels with
+    its ``k x1`` term (its own stiffness m λi/λd is ~4x lower), so the same
+    effort deflects the SMC loops further (see the issue note).
+    """
+    pk = {c: _step_disturbance_response(c, ax) for c in CTRLS}
+    g0 = StageParams().dc_gain[ax]
+    assert pk["smc_ndo"][0] < 0.92 * pk["smc"][0]
+    assert abs(pk["smc_ndo"][1] / pk["smc"][1] - 1) < 0.10
+    assert pk["pid"][0] < 3.0 * g0 < pk["smc"][0]
+    for c in CTRLS:  # every loop rejects the step: error back near zero
+        assert pk[c][1] < 0.5 * g0
+
+
+def test_python_law_matches_compiled_loop() -> None:
+    ref = make_reference("star", duration=2.0)
+    n = 1500
+    short = Reference(ref.name, ref.dt, ref.pos[:n], ref.vel[:n], ref.acc[:n], 0, {})
+    p = StageParams()
+    for name in CTRLS:
+        res = simulate(short, make_controller(name), p, seed=4)
+        plant = Plant(p, seed=4)
+        ctrl = make_controller(name)
+        u = np.empty((n, 3))
+        for k in range(n):
+            u[k] = ctrl(plant.state.q_meas[0], plant.state.vel[0], short.pos[k], short.vel[k],
+                        short.acc[k])
+            _, flags = plant.step(u[k])
+            ctrl.observe(u[k], bool(flags[0] & 1))
+        scale = np.abs(res.effort).max(axis=0)
+        assert np.max(np.abs(u - res.effort) / scale) < 1e-12, name
+
+
+@pytest.mark.parametrize(
+    ("factory", "match"),
+    [
+        (lambda: PIDGains(ki=-1.0), r"gain ki=-1\.0 must be > 0"),
+        (lambda: PIDGains(kp=float("nan")), r"gain kp=nan must be finite"),
+        (lambda: SMCGains(lambda_d=0.0), r"gain lambda_d=0\.0 must be > 0"),
+        (lambda: SMCNDOGains(l=(1.0, 2.0)), r"gain l=\(1\.0, 2\.0\)"),
+        (lambda: SMCNDOGains(a2=-0.6), r"gain a2=-0\.6 must be > 0"),
+        (lambda: make_controller("lqr"), r"unknown controller 'lqr'"),
+        (lambda: SMC(PIDGains()), r"SMC needs SMCGains"),
+        (lambda: make_controller("pid", {"kq": 1}), r"unknown PIDGains gain"),
+    ],
+)
+def test_bad_gains_raise(factory, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        factory()
+
+
+def test_batch_matches_single_runs() -> None:
+    ref = make_reference("spiral", duration=2.0)
+    gains = [SMCNDOGains(), SMCNDOGains(a1=2.0), SMCNDOGains(l=80.0)]
+    params = [StageParams(), StageParams().randomize(1), StageParams().randomize(2)]
+    seeds = [3, 4, 5]
+    batch = simulate_batch(ref, [SMCNDO(g) for g in gains], params, seeds)
+    for i in range(3):
+        single = simulate(ref, SMCNDO(gains[i]), params[i], seed=seeds[i])
+        assert np.allclose(batch.rmse_measured[i], single.metrics.rmse_measured, rtol=1e-10)
+        assert np.allclose(batch.max_error_true[i], single.metrics.max_error_true, rtol=1e-12)
+
+
+def test_paper_ordering_on_star_logo_spiral() -> None:
+    """Default plant, Table 2 gains: stable loops and PID > SMC > SMC-NDO on all 9 pairs."""
+    p = StageParams()
+    for ref_name in EVALUATION_NAMES:
+        ref = make_reference(ref_name)
+        rmse = {}
+        for name in CTRLS:
+            r = simulate(ref, make_controller(name), p, seed=0)
+            assert not r.diverged, (ref_name, name)
+            assert r.metrics.saturation_count == 0 and r.metrics.probe_out_count == 0
+            assert np.all(r.metrics.max_error_true < 0.25 * DEFAULT_AMPLITUDE)
+            rmse[name] = r.metrics.rmse_measured
+        assert np.all(rmse["pid"] > rmse["smc"]), (ref_name, rmse)
+        assert np.all(rmse["smc"] > rmse["smc_ndo"]), (ref_name, rmse)
