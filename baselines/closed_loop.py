@@ -54,6 +54,8 @@ class LoopBatch:
         self.st: PlantState = empty_state(self.n_envs)
         self.cs = np.zeros((self.n_envs, K.N_CSTATE))
         self.acc = np.zeros((self.n_envs, K.N_ACC))
+        self._empty3 = np.zeros((self.n_envs, 0, 3))
+        self._empty2 = np.zeros((self.n_envs, 0), dtype=np.int8)
         self.reset_all(seeds)
 
     def reset_all(self, seeds: np.ndarray) -> None:
@@ -87,11 +89,16 @@ class LoopBatch:
             (n_envs, n_steps, 3) and ``flags`` (n_envs, n_steps).
         """
         n = self.n_envs
-        shape = (n, n_steps if record else 0, 3)
-        recs = [np.zeros(shape) for _ in range(4)]
-        flags = np.zeros(shape[:2], dtype=np.int8)
-        dhat = np.zeros(shape)
-        dist = np.zeros((n, 0, 3)) if disturbance is None else disturbance
+        if record:
+            shape = (n, n_steps, 3)
+            recs = [np.zeros(shape) for _ in range(4)]
+            flags = np.zeros(shape[:2], dtype=np.int8)
+            dhat = np.zeros(shape)
+        else:  # reuse empty buffers: the env calls this once per agent step
+            recs = [self._empty3] * 4
+            flags = self._empty2
+            dhat = self._empty3
+        dist = self._empty3 if disturbance is None else disturbance
         K.closed_loop(self.pp, self.st, self.cp, self.cs, ref_pos, ref_vel, ref_acc, ref_idx,
                       k0, int(n_steps), residual, dist, metric_start, float(guard), self.acc,
                       recs[0], recs[1], recs[2], recs[3], flags, dhat)

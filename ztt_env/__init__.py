@@ -1,11 +1,22 @@
 """ztt_env: a simulated 3-DOF (Z, θx, θy) piezo flexure stage.
 
-The plant and references of the toolkit. This package knows nothing of
-controllers, tuning or agents.
+The plant, references and metrics know nothing of controllers, tuning or
+agents. The task layer ``ztt_env.envs`` (the Gymnasium envs) sits above
+``baselines``; it is registered here by string entry points and imported only
+when an env is made.
 """
+
+from gymnasium.envs.registration import register, registry
 
 from ztt_env.params import NominalModel, RandomizationSpec, StageParams, nominal_model
 
 __version__ = "0.1.0"
+
+if "ZTTStage-v0" not in registry:
+    register(
+        id="ZTTStage-v0",
+        entry_point="ztt_env.envs.stage_env:ZTTStageEnv",
+        vector_entry_point="ztt_env.envs.stage_env:ZTTStageVectorEnv",
+    )
 
 __all__ = ["NominalModel", "RandomizationSpec", "StageParams", "nominal_model", "__version__"]

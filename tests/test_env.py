@@ -1,0 +1,119 @@
+"""The Gymnasium env and its native vector env."""
+
+from __future__ import annotations
+
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from baselines import make_controller, simulate
+from ztt_env import StageParams
+from ztt_env.envs import ZTTStageEnv, ZTTStageVectorEnv
+from ztt_env.references import make_reference
+
+ENV_ID = "ztt_env:ZTTStage-v0"
+
+
+@pytest.mark.parametrize("ctrl", ["pid", "smc", "smc_ndo", "none"])
+def test_gymnasium_check_env(ctrl: str) -> None:
+    env = gym.make(ENV_ID, base_controller=ctrl, episode_duration=0.5).unwrapped
+    check_env(env, skip_render_check=True)
+
+
+def test_zero_action_reproduces_closed_loop_runner() -> None:
+    ref = make_reference("star", duration=1.0)
+    env = ZTTStageEnv(reference=ref, base_controller="smc_ndo")
+    env.reset(seed=3)
+    n_agent = 500
+    for _ in range(n_agent):
+        env.step(np.zeros(3, np.float32))
+    seed = int(env.task.noise_seed[0])
+    res = simulate(ref, make_controller("smc_ndo"), StageParams(), seed=seed)
+    k = n_agent * env.task.decim
+    assert np.array_equal(env.task.batch.st.x[0], res.q_true[k])
+    assert np.array_equal(env.task.batch.st.q_meas[0], res.q_meas[k])
+
+
+def test_same_seed_same_rollout_and_pickle() -> None:
+    def rollout(env: ZTTStageEnv, seed: int) -> np.ndarray:
+        obs, _ = env.reset(seed=seed)
+        out = [obs]
+        rng = np.random.default_rng(0)
+        for _ in range(50):
+            obs, *_ = env.step(rng.uniform(-1, 1, 3).astype(np.float32))
+            out.append(obs)
+        return np.array(out)
+
+    a = rollout(ZTTStageEnv(), 5)
+    b = rollout(ZTTStageEnv(), 5)
+    c = rollout(ZTTStageEnv(), 6)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    env = pickle.loads(pickle.dumps(ZTTStageEnv()))
+    assert np.array_equal(rollout(env, 5), a)
+
+
+def test_native_vector_env_equals_single_envs() -> None:
+    n = 3
+    venv = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
+                        reference="spiral")
+    assert isinstance(venv.unwrapped, ZTTStageVectorEnv)
+    singles = [ZTTStageEnv(reference="spiral") for _ in range(n)]
+    ov, _ = venv.reset(seed=10)
+    os_ = np.stack([e.reset(seed=10 + i)[0] for i, e in enumerate(singles)])
+    assert np.array_equal(ov, os_)
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        a = rng.uniform(-1, 1, (n, 3)).astype(np.float32)
+        ov, rv, *_ = venv.step(a)
+        outs = [e.step(a[i]) for i, e in enumerate(singles)]
+        assert np.array_equal(ov, np.stack([o[0] for o in outs]))
+        assert np.array_equal(rv, np.array([o[1] for o in outs]))
+
+
+def test_vector_env_next_step_autoreset() -> None:
+    ref = make_reference("star", duration=1.0)
+    venv = ZTTStageVectorEnv(num_envs=2, reference=ref, control_decimation=1000)
+    venv.reset(seed=0)
+    n_needed = int(np.ceil((ref.n_steps - 1) / 1000))
+    for _ in range(n_needed - 1):
+        _, _, term, trunc, _ = venv.step(np.zeros((2, 3)))
+        assert not (term | trunc).any()
+    _, _, term, trunc, info = venv.step(np.zeros((2, 3)))
+    assert trunc.all() and not term.any() and info["episode_metrics"][0]["n_samples"] > 0
+    obs, rew, term, trunc, _ = venv.step(np.ones((2, 3)))  # the reset step
+    assert np.all(rew == 0.0) and not (term | trunc).any()
+    assert np.all(venv.task.k == 0)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"reference": "circle"}, r"unknown reference 'circle'"),
+        ({"base_controller": "lqr"}, r"unknown controller 'lqr'"),
+        ({"residual_scale": -1.0}, r"residual_scale=-1\.0"),
+        ({"control_decimation": 0}, r"control_decimation=0"),
+        ({"reward_pose": "both"}, r"reward_pose='both'"),
+    ],
+)
+def test_bad_arguments(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        ZTTStageEnv(**kwargs)
+
+
+def test_nan_action_raises() -> None:
+    env = ZTTStageEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"non-finite value nan"):
+        env.step(np.array([0.0, np.nan, 0.0], np.float32))
+
+
+def test_render_rgb_array() -> None:
+    env = ZTTStageEnv(render_mode="rgb_array", episode_duration=0.5)
+    env.reset(seed=0)
+    for _ in range(20):
+        env.step(np.zeros(3, np.float32))
+    img = env.render()
+    assert img.ndim == 3 and img.shape[2] == 3 and img.dtype == np.uint8

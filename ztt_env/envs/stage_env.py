@@ -1,0 +1,230 @@
+"""Gymnasium environments around the simulated stage: single and native vector env."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+
+from ztt_env.envs.task import StageTask, TaskConfig
+
+__all__ = ["ZTTStageEnv", "ZTTStageVectorEnv"]
+
+
+class ZTTStageEnv(gym.Env):
+    r"""Residual tracking control of the 3-DOF (Z, θx, θy) piezo flexure stage.
+
+    ## Description
+    The agent adds a bounded correction to a base controller (the paper's PID,
+    SMC or SMC-NDO) that tracks a reference on the simulated stage of MODEL.md
+    (modal dynamics, Bouc–Wen hysteresis, coupling, probe noise and 16-bit
+    ADC, amplifier limits). Plant and base controller run at 10 kHz; the agent
+    acts every ``control_decimation`` samples (default 10: 1 kHz).
+
+    ## Action Space
+    ``Box(-1, 1, (3,), float32)``: per axis, the residual effort is
+    ``action * residual_scale`` [effort units], held over the decimation window
+    and added to the base effort. With ``base_controller="none"`` the action is
+    the whole effort.
+
+    ## Observation Space
+    A flat ``float32`` Box (unbounded); with the default ``lookahead=(5, 10)``
+    and SMC-NDO it has 3·(3 + 1 + 5 + 1) = 30 entries:
+
+    | Num | Name | Unit | Normalisation |
+    |-----|------|------|---------------|
+    | 0-2 | measured tracking error q_meas - q_des | m, rad, rad | / (1e-7, 1e-6, 1e-6) |
+    | 3-5 | velocity estimate | m/s, rad/s | / (1e-4, 2e-3, 1e-3) |
+    | 6-8 | base controller effort | effort units | / 20 |
+    | 9-11 | NDO disturbance estimate (SMC-NDO only) | effort units | / 20 |
+    | next 3n | reference j*spacing steps ahead minus now | m, rad | / (12e-6, 370e-6, 220e-6) |
+    | last 3 | previous action | - | none |
+
+    ## Rewards
+    ``-Σ_ax w_ax · mean_window(e_ax²) / s_ax²`` with ``s = (1e-7, 1e-6, 1e-6)``
+    and weights normalised to sum 1, minus ``action_penalty · |a|²``. The error
+    is the true pose's by default (``reward_pose="measured"`` for the sensor's).
+    A termination costs another 100.
+
+    ## Starting State
+    At rest at the zero pose, bias voltage on every actuator, controller state
+    zero; the reference starts at the origin with a minimum-jerk lead-in.
+
+    ## Episode End
+    Terminated when the true error exceeds ``error_bound`` on an axis or a
+    probe leaves its range. Truncated at the end of the reference.
+
+    ## Arguments
+    - ``reference``: a name (``"star"``, ``"logo"``, ``"spiral"``, ``"staircase"``,
+      ``"sine"``, ``"chirp"``), ``"random"`` (seeded smooth curves drawn at each
+      reset), a :class:`~ztt_env.references.Reference`, an ``(n, 3)`` SI array
+      or a CSV path.
+    - ``base_controller``: ``"pid"``, ``"smc"``, ``"smc_ndo"``, ``"none"`` or a
+      :class:`baselines.Controller` instance with its gains.
+    - ``residual_scale``: effort of a full action per axis [effort units], default 0.5.
+    - ``control_decimation``: plant samples per agent step, default 10.
+    - ``episode_duration``: length of random references [s], default 2.
+    - ``plant_params``: :class:`~ztt_env.StageParams` (default nominal).
+    - ``randomize``: a :class:`~ztt_env.RandomizationSpec` drawn anew at each reset.
+    - ``lookahead``: ``(n, spacing)``: n future reference samples, spacing in agent steps.
+    - ``reward_weights``: per-axis weights (3,); ``action_penalty``; ``reward_pose``.
+    - ``error_bound``: safety bound on the true error [m or rad], default 5e-5.
+    - ``render_mode``: ``"rgb_array"`` draws reference and measured pose so far.
+
+    ## Version History
+    - v0: first release.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode={render_mode!r}; allowed: "
+                             f"{self.metadata['render_modes']} or None")
+        self.render_mode = render_mode
+        self.config = TaskConfig(**kwargs)
+        self.task = StageTask(self.config, 1)
+        self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (self.task.obs_dim,), np.float32)
+        self._history: list[np.ndarray] = []
+
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset the stage; ``seed`` seeds noise, randomisation and random references."""
+        super().reset(seed=seed)
+        if self.task.random_ref:
+            self.task.draw_random_bank(self.np_random, 1)
+        self.task.reset_one(0, self.np_random, 0)
+        self._history = []
+        return self.task.observe()[0], {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Apply one action for ``control_decimation`` plant samples."""
+        a = np.asarray(action, dtype=float)
+        if a.shape != (3,):
+            raise ValueError(f"action has shape {a.shape}, expected (3,)")
+        reward, term, trunc, err_sq = self.task.step(a[None])
+        obs = self.task.observe()[0]
+        info: dict[str, Any] = {
+            "error_true_rms": np.sqrt(err_sq[0, 0:3]),
+            "error_measured_rms": np.sqrt(err_sq[0, 3:6]),
+        }
+        if self.render_mode is not None:
+            k = min(int(self.task.k[0]), int(self.task.bank_len[0]) - 1)
+            self._history.append(np.concatenate([self.task.bank_pos[0, k],
+                                                 self.task.batch.st.q_meas[0]]))
+        if term[0] or trunc[0]:
+            info["episode_metrics"] = self.task.episode_metrics(0)
+        return obs, float(reward[0]), bool(term[0]), bool(trunc[0]), info
+
+    def render(self) -> np.ndarray | None:
+        """Return an RGB image (H, W, 3) of reference vs measured pose so far."""
+        if self.render_mode != "rgb_array":
+            return None
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, axs = plt.subplots(3, 1, figsize=(6, 5), sharex=True)
+        h = np.array(self._history) if self._history else np.zeros((1, 6))
+        t = np.arange(len(h)) * self.task.dt * self.task.decim
+        for ax, name in enumerate(("Z [um]", "theta_x [urad]", "theta_y [urad]")):
+            axs[ax].plot(t, h[:, ax] * 1e6, "k--", lw=1, label="reference")
+            axs[ax].plot(t, h[:, 3 + ax] * 1e6, lw=1, label="measured")
+            axs[ax].set_ylabel(name)
+        axs[0].legend(loc="upper right", fontsize=7)
+        axs[-1].set_xlabel("t [s]")
+        fig.tight_layout()
+        fig.canvas.draw()
+        img = np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy()
+        plt.close(fig)
+        return img
+
+
+class ZTTStageVectorEnv(VectorEnv):
+    """Native batched version of :class:`ZTTStageEnv`: all plants in one compiled call.
+
+    Autoreset follows Gymnasium 1.x's next-step mode: the step after an episode
+    ends resets that env (its action is ignored) and returns the first
+    observation with reward 0. Random references come from a bank of
+    ``n_ref_bank`` seeded curves drawn at each ``reset(seed=...)``; each
+    sub-env picks one at its own resets.
+
+    Parameters
+    ----------
+    num_envs : int
+        Number of plants.
+    **kwargs
+        The arguments of :class:`ZTTStageEnv`.
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 8, **kwargs: Any) -> None:
+        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs={num_envs!r} must be an integer >= 1")
+        kwargs.pop("render_mode", None)
+        self.num_envs = int(num_envs)
+        self.config = TaskConfig(**kwargs)
+        self.task = StageTask(self.config, self.num_envs)
+        self.single_action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, (self.task.obs_dim,),
+                                                   np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (self.num_envs, 3), np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf,
+                                            (self.num_envs, self.task.obs_dim), np.float32)
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._rngs: list[np.random.Generator] = []
+
+    def reset(self, *, seed: int | list[int] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every sub-env; an int seed gives sub-env ``i`` the seed ``seed + i``."""
+        if seed is None:
+            seeds = [None] * self.num_envs
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"got {len(seeds)} seeds for num_envs={self.num_envs}")
+        self._rngs = [np.random.default_rng(s) for s in seeds]
+        if self.task.random_ref:
+            bank_rng = np.random.default_rng(None if seeds[0] is None else seeds[0])
+            self.task.draw_random_bank(bank_rng, self.config.n_ref_bank)
+        for i in range(self.num_envs):
+            self._reset_member(i)
+        self._autoreset[:] = False
+        return self.task.observe(), {}
+
+    def _reset_member(self, i: int) -> None:
+        rng = self._rngs[i]
+        choice = int(rng.integers(0, len(self.task.refs))) if self.task.random_ref else 0
+        self.task.reset_one(i, rng, choice)
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                 np.ndarray, dict[str, Any]]:
+        """Step every sub-env (next-step autoreset)."""
+        a = np.asarray(actions, dtype=float)
+        if a.shape != (self.num_envs, 3):
+            raise ValueError(f"actions have shape {a.shape}, expected ({self.num_envs}, 3)")
+        resetting = self._autoreset.copy()
+        if resetting.any():
+            a = a.copy()
+            a[resetting] = 0.0
+        reward, term, trunc, _ = self.task.step(a)
+        info: dict[str, Any] = {}
+        done = term | trunc
+        if done.any():
+            info["episode_metrics"] = [self.task.episode_metrics(i) if done[i] else None
+                                       for i in range(self.num_envs)]
+        for i in np.flatnonzero(resetting):
+            self._reset_member(int(i))
+            reward[i] = 0.0
+            term[i] = False
+            trunc[i] = False
+        self._autoreset = term | trunc
+        return self.task.observe(), reward, term, trunc, info
