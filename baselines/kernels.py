@@ -131,6 +131,15 @@ def _ndo_update(cp: np.ndarray, cs: np.ndarray, ax: int, q: float, qd: float,
     cs[S_Z + ax] = z + cp[C_DT] * zdot
 
 
+@njit(cache=True, inline="always")
+def _series_at(a: np.ndarray, i: int, k: int, ax: int) -> float:
+    """Entry ``k`` of an ``(n_envs, R, 3)`` input: none (R = 0), held (R = 1) or per sample."""
+    r = a.shape[1]
+    if r == 0:
+        return 0.0
+    return a[i, 0 if r == 1 else k, ax]
+
+
 @njit(cache=True, error_model="numpy")
 def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
                 ref_pos: np.ndarray, ref_vel: np.ndarray, ref_acc: np.ndarray,
@@ -178,8 +187,6 @@ def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
     """
     n = pp.shape[0]
     rec = rec_q_true.shape[1] > 0
-    n_res = residual.shape[1]
-    n_dist = disturbance.shape[1]
     t_ref = ref_pos.shape[1]
     vbuf = np.empty(3)
     ub = np.empty(3)
@@ -206,17 +213,9 @@ def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
                 ub[ax] = control_law(c, s, ax, qm[ax], vel[ax], ref_pos[ri, kr, ax],
                                      ref_vel[ri, kr, ax], ref_acc[ri, kr, ax])
                 s[S_UBASE + ax] = ub[ax]
-            u0 = ub[0]
-            u1 = ub[1]
-            u2 = ub[2]
-            if n_res == 1:
-                u0 += residual[i, 0, 0]
-                u1 += residual[i, 0, 1]
-                u2 += residual[i, 0, 2]
-            elif n_res > 1:
-                u0 += residual[i, k, 0]
-                u1 += residual[i, k, 1]
-                u2 += residual[i, k, 2]
+            u0 = ub[0] + _series_at(residual, i, k, 0)
+            u1 = ub[1] + _series_at(residual, i, k, 1)
+            u2 = ub[2] + _series_at(residual, i, k, 2)
             in_win = kr >= metric_start[i]
             if in_win:
                 for ax in range(3):
@@ -247,18 +246,9 @@ def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
             v0 = vel[0]
             v1 = vel[1]
             v2 = vel[2]
-            w0 = u0
-            w1 = u1
-            w2 = u2
-            if n_dist == 1:
-                w0 += disturbance[i, 0, 0]
-                w1 += disturbance[i, 0, 1]
-                w2 += disturbance[i, 0, 2]
-            elif n_dist > 1:
-                w0 += disturbance[i, k, 0]
-                w1 += disturbance[i, k, 1]
-                w2 += disturbance[i, k, 2]
-            f, rs = plant_step(p, sv, rs, w0, w1, w2, vbuf)
+            f, rs = plant_step(p, sv, rs, u0 + _series_at(disturbance, i, k, 0),
+                               u1 + _series_at(disturbance, i, k, 1),
+                               u2 + _series_at(disturbance, i, k, 2), vbuf)
             if int(c[C_KIND]) == KIND_SMC_NDO:
                 _ndo_update(c, s, 0, q0, v0, u0)
                 _ndo_update(c, s, 1, q1, v1, u1)
