@@ -1,0 +1,54 @@
+"""Env throughput: ZTTStage-v0 beside Pendulum-v1, and the native vector env beside
+SyncVectorEnv. Prints numbers; asserts nothing. Run: ``python benchmarks/bench_env.py``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+
+ENV_ID = "ztt_env:ZTTStage-v0"
+
+
+def _steps_per_s(env: gym.Env, n: int, action: np.ndarray) -> float:
+    env.reset(seed=0)
+    for _ in range(50):
+        env.step(action)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        _, _, term, trunc, _ = env.step(action)
+        if np.any(term) or np.any(trunc):
+            env.reset()
+    return n / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    """Measure and print env steps per second."""
+    kw = {"reference": "random", "episode_duration": 10.0}
+    ztt1 = _steps_per_s(gym.make(ENV_ID, control_decimation=1, **kw), 5000,
+                        np.zeros(3, np.float32))
+    pend = _steps_per_s(gym.make("Pendulum-v1"), 5000, np.zeros(1, np.float32))
+    ztt10 = _steps_per_s(gym.make(ENV_ID, **kw), 3000, np.zeros(3, np.float32))
+    n = 256
+    native = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
+                          control_decimation=1, **kw)
+    nat = _steps_per_s(native, 300, np.zeros((n, 3), np.float32)) * n
+    sync = gym.vector.SyncVectorEnv([lambda: gym.make(ENV_ID, control_decimation=1, **kw)
+                                     for _ in range(n)])
+    syn = _steps_per_s(sync, 10, np.zeros((n, 3), np.float32)) * n
+    print(f"ZTTStage-v0, control_decimation=1 : {ztt1:10.0f} agent steps/s")
+    print(f"Pendulum-v1 (same run)            : {pend:10.0f} steps/s")
+    print(f"ZTTStage-v0, decimation 10        : {ztt10 * 10:10.0f} plant steps/s")
+    print(f"native vector env, 256 envs, dec 1: {nat:10.0f} env-steps/s")
+    print(f"SyncVectorEnv, 256 envs, dec 1    : {syn:10.0f} env-steps/s  "
+          f"(native/sync = {nat / syn:.1f}x)")
+    print("targets: single >= Pendulum-v1; native >= 50x sync and >= 3e6 env-steps/s")
+
+
+if __name__ == "__main__":
+    main()
