@@ -222,12 +222,11 @@ class StageTask:
         self.batch.run(self.bank_pos, self.bank_vel, self.bank_acc, self.ref_idx, self.k,
                        self.decim, self.residual, self._zero_start, self.cfg.error_bound)
         cnt = np.maximum(acc[:, K.A_N], 1.0)[:, None]
-        err_sq = np.concatenate([acc[:, K.A_SSE_TRUE:K.A_SSE_TRUE + 3],
-                                 acc[:, K.A_SSE_MEAS:K.A_SSE_MEAS + 3]], axis=1) / cnt
+        sse = np.concatenate([acc[:, K.A_SSE_TRUE:K.A_SSE_TRUE + 3],
+                              acc[:, K.A_SSE_MEAS:K.A_SSE_MEAS + 3]], axis=1)
+        err_sq = sse / cnt
         in_win = self.k >= self.bank_start[self.ref_idx]
-        self.ep_sse[in_win] += np.concatenate(
-            [acc[in_win, K.A_SSE_TRUE:K.A_SSE_TRUE + 3],
-             acc[in_win, K.A_SSE_MEAS:K.A_SSE_MEAS + 3]], axis=1)
+        self.ep_sse[in_win] += sse[in_win]
         self.ep_count[in_win] += acc[in_win, K.A_N]
         self.k += self.decim
         e = err_sq[:, 0:3] if self.cfg.reward_pose == "true" else err_sq[:, 3:6]
