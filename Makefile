@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 bench: $(STAMP)
-	$(VENV)/bin/ztt info  # becomes `ztt bench` with the paper benchmark (issue 5)
+	$(VENV)/bin/ztt bench
 
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest -n 2 -q

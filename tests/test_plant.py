@@ -13,7 +13,7 @@ from scipy import signal
 from ztt_env import RandomizationSpec, StageParams
 from ztt_env.metrics import hysteresis_pct
 from ztt_env.paper import paper_results
-from ztt_env.plant import Plant, pack_params, simulate_open_loop
+from ztt_env.plant import Plant, allocation_matrix, pack_params, simulate_open_loop
 
 AXES = ("Z", "theta_x", "theta_y")
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "paper" / "paper_results.json"
@@ -133,7 +133,7 @@ def test_kinematics_inverse_and_coupling() -> None:
 # --------------------------------------------------------------------- hysteresis
 def _voltage_cycle_efforts(p: StageParams, volts: np.ndarray) -> np.ndarray:
     """Efforts that put the same voltage ``volts`` (n,) on all three actuators."""
-    alloc = (1 / p.stroke_per_volt) * np.asarray(p.jinv) @ np.diag(p.dc_gain)
+    alloc = allocation_matrix(p)
     dv = np.column_stack([volts - p.v_bias] * 3)
     return np.linalg.solve(alloc, dv.T).T
 

@@ -1,0 +1,207 @@
+"""The paper benchmark: sysid physics, calibration, ``ztt bench`` end to end, bad input."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from baselines import make_controller, simulate_batch
+from ztt.cli import main
+from ztt.experiments.bench import BenchConfig, run_bench, write_outputs
+from ztt.experiments.calibrate import calibrate_reference
+from ztt.experiments.report import text_report
+from ztt.experiments.sysid import fit_second_order, run_sysid
+from ztt_env import StageParams
+from ztt_env.calibration import calibrated_reference, default_calibration, load_calibration
+from ztt_env.paper import AXES, paper_results
+from ztt_env.references import EVALUATION_NAMES
+
+PAPER = paper_results()
+TF = PAPER["system_identification"]["transfer_functions"]
+
+
+# ------------------------------------------------------------------ sysid
+def test_second_order_fit_recovers_an_exact_tf() -> None:
+    f = np.linspace(1, 250, 500)
+    s = 2j * np.pi * f
+    h = 3.774e5 / (s * s + 58.44 * s + 5.08e5)
+    b0, a1, a0 = fit_second_order(f, h)
+    assert (b0, a1, a0) == pytest.approx((3.774e5, 58.44, 5.08e5), rel=1e-6)
+
+
+def test_sysid_of_linear_plant_returns_the_paper_tfs() -> None:
+    """Noise and 16-bit quantisation on, hysteresis and coupling off: TFs within 1%."""
+    res = run_sysid(StageParams(hysteresis=False, cross_coupling=False), seed=0)
+    assert res.probe_out_count == 0
+    for i, ax in enumerate(AXES):
+        sim = [res.tf[ax]["num"][0], *res.tf[ax]["den"][1:]]
+        pap = [TF[ax]["num"][0], *TF[ax]["den"][1:]]
+        assert sim == pytest.approx(pap, rel=0.01), ax
+        assert res.resonance_hz[i] == pytest.approx(np.sqrt(TF[ax]["den"][2]) / (2 * np.pi),
+                                                    rel=1e-3)
+
+
+def test_sysid_of_full_plant_resonances_and_small_signal_gain() -> None:
+    """Full chain: resonances within 1% of the paper's; denominators within 1%;
+    numerators at the Bouc–Wen small-signal gain (1 - α)/ρ of the paper's, within 2%."""
+    res = run_sysid(StageParams(), seed=0)
+    d = res.to_dict()
+    assert res.probe_out_count == 0
+    assert res.expected_gain_ratio == pytest.approx(0.817, abs=0.005)
+    for ax in AXES:
+        r = d["resonance_hz"][ax]
+        assert r["sim"] == pytest.approx(r["paper"], rel=0.01), ax
+        err = d["tf"][ax]["error_pct"]
+        assert abs(err["a1"]) < 1.0 and abs(err["a0"]) < 1.0, (ax, err)
+        assert d["numerator_ratio"][ax] == pytest.approx(res.expected_gain_ratio, rel=0.02), ax
+    # coupling on: off-diagonal responses exist but stay small
+    off = res.cross_coupling[~np.eye(3, dtype=bool)]
+    assert 0.0 < off.max() < 0.2
+
+
+# ------------------------------------------------------------ calibration
+def test_packaged_calibration_matches_the_current_default_plant() -> None:
+    cal = default_calibration()
+    digest = hashlib.sha256(json.dumps(StageParams().to_dict(), sort_keys=True).encode())
+    assert cal["plant_sha256"] == digest.hexdigest(), "defaults changed: rerun `ztt calibrate`"
+    assert set(cal["references"]) == set(EVALUATION_NAMES)
+
+
+@pytest.mark.parametrize("name", EVALUATION_NAMES)
+def test_calibrated_pid_row_within_5pct_of_the_paper(name: str) -> None:
+    ref = calibrated_reference(name)
+    entry = default_calibration()["references"][name]
+    amp = entry["amplitude"]
+    assert np.array(ref.info["amplitude"]) * 1e6 == pytest.approx(
+        [amp["Z_um"], amp["theta_x_urad"], amp["theta_y_urad"]], rel=1e-12)
+    assert ref.info["duration"] == pytest.approx(entry["duration_s"], abs=1e-4)
+    out = simulate_batch(ref, make_controller("pid"), seeds=[0])
+    paper = np.array([PAPER["table3_rmse"][name]["PID"][ax] for ax in AXES])
+    assert out.rmse_measured[0] * 1e6 == pytest.approx(paper, rel=0.05)
+
+
+def test_calibrate_reference_converges_on_logo() -> None:
+    lines: list[str] = []
+    entry = calibrate_reference("logo", tol=0.02, log=lines.append)
+    assert all(abs(r - 1) <= 0.02 for r in entry["ratio"].values()), entry
+    assert lines and entry["iterations"] == len(lines)
+    assert entry["amplitude"]["theta_y_urad"] <= 220.0 + 1e-9
+
+
+def test_calibration_file_errors(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        load_calibration(tmp_path / "nope.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"format_version": 99, "references": {}}))
+    with pytest.raises(ValueError, match="format_version=99"):
+        load_calibration(bad)
+    data = json.loads(json.dumps(default_calibration()))
+    data["references"]["star"]["duration_s"] = -1.0
+    bad.write_text(json.dumps(data))
+    with pytest.raises(ValueError, match=r"duration_s=-1\.0"):
+        load_calibration(bad)
+    with pytest.raises(ValueError, match="time_scale"):
+        calibrated_reference("star", time_scale=0.0)
+    with pytest.raises(ValueError, match="'random' is not in the calibration"):
+        calibrated_reference("random")
+
+
+# --------------------------------------------------------------- ztt bench
+def _csv(path: Path) -> Path:
+    t = np.linspace(0.0, 2.0, 201)
+    rows = np.column_stack([t, 2.0 * np.sin(np.pi * t), 50.0 * np.sin(np.pi * t),
+                            30.0 * (1 - np.cos(np.pi * t))])
+    np.savetxt(path, rows, delimiter=",", header="t,Z_um,theta_x_urad,theta_y_urad",
+               comments="")
+    return path
+
+
+def test_bench_quick_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    csv = _csv(tmp_path / "wave.csv")
+    out = tmp_path / "res"
+    code = main(["bench", "--quick", "--references", f"star,logo,spiral,{csv}",
+                 "--out", str(out)])
+    assert code == 0
+    printed = capsys.readouterr()
+    assert "Tracking (Table 3)" in printed.out and "[ 1/" in printed.err  # table and progress
+    table = [ln for ln in printed.out.splitlines() if not ln.startswith("wrote ")]
+    assert max(len(ln) for ln in table) <= 80  # readable in an 80-column terminal
+    for name in ("benchmark.json", "benchmark.md", "trajectories.png", "hysteresis.png",
+                 "staircase.png", "sysid.png", "errors_star.png", "errors_wave.png"):
+        assert (out / name).stat().st_size > 0, name
+    d = json.loads((out / "benchmark.json").read_text())
+    assert d["quick"] is True and d["complete"] is True and d["seed"] == 0 and d["version"]
+    for ref in ("star", "logo", "spiral", "wave"):
+        for ctrl in ("PID", "SMC", "SMC-NDO"):
+            cell = d["tracking"][ref][ctrl]
+            assert set(cell["rmse_measured"]) == set(AXES)
+            assert all(v > 0 for v in cell["rmse_true"].values())
+            assert set(cell["max_error"]) == set(AXES)
+    assert d["tracking"]["wave"]["PID"]["paper_rmse"] is None
+    assert d["tracking"]["star"]["PID"]["paper_rmse"] == PAPER["table3_rmse"]["star"]["PID"]
+    assert d["improvement_pct"]["star"]["Z"]["paper"] == \
+        PAPER["table3_rmse"]["star"]["improvement_pct_smcndo_vs_pid"]["Z"]
+    assert set(d["resolution"]["SMC-NDO"]) == set(AXES)
+    assert d["hysteresis_pct"]["PID"]["Z"]["paper"] == PAPER["hysteresis_max_pct"]["PID"]["Z"]
+    assert d["sysid"]["resonance_hz"]["Z"]["paper"] == 113.4
+    assert d["calibration"]["id"] == default_calibration()["calibration_id"]
+    assert "rmse" in d["units"]
+
+
+def test_bench_gains_file_changes_the_pid_row(tmp_path: Path) -> None:
+    cfg = BenchConfig(references=["logo"], controllers=["pid"], quick=True,
+                      experiments=("tracking",))
+    base = run_bench(cfg, log=lambda s: None).data["tracking"]["logo"]["PID"]["rmse_measured"]
+    gains = tmp_path / "gains.json"
+    gains.write_text(json.dumps({"PID": {"kp": 50.0, "ki": 35e6, "kd": 0.0}}))
+    assert main(["bench", "--quick", "--references", "logo", "--controllers", "pid",
+                 "--gains", str(gains), "--out", str(tmp_path / "r"), "--no-figures"]) == 0
+    tuned = json.loads((tmp_path / "r" / "benchmark.json").read_text())
+    new = tuned["tracking"]["logo"]["PID"]["rmse_measured"]
+    assert tuned["gains"]["PID"]["ki"] == 35e6
+    assert all(new[ax] < base[ax] for ax in ("theta_x", "theta_y"))  # a stiffer integral
+
+
+def test_bench_interrupt_keeps_finished_runs(tmp_path: Path) -> None:
+    seen: list[str] = []
+
+    def log(line: str) -> None:
+        seen.append(line)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    cfg = BenchConfig(references=["logo"], quick=True, experiments=("resolution", "tracking"))
+    out = run_bench(cfg, log=log)
+    assert not out.complete and out.data["complete"] is False
+    assert list(out.data["resolution"]) == ["PID", "SMC"]
+    write_outputs(out, tmp_path, figures=False)
+    d = json.loads((tmp_path / "benchmark.json").read_text())
+    assert d["complete"] is False and "PID" in d["resolution"]
+    assert "INCOMPLETE" in text_report(d)
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (["--references", "hexagon"], "unknown reference 'hexagon'"),
+        (["--references", "missing.csv"], "reference file 'missing.csv' does not exist"),
+        (["--controllers", "pid,lqr"], "unknown controller 'lqr'"),
+        (["--gains", "no_such_gains.json"], "gains file 'no_such_gains.json' does not exist"),
+        (["--plant", "no_such_plant.json"], "plant file 'no_such_plant.json' does not exist"),
+    ],
+)
+def test_bench_bad_input_exits_2_with_a_clear_message(args: list[str], match: str,
+                                                      capsys: pytest.CaptureFixture) -> None:
+    assert main(["bench", "--quick", *args]) == 2
+    assert match in capsys.readouterr().err
+
+
+def test_bench_rejects_non_positive_gains(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    gains = tmp_path / "g.json"
+    gains.write_text(json.dumps({"smc": {"lambda_d": -1.0}}))
+    assert main(["bench", "--quick", "--gains", str(gains)]) == 2
+    assert "lambda_d=-1.0 must be > 0" in capsys.readouterr().err

@@ -1,0 +1,471 @@
+"""``ztt bench``: the paper's four experiments on the simulated stage, beside its numbers.
+
+:func:`run_bench` runs system identification, the staircase resolution test,
+tracking of the evaluation references (Table 3) and the sine hysteresis test,
+and returns a :class:`BenchOutcome`: the ``benchmark.json`` content (display
+units, paper values beside) and the traces the figures need. Progress goes to
+a ``log`` callable, one line per run. :func:`write_outputs` writes
+``benchmark.json``, ``benchmark.md`` and the PNG figures.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines import GAINS, Controller, make_controller
+from ztt.experiments.closed_loop_tests import (
+    HysteresisRun,
+    OpenLoopHysteresis,
+    ResolutionRun,
+    TrackingRun,
+    open_loop_hysteresis,
+    run_hysteresis,
+    run_resolution,
+    run_tracking,
+    sine_reference,
+    staircase_reference,
+)
+from ztt.experiments.sysid import SysidResult, run_sysid
+from ztt_env import StageParams, __version__
+from ztt_env.calibration import calibrated_reference, load_calibration
+from ztt_env.metrics import to_display
+from ztt_env.paper import AXES, CONTROLLER_KEYS, paper_results
+from ztt_env.references import EVALUATION_NAMES, REFERENCE_NAMES, Reference, load_reference
+
+__all__ = ["BenchConfig", "BenchOutcome", "run_bench", "write_outputs", "load_gains_file",
+           "load_plant_file", "parse_references", "parse_controllers", "QUICK_TIME_SCALE"]
+
+#: Quick mode traces each calibrated reference over this fraction of its
+#: duration and amplitudes (same speed, a tenth of the samples).
+QUICK_TIME_SCALE = 0.1
+#: Units of every number in ``benchmark.json``.
+UNITS = {
+    "rmse": {"Z": "um", "theta_x": "urad", "theta_y": "urad"},
+    "resolution": {"Z": "nm", "theta_x": "nrad", "theta_y": "nrad"},
+    "hysteresis_pct": "% of the output range",
+    "improvement_pct": "%, 100 (1 - RMSE_SMC-NDO / RMSE_PID)",
+    "resonance_hz": "Hz",
+}
+
+
+def parse_controllers(spec: str | Sequence[str]) -> list[str]:
+    """Parse ``"pid,smc,smc_ndo"`` (or a list) into ztt controller names.
+
+    Raises
+    ------
+    ValueError
+        On an unknown or repeated name.
+    """
+    names = spec.split(",") if isinstance(spec, str) else list(spec)
+    out = []
+    for raw in names:
+        key = raw.strip().lower().replace("-", "_")
+        if key not in CONTROLLER_KEYS:
+            raise ValueError(f"unknown controller {raw!r}; allowed: {sorted(CONTROLLER_KEYS)}")
+        if key in out:
+            raise ValueError(f"controller {raw!r} is given twice")
+        out.append(key)
+    if not out:
+        raise ValueError("no controllers given; allowed: pid, smc, smc_ndo")
+    return out
+
+
+def parse_references(spec: str | Sequence[str]) -> list[str]:
+    """Parse ``"star,logo,my_path.csv"`` (or a list) into reference specs.
+
+    Raises
+    ------
+    ValueError
+        On an entry that is neither a reference name nor a ``.csv`` path.
+    FileNotFoundError
+        On a CSV path that does not exist.
+    """
+    items = spec.split(",") if isinstance(spec, str) else list(spec)
+    out = []
+    for raw in items:
+        item = str(raw).strip()
+        if not item:
+            continue
+        if item in REFERENCE_NAMES:
+            out.append(item)
+        elif item.lower().endswith(".csv"):
+            if not Path(item).is_file():
+                raise FileNotFoundError(f"reference file {item!r} does not exist")
+            out.append(item)
+        else:
+            raise ValueError(f"unknown reference {item!r}: not one of "
+                             f"{', '.join(REFERENCE_NAMES)} and not a path to a .csv file")
+    if not out:
+        raise ValueError("no references given")
+    return out
+
+
+def _read_json(path: str | Path, what: str) -> Any:
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{what} file {str(p)!r} does not exist")
+    try:
+        return json.loads(p.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{what} file {str(p)!r} is not valid JSON: {exc}") from None
+
+
+def load_gains_file(path: str | Path) -> dict[str, dict[str, float]]:
+    """Read controller gains: ``{"pid": {"kp": ..}, "smc": {..}, "smc_ndo": {..}}``.
+
+    Keys may also be spelled as in the paper (``"SMC-NDO"``). A file written by
+    the tuner with a top-level ``"gains"`` object is accepted too. Each gain
+    set is validated by its gain class.
+
+    Raises
+    ------
+    FileNotFoundError, ValueError
+        A missing file, bad JSON, an unknown controller or an invalid gain.
+    """
+    data = _read_json(path, "gains")
+    if isinstance(data, dict) and isinstance(data.get("gains"), dict):
+        data = data["gains"]
+    if not isinstance(data, dict):
+        raise ValueError(f"gains file {str(path)!r} must hold a JSON object keyed by "
+                         f"controller ({sorted(GAINS)})")
+    out = {}
+    for raw, gains in data.items():
+        key = str(raw).lower().replace("-", "_")
+        if key not in GAINS:
+            raise ValueError(f"gains file {str(path)!r}: unknown controller {raw!r}; "
+                             f"allowed: {sorted(GAINS)}")
+        GAINS[key].from_dict(gains)  # validates; raises ValueError naming the gain
+        out[key] = dict(gains)
+    return out
+
+
+def load_plant_file(path: str | Path) -> StageParams:
+    """Read plant parameters (a JSON of :meth:`StageParams.to_dict`, missing fields default)."""
+    data = _read_json(path, "plant")
+    if not isinstance(data, dict):
+        raise ValueError(f"plant file {str(path)!r} must hold a JSON object of StageParams "
+                         "fields")
+    return StageParams.from_dict(data)
+
+
+@dataclass
+class BenchConfig:
+    """What ``ztt bench`` runs.
+
+    Attributes
+    ----------
+    references : list of str
+        Reference names and/or CSV paths; the evaluation shapes use the
+        calibration.
+    controllers : list of str
+        ztt controller names (``pid``, ``smc``, ``smc_ndo``).
+    gains : dict
+        Per controller gains overriding Table 2 (``{}``: the paper's).
+    seed : int
+        Sensor-noise seed (every run uses it).
+    params : StageParams
+        The plant.
+    plant_file : str or None
+        Where ``params`` came from (recorded).
+    quick : bool
+        Short references (for tests); the numbers are not comparable with the paper.
+    calibration : str or None
+        Calibration file (``None``: the packaged one).
+    experiments : tuple of str
+        Subset of ``("sysid", "resolution", "tracking", "hysteresis")``.
+    """
+
+    references: list[str] = field(default_factory=lambda: list(EVALUATION_NAMES))
+    controllers: list[str] = field(default_factory=lambda: list(CONTROLLER_KEYS))
+    gains: dict[str, dict[str, float]] = field(default_factory=dict)
+    seed: int = 0
+    params: StageParams = field(default_factory=StageParams)
+    plant_file: str | None = None
+    quick: bool = False
+    calibration: str | None = None
+    experiments: tuple[str, ...] = ("sysid", "resolution", "tracking", "hysteresis")
+
+
+@dataclass
+class BenchOutcome:
+    """Results of :func:`run_bench`.
+
+    Attributes
+    ----------
+    data : dict
+        The ``benchmark.json`` content.
+    tracking : dict
+        ``{reference: {controller key: TrackingRun}}`` (decimated traces).
+    resolution : dict
+        ``{controller key: ResolutionRun}``.
+    hysteresis : dict
+        ``{controller key: HysteresisRun}``.
+    open_loop : OpenLoopHysteresis or None
+    sysid : SysidResult or None
+    complete : bool
+        False if the run was interrupted; ``data`` then holds what finished.
+    """
+
+    data: dict[str, Any]
+    tracking: dict[str, dict[str, TrackingRun]] = field(default_factory=dict)
+    resolution: dict[str, ResolutionRun] = field(default_factory=dict)
+    hysteresis: dict[str, HysteresisRun] = field(default_factory=dict)
+    open_loop: OpenLoopHysteresis | None = None
+    sysid: SysidResult | None = None
+    complete: bool = False
+
+
+def _axes(values: np.ndarray, scale: float = 1.0) -> dict[str, float]:
+    return {ax: float(values[i] * scale) for i, ax in enumerate(AXES)}
+
+
+def _reference_for(spec: str, cfg: BenchConfig, cal: dict[str, Any]) -> Reference:
+    scale = QUICK_TIME_SCALE if cfg.quick else 1.0
+    if spec in cal["references"]:
+        return calibrated_reference(spec, cal, time_scale=scale, dt=cfg.params.dt)
+    if spec in REFERENCE_NAMES:
+        return load_reference(spec, dt=cfg.params.dt)
+    return load_reference(spec, dt_out=cfg.params.dt)
+
+
+def _ref_key(spec: str) -> str:
+    return spec if spec in REFERENCE_NAMES else Path(spec).stem
+
+
+def _tracking_entry(run: TrackingRun, paper: dict[str, float] | None) -> dict[str, Any]:
+    m = run.metrics
+    rm = to_display(m.rmse_measured)
+    return {
+        "rmse_measured": rm,
+        "rmse_true": to_display(m.rmse_true),
+        "max_error": to_display(m.max_error_measured),
+        "max_error_true": to_display(m.max_error_true),
+        "paper_rmse": paper,
+        "ratio_to_paper": ({ax: rm[ax] / paper[ax] for ax in AXES} if paper else None),
+        "effort_rms": _axes(m.effort_rms),
+        "saturation_count": int(m.saturation_count),
+        "probe_out_count": int(m.probe_out_count),
+        "diverged": run.diverged,
+    }
+
+
+def _acceptance(data: dict[str, Any]) -> dict[str, Any]:
+    """Evaluate issue 5's acceptance points from ``data`` (computed, never typed)."""
+    acc: dict[str, Any] = {}
+    sysid = data.get("sysid")
+    if sysid:
+        res_err = {ax: 100 * abs(v["sim"] / v["paper"] - 1) for ax, v in
+                   sysid["resonance_hz"].items()}
+        tf_err = {ax: max(abs(x) for x in v["error_pct"].values())
+                  for ax, v in sysid["tf"].items()}
+        acc["resonance_within_1pct"] = {"pass": max(res_err.values()) <= 1.0,
+                                        "max_error_pct": max(res_err.values())}
+        den_err = max(abs(v["error_pct"][k]) for v in sysid["tf"].values() for k in ("a1", "a0"))
+        acc["tf_coefficients_within_5pct"] = {
+            "pass": max(tf_err.values()) <= 5.0, "max_error_pct_per_axis": tf_err,
+            "max_denominator_error_pct": den_err,
+            "numerator_ratio": sysid["numerator_ratio"],
+            "expected_small_signal_gain_ratio": sysid["expected_small_signal_gain_ratio"]}
+    res = data.get("resolution", {}).get("SMC-NDO")
+    if res:
+        paper = data["resolution_paper"]
+        ratio = {ax: res[ax] / paper[ax] for ax in AXES}
+        acc["resolution_within_1.5x"] = {"pass": max(ratio.values()) <= 1.5, "ratio": ratio}
+    tr = {r: v for r, v in data.get("tracking", {}).items() if r in EVALUATION_NAMES}
+    keys = ("PID", "SMC", "SMC-NDO")
+    full = {r: v for r, v in tr.items() if all(k in v for k in keys)}
+    if full:
+        order = [(r, ax) for r, v in full.items() for ax in AXES
+                 if not (v["PID"]["rmse_measured"][ax] > v["SMC"]["rmse_measured"][ax]
+                         > v["SMC-NDO"]["rmse_measured"][ax])]
+        acc["ordering_pid_smc_ndo"] = {"pass": not order, "failing": order,
+                                       "cells": 3 * len(full)}
+        imp = data["improvement_pct"]
+        low = [(r, ax) for r in full for ax in AXES if imp[r][ax]["sim"] < 60.0]
+        acc["improvement_at_least_60pct"] = {"pass": not low, "failing": low}
+        within2 = {k: sum(1 for r in full for ax in AXES
+                          if 0.5 <= full[r][k]["ratio_to_paper"][ax] <= 2.0)
+                   for k in ("SMC", "SMC-NDO")}
+        acc["predicted_cells_within_2x"] = {**within2, "of": 3 * len(full)}
+    pid = [(r, ax, v["PID"]["ratio_to_paper"][ax]) for r, v in tr.items() if "PID" in v
+           for ax in AXES]
+    if pid:
+        bad = [(r, ax) for r, ax, x in pid if abs(x - 1.0) > 0.25]
+        acc["pid_within_25pct"] = {"pass": not bad, "failing": bad,
+                                   "max_abs_deviation_pct": 100 * max(abs(x - 1) for *_, x in pid)}
+    hy = data.get("hysteresis_pct", {})
+    if all(k in hy for k in keys):
+        bad = [ax for ax in AXES if not (hy["SMC-NDO"][ax]["sim"] < hy["PID"][ax]["sim"]
+                                         and hy["SMC-NDO"][ax]["sim"] < hy["SMC"][ax]["sim"])]
+        acc["hysteresis_ndo_lowest"] = {"pass": not bad, "failing": bad}
+    if data.get("quick"):
+        acc["note"] = "quick run: short references, not comparable with the paper"
+    return acc
+
+
+def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutcome:
+    """Run the benchmark; Ctrl-C returns what finished (``complete=False``).
+
+    Parameters
+    ----------
+    cfg : BenchConfig
+    log : callable
+        Receives progress lines.
+
+    Returns
+    -------
+    BenchOutcome
+    """
+    t_start = time.perf_counter()
+    paper = paper_results()
+    cal_data = load_calibration(cfg.calibration)
+    ctrls: dict[str, Controller] = {
+        CONTROLLER_KEYS[c]: make_controller(c, cfg.gains.get(c), dt=cfg.params.dt)
+        for c in cfg.controllers
+    }
+    data: dict[str, Any] = {
+        "version": __version__, "seed": cfg.seed, "quick": cfg.quick,
+        "plant": cfg.plant_file or "default StageParams()",
+        "controllers": list(ctrls),
+        "gains": {CONTROLLER_KEYS[c]: (cfg.gains[c] if c in cfg.gains else "paper Table 2")
+                  for c in cfg.controllers},
+        "units": UNITS,
+        "calibration": {
+            "id": cal_data.get("calibration_id"),
+            "file": cfg.calibration or "packaged (ztt_env/data/calibration.json)",
+            "fitted": "reference durations and amplitudes, to the PID row of Table 3 only",
+            "predicted": "the SMC and SMC-NDO rows, improvement %, hysteresis, resolution, sysid",
+            "references": cal_data["references"],
+        },
+    }
+    out = BenchOutcome(data=data)
+    n_track = len(cfg.references) * len(ctrls) if "tracking" in cfg.experiments else 0
+    n_tasks = (("sysid" in cfg.experiments) * 1 + ("resolution" in cfg.experiments) * len(ctrls)
+               + n_track + ("hysteresis" in cfg.experiments) * (len(ctrls) + 1))
+    done = 0
+
+    def step(label: str, t0: float) -> None:
+        nonlocal done
+        done += 1
+        log(f"[{done:2d}/{n_tasks}] {label:34s} {time.perf_counter() - t0:6.2f} s "
+            f"(total {time.perf_counter() - t_start:6.1f} s)")
+
+    try:
+        if "sysid" in cfg.experiments:
+            t0 = time.perf_counter()
+            out.sysid = run_sysid(cfg.params, cfg.seed, sweep_s=2.0 if cfg.quick else 10.0)
+            data["sysid"] = out.sysid.to_dict()
+            step("sysid: chirp, FRF and TF fit", t0)
+        if "resolution" in cfg.experiments:
+            stair = staircase_reference(cfg.quick, cfg.params.dt)
+            data["resolution"], data["resolution_true"] = {}, {}
+            res_paper = paper["staircase_resolution_test"]["minimum_resolution_smcndo"]
+            data["resolution_paper"] = {"Z": res_paper["Z_nm"],
+                                        "theta_x": res_paper["theta_x_nrad"],
+                                        "theta_y": res_paper["theta_y_nrad"]}
+            data["resolution_step"] = {"Z": paper["staircase_resolution_test"]["step_size"]
+                                       ["Z_nm"], "theta_x": paper["staircase_resolution_test"]
+                                       ["step_size"]["theta_nrad"],
+                                       "theta_y": paper["staircase_resolution_test"]
+                                       ["step_size"]["theta_nrad"]}
+            for key, ctrl in ctrls.items():
+                t0 = time.perf_counter()
+                run = run_resolution(stair, ctrl, cfg.params, cfg.seed)
+                out.resolution[key] = run
+                data["resolution"][key] = _axes(run.resolution_measured, 1e9)
+                data["resolution_true"][key] = _axes(run.resolution_true, 1e9)
+                step(f"resolution: staircase, {key}", t0)
+        if "tracking" in cfg.experiments:
+            data["tracking"], data["improvement_pct"] = {}, {}
+            for spec in cfg.references:
+                ref = _reference_for(spec, cfg, cal_data)
+                name = _ref_key(spec)
+                t3 = paper["table3_rmse"].get(name) if name in EVALUATION_NAMES else None
+                data["tracking"][name] = {}
+                out.tracking[name] = {}
+                for key, ctrl in ctrls.items():
+                    t0 = time.perf_counter()
+                    run = run_tracking(ref, ctrl, cfg.params, cfg.seed)
+                    out.tracking[name][key] = run
+                    data["tracking"][name][key] = _tracking_entry(
+                        run, dict(t3[key]) if t3 else None)
+                    step(f"tracking: {name[:14]}, {key}", t0)
+                tr = data["tracking"][name]
+                if "PID" in tr and "SMC-NDO" in tr:
+                    data["improvement_pct"][name] = {
+                        ax: {"sim": 100.0 * (1.0 - tr["SMC-NDO"]["rmse_measured"][ax]
+                                             / tr["PID"]["rmse_measured"][ax]),
+                             "paper": (t3["improvement_pct_smcndo_vs_pid"][ax] if t3 else None)}
+                        for ax in AXES}
+        if "hysteresis" in cfg.experiments:
+            sine = sine_reference(cfg.quick, cfg.params.dt)
+            data["hysteresis_pct"], data["hysteresis_pct_true"] = {}, {}
+            data["hysteresis_test"] = {"frequency_hz": sine.info["options"]["frequency"],
+                                       "n_cycles": sine.info["options"]["n_cycles"],
+                                       "amplitude": to_display(np.asarray(
+                                           sine.info["amplitude"]))}
+            for key, ctrl in ctrls.items():
+                t0 = time.perf_counter()
+                run = run_hysteresis(sine, ctrl, cfg.params, cfg.seed)
+                out.hysteresis[key] = run
+                pap = paper["hysteresis_max_pct"].get(key, {})
+                data["hysteresis_pct"][key] = {
+                    ax: {"sim": float(run.pct_measured[i]), "paper": pap.get(ax)}
+                    for i, ax in enumerate(AXES)}
+                data["hysteresis_pct_true"][key] = _axes(run.pct_true)
+                step(f"hysteresis: sine, {key}", t0)
+            t0 = time.perf_counter()
+            out.open_loop = open_loop_hysteresis(cfg.params, cfg.quick)
+            data["hysteresis_open_loop_pct"] = out.open_loop.width_pct
+            step("hysteresis: open-loop piezo loop", t0)
+        out.complete = True
+    except KeyboardInterrupt:
+        log("interrupted: keeping the runs that finished")
+    data["complete"] = out.complete
+    data["acceptance"] = _acceptance(data)
+    data["elapsed_s"] = time.perf_counter() - t_start
+    return out
+
+
+def write_outputs(out: BenchOutcome, out_dir: str | Path, figures: bool = True) -> list[Path]:
+    """Write ``benchmark.json``, ``benchmark.md`` and (if ``figures``) the PNGs.
+
+    The JSON and Markdown are written first and atomically, so an interrupted
+    figure step still leaves the numbers.
+
+    Parameters
+    ----------
+    out : BenchOutcome
+    out_dir : str or Path
+        Created if needed.
+    figures : bool
+        Also write the PNG figures (needs matplotlib).
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    from ztt.experiments.report import markdown_report
+
+    d = Path(out_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, text in (("benchmark.json", json.dumps(out.data, indent=2) + "\n"),
+                       ("benchmark.md", markdown_report(out.data) + "\n")):
+        tmp = d / (name + ".tmp")
+        tmp.write_text(text)
+        tmp.replace(d / name)
+        written.append(d / name)
+    if figures:
+        from ztt.experiments.figures import write_figures
+
+        written += write_figures(out, d)
+    return written

@@ -1,0 +1,135 @@
+"""Text and Markdown tables of a benchmark result (``benchmark.json`` content)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ztt_env.paper import AXES
+
+__all__ = ["text_report", "markdown_report"]
+
+_AX = {"Z": "Z", "theta_x": "θx", "theta_y": "θy"}
+
+
+def _num(x: float | None, width: int = 0) -> str:
+    if x is None:
+        return f"{'-':>{width}s}"
+    a = abs(x)
+    s = f"{x:.4f}" if a < 1 else f"{x:.3f}" if a < 10 else f"{x:.2f}" if a < 100 else f"{x:.1f}"
+    return f"{s:>{width}s}"
+
+
+def _sections(d: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]], list[str]]]:
+    """Return (title, header, rows, notes) per section; shared by both formats."""
+    out = []
+    if "sysid" in d:
+        s = d["sysid"]
+        rows = []
+        for ax in AXES:
+            r, tf = s["resonance_hz"][ax], s["tf"][ax]
+            rows.append([_AX[ax], f"{r['sim']:.2f}", f"{r['paper']:.1f}",
+                         f"{tf['sim']['num'][0]:.4g}", f"{tf['paper']['num'][0]:.4g}",
+                         f"{tf['sim']['den'][1]:.2f}", f"{tf['paper']['den'][1]:.2f}",
+                         f"{tf['sim']['den'][2]:.4g}", f"{tf['paper']['den'][2]:.4g}"])
+        out.append(("System identification (chirp 1-250 Hz, measured pose)",
+                    ["axis", "f_n sim", "paper", "b0 sim", "paper", "a1 sim", "paper",
+                     "a0 sim", "paper"], rows,
+                    ["TF = b0 / (s^2 + a1 s + a0); f_n = sqrt(a0)/2pi [Hz]"]))
+    if "resolution" in d:
+        rows = [[k] + [f"{v[ax]:.1f}" for ax in AXES] for k, v in d["resolution"].items()]
+        p = d["resolution_paper"]
+        rows.append(["paper SMC-NDO"] + [f"{p[ax]:.0f}" for ax in AXES])
+        out.append(("Resolution (staircase, 2 x 3 sigma of the measured pose)",
+                    ["controller", "Z [nm]", "θx [nrad]", "θy [nrad]"], rows,
+                    [f"steps: {d['resolution_step']['Z']} nm, {d['resolution_step']['theta_x']}"
+                     " nrad"]))
+    if "tracking" in d:
+        rows = []
+        for ref, per in d["tracking"].items():
+            for k, v in per.items():
+                row = [ref[:8], k]
+                for ax in AXES:
+                    sim = v["rmse_measured"][ax]
+                    pap = v["paper_rmse"][ax] if v["paper_rmse"] else None
+                    row += [_num(sim), _num(pap), f"{sim / pap:.2f}" if pap else "-"]
+                rows.append(row)
+        head = ["ref", "ctrl"]
+        for ax in AXES:
+            head += [f"{_AX[ax]}", "paper", "x"]
+        notes = ["sim RMSE of the measured pose, Z [um], θx θy [urad]; x = sim / paper",
+                 "PID row: fitted by the calibration; SMC, SMC-NDO: predictions"]
+        if d.get("quick"):
+            notes.append("QUICK run: shortened references, not comparable with the paper")
+        out.append(("Tracking (Table 3)", head, rows, notes))
+        imp = d.get("improvement_pct", {})
+        if imp:
+            rows = [[ref] + [f"{v[ax]['sim']:.1f} / "
+                             + (f"{v[ax]['paper']:.1f}" if v[ax]["paper"] is not None else "-")
+                             for ax in AXES] for ref, v in imp.items()]
+            out.append(("Improvement SMC-NDO vs PID [%] (sim / paper)",
+                        ["ref", "Z", "θx", "θy"], rows, []))
+    if "hysteresis_pct" in d:
+        rows = []
+        for k, v in d["hysteresis_pct"].items():
+            rows.append([k] + [f"{v[ax]['sim']:.3f} / "
+                               + (f"{v[ax]['paper']:.2f}" if v[ax]["paper"] is not None else "-")
+                               for ax in AXES])
+        ol = d.get("hysteresis_open_loop_pct", {})
+        test = d.get("hysteresis_test", {})
+        notes = [f"sine {test.get('frequency_hz', 0):g} Hz, {test.get('n_cycles')} cycles"]
+        if ol:
+            notes.append("open-loop piezo loop width: "
+                         + ", ".join(f"{k} {w:.1f} %" for k, w in ol.items()))
+        out.append(("Closed-loop hysteresis [%] (sim / paper)", ["controller", "Z", "θx", "θy"],
+                    rows, notes))
+    return out
+
+
+def _acceptance_lines(d: dict[str, Any]) -> list[str]:
+    acc = d.get("acceptance", {})
+    lines = []
+    for key, v in acc.items():
+        if isinstance(v, dict) and "pass" in v:
+            lines.append(f"{'PASS' if v['pass'] else 'FAIL'}  {key}")
+        elif key == "predicted_cells_within_2x":
+            lines.append(f"info  predicted cells within 2x of the paper: SMC {v['SMC']}/{v['of']},"
+                         f" SMC-NDO {v['SMC-NDO']}/{v['of']}")
+        elif key == "note":
+            lines.append(f"note  {v}")
+    return lines
+
+
+def text_report(d: dict[str, Any]) -> str:
+    """Return the benchmark as plain-text tables (fits an 80-column terminal)."""
+    lines = [f"ztt bench {d.get('version')}  seed {d.get('seed')}  "
+             f"calibration {d.get('calibration', {}).get('id')}"
+             + ("  (QUICK)" if d.get("quick") else "")
+             + ("" if d.get("complete", True) else "  (INCOMPLETE: interrupted)")]
+    for title, head, rows, notes in _sections(d):
+        widths = [max(len(str(r[i])) for r in [head, *rows]) for i in range(len(head))]
+        lines += ["", title]
+        lines.append(" ".join(f"{h:>{w}s}" for h, w in zip(head, widths, strict=True)))
+        lines += [" ".join(f"{c:>{w}s}" for c, w in zip(r, widths, strict=True)) for r in rows]
+        lines += [f"  {n}" for n in notes]
+    acc = _acceptance_lines(d)
+    if acc:
+        lines += ["", "Acceptance (issue 5)"] + [f"  {a}" for a in acc]
+    return "\n".join(lines)
+
+
+def markdown_report(d: dict[str, Any]) -> str:
+    """Return the benchmark as a Markdown document (``benchmark.md``)."""
+    lines = ["# ztt bench", "",
+             f"version {d.get('version')}, seed {d.get('seed')}, plant {d.get('plant')}, "
+             f"calibration `{d.get('calibration', {}).get('id')}`"
+             + (", **quick run** (not comparable with the paper)" if d.get("quick") else "")
+             + ("" if d.get("complete", True) else ", **interrupted**"), ""]
+    for title, head, rows, notes in _sections(d):
+        lines += [f"## {title}", "", "| " + " | ".join(head) + " |",
+                  "|" + "|".join("---" for _ in head) + "|"]
+        lines += ["| " + " | ".join(c.strip() for c in r) + " |" for r in rows]
+        lines += [""] + [f"- {n}" for n in notes] + [""]
+    acc = _acceptance_lines(d)
+    if acc:
+        lines += ["## Acceptance (issue 5)", ""] + [f"- {a}" for a in acc] + [""]
+    return "\n".join(lines)

@@ -1,0 +1,165 @@
+"""The calibrated evaluation references (durations and amplitudes fitted to Table 3's PID row).
+
+The paper gives no durations for its star, logo and spiral references, and
+their amplitudes only loosely. ``ztt calibrate`` chooses, per reference, one
+duration and the per-axis amplitudes (inside the probe range) so that the
+*PID* row of Table 3 is matched, and writes them to a versioned JSON file.
+The copy shipped in the package, ``ztt_env/data/calibration.json``, is what
+``ztt bench`` and :func:`calibrated_reference` use by default. No plant or
+controller parameter is part of the calibration.
+
+File format (``format_version`` 1)::
+
+    {"format_version": 1, "calibration_id": "...", "created": "ISO date",
+     "fitted_to": "...", "method": "...", "seed": 0,
+     "references": {"star": {"duration_s": 61.2,
+                             "amplitude": {"Z_um": 3.1, "theta_x_urad": 370.0,
+                                           "theta_y_urad": 80.4},
+                             "pid_rmse_sim": {...}, "pid_rmse_paper": {...}},
+                    ...}}
+"""
+
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ztt_env.references import EVALUATION_NAMES, Reference, make_reference
+
+__all__ = [
+    "CALIBRATION_FORMAT_VERSION",
+    "AMPLITUDE_KEYS",
+    "load_calibration",
+    "default_calibration",
+    "calibrated_reference",
+    "calibration_path",
+]
+
+#: Version of the calibration file layout this code reads and writes.
+CALIBRATION_FORMAT_VERSION = 1
+#: Amplitude keys of a calibration entry, in axis order, with their SI factor.
+AMPLITUDE_KEYS: tuple[tuple[str, float], ...] = (
+    ("Z_um", 1e-6), ("theta_x_urad", 1e-6), ("theta_y_urad", 1e-6),
+)
+
+
+def calibration_path() -> Path:
+    """Return the path of the calibration file shipped with the package."""
+    return Path(str(resources.files("ztt_env") / "data" / "calibration.json"))
+
+
+def _check_entry(name: str, entry: Any, source: str) -> None:
+    if not isinstance(entry, dict):
+        raise ValueError(f"{source}: references[{name!r}] must be an object, got {entry!r}")
+    d = entry.get("duration_s")
+    if not isinstance(d, (int, float)) or not np.isfinite(d) or d <= 0:
+        raise ValueError(f"{source}: references[{name!r}].duration_s={d!r} must be a "
+                         "finite number > 0 [s]")
+    amp = entry.get("amplitude")
+    if not isinstance(amp, dict):
+        raise ValueError(f"{source}: references[{name!r}].amplitude must be an object with "
+                         f"keys {[k for k, _ in AMPLITUDE_KEYS]}")
+    for key, _ in AMPLITUDE_KEYS:
+        a = amp.get(key)
+        if not isinstance(a, (int, float)) or not np.isfinite(a) or a <= 0:
+            raise ValueError(f"{source}: references[{name!r}].amplitude.{key}={a!r} must "
+                             "be a finite number > 0")
+
+
+def load_calibration(path: str | Path | None = None) -> dict[str, Any]:
+    """Read and validate a calibration file.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        A file written by ``ztt calibrate``; default the packaged one.
+
+    Returns
+    -------
+    dict
+        The parsed file (see the module docstring for its layout).
+
+    Raises
+    ------
+    FileNotFoundError
+        If ``path`` does not exist.
+    ValueError
+        If the file is not valid JSON, has another ``format_version``, or an
+        entry has a missing or non-positive duration or amplitude.
+    """
+    p = calibration_path() if path is None else Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"calibration file {str(p)!r} does not exist")
+    try:
+        data = json.loads(p.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"calibration file {str(p)!r} is not valid JSON: {exc}") from None
+    if not isinstance(data, dict) or data.get("format_version") != CALIBRATION_FORMAT_VERSION:
+        got = data.get("format_version") if isinstance(data, dict) else None
+        raise ValueError(f"calibration file {str(p)!r} has format_version={got!r}; this "
+                         f"version of ztt reads {CALIBRATION_FORMAT_VERSION}")
+    refs = data.get("references")
+    if not isinstance(refs, dict) or not refs:
+        raise ValueError(f"calibration file {str(p)!r} has no 'references' object")
+    for name, entry in refs.items():
+        _check_entry(name, entry, str(p))
+    return data
+
+
+@lru_cache(maxsize=1)
+def _packaged() -> dict[str, Any]:
+    return load_calibration(None)
+
+
+def default_calibration() -> dict[str, Any]:
+    """Return the packaged calibration (read once; do not mutate it)."""
+    return _packaged()
+
+
+def calibrated_reference(name: str, calibration: dict[str, Any] | str | Path | None = None,
+                         *, time_scale: float = 1.0, dt: float = 1e-4) -> Reference:
+    """Build an evaluation reference with its calibrated duration and amplitudes.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`~ztt_env.references.EVALUATION_NAMES` present in the
+        calibration.
+    calibration : dict or path, optional
+        A calibration (as :func:`load_calibration` returns) or its file;
+        default the packaged one.
+    time_scale : float, optional
+        Multiplies the duration *and* the amplitudes, in (0, 1]: a shorter
+        trace at the same speed (used by ``ztt bench --quick``). Default 1.
+    dt : float, optional
+        Sample period [s].
+
+    Returns
+    -------
+    Reference
+        ``info["calibration_id"]`` names the calibration used.
+
+    Raises
+    ------
+    ValueError
+        On a name the calibration lacks or a ``time_scale`` outside (0, 1].
+    """
+    cal = (default_calibration() if calibration is None
+           else calibration if isinstance(calibration, dict) else load_calibration(calibration))
+    refs = cal["references"]
+    if name not in refs:
+        raise ValueError(f"reference {name!r} is not in the calibration; it has "
+                         f"{sorted(refs)} (evaluation shapes: {list(EVALUATION_NAMES)})")
+    if not (0.0 < float(time_scale) <= 1.0):
+        raise ValueError(f"time_scale={time_scale!r} must be in (0, 1]")
+    entry = refs[name]
+    amp = np.array([entry["amplitude"][k] * f for k, f in AMPLITUDE_KEYS]) * time_scale
+    ref = make_reference(name, dt=dt, duration=float(entry["duration_s"]) * time_scale,
+                         amplitude=amp)
+    ref.info["calibration_id"] = cal.get("calibration_id")
+    return ref
