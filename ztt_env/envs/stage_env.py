@@ -200,6 +200,36 @@ class ZTTStageVectorEnv(VectorEnv):
         self._autoreset[:] = False
         return self.task.observe(), {}
 
+    def reset_members(self, mask: np.ndarray) -> np.ndarray:
+        """Reset the sub-envs selected by ``mask`` now (same-step autoreset).
+
+        For wrappers with same-step semantics (SB3's ``VecEnv``): call it right
+        after a :meth:`step` in which those sub-envs ended. Each selected
+        sub-env starts its next episode from its own generator, exactly as the
+        next-step autoreset would, and its pending next-step reset is cancelled;
+        the other sub-envs are untouched.
+
+        Parameters
+        ----------
+        mask : numpy.ndarray of bool, shape (num_envs,)
+            The sub-envs to reset.
+
+        Returns
+        -------
+        numpy.ndarray, shape (num_envs, obs_dim), float32
+            The observation of every sub-env (the first one for those reset).
+        """
+        m = np.asarray(mask)
+        if m.shape != (self.num_envs,) or m.dtype != bool:
+            raise ValueError(f"mask must be a bool array of shape ({self.num_envs},), got "
+                             f"dtype {m.dtype} shape {m.shape}")
+        if not self._rngs:
+            raise RuntimeError("call reset() before reset_members()")
+        for i in np.flatnonzero(m):
+            self._reset_member(int(i))
+        self._autoreset[m] = False
+        return self.task.observe()
+
     def _reset_member(self, i: int) -> None:
         rng = self._rngs[i]
         choice = int(rng.integers(0, len(self.task.refs))) if self.task.random_ref else 0
