@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -34,7 +35,9 @@ def _adapter(n: int, **kwargs) -> ZTTStageSB3VecEnv:
 @pytest.mark.parametrize("ctrl", ["pid", "smc", "smc_ndo", "none"])
 def test_sb3_check_env(ctrl: str) -> None:
     env = gym.make(ENV_ID, base_controller=ctrl, reference=REF).unwrapped
-    check_env(env, warn=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # SB3's compatibility warnings count as failures
+        check_env(env, warn=True)
 
 
 def test_adapter_equals_dummy_vec_env_of_single_envs() -> None:
@@ -168,6 +171,9 @@ def test_bad_input() -> None:
 
 @pytest.mark.parametrize("algo", ["PPO", "SAC"])
 def test_tiny_training_run(algo: str, tmp_path) -> None:
+    import torch
+
+    torch.set_num_threads(1)  # tiny nets; avoid oversubscribing the xdist workers
     n, steps = 4, 384
     env = make_sb3_vec_env(n, seed=0, reference=REF, control_decimation=50)
     common = {"policy_kwargs": {"net_arch": [32, 32]}, "device": "cpu", "seed": 0, "verbose": 0}
