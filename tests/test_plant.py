@@ -152,7 +152,7 @@ def test_bouc_wen_full_cycle_width_and_stroke() -> None:
     stroke = delta[last].max() - delta[last].min()
     assert stroke == pytest.approx(90e-6, rel=0.01)  # 90 µm at 100 V
     width = hysteresis_pct(v[last], delta[last])
-    # MODEL.md: about 11 % of range at full stroke (measured: 11.1 %)
+    # MODEL.md: about 11 % of range at full stroke (measured: 11.4 %)
     assert 9.5 < width < 12.5, width
 
 
