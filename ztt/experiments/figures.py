@@ -28,6 +28,14 @@ def _plt():
     return plt
 
 
+def _save(fig, path: Path) -> Path:
+    """Lay out, write and close ``fig``; return ``path``."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=_DPI)
+    _plt().close(fig)
+    return path
+
+
 def _trajectories(out: BenchOutcome, path: Path) -> Path | None:
     plt = _plt()
     refs = list(out.tracking)
@@ -55,10 +63,7 @@ def _trajectories(out: BenchOutcome, path: Path) -> Path | None:
             a.set_ylabel(_LABEL[AXES[j]])
         if r == 0:
             ax.legend(loc="upper left", fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=_DPI)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _errors(out: BenchOutcome, name: str, path: Path) -> Path:
@@ -74,10 +79,7 @@ def _errors(out: BenchOutcome, name: str, path: Path) -> Path:
     axs[0].legend(fontsize=8, ncol=3)
     axs[0].set_title(f"{name}: measured-pose tracking error")
     axs[-1].set_xlabel("time [s]")
-    fig.tight_layout()
-    fig.savefig(path, dpi=_DPI)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _hysteresis(out: BenchOutcome, path: Path) -> Path | None:
@@ -103,10 +105,7 @@ def _hysteresis(out: BenchOutcome, path: Path) -> Path | None:
         axs[3].set_ylabel("stroke, actuator 1 [µm]")
         axs[3].set_title("open-loop piezo (Bouc–Wen)")
         axs[3].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=_DPI)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _staircase(out: BenchOutcome, path: Path) -> Path | None:
@@ -127,10 +126,7 @@ def _staircase(out: BenchOutcome, path: Path) -> Path | None:
         axs[i].legend(fontsize=7, ncol=4)
     axs[0].set_title("staircase (resolution = 2 x 3σ of the measured pose)")
     axs[-1].set_xlabel("time [s]")
-    fig.tight_layout()
-    fig.savefig(path, dpi=_DPI)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _sysid(out: BenchOutcome, path: Path) -> Path | None:
@@ -156,10 +152,7 @@ def _sysid(out: BenchOutcome, path: Path) -> Path | None:
         axs[1, i].set_ylabel("phase [deg]")
         axs[1, i].set_xlabel("frequency [Hz]")
     axs[0, 0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=_DPI)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def write_figures(out: BenchOutcome, out_dir: str | Path) -> list[Path]:
