@@ -69,7 +69,10 @@ def _cmd_sysid(args: argparse.Namespace) -> int:
     from ztt.experiments.sysid import run_sysid
 
     res = run_sysid(_params(args), args.seed, sweep_s=args.sweep, amplitude_v=args.amplitude)
-    out = BenchOutcome(data={"sysid": res.to_dict(), "seed": args.seed}, sysid=res, complete=True)
+    from ztt_env import __version__
+
+    data = {"sysid": res.to_dict(), "seed": args.seed, "version": __version__}
+    out = BenchOutcome(data=data, sysid=res, complete=True)
     Path(args.out).mkdir(parents=True, exist_ok=True)
     (Path(args.out) / "sysid.json").write_text(json.dumps(out.data, indent=2) + "\n")
     if not args.no_figures:

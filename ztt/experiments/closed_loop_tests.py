@@ -11,20 +11,49 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from baselines import Controller, simulate
+from baselines import ClosedLoopResult, Controller, NoController, simulate
 from ztt_env import StageParams
 from ztt_env.metrics import TrackingMetrics, hysteresis_pct, staircase_resolution_axes
-from ztt_env.plant import allocation_matrix, simulate_open_loop
+from ztt_env.plant import allocation_matrix
 from ztt_env.references import Reference, make_reference
 
 __all__ = [
     "TrackingRun", "run_tracking", "ResolutionRun", "run_resolution", "HysteresisRun",
     "run_hysteresis", "OpenLoopHysteresis", "open_loop_hysteresis", "decimate",
-    "staircase_reference", "sine_reference",
+    "staircase_reference", "sine_reference", "run_efforts",
 ]
 
 #: Longest trace kept per run for the figures [samples].
 MAX_TRACE = 4000
+
+
+def run_efforts(efforts: np.ndarray, params: StageParams, seed: int) -> ClosedLoopResult:
+    """Apply an open-loop effort sequence through the closed-loop kernel (no controller).
+
+    The benchmark's open-loop experiments use the same compiled loop as its
+    closed-loop ones (``baselines`` with the ``"none"`` controller and the
+    efforts as the residual), so one kernel is compiled for the whole bench.
+
+    Parameters
+    ----------
+    efforts : numpy.ndarray, shape (n_steps, 3)
+        Effort per sample [effort units].
+    params : StageParams
+    seed : int
+        Sensor-noise seed.
+
+    Returns
+    -------
+    ClosedLoopResult
+        Its ``q_true``, ``q_meas``, ``volts`` and ``flags`` are the open-loop
+        response (the reference is zero; the divergence guard is off).
+    """
+    e = np.asarray(efforts, dtype=float)
+    zero = np.zeros_like(e)
+    ref = Reference(name="open_loop", dt=params.dt, pos=zero, vel=zero, acc=zero,
+                    metric_start=0)
+    return simulate(ref, NoController(None, params.dt), params, seed=seed, residual=e,
+                    guard=1.0)
 
 
 def decimate(n: int, max_points: int = MAX_TRACE) -> slice:
@@ -242,10 +271,10 @@ def open_loop_hysteresis(params: StageParams, quick: bool = False) -> OpenLoopHy
     widths, curves = {}, {}
     for label, v in cycles.items():
         dv = np.column_stack([v - p.v_bias] * 3)
-        res = simulate_open_loop(np.linalg.solve(a, dv.T).T, p, seed=0)
-        delta = (np.asarray(p.jinv) @ res.q_true[0].T).T[:, 0]
+        res = run_efforts(np.linalg.solve(a, dv.T).T, p, seed=0)
+        delta = (np.asarray(p.jinv) @ res.q_true.T).T[:, 0]
         last = slice(v.size - 2 * n, v.size) if label == "0-100 V" else slice(n, v.size)
-        widths[label] = hysteresis_pct(res.volts[0, last, 0], delta[last])
+        widths[label] = hysteresis_pct(res.volts[last, 0], delta[last])
         sl = decimate(v[last].size)
-        curves[label] = (res.volts[0, last, 0][sl].copy(), delta[last][sl].copy())
+        curves[label] = (res.volts[last, 0][sl].copy(), delta[last][sl].copy())
     return OpenLoopHysteresis(width_pct=widths, curves=curves)

@@ -29,8 +29,13 @@ def _plt():
 
 
 def _save(fig, path: Path) -> Path:
-    """Lay out, write and close ``fig``; return ``path``."""
-    fig.tight_layout()
+    """Lay out, write and close ``fig``; return ``path``.
+
+    Fixed margins instead of ``tight_layout``, which draws the figure twice
+    (half the time of ``ztt bench --quick`` went there).
+    """
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.08, top=0.92, wspace=0.38,
+                        hspace=0.32)
     fig.savefig(path, dpi=_DPI)
     _plt().close(fig)
     return path
@@ -46,7 +51,8 @@ def _trajectories(out: BenchOutcome, path: Path) -> Path | None:
         runs = out.tracking[name]
         key = "SMC-NDO" if "SMC-NDO" in runs else next(iter(runs))
         run = runs[key]
-        ref, q = run.ref * 1e6, run.q_meas * 1e6
+        thin = slice(None, None, max(1, run.ref.shape[0] // 1500))  # 3D plots are slow
+        ref, q = run.ref[thin] * 1e6, run.q_meas[thin] * 1e6
         ax = fig.add_subplot(len(refs), 4, 4 * r + 1, projection="3d")
         ax.plot(ref[:, 1], ref[:, 2], ref[:, 0], "k-", lw=0.8, label="reference")
         ax.plot(q[:, 1], q[:, 2], q[:, 0], "-", color=_COLOR.get(key, "tab:blue"), lw=0.6,
@@ -136,17 +142,20 @@ def _sysid(out: BenchOutcome, path: Path) -> Path | None:
     plt = _plt()
     paper = paper_results()["system_identification"]["transfer_functions"]
     fig, axs = plt.subplots(2, 3, figsize=(13, 6), sharex=True)
-    sj = 2j * np.pi * s.f
+    # about 600 log-spaced points are plenty on log axes (the FRF has thousands)
+    keep = np.unique(np.round(np.geomspace(1, s.f.size, 600)).astype(int) - 1)
+    f = s.f[keep]
+    sj = 2j * np.pi * f
     for i, ax in enumerate(AXES):
-        h, fit = s.frf[i, i], s.fit_response(i)
+        h, fit = s.frf[i, i][keep], s.fit_response(i)[keep]
         tf = paper[ax]
         hp = tf["num"][0] / (sj * sj + tf["den"][1] * sj + tf["den"][2])
-        axs[0, i].loglog(s.f, np.abs(h), ".", ms=1.5, color="0.5", label="FRF (measured)")
-        axs[0, i].loglog(s.f, np.abs(fit), "-", color="tab:blue", lw=1.2, label="fit")
-        axs[0, i].loglog(s.f, np.abs(hp), "--", color="tab:red", lw=1.0, label="paper TF")
-        axs[1, i].semilogx(s.f, np.degrees(np.unwrap(np.angle(h))), ".", ms=1.5, color="0.5")
-        axs[1, i].semilogx(s.f, np.degrees(np.angle(fit)), "-", color="tab:blue", lw=1.2)
-        axs[1, i].semilogx(s.f, np.degrees(np.angle(hp)), "--", color="tab:red", lw=1.0)
+        axs[0, i].loglog(f, np.abs(h), ".", ms=1.5, color="0.5", label="FRF (measured)")
+        axs[0, i].loglog(f, np.abs(fit), "-", color="tab:blue", lw=1.2, label="fit")
+        axs[0, i].loglog(f, np.abs(hp), "--", color="tab:red", lw=1.0, label="paper TF")
+        axs[1, i].semilogx(f, np.degrees(np.unwrap(np.angle(h))), ".", ms=1.5, color="0.5")
+        axs[1, i].semilogx(f, np.degrees(np.angle(fit)), "-", color="tab:blue", lw=1.2)
+        axs[1, i].semilogx(f, np.degrees(np.angle(hp)), "--", color="tab:red", lw=1.0)
         axs[0, i].set_title(f"{ax}: f_n {s.resonance_hz[i]:.1f} Hz")
         axs[0, i].set_ylabel("|H| [" + ("µm" if i == 0 else "µrad") + " / effort unit]")
         axs[1, i].set_ylabel("phase [deg]")

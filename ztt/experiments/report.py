@@ -101,8 +101,9 @@ def _acceptance_lines(d: dict[str, Any]) -> list[str]:
 
 def text_report(d: dict[str, Any]) -> str:
     """Return the benchmark as plain-text tables (fits an 80-column terminal)."""
-    lines = [f"ztt bench {d.get('version')}  seed {d.get('seed')}  "
-             f"calibration {d.get('calibration', {}).get('id')}"
+    cal = d.get("calibration", {}).get("id")
+    lines = [f"ztt {d.get('version', '')}  seed {d.get('seed')}"
+             + (f"  calibration {cal}" if cal else "")
              + ("  (QUICK)" if d.get("quick") else "")
              + ("" if d.get("complete", True) else "  (INCOMPLETE: interrupted)")]
     for title, head, rows, notes in _sections(d):

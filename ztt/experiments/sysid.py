@@ -1,19 +1,20 @@
 """System identification: the paper's 1–250 Hz chirp, one actuator at a time.
 
-Each actuator in turn gets a linear voltage chirp about the bias (open loop,
-the full plant chain: hysteresis, coupling, noise, 16-bit quantisation). From
-the three runs the 3×3 frequency response from actuator voltage to
-*measured* pose is estimated with :func:`scipy.signal.csd` /
-:func:`scipy.signal.welch` (one boxcar window over the whole record, which is
-padded with rest so that the response has died out at both ends; for a
-deterministic tapered chirp this is the exact ratio of the spectra). It is
-mapped to the Cartesian effort input of the paper's transfer functions with
-the plant's allocation ``v = v_bias + A u``
-(:func:`ztt_env.plant.allocation_matrix`), divided by the zero-order-hold
-factor ``exp(-jωT/2) sinc(ωT/2)`` of the 10 kHz sampling (known, not fitted),
-and a second-order ``b0 / (s² + a1 s + a0)`` is fitted to each diagonal entry
-over 1–250 Hz (Levy's linear least squares, refined by relative complex
-nonlinear least squares).
+Each actuator in turn gets a linear voltage chirp about the bias, open loop,
+through the same compiled loop as the closed-loop tests and the full plant
+chain (hysteresis, coupling, noise, 16-bit quantisation). From the three
+runs the 3×3 frequency response from actuator voltage to *measured* pose is
+estimated with :func:`scipy.signal.csd` / :func:`scipy.signal.welch` over
+one boxcar window spanning the whole record, which is padded with rest so
+that the response has died out at both ends (for a deterministic tapered
+chirp this is the exact ratio of the spectra). It is mapped to the
+Cartesian effort input of the paper's transfer functions with the plant's
+allocation ``v = v_bias + A u`` (:func:`ztt_env.plant.allocation_matrix`),
+divided by the zero-order-hold factor ``exp(-jωT/2) sinc(ωT/2)`` of the
+10 kHz sampling (known, not fitted), and a second-order
+``b0 / (s² + a1 s + a0)`` is fitted to each diagonal entry over 1–250 Hz
+(Levy's linear least squares, refined by relative complex nonlinear least
+squares).
 
 With hysteresis on, the small-signal gain of the Bouc–Wen element is
 ``(1 - α) / ρ`` = 0.817 (MODEL.md's α and full-cycle ρ), so the identified
@@ -29,9 +30,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize, signal
 
+from ztt.experiments.closed_loop_tests import run_efforts
 from ztt_env import StageParams
 from ztt_env.paper import AXES, paper_results
-from ztt_env.plant import allocation_matrix, simulate_open_loop, small_signal_stroke_per_volt
+from ztt_env.plant import FLAG_PROBE, allocation_matrix, small_signal_stroke_per_volt
 from ztt_env.references import chirp_signal
 
 __all__ = ["SysidResult", "run_sysid", "fit_second_order"]
@@ -195,15 +197,17 @@ def run_sysid(params: StageParams | None = None, seed: int = 0, *, sweep_s: floa
         dv = np.zeros((n, 3))
         dv[:, i] = amplitude_v * c
         efforts[i] = np.linalg.solve(a, dv.T).T
-    res = simulate_open_loop(efforts, p, seed=[seed, seed + 1, seed + 2])
     kw = {"fs": 1.0 / dt, "nperseg": n, "window": "boxcar", "detrend": False}
     h_qv = np.zeros((3, 3, n // 2 + 1), dtype=complex)  # [actuator, axis, f]
     freq = np.zeros(0)
+    probe_out = 0
     for i in range(3):
-        x = res.volts[i, :, i] - p.v_bias
+        res = run_efforts(efforts[i], p, seed + i)
+        probe_out += int(np.count_nonzero(res.flags & FLAG_PROBE))
+        x = res.volts[:, i] - p.v_bias
         freq, pxx = signal.welch(x, **kw)
         for j in range(3):
-            _, pxy = signal.csd(x, res.q_meas[i, :, j], **kw)
+            _, pxy = signal.csd(x, res.q_meas[:, j], **kw)
             h_qv[i, j] = pxy / pxx
     band = (freq >= f0) & (freq <= f1)
     f = freq[band]
@@ -222,5 +226,5 @@ def run_sysid(params: StageParams | None = None, seed: int = 0, *, sweep_s: floa
         cc[j, j] = 1.0
     return SysidResult(f=f, frf=frf, tf=tf, resonance_hz=res_hz, peak_hz=peak,
                        cross_coupling=cc, amplitude_v=float(amplitude_v),
-                       probe_out_count=int(np.count_nonzero(res.probe_out)),
+                       probe_out_count=probe_out,
                        expected_gain_ratio=small_signal_stroke_per_volt(p) / p.stroke_per_volt)
