@@ -48,8 +48,8 @@ def run_efforts(efforts: np.ndarray, params: StageParams, seed: int) -> ClosedLo
         Its ``q_true``, ``q_meas``, ``volts`` and ``flags`` are the open-loop
         response (the reference is zero; the divergence guard is off).
     """
-    e = np.asarray(efforts, dtype=float)
-    zero = np.zeros_like(e)
+    e = np.ascontiguousarray(efforts, dtype=float)
+    zero = np.zeros(e.shape)  # C order, so the kernel sees the same array types as always
     ref = Reference(name="open_loop", dt=params.dt, pos=zero, vel=zero, acc=zero,
                     metric_start=0)
     return simulate(ref, NoController(None, params.dt), params, seed=seed, residual=e,

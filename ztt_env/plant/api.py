@@ -71,7 +71,10 @@ def check_series(name: str, arr: np.ndarray | Sequence[float], n_envs: int,
     if bad.any():
         idx = tuple(int(x) for x in np.argwhere(bad)[0])
         raise ValueError(f"{name} contains a non-finite value {float(a[idx])!r} at index {idx}")
-    return np.ascontiguousarray(a)
+    out = np.ascontiguousarray(a)
+    # a broadcast view is read-only, and numba compiles a second specialisation of
+    # every kernel for read-only arrays (seconds); hand the kernels a writable copy
+    return out if out.flags.writeable else out.copy()
 
 
 @dataclass(frozen=True)
