@@ -328,3 +328,18 @@ def test_bad_efforts_raise() -> None:
 def test_packed_vector_is_finite() -> None:
     assert np.all(np.isfinite(pack_params(StageParams())))
     assert math.isclose(pack_params(StageParams.ideal())[16], StageParams().stroke_per_volt)
+
+
+def test_check_series_returns_writable_c_arrays() -> None:
+    """A (n, 3) series is broadcast to (1, n, 3); the kernels must get a writable C array
+    (numba compiles a separate specialisation, seconds long, for read-only arrays)."""
+    from ztt_env.plant.api import check_series
+
+    out = check_series("effort", np.zeros((5, 3)), 1, 5)
+    assert out.shape == (1, 5, 3) and out.flags.writeable and out.flags.c_contiguous
+    with pytest.raises(ValueError, match=r"effort has shape \(5, 2\)"):
+        check_series("effort", np.zeros((5, 2)), 1, 5)
+    with pytest.raises(ValueError, match=r"non-finite value nan at index \(0, 2, 1\)"):
+        bad = np.zeros((5, 3))
+        bad[2, 1] = np.nan
+        check_series("effort", bad, 1, 5)
