@@ -230,6 +230,8 @@ def _reference_for(spec: str, cfg: BenchConfig, cal: dict[str, Any]) -> Referenc
     scale = QUICK_TIME_SCALE if cfg.quick else 1.0
     if spec in cal["references"]:
         return calibrated_reference(spec, cal, time_scale=scale, dt=cfg.params.dt)
+    if spec == "random":  # a held-out curve, reproducible under --seed
+        return load_reference(spec, dt=cfg.params.dt, seed=cfg.seed)
     if spec in REFERENCE_NAMES:
         return load_reference(spec, dt=cfg.params.dt)
     return load_reference(spec, dt_out=cfg.params.dt)

@@ -47,7 +47,7 @@ def _sections(d: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]], 
         rows = []
         for ref, per in d["tracking"].items():
             for k, v in per.items():
-                row = [ref[:8], k]
+                row = [ref[:10], k]
                 for ax in AXES:
                     sim = v["rmse_measured"][ax]
                     pap = v["paper_rmse"][ax] if v["paper_rmse"] else None
