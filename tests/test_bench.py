@@ -166,6 +166,49 @@ def test_bench_gains_file_changes_the_pid_row(tmp_path: Path) -> None:
     assert all(new[ax] < base[ax] for ax in ("theta_x", "theta_y"))  # a stiffer integral
 
 
+def test_bench_interrupt_inside_a_reference_still_writes_figures(tmp_path: Path) -> None:
+    seen: list[str] = []
+
+    def log(line: str) -> None:
+        seen.append(line)
+        if len(seen) == 4:  # after star PID, SMC, SMC-NDO and logo PID
+            raise KeyboardInterrupt
+
+    cfg = BenchConfig(references=["star", "logo"], quick=True, experiments=("tracking",))
+    out = run_bench(cfg, log=log)
+    assert not out.complete and list(out.data["tracking"]["logo"]) == ["PID"]
+    names = {p.name for p in write_outputs(out, tmp_path)}
+    assert {"benchmark.json", "trajectories.png", "errors_star.png", "errors_logo.png"} <= names
+
+
+def test_bench_marks_rows_not_fitted_when_the_plant_differs(tmp_path: Path) -> None:
+    plant = tmp_path / "plant.json"
+    plant.write_text(json.dumps({"noise_std": 3e-9}))
+    cfg = BenchConfig(references=["logo"], quick=True, experiments=("tracking",),
+                      params=StageParams(noise_std=3e-9))
+    d = run_bench(cfg, log=lambda s: None).data
+    assert d["calibration"]["applies"] is False
+    assert "no row is fitted: the calibration was fitted on another plant" in text_report(d)
+    d0 = run_bench(BenchConfig(references=["logo"], quick=True, experiments=("tracking",)),
+                   log=lambda s: None).data
+    assert d0["calibration"]["applies"] is True and d0["references"]["logo"]["source"] == \
+        "calibrated"
+
+
+def test_csv_named_like_a_paper_reference_gets_no_paper_values(tmp_path: Path) -> None:
+    csv = _csv(tmp_path / "star.csv")
+    cfg = BenchConfig(references=[str(csv)], controllers=["pid"], quick=True,
+                      experiments=("tracking",))
+    d = run_bench(cfg, log=lambda s: None).data
+    assert list(d["tracking"]) == ["csv:star"]
+    assert d["tracking"]["csv:star"]["PID"]["paper_rmse"] is None
+    other = tmp_path / "sub"
+    other.mkdir()
+    with pytest.raises(ValueError, match="would share the result key 'csv:star'"):
+        run_bench(BenchConfig(references=[str(csv), str(_csv(other / "star.csv"))],
+                              quick=True), log=lambda s: None)
+
+
 def test_bench_interrupt_keeps_finished_runs(tmp_path: Path) -> None:
     seen: list[str] = []
 
@@ -198,6 +241,25 @@ def test_bench_bad_input_exits_2_with_a_clear_message(args: list[str], match: st
                                                       capsys: pytest.CaptureFixture) -> None:
     assert main(["bench", "--quick", *args]) == 2
     assert match in capsys.readouterr().err
+
+
+def test_bench_rejects_malformed_gains_and_outputs(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture) -> None:
+    gains = tmp_path / "g.json"
+    gains.write_text(json.dumps({"pid": 5}))
+    assert main(["bench", "--quick", "--gains", str(gains)]) == 2
+    assert "'pid' must map to an object of gains, got 5" in capsys.readouterr().err
+    gains.write_text(json.dumps({"pid": {"kp": "fifty"}}))
+    assert main(["bench", "--quick", "--gains", str(gains)]) == 2
+    assert "pid.kp='fifty' must be a number" in capsys.readouterr().err
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    assert main(["bench", "--quick", "--out", str(afile)]) == 2
+    assert "exists and is not a directory" in capsys.readouterr().err
+    assert main(["calibrate", "--references", "", "--out", str(tmp_path / "c.json")]) == 2
+    assert "must be a non-empty list" in capsys.readouterr().err
+    assert main(["sysid", "--sweep", "0.1", "--out", str(tmp_path)]) == 2
+    assert "sweep_s=0.1 must be in [1, 600] s" in capsys.readouterr().err
 
 
 def test_bench_rejects_non_positive_gains(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:

@@ -48,6 +48,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     )
     from ztt.experiments.report import text_report
 
+    out_dir = Path(args.out)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"--out {args.out!r} exists and is not a directory")
     cfg = BenchConfig(
         references=parse_references(args.references),
         controllers=parse_controllers(args.controllers),
@@ -68,7 +71,12 @@ def _cmd_sysid(args: argparse.Namespace) -> int:
     from ztt.experiments.report import text_report
     from ztt.experiments.sysid import run_sysid
 
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise ValueError(f"--out {args.out!r} exists and is not a directory")
     res = run_sysid(_params(args), args.seed, sweep_s=args.sweep, amplitude_v=args.amplitude)
+    if res.probe_out_count:
+        _log(f"warning: a probe left its range on {res.probe_out_count} samples; lower "
+             f"--amplitude (now {args.amplitude} V) for an FRF of the linear range")
     from ztt_env import __version__
 
     data = {"sysid": res.to_dict(), "seed": args.seed, "version": __version__}

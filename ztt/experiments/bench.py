@@ -10,6 +10,7 @@ a ``log`` callable, one line per run. :func:`write_outputs` writes
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 from collections.abc import Callable, Sequence
@@ -51,6 +52,7 @@ UNITS = {
     "resolution": {"Z": "nm", "theta_x": "nrad", "theta_y": "nrad"},
     "hysteresis_pct": "% of the output range",
     "improvement_pct": "%, 100 (1 - RMSE_SMC-NDO / RMSE_PID)",
+    "max_error": {"Z": "um", "theta_x": "urad", "theta_y": "urad"},
     "resonance_hz": "Hz",
 }
 
@@ -67,6 +69,8 @@ def parse_controllers(spec: str | Sequence[str]) -> list[str]:
     out = []
     for raw in names:
         key = raw.strip().lower().replace("-", "_")
+        if not key:
+            continue
         if key not in CONTROLLER_KEYS:
             raise ValueError(f"unknown controller {raw!r}; allowed: {sorted(CONTROLLER_KEYS)}")
         if key in out:
@@ -103,7 +107,8 @@ def parse_references(spec: str | Sequence[str]) -> list[str]:
             raise ValueError(f"unknown reference {item!r}: not one of "
                              f"{', '.join(REFERENCE_NAMES)} and not a path to a .csv file")
     if not out:
-        raise ValueError("no references given")
+        raise ValueError("no references given; allowed: names "
+                         f"({', '.join(REFERENCE_NAMES)}) and/or .csv paths")
     return out
 
 
@@ -141,6 +146,12 @@ def load_gains_file(path: str | Path) -> dict[str, dict[str, float]]:
         if key not in GAINS:
             raise ValueError(f"gains file {str(path)!r}: unknown controller {raw!r}; "
                              f"allowed: {sorted(GAINS)}")
+        if not isinstance(gains, dict):
+            raise ValueError(f"gains file {str(path)!r}: {raw!r} must map to an object of "
+                             f"gains, got {gains!r}")
+        for g, v in gains.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ValueError(f"gains file {str(path)!r}: {raw}.{g}={v!r} must be a number")
         GAINS[key].from_dict(gains)  # validates; raises ValueError naming the gain
         out[key] = dict(gains)
     return out
@@ -238,7 +249,40 @@ def _reference_for(spec: str, cfg: BenchConfig, cal: dict[str, Any]) -> Referenc
 
 
 def _ref_key(spec: str) -> str:
-    return spec if spec in REFERENCE_NAMES else Path(spec).stem
+    """Return the result key of a reference spec.
+
+    A name stays itself; a CSV gets its file stem, prefixed ``csv:`` if it
+    shadows a built-in name (so a user ``star.csv`` never gets the paper's
+    star values).
+    """
+    if spec in REFERENCE_NAMES:
+        return spec
+    stem = Path(spec).stem
+    return f"csv:{stem}" if stem in REFERENCE_NAMES else stem
+
+
+def _paper_max_error(paper: dict[str, Any], name: str, key: str) -> dict[str, float] | None:
+    """Return the paper's SMC-NDO max tracking errors (star, spiral) in µm / µrad, or None."""
+    table = paper["max_tracking_error_smcndo"].get(name)
+    if key != "SMC-NDO" or not isinstance(table, dict) or "Z_nm" not in table:
+        return None
+    return {"Z": table["Z_nm"] * 1e-3, "theta_x": table["theta_x_nrad"] * 1e-3,
+            "theta_y": table["theta_y_nrad"] * 1e-3}
+
+
+def _plant_sha256(params: StageParams) -> str:
+    return hashlib.sha256(json.dumps(params.to_dict(), sort_keys=True).encode()).hexdigest()
+
+
+def _calibration_applies(cfg: BenchConfig, cal: dict[str, Any]) -> tuple[bool, str]:
+    """Whether the calibration was fitted for this plant and the paper's PID gains."""
+    if cal.get("plant_sha256") != _plant_sha256(cfg.params):
+        return False, "the calibration was fitted on another plant"
+    if "pid" in cfg.gains:
+        return False, "PID gains differ from Table 2, which the calibration was fitted with"
+    if abs(cfg.params.dt - 1e-4) > 1e-15:
+        return False, "the calibration was fitted at dt = 1e-4 s"
+    return True, "fitted for this plant and the Table 2 PID gains"
 
 
 def _tracking_entry(run: TrackingRun, paper: dict[str, float] | None) -> dict[str, Any]:
@@ -332,6 +376,27 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
         CONTROLLER_KEYS[c]: make_controller(c, cfg.gains.get(c), dt=cfg.params.dt)
         for c in cfg.controllers
     }
+    applies, why = _calibration_applies(cfg, cal_data)
+    # build every reference first, so a bad CSV fails before minutes of runs
+    refs: dict[str, Reference] = {}
+    ref_info: dict[str, Any] = {}
+    if "tracking" in cfg.experiments:
+        for spec in cfg.references:
+            key = _ref_key(spec)
+            if key in refs:
+                same = [x for x in cfg.references if _ref_key(x) == key]
+                raise ValueError(f"references {same} would share the result key {key!r} (a "
+                                 "CSV appears under its file stem); rename one")
+            ref = _reference_for(spec, cfg, cal_data)
+            refs[key] = ref
+            amp = ref.info.get("amplitude")
+            ref_info[key] = {
+                "source": ("calibrated" if spec in cal_data["references"]
+                           else "shape defaults" if spec in REFERENCE_NAMES else f"csv {spec}"),
+                "paper_reference": spec in EVALUATION_NAMES,
+                "duration_s": float(ref.duration), "metric_start": ref.metric_start,
+                "amplitude": None if amp is None else to_display(np.asarray(amp)),
+            }
     data: dict[str, Any] = {
         "version": __version__, "seed": cfg.seed, "quick": cfg.quick,
         "plant": cfg.plant_file or "default StageParams()",
@@ -339,11 +404,16 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
         "gains": {CONTROLLER_KEYS[c]: (cfg.gains[c] if c in cfg.gains else "paper Table 2")
                   for c in cfg.controllers},
         "units": UNITS,
+        "references": ref_info,
         "calibration": {
             "id": cal_data.get("calibration_id"),
+            "applies": applies,
+            "applies_reason": why,
             "file": cfg.calibration or "packaged (ztt_env/data/calibration.json)",
-            "fitted": "reference durations and amplitudes, to the PID row of Table 3 only",
-            "predicted": "the SMC and SMC-NDO rows, improvement %, hysteresis, resolution, sysid",
+            "fitted": ("reference durations and amplitudes, to the PID row of Table 3 only"
+                       if applies else f"nothing for this run: {why}"),
+            "predicted": ("the SMC and SMC-NDO rows, improvement %, hysteresis, resolution, "
+                          "sysid" if applies else "every number"),
             "references": cal_data["references"],
         },
     }
@@ -365,6 +435,9 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
             out.sysid = run_sysid(cfg.params, cfg.seed, sweep_s=2.0 if cfg.quick else 10.0)
             data["sysid"] = out.sysid.to_dict()
             step("sysid: chirp, FRF and TF fit", t0)
+            if out.sysid.probe_out_count:
+                log(f"warning: sysid: a probe left its range on {out.sysid.probe_out_count} "
+                    "samples; the FRF is not that of the linear range")
         if "resolution" in cfg.experiments:
             stair = staircase_reference(cfg.quick, cfg.params.dt)
             data["resolution"], data["resolution_true"] = {}, {}
@@ -386,18 +459,17 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
                 step(f"resolution: staircase, {key}", t0)
         if "tracking" in cfg.experiments:
             data["tracking"], data["improvement_pct"] = {}, {}
-            for spec in cfg.references:
-                ref = _reference_for(spec, cfg, cal_data)
-                name = _ref_key(spec)
+            for name, ref in refs.items():
                 t3 = paper["table3_rmse"].get(name) if name in EVALUATION_NAMES else None
-                data["tracking"][name] = {}
-                out.tracking[name] = {}
                 for key, ctrl in ctrls.items():
                     t0 = time.perf_counter()
                     run = run_tracking(ref, ctrl, cfg.params, cfg.seed)
-                    out.tracking[name][key] = run
-                    data["tracking"][name][key] = _tracking_entry(
-                        run, dict(t3[key]) if t3 else None)
+                    out.tracking.setdefault(name, {})[key] = run
+                    entry = _tracking_entry(run, dict(t3[key]) if t3 else None)
+                    pmax = _paper_max_error(paper, name, key)
+                    if pmax is not None:
+                        entry["paper_max_error"] = pmax
+                    data["tracking"].setdefault(name, {})[key] = entry
                     step(f"tracking: {name[:14]}, {key}", t0)
                 tr = data["tracking"][name]
                 if "PID" in tr and "SMC-NDO" in tr:

@@ -47,10 +47,10 @@ DURATION_RANGE = (2.0, 200.0)
 
 def _pid_rmse(name: str, duration: float, amp: np.ndarray, params: StageParams,
               seed: int) -> np.ndarray:
-    ref = make_reference(name, duration=duration, amplitude=amp)
-    out = simulate_batch(ref, make_controller("pid"), params, seeds=[seed])
+    ref = make_reference(name, dt=params.dt, duration=duration, amplitude=amp)
+    out = simulate_batch(ref, make_controller("pid", dt=params.dt), params, seeds=[seed])
     if out.diverged[0] or out.probe_out_count[0] or out.saturation_count[0]:
-        raise RuntimeError(f"PID run of {name!r} at duration {duration:.3g} s, amplitude "
+        raise ValueError(f"PID run of {name!r} at duration {duration:.3g} s, amplitude "
                            f"{amp.tolist()} diverged, saturated or left the probe range")
     return out.rmse_measured[0]
 
@@ -74,6 +74,12 @@ def calibrate_reference(name: str, params: StageParams | None = None, seed: int 
         Maximum number of PID runs.
     log : callable, optional
         Receives one progress line per iteration.
+
+    Raises
+    ------
+    ValueError
+        On an unknown name, or if a PID run saturates, diverges or leaves the
+        probe range (the plant cannot run that reference under PID).
 
     Returns
     -------
@@ -141,7 +147,11 @@ def calibrate(params: StageParams | None = None, seed: int = 0,
         ``calibration_id``, ``references``, provenance fields).
     """
     p = StageParams() if params is None else params
-    refs = {name: calibrate_reference(name, p, seed, tol, max_iter, log) for name in references}
+    names = list(references)
+    if not names or len(set(names)) != len(names):
+        raise ValueError(f"references={names!r} must be a non-empty list without repeats, "
+                         f"from {list(EVALUATION_NAMES)}")
+    refs = {name: calibrate_reference(name, p, seed, tol, max_iter, log) for name in names}
     plant_hash = hashlib.sha256(json.dumps(p.to_dict(), sort_keys=True).encode()).hexdigest()
     body = json.dumps(refs, sort_keys=True).encode()
     return {

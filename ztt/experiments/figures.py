@@ -28,13 +28,18 @@ def _plt():
     return plt
 
 
+def _safe(name: str) -> str:
+    """Return ``name`` usable in a file name (``csv:star`` → ``csv_star``)."""
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
+
+
 def _save(fig, path: Path) -> Path:
     """Lay out, write and close ``fig``; return ``path``.
 
     Fixed margins instead of ``tight_layout``, which draws the figure twice
     (half the time of ``ztt bench --quick`` went there).
     """
-    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.08, top=0.92, wspace=0.38,
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.13, top=0.92, wspace=0.38,
                         hspace=0.32)
     fig.savefig(path, dpi=_DPI)
     _plt().close(fig)
@@ -43,7 +48,7 @@ def _save(fig, path: Path) -> Path:
 
 def _trajectories(out: BenchOutcome, path: Path) -> Path | None:
     plt = _plt()
-    refs = list(out.tracking)
+    refs = [name for name, runs in out.tracking.items() if runs]
     if not refs:
         return None
     fig = plt.figure(figsize=(13, 3.2 * len(refs)))
@@ -175,7 +180,8 @@ def write_figures(out: BenchOutcome, out_dir: str | Path) -> list[Path]:
     d = Path(out_dir)
     d.mkdir(parents=True, exist_ok=True)
     paths = [_trajectories(out, d / "trajectories.png")]
-    paths += [_errors(out, name, d / f"errors_{name}.png") for name in out.tracking]
+    paths += [_errors(out, name, d / f"errors_{_safe(name)}.png")
+              for name, runs in out.tracking.items() if runs]
     paths += [_hysteresis(out, d / "hysteresis.png"), _staircase(out, d / "staircase.png"),
               _sysid(out, d / "sysid.png")]
     return [p for p in paths if p is not None]

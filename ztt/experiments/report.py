@@ -34,7 +34,11 @@ def _sections(d: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]], 
         out.append(("System identification (chirp 1-250 Hz, measured pose)",
                     ["axis", "f_n sim", "paper", "b0 sim", "paper", "a1 sim", "paper",
                      "a0 sim", "paper"], rows,
-                    ["TF = b0 / (s^2 + a1 s + a0); f_n = sqrt(a0)/2pi [Hz]"]))
+                    ["TF = b0 / (s^2 + a1 s + a0); f_n = sqrt(a0)/2pi [Hz]",
+                     f"b0 sim/paper {s['numerator_ratio']['Z']:.3f}; model's small-signal "
+                     f"gain (1-alpha)/rho = {s['expected_small_signal_gain_ratio']:.3f}"]
+                    + ([f"! a probe left its range on {s['probe_out_count']} samples"]
+                       if s.get("probe_out_count") else [])))
     if "resolution" in d:
         rows = [[k] + [f"{v[ax]:.1f}" for ax in AXES] for k, v in d["resolution"].items()]
         p = d["resolution_paper"]
@@ -56,14 +60,36 @@ def _sections(d: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]], 
         head = ["ref", "ctrl"]
         for ax in AXES:
             head += [f"{_AX[ax]}", "paper", "x"]
-        notes = ["sim RMSE of the measured pose, Z [um], θx θy [urad]; x = sim / paper",
-                 "PID row: fitted by the calibration; SMC, SMC-NDO: predictions"]
+        notes = ["sim RMSE of the measured pose, Z [um], θx θy [urad]; x = sim / paper"]
+        cal = d.get("calibration", {})
+        fitted = [r for r, i in d.get("references", {}).items() if i.get("source") == "calibrated"]
+        if cal.get("applies", True) and fitted:
+            notes.append(f"PID rows fitted by the calibration: {', '.join(fitted)}")
+            notes.append("SMC and SMC-NDO rows: predictions")
+        else:
+            notes.append("no row is fitted: " + cal.get("applies_reason", "no calibrated "
+                                                         "reference"))
+        for ref, per in d["tracking"].items():
+            for k, v in per.items():
+                bad = [f"{n} {what}" for what, n in (("saturated", v["saturation_count"]),
+                                                    ("probe out", v["probe_out_count"])) if n]
+                if v.get("diverged"):
+                    bad.append("DIVERGED")
+                if bad:
+                    notes.append(f"! {ref} {k}: " + ", ".join(bad) + " (samples)")
         if d.get("quick"):
             notes.append("QUICK run: shortened references, not comparable with the paper")
         out.append(("Tracking (Table 3)", head, rows, notes))
+        pm = [(ref, v["SMC-NDO"]) for ref, v in d["tracking"].items()
+              if "paper_max_error" in v.get("SMC-NDO", {})]
+        if pm:
+            rows = [[ref[:10]] + [f"{c['max_error'][ax]:.4f} / {c['paper_max_error'][ax]:.3f}"
+                                  for ax in AXES] for ref, c in pm]
+            out.append(("SMC-NDO max |error| (sim / paper), Z [um], θ [urad]",
+                        ["ref", "Z", "θx", "θy"], rows, []))
         imp = d.get("improvement_pct", {})
         if imp:
-            rows = [[ref] + [f"{v[ax]['sim']:.1f} / "
+            rows = [[ref[:10]] + [f"{v[ax]['sim']:.1f} / "
                              + (f"{v[ax]['paper']:.1f}" if v[ax]["paper"] is not None else "-")
                              for ax in AXES] for ref, v in imp.items()]
             out.append(("Improvement SMC-NDO vs PID [%] (sim / paper)",

@@ -160,7 +160,7 @@ def run_sysid(params: StageParams | None = None, seed: int = 0, *, sweep_s: floa
     seed : int
         Noise seed of the first run (the others use ``seed + 1``, ``seed + 2``).
     sweep_s : float
-        Duration of each actuator's sweep [s], > 0.
+        Duration of each actuator's sweep [s], in [1, 600].
     amplitude_v : float
         Chirp amplitude on the actuator [V], > 0 and small enough that the
         resonant response keeps every probe in range (0.5 V: about ±10 µm of
@@ -178,6 +178,9 @@ def run_sysid(params: StageParams | None = None, seed: int = 0, *, sweep_s: floa
         On a non-positive amplitude or duration, or an empty band.
     """
     p = StageParams() if params is None else params
+    if not (np.isfinite(sweep_s) and 1.0 <= sweep_s <= 600.0):
+        raise ValueError(f"sweep_s={sweep_s!r} must be in [1, 600] s (each sweep is tapered "
+                         "over 0.2 s at both ends)")
     if not (amplitude_v > 0 and np.isfinite(amplitude_v)):
         raise ValueError(f"amplitude_v={amplitude_v!r} must be a finite number > 0 [V]")
     if not (0 < f0 < f1 < 0.5 / p.dt):
