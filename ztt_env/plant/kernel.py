@@ -28,7 +28,11 @@ from ztt_env.plant import packing as P
 from ztt_env.plant.rng import normal
 from ztt_env.plant.state import PlantState
 
+if P.N_PARAMS != 78:  # params_tuple lists every entry of the packed row
+    raise ImportError("ztt_env.plant.kernel.params_tuple is out of date with packing.N_PARAMS")
+
 __all__ = ["FLAG_SAT", "FLAG_PROBE", "env_view", "plant_step", "measure", "reset_plant",
+           "load_state", "store_state", "step_core", "measure_core", "run_open_loop_final",
            "run_open_loop"]
 
 #: Bit set in a step's flags when an amplifier output was clipped.
@@ -52,6 +56,180 @@ def env_view(st: PlantState, i: int) -> tuple:
     return (st.x[i], st.xdot[i], st.v[i], st.v_lag[i], st.h[i], st.q_meas[i], st.vel[i])
 
 
+# --------------------------------------------------------------------------- scalar core
+# The compiled loops keep one plant's state in a flat tuple of 21 floats
+#   (x0, x1, x2, xd0, xd1, xd2, v0, v1, v2, vl0, vl1, vl2, h0, h1, h2,
+#    qm0, qm1, qm2, w0, w1, w2)
+# (true pose, its rate, amplifier output, lag state, Bouc–Wen variable,
+# measured pose, velocity estimate), so the state stays in registers over a
+# run and is written back to the :class:`PlantState` arrays once.
+
+
+@njit(cache=True, inline="always")
+def params_tuple(p: np.ndarray) -> tuple:
+    """Return the packed parameter row ``p`` (shape (N_PARAMS,)) as a tuple of floats.
+
+    The scalar core takes its parameters as this tuple: a value, so the
+    compiled loops keep it in registers or on the stack, with no reference
+    counting and no reloads after stores to the output arrays.
+    """
+    return (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7],
+            p[8], p[9], p[10], p[11], p[12], p[13], p[14], p[15],
+            p[16], p[17], p[18], p[19], p[20], p[21], p[22], p[23],
+            p[24], p[25], p[26], p[27], p[28], p[29], p[30], p[31],
+            p[32], p[33], p[34], p[35], p[36], p[37], p[38], p[39],
+            p[40], p[41], p[42], p[43], p[44], p[45], p[46], p[47],
+            p[48], p[49], p[50], p[51], p[52], p[53], p[54], p[55],
+            p[56], p[57], p[58], p[59], p[60], p[61], p[62], p[63],
+            p[64], p[65], p[66], p[67], p[68], p[69], p[70], p[71],
+            p[72], p[73], p[74], p[75], p[76], p[77])
+
+
+@njit(cache=True, inline="always")
+def load_state(st: PlantState, i: int) -> tuple:
+    """Return the state of plant ``i`` as the flat 21-float tuple of the scalar core."""
+    return (st.x[i, 0], st.x[i, 1], st.x[i, 2], st.xdot[i, 0], st.xdot[i, 1], st.xdot[i, 2],
+            st.v[i, 0], st.v[i, 1], st.v[i, 2], st.v_lag[i, 0], st.v_lag[i, 1],
+            st.v_lag[i, 2], st.h[i, 0], st.h[i, 1], st.h[i, 2], st.q_meas[i, 0],
+            st.q_meas[i, 1], st.q_meas[i, 2], st.vel[i, 0], st.vel[i, 1], st.vel[i, 2])
+
+
+@njit(cache=True, inline="always")
+def store_state(st: PlantState, i: int, s: tuple) -> None:
+    """Write the flat state tuple ``s`` (see :func:`load_state`) back to plant ``i``."""
+    st.x[i, 0] = s[0]
+    st.x[i, 1] = s[1]
+    st.x[i, 2] = s[2]
+    st.xdot[i, 0] = s[3]
+    st.xdot[i, 1] = s[4]
+    st.xdot[i, 2] = s[5]
+    st.v[i, 0] = s[6]
+    st.v[i, 1] = s[7]
+    st.v[i, 2] = s[8]
+    st.v_lag[i, 0] = s[9]
+    st.v_lag[i, 1] = s[10]
+    st.v_lag[i, 2] = s[11]
+    st.h[i, 0] = s[12]
+    st.h[i, 1] = s[13]
+    st.h[i, 2] = s[14]
+    st.q_meas[i, 0] = s[15]
+    st.q_meas[i, 1] = s[16]
+    st.q_meas[i, 2] = s[17]
+    st.vel[i, 0] = s[18]
+    st.vel[i, 1] = s[19]
+    st.vel[i, 2] = s[20]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _actuator(p: tuple, a: int, u0: float, u1: float, u2: float, v_prev: float,
+              vl: float, h: float) -> tuple[float, float, float, float, int]:
+    """Run amplifier and Bouc–Wen of actuator ``a``; return ``(v, v_lag, h, stroke, sat_flag)``."""
+    o = P.I_A + 3 * a
+    vb = p[P.I_VBIAS]
+    v = vb + p[o] * u0 + p[o + 1] * u1 + p[o + 2] * u2
+    if p[P.I_SW_LAG] != 0.0:
+        vl = vl + p[P.I_LAG_A] * (v - vl)
+        v = vl
+    sat = 0
+    if p[P.I_SW_CLIP] != 0.0 and (v < p[P.I_VMIN] or v > p[P.I_VMAX]):
+        v = _clip(v, p[P.I_VMIN], p[P.I_VMAX])
+        sat = FLAG_SAT
+    if p[P.I_SW_HYST] != 0.0:
+        dv = v - v_prev
+        h = h + p[P.I_BW_ALPHA] * dv - p[P.I_BW_BETA] * abs(dv) * h \
+            - p[P.I_BW_GAMMA] * dv * abs(h)
+    return v, vl, h, p[P.I_STROKE] * (v - vb - h), sat
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _axis(p: tuple, ax: int, d0: float, d1: float, d2: float, x: float,
+          xd: float) -> tuple[float, float]:
+    """Step coupling and exact ZOH of axis ``ax``; return the new ``(x, xdot)``."""
+    j = P.I_JTRUE + 3 * ax
+    qs = p[j] * d0 + p[j + 1] * d1 + p[j + 2] * d2
+    o = P.I_PHI + 4 * ax
+    g = P.I_GAM + 2 * ax
+    return (p[o] * x + p[o + 1] * xd + p[g] * qs,
+            p[o + 2] * x + p[o + 3] * xd + p[g + 1] * qs)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _probe(p: tuple, j: int, x0: float, x1: float, x2: float,
+           rs: np.uint64) -> tuple[float, np.uint64, int]:
+    """Return probe ``j``'s reading minus the nominal gap [m]: ``(gap, rs, probe_flag)``."""
+    o = P.I_M + 3 * j
+    gap0 = p[P.I_GAP0]
+    rng_ = p[P.I_RANGE]
+    g = gap0 + p[o] * x0 + p[o + 1] * x1 + p[o + 2] * x2
+    sig = p[P.I_NOISE] if p[P.I_SW_NOISE] != 0.0 else 0.0
+    if sig != 0.0:
+        rs, z = normal(rs)
+        g += sig * z
+    flag = 0
+    if g < 0.0 or g > rng_:
+        flag = FLAG_PROBE
+        if p[P.I_SW_PCLIP] != 0.0:
+            g = _clip(g, 0.0, rng_)
+    if p[P.I_SW_QUANT] != 0.0:
+        code = math.floor(g * p[P.I_INV_LSB] + 0.5)
+        code = _clip(code, 0.0, p[P.I_QMAX])
+        g = code * p[P.I_LSB]
+    return g - gap0, rs, flag
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _recon(p: tuple, j: int, g0: float, g1: float, g2: float, qm: float,
+           w: float) -> tuple[float, float]:
+    """Return pose coordinate ``j`` from the gaps and its velocity estimate: ``(q, vel)``."""
+    o = P.I_MINV + 3 * j
+    q = p[o] * g0 + p[o + 1] * g1 + p[o + 2] * g2
+    raw = (q - qm) * p[P.I_INV_DT]
+    if p[P.I_SW_VFILT] != 0.0:
+        w = w + p[P.I_VEL_A] * (raw - w)
+    else:
+        w = raw
+    return q, w
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def measure_core(p: tuple, x0: float, x1: float, x2: float, qm0: float, qm1: float,
+                 qm2: float, w0: float, w1: float, w2: float,
+                 rs: np.uint64) -> tuple:
+    """Scalar form of :func:`measure`: ``(qm0, qm1, qm2, w0, w1, w2, flag, rs)``."""
+    g0, rs, f0 = _probe(p, 0, x0, x1, x2, rs)
+    g1, rs, f1 = _probe(p, 1, x0, x1, x2, rs)
+    g2, rs, f2 = _probe(p, 2, x0, x1, x2, rs)
+    q0, w0 = _recon(p, 0, g0, g1, g2, qm0, w0)
+    q1, w1 = _recon(p, 1, g0, g1, g2, qm1, w1)
+    q2, w2 = _recon(p, 2, g0, g1, g2, qm2, w2)
+    return q0, q1, q2, w0, w1, w2, f0 | f1 | f2, rs
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def step_core(p: tuple, s: tuple, rs: np.uint64, u0: float, u1: float,
+              u2: float) -> tuple:
+    """Scalar form of :func:`plant_step` on the flat state tuple (:func:`load_state`).
+
+    Returns
+    -------
+    tuple
+        ``(s_new, rs, flag)``; the voltages applied are ``s_new[6:9]``.
+    """
+    (x0, x1, x2, xd0, xd1, xd2, v0, v1, v2, vl0, vl1, vl2, h0, h1, h2,
+     qm0, qm1, qm2, w0, w1, w2) = s
+    v0, vl0, h0, d0, f0 = _actuator(p, 0, u0, u1, u2, v0, vl0, h0)
+    v1, vl1, h1, d1, f1 = _actuator(p, 1, u0, u1, u2, v1, vl1, h1)
+    v2, vl2, h2, d2, f2 = _actuator(p, 2, u0, u1, u2, v2, vl2, h2)
+    x0, xd0 = _axis(p, 0, d0, d1, d2, x0, xd0)
+    x1, xd1 = _axis(p, 1, d0, d1, d2, x1, xd1)
+    x2, xd2 = _axis(p, 2, d0, d1, d2, x2, xd2)
+    qm0, qm1, qm2, w0, w1, w2, fm, rs = measure_core(p, x0, x1, x2, qm0, qm1, qm2,
+                                                     w0, w1, w2, rs)
+    s = (x0, x1, x2, xd0, xd1, xd2, v0, v1, v2, vl0, vl1, vl2, h0, h1, h2,
+         qm0, qm1, qm2, w0, w1, w2)
+    return s, rs, f0 | f1 | f2 | fm
+
+
 @njit(cache=True, inline="always", error_model="numpy")
 def measure(p: np.ndarray, sv: tuple, rs: np.uint64) -> tuple[int, np.uint64]:
     """Read the three probes of one plant and update its measured pose.
@@ -65,48 +243,14 @@ def measure(p: np.ndarray, sv: tuple, rs: np.uint64) -> tuple[int, np.uint64]:
     x = sv[0]
     qm = sv[5]
     vel = sv[6]
-    gap0 = p[P.I_GAP0]
-    rng_ = p[P.I_RANGE]
-    lsb = p[P.I_LSB]
-    inv_lsb = 1.0 / lsb
-    sig = p[P.I_NOISE] if p[P.I_SW_NOISE] != 0.0 else 0.0
-    flag = 0
-    g0 = 0.0
-    g1 = 0.0
-    g2 = 0.0
-    for j in range(3):
-        g = gap0 + p[P.I_M + 3 * j] * x[0] + p[P.I_M + 3 * j + 1] * x[1] \
-            + p[P.I_M + 3 * j + 2] * x[2]
-        if sig != 0.0:
-            rs, z = normal(rs)
-            g += sig * z
-        if g < 0.0 or g > rng_:
-            flag = FLAG_PROBE
-            if p[P.I_SW_PCLIP] != 0.0:
-                g = _clip(g, 0.0, rng_)
-        if p[P.I_SW_QUANT] != 0.0:
-            code = math.floor(g * inv_lsb + 0.5)
-            code = _clip(code, 0.0, p[P.I_QMAX])
-            g = code * lsb
-        g -= gap0
-        if j == 0:
-            g0 = g
-        elif j == 1:
-            g1 = g
-        else:
-            g2 = g
-    inv_dt = 1.0 / p[P.I_DT]
-    a = p[P.I_VEL_A]
-    filt = p[P.I_SW_VFILT] != 0.0
-    for j in range(3):
-        q = p[P.I_MINV + 3 * j] * g0 + p[P.I_MINV + 3 * j + 1] * g1 \
-            + p[P.I_MINV + 3 * j + 2] * g2
-        raw = (q - qm[j]) * inv_dt
-        if filt:
-            vel[j] += a * (raw - vel[j])
-        else:
-            vel[j] = raw
-        qm[j] = q
+    q0, q1, q2, w0, w1, w2, flag, rs = measure_core(
+        params_tuple(p), x[0], x[1], x[2], qm[0], qm[1], qm[2], vel[0], vel[1], vel[2], rs)
+    qm[0] = q0
+    qm[1] = q1
+    qm[2] = q2
+    vel[0] = w0
+    vel[1] = w1
+    vel[2] = w2
     return flag, rs
 
 
@@ -137,56 +281,19 @@ def plant_step(p: np.ndarray, sv: tuple, rs: np.uint64, u0: float, u1: float,
     rs : numpy.uint64
         The advanced generator state.
     """
-    x = sv[0]
-    xd = sv[1]
-    vv = sv[2]
-    vl = sv[3]
-    hh = sv[4]
-    flag = 0
-    vb = p[P.I_VBIAS]
-    lag = p[P.I_SW_LAG] != 0.0
-    la = p[P.I_LAG_A]
-    hyst = p[P.I_SW_HYST] != 0.0
-    al = p[P.I_BW_ALPHA]
-    be = p[P.I_BW_BETA]
-    ga = p[P.I_BW_GAMMA]
-    stroke = p[P.I_STROKE]
-    d0 = 0.0
-    d1 = 0.0
-    d2 = 0.0
-    for a in range(3):
-        v = vb + p[P.I_A + 3 * a] * u0 + p[P.I_A + 3 * a + 1] * u1 + p[P.I_A + 3 * a + 2] * u2
-        if lag:
-            vl[a] += la * (v - vl[a])
-            v = vl[a]
-        if p[P.I_SW_CLIP] != 0.0 and (v < p[P.I_VMIN] or v > p[P.I_VMAX]):
-            v = _clip(v, p[P.I_VMIN], p[P.I_VMAX])
-            flag |= FLAG_SAT
-        h = hh[a]
-        if hyst:
-            dv = v - vv[a]
-            h = h + al * dv - be * abs(dv) * h - ga * dv * abs(h)
-            hh[a] = h
-        vv[a] = v
-        v_out[a] = v
-        d = stroke * (v - vb - h)
-        if a == 0:
-            d0 = d
-        elif a == 1:
-            d1 = d
-        else:
-            d2 = d
-    for ax in range(3):
-        qs = p[P.I_JTRUE + 3 * ax] * d0 + p[P.I_JTRUE + 3 * ax + 1] * d1 \
-            + p[P.I_JTRUE + 3 * ax + 2] * d2
-        x0 = x[ax]
-        x1 = xd[ax]
-        o = P.I_PHI + 4 * ax
-        g = P.I_GAM + 2 * ax
-        x[ax] = p[o] * x0 + p[o + 1] * x1 + p[g] * qs
-        xd[ax] = p[o + 2] * x0 + p[o + 3] * x1 + p[g + 1] * qs
-    f, rs = measure(p, sv, rs)
-    return flag | f, rs
+    s = (sv[0][0], sv[0][1], sv[0][2], sv[1][0], sv[1][1], sv[1][2], sv[2][0], sv[2][1],
+         sv[2][2], sv[3][0], sv[3][1], sv[3][2], sv[4][0], sv[4][1], sv[4][2], sv[5][0],
+         sv[5][1], sv[5][2], sv[6][0], sv[6][1], sv[6][2])
+    s, rs, flag = step_core(params_tuple(p), s, rs, u0, u1, u2)
+    for b in range(7):
+        arr = sv[b]
+        arr[0] = s[3 * b]
+        arr[1] = s[3 * b + 1]
+        arr[2] = s[3 * b + 2]
+    v_out[0] = s[6]
+    v_out[1] = s[7]
+    v_out[2] = s[8]
+    return flag, rs
 
 
 @njit(cache=True, error_model="numpy")
@@ -233,21 +340,27 @@ def run_open_loop(pp: np.ndarray, st: PlantState, efforts: np.ndarray, q_true: n
         out of range at ``t_{k+1}``).
     """
     n, t = efforts.shape[0], efforts.shape[1]
-    vbuf = np.empty(3)
     for i in range(n):
-        p = pp[i]
-        sv = env_view(st, i)
+        p = params_tuple(pp[i])
+        s = load_state(st, i)
         rs = st.rng[i]
         for k in range(t):
-            for j in range(3):
-                q_true[i, k, j] = st.x[i, j]
-                q_meas[i, k, j] = st.q_meas[i, j]
-                vel[i, k, j] = st.vel[i, j]
-            f, rs = plant_step(p, sv, rs, efforts[i, k, 0], efforts[i, k, 1],
-                               efforts[i, k, 2], vbuf)
-            for j in range(3):
-                volts[i, k, j] = vbuf[j]
+            q_true[i, k, 0] = s[0]
+            q_true[i, k, 1] = s[1]
+            q_true[i, k, 2] = s[2]
+            q_meas[i, k, 0] = s[15]
+            q_meas[i, k, 1] = s[16]
+            q_meas[i, k, 2] = s[17]
+            vel[i, k, 0] = s[18]
+            vel[i, k, 1] = s[19]
+            vel[i, k, 2] = s[20]
+            s, rs, f = step_core(p, s, rs, efforts[i, k, 0], efforts[i, k, 1],
+                                 efforts[i, k, 2])
+            volts[i, k, 0] = s[6]
+            volts[i, k, 1] = s[7]
+            volts[i, k, 2] = s[8]
             flags[i, k] = f
+        store_state(st, i, s)
         st.rng[i] = rs
 
 
@@ -267,16 +380,20 @@ def run_open_loop_final(pp: np.ndarray, st: PlantState, efforts: np.ndarray,
         samples with a probe out of range (column 1).
     """
     n, t = efforts.shape[0], efforts.shape[1]
-    vbuf = np.empty(3)
     for i in range(n):
-        p = pp[i]
-        sv = env_view(st, i)
+        p = params_tuple(pp[i])
+        s = load_state(st, i)
         rs = st.rng[i]
+        n_sat = 0
+        n_probe = 0
         for k in range(t):
-            f, rs = plant_step(p, sv, rs, efforts[i, k, 0], efforts[i, k, 1],
-                               efforts[i, k, 2], vbuf)
+            s, rs, f = step_core(p, s, rs, efforts[i, k, 0], efforts[i, k, 1],
+                                 efforts[i, k, 2])
             if f & FLAG_SAT:
-                counts[i, 0] += 1
+                n_sat += 1
             if f & FLAG_PROBE:
-                counts[i, 1] += 1
+                n_probe += 1
+        store_state(st, i, s)
         st.rng[i] = rs
+        counts[i, 0] += n_sat
+        counts[i, 1] += n_probe

@@ -48,7 +48,10 @@ I_SW_QUANT = 72
 I_SW_PCLIP = 73
 I_SW_VFILT = 74
 I_QMAX = 75  # top ADC code (2**bits - 1)
-N_PARAMS = 76
+# Derived constants (computed once here so the step does not divide).
+I_INV_LSB = 76  # 1 / adc_lsb   [1/m]
+I_INV_DT = 77  # 1 / dt   [1/s]
+N_PARAMS = 78
 
 
 @njit(cache=True)
@@ -143,6 +146,9 @@ def pack_params(p: StageParams) -> np.ndarray:
     out[I_SW_PCLIP] = float(p.probe_clip)
     out[I_SW_VFILT] = float(p.velocity_filter)
     out[I_QMAX] = float(2 ** int(p.adc_bits) - 1)
+    with np.errstate(divide="ignore"):
+        out[I_INV_LSB] = np.float64(1.0) / np.float64(p.adc_lsb)
+        out[I_INV_DT] = np.float64(1.0) / np.float64(p.dt)
     return out
 
 
