@@ -107,7 +107,7 @@ class Controller(ABC):
             cp[g + K.G_C] = self.model.c[ax]
             cp[g + K.G_K] = self.model.k[ax]
         self._fill(cp)
-        return cp
+        return K.finish_pack(cp)
 
     def _fill(self, cp: np.ndarray) -> None:  # noqa: B027 - optional hook
         """Write the gains into ``cp`` (the base controller has none)."""

@@ -50,7 +50,11 @@ class LoopBatch:
             raise ValueError(f"{len(params)} plants but {len(controllers)} controllers")
         self.n_envs = len(params)
         self.pp = pack_batch(list(params))
-        self.cp = np.stack([c.pack() for c in controllers])
+        packed: dict[int, np.ndarray] = {}  # the same controller object is packed once
+        for c in controllers:
+            if id(c) not in packed:
+                packed[id(c)] = c.pack()
+        self.cp = np.stack([packed[id(c)] for c in controllers])
         self.st: PlantState = empty_state(self.n_envs)
         self.cs = np.zeros((self.n_envs, K.N_CSTATE))
         self.acc = np.zeros((self.n_envs, K.N_ACC))

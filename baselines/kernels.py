@@ -8,7 +8,9 @@ selected by an integer code, so PID, SMC, SMC-NDO and "none" share the loop.
 
 Packed controller parameters ``cp`` (per plant, ``N_CTRL``):
 ``[kind, dt, anti_windup]`` then per axis ``kp ki kd lambda_p lambda_i lambda_d
-a1 a2 l m c k``. Controller state ``cs`` (per plant, ``N_CSTATE``):
+a1 a2 l m c k`` and the derived ``m λi/λd, m λp/λd, c/m, k/m, l/m``
+(:func:`finish_pack`, so the loop does not divide). Controller state ``cs``
+(per plant, ``N_CSTATE``):
 ``int_e (3), z (3), d_hat (3), u_base (3), sat_prev``.
 """
 
@@ -19,12 +21,19 @@ import math
 import numpy as np
 from numba import njit
 
-from ztt_env.plant.kernel import FLAG_PROBE, FLAG_SAT, env_view, plant_step
+from ztt_env.plant.kernel import (
+    FLAG_PROBE,
+    FLAG_SAT,
+    load_state,
+    params_tuple,
+    step_core,
+    store_state,
+)
 from ztt_env.plant.state import PlantState
 
 __all__ = [
     "KIND_NONE", "KIND_PID", "KIND_SMC", "KIND_SMC_NDO", "N_CTRL", "N_CSTATE", "N_ACC",
-    "control_law", "closed_loop",
+    "control_law", "closed_loop", "finish_pack", "ctrl_tuple", "law_core", "ndo_core",
 ]
 
 KIND_NONE = 0
@@ -36,8 +45,10 @@ C_KIND = 0
 C_DT = 1
 C_AW = 2
 C_AXIS = 3  # start of the per-axis blocks
-C_STRIDE = 12
+C_STRIDE = 17
 (G_KP, G_KI, G_KD, G_LP, G_LI, G_LD, G_A1, G_A2, G_L, G_M, G_C, G_K) = range(12)
+# derived per-axis constants (finish_pack): m li/ld, m lp/ld, c/m, k/m, l/m
+(G_MLI_LD, G_MLP_LD, G_C_M, G_K_M, G_L_M) = range(12, 17)
 N_CTRL = C_AXIS + 3 * C_STRIDE
 
 S_INT = 0
@@ -59,6 +70,108 @@ A_SAT = 19  # saturated samples
 A_PROBE = 20  # samples with a probe out of range
 A_DIVERGED = 21  # 1 if the true error left the guard (the run stopped there)
 N_ACC = 22
+
+
+if N_CTRL != 54:  # ctrl_tuple lists every entry of the packed row
+    raise ImportError("baselines.kernels.ctrl_tuple is out of date with N_CTRL")
+
+
+def finish_pack(cp: np.ndarray) -> np.ndarray:
+    """Fill the derived per-axis constants of a packed controller row in place.
+
+    Parameters
+    ----------
+    cp : numpy.ndarray, shape (N_CTRL,)
+        Packed controller parameters with the gains and the nominal model set.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N_CTRL,)
+        ``cp`` itself, with ``m λi/λd``, ``m λp/λd``, ``c/m``, ``k/m`` and
+        ``l/m`` per axis (IEEE results, inf or nan where a divisor is 0, as the
+        compiled loop would get).
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for ax in range(3):
+            g = C_AXIS + C_STRIDE * ax
+            m = np.float64(cp[g + G_M])
+            cp[g + G_MLI_LD] = m * (np.float64(cp[g + G_LI]) / np.float64(cp[g + G_LD]))
+            cp[g + G_MLP_LD] = m * (np.float64(cp[g + G_LP]) / np.float64(cp[g + G_LD]))
+            cp[g + G_C_M] = np.float64(cp[g + G_C]) / m
+            cp[g + G_K_M] = np.float64(cp[g + G_K]) / m
+            cp[g + G_L_M] = np.float64(cp[g + G_L]) / m
+    return cp
+
+
+@njit(cache=True, inline="always")
+def ctrl_tuple(c: np.ndarray) -> tuple:
+    """Return a packed controller row (shape (N_CTRL,)) as a tuple of floats."""
+    return (c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8],
+            c[9], c[10], c[11], c[12], c[13], c[14], c[15], c[16], c[17],
+            c[18], c[19], c[20], c[21], c[22], c[23], c[24], c[25], c[26],
+            c[27], c[28], c[29], c[30], c[31], c[32], c[33], c[34], c[35],
+            c[36], c[37], c[38], c[39], c[40], c[41], c[42], c[43], c[44],
+            c[45], c[46], c[47], c[48], c[49], c[50], c[51], c[52], c[53])
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def law_core(c: tuple, kind: int, ax: int, q: float, qd: float, r: float, rd: float,
+             rdd: float, integ: float, satprev: float, z: float,
+             dhat: float) -> tuple[float, float, float]:
+    """Scalar form of :func:`control_law` on a :func:`ctrl_tuple` row.
+
+    Parameters
+    ----------
+    c : tuple of float
+        Packed controller parameters.
+    kind : int
+        Controller code (``KIND_*``).
+    ax : int
+        Axis index.
+    q, qd, r, rd, rdd : float
+        Measured pose, velocity estimate, reference position, velocity and
+        acceleration (SI).
+    integ, satprev, z, dhat : float
+        The axis's integral, the saturation flag of the last sample, the NDO
+        state and the last disturbance estimate.
+
+    Returns
+    -------
+    tuple of float
+        ``(u, integ, dhat)``: base effort (effort units), updated integral and
+        disturbance estimate.
+    """
+    if kind == KIND_NONE:
+        return 0.0, integ, 0.0
+    g = C_AXIS + C_STRIDE * ax
+    dt = c[C_DT]
+    e = q - r
+    ed = qd - rd
+    if kind == KIND_PID:
+        if not (c[C_AW] != 0.0 and satprev != 0.0):
+            integ = integ + e * dt
+        return -(c[g + G_KP] * e + c[g + G_KI] * integ + c[g + G_KD] * ed), integ, dhat
+    integ = integ + e * dt
+    s = c[g + G_LP] * e + c[g + G_LI] * integ + c[g + G_LD] * ed
+    u = (c[g + G_C] * qd + c[g + G_K] * q + c[g + G_M] * rdd - c[g + G_MLI_LD] * e
+         - c[g + G_MLP_LD] * ed - c[g + G_A1] * s - c[g + G_A2] * math.tanh(s))
+    if kind == KIND_SMC_NDO:
+        dhat = z + c[g + G_L] * qd
+        u -= dhat
+    else:
+        dhat = 0.0
+    return u, integ, dhat
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def ndo_core(c: tuple, ax: int, q: float, qd: float, u: float, z: float) -> float:
+    """Scalar form of :func:`_ndo_update`: return the NDO state ``z`` one sample on."""
+    g = C_AXIS + C_STRIDE * ax
+    lgain = c[g + G_L]
+    lm = c[g + G_L_M]
+    f = -c[g + G_C_M] * qd - c[g + G_K_M] * q
+    zdot = -lm * z - lm * (lgain * qd) - lgain * f - lm * u
+    return z + c[C_DT] * zdot
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -188,43 +301,75 @@ def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
     n = pp.shape[0]
     rec = rec_q_true.shape[1] > 0
     t_ref = ref_pos.shape[1]
-    vbuf = np.empty(3)
-    ub = np.empty(3)
     la = np.empty(N_ACC)  # local copy of one plant's accumulators
     for i in range(n):
         if acc[i, A_DIVERGED] != 0.0:
             continue
-        p = pp[i]
-        c = cp[i]
-        s = cs[i]
-        sv = env_view(st, i)
+        p = params_tuple(pp[i])
+        c = ctrl_tuple(cp[i])
+        kind = int(c[C_KIND])
+        ndo = kind == KIND_SMC_NDO
+        sx = load_state(st, i)
         rs = st.rng[i]
-        qm = sv[5]
-        vel = sv[6]
-        x = sv[0]
+        in0 = cs[i, S_INT]
+        in1 = cs[i, S_INT + 1]
+        in2 = cs[i, S_INT + 2]
+        z0 = cs[i, S_Z]
+        z1 = cs[i, S_Z + 1]
+        z2 = cs[i, S_Z + 2]
+        dh0 = cs[i, S_DHAT]
+        dh1 = cs[i, S_DHAT + 1]
+        dh2 = cs[i, S_DHAT + 2]
+        ub0 = cs[i, S_UBASE]
+        ub1 = cs[i, S_UBASE + 1]
+        ub2 = cs[i, S_UBASE + 2]
+        sp = cs[i, S_SATPREV]
         ri = ref_idx[i]
+        ms = metric_start[i]
         for j in range(N_ACC):
             la[j] = acc[i, j]
         for k in range(n_steps):
             kr = k0[i] + k
             if kr >= t_ref:
                 kr = t_ref - 1
-            for ax in range(3):
-                ub[ax] = control_law(c, s, ax, qm[ax], vel[ax], ref_pos[ri, kr, ax],
-                                     ref_vel[ri, kr, ax], ref_acc[ri, kr, ax])
-                s[S_UBASE + ax] = ub[ax]
-            u0 = ub[0] + _series_at(residual, i, k, 0)
-            u1 = ub[1] + _series_at(residual, i, k, 1)
-            u2 = ub[2] + _series_at(residual, i, k, 2)
-            in_win = kr >= metric_start[i]
+            r0 = ref_pos[ri, kr, 0]
+            r1 = ref_pos[ri, kr, 1]
+            r2 = ref_pos[ri, kr, 2]
+            q0 = sx[15]
+            q1 = sx[16]
+            q2 = sx[17]
+            v0 = sx[18]
+            v1 = sx[19]
+            v2 = sx[20]
+            ub0, in0, dh0 = law_core(c, kind, 0, q0, v0, r0, ref_vel[ri, kr, 0],
+                                     ref_acc[ri, kr, 0], in0, sp, z0, dh0)
+            ub1, in1, dh1 = law_core(c, kind, 1, q1, v1, r1, ref_vel[ri, kr, 1],
+                                     ref_acc[ri, kr, 1], in1, sp, z1, dh1)
+            ub2, in2, dh2 = law_core(c, kind, 2, q2, v2, r2, ref_vel[ri, kr, 2],
+                                     ref_acc[ri, kr, 2], in2, sp, z2, dh2)
+            u0 = ub0 + _series_at(residual, i, k, 0)
+            u1 = ub1 + _series_at(residual, i, k, 1)
+            u2 = ub2 + _series_at(residual, i, k, 2)
+            in_win = kr >= ms
             if in_win:
-                for ax in range(3):
-                    em = qm[ax] - ref_pos[ri, kr, ax]
-                    et = x[ax] - ref_pos[ri, kr, ax]
-                    la[A_SSE_MEAS + ax] += em * em
-                    la[A_SSE_TRUE + ax] += et * et
-                    la[A_MAX_MEAS + ax] = max(la[A_MAX_MEAS + ax], abs(em))
-                    la[A_MAX_TRUE + ax] = max(la[A_MAX_TRUE + ax], abs(et))
+                em = q0 - r0
+                et = sx[0] - r0
+                la[A_SSE_MEAS] += em * em
+                la[A_SSE_TRUE] += et * et
+                la[A_MAX_MEAS] = max(la[A_MAX_MEAS], abs(em))
+                la[A_MAX_TRUE] = max(la[A_MAX_TRUE], abs(et))
+                em = q1 - r1
+                et = sx[1] - r1
+                la[A_SSE_MEAS + 1] += em * em
+                la[A_SSE_TRUE + 1] += et * et
+                la[A_MAX_MEAS + 1] = max(la[A_MAX_MEAS + 1], abs(em))
+                la[A_MAX_TRUE + 1] = max(la[A_MAX_TRUE + 1], abs(et))
+                em = q2 - r2
+                et = sx[2] - r2
+                la[A_SSE_MEAS + 2] += em * em
+                la[A_SSE_TRUE + 2] += et * et
+                la[A_MAX_MEAS + 2] = max(la[A_MAX_MEAS + 2], abs(em))
+                la[A_MAX_TRUE + 2] = max(la[A_MAX_TRUE + 2], abs(et))
                 la[A_SSU] += u0 * u0
                 la[A_SSU + 1] += u1 * u1
                 la[A_SSU + 2] += u2 * u2
@@ -233,43 +378,54 @@ def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
                 la[A_MAXU + 2] = max(la[A_MAXU + 2], abs(u2))
                 la[A_N] += 1.0
             if rec:
-                for ax in range(3):
-                    rec_q_true[i, k, ax] = x[ax]
-                    rec_q_meas[i, k, ax] = qm[ax]
-                    rec_dhat[i, k, ax] = s[S_DHAT + ax]
+                rec_q_true[i, k, 0] = sx[0]
+                rec_q_true[i, k, 1] = sx[1]
+                rec_q_true[i, k, 2] = sx[2]
+                rec_q_meas[i, k, 0] = q0
+                rec_q_meas[i, k, 1] = q1
+                rec_q_meas[i, k, 2] = q2
+                rec_dhat[i, k, 0] = dh0
+                rec_dhat[i, k, 1] = dh1
+                rec_dhat[i, k, 2] = dh2
                 rec_u[i, k, 0] = u0
                 rec_u[i, k, 1] = u1
                 rec_u[i, k, 2] = u2
-            q0 = qm[0]
-            q1 = qm[1]
-            q2 = qm[2]
-            v0 = vel[0]
-            v1 = vel[1]
-            v2 = vel[2]
-            f, rs = plant_step(p, sv, rs, u0 + _series_at(disturbance, i, k, 0),
-                               u1 + _series_at(disturbance, i, k, 1),
-                               u2 + _series_at(disturbance, i, k, 2), vbuf)
-            if int(c[C_KIND]) == KIND_SMC_NDO:
-                _ndo_update(c, s, 0, q0, v0, u0)
-                _ndo_update(c, s, 1, q1, v1, u1)
-                _ndo_update(c, s, 2, q2, v2, u2)
-            s[S_SATPREV] = 1.0 if (f & FLAG_SAT) else 0.0
+            sx, rs, f = step_core(p, sx, rs, u0 + _series_at(disturbance, i, k, 0),
+                                  u1 + _series_at(disturbance, i, k, 1),
+                                  u2 + _series_at(disturbance, i, k, 2))
+            if ndo:
+                z0 = ndo_core(c, 0, q0, v0, u0, z0)
+                z1 = ndo_core(c, 1, q1, v1, u1, z1)
+                z2 = ndo_core(c, 2, q2, v2, u2, z2)
+            sp = 1.0 if (f & FLAG_SAT) else 0.0
             if in_win:
                 if f & FLAG_SAT:
                     la[A_SAT] += 1.0
                 if f & FLAG_PROBE:
                     la[A_PROBE] += 1.0
             if rec:
-                for ax in range(3):
-                    rec_volts[i, k, ax] = vbuf[ax]
+                rec_volts[i, k, 0] = sx[6]
+                rec_volts[i, k, 1] = sx[7]
+                rec_volts[i, k, 2] = sx[8]
                 rec_flags[i, k] = f
-            bad = False
-            for ax in range(3):
-                if not abs(x[ax] - ref_pos[ri, kr, ax]) <= guard:
-                    bad = True
-            if bad:
+            if not (abs(sx[0] - r0) <= guard and abs(sx[1] - r1) <= guard
+                    and abs(sx[2] - r2) <= guard):
                 la[A_DIVERGED] = 1.0
                 break
+        store_state(st, i, sx)
         st.rng[i] = rs
+        cs[i, S_INT] = in0
+        cs[i, S_INT + 1] = in1
+        cs[i, S_INT + 2] = in2
+        cs[i, S_Z] = z0
+        cs[i, S_Z + 1] = z1
+        cs[i, S_Z + 2] = z2
+        cs[i, S_DHAT] = dh0
+        cs[i, S_DHAT + 1] = dh1
+        cs[i, S_DHAT + 2] = dh2
+        cs[i, S_UBASE] = ub0
+        cs[i, S_UBASE + 1] = ub1
+        cs[i, S_UBASE + 2] = ub2
+        cs[i, S_SATPREV] = sp
         for j in range(N_ACC):
             acc[i, j] = la[j]

@@ -10,6 +10,7 @@ each plant of a batch may have its own (e.g. randomised) parameters.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 import scipy.linalg
@@ -84,6 +85,12 @@ def bouc_wen_span(alpha: float, beta: float, gamma: float, v_lo: float, v_hi: fl
     return top - bottom
 
 
+@lru_cache(maxsize=256)
+def _rho(alpha: float, beta: float, gamma: float, v_lo: float, v_hi: float) -> float:
+    """Stroke rescaling ρ (a pure function of the Bouc–Wen law, so it is cached)."""
+    return bouc_wen_span(alpha, beta, gamma, v_lo, v_hi) / (v_hi - v_lo)
+
+
 def _zoh_axis(omega: float, zeta: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     a = np.array([[0.0, 1.0], [-omega * omega, -2.0 * zeta * omega]])
     b = np.array([[0.0], [omega * omega]])
@@ -121,8 +128,8 @@ def pack_params(p: StageParams) -> np.ndarray:
     out[I_BW_GAMMA] = p.bw_gamma
     rho = 1.0
     if p.hysteresis:
-        rho = bouc_wen_span(p.bw_alpha, p.bw_beta, p.bw_gamma, p.v_min, p.v_max) / (
-            p.v_max - p.v_min)
+        rho = _rho(float(p.bw_alpha), float(p.bw_beta), float(p.bw_gamma), float(p.v_min),
+                   float(p.v_max))
     out[I_STROKE] = p.stroke_per_volt / rho
     out[I_JTRUE:I_JTRUE + 9] = p.j_true.ravel()
     for ax in range(3):
@@ -177,4 +184,8 @@ def pack_batch(params: StageParams | list[StageParams] | tuple[StageParams, ...]
         raise ValueError(f"got {len(plist)} parameter objects for n_envs={n_envs}")
     if not plist:
         raise ValueError("params must not be empty")
-    return np.stack([pack_params(p) for p in plist])
+    packed: dict[int, np.ndarray] = {}  # the same object is packed once
+    for p in plist:
+        if id(p) not in packed:
+            packed[id(p)] = pack_params(p)
+    return np.stack([packed[id(p)] for p in plist])
