@@ -180,6 +180,39 @@ def _check_reference(reference: Reference) -> None:
                          f"{type(reference).__name__}")
 
 
+def _metrics_from_acc(a: np.ndarray, n_window: int) -> TrackingMetrics | None:
+    """Return the metrics of a whole run from its running accumulators, or None.
+
+    The compiled loop sums the same squares in the same (sample) order as
+    :func:`ztt_env.metrics.tracking_metrics` does over the recorded arrays, so
+    the numbers are identical; ``None`` when the run diverged or a sum is not
+    finite (then the recorded arrays decide).
+
+    Parameters
+    ----------
+    a : numpy.ndarray, shape (N_ACC,)
+        Accumulators of one run (:mod:`baselines.kernels` ``A_*`` columns).
+    n_window : int
+        Samples from the metric start to the end of the reference.
+    """
+    if a[K.A_DIVERGED] != 0.0 or a[K.A_N] != n_window or n_window < 1:
+        return None
+    sums = a[K.A_SSE_MEAS:K.A_SSE_TRUE + 3], a[K.A_SSU:K.A_SSU + 3]
+    if not (np.all(np.isfinite(sums[0])) and np.all(np.isfinite(sums[1]))):
+        return None
+    return TrackingMetrics(
+        rmse_measured=np.sqrt(a[K.A_SSE_MEAS:K.A_SSE_MEAS + 3] / n_window),
+        rmse_true=np.sqrt(a[K.A_SSE_TRUE:K.A_SSE_TRUE + 3] / n_window),
+        max_error_measured=a[K.A_MAX_MEAS:K.A_MAX_MEAS + 3].copy(),
+        max_error_true=a[K.A_MAX_TRUE:K.A_MAX_TRUE + 3].copy(),
+        effort_rms=np.sqrt(a[K.A_SSU:K.A_SSU + 3] / n_window),
+        effort_max=a[K.A_MAXU:K.A_MAXU + 3].copy(),
+        saturation_count=int(a[K.A_SAT]),
+        probe_out_count=int(a[K.A_PROBE]),
+        n_samples=int(n_window),
+    )
+
+
 def simulate(reference: Reference, controller: Controller,
              params: StageParams | None = None, seed: int = 0,
              residual: np.ndarray | None = None,
@@ -227,8 +260,10 @@ def simulate(reference: Reference, controller: Controller,
                     disturbance=dist)
     assert out is not None
     eff = out["effort"][0]
-    m = tracking_metrics(reference.pos, out["q_meas"][0], out["q_true"][0], eff,
-                         out["flags"][0], reference.metric_start)
+    m = _metrics_from_acc(batch.acc[0], n - reference.metric_start)
+    if m is None:  # diverged (or not finite): the arrays' zero tail counts, as documented
+        m = tracking_metrics(reference.pos, out["q_meas"][0], out["q_true"][0], eff,
+                             out["flags"][0], reference.metric_start)
     return ClosedLoopResult(reference, controller.name, reference.t, out["q_true"][0],
                             out["q_meas"][0], eff, out["volts"][0], out["flags"][0],
                             out["d_hat"][0], bool(batch.acc[0, K.A_DIVERGED]), m)

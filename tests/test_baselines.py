@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -17,6 +19,7 @@ from baselines import (
     simulate_batch,
 )
 from ztt_env import StageParams, nominal_model
+from ztt_env.metrics import tracking_metrics
 from ztt_env.paper import AXES, paper_results
 from ztt_env.plant import Plant
 from ztt_env.references import DEFAULT_AMPLITUDE, EVALUATION_NAMES, Reference, make_reference
@@ -208,3 +211,16 @@ def test_paper_ordering_on_star_logo_spiral() -> None:
             rmse[name] = r.metrics.rmse_measured
         assert np.all(rmse["pid"] > rmse["smc"]), (ref_name, rmse)
         assert np.all(rmse["smc"] > rmse["smc_ndo"]), (ref_name, rmse)
+
+
+@pytest.mark.parametrize("name", ["pid", "smc", "smc_ndo", "none"])
+def test_simulate_metrics_equal_tracking_metrics_of_recorded_arrays(name: str) -> None:
+    # simulate() takes its metrics from the compiled loop's accumulators; they must be
+    # exactly the numbers tracking_metrics computes from the recorded arrays.
+    ref = make_reference("star", duration=0.3)
+    res = simulate(ref, make_controller(name), StageParams(), seed=5)
+    assert not res.diverged
+    tm = tracking_metrics(ref.pos, res.q_meas, res.q_true, res.effort, res.flags,
+                          ref.metric_start)
+    for f in dataclasses.fields(tm):
+        assert np.array_equal(getattr(res.metrics, f.name), getattr(tm, f.name)), f.name
