@@ -107,7 +107,7 @@ class ZTTStageEnv(gym.Env):
         if a.shape != (3,):
             raise ValueError(f"action has shape {a.shape}, expected (3,)")
         reward, term, trunc, err_sq = self.task.step(a[None])
-        obs = self.task.observe()[0]
+        obs = self.task.last_obs()[0]
         info: dict[str, Any] = {
             "error_true_rms": np.sqrt(err_sq[0, 0:3]),
             "error_measured_rms": np.sqrt(err_sq[0, 3:6]),
@@ -221,10 +221,14 @@ class ZTTStageVectorEnv(VectorEnv):
         if done.any():
             info["episode_metrics"] = [self.task.episode_metrics(i) if done[i] else None
                                        for i in range(self.num_envs)]
-        for i in np.flatnonzero(resetting):
-            self._reset_member(int(i))
-            reward[i] = 0.0
-            term[i] = False
-            trunc[i] = False
+        if resetting.any():
+            for i in np.flatnonzero(resetting):
+                self._reset_member(int(i))
+                reward[i] = 0.0
+                term[i] = False
+                trunc[i] = False
+            obs = self.task.observe()
+        else:
+            obs = self.task.last_obs()
         self._autoreset = term | trunc
-        return self.task.observe(), reward, term, trunc, info
+        return obs, reward, term, trunc, info

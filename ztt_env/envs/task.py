@@ -16,11 +16,18 @@ import numpy as np
 
 from baselines import Controller, LoopBatch, make_controller
 from baselines import kernels as K
+from ztt_env.envs.task_kernel import (
+    EFFORT_SCALE,
+    ERROR_SCALE,
+    TERMINATION_PENALTY,
+    VEL_SCALE,
+    observe_into,
+    task_step,
+)
 from ztt_env.params import RandomizationSpec, StageParams
 from ztt_env.plant.packing import pack_params
 from ztt_env.plant.rng import seed_states
 from ztt_env.references import (
-    DEFAULT_AMPLITUDE,
     REFERENCE_NAMES,
     Reference,
     from_array,
@@ -28,15 +35,8 @@ from ztt_env.references import (
     make_reference,
 )
 
-__all__ = ["TaskConfig", "StageTask", "ERROR_SCALE", "VEL_SCALE", "EFFORT_SCALE"]
-
-#: Normalisation of tracking errors in observation and reward [m, rad, rad].
-ERROR_SCALE = np.array([1e-7, 1e-6, 1e-6])
-#: Normalisation of velocities [m/s, rad/s].
-VEL_SCALE = np.array([1e-4, 2e-3, 1e-3])
-#: Normalisation of efforts and of the NDO estimate [effort units].
-EFFORT_SCALE = np.array([20.0, 20.0, 20.0])
-TERMINATION_PENALTY = 100.0
+__all__ = ["TaskConfig", "StageTask", "ERROR_SCALE", "VEL_SCALE", "EFFORT_SCALE",
+           "TERMINATION_PENALTY"]
 
 
 @dataclass(frozen=True)
@@ -160,6 +160,15 @@ class StageTask:
         self._empty3 = np.zeros((self.n, 0, 3))
         self._empty2 = np.zeros((self.n, 0), dtype=np.int8)
         self._no_dist = np.zeros((self.n, 0, 3))
+        # outputs of the compiled step (copied out, so callers may keep them)
+        self._obs = np.zeros((self.n, self.obs_dim), dtype=np.float32)
+        self._reward = np.zeros(self.n)
+        self._term = np.zeros(self.n, dtype=bool)
+        self._trunc = np.zeros(self.n, dtype=bool)
+        self._err_sq = np.zeros((self.n, 6))
+        self._reward_true = config.reward_pose == "true"
+        self._penalty = float(config.action_penalty)
+        self._guard = float(config.error_bound)
 
     # ---------------------------------------------------------------- references
     def _set_bank(self, refs: Sequence[Reference]) -> None:
@@ -204,57 +213,43 @@ class StageTask:
     def step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Advance every member by one agent step with ``action`` (n, 3) in [-1, 1].
 
+        One compiled call (:func:`ztt_env.envs.task_kernel.task_step`) runs the
+        window and computes reward, flags and the next observation
+        (:meth:`last_obs`).
+
         Returns
         -------
         reward, terminated, truncated : numpy.ndarray, shape (n,)
         err_sq : numpy.ndarray, shape (n, 6)
             Mean squared true (0:3) and measured (3:6) error over the window.
         """
-        a = np.asarray(action, dtype=float).reshape(self.n, 3)
-        if not np.all(np.isfinite(a)):
-            bad = a[~np.isfinite(a)][0]
-            raise ValueError(f"action contains a non-finite value {float(bad)!r}; "
+        a = np.asarray(action, dtype=np.float64).reshape(self.n, 3)
+        b = self.batch
+        bad = task_step(b.pp, b.st, b.cp, b.cs, b.acc, self.bank_pos, self.bank_vel,
+                        self.bank_acc, self.bank_len, self.bank_start, self.ref_idx, self.k,
+                        self.decim, a, self.scale, self.residual, self._zero_start,
+                        self._empty3, self._empty2, self._guard, self.weights,
+                        self._reward_true, self._penalty, self.la_offsets, self.has_ndo,
+                        self.prev_action, self.ep_sse, self.ep_count, self.ep_return,
+                        self._obs, self._reward, self._term, self._trunc, self._err_sq)
+        if bad >= 0:
+            raise ValueError(f"action contains a non-finite value {float(a.flat[bad])!r}; "
                              "actions must be finite, in [-1, 1]")
-        a = np.clip(a, -1.0, 1.0)
-        self.residual[:, 0, :] = a * self.scale
-        acc = self.batch.acc
-        acc[:] = 0.0
-        self.batch.run(self.bank_pos, self.bank_vel, self.bank_acc, self.ref_idx, self.k,
-                       self.decim, self.residual, self._zero_start, self.cfg.error_bound)
-        cnt = np.maximum(acc[:, K.A_N], 1.0)[:, None]
-        sse = np.concatenate([acc[:, K.A_SSE_TRUE:K.A_SSE_TRUE + 3],
-                              acc[:, K.A_SSE_MEAS:K.A_SSE_MEAS + 3]], axis=1)
-        err_sq = sse / cnt
-        in_win = self.k >= self.bank_start[self.ref_idx]
-        self.ep_sse[in_win] += sse[in_win]
-        self.ep_count[in_win] += acc[in_win, K.A_N]
-        self.k += self.decim
-        e = err_sq[:, 0:3] if self.cfg.reward_pose == "true" else err_sq[:, 3:6]
-        reward = -np.sum(e / ERROR_SCALE**2 * self.weights, axis=1)  # same sum order for any n
-        reward -= self.cfg.action_penalty * np.sum(a * a, axis=1)
-        terminated = (acc[:, K.A_DIVERGED] != 0.0) | (acc[:, K.A_PROBE] > 0)
-        reward = np.where(terminated, reward - TERMINATION_PENALTY, reward)
-        truncated = ~terminated & (self.k >= self.bank_len[self.ref_idx] - 1)
-        self.prev_action[:] = a
-        self.ep_return += reward
-        return reward, terminated, truncated, err_sq
+        return self._reward.copy(), self._term.copy(), self._trunc.copy(), self._err_sq.copy()
+
+    def last_obs(self) -> np.ndarray:
+        """Return the observation computed by the last :meth:`step` (n, obs_dim), float32.
+
+        Equal to :meth:`observe` until a member is reset.
+        """
+        return self._obs.copy()
 
     def observe(self) -> np.ndarray:
         """Return the observation of every member, shape (n, obs_dim), float32."""
-        st = self.batch.st
-        kk = np.minimum(self.k, self.bank_len[self.ref_idx] - 1)
-        r_now = self.bank_pos[self.ref_idx, kk]
-        parts = [(st.q_meas - r_now) / ERROR_SCALE, st.vel / VEL_SCALE,
-                 self.batch.cs[:, K.S_UBASE:K.S_UBASE + 3] / EFFORT_SCALE]
-        if self.has_ndo:
-            parts.append(self.batch.cs[:, K.S_DHAT:K.S_DHAT + 3] / EFFORT_SCALE)
-        if self.la_offsets.size:
-            idx = np.minimum(kk[:, None] + self.la_offsets[None, :],
-                             (self.bank_len[self.ref_idx] - 1)[:, None])
-            fut = self.bank_pos[self.ref_idx[:, None], idx] - r_now[:, None, :]
-            parts.append((fut / DEFAULT_AMPLITUDE).reshape(self.n, -1))
-        parts.append(self.prev_action)
-        return np.concatenate(parts, axis=1).astype(np.float32)
+        out = np.empty((self.n, self.obs_dim), dtype=np.float32)
+        observe_into(out, self.batch.st, self.batch.cs, self.bank_pos, self.bank_len,
+                     self.ref_idx, self.k, self.la_offsets, self.has_ndo, self.prev_action)
+        return out
 
     def episode_metrics(self, i: int) -> dict[str, Any]:
         """Metrics of member ``i``'s episode so far (µm / µrad, over the reference proper)."""
