@@ -25,6 +25,7 @@ from ztt_env.plant.kernel import (
     FLAG_PROBE,
     FLAG_SAT,
     load_state,
+    params_row,
     params_tuple,
     step_core,
     store_state,
@@ -71,6 +72,9 @@ A_PROBE = 20  # samples with a probe out of range
 A_DIVERGED = 21  # 1 if the true error left the guard (the run stopped there)
 N_ACC = 22
 
+#: Chunks shorter than this (and batches of more than one) run phase by phase.
+PHASED_MAX_STEPS = 4
+
 
 if N_CTRL != 54:  # ctrl_tuple lists every entry of the packed row
     raise ImportError("baselines.kernels.ctrl_tuple is out of date with N_CTRL")
@@ -112,6 +116,19 @@ def ctrl_tuple(c: np.ndarray) -> tuple:
             c[27], c[28], c[29], c[30], c[31], c[32], c[33], c[34], c[35],
             c[36], c[37], c[38], c[39], c[40], c[41], c[42], c[43], c[44],
             c[45], c[46], c[47], c[48], c[49], c[50], c[51], c[52], c[53])
+
+
+@njit(cache=True, inline="always")
+def ctrl_row(cp: np.ndarray, i: int) -> tuple:
+    """Return row ``i`` of packed controllers ``cp`` (n, N_CTRL) as a tuple (no row view)."""
+    return (cp[i, 0], cp[i, 1], cp[i, 2], cp[i, 3], cp[i, 4], cp[i, 5], cp[i, 6],
+            cp[i, 7], cp[i, 8], cp[i, 9], cp[i, 10], cp[i, 11], cp[i, 12], cp[i, 13],
+            cp[i, 14], cp[i, 15], cp[i, 16], cp[i, 17], cp[i, 18], cp[i, 19], cp[i, 20],
+            cp[i, 21], cp[i, 22], cp[i, 23], cp[i, 24], cp[i, 25], cp[i, 26], cp[i, 27],
+            cp[i, 28], cp[i, 29], cp[i, 30], cp[i, 31], cp[i, 32], cp[i, 33], cp[i, 34],
+            cp[i, 35], cp[i, 36], cp[i, 37], cp[i, 38], cp[i, 39], cp[i, 40], cp[i, 41],
+            cp[i, 42], cp[i, 43], cp[i, 44], cp[i, 45], cp[i, 46], cp[i, 47], cp[i, 48],
+            cp[i, 49], cp[i, 50], cp[i, 51], cp[i, 52], cp[i, 53])
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -254,50 +271,13 @@ def _series_at(a: np.ndarray, i: int, k: int, ax: int) -> float:
 
 
 @njit(cache=True, error_model="numpy")
-def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
+def _closed_loop_serial(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
                 ref_pos: np.ndarray, ref_vel: np.ndarray, ref_acc: np.ndarray,
                 ref_idx: np.ndarray, k0: np.ndarray, n_steps: int, residual: np.ndarray,
                 disturbance: np.ndarray, metric_start: np.ndarray, guard: float, acc: np.ndarray,
                 rec_q_true: np.ndarray, rec_q_meas: np.ndarray, rec_u: np.ndarray,
                 rec_volts: np.ndarray, rec_flags: np.ndarray, rec_dhat: np.ndarray) -> None:
-    """Run plants and controllers of a batch in closed loop for ``n_steps`` samples.
-
-    Parameters
-    ----------
-    pp : numpy.ndarray, shape (n_envs, N_PARAMS)
-        Packed plant parameters.
-    st : PlantState
-        Plant state, advanced in place.
-    cp : numpy.ndarray, shape (n_envs, N_CTRL)
-        Packed controller parameters.
-    cs : numpy.ndarray, shape (n_envs, N_CSTATE)
-        Controller state, advanced in place.
-    ref_pos, ref_vel, ref_acc : numpy.ndarray, shape (n_refs, T, 3)
-        Reference trajectories (SI). Plant ``i`` follows reference
-        ``ref_idx[i]`` from sample ``k0[i]`` on; past ``T`` the last sample is held.
-    ref_idx, k0 : numpy.ndarray of int64, shape (n_envs,)
-    n_steps : int
-        Samples to run.
-    residual : numpy.ndarray, shape (n_envs, R, 3)
-        Additive effort: ``R == 0`` none, ``R == 1`` held over the chunk,
-        ``R == n_steps`` one per sample. The controller knows it (the NDO
-        sees the total effort).
-    disturbance : numpy.ndarray, shape (n_envs, D, 3)
-        Effort added at the plant input that the controller does not know
-        (same ``D`` convention as ``residual``).
-    metric_start : numpy.ndarray of int64, shape (n_envs,)
-        Reference index from which samples enter the running metrics ``acc``.
-    guard : float
-        A plant whose true error exceeds ``guard`` (or is not finite) stops and
-        is marked diverged.
-    acc : numpy.ndarray, shape (n_envs, N_ACC)
-        Running metrics, accumulated (not reset) here.
-    rec_q_true, rec_q_meas, rec_u, rec_volts, rec_dhat : numpy.ndarray
-        Shape (n_envs, n_steps, 3) to record every sample, or (n_envs, 0, 3)
-        to record nothing. Row ``k`` holds the pose at ``t_k`` and the effort
-        over ``[t_k, t_{k+1})``.
-    rec_flags : numpy.ndarray of int8, shape (n_envs, n_steps) or (n_envs, 0)
-    """
+    """:func:`closed_loop` one plant after the other, state in registers over the run."""
     n = pp.shape[0]
     rec = rec_q_true.shape[1] > 0
     t_ref = ref_pos.shape[1]
@@ -429,3 +409,154 @@ def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
         cs[i, S_SATPREV] = sp
         for j in range(N_ACC):
             acc[i, j] = la[j]
+
+
+@njit(cache=True, error_model="numpy")
+def _closed_loop_phased(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
+                ref_pos: np.ndarray, ref_vel: np.ndarray, ref_acc: np.ndarray,
+                ref_idx: np.ndarray, k0: np.ndarray, n_steps: int, residual: np.ndarray,
+                disturbance: np.ndarray, metric_start: np.ndarray, guard: float, acc: np.ndarray,
+                rec_q_true: np.ndarray, rec_q_meas: np.ndarray, rec_u: np.ndarray,
+                rec_volts: np.ndarray, rec_flags: np.ndarray, rec_dhat: np.ndarray) -> None:
+    """:func:`closed_loop` sample by sample across the batch, in two phases.
+
+    For each sample, first every plant's control law (the ``tanh`` calls of
+    independent plants overlap on the CPU), then every plant's step. Each plant
+    does exactly the operations of :func:`_closed_loop_serial` in the same
+    order, so the numbers are identical; only the interleaving differs.
+    """
+    n = pp.shape[0]
+    rec = rec_q_true.shape[1] > 0
+    t_ref = ref_pos.shape[1]
+    uu = np.empty((n, 3))
+    for k in range(n_steps):
+        for i in range(n):  # phase 1: control law, pre-step metrics and records
+            if acc[i, A_DIVERGED] != 0.0:
+                continue
+            c = ctrl_row(cp, i)
+            kind = int(c[C_KIND])
+            kr = min(k0[i] + k, t_ref - 1)
+            ri = ref_idx[i]
+            sp = cs[i, S_SATPREV]
+            for ax in range(3):
+                u, integ, dh = law_core(c, kind, ax, st.q_meas[i, ax], st.vel[i, ax],
+                                        ref_pos[ri, kr, ax], ref_vel[ri, kr, ax],
+                                        ref_acc[ri, kr, ax], cs[i, S_INT + ax], sp,
+                                        cs[i, S_Z + ax], cs[i, S_DHAT + ax])
+                cs[i, S_INT + ax] = integ
+                cs[i, S_DHAT + ax] = dh
+                cs[i, S_UBASE + ax] = u
+                uu[i, ax] = u + _series_at(residual, i, k, ax)
+            if kr >= metric_start[i]:
+                for ax in range(3):
+                    r = ref_pos[ri, kr, ax]
+                    em = st.q_meas[i, ax] - r
+                    et = st.x[i, ax] - r
+                    acc[i, A_SSE_MEAS + ax] += em * em
+                    acc[i, A_SSE_TRUE + ax] += et * et
+                    acc[i, A_MAX_MEAS + ax] = max(acc[i, A_MAX_MEAS + ax], abs(em))
+                    acc[i, A_MAX_TRUE + ax] = max(acc[i, A_MAX_TRUE + ax], abs(et))
+                for ax in range(3):
+                    u = uu[i, ax]
+                    acc[i, A_SSU + ax] += u * u
+                for ax in range(3):
+                    acc[i, A_MAXU + ax] = max(acc[i, A_MAXU + ax], abs(uu[i, ax]))
+                acc[i, A_N] += 1.0
+            if rec:
+                for ax in range(3):
+                    rec_q_true[i, k, ax] = st.x[i, ax]
+                    rec_q_meas[i, k, ax] = st.q_meas[i, ax]
+                    rec_dhat[i, k, ax] = cs[i, S_DHAT + ax]
+                    rec_u[i, k, ax] = uu[i, ax]
+        for i in range(n):  # phase 2: plant step, observer, flags, guard
+            if acc[i, A_DIVERGED] != 0.0:
+                continue
+            p = params_row(pp, i)
+            sx = load_state(st, i)
+            u0 = uu[i, 0]
+            u1 = uu[i, 1]
+            u2 = uu[i, 2]
+            sx2, rs, f = step_core(p, sx, st.rng[i], u0 + _series_at(disturbance, i, k, 0),
+                                   u1 + _series_at(disturbance, i, k, 1),
+                                   u2 + _series_at(disturbance, i, k, 2))
+            st.rng[i] = rs
+            store_state(st, i, sx2)
+            if cp[i, C_KIND] == KIND_SMC_NDO:
+                c = ctrl_row(cp, i)
+                cs[i, S_Z] = ndo_core(c, 0, sx[15], sx[18], u0, cs[i, S_Z])
+                cs[i, S_Z + 1] = ndo_core(c, 1, sx[16], sx[19], u1, cs[i, S_Z + 1])
+                cs[i, S_Z + 2] = ndo_core(c, 2, sx[17], sx[20], u2, cs[i, S_Z + 2])
+            cs[i, S_SATPREV] = 1.0 if (f & FLAG_SAT) else 0.0
+            kr = min(k0[i] + k, t_ref - 1)
+            if kr >= metric_start[i]:
+                if f & FLAG_SAT:
+                    acc[i, A_SAT] += 1.0
+                if f & FLAG_PROBE:
+                    acc[i, A_PROBE] += 1.0
+            if rec:
+                rec_volts[i, k, 0] = sx2[6]
+                rec_volts[i, k, 1] = sx2[7]
+                rec_volts[i, k, 2] = sx2[8]
+                rec_flags[i, k] = f
+            ri = ref_idx[i]
+            if not (abs(sx2[0] - ref_pos[ri, kr, 0]) <= guard
+                    and abs(sx2[1] - ref_pos[ri, kr, 1]) <= guard
+                    and abs(sx2[2] - ref_pos[ri, kr, 2]) <= guard):
+                acc[i, A_DIVERGED] = 1.0
+
+
+@njit(cache=True, error_model="numpy")
+def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
+                ref_pos: np.ndarray, ref_vel: np.ndarray, ref_acc: np.ndarray,
+                ref_idx: np.ndarray, k0: np.ndarray, n_steps: int, residual: np.ndarray,
+                disturbance: np.ndarray, metric_start: np.ndarray, guard: float, acc: np.ndarray,
+                rec_q_true: np.ndarray, rec_q_meas: np.ndarray, rec_u: np.ndarray,
+                rec_volts: np.ndarray, rec_flags: np.ndarray, rec_dhat: np.ndarray) -> None:
+    """Run plants and controllers of a batch in closed loop for ``n_steps`` samples.
+
+    Parameters
+    ----------
+    pp : numpy.ndarray, shape (n_envs, N_PARAMS)
+        Packed plant parameters.
+    st : PlantState
+        Plant state, advanced in place.
+    cp : numpy.ndarray, shape (n_envs, N_CTRL)
+        Packed controller parameters.
+    cs : numpy.ndarray, shape (n_envs, N_CSTATE)
+        Controller state, advanced in place.
+    ref_pos, ref_vel, ref_acc : numpy.ndarray, shape (n_refs, T, 3)
+        Reference trajectories (SI). Plant ``i`` follows reference
+        ``ref_idx[i]`` from sample ``k0[i]`` on; past ``T`` the last sample is held.
+    ref_idx, k0 : numpy.ndarray of int64, shape (n_envs,)
+    n_steps : int
+        Samples to run.
+    residual : numpy.ndarray, shape (n_envs, R, 3)
+        Additive effort: ``R == 0`` none, ``R == 1`` held over the chunk,
+        ``R == n_steps`` one per sample. The controller knows it (the NDO
+        sees the total effort).
+    disturbance : numpy.ndarray, shape (n_envs, D, 3)
+        Effort added at the plant input that the controller does not know
+        (same ``D`` convention as ``residual``).
+    metric_start : numpy.ndarray of int64, shape (n_envs,)
+        Reference index from which samples enter the running metrics ``acc``.
+    guard : float
+        A plant whose true error exceeds ``guard`` (or is not finite) stops and
+        is marked diverged.
+    acc : numpy.ndarray, shape (n_envs, N_ACC)
+        Running metrics, accumulated (not reset) here.
+    rec_q_true, rec_q_meas, rec_u, rec_volts, rec_dhat : numpy.ndarray
+        Shape (n_envs, n_steps, 3) to record every sample, or (n_envs, 0, 3)
+        to record nothing. Row ``k`` holds the pose at ``t_k`` and the effort
+        over ``[t_k, t_{k+1})``.
+    rec_flags : numpy.ndarray of int8, shape (n_envs, n_steps) or (n_envs, 0)
+    """
+    # Same numbers either way: long chunks run plant by plant (state in
+    # registers); short chunks of a batch (the vector env) sample by sample.
+    if pp.shape[0] == 1 or n_steps >= PHASED_MAX_STEPS:
+        _closed_loop_serial(pp, st, cp, cs, ref_pos, ref_vel, ref_acc, ref_idx, k0, n_steps,
+                            residual, disturbance, metric_start, guard, acc, rec_q_true,
+                            rec_q_meas, rec_u, rec_volts, rec_flags, rec_dhat)
+    else:
+        _closed_loop_phased(pp, st, cp, cs, ref_pos, ref_vel, ref_acc, ref_idx, k0, n_steps,
+                            residual, disturbance, metric_start, guard, acc, rec_q_true,
+                            rec_q_meas, rec_u, rec_volts, rec_flags, rec_dhat)

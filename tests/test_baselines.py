@@ -224,3 +224,30 @@ def test_simulate_metrics_equal_tracking_metrics_of_recorded_arrays(name: str) -
                           ref.metric_start)
     for f in dataclasses.fields(tm):
         assert np.array_equal(getattr(res.metrics, f.name), getattr(tm, f.name)), f.name
+
+
+@pytest.mark.parametrize("name", ["pid", "smc_ndo"])
+def test_batch_in_short_chunks_equals_single_runs(name: str) -> None:
+    # Short chunks of a batch take the sample-by-sample path of the kernel; every
+    # member must still match its single run bit for bit.
+    from baselines import LoopBatch
+    from baselines import kernels as K
+    from ztt_env.plant.api import resolve_seeds
+
+    ref = make_reference("star", duration=0.05)
+    ctrl = make_controller(name)
+    n, seeds = 3, [4, 5, 6]
+    batch = LoopBatch([StageParams()] * n, [ctrl] * n, resolve_seeds(seeds, n))
+    pos, vel, acc = (np.ascontiguousarray(a[None]) for a in (ref.pos, ref.vel, ref.acc))
+    k = np.zeros(n, dtype=np.int64)
+    q = []
+    for chunk in [1, 2, 3] * (ref.n_steps // 6):
+        assert chunk < K.PHASED_MAX_STEPS
+        batch.run(pos, vel, acc, np.zeros(n, dtype=np.int64), k, chunk,
+                  np.zeros((n, 0, 3)), np.full(n, ref.metric_start, dtype=np.int64))
+        k += chunk
+        q.append(batch.st.q_meas.copy())
+    for i, s in enumerate(seeds):
+        single = simulate(ref, ctrl, StageParams(), seed=s)
+        assert np.array_equal(batch.st.x[i], single.q_true[int(k[i])])
+        assert np.array_equal(q[-1][i], single.q_meas[int(k[i])])

@@ -32,8 +32,8 @@ if P.N_PARAMS != 78:  # params_tuple lists every entry of the packed row
     raise ImportError("ztt_env.plant.kernel.params_tuple is out of date with packing.N_PARAMS")
 
 __all__ = ["FLAG_SAT", "FLAG_PROBE", "env_view", "plant_step", "measure", "reset_plant",
-           "load_state", "store_state", "step_core", "measure_core", "run_open_loop_final",
-           "run_open_loop"]
+           "load_state", "store_state", "params_tuple", "params_row", "step_core",
+           "measure_core", "run_open_loop_final", "run_open_loop"]
 
 #: Bit set in a step's flags when an amplifier output was clipped.
 FLAG_SAT = 1
@@ -83,6 +83,27 @@ def params_tuple(p: np.ndarray) -> tuple:
             p[56], p[57], p[58], p[59], p[60], p[61], p[62], p[63],
             p[64], p[65], p[66], p[67], p[68], p[69], p[70], p[71],
             p[72], p[73], p[74], p[75], p[76], p[77])
+
+
+@njit(cache=True, inline="always")
+def params_row(pp: np.ndarray, i: int) -> tuple:
+    """Return row ``i`` of a packed batch ``pp`` (n, N_PARAMS) as :func:`params_tuple` does.
+
+    Indexes the 2-D array directly (no row view), for loops that switch plant
+    every sample.
+    """
+    return (pp[i, 0], pp[i, 1], pp[i, 2], pp[i, 3], pp[i, 4], pp[i, 5], pp[i, 6],
+            pp[i, 7], pp[i, 8], pp[i, 9], pp[i, 10], pp[i, 11], pp[i, 12], pp[i, 13],
+            pp[i, 14], pp[i, 15], pp[i, 16], pp[i, 17], pp[i, 18], pp[i, 19], pp[i, 20],
+            pp[i, 21], pp[i, 22], pp[i, 23], pp[i, 24], pp[i, 25], pp[i, 26], pp[i, 27],
+            pp[i, 28], pp[i, 29], pp[i, 30], pp[i, 31], pp[i, 32], pp[i, 33], pp[i, 34],
+            pp[i, 35], pp[i, 36], pp[i, 37], pp[i, 38], pp[i, 39], pp[i, 40], pp[i, 41],
+            pp[i, 42], pp[i, 43], pp[i, 44], pp[i, 45], pp[i, 46], pp[i, 47], pp[i, 48],
+            pp[i, 49], pp[i, 50], pp[i, 51], pp[i, 52], pp[i, 53], pp[i, 54], pp[i, 55],
+            pp[i, 56], pp[i, 57], pp[i, 58], pp[i, 59], pp[i, 60], pp[i, 61], pp[i, 62],
+            pp[i, 63], pp[i, 64], pp[i, 65], pp[i, 66], pp[i, 67], pp[i, 68], pp[i, 69],
+            pp[i, 70], pp[i, 71], pp[i, 72], pp[i, 73], pp[i, 74], pp[i, 75], pp[i, 76],
+            pp[i, 77])
 
 
 @njit(cache=True, inline="always")
