@@ -103,22 +103,23 @@ class ZTTStageEnv(gym.Env):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Apply one action for ``control_decimation`` plant samples."""
-        a = np.asarray(action, dtype=float)
+        a = np.asarray(action, dtype=np.float64)
         if a.shape != (3,):
             raise ValueError(f"action has shape {a.shape}, expected (3,)")
-        reward, term, trunc, err_sq = self.task.step(a[None])
-        obs = self.task.last_obs()[0]
-        info: dict[str, Any] = {
-            "error_true_rms": np.sqrt(err_sq[0, 0:3]),
-            "error_measured_rms": np.sqrt(err_sq[0, 3:6]),
-        }
+        task = self.task
+        task.advance(a.reshape(1, 3))
+        obs = task._obs[0].copy()
+        rms = np.sqrt(task._err_sq[0])
+        info: dict[str, Any] = {"error_true_rms": rms[0:3], "error_measured_rms": rms[3:6]}
+        term = bool(task._term[0])
+        trunc = bool(task._trunc[0])
         if self.render_mode is not None:
             k = min(int(self.task.k[0]), int(self.task.bank_len[0]) - 1)
             self._history.append(np.concatenate([self.task.bank_pos[0, k],
                                                  self.task.batch.st.q_meas[0]]))
-        if term[0] or trunc[0]:
-            info["episode_metrics"] = self.task.episode_metrics(0)
-        return obs, float(reward[0]), bool(term[0]), bool(trunc[0]), info
+        if term or trunc:
+            info["episode_metrics"] = task.episode_metrics(0)
+        return obs, float(task._reward[0]), term, trunc, info
 
     def render(self) -> np.ndarray | None:
         """Return an RGB image (H, W, 3) of reference vs measured pose so far."""
@@ -208,14 +209,18 @@ class ZTTStageVectorEnv(VectorEnv):
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                  np.ndarray, dict[str, Any]]:
         """Step every sub-env (next-step autoreset)."""
-        a = np.asarray(actions, dtype=float)
+        a = np.asarray(actions, dtype=np.float64)
         if a.shape != (self.num_envs, 3):
             raise ValueError(f"actions have shape {a.shape}, expected ({self.num_envs}, 3)")
         resetting = self._autoreset.copy()
         if resetting.any():
             a = a.copy()
             a[resetting] = 0.0
-        reward, term, trunc, _ = self.task.step(a)
+        task = self.task
+        task.advance(a)
+        reward = task._reward.copy()
+        term = task._term.copy()
+        trunc = task._trunc.copy()
         info: dict[str, Any] = {}
         done = term | trunc
         if done.any():

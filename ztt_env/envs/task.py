@@ -167,8 +167,8 @@ class StageTask:
         self._trunc = np.zeros(self.n, dtype=bool)
         self._err_sq = np.zeros((self.n, 6))
         self._reward_true = config.reward_pose == "true"
-        self._penalty = float(config.action_penalty)
-        self._guard = float(config.error_bound)
+        self._cfg = np.concatenate([self.scale, self.weights,
+                                    [float(config.action_penalty), float(config.error_bound)]])
 
     # ---------------------------------------------------------------- references
     def _set_bank(self, refs: Sequence[Reference]) -> None:
@@ -223,19 +223,28 @@ class StageTask:
         err_sq : numpy.ndarray, shape (n, 6)
             Mean squared true (0:3) and measured (3:6) error over the window.
         """
-        a = np.asarray(action, dtype=np.float64).reshape(self.n, 3)
-        b = self.batch
-        bad = task_step(b.pp, b.st, b.cp, b.cs, b.acc, self.bank_pos, self.bank_vel,
-                        self.bank_acc, self.bank_len, self.bank_start, self.ref_idx, self.k,
-                        self.decim, a, self.scale, self.residual, self._zero_start,
-                        self._empty3, self._empty2, self._guard, self.weights,
-                        self._reward_true, self._penalty, self.la_offsets, self.has_ndo,
-                        self.prev_action, self.ep_sse, self.ep_count, self.ep_return,
-                        self._obs, self._reward, self._term, self._trunc, self._err_sq)
-        if bad >= 0:
-            raise ValueError(f"action contains a non-finite value {float(a.flat[bad])!r}; "
-                             "actions must be finite, in [-1, 1]")
+        self.advance(np.asarray(action, dtype=np.float64).reshape(self.n, 3))
         return self._reward.copy(), self._term.copy(), self._trunc.copy(), self._err_sq.copy()
+
+    def advance(self, action: np.ndarray) -> None:
+        """Like :meth:`step` but leave the results in the task's buffers (no copies).
+
+        ``action`` must be a float64 array of shape (n, 3). The results are in
+        ``_reward``, ``_term``, ``_trunc``, ``_err_sq`` and ``_obs`` until the
+        next call.
+        """
+        b = self.batch
+        st = b.st
+        bad = task_step(b.pp, st.x, st.xdot, st.v, st.v_lag, st.h, st.q_meas, st.vel, st.rng,
+                        b.cp, b.cs, b.acc, self.bank_pos, self.bank_vel, self.bank_acc,
+                        self.bank_len, self.bank_start, self.ref_idx, self.k, self.decim,
+                        action, self._cfg, self.residual, self._reward_true, self.la_offsets,
+                        self.has_ndo, self.prev_action, self.ep_sse, self.ep_count,
+                        self.ep_return, self._obs, self._reward, self._term, self._trunc,
+                        self._err_sq)
+        if bad >= 0:
+            raise ValueError(f"action contains a non-finite value {float(action.flat[bad])!r}; "
+                             "actions must be finite, in [-1, 1]")
 
     def last_obs(self) -> np.ndarray:
         """Return the observation computed by the last :meth:`step` (n, obs_dim), float32.

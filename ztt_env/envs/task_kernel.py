@@ -91,24 +91,27 @@ def observe_into(obs: np.ndarray, st: PlantState, cs: np.ndarray, bank_pos: np.n
 
 
 @njit(cache=True, error_model="numpy")
-def task_step(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
-              acc: np.ndarray, bank_pos: np.ndarray, bank_vel: np.ndarray,
-              bank_acc: np.ndarray, bank_len: np.ndarray, bank_start: np.ndarray,
-              ref_idx: np.ndarray, k: np.ndarray, decim: int, action: np.ndarray,
-              scale: np.ndarray, residual: np.ndarray, zero_start: np.ndarray,
-              empty3: np.ndarray, empty2: np.ndarray, guard: float, weights: np.ndarray,
-              reward_true: bool, action_penalty: float, la_offsets: np.ndarray,
-              has_ndo: bool, prev_action: np.ndarray, ep_sse: np.ndarray,
-              ep_count: np.ndarray, ep_return: np.ndarray, obs: np.ndarray,
-              reward: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
-              err_sq: np.ndarray) -> int:
+def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
+              v_lag: np.ndarray, h: np.ndarray, q_meas: np.ndarray, vel: np.ndarray,
+              rng: np.ndarray, cp: np.ndarray, cs: np.ndarray, acc: np.ndarray,
+              bank_pos: np.ndarray, bank_vel: np.ndarray, bank_acc: np.ndarray,
+              bank_len: np.ndarray, bank_start: np.ndarray, ref_idx: np.ndarray,
+              k: np.ndarray, decim: int, action: np.ndarray, cfg: np.ndarray,
+              residual: np.ndarray, reward_true: bool, la_offsets: np.ndarray, has_ndo: bool,
+              prev_action: np.ndarray, ep_sse: np.ndarray, ep_count: np.ndarray,
+              ep_return: np.ndarray, obs: np.ndarray, reward: np.ndarray,
+              terminated: np.ndarray, truncated: np.ndarray, err_sq: np.ndarray) -> int:
     """Advance every member by one agent step and write its results.
 
     Parameters
     ----------
-    pp, st, cp, cs, acc
-        The :class:`baselines.LoopBatch` arrays (packed plant and controller
-        parameters, plant and controller state, accumulators (n, N_ACC)).
+    pp : numpy.ndarray, shape (n, N_PARAMS)
+        Packed plant parameters.
+    x, xdot, v, v_lag, h, q_meas, vel, rng : numpy.ndarray
+        The fields of the batch's :class:`~ztt_env.plant.state.PlantState`
+        (passed one by one: cheaper to hand over than the named tuple).
+    cp, cs, acc : numpy.ndarray, shape (n, N_CTRL), (n, N_CSTATE), (n, N_ACC)
+        Packed controller parameters, controller state and accumulators.
     bank_pos, bank_vel, bank_acc : numpy.ndarray, shape (n_refs, T, 3)
         Reference bank (SI).
     bank_len, bank_start : numpy.ndarray of int64, shape (n_refs,)
@@ -118,18 +121,12 @@ def task_step(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
     decim : int
         Plant samples per agent step.
     action : numpy.ndarray, shape (n, 3)
-        Actions; clipped to [-1, 1] and scaled by ``scale`` (3,) [effort units]
-        into ``residual`` (n, 1, 3).
-    zero_start, empty3, empty2 : numpy.ndarray
-        Zeros (n,) int64 and empty (n, 0, 3) / (n, 0) int8 buffers (no recording).
-    guard : float
-        Error bound on the true pose [m or rad].
-    weights : numpy.ndarray, shape (3,)
-        Normalised per-axis reward weights.
+        Actions; clipped to [-1, 1] and scaled into ``residual`` (n, 1, 3).
+    cfg : numpy.ndarray, shape (8,)
+        ``[residual_scale (3) [effort units], normalised reward weights (3),
+        action_penalty, error_bound [m or rad]]``.
     reward_true : bool
         Reward on the true pose's error (else the measured one's).
-    action_penalty : float
-        Weight of ``|a|²`` in the reward.
     la_offsets, has_ndo
         Observation layout (:func:`observe_into`).
     prev_action : numpy.ndarray, shape (n, 3)
@@ -160,11 +157,15 @@ def task_step(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
             a = action[i, j]
             a = -1.0 if a < -1.0 else (1.0 if a > 1.0 else a)
             prev_action[i, j] = a
-            residual[i, 0, j] = a * scale[j]
+            residual[i, 0, j] = a * cfg[j]
     acc[:] = 0.0
+    st = PlantState(x, xdot, v, v_lag, h, q_meas, vel, rng)
+    empty3 = np.zeros((n, 0, 3))
     K.closed_loop(pp, st, cp, cs, bank_pos, bank_vel, bank_acc, ref_idx, k, decim, residual,
-                  empty3, zero_start, guard, acc, empty3, empty3, empty3, empty3, empty2,
-                  empty3)
+                  empty3, np.zeros(n, dtype=np.int64), cfg[7], acc, empty3, empty3, empty3,
+                  empty3, np.zeros((n, 0), dtype=np.int8), empty3)
+    weights = cfg[3:6]
+    action_penalty = cfg[6]
     for i in range(n):
         cnt = max(acc[i, K.A_N], 1.0)
         ri = ref_idx[i]
