@@ -438,15 +438,28 @@ def _closed_loop_phased(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.n
             kr = min(k0[i] + k, t_ref - 1)
             ri = ref_idx[i]
             sp = cs[i, S_SATPREV]
-            for ax in range(3):
-                u, integ, dh = law_core(c, kind, ax, st.q_meas[i, ax], st.vel[i, ax],
-                                        ref_pos[ri, kr, ax], ref_vel[ri, kr, ax],
-                                        ref_acc[ri, kr, ax], cs[i, S_INT + ax], sp,
-                                        cs[i, S_Z + ax], cs[i, S_DHAT + ax])
-                cs[i, S_INT + ax] = integ
-                cs[i, S_DHAT + ax] = dh
-                cs[i, S_UBASE + ax] = u
-                uu[i, ax] = u + _series_at(residual, i, k, ax)
+            # axes written out (constant axis index): the parameter tuple stays unmaterialised
+            u, integ, dh = law_core(c, kind, 0, st.q_meas[i, 0], st.vel[i, 0],
+                                    ref_pos[ri, kr, 0], ref_vel[ri, kr, 0], ref_acc[ri, kr, 0],
+                                    cs[i, S_INT], sp, cs[i, S_Z], cs[i, S_DHAT])
+            cs[i, S_INT] = integ
+            cs[i, S_DHAT] = dh
+            cs[i, S_UBASE] = u
+            uu[i, 0] = u + _series_at(residual, i, k, 0)
+            u, integ, dh = law_core(c, kind, 1, st.q_meas[i, 1], st.vel[i, 1],
+                                    ref_pos[ri, kr, 1], ref_vel[ri, kr, 1], ref_acc[ri, kr, 1],
+                                    cs[i, S_INT + 1], sp, cs[i, S_Z + 1], cs[i, S_DHAT + 1])
+            cs[i, S_INT + 1] = integ
+            cs[i, S_DHAT + 1] = dh
+            cs[i, S_UBASE + 1] = u
+            uu[i, 1] = u + _series_at(residual, i, k, 1)
+            u, integ, dh = law_core(c, kind, 2, st.q_meas[i, 2], st.vel[i, 2],
+                                    ref_pos[ri, kr, 2], ref_vel[ri, kr, 2], ref_acc[ri, kr, 2],
+                                    cs[i, S_INT + 2], sp, cs[i, S_Z + 2], cs[i, S_DHAT + 2])
+            cs[i, S_INT + 2] = integ
+            cs[i, S_DHAT + 2] = dh
+            cs[i, S_UBASE + 2] = u
+            uu[i, 2] = u + _series_at(residual, i, k, 2)
             if kr >= metric_start[i]:
                 for ax in range(3):
                     r = ref_pos[ri, kr, ax]
