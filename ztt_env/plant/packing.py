@@ -10,6 +10,7 @@ each plant of a batch may have its own (e.g. randomised) parameters.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 import scipy.linalg
@@ -48,7 +49,10 @@ I_SW_QUANT = 72
 I_SW_PCLIP = 73
 I_SW_VFILT = 74
 I_QMAX = 75  # top ADC code (2**bits - 1)
-N_PARAMS = 76
+# Derived constants (computed once here so the step does not divide).
+I_INV_LSB = 76  # 1 / adc_lsb   [1/m]
+I_INV_DT = 77  # 1 / dt   [1/s]
+N_PARAMS = 78
 
 
 @njit(cache=True)
@@ -79,6 +83,12 @@ def bouc_wen_span(alpha: float, beta: float, gamma: float, v_lo: float, v_hi: fl
             v += d
         bottom = v - h
     return top - bottom
+
+
+@lru_cache(maxsize=256)
+def _rho(alpha: float, beta: float, gamma: float, v_lo: float, v_hi: float) -> float:
+    """Stroke rescaling ρ (a pure function of the Bouc–Wen law, so it is cached)."""
+    return bouc_wen_span(alpha, beta, gamma, v_lo, v_hi) / (v_hi - v_lo)
 
 
 def _zoh_axis(omega: float, zeta: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -118,8 +128,8 @@ def pack_params(p: StageParams) -> np.ndarray:
     out[I_BW_GAMMA] = p.bw_gamma
     rho = 1.0
     if p.hysteresis:
-        rho = bouc_wen_span(p.bw_alpha, p.bw_beta, p.bw_gamma, p.v_min, p.v_max) / (
-            p.v_max - p.v_min)
+        rho = _rho(float(p.bw_alpha), float(p.bw_beta), float(p.bw_gamma), float(p.v_min),
+                   float(p.v_max))
     out[I_STROKE] = p.stroke_per_volt / rho
     out[I_JTRUE:I_JTRUE + 9] = p.j_true.ravel()
     for ax in range(3):
@@ -143,6 +153,9 @@ def pack_params(p: StageParams) -> np.ndarray:
     out[I_SW_PCLIP] = float(p.probe_clip)
     out[I_SW_VFILT] = float(p.velocity_filter)
     out[I_QMAX] = float(2 ** int(p.adc_bits) - 1)
+    with np.errstate(divide="ignore"):
+        out[I_INV_LSB] = np.float64(1.0) / np.float64(p.adc_lsb)
+        out[I_INV_DT] = np.float64(1.0) / np.float64(p.dt)
     return out
 
 
@@ -171,4 +184,8 @@ def pack_batch(params: StageParams | list[StageParams] | tuple[StageParams, ...]
         raise ValueError(f"got {len(plist)} parameter objects for n_envs={n_envs}")
     if not plist:
         raise ValueError("params must not be empty")
-    return np.stack([pack_params(p) for p in plist])
+    packed: dict[int, np.ndarray] = {}  # the same object is packed once
+    for p in plist:
+        if id(p) not in packed:
+            packed[id(p)] = pack_params(p)
+    return np.stack([packed[id(p)] for p in plist])
