@@ -67,10 +67,13 @@ def test_native_vector_env_equals_single_envs() -> None:
     rng = np.random.default_rng(1)
     for _ in range(30):
         a = rng.uniform(-1, 1, (n, 3)).astype(np.float32)
-        ov, rv, *_ = venv.step(a)
+        ov, rv, _, _, iv = venv.step(a)
         outs = [e.step(a[i]) for i, e in enumerate(singles)]
         assert np.array_equal(ov, np.stack([o[0] for o in outs]))
         assert np.array_equal(rv, np.array([o[1] for o in outs]))
+        for key in ("error_true_rms", "error_measured_rms"):  # Gymnasium vector info layout
+            assert iv[key].shape == (n, 3) and iv[f"_{key}"].all()
+            assert np.array_equal(iv[key], np.stack([o[4][key] for o in outs]))
 
 
 def test_vector_env_next_step_autoreset() -> None:
@@ -83,6 +86,8 @@ def test_vector_env_next_step_autoreset() -> None:
         assert not (term | trunc).any()
     _, _, term, trunc, info = venv.step(np.zeros((2, 3)))
     assert trunc.all() and not term.any() and info["episode_metrics"][0]["n_samples"] > 0
+    assert info["_episode_metrics"].tolist() == [True, True]
+    assert info["episode_metrics"].dtype == object and info["episode_metrics"].shape == (2,)
     obs, rew, term, trunc, _ = venv.step(np.ones((2, 3)))  # the reset step
     assert np.all(rew == 0.0) and not (term | trunc).any()
     assert np.all(venv.task.k == 0)
@@ -101,6 +106,11 @@ def test_vector_env_next_step_autoreset() -> None:
 def test_bad_arguments(kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         ZTTStageEnv(**kwargs)
+
+
+def test_vector_env_rejects_render_mode() -> None:
+    with pytest.raises(ValueError, match="render_mode='rgb_array': the vector env does not"):
+        ZTTStageVectorEnv(num_envs=2, render_mode="rgb_array")
 
 
 def test_nan_action_raises() -> None:

@@ -66,7 +66,10 @@ class ZTTStageEnv(gym.Env):
       :class:`baselines.Controller` instance with its gains.
     - ``residual_scale``: effort of a full action per axis [effort units], default 0.5.
     - ``control_decimation``: plant samples per agent step, default 10.
-    - ``episode_duration``: length of random references [s], default 2.
+    - ``episode_duration``: length of the path proper of random references
+      [s], default 2; an episode also covers the 0.5 s lead-in and 0.2 s
+      dwell, i.e. ``(episode_duration + 0.7) / (dt · control_decimation)``
+      agent steps (2700 by default).
     - ``plant_params``: :class:`~ztt_env.StageParams` (default nominal).
     - ``randomize``: a :class:`~ztt_env.RandomizationSpec` drawn anew at each reset.
     - ``lookahead``: ``(n, spacing)``: n future reference samples, spacing in agent steps.
@@ -151,7 +154,12 @@ class ZTTStageVectorEnv(VectorEnv):
 
     Autoreset follows Gymnasium 1.x's next-step mode: the step after an episode
     ends resets that env (its action is ignored) and returns the first
-    observation with reward 0. Random references come from a bank of
+    observation with reward 0. ``info`` follows Gymnasium's vector layout: a
+    value per sub-env with a boolean ``"_key"`` mask. Every step carries
+    ``error_true_rms`` and ``error_measured_rms`` (num_envs, 3) [m, rad]
+    (as the single env's info); the step that ends an episode carries
+    ``episode_metrics`` (an object array of dicts, ``None`` where the mask is
+    False). Random references come from a bank of
     ``n_ref_bank`` seeded curves drawn at each ``reset(seed=...)``; each
     sub-env picks one at its own resets.
 
@@ -168,7 +176,10 @@ class ZTTStageVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 8, **kwargs: Any) -> None:
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs={num_envs!r} must be an integer >= 1")
-        kwargs.pop("render_mode", None)
+        render_mode = kwargs.pop("render_mode", None)
+        if render_mode is not None:
+            raise ValueError(f"render_mode={render_mode!r}: the vector env does not render; "
+                             "use ZTTStageEnv(render_mode='rgb_array') for one env")
         self.num_envs = int(num_envs)
         self.config = TaskConfig(**kwargs)
         self.task = StageTask(self.config, self.num_envs)
@@ -251,11 +262,18 @@ class ZTTStageVectorEnv(VectorEnv):
         reward = task._reward.copy()
         term = task._term.copy()
         trunc = task._trunc.copy()
-        info: dict[str, Any] = {}
+        rms = np.sqrt(task._err_sq)
+        everyone = np.ones(self.num_envs, dtype=bool)
+        info: dict[str, Any] = {"error_true_rms": rms[:, 0:3], "_error_true_rms": everyone,
+                                "error_measured_rms": rms[:, 3:6],
+                                "_error_measured_rms": everyone}
         done = term | trunc
         if done.any():
-            info["episode_metrics"] = [self.task.episode_metrics(i) if done[i] else None
-                                       for i in range(self.num_envs)]
+            metrics = np.full(self.num_envs, None, dtype=object)
+            for i in np.flatnonzero(done):
+                metrics[i] = task.episode_metrics(int(i))
+            info["episode_metrics"] = metrics
+            info["_episode_metrics"] = done.copy()
         if resetting.any():
             for i in np.flatnonzero(resetting):
                 self._reset_member(int(i))
