@@ -6,9 +6,18 @@ agents. The task layer ``ztt_env.envs`` (the Gymnasium envs) sits above
 when an env is made.
 """
 
-from gymnasium.envs.registration import register, registry
+from ztt_env._numba_cache import configure_numba_cache
 
-from ztt_env.params import NominalModel, RandomizationSpec, StageParams, nominal_model
+configure_numba_cache()  # before any kernel module is imported
+
+from gymnasium.envs.registration import register, registry  # noqa: E402
+
+from ztt_env.params import (  # noqa: E402
+    NominalModel,
+    RandomizationSpec,
+    StageParams,
+    nominal_model,
+)
 
 __version__ = "0.1.0"
 
