@@ -103,9 +103,13 @@ class LoopBatch:
             flags = self._empty2
             dhat = self._empty3
         dist = self._empty3 if disturbance is None else disturbance
-        K.closed_loop(self.pp, self.st, self.cp, self.cs, ref_pos, ref_vel, ref_acc, ref_idx,
-                      k0, int(n_steps), residual, dist, metric_start, float(guard), self.acc,
-                      recs[0], recs[1], recs[2], recs[3], flags, dhat)
+        # the same choice as K.closed_loop makes, taken here so that a caller compiles
+        # (tens of seconds, once) only the path it uses; both give the same numbers
+        phased = n > 1 and n_steps < K.PHASED_MAX_STEPS
+        kern = K._closed_loop_phased if phased else K._closed_loop_serial
+        kern(self.pp, self.st, self.cp, self.cs, ref_pos, ref_vel, ref_acc, ref_idx,
+             k0, int(n_steps), residual, dist, metric_start, float(guard), self.acc,
+             recs[0], recs[1], recs[2], recs[3], flags, dhat)
         if not record:
             return None
         return {"q_true": recs[0], "q_meas": recs[1], "effort": recs[2], "volts": recs[3],
