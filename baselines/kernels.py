@@ -34,7 +34,7 @@ from ztt_env.plant.state import PlantState
 
 __all__ = [
     "KIND_NONE", "KIND_PID", "KIND_SMC", "KIND_SMC_NDO", "N_CTRL", "N_CSTATE", "N_ACC",
-    "control_law", "closed_loop", "finish_pack", "ctrl_tuple", "law_core", "ndo_core",
+    "closed_loop", "finish_pack", "ctrl_tuple", "law_core", "ndo_core",
 ]
 
 KIND_NONE = 0
@@ -135,7 +135,12 @@ def ctrl_row(cp: np.ndarray, i: int) -> tuple:
 def law_core(c: tuple, kind: int, ax: int, q: float, qd: float, r: float, rd: float,
              rdd: float, integ: float, satprev: float, z: float,
              dhat: float) -> tuple[float, float, float]:
-    """Scalar form of :func:`control_law` on a :func:`ctrl_tuple` row.
+    """Return the base effort of one axis (MODEL.md §3) from a :func:`ctrl_tuple` row.
+
+    PID with conditional-integration anti-windup, SMC with the ``tanh``
+    switching term, SMC-NDO minus the disturbance estimate ``d̂ = z + l x2``
+    (``z`` is advanced after the plant step by :func:`ndo_core`). The
+    divisions ``m λi/λd`` and ``m λp/λd`` are packed precomputed.
 
     Parameters
     ----------
@@ -182,83 +187,17 @@ def law_core(c: tuple, kind: int, ax: int, q: float, qd: float, r: float, rd: fl
 
 @njit(cache=True, inline="always", error_model="numpy")
 def ndo_core(c: tuple, ax: int, q: float, qd: float, u: float, z: float) -> float:
-    """Scalar form of :func:`_ndo_update`: return the NDO state ``z`` one sample on."""
+    """Return the NDO state ``z`` one sample on (forward Euler).
+
+    ``z' = -(l/m) z - (l/m)(l x2) - l f(x) - (l/m) u`` with
+    ``f = -(c/m) x2 - (k/m) x1``; ``u`` is the total effort applied.
+    """
     g = C_AXIS + C_STRIDE * ax
     lgain = c[g + G_L]
     lm = c[g + G_L_M]
     f = -c[g + G_C_M] * qd - c[g + G_K_M] * q
     zdot = -lm * z - lm * (lgain * qd) - lgain * f - lm * u
     return z + c[C_DT] * zdot
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def control_law(cp: np.ndarray, cs: np.ndarray, ax: int, q: float, qd: float, r: float,
-                rd: float, rdd: float) -> float:
-    """Return the base effort of one axis and update the integral state.
-
-    Parameters
-    ----------
-    cp : numpy.ndarray, shape (N_CTRL,)
-        Packed controller parameters of one plant.
-    cs : numpy.ndarray, shape (N_CSTATE,)
-        Controller state of that plant (the integral ``int_e`` is advanced here;
-        the NDO's ``z`` is advanced after the plant step by :func:`_ndo_update`).
-    ax : int
-        Axis index (0 Z, 1 θx, 2 θy).
-    q, qd : float
-        Measured pose and velocity estimate [m, m/s or rad, rad/s].
-    r, rd, rdd : float
-        Reference position, velocity and acceleration.
-
-    Returns
-    -------
-    float
-        Effort (effort units) before any residual.
-    """
-    kind = int(cp[C_KIND])
-    if kind == KIND_NONE:
-        cs[S_DHAT + ax] = 0.0
-        return 0.0
-    g = C_AXIS + C_STRIDE * ax
-    dt = cp[C_DT]
-    e = q - r
-    ed = qd - rd
-    if kind == KIND_PID:
-        if not (cp[C_AW] != 0.0 and cs[S_SATPREV] != 0.0):
-            cs[S_INT + ax] += e * dt
-        return -(cp[g + G_KP] * e + cp[g + G_KI] * cs[S_INT + ax] + cp[g + G_KD] * ed)
-    cs[S_INT + ax] += e * dt
-    lp = cp[g + G_LP]
-    li = cp[g + G_LI]
-    ld = cp[g + G_LD]
-    m = cp[g + G_M]
-    s = lp * e + li * cs[S_INT + ax] + ld * ed
-    u = (cp[g + G_C] * qd + cp[g + G_K] * q + m * rdd - m * (li / ld) * e
-         - m * (lp / ld) * ed - cp[g + G_A1] * s - cp[g + G_A2] * math.tanh(s))
-    if kind == KIND_SMC_NDO:
-        dhat = cs[S_Z + ax] + cp[g + G_L] * qd
-        cs[S_DHAT + ax] = dhat
-        u -= dhat
-    else:
-        cs[S_DHAT + ax] = 0.0
-    return u
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _ndo_update(cp: np.ndarray, cs: np.ndarray, ax: int, q: float, qd: float,
-                u: float) -> None:
-    """Advance the NDO internal state ``z`` by one sample (forward Euler).
-
-    ``z' = -(l/m) z - (l/m)(l x2) - l f(x) - (l/m) u`` with
-    ``f = -(c/m) x2 - (k/m) x1``; ``u`` is the total effort applied.
-    """
-    g = C_AXIS + C_STRIDE * ax
-    lgain = cp[g + G_L]
-    m = cp[g + G_M]
-    f = -(cp[g + G_C] / m) * qd - (cp[g + G_K] / m) * q
-    z = cs[S_Z + ax]
-    zdot = -(lgain / m) * z - (lgain / m) * (lgain * qd) - lgain * f - (lgain / m) * u
-    cs[S_Z + ax] = z + cp[C_DT] * zdot
 
 
 @njit(cache=True, inline="always")

@@ -31,7 +31,7 @@ from ztt_env.plant.state import PlantState
 if P.N_PARAMS != 78:  # params_tuple lists every entry of the packed row
     raise ImportError("ztt_env.plant.kernel.params_tuple is out of date with packing.N_PARAMS")
 
-__all__ = ["FLAG_SAT", "FLAG_PROBE", "env_view", "plant_step", "measure", "reset_plant",
+__all__ = ["FLAG_SAT", "FLAG_PROBE", "env_view", "measure", "reset_plant",
            "load_state", "store_state", "params_tuple", "params_row", "step_core",
            "measure_core", "run_open_loop_final", "run_open_loop"]
 
@@ -229,7 +229,14 @@ def measure_core(p: tuple, x0: float, x1: float, x2: float, qm0: float, qm1: flo
 @njit(cache=True, inline="always", error_model="numpy")
 def step_core(p: tuple, s: tuple, rs: np.uint64, u0: float, u1: float,
               u2: float) -> tuple:
-    """Scalar form of :func:`plant_step` on the flat state tuple (:func:`load_state`).
+    """Apply effort ``(u0, u1, u2)`` to one plant for one sample and measure.
+
+    The whole chain of MODEL.md §2 on the flat state tuple ``s``
+    (:func:`load_state`, from ``t_k`` to ``t_{k+1}``) with the packed
+    parameters ``p`` (:func:`params_row`) and the plant's noise generator
+    state ``rs``: allocation, amplifier clip (``FLAG_SAT``), Bouc–Wen, coupled
+    kinematics, exact ZOH modal step, probes with noise, range clip
+    (``FLAG_PROBE``) and ADC, pose reconstruction, velocity filter.
 
     Returns
     -------
@@ -272,48 +279,6 @@ def measure(p: np.ndarray, sv: tuple, rs: np.uint64) -> tuple[int, np.uint64]:
     vel[0] = w0
     vel[1] = w1
     vel[2] = w2
-    return flag, rs
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def plant_step(p: np.ndarray, sv: tuple, rs: np.uint64, u0: float, u1: float,
-               u2: float, v_out: np.ndarray) -> tuple[int, np.uint64]:
-    """Apply effort ``(u0, u1, u2)`` to plant ``i`` for one sample and measure.
-
-    Parameters
-    ----------
-    p : numpy.ndarray, shape (N_PARAMS,)
-        Packed parameters of plant ``i`` (a row of the batch's array).
-    sv : tuple of numpy.ndarray
-        Row views of the plant's state (:func:`env_view`), advanced in place
-        from ``t_k`` to ``t_{k+1}``.
-    rs : numpy.uint64
-        Generator state of the plant (sensor noise).
-    u0, u1, u2 : float
-        Cartesian effort (effort units, MODEL.md §2.1).
-    v_out : numpy.ndarray, shape (3,)
-        Receives the amplifier output voltages applied over the step [V].
-
-    Returns
-    -------
-    flag : int
-        Flags of the step: ``FLAG_SAT`` if an amplifier clipped, ``FLAG_PROBE``
-        if a probe reading at ``t_{k+1}`` was out of range.
-    rs : numpy.uint64
-        The advanced generator state.
-    """
-    s = (sv[0][0], sv[0][1], sv[0][2], sv[1][0], sv[1][1], sv[1][2], sv[2][0], sv[2][1],
-         sv[2][2], sv[3][0], sv[3][1], sv[3][2], sv[4][0], sv[4][1], sv[4][2], sv[5][0],
-         sv[5][1], sv[5][2], sv[6][0], sv[6][1], sv[6][2])
-    s, rs, flag = step_core(params_tuple(p), s, rs, u0, u1, u2)
-    for b in range(7):
-        arr = sv[b]
-        arr[0] = s[3 * b]
-        arr[1] = s[3 * b + 1]
-        arr[2] = s[3 * b + 2]
-    v_out[0] = s[6]
-    v_out[1] = s[7]
-    v_out[2] = s[8]
     return flag, rs
 
 
