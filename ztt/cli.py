@@ -110,8 +110,9 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of the ``ztt`` command."""
-    parser = argparse.ArgumentParser(prog="ztt", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="ztt", description="ztt: the simulated ZΘxΘy piezo stage of the paper. "
+        "`ztt bench` reproduces the paper's experiments beside its numbers.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p_info = sub.add_parser("info", help="print the plant summary and a short open-loop run")
