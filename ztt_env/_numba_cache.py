@@ -46,11 +46,11 @@ def configure_numba_cache() -> str | None:
     if os.environ.get("NUMBA_CACHE_DIR"):
         return None
     key = _source_hash(Path(__file__).resolve().parent.parent)
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    target = base / "ztt" / "numba" / key
     try:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        target = base / "ztt" / "numba" / key
         target.mkdir(parents=True, exist_ok=True)
-    except OSError:
+    except (OSError, RuntimeError, KeyError):  # no writable home (or none at all)
         target = Path(tempfile.gettempdir()) / "ztt-numba" / key
         target.mkdir(parents=True, exist_ok=True)
     os.environ["NUMBA_CACHE_DIR"] = str(target)
