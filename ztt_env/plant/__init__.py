@@ -1,9 +1,16 @@
 """The simulated stage: packed parameters, batched state and compiled kernels."""
 
-from ztt_env.plant.allocation import allocation_matrix, small_signal_stroke_per_volt, stroke_rho
 from ztt_env.plant.api import OpenLoopResult, Plant, simulate_open_loop
 from ztt_env.plant.kernel import FLAG_PROBE, FLAG_SAT
-from ztt_env.plant.packing import N_PARAMS, bouc_wen_span, pack_batch, pack_params
+from ztt_env.plant.packing import (
+    N_PARAMS,
+    allocation_matrix,
+    bouc_wen_span,
+    pack_batch,
+    pack_params,
+    small_signal_stroke_per_volt,
+    stroke_rho,
+)
 from ztt_env.plant.state import PlantState, empty_state
 
 __all__ = [

@@ -18,7 +18,8 @@ from numba import njit
 
 from ztt_env.params import StageParams
 
-__all__ = ["N_PARAMS", "pack_params", "pack_batch", "bouc_wen_span"]
+__all__ = ["N_PARAMS", "pack_params", "pack_batch", "bouc_wen_span", "stroke_rho",
+           "small_signal_stroke_per_volt", "allocation_matrix"]
 
 # Index layout of the packed vector (offsets of each block).
 I_A = 0  # allocation matrix A (3x3, row-major): v - v_bias = A u   [V / effort unit]
@@ -91,6 +92,48 @@ def _rho(alpha: float, beta: float, gamma: float, v_lo: float, v_hi: float) -> f
     return bouc_wen_span(alpha, beta, gamma, v_lo, v_hi) / (v_hi - v_lo)
 
 
+def stroke_rho(p: StageParams) -> float:
+    """Return the Bouc–Wen stroke rescaling ρ [-] (MODEL.md §2.3; 1 with hysteresis off).
+
+    ρ is the span of ``v - h`` over a settled full ``v_min``–``v_max`` cycle
+    divided by that voltage range, so that the full cycle keeps the stroke
+    ``stroke_per_volt · (v_max - v_min)``.
+    """
+    if not p.hysteresis:
+        return 1.0
+    return _rho(float(p.bw_alpha), float(p.bw_beta), float(p.bw_gamma), float(p.v_min),
+                float(p.v_max))
+
+
+def small_signal_stroke_per_volt(p: StageParams) -> float:
+    """Return the piezo's small-signal stroke per volt ``d_ss`` [m/V].
+
+    About a point with ``h = 0`` the discrete Bouc–Wen law gives
+    ``dh/dv = α``, so the incremental stroke is ``d_p (1 - α) / ρ``
+    (0.735 µm/V by default, 0.817 of ``d_p``); with hysteresis off it is
+    ``d_p``. This is the gain a small-signal identification sees.
+    """
+    if not p.hysteresis:
+        return float(p.stroke_per_volt)
+    return float(p.stroke_per_volt) * (1.0 - p.bw_alpha) / stroke_rho(p)
+
+
+def allocation_matrix(p: StageParams) -> np.ndarray:
+    """Return the allocation ``A`` (3, 3) [V / effort unit]: ``v = v_bias + A u``.
+
+    ``A = Jinv · diag(G0) / d_p`` (MODEL.md §2.2). With hysteresis on, the
+    small-signal gain of the chain is then ``(1 - α) / ρ`` = 0.817 of ``G0``
+    (:func:`small_signal_stroke_per_volt`), so a small-signal identification
+    of the simulated stage finds numerators 0.817 of the paper's. ztt keeps
+    MODEL.md's ``d_p`` here: allocating with the small-signal gain instead
+    (so that the identified gain equals ``G0``) makes the plant's gain exceed
+    the controllers' nominal model at large signal, and the SMC and SMC-NDO
+    laws, which cancel the model stiffness ``k x1``, then diverge on the
+    spiral (measured).
+    """
+    return (1.0 / float(p.stroke_per_volt)) * np.asarray(p.jinv) @ np.diag(p.dc_gain)
+
+
 def _zoh_axis(omega: float, zeta: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     a = np.array([[0.0, 1.0], [-omega * omega, -2.0 * zeta * omega]])
     b = np.array([[0.0], [omega * omega]])
@@ -116,9 +159,7 @@ def pack_params(p: StageParams) -> np.ndarray:
     if not isinstance(p, StageParams):
         raise ValueError(f"expected StageParams, got {type(p).__name__}")
     out = np.zeros(N_PARAMS)
-    jinv = np.asarray(p.jinv)
-    alloc = (1.0 / p.stroke_per_volt) * jinv @ np.diag(p.dc_gain)
-    out[I_A:I_A + 9] = alloc.ravel()
+    out[I_A:I_A + 9] = allocation_matrix(p).ravel()
     out[I_VBIAS] = p.v_bias
     out[I_VMIN] = p.v_min
     out[I_VMAX] = p.v_max
@@ -126,11 +167,7 @@ def pack_params(p: StageParams) -> np.ndarray:
     out[I_BW_ALPHA] = p.bw_alpha
     out[I_BW_BETA] = p.bw_beta
     out[I_BW_GAMMA] = p.bw_gamma
-    rho = 1.0
-    if p.hysteresis:
-        rho = _rho(float(p.bw_alpha), float(p.bw_beta), float(p.bw_gamma), float(p.v_min),
-                   float(p.v_max))
-    out[I_STROKE] = p.stroke_per_volt / rho
+    out[I_STROKE] = p.stroke_per_volt / stroke_rho(p)
     out[I_JTRUE:I_JTRUE + 9] = p.j_true.ravel()
     for ax in range(3):
         phi, gam = _zoh_axis(p.omega[ax], p.zeta[ax], p.dt)
