@@ -193,8 +193,8 @@ class ZTTStageSB3VecEnv(VecEnv):
 def _split_info(info: dict[str, Any], n: int) -> list[dict[str, Any]]:
     """Turn a native vector info dict into SB3's list of per-env dicts.
 
-    Accepts Gymnasium's vector format (a value per env with a ``"_key"`` mask)
-    and this env's lists with None for the sub-envs a key does not concern; a
+    Gymnasium's vector format: a value per env with a ``"_key"`` mask (the
+    native env's layout); an entry masked out or ``None`` is left out, and a
     value that is not a sequence of length ``n`` goes to every env.
     """
     out: list[dict[str, Any]] = [{} for _ in range(n)]
