@@ -23,6 +23,12 @@ def _log(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
+def _check_out_dir(out: str) -> None:
+    """Fail before any run if ``--out`` names an existing file."""
+    if Path(out).exists() and not Path(out).is_dir():
+        raise ValueError(f"--out {out!r} exists and is not a directory")
+
+
 def _cmd_info(args: argparse.Namespace) -> int:
     from ztt.summary import plant_summary
 
@@ -48,9 +54,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     )
     from ztt.experiments.report import text_report
 
-    out_dir = Path(args.out)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ValueError(f"--out {args.out!r} exists and is not a directory")
+    _check_out_dir(args.out)
     cfg = BenchConfig(
         references=parse_references(args.references),
         controllers=parse_controllers(args.controllers),
@@ -68,21 +72,19 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def _cmd_sysid(args: argparse.Namespace) -> int:
     from ztt.experiments.bench import BenchOutcome
+    from ztt.experiments.files import write_text_atomic
     from ztt.experiments.report import text_report
     from ztt.experiments.sysid import run_sysid
+    from ztt_env import __version__
 
-    if Path(args.out).exists() and not Path(args.out).is_dir():
-        raise ValueError(f"--out {args.out!r} exists and is not a directory")
+    _check_out_dir(args.out)
     res = run_sysid(_params(args), args.seed, sweep_s=args.sweep, amplitude_v=args.amplitude)
     if res.probe_out_count:
         _log(f"warning: a probe left its range on {res.probe_out_count} samples; lower "
              f"--amplitude (now {args.amplitude} V) for an FRF of the linear range")
-    from ztt_env import __version__
-
     data = {"sysid": res.to_dict(), "seed": args.seed, "version": __version__}
     out = BenchOutcome(data=data, sysid=res, complete=True)
-    Path(args.out).mkdir(parents=True, exist_ok=True)
-    (Path(args.out) / "sysid.json").write_text(json.dumps(out.data, indent=2) + "\n")
+    write_text_atomic(Path(args.out) / "sysid.json", json.dumps(out.data, indent=2) + "\n")
     if not args.no_figures:
         from ztt.experiments.figures import write_figures
 

@@ -21,6 +21,7 @@ File format (``format_version`` 1)::
 
 from __future__ import annotations
 
+import hashlib
 import json
 from functools import lru_cache
 from importlib import resources
@@ -29,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from ztt_env.params import StageParams
 from ztt_env.references import EVALUATION_NAMES, Reference, make_reference
 
 __all__ = [
@@ -38,6 +40,7 @@ __all__ = [
     "default_calibration",
     "calibrated_reference",
     "calibration_path",
+    "plant_sha256",
 ]
 
 #: Version of the calibration file layout this code reads and writes.
@@ -51,6 +54,15 @@ AMPLITUDE_KEYS: tuple[tuple[str, float], ...] = (
 def calibration_path() -> Path:
     """Return the path of the calibration file shipped with the package."""
     return Path(str(resources.files("ztt_env") / "data" / "calibration.json"))
+
+
+def plant_sha256(params: StageParams) -> str:
+    """Return the hash a calibration records of the plant it was fitted on.
+
+    SHA-256 of :meth:`StageParams.to_dict` as sorted-key JSON: any parameter
+    (including ``dt``) that differs gives another hash.
+    """
+    return hashlib.sha256(json.dumps(params.to_dict(), sort_keys=True).encode()).hexdigest()
 
 
 def _check_entry(name: str, entry: Any, source: str) -> None:

@@ -10,7 +10,6 @@ a ``log`` callable, one line per run. :func:`write_outputs` writes
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from collections.abc import Callable, Sequence
@@ -33,9 +32,10 @@ from ztt.experiments.closed_loop_tests import (
     sine_reference,
     staircase_reference,
 )
+from ztt.experiments.files import write_text_atomic
 from ztt.experiments.sysid import SysidResult, run_sysid
 from ztt_env import StageParams, __version__
-from ztt_env.calibration import calibrated_reference, load_calibration
+from ztt_env.calibration import calibrated_reference, load_calibration, plant_sha256
 from ztt_env.metrics import to_display
 from ztt_env.paper import AXES, CONTROLLER_KEYS, paper_results
 from ztt_env.references import EVALUATION_NAMES, REFERENCE_NAMES, Reference, load_reference
@@ -270,18 +270,12 @@ def _paper_max_error(paper: dict[str, Any], name: str, key: str) -> dict[str, fl
             "theta_y": table["theta_y_nrad"] * 1e-3}
 
 
-def _plant_sha256(params: StageParams) -> str:
-    return hashlib.sha256(json.dumps(params.to_dict(), sort_keys=True).encode()).hexdigest()
-
-
 def _calibration_applies(cfg: BenchConfig, cal: dict[str, Any]) -> tuple[bool, str]:
     """Whether the calibration was fitted for this plant and the paper's PID gains."""
-    if cal.get("plant_sha256") != _plant_sha256(cfg.params):
+    if cal.get("plant_sha256") != plant_sha256(cfg.params):
         return False, "the calibration was fitted on another plant"
     if "pid" in cfg.gains:
         return False, "PID gains differ from Table 2, which the calibration was fitted with"
-    if abs(cfg.params.dt - 1e-4) > 1e-15:
-        return False, "the calibration was fitted at dt = 1e-4 s"
     return True, "fitted for this plant and the Table 2 PID gains"
 
 
@@ -441,15 +435,13 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
         if "resolution" in cfg.experiments:
             stair = staircase_reference(cfg.quick, cfg.params.dt)
             data["resolution"], data["resolution_true"] = {}, {}
-            res_paper = paper["staircase_resolution_test"]["minimum_resolution_smcndo"]
-            data["resolution_paper"] = {"Z": res_paper["Z_nm"],
-                                        "theta_x": res_paper["theta_x_nrad"],
-                                        "theta_y": res_paper["theta_y_nrad"]}
-            data["resolution_step"] = {"Z": paper["staircase_resolution_test"]["step_size"]
-                                       ["Z_nm"], "theta_x": paper["staircase_resolution_test"]
-                                       ["step_size"]["theta_nrad"],
-                                       "theta_y": paper["staircase_resolution_test"]
-                                       ["step_size"]["theta_nrad"]}
+            test = paper["staircase_resolution_test"]
+            best, step_size = test["minimum_resolution_smcndo"], test["step_size"]
+            data["resolution_paper"] = {"Z": best["Z_nm"], "theta_x": best["theta_x_nrad"],
+                                        "theta_y": best["theta_y_nrad"]}
+            data["resolution_step"] = {"Z": step_size["Z_nm"],
+                                       "theta_x": step_size["theta_nrad"],
+                                       "theta_y": step_size["theta_nrad"]}
             for key, ctrl in ctrls.items():
                 t0 = time.perf_counter()
                 run = run_resolution(stair, ctrl, cfg.params, cfg.seed)
@@ -530,14 +522,8 @@ def write_outputs(out: BenchOutcome, out_dir: str | Path, figures: bool = True) 
     from ztt.experiments.report import markdown_report
 
     d = Path(out_dir)
-    d.mkdir(parents=True, exist_ok=True)
-    written = []
-    for name, text in (("benchmark.json", json.dumps(out.data, indent=2) + "\n"),
-                       ("benchmark.md", markdown_report(out.data) + "\n")):
-        tmp = d / (name + ".tmp")
-        tmp.write_text(text)
-        tmp.replace(d / name)
-        written.append(d / name)
+    written = [write_text_atomic(d / "benchmark.json", json.dumps(out.data, indent=2) + "\n"),
+               write_text_atomic(d / "benchmark.md", markdown_report(out.data) + "\n")]
     if figures:
         from ztt.experiments.figures import write_figures
 

@@ -29,8 +29,9 @@ from typing import Any
 import numpy as np
 
 from baselines import make_controller, simulate_batch
+from ztt.experiments.files import write_text_atomic
 from ztt_env import StageParams, __version__
-from ztt_env.calibration import AMPLITUDE_KEYS, CALIBRATION_FORMAT_VERSION
+from ztt_env.calibration import AMPLITUDE_KEYS, CALIBRATION_FORMAT_VERSION, plant_sha256
 from ztt_env.paper import AXES, paper_results
 from ztt_env.references import (
     DEFAULT_AMPLITUDE,
@@ -152,7 +153,6 @@ def calibrate(params: StageParams | None = None, seed: int = 0,
         raise ValueError(f"references={names!r} must be a non-empty list without repeats, "
                          f"from {list(EVALUATION_NAMES)}")
     refs = {name: calibrate_reference(name, p, seed, tol, max_iter, log) for name in names}
-    plant_hash = hashlib.sha256(json.dumps(p.to_dict(), sort_keys=True).encode()).hexdigest()
     body = json.dumps(refs, sort_keys=True).encode()
     return {
         "format_version": CALIBRATION_FORMAT_VERSION,
@@ -165,16 +165,11 @@ def calibrate(params: StageParams | None = None, seed: int = 0,
                    "the default amplitude, inside the probe range), fixed-point on PID speed"),
         "tolerance": tol,
         "seed": seed,
-        "plant_sha256": plant_hash,
+        "plant_sha256": plant_sha256(p),
         "references": refs,
     }
 
 
 def write_calibration(data: dict[str, Any], path: str | Path) -> Path:
     """Write a calibration to ``path`` (JSON, atomically) and return the path."""
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(out.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    tmp.replace(out)
-    return out
+    return write_text_atomic(path, json.dumps(data, indent=2) + "\n")
