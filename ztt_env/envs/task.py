@@ -210,28 +210,21 @@ class StageTask:
         self.ep_count[i] = 0.0
         self.ep_return[i] = 0.0
 
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Advance every member by one agent step with ``action`` (n, 3) in [-1, 1].
+    def advance(self, action: np.ndarray) -> None:
+        """Advance every member by one agent step with ``action`` in [-1, 1].
 
         One compiled call (:func:`ztt_env.envs.task_kernel.task_step`) runs the
-        window and computes reward, flags and the next observation
-        (:meth:`last_obs`).
+        window and computes reward, flags, the window's mean squared errors and
+        the next observation. ``action`` must be a float64 array of shape
+        (n, 3). The results stay in the task's buffers until the next call (no
+        copies): ``_reward``, ``_term``, ``_trunc`` (n,), ``_err_sq`` (n, 6),
+        true (0:3) and measured (3:6) [m², rad²], and ``_obs`` (see
+        :meth:`last_obs`).
 
-        Returns
-        -------
-        reward, terminated, truncated : numpy.ndarray, shape (n,)
-        err_sq : numpy.ndarray, shape (n, 6)
-            Mean squared true (0:3) and measured (3:6) error over the window.
-        """
-        self.advance(np.asarray(action, dtype=np.float64).reshape(self.n, 3))
-        return self._reward.copy(), self._term.copy(), self._trunc.copy(), self._err_sq.copy()
-
-    def advance(self, action: np.ndarray) -> None:
-        """Like :meth:`step` but leave the results in the task's buffers (no copies).
-
-        ``action`` must be a float64 array of shape (n, 3). The results are in
-        ``_reward``, ``_term``, ``_trunc``, ``_err_sq`` and ``_obs`` until the
-        next call.
+        Raises
+        ------
+        ValueError
+            If ``action`` has a non-finite entry.
         """
         b = self.batch
         st = b.st
@@ -247,7 +240,7 @@ class StageTask:
                              "actions must be finite, in [-1, 1]")
 
     def last_obs(self) -> np.ndarray:
-        """Return the observation computed by the last :meth:`step` (n, obs_dim), float32.
+        """Return the observation computed by the last :meth:`advance` (n, obs_dim), float32.
 
         Equal to :meth:`observe` until a member is reset.
         """
