@@ -206,6 +206,27 @@ def test_noise_level_at_rest() -> None:
     assert abs(np.dot(z[1:], z[:-1]) / np.dot(z, z)) < 0.02
 
 
+
+def test_default_probe_radius_reproduces_the_papers_noise_bands() -> None:
+    """At rest, the Z/θ noise ratio equals the paper's ±4 nm against ±250/230 nrad.
+
+    The default radius is derived from that ratio (docs/model.md); this checks
+    the derivation on the simulated readings, quantisation included, and that
+    MODEL.md's σ = 2 nm then puts θ near the paper's band wherever Z is at its
+    ±4 nm, which MODEL.md's 15 mm did not (about 1.57x wider).
+    """
+    bands = paper_results()["staircase_resolution_test"]["resolution_plus_minus_in_abstract"]
+    band_z = bands["Z_nm"] * 1e-9
+    band_theta = 0.5 * (bands["theta_x_nrad"] + bands["theta_y_nrad"]) * 1e-9
+    for radius, theta_over_paper in ((None, 1.0), (0.015, 1.571)):
+        p = StageParams() if radius is None else StageParams(probe_radius=radius)
+        std = simulate_open_loop(np.zeros((200000, 3)), p, seed=5).q_meas[0].std(axis=0)
+        k = band_z / std[0]  # the multiple of σ that makes Z's band ±4 nm
+        assert k * std[1] / band_theta == pytest.approx(theta_over_paper, rel=0.03)
+        assert k * std[2] / band_theta == pytest.approx(theta_over_paper, rel=0.03)
+    assert 3.0 < k < 4.0  # σ = 2 nm: the ± band is between 3 and 4 σ of the Z reading
+
+
 def test_noise_is_gaussian() -> None:
     p = StageParams(quantization=False)
     z = simulate_open_loop(np.zeros((200000, 3)), p, seed=1).q_meas[0, :, 0]

@@ -78,6 +78,33 @@ def _default_adc_bits() -> int:
     return int(paper_results()["sensors"]["adc_bits"])
 
 
+#: Angular positions of the three probes [deg] (MODEL.md §2.6, chosen).
+PROBE_ANGLES_DEG: Vec3 = (90.0, 210.0, 330.0)
+
+
+def _default_probe_radius() -> float:
+    """Probe-circle radius [m] at which the paper's ± noise bands agree.
+
+    With white noise of one σ on every gap, the reconstructed pose has
+    ``std(Z) = σ·a`` and ``std(θ) = σ·b / R`` for probes on a circle of
+    radius ``R`` (``a``, ``b`` from the unit-radius geometry). The ratio of the
+    paper's ±Z band to its ±θ band (the abstract's ±4 nm against the mean of
+    ±250 and ±230 nrad) therefore fixes ``R = (band_Z / band_θ)·(b / a)``,
+    whatever σ and whatever multiple of σ the ± denotes. MODEL.md's 15 mm
+    with its σ = 2 nm gives ±327 nrad where the same page expects ±250
+    (docs/model.md, departures).
+    """
+    bands = paper_results()["staircase_resolution_test"]["resolution_plus_minus_in_abstract"]
+    band_z = bands["Z_nm"] * 1e-9
+    band_theta = 0.5 * (bands["theta_x_nrad"] + bands["theta_y_nrad"]) * 1e-9
+    ang = np.deg2rad(np.asarray(PROBE_ANGLES_DEG))
+    m = np.column_stack([np.ones(3), np.sin(ang), -np.cos(ang)])  # R = 1
+    cov = np.linalg.inv(m) @ np.linalg.inv(m).T
+    a = math.sqrt(cov[0, 0])
+    b = math.sqrt(0.5 * (cov[1, 1] + cov[2, 2]))
+    return float(band_z / band_theta * b / a)
+
+
 def _default_dt() -> float:
     return 1.0 / paper_results()["sensors"]["sample_rate_hz"]
 
@@ -146,7 +173,9 @@ class StageParams:
         Off-diagonal actuator-space coupling ``C`` [-] (zero diagonal);
         ``J_true = inv(jinv) @ (I + C)``. Default entries ±0.03.
     probe_radius : float
-        Radius of the probe circle under the platform [m]; default 0.015.
+        Radius of the probe circle under the platform [m]; default 0.02357,
+        the radius at which the paper's ±4 nm and ±250/230 nrad noise bands
+        agree (MODEL.md chose 0.015; see docs/model.md, departures).
     probe_angles_deg : tuple of 3 float
         Angular positions of the three probes [deg]; default (90, 210, 330).
     gap0 : float
@@ -189,8 +218,8 @@ quantization, probe_clip, velocity_filter : bool
     bw_beta: float = 0.02
     bw_gamma: float = 0.02
     coupling: Mat3 = field(default_factory=_default_coupling)
-    probe_radius: float = 0.015
-    probe_angles_deg: Vec3 = (90.0, 210.0, 330.0)
+    probe_radius: float = field(default_factory=_default_probe_radius)
+    probe_angles_deg: Vec3 = PROBE_ANGLES_DEG
     gap0: float = 25e-6
     probe_range: float = field(default_factory=_default_probe_range)
     noise_std: float = 2e-9
