@@ -131,6 +131,33 @@ def ctrl_row(cp: np.ndarray, i: int) -> tuple:
             cp[i, 49], cp[i, 50], cp[i, 51], cp[i, 52], cp[i, 53])
 
 
+#: Taylor coefficients of tanh, x**3 .. x**15 (2**(2n)(2**(2n)-1) B_2n / (2n)!).
+_TANH_C = (-1.0 / 3.0, 2.0 / 15.0, -17.0 / 315.0, 62.0 / 2835.0, -1382.0 / 155925.0,
+           21844.0 / 6081075.0, -929569.0 / 638512875.0)
+#: Below this |x| the series through x**15 is exact to < 1e-18 relative (next term
+#: 5.9e-4 x**17), so within an ulp of libm's tanh.
+TANH_SERIES_MAX = 0.1
+
+
+@njit(cache=True, error_model="numpy")
+def tanh(x: float) -> float:
+    """``tanh(x)``: a short odd series for the small ``|x|`` of the switching term, else libm.
+
+    The sliding variable is almost always far below 0.1 in a tracking loop,
+    where libm's ``tanh`` (an ``expm1`` and a division behind sign and range
+    branches) cost about 12 ns of a sample's ~150 ns in the vector env.
+    Measured against 120-bit values on ``|x| < 0.1``: within 0.51 ulp of the
+    exact value (libm's ``tanh``: 1.6 ulp); at most 2 ulp from ``math.tanh``
+    (tested).
+    """
+    if abs(x) < TANH_SERIES_MAX:
+        c3, c5, c7, c9, c11, c13, c15 = _TANH_C
+        x2 = x * x
+        return x + x * x2 * (c3 + x2 * (c5 + x2 * (c7 + x2 * (c9 + x2 * (c11 + x2 * (
+            c13 + x2 * c15))))))
+    return math.tanh(x)
+
+
 @njit(cache=True, inline="always", error_model="numpy")
 def law_core(c: tuple, kind: int, ax: int, q: float, qd: float, r: float, rd: float,
              rdd: float, integ: float, satprev: float, z: float,
@@ -176,7 +203,7 @@ def law_core(c: tuple, kind: int, ax: int, q: float, qd: float, r: float, rd: fl
     integ = integ + e * dt
     s = c[g + G_LP] * e + c[g + G_LI] * integ + c[g + G_LD] * ed
     u = (c[g + G_C] * qd + c[g + G_K] * q + c[g + G_M] * rdd - c[g + G_MLI_LD] * e
-         - c[g + G_MLP_LD] * ed - c[g + G_A1] * s - c[g + G_A2] * math.tanh(s))
+         - c[g + G_MLP_LD] * ed - c[g + G_A1] * s - c[g + G_A2] * tanh(s))
     if kind == KIND_SMC_NDO:
         dhat = z + c[g + G_L] * qd
         u -= dhat
@@ -200,7 +227,7 @@ def ndo_core(c: tuple, ax: int, q: float, qd: float, u: float, z: float) -> floa
     return z + c[C_DT] * zdot
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _series_at(a: np.ndarray, i: int, k: int, ax: int) -> float:
     """Entry ``k`` of an ``(n_envs, R, 3)`` input: none (R = 0), held (R = 1) or per sample."""
     r = a.shape[1]

@@ -1,5 +1,6 @@
 """Env throughput: ZTTStage-v0 beside Pendulum-v1, and the native vector env beside
-SyncVectorEnv. Prints numbers; asserts nothing. Run: ``python benchmarks/bench_env.py``.
+SyncVectorEnv. Prints numbers (each the best of 5 timed runs); asserts nothing.
+Run: ``python benchmarks/bench_env.py``.
 """
 
 from __future__ import annotations
@@ -15,16 +16,21 @@ import numpy as np  # noqa: E402
 ENV_ID = "ztt_env:ZTTStage-v0"
 
 
-def _steps_per_s(env: gym.Env, n: int, action: np.ndarray) -> float:
+def _steps_per_s(env: gym.Env, n: int, action: np.ndarray, repeats: int = 5) -> float:
+    """Best of ``repeats`` timed runs of ``n`` steps (as ``timeit`` advises: on a
+    shared machine the slower runs measure the neighbours, not the code)."""
     env.reset(seed=0)
     for _ in range(50):
         env.step(action)
-    t0 = time.perf_counter()
-    for _ in range(n):
-        _, _, term, trunc, _ = env.step(action)
-        if np.any(term) or np.any(trunc):
-            env.reset()
-    return n / (time.perf_counter() - t0)
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            _, _, term, trunc, _ = env.step(action)
+            if np.any(term) or np.any(trunc):
+                env.reset()
+        best = min(best, time.perf_counter() - t0)
+    return n / best
 
 
 def main() -> None:
@@ -37,10 +43,10 @@ def main() -> None:
     n = 256
     native = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
                           control_decimation=1, **kw)
-    nat = _steps_per_s(native, 300, np.zeros((n, 3), np.float32)) * n
+    nat = _steps_per_s(native, 1000, np.zeros((n, 3), np.float32)) * n
     sync = gym.vector.SyncVectorEnv([lambda: gym.make(ENV_ID, control_decimation=1, **kw)
                                      for _ in range(n)])
-    syn = _steps_per_s(sync, 10, np.zeros((n, 3), np.float32)) * n
+    syn = _steps_per_s(sync, 20, np.zeros((n, 3), np.float32)) * n
     print(f"ZTTStage-v0, control_decimation=1 : {ztt1:10.0f} agent steps/s")
     print(f"Pendulum-v1 (same run)            : {pend:10.0f} steps/s")
     print(f"ZTTStage-v0, decimation 10        : {ztt10 * 10:10.0f} plant steps/s")

@@ -251,3 +251,29 @@ def test_batch_in_short_chunks_equals_single_runs(name: str) -> None:
         single = simulate(ref, ctrl, StageParams(), seed=s)
         assert np.array_equal(batch.st.x[i], single.q_true[int(k[i])])
         assert np.array_equal(q[-1][i], single.q_meas[int(k[i])])
+
+
+def test_switching_tanh_matches_libm_and_the_exact_value() -> None:
+    """The compiled switching ``tanh`` (a series below 0.1, libm above) is libm's ``tanh``
+    to 2 ulp on both sides of the switch, odd, saturating, and within 0.51 ulp of the
+    exact value where it uses the series."""
+    import math
+
+    from baselines.kernels import TANH_SERIES_MAX, tanh
+
+    rng = np.random.default_rng(7)
+    xs = np.concatenate([np.geomspace(1e-300, 50.0, 4000), rng.uniform(-0.2, 0.2, 4000),
+                         [TANH_SERIES_MAX, np.nextafter(TANH_SERIES_MAX, 0.0), 0.0]])
+    xs = np.concatenate([xs, -xs])
+    ours = np.array([tanh(float(x)) for x in xs])
+    ref = np.tanh(xs)
+    assert np.all(np.abs(ours - ref) <= 2 * np.spacing(np.abs(ref)))
+    assert np.array_equal(ours[: xs.size // 2], -ours[xs.size // 2:])
+    assert tanh(50.0) == 1.0 and tanh(0.0) == 0.0 and math.isnan(tanh(float("nan")))
+    mpmath = pytest.importorskip("mpmath")
+    mpmath.mp.prec = 120
+    small = rng.uniform(-TANH_SERIES_MAX, TANH_SERIES_MAX, 3000)
+    for x in small:
+        exact = mpmath.tanh(mpmath.mpf(float(x)))
+        ulp = np.spacing(abs(float(exact)))
+        assert abs(float(mpmath.mpf(tanh(float(x))) - exact)) <= 0.51 * ulp

@@ -112,7 +112,7 @@ class ZTTStageEnv(gym.Env):
         task = self.task
         task.advance(a.reshape(1, 3))
         obs = task._obs[0].copy()
-        rms = np.sqrt(task._err_sq[0])
+        rms = task._err_rms[0].copy()
         info: dict[str, Any] = {"error_true_rms": rms[0:3], "error_measured_rms": rms[3:6]}
         term = bool(task._term[0])
         trunc = bool(task._trunc[0])
@@ -190,6 +190,7 @@ class ZTTStageVectorEnv(VectorEnv):
         self.observation_space = spaces.Box(-np.inf, np.inf,
                                             (self.num_envs, self.task.obs_dim), np.float32)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._pending = False  # == self._autoreset.any(), kept to save a reduction per step
         self._rngs: list[np.random.Generator] = []
 
     def reset(self, *, seed: int | list[int] | None = None,
@@ -210,6 +211,7 @@ class ZTTStageVectorEnv(VectorEnv):
         for i in range(self.num_envs):
             self._reset_member(i)
         self._autoreset[:] = False
+        self._pending = False
         return self.task.observe(), {}
 
     def reset_members(self, mask: np.ndarray) -> np.ndarray:
@@ -240,6 +242,7 @@ class ZTTStageVectorEnv(VectorEnv):
         for i in np.flatnonzero(m):
             self._reset_member(int(i))
         self._autoreset[m] = False
+        self._pending = bool(self._autoreset.any())
         return self.task.observe()
 
     def _reset_member(self, i: int) -> None:
@@ -253,35 +256,39 @@ class ZTTStageVectorEnv(VectorEnv):
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (self.num_envs, 3):
             raise ValueError(f"actions have shape {a.shape}, expected ({self.num_envs}, 3)")
-        resetting = self._autoreset.copy()
-        if resetting.any():
-            a = a.copy()
+        pending = self._pending
+        if pending:
+            resetting = self._autoreset.copy()
+            a = a.copy()  # never write into the caller's array
             a[resetting] = 0.0
         task = self.task
-        task.advance(a)
+        ended = task.advance(a)
         reward = task._reward.copy()
         term = task._term.copy()
         trunc = task._trunc.copy()
-        rms = np.sqrt(task._err_sq)
+        rms = task._err_rms.copy()
         everyone = np.ones(self.num_envs, dtype=bool)
         info: dict[str, Any] = {"error_true_rms": rms[:, 0:3], "_error_true_rms": everyone,
                                 "error_measured_rms": rms[:, 3:6],
                                 "_error_measured_rms": everyone}
-        done = term | trunc
-        if done.any():
+        done = term | trunc if ended else None
+        if ended:
             metrics = np.full(self.num_envs, None, dtype=object)
             for i in np.flatnonzero(done):
                 metrics[i] = task.episode_metrics(int(i))
             info["episode_metrics"] = metrics
             info["_episode_metrics"] = done.copy()
-        if resetting.any():
+        if pending:
             for i in np.flatnonzero(resetting):
                 self._reset_member(int(i))
                 reward[i] = 0.0
                 term[i] = False
                 trunc[i] = False
             obs = self.task.observe()
+            done = term | trunc
         else:
             obs = self.task.last_obs()
-        self._autoreset = term | trunc
+        if done is not None:  # else nothing ended and nothing was pending: all stay False
+            self._autoreset = done
+            self._pending = bool(done.any())
         return obs, reward, term, trunc, info

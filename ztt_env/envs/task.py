@@ -165,7 +165,7 @@ class StageTask:
         self._reward = np.zeros(self.n)
         self._term = np.zeros(self.n, dtype=bool)
         self._trunc = np.zeros(self.n, dtype=bool)
-        self._err_sq = np.zeros((self.n, 6))
+        self._err_rms = np.zeros((self.n, 6))
         self._reward_true = config.reward_pose == "true"
         self._cfg = np.concatenate([self.scale, self.weights,
                                     [float(config.action_penalty), float(config.error_bound)]])
@@ -210,16 +210,21 @@ class StageTask:
         self.ep_count[i] = 0.0
         self.ep_return[i] = 0.0
 
-    def advance(self, action: np.ndarray) -> None:
+    def advance(self, action: np.ndarray) -> bool:
         """Advance every member by one agent step with ``action`` in [-1, 1].
 
         One compiled call (:func:`ztt_env.envs.task_kernel.task_step`) runs the
-        window and computes reward, flags, the window's mean squared errors and
-        the next observation. ``action`` must be a float64 array of shape
+        window and computes reward, flags, the window's RMS errors and the next
+        observation. ``action`` must be a float64 array of shape
         (n, 3). The results stay in the task's buffers until the next call (no
-        copies): ``_reward``, ``_term``, ``_trunc`` (n,), ``_err_sq`` (n, 6),
-        true (0:3) and measured (3:6) [m², rad²], and ``_obs`` (see
+        copies): ``_reward``, ``_term``, ``_trunc`` (n,), ``_err_rms`` (n, 6),
+        true (0:3) and measured (3:6) [m, rad], and ``_obs`` (see
         :meth:`last_obs`).
+
+        Returns
+        -------
+        bool
+            Whether some member terminated or was truncated on this step.
 
         Raises
         ------
@@ -228,16 +233,17 @@ class StageTask:
         """
         b = self.batch
         st = b.st
-        bad = task_step(b.pp, st.x, st.xdot, st.v, st.v_lag, st.h, st.q_meas, st.vel, st.rng,
+        code = task_step(b.pp, st.x, st.xdot, st.v, st.v_lag, st.h, st.q_meas, st.vel, st.rng,
                         b.cp, b.cs, b.acc, self.bank_pos, self.bank_vel, self.bank_acc,
                         self.bank_len, self.bank_start, self.ref_idx, self.k, self.decim,
                         action, self._cfg, self.residual, self._reward_true, self.la_offsets,
                         self.has_ndo, self.prev_action, self.ep_sse, self.ep_count,
                         self.ep_return, self._obs, self._reward, self._term, self._trunc,
-                        self._err_sq)
-        if bad >= 0:
-            raise ValueError(f"action contains a non-finite value {float(action.flat[bad])!r}; "
+                        self._err_rms)
+        if code >= 0:
+            raise ValueError(f"action contains a non-finite value {float(action.flat[code])!r}; "
                              "actions must be finite, in [-1, 1]")
+        return code == -2
 
     def last_obs(self) -> np.ndarray:
         """Return the observation computed by the last :meth:`advance` (n, obs_dim), float32.

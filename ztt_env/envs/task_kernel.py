@@ -29,8 +29,12 @@ EFFORT_SCALE = np.array([20.0, 20.0, 20.0])
 #: Reward subtracted on the step an episode terminates.
 TERMINATION_PENALTY = 100.0
 
-_ES2 = ERROR_SCALE**2  # numpy's square, as the reward always used
+_INV_ES2 = 1.0 / ERROR_SCALE**2
 _AMP = np.asarray(DEFAULT_AMPLITUDE, dtype=np.float64).copy()
+_INV_ES = 1.0 / ERROR_SCALE
+_INV_VS = 1.0 / VEL_SCALE
+_INV_EF = 1.0 / EFFORT_SCALE
+_INV_AMP = 1.0 / _AMP
 
 
 @njit(cache=True, error_model="numpy")
@@ -69,22 +73,22 @@ def observe_into(obs: np.ndarray, st: PlantState, cs: np.ndarray, bank_pos: np.n
         r0 = bank_pos[ri, kk, 0]
         r1 = bank_pos[ri, kk, 1]
         r2 = bank_pos[ri, kk, 2]
-        obs[i, 0] = (st.q_meas[i, 0] - r0) / ERROR_SCALE[0]
-        obs[i, 1] = (st.q_meas[i, 1] - r1) / ERROR_SCALE[1]
-        obs[i, 2] = (st.q_meas[i, 2] - r2) / ERROR_SCALE[2]
+        obs[i, 0] = (st.q_meas[i, 0] - r0) * _INV_ES[0]
+        obs[i, 1] = (st.q_meas[i, 1] - r1) * _INV_ES[1]
+        obs[i, 2] = (st.q_meas[i, 2] - r2) * _INV_ES[2]
         for j in range(3):
-            obs[i, 3 + j] = st.vel[i, j] / VEL_SCALE[j]
-            obs[i, 6 + j] = cs[i, K.S_UBASE + j] / EFFORT_SCALE[j]
+            obs[i, 3 + j] = st.vel[i, j] * _INV_VS[j]
+            obs[i, 6 + j] = cs[i, K.S_UBASE + j] * _INV_EF[j]
         o = 9
         if has_ndo:
             for j in range(3):
-                obs[i, 9 + j] = cs[i, K.S_DHAT + j] / EFFORT_SCALE[j]
+                obs[i, 9 + j] = cs[i, K.S_DHAT + j] * _INV_EF[j]
             o = 12
         for m in range(n_la):
             idx = min(kk + la_offsets[m], last)
-            obs[i, o] = (bank_pos[ri, idx, 0] - r0) / _AMP[0]
-            obs[i, o + 1] = (bank_pos[ri, idx, 1] - r1) / _AMP[1]
-            obs[i, o + 2] = (bank_pos[ri, idx, 2] - r2) / _AMP[2]
+            obs[i, o] = (bank_pos[ri, idx, 0] - r0) * _INV_AMP[0]
+            obs[i, o + 1] = (bank_pos[ri, idx, 1] - r1) * _INV_AMP[1]
+            obs[i, o + 2] = (bank_pos[ri, idx, 2] - r2) * _INV_AMP[2]
             o += 3
         for j in range(3):
             obs[i, o + j] = prev_action[i, j]
@@ -100,7 +104,7 @@ def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
               residual: np.ndarray, reward_true: bool, la_offsets: np.ndarray, has_ndo: bool,
               prev_action: np.ndarray, ep_sse: np.ndarray, ep_count: np.ndarray,
               ep_return: np.ndarray, obs: np.ndarray, reward: np.ndarray,
-              terminated: np.ndarray, truncated: np.ndarray, err_sq: np.ndarray) -> int:
+              terminated: np.ndarray, truncated: np.ndarray, err_rms: np.ndarray) -> int:
     """Advance every member by one agent step and write its results.
 
     Parameters
@@ -138,14 +142,15 @@ def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
         Receives the observation after the step.
     reward : numpy.ndarray, shape (n,)
     terminated, truncated : numpy.ndarray of bool, shape (n,)
-    err_sq : numpy.ndarray, shape (n, 6)
-        Receive reward, flags and the window's mean squared errors.
+    err_rms : numpy.ndarray, shape (n, 6)
+        Receive reward, flags and the window's RMS tracking errors, true
+        (0:3) and measured (3:6) [m, rad].
 
     Returns
     -------
     int
-        -1, or the flat index of the first non-finite action (nothing is
-        advanced then).
+        The flat index of the first non-finite action (nothing is advanced
+        then); else -2 if some member terminated or was truncated, -1 if none.
     """
     n = action.shape[0]
     for i in range(n):
@@ -165,16 +170,20 @@ def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
                   empty3, np.zeros(n, dtype=np.int64), cfg[7], acc, empty3, empty3, empty3,
                   empty3, np.zeros((n, 0), dtype=np.int8), empty3)
     weights = cfg[3:6]
+    err_ms = np.empty(6)
+    ended = -1
     action_penalty = cfg[6]
     for i in range(n):
-        cnt = max(acc[i, K.A_N], 1.0)
+        inv_cnt = 1.0 / max(acc[i, K.A_N], 1.0)
         ri = ref_idx[i]
         in_win = k[i] >= bank_start[ri]
         for j in range(3):
             t = acc[i, K.A_SSE_TRUE + j]
             m = acc[i, K.A_SSE_MEAS + j]
-            err_sq[i, j] = t / cnt
-            err_sq[i, 3 + j] = m / cnt
+            err_ms[j] = t * inv_cnt
+            err_ms[3 + j] = m * inv_cnt
+            err_rms[i, j] = np.sqrt(err_ms[j])
+            err_rms[i, 3 + j] = np.sqrt(err_ms[3 + j])
             if in_win:
                 ep_sse[i, j] += t
                 ep_sse[i, 3 + j] += m
@@ -182,8 +191,8 @@ def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
             ep_count[i] += acc[i, K.A_N]
         k[i] += decim
         o = 0 if reward_true else 3
-        r = -((err_sq[i, o] / _ES2[0] * weights[0] + err_sq[i, o + 1] / _ES2[1] * weights[1])
-              + err_sq[i, o + 2] / _ES2[2] * weights[2])
+        r = -((err_ms[o] * _INV_ES2[0] * weights[0] + err_ms[o + 1] * _INV_ES2[1] * weights[1])
+              + err_ms[o + 2] * _INV_ES2[2] * weights[2])
         a0 = prev_action[i, 0]
         a1 = prev_action[i, 1]
         a2 = prev_action[i, 2]
@@ -195,6 +204,8 @@ def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
         truncated[i] = (not term) and k[i] >= bank_len[ri] - 1
         ep_return[i] += r
         reward[i] = r
+        if terminated[i] or truncated[i]:
+            ended = -2
     observe_into(obs, st, cs, bank_pos, bank_len, ref_idx, k, la_offsets, has_ndo,
                  prev_action)
-    return -1
+    return ended

@@ -76,7 +76,7 @@ def seed_states(seeds: np.ndarray | list[int] | int) -> np.ndarray:
     return out
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def next_u64(s: np.uint64) -> tuple[np.uint64, np.uint64]:
     """Advance a SplitMix64 state; return ``(new_state, 64 random bits)``."""
     s = s + _GOLDEN
@@ -86,14 +86,14 @@ def next_u64(s: np.uint64) -> tuple[np.uint64, np.uint64]:
     return s, z ^ (z >> _S31)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def uniform(s: np.uint64) -> tuple[np.uint64, float]:
     """Return ``(new_state, u)`` with ``u`` uniform in the open interval (0, 1)."""
     s, z = next_u64(s)
     return s, (np.float64(z >> _S11) + 0.5) * (1.0 / 9007199254740992.0)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _int32(s: np.uint64) -> tuple[np.uint64, int]:
     s, z = next_u64(s)
     u = np.int64(z >> _S32)
@@ -124,7 +124,7 @@ def _normal_tail(s: np.uint64, hz: int, iz: int) -> tuple[np.uint64, float]:
             return s, hz * _WN[iz]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def normal(s: np.uint64) -> tuple[np.uint64, float]:
     """Return ``(new_state, z)`` with ``z`` standard normal (ziggurat).
 
