@@ -16,19 +16,30 @@ import numpy as np  # noqa: E402
 ENV_ID = "ztt_env:ZTTStage-v0"
 
 
-def _steps_per_s(env: gym.Env, n: int, action: np.ndarray, repeats: int = 5) -> float:
-    """Best of ``repeats`` timed runs of ``n`` steps (as ``timeit`` advises: on a
-    shared machine the slower runs measure the neighbours, not the code)."""
+def _steps_per_s(env: gym.Env | gym.vector.VectorEnv, n: int, action: np.ndarray,
+                 repeats: int = 5) -> float:
+    """Agent steps per second: the best of ``repeats`` timed runs of ``n`` steps.
+
+    The best run, as ``timeit`` advises: on a shared machine the slower runs
+    measure the neighbours, not the code. A single env is reset when its
+    episode ends; a vector env resets its sub-envs itself (autoreset), so its
+    loop only steps.
+    """
+    vector = isinstance(env, gym.vector.VectorEnv)
     env.reset(seed=0)
     for _ in range(50):
         env.step(action)
     best = float("inf")
     for _ in range(repeats):
         t0 = time.perf_counter()
-        for _ in range(n):
-            _, _, term, trunc, _ = env.step(action)
-            if np.any(term) or np.any(trunc):
-                env.reset()
+        if vector:
+            for _ in range(n):
+                env.step(action)
+        else:
+            for _ in range(n):
+                _, _, term, trunc, _ = env.step(action)
+                if term or trunc:
+                    env.reset()
         best = min(best, time.perf_counter() - t0)
     return n / best
 

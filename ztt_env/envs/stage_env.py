@@ -111,8 +111,8 @@ class ZTTStageEnv(gym.Env):
             raise ValueError(f"action has shape {a.shape}, expected (3,)")
         task = self.task
         task.advance(a.reshape(1, 3))
-        obs = task._obs[0].copy()
-        rms = task._err_rms[0].copy()
+        obs = task._obs[0]
+        rms = task._err_rms[0]
         info: dict[str, Any] = {"error_true_rms": rms[0:3], "error_measured_rms": rms[3:6]}
         term = bool(task._term[0])
         trunc = bool(task._trunc[0])
@@ -263,10 +263,7 @@ class ZTTStageVectorEnv(VectorEnv):
             a[resetting] = 0.0
         task = self.task
         ended = task.advance(a)
-        reward = task._reward.copy()
-        term = task._term.copy()
-        trunc = task._trunc.copy()
-        rms = task._err_rms.copy()
+        reward, term, trunc, rms = task._reward, task._term, task._trunc, task._err_rms
         everyone = np.ones(self.num_envs, dtype=bool)
         info: dict[str, Any] = {"error_true_rms": rms[:, 0:3], "_error_true_rms": everyone,
                                 "error_measured_rms": rms[:, 3:6],

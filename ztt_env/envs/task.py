@@ -216,10 +216,10 @@ class StageTask:
         One compiled call (:func:`ztt_env.envs.task_kernel.task_step`) runs the
         window and computes reward, flags, the window's RMS errors and the next
         observation. ``action`` must be a float64 array of shape
-        (n, 3). The results stay in the task's buffers until the next call (no
-        copies): ``_reward``, ``_term``, ``_trunc`` (n,), ``_err_rms`` (n, 6),
-        true (0:3) and measured (3:6) [m, rad], and ``_obs`` (see
-        :meth:`last_obs`).
+        (n, 3). The results are written into arrays allocated afresh on each
+        call (so a caller may keep them without a copy): ``_reward``,
+        ``_term``, ``_trunc`` (n,), ``_err_rms`` (n, 6), true (0:3) and
+        measured (3:6) [m, rad], and ``_obs`` (see :meth:`last_obs`).
 
         Returns
         -------
@@ -233,24 +233,32 @@ class StageTask:
         """
         b = self.batch
         st = b.st
+        n = self.n
+        obs = np.empty((n, self.obs_dim), dtype=np.float32)
+        reward = np.empty(n)
+        term = np.empty(n, dtype=bool)
+        trunc = np.empty(n, dtype=bool)
+        err_rms = np.empty((n, 6))
         code = task_step(b.pp, st.x, st.xdot, st.v, st.v_lag, st.h, st.q_meas, st.vel, st.rng,
-                        b.cp, b.cs, b.acc, self.bank_pos, self.bank_vel, self.bank_acc,
-                        self.bank_len, self.bank_start, self.ref_idx, self.k, self.decim,
-                        action, self._cfg, self.residual, self._reward_true, self.la_offsets,
-                        self.has_ndo, self.prev_action, self.ep_sse, self.ep_count,
-                        self.ep_return, self._obs, self._reward, self._term, self._trunc,
-                        self._err_rms)
+                         b.cp, b.cs, b.acc, self.bank_pos, self.bank_vel, self.bank_acc,
+                         self.bank_len, self.bank_start, self.ref_idx, self.k, self.decim,
+                         action, self._cfg, self.residual, self._reward_true, self.la_offsets,
+                         self.has_ndo, self.prev_action, self.ep_sse, self.ep_count,
+                         self.ep_return, obs, reward, term, trunc, err_rms)
         if code >= 0:
             raise ValueError(f"action contains a non-finite value {float(action.flat[code])!r}; "
                              "actions must be finite, in [-1, 1]")
+        self._obs, self._reward, self._term, self._trunc, self._err_rms = (
+            obs, reward, term, trunc, err_rms)
         return code == -2
 
     def last_obs(self) -> np.ndarray:
         """Return the observation computed by the last :meth:`advance` (n, obs_dim), float32.
 
-        Equal to :meth:`observe` until a member is reset.
+        Equal to :meth:`observe` until a member is reset. Not a copy: the next
+        :meth:`advance` writes a new array.
         """
-        return self._obs.copy()
+        return self._obs
 
     def observe(self) -> np.ndarray:
         """Return the observation of every member, shape (n, obs_dim), float32."""
