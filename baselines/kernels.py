@@ -158,7 +158,7 @@ def tanh(x: float) -> float:
     return math.tanh(x)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def law_core(c: tuple, kind: int, ax: int, q: float, qd: float, r: float, rd: float,
              rdd: float, integ: float, satprev: float, z: float,
              dhat: float) -> tuple[float, float, float]:
@@ -212,7 +212,7 @@ def law_core(c: tuple, kind: int, ax: int, q: float, qd: float, r: float, rd: fl
     return u, integ, dhat
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def ndo_core(c: tuple, ax: int, q: float, qd: float, u: float, z: float) -> float:
     """Return the NDO state ``z`` one sample on (forward Euler).
 

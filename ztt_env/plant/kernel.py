@@ -141,7 +141,7 @@ def store_state(st: PlantState, i: int, s: tuple) -> None:
     st.vel[i, 2] = s[20]
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _actuator(p: tuple, a: int, u0: float, u1: float, u2: float, v_prev: float,
               vl: float, h: float) -> tuple[float, float, float, float, int]:
     """Run amplifier and Bouc–Wen of actuator ``a``; return ``(v, v_lag, h, stroke, sat_flag)``."""
@@ -174,7 +174,7 @@ def _axis(p: tuple, ax: int, d0: float, d1: float, d2: float, x: float,
             p[o + 2] * x + p[o + 3] * xd + p[g + 1] * qs)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _probe(p: tuple, j: int, x0: float, x1: float, x2: float,
            rs: np.uint64) -> tuple[float, np.uint64, int]:
     """Return probe ``j``'s reading minus the nominal gap [m]: ``(gap, rs, probe_flag)``."""
