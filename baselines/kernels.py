@@ -153,8 +153,9 @@ def tanh(x: float) -> float:
     if abs(x) < TANH_SERIES_MAX:
         c3, c5, c7, c9, c11, c13, c15 = _TANH_C
         x2 = x * x
-        return x + x * x2 * (c3 + x2 * (c5 + x2 * (c7 + x2 * (c9 + x2 * (c11 + x2 * (
+        t = x + x * x2 * (c3 + x2 * (c5 + x2 * (c7 + x2 * (c9 + x2 * (c11 + x2 * (
             c13 + x2 * c15))))))
+        return math.copysign(t, x)  # odd, and tanh(-0.0) = -0.0 as in libm
     return math.tanh(x)
 
 

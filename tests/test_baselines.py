@@ -270,6 +270,7 @@ def test_switching_tanh_matches_libm_and_the_exact_value() -> None:
     assert np.all(np.abs(ours - ref) <= 2 * np.spacing(np.abs(ref)))
     assert np.array_equal(ours[: xs.size // 2], -ours[xs.size // 2:])
     assert tanh(50.0) == 1.0 and tanh(0.0) == 0.0 and math.isnan(tanh(float("nan")))
+    assert math.copysign(1.0, tanh(-0.0)) == -1.0
     mpmath = pytest.importorskip("mpmath")
     mpmath.mp.prec = 120
     small = rng.uniform(-TANH_SERIES_MAX, TANH_SERIES_MAX, 3000)

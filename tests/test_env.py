@@ -88,9 +88,14 @@ def test_vector_env_next_step_autoreset() -> None:
     assert trunc.all() and not term.any() and info["episode_metrics"][0]["n_samples"] > 0
     assert info["_episode_metrics"].tolist() == [True, True]
     assert info["episode_metrics"].dtype == object and info["episode_metrics"].shape == (2,)
-    obs, rew, term, trunc, _ = venv.step(np.ones((2, 3)))  # the reset step
+    obs, rew, term, trunc, info = venv.step(np.ones((2, 3)))  # the reset step
     assert np.all(rew == 0.0) and not (term | trunc).any()
     assert np.all(venv.task.k == 0)
+    # each episode is reported once, and the reset step reports no step of its own
+    assert "episode_metrics" not in info
+    assert not info["_error_true_rms"].any() and not info["_error_measured_rms"].any()
+    _, _, _, _, info = venv.step(np.zeros((2, 3)))
+    assert info["_error_true_rms"].all() and "episode_metrics" not in info
 
 
 @pytest.mark.parametrize(

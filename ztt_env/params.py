@@ -91,8 +91,9 @@ def _default_probe_radius() -> float:
     paper's ±Z band to its ±θ band (the abstract's ±4 nm against the mean of
     ±250 and ±230 nrad) therefore fixes ``R = (band_Z / band_θ)·(b / a)``,
     whatever σ and whatever multiple of σ the ± denotes. MODEL.md's 15 mm
-    with its σ = 2 nm gives ±327 nrad where the same page expects ±250
-    (docs/model.md, departures).
+    gives θ bands 1.57× the paper's with any σ (with its σ = 2 nm: ±327
+    nrad at 3σ, where Z is ±3.5 nm), though the page chose σ to reproduce
+    both (docs/model.md, departures).
     """
     bands = paper_results()["staircase_resolution_test"]["resolution_plus_minus_in_abstract"]
     band_z = bands["Z_nm"] * 1e-9

@@ -157,9 +157,10 @@ class ZTTStageVectorEnv(VectorEnv):
     observation with reward 0. ``info`` follows Gymnasium's vector layout: a
     value per sub-env with a boolean ``"_key"`` mask. Every step carries
     ``error_true_rms`` and ``error_measured_rms`` (num_envs, 3) [m, rad]
-    (as the single env's info); the step that ends an episode carries
-    ``episode_metrics`` (an object array of dicts, ``None`` where the mask is
-    False). Random references come from a bank of
+    (as the single env's info; masked out, and 0, for a sub-env on its reset
+    step); the step that ends an episode carries ``episode_metrics`` (an
+    object array of dicts, ``None`` where the mask is False), once per
+    episode. Random references come from a bank of
     ``n_ref_bank`` seeded curves drawn at each ``reset(seed=...)``; each
     sub-env picks one at its own resets.
 
@@ -264,28 +265,30 @@ class ZTTStageVectorEnv(VectorEnv):
         task = self.task
         ended = task.advance(a)
         reward, term, trunc, rms = task._reward, task._term, task._trunc, task._err_rms
-        everyone = np.ones(self.num_envs, dtype=bool)
-        info: dict[str, Any] = {"error_true_rms": rms[:, 0:3], "_error_true_rms": everyone,
-                                "error_measured_rms": rms[:, 3:6],
-                                "_error_measured_rms": everyone}
-        done = term | trunc if ended else None
-        if ended:
-            metrics = np.full(self.num_envs, None, dtype=object)
-            for i in np.flatnonzero(done):
-                metrics[i] = task.episode_metrics(int(i))
-            info["episode_metrics"] = metrics
-            info["_episode_metrics"] = done.copy()
-        if pending:
+        if pending:  # these sub-envs start their next episode now; their step is not reported
             for i in np.flatnonzero(resetting):
                 self._reset_member(int(i))
-                reward[i] = 0.0
-                term[i] = False
-                trunc[i] = False
-            obs = self.task.observe()
-            done = term | trunc
+            reward[resetting] = 0.0
+            term[resetting] = False
+            trunc[resetting] = False
+            rms[resetting] = 0.0
+            obs = task.observe()
+            live = ~resetting
         else:
-            obs = self.task.last_obs()
-        if done is not None:  # else nothing ended and nothing was pending: all stay False
+            obs = task.last_obs()
+            live = np.ones(self.num_envs, dtype=bool)
+        info: dict[str, Any] = {"error_true_rms": rms[:, 0:3], "_error_true_rms": live,
+                                "error_measured_rms": rms[:, 3:6],
+                                "_error_measured_rms": live.copy()}
+        if ended or pending:
+            done = term | trunc
+            if done.any():
+                metrics = np.full(self.num_envs, None, dtype=object)
+                for i in np.flatnonzero(done):
+                    metrics[i] = task.episode_metrics(int(i))
+                info["episode_metrics"] = metrics
+                info["_episode_metrics"] = done.copy()
             self._autoreset = done
             self._pending = bool(done.any())
+        # else nothing ended and nothing was pending: the flags stay all False
         return obs, reward, term, trunc, info
