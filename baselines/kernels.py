@@ -135,7 +135,7 @@ def ctrl_row(cp: np.ndarray, i: int) -> tuple:
 _TANH_C = (-1.0 / 3.0, 2.0 / 15.0, -17.0 / 315.0, 62.0 / 2835.0, -1382.0 / 155925.0,
            21844.0 / 6081075.0, -929569.0 / 638512875.0)
 #: Below this |x| the series through x**15 is exact to < 1e-18 relative (next term
-#: 5.9e-4 x**17), so within an ulp of libm's tanh.
+#: 5.9e-4 x**17): only the rounding of its evaluation is left (0.51 ulp, tested).
 TANH_SERIES_MAX = 0.1
 
 

@@ -206,7 +206,6 @@ def test_noise_level_at_rest() -> None:
     assert abs(np.dot(z[1:], z[:-1]) / np.dot(z, z)) < 0.02
 
 
-
 def test_default_probe_radius_reproduces_the_papers_noise_bands() -> None:
     """At rest, the Z/θ noise ratio equals the paper's ±4 nm against ±250/230 nrad.
 

@@ -82,6 +82,15 @@ def _default_adc_bits() -> int:
 PROBE_ANGLES_DEG: Vec3 = (90.0, 210.0, 330.0)
 
 
+def _probe_geometry(angles_deg: Vec3, radius: float) -> np.ndarray:
+    """Return ``M`` (3, 3) with ``gap - gap0 = M @ (Z, θx, θy)`` (small angles).
+
+    For probes at ``angles_deg`` [deg] on a circle of ``radius`` [m].
+    """
+    ang = np.deg2rad(np.asarray(angles_deg))
+    return np.column_stack([np.ones(3), radius * np.sin(ang), -(radius * np.cos(ang))])
+
+
 def _default_probe_radius() -> float:
     """Probe-circle radius [m] at which the paper's ± noise bands agree.
 
@@ -98,9 +107,8 @@ def _default_probe_radius() -> float:
     bands = paper_results()["staircase_resolution_test"]["resolution_plus_minus_in_abstract"]
     band_z = bands["Z_nm"] * 1e-9
     band_theta = 0.5 * (bands["theta_x_nrad"] + bands["theta_y_nrad"]) * 1e-9
-    ang = np.deg2rad(np.asarray(PROBE_ANGLES_DEG))
-    m = np.column_stack([np.ones(3), np.sin(ang), -np.cos(ang)])  # R = 1
-    cov = np.linalg.inv(m) @ np.linalg.inv(m).T
+    m_inv = np.linalg.inv(_probe_geometry(PROBE_ANGLES_DEG, 1.0))
+    cov = m_inv @ m_inv.T
     a = math.sqrt(cov[0, 0])
     b = math.sqrt(0.5 * (cov[1, 1] + cov[2, 2]))
     return float(band_z / band_theta * b / a)
@@ -286,9 +294,7 @@ quantization, probe_clip, velocity_filter : bool
         if not isinstance(self.adc_bits, (int, np.integer)) or not 1 <= int(self.adc_bits) <= 32:
             raise ValueError(f"adc_bits={self.adc_bits!r} must be an integer in [1, 32]")
         _check_range("vel_cutoff_hz", self.vel_cutoff_hz, 0.0, 0.5 / self.dt, lo_open=True)
-        ang = np.deg2rad(np.asarray(self.probe_angles_deg))
-        geom = np.column_stack([np.ones(3), np.sin(ang), -np.cos(ang)])
-        if np.linalg.cond(geom) > 1e6:
+        if np.linalg.cond(_probe_geometry(self.probe_angles_deg, 1.0)) > 1e6:
             raise ValueError(f"probe_angles_deg={self.probe_angles_deg!r} give a singular "
                              "probe geometry (the pose cannot be reconstructed)")
         for name in ("hysteresis", "cross_coupling", "amplifier_clip", "amplifier_lag",
@@ -356,8 +362,7 @@ quantization, probe_clip, velocity_filter : bool
     @property
     def probe_geometry(self) -> np.ndarray:
         """Matrix ``M`` (3, 3) with ``gap - gap0 = M @ (Z, θx, θy)`` (small angles)."""
-        xy = self.probe_xy
-        return np.column_stack([np.ones(3), xy[:, 1], -xy[:, 0]])
+        return _probe_geometry(self.probe_angles_deg, self.probe_radius)
 
     @property
     def j_true(self) -> np.ndarray:

@@ -191,7 +191,6 @@ class ZTTStageVectorEnv(VectorEnv):
         self.observation_space = spaces.Box(-np.inf, np.inf,
                                             (self.num_envs, self.task.obs_dim), np.float32)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
-        self._pending = False  # == self._autoreset.any(), kept to save a reduction per step
         self._rngs: list[np.random.Generator] = []
 
     def reset(self, *, seed: int | list[int] | None = None,
@@ -212,7 +211,6 @@ class ZTTStageVectorEnv(VectorEnv):
         for i in range(self.num_envs):
             self._reset_member(i)
         self._autoreset[:] = False
-        self._pending = False
         return self.task.observe(), {}
 
     def reset_members(self, mask: np.ndarray) -> np.ndarray:
@@ -243,7 +241,6 @@ class ZTTStageVectorEnv(VectorEnv):
         for i in np.flatnonzero(m):
             self._reset_member(int(i))
         self._autoreset[m] = False
-        self._pending = bool(self._autoreset.any())
         return self.task.observe()
 
     def _reset_member(self, i: int) -> None:
@@ -257,7 +254,7 @@ class ZTTStageVectorEnv(VectorEnv):
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (self.num_envs, 3):
             raise ValueError(f"actions have shape {a.shape}, expected ({self.num_envs}, 3)")
-        pending = self._pending
+        pending = bool(self._autoreset.any())
         if pending:
             resetting = self._autoreset.copy()
             a = a.copy()  # never write into the caller's array
@@ -289,6 +286,5 @@ class ZTTStageVectorEnv(VectorEnv):
                 info["episode_metrics"] = metrics
                 info["_episode_metrics"] = done.copy()
             self._autoreset = done
-            self._pending = bool(done.any())
         # else nothing ended and nothing was pending: the flags stay all False
         return obs, reward, term, trunc, info

@@ -160,7 +160,7 @@ class StageTask:
         self._empty3 = np.zeros((self.n, 0, 3))
         self._empty2 = np.zeros((self.n, 0), dtype=np.int8)
         self._no_dist = np.zeros((self.n, 0, 3))
-        # outputs of the compiled step (copied out, so callers may keep them)
+        # outputs of the last compiled step (advance() replaces them with fresh arrays)
         self._obs = np.zeros((self.n, self.obs_dim), dtype=np.float32)
         self._reward = np.zeros(self.n)
         self._term = np.zeros(self.n, dtype=bool)
