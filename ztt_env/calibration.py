@@ -134,7 +134,8 @@ def default_calibration() -> dict[str, Any]:
 
 
 def calibrated_reference(name: str, calibration: dict[str, Any] | str | Path | None = None,
-                         *, time_scale: float = 1.0, dt: float = 1e-4) -> Reference:
+                         *, time_scale: float = 1.0, speed: float = 1.0,
+                         dt: float = 1e-4) -> Reference:
     """Build an evaluation reference with its calibrated duration and amplitudes.
 
     Parameters
@@ -148,6 +149,9 @@ def calibrated_reference(name: str, calibration: dict[str, Any] | str | Path | N
     time_scale : float, optional
         Multiplies the duration *and* the amplitudes, in (0, 1]: a shorter
         trace at the same speed (used by ``ztt bench --quick``). Default 1.
+    speed : float, optional
+        Speed variant ×k (docs/model.md §4): the same shape and amplitudes
+        with the duration divided by ``speed``, in [1, 100]. Default 1.
     dt : float, optional
         Sample period [s].
 
@@ -159,7 +163,8 @@ def calibrated_reference(name: str, calibration: dict[str, Any] | str | Path | N
     Raises
     ------
     ValueError
-        On a name the calibration lacks or a ``time_scale`` outside (0, 1].
+        On a name the calibration lacks, a ``time_scale`` outside (0, 1] or a
+        ``speed`` outside [1, 100].
     """
     cal = (default_calibration() if calibration is None
            else calibration if isinstance(calibration, dict) else load_calibration(calibration))
@@ -169,9 +174,13 @@ def calibrated_reference(name: str, calibration: dict[str, Any] | str | Path | N
                          f"{sorted(refs)} (evaluation shapes: {list(EVALUATION_NAMES)})")
     if not (0.0 < float(time_scale) <= 1.0):
         raise ValueError(f"time_scale={time_scale!r} must be in (0, 1]")
+    if not (1.0 <= float(speed) <= 100.0):
+        raise ValueError(f"speed={speed!r} must be in [1, 100] (×k divides the duration by k)")
     entry = refs[name]
     amp = np.array([entry["amplitude"][k] * f for k, f in AMPLITUDE_KEYS]) * time_scale
-    ref = make_reference(name, dt=dt, duration=float(entry["duration_s"]) * time_scale,
+    ref = make_reference(name, dt=dt,
+                         duration=float(entry["duration_s"]) * time_scale / float(speed),
                          amplitude=amp)
     ref.info["calibration_id"] = cal.get("calibration_id")
+    ref.info["speed"] = float(speed)
     return ref
