@@ -485,9 +485,9 @@ def test_errors_make_reference() -> None:
         make_reference("staircase", duration=3.0)
     with pytest.raises(ValueError, match=r"step=\(1e-08, 0, 1e-07\) must be finite and > 0"):
         make_reference("staircase", step=(1e-8, 0, 1e-7))
-    with pytest.raises(ValueError, match="seed=-1 must be a non-negative integer"):
+    with pytest.raises(ValueError, match="seed=-1 must be an integer >= 0"):
         make_reference("random", seed=-1)
-    with pytest.raises(ValueError, match=r"max_freq=0.01 must be a number in \[0.05, inf\]"):
+    with pytest.raises(ValueError, match=r"max_freq=0.01 must be a finite number >= 0.05"):
         make_reference("random", max_freq=0.01)
     with pytest.raises(ValueError, match="too short for dt"):
         make_reference("staircase", transition=1e-4)
