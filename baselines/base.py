@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import Any, ClassVar
@@ -12,6 +10,7 @@ import numpy as np
 
 from baselines import kernels as K
 from ztt_env.params import NominalModel, nominal_model
+from ztt_env.validation import check_number, check_per_axis
 
 __all__ = ["Controller", "Gains", "check_gain"]
 
@@ -26,18 +25,7 @@ def check_gain(name: str, value: Any, *, strictly_positive: bool = True) -> tupl
         (``> 0`` if ``strictly_positive``, else ``>= 0``); the message names
         the gain and its value.
     """
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim == 0:
-        arr = np.repeat(arr, 3)
-    if arr.shape != (3,):
-        raise ValueError(f"gain {name}={value!r} must be a float or 3 per-axis floats")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"gain {name}={value!r} must be finite")
-    if strictly_positive and np.any(arr <= 0.0):
-        raise ValueError(f"gain {name}={value!r} must be > 0")
-    if not strictly_positive and np.any(arr < 0.0):
-        raise ValueError(f"gain {name}={value!r} must be >= 0")
-    return tuple(float(x) for x in arr)
+    return check_per_axis(f"gain {name}", value, strictly_positive=strictly_positive)
 
 
 @dataclass(frozen=True)
@@ -70,12 +58,14 @@ class Gains:
         return cls(**data)
 
 
-class Controller(ABC):
-    """A per-axis baseline controller (MODEL.md §3).
+class Controller:
+    """A per-axis baseline controller (docs/model.md §3).
 
     Subclasses set :attr:`kind` (the code of the compiled law) and implement
-    :meth:`_fill` (write their gains into the packed vector) and :meth:`_law`
-    (the per-step law in plain Python, used by :meth:`__call__`).
+    :meth:`_fill` (write their gains into the packed vector). The law itself
+    exists once, compiled (:func:`baselines.kernels.law_core` and
+    :func:`~baselines.kernels.ndo_core`): the closed loop runs it and
+    :meth:`__call__` / :meth:`observe` call it one sample at a time.
 
     The nominal model ``m, c, k`` always comes from the paper's identified
     transfer functions (:func:`ztt_env.nominal_model`), never from the plant.
@@ -86,10 +76,8 @@ class Controller(ABC):
 
     def __init__(self, gains: Gains | None = None, dt: float = 1e-4,
                  anti_windup: bool = True) -> None:
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and 0 < dt <= 1e-2):
-            raise ValueError(f"dt={dt!r} must be in (0, 0.01] s")
         self.gains = gains
-        self.dt = float(dt)
+        self.dt = check_number("dt", dt, 0.0, 1e-2, lo_open=True, unit="s")
         self.anti_windup = bool(anti_windup)
         self.model: NominalModel = nominal_model()
         self.reset()
@@ -119,7 +107,7 @@ class Controller(ABC):
 
     def __call__(self, q_meas: Sequence[float], vel: Sequence[float], ref_pos: Sequence[float],
                  ref_vel: Sequence[float], ref_acc: Sequence[float]) -> np.ndarray:
-        """Compute the effort for one sample (plain Python, for checks and hardware).
+        """Compute the effort for one sample (the compiled law, called from Python).
 
         Parameters
         ----------
@@ -138,18 +126,42 @@ class Controller(ABC):
         for nm, a in zip(("q_meas", "vel", "ref_pos", "ref_vel", "ref_acc"), args, strict=True):
             if a.shape != (3,) or not np.all(np.isfinite(a)):
                 raise ValueError(f"{nm}={a!r} must be 3 finite values")
-        self._last = (args[0].copy(), args[1].copy())
-        u = np.array([self._law(ax, *(a[ax] for a in args)) for ax in range(3)])
-        self.state[K.S_UBASE:K.S_UBASE + 3] = u
+        q, qd, r, rd, rdd = args
+        self._last = (q.copy(), qd.copy())
+        c, st = self._row(), self.state
+        u = np.empty(3)
+        for ax in range(3):
+            u[ax], st[K.S_INT + ax], st[K.S_DHAT + ax] = K.law_core(
+                c, self.kind, ax, q[ax], qd[ax], r[ax], rd[ax], rdd[ax], st[K.S_INT + ax],
+                st[K.S_SATPREV], st[K.S_Z + ax], st[K.S_DHAT + ax])
+        st[K.S_UBASE:K.S_UBASE + 3] = u
         return u
 
     def observe(self, applied_effort: Sequence[float], saturated: bool) -> None:
-        """Tell the controller the effort applied over the sample and whether it clipped."""
-        self.state[K.S_SATPREV] = 1.0 if saturated else 0.0
+        """Tell the controller the effort applied over the sample and whether it clipped.
 
-    @abstractmethod
-    def _law(self, ax: int, q: float, qd: float, r: float, rd: float, rdd: float) -> float:
-        """One axis of the law; may update ``self.state``."""
+        Advances the disturbance observer (SMC-NDO) with the total effort
+        applied, as the closed loop does after each plant step.
+        """
+        self.state[K.S_SATPREV] = 1.0 if saturated else 0.0
+        if self.kind != K.KIND_SMC_NDO:
+            return
+        u = np.asarray(applied_effort, dtype=float)
+        if u.shape != (3,) or not np.all(np.isfinite(u)):
+            raise ValueError(f"applied_effort={u!r} must be 3 finite values")
+        q, qd = self._last
+        c = self._row()
+        for ax in range(3):
+            self.state[K.S_Z + ax] = K.ndo_core(c, ax, q[ax], qd[ax], u[ax],
+                                                self.state[K.S_Z + ax])
+
+    def _row(self) -> tuple[float, ...]:
+        """Return the packed parameters as the tuple the compiled laws take (cached)."""
+        key = (self.gains, self.dt, self.anti_windup)
+        if getattr(self, "_row_key", None) != key:
+            self._row_cache = tuple(float(x) for x in self.pack())
+            self._row_key = key
+        return self._row_cache
 
     @property
     def disturbance_estimate(self) -> np.ndarray:
@@ -165,6 +177,3 @@ class NoController(Controller):
 
     kind = K.KIND_NONE
     name = "none"
-
-    def _law(self, ax: int, q: float, qd: float, r: float, rd: float, rdd: float) -> float:
-        return 0.0

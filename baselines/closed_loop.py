@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from baselines import kernels as K
+from baselines.accumulators import accumulated_metrics
 from baselines.base import Controller
 from ztt_env.metrics import TrackingMetrics, tracking_metrics
 from ztt_env.params import StageParams
@@ -103,10 +104,9 @@ class LoopBatch:
             flags = self._empty2
             dhat = self._empty3
         dist = self._empty3 if disturbance is None else disturbance
-        # the same choice as K.closed_loop makes, taken here so that a caller compiles
-        # (tens of seconds, once) only the path it uses; both give the same numbers
-        phased = n > 1 and n_steps < K.PHASED_MAX_STEPS
-        kern = K._closed_loop_phased if phased else K._closed_loop_serial
+        # K.use_phased is K.closed_loop's own choice; calling the chosen path directly
+        # compiles (tens of seconds, once) only the path a caller uses
+        kern = K._closed_loop_phased if K.use_phased(n, int(n_steps)) else K._closed_loop_serial
         kern(self.pp, self.st, self.cp, self.cs, ref_pos, ref_vel, ref_acc, ref_idx,
              k0, int(n_steps), residual, dist, metric_start, float(guard), self.acc,
              recs[0], recs[1], recs[2], recs[3], flags, dhat)
@@ -140,7 +140,7 @@ class ClosedLoopResult:
         The true error left the guard and the run stopped early (the rest of
         the arrays is zero).
     metrics : TrackingMetrics
-        MODEL.md §5 metrics over the reference proper.
+        docs/model.md §5 metrics over the reference proper.
     """
 
     reference: Reference
@@ -178,6 +178,19 @@ def _controllers_for(controller: Controller | Sequence[Controller], n: int) -> l
     return ctrls
 
 
+def _batch_len(x: object, single: type | None) -> int | None:
+    """Length of a per-run batch argument, or None for one object shared by all runs.
+
+    Any sized iterable is a batch (a list, a tuple, a ``range``, a 1-D numpy
+    array); a ``single`` instance, a number or a 0-d array is not.
+    """
+    if x is None or (single is not None and isinstance(x, single)) or isinstance(x, str):
+        return None
+    if np.ndim(x) == 0 and not isinstance(x, Sequence):
+        return None
+    return len(x)  # type: ignore[arg-type]
+
+
 def _check_reference(reference: Reference) -> None:
     if not isinstance(reference, Reference):
         raise ValueError(f"reference must be a ztt_env.references.Reference, got "
@@ -204,17 +217,15 @@ def _metrics_from_acc(a: np.ndarray, n_window: int) -> TrackingMetrics | None:
     sums = a[K.A_SSE_MEAS:K.A_SSE_TRUE + 3], a[K.A_SSU:K.A_SSU + 3]
     if not (np.all(np.isfinite(sums[0])) and np.all(np.isfinite(sums[1]))):
         return None
-    return TrackingMetrics(
-        rmse_measured=np.sqrt(a[K.A_SSE_MEAS:K.A_SSE_MEAS + 3] / n_window),
-        rmse_true=np.sqrt(a[K.A_SSE_TRUE:K.A_SSE_TRUE + 3] / n_window),
-        max_error_measured=a[K.A_MAX_MEAS:K.A_MAX_MEAS + 3].copy(),
-        max_error_true=a[K.A_MAX_TRUE:K.A_MAX_TRUE + 3].copy(),
-        effort_rms=np.sqrt(a[K.A_SSU:K.A_SSU + 3] / n_window),
-        effort_max=a[K.A_MAXU:K.A_MAXU + 3].copy(),
-        saturation_count=int(a[K.A_SAT]),
-        probe_out_count=int(a[K.A_PROBE]),
-        n_samples=int(n_window),
-    )
+    m = accumulated_metrics(a)
+    return TrackingMetrics(**{k: m[k] for k in _SERIES_FIELDS},
+                           saturation_count=int(m["saturation_count"]),
+                           probe_out_count=int(m["probe_out_count"]),
+                           n_samples=int(m["n_samples"]))
+
+
+_SERIES_FIELDS = ("rmse_measured", "rmse_true", "max_error_measured", "max_error_true",
+                  "effort_rms", "effort_max")
 
 
 def simulate(reference: Reference, controller: Controller,
@@ -301,7 +312,7 @@ class BatchResult:
 
 def simulate_batch(reference: Reference, controllers: Controller | Sequence[Controller],
                    params: StageParams | Sequence[StageParams] | None = None,
-                   seeds: int | Sequence[int] = 0, n_runs: int | None = None,
+                   seeds: int | Sequence[int] | np.ndarray = 0, n_runs: int | None = None,
                    guard: float = DEFAULT_GUARD) -> BatchResult:
     """Run many (controller gains × plant parameters × seeds) on one reference at once.
 
@@ -315,8 +326,10 @@ def simulate_batch(reference: Reference, controllers: Controller | Sequence[Cont
         One for all runs or one per run.
     params : StageParams or sequence of StageParams, optional
         One for all runs or one per run (default ``StageParams()``).
-    seeds : int or sequence of int
-        A sequence gives run ``i`` the noise of ``simulate(..., seed=seeds[i])``.
+    seeds : int, or sequence or 1-D array of int
+        A sequence (a list, ``range`` or ``numpy.arange(64)``) gives run ``i``
+        the noise of ``simulate(..., seed=seeds[i])``; one int gives every run
+        the noise of ``simulate(..., seed=seeds)``.
     n_runs : int, optional
         Batch size when every argument is a single object.
     guard : float
@@ -327,31 +340,22 @@ def simulate_batch(reference: Reference, controllers: Controller | Sequence[Cont
     BatchResult
     """
     _check_reference(reference)
-    sizes = [len(x) for x in (controllers, params, seeds)
-             if isinstance(x, Sequence) and not isinstance(x, (str, StageParams))]
-    n = n_runs if n_runs is not None else (max(sizes) if sizes else 1)
-    if any(s != n for s in sizes):
+    sizes = {name: size for name, size in (("controllers", _batch_len(controllers, Controller)),
+                                           ("params", _batch_len(params, StageParams)),
+                                           ("seeds", _batch_len(seeds, None)))
+             if size is not None}
+    n = n_runs if n_runs is not None else max(sizes.values(), default=1)
+    if any(s != n for s in sizes.values()):
         raise ValueError(f"batch arguments have lengths {sizes}; they must all be {n}")
     ctrls = _controllers_for(controllers, n)
     plist = ([StageParams() if params is None else params] * n
              if params is None or isinstance(params, StageParams) else list(params))
-    seed_states = (resolve_seeds(list(seeds), n) if isinstance(seeds, Sequence)
-                   else np.array([resolve_seeds(int(seeds), 1)[0]] * n, dtype=np.uint64))
+    seed_states = (resolve_seeds(np.asarray(seeds), n) if "seeds" in sizes
+                   else np.array([resolve_seeds(seeds, 1)[0]] * n, dtype=np.uint64))
     batch = LoopBatch(plist, ctrls, seed_states)
     pos, vel, acc = _ref_arrays(reference)
     zeros = np.zeros(n, dtype=np.int64)
     batch.run(pos, vel, acc, zeros, zeros, reference.n_steps, np.zeros((n, 0, 3)),
               np.full(n, reference.metric_start, dtype=np.int64), guard)
-    a = batch.acc
-    cnt = np.maximum(a[:, K.A_N], 1.0)[:, None]
-    return BatchResult(
-        rmse_measured=np.sqrt(a[:, K.A_SSE_MEAS:K.A_SSE_MEAS + 3] / cnt),
-        rmse_true=np.sqrt(a[:, K.A_SSE_TRUE:K.A_SSE_TRUE + 3] / cnt),
-        max_error_measured=a[:, K.A_MAX_MEAS:K.A_MAX_MEAS + 3].copy(),
-        max_error_true=a[:, K.A_MAX_TRUE:K.A_MAX_TRUE + 3].copy(),
-        effort_rms=np.sqrt(a[:, K.A_SSU:K.A_SSU + 3] / cnt),
-        effort_max=a[:, K.A_MAXU:K.A_MAXU + 3].copy(),
-        saturation_count=a[:, K.A_SAT].astype(np.int64),
-        probe_out_count=a[:, K.A_PROBE].astype(np.int64),
-        diverged=a[:, K.A_DIVERGED] != 0.0,
-    )
+    m = accumulated_metrics(batch.acc)
+    return BatchResult(**{f.name: m[f.name] for f in fields(BatchResult)})

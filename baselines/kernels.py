@@ -1,9 +1,12 @@
 """Compiled control laws and the closed-loop kernel (plant and controller in one loop).
 
 One kernel, :func:`closed_loop`, serves every closed-loop use: a whole
-reference with every sample recorded (:func:`baselines.simulate`), a batch with
-running metrics only (the tuner), and a chunk of ``n`` steps with a held
-residual (the Gymnasium env's ``control_decimation``). Controllers are
+reference with every sample recorded (:func:`baselines.simulate`), a batch
+with running metrics only (:func:`baselines.simulate_batch`), and a chunk of
+``n`` steps with a held residual (the Gymnasium env's
+``control_decimation``). The control laws exist once, here
+(:func:`law_core`, :func:`ndo_core`); the Python controllers call them too.
+Controllers are
 selected by an integer code, so PID, SMC, SMC-NDO and "none" share the loop.
 
 Packed controller parameters ``cp`` (per plant, ``N_CTRL``):
@@ -34,7 +37,7 @@ from ztt_env.plant.state import PlantState
 
 __all__ = [
     "KIND_NONE", "KIND_PID", "KIND_SMC", "KIND_SMC_NDO", "N_CTRL", "N_CSTATE", "N_ACC",
-    "closed_loop", "finish_pack", "ctrl_tuple", "law_core", "ndo_core",
+    "closed_loop", "finish_pack", "ctrl_tuple", "law_core", "ndo_core", "use_phased",
 ]
 
 KIND_NONE = 0
@@ -74,6 +77,17 @@ N_ACC = 22
 
 #: Chunks shorter than this (and batches of more than one) run phase by phase.
 PHASED_MAX_STEPS = 4
+
+
+@njit(cache=True)
+def use_phased(n_envs: int, n_steps: int) -> bool:
+    """Return whether :func:`closed_loop` runs a chunk sample by sample across the batch.
+
+    The one place the serial/phased choice is made: short chunks of a batch
+    (the vector env) interleave the plants; a single plant or a long chunk runs
+    plant by plant with its state in registers. Both give the same numbers.
+    """
+    return n_envs > 1 and n_steps < PHASED_MAX_STEPS
 
 
 if N_CTRL != 54:  # ctrl_tuple lists every entry of the packed row
@@ -163,7 +177,7 @@ def tanh(x: float) -> float:
 def law_core(c: tuple, kind: int, ax: int, q: float, qd: float, r: float, rd: float,
              rdd: float, integ: float, satprev: float, z: float,
              dhat: float) -> tuple[float, float, float]:
-    """Return the base effort of one axis (MODEL.md §3) from a :func:`ctrl_tuple` row.
+    """Return the base effort of one axis (docs/model.md §3) from a :func:`ctrl_tuple` row.
 
     PID with conditional-integration anti-windup, SMC with the ``tanh``
     switching term, SMC-NDO minus the disturbance estimate ``d̂ = z + l x2``
@@ -530,9 +544,7 @@ def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
         over ``[t_k, t_{k+1})``.
     rec_flags : numpy.ndarray of int8, shape (n_envs, n_steps) or (n_envs, 0)
     """
-    # Same numbers either way: long chunks run plant by plant (state in
-    # registers); short chunks of a batch (the vector env) sample by sample.
-    if pp.shape[0] == 1 or n_steps >= PHASED_MAX_STEPS:
+    if not use_phased(pp.shape[0], n_steps):
         _closed_loop_serial(pp, st, cp, cs, ref_pos, ref_vel, ref_acc, ref_idx, k0, n_steps,
                             residual, disturbance, metric_start, guard, acc, rec_q_true,
                             rec_q_meas, rec_u, rec_volts, rec_flags, rec_dhat)

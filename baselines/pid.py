@@ -64,10 +64,3 @@ class PID(Controller):
             cp[b + K.G_KP] = g.kp[ax]
             cp[b + K.G_KI] = g.ki[ax]
             cp[b + K.G_KD] = g.kd[ax]
-
-    def _law(self, ax: int, q: float, qd: float, r: float, rd: float, rdd: float) -> float:
-        g: PIDGains = self.gains  # type: ignore[assignment]
-        e = q - r
-        if not (self.anti_windup and self.state[K.S_SATPREV] != 0.0):
-            self.state[K.S_INT + ax] += e * self.dt
-        return -(g.kp[ax] * e + g.ki[ax] * self.state[K.S_INT + ax] + g.kd[ax] * (qd - rd))

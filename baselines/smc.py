@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -48,7 +47,7 @@ class SMCGains(Gains):
 
 
 class SMC(Controller):
-    """Per-axis SMC (MODEL.md §3).
+    """Per-axis SMC (docs/model.md §3).
 
     ``s = λp e + λi ∫e + λd ė`` and
     ``u = c x2 + k x1 + m ẍ_des - m (λi/λd) e - m (λp/λd) ė - a1 s - a2 tanh(s)``
@@ -77,17 +76,3 @@ class SMC(Controller):
             cp[b + K.G_LD] = g.lambda_d[ax]  # type: ignore[union-attr]
             cp[b + K.G_A1] = g.a1[ax]  # type: ignore[union-attr]
             cp[b + K.G_A2] = g.a2[ax]  # type: ignore[union-attr]
-
-    def _smc(self, ax: int, q: float, qd: float, r: float, rd: float, rdd: float) -> float:
-        g = self.gains
-        e = q - r
-        ed = qd - rd
-        self.state[K.S_INT + ax] += e * self.dt
-        lp, li, ld = g.lambda_p[ax], g.lambda_i[ax], g.lambda_d[ax]  # type: ignore[union-attr]
-        m, c, k = self.model.m[ax], self.model.c[ax], self.model.k[ax]
-        s = lp * e + li * self.state[K.S_INT + ax] + ld * ed
-        return (c * qd + k * q + m * rdd - m * (li / ld) * e - m * (lp / ld) * ed
-                - g.a1[ax] * s - g.a2[ax] * math.tanh(s))  # type: ignore[union-attr]
-
-    def _law(self, ax: int, q: float, qd: float, r: float, rd: float, rdd: float) -> float:
-        return self._smc(ax, q, qd, r, rd, rdd)

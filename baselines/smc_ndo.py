@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -39,7 +38,8 @@ class SMCNDO(SMC):
     ``z' = -(l/m) z - (l/m)(l x2) - l f(x) - (l/m) u`` with
     ``f = -(c/m) x2 - (k/m) x1``, integrated by forward Euler at ``dt``; ``u``
     is the total effort applied (base plus any residual), passed through
-    :meth:`observe`.
+    :meth:`observe`. The law and the observer are the compiled
+    :func:`baselines.kernels.law_core` and :func:`~baselines.kernels.ndo_core`.
     """
 
     kind = K.KIND_SMC_NDO
@@ -50,21 +50,3 @@ class SMCNDO(SMC):
         super()._fill(cp)
         for ax in range(3):
             cp[K.C_AXIS + K.C_STRIDE * ax + K.G_L] = self.gains.l[ax]  # type: ignore[union-attr]
-
-    def _law(self, ax: int, q: float, qd: float, r: float, rd: float, rdd: float) -> float:
-        dhat = self.state[K.S_Z + ax] + self.gains.l[ax] * qd  # type: ignore[union-attr]
-        self.state[K.S_DHAT + ax] = dhat
-        return self._smc(ax, q, qd, r, rd, rdd) - dhat
-
-    def observe(self, applied_effort: Sequence[float], saturated: bool) -> None:
-        """Advance the observer with the effort applied over the last sample."""
-        super().observe(applied_effort, saturated)
-        u = np.asarray(applied_effort, dtype=float)
-        q, qd = self._last
-        for ax in range(3):
-            lg = self.gains.l[ax]  # type: ignore[union-attr]
-            m, c, k = self.model.m[ax], self.model.c[ax], self.model.k[ax]
-            f = -(c / m) * qd[ax] - (k / m) * q[ax]
-            z = self.state[K.S_Z + ax]
-            zdot = -(lg / m) * z - (lg / m) * (lg * qd[ax]) - lg * f - (lg / m) * u[ax]
-            self.state[K.S_Z + ax] = z + self.dt * zdot

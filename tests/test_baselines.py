@@ -170,11 +170,11 @@ def test_python_law_matches_compiled_loop() -> None:
 @pytest.mark.parametrize(
     ("factory", "match"),
     [
-        (lambda: PIDGains(ki=-1.0), r"gain ki=-1\.0 must be > 0"),
-        (lambda: PIDGains(kp=float("nan")), r"gain kp=nan must be finite"),
-        (lambda: SMCGains(lambda_d=0.0), r"gain lambda_d=0\.0 must be > 0"),
+        (lambda: PIDGains(ki=-1.0), r"gain ki=-1\.0 must be finite and > 0"),
+        (lambda: PIDGains(kp=float("nan")), r"gain kp=nan must be finite and >= 0"),
+        (lambda: SMCGains(lambda_d=0.0), r"gain lambda_d=0\.0 must be finite and > 0"),
         (lambda: SMCNDOGains(l=(1.0, 2.0)), r"gain l=\(1\.0, 2\.0\)"),
-        (lambda: SMCNDOGains(a2=-0.6), r"gain a2=-0\.6 must be > 0"),
+        (lambda: SMCNDOGains(a2=-0.6), r"gain a2=-0\.6 must be finite and > 0"),
         (lambda: make_controller("lqr"), r"unknown controller 'lqr'"),
         (lambda: SMC(PIDGains()), r"SMC needs SMCGains"),
         (lambda: make_controller("pid", {"kq": 1}), r"unknown PIDGains gain"),

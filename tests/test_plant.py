@@ -321,7 +321,7 @@ def test_randomize_seeded_and_valid() -> None:
         ({"zeta": (0.1, 1.5, 0.1)}, r"zeta=.*1\.5"),
         ({"omega": (1.0, 2.0)}, r"omega must have shape \(3,\)"),
         ({"noise_std": float("nan")}, r"noise_std=nan"),
-        ({"v_bias": 120.0}, r"v_bias=120\.0 is outside the allowed range"),
+        ({"v_bias": 120.0}, r"v_bias=120\.0 must be a finite number in \(0, 100\)"),
         ({"adc_bits": 40}, r"adc_bits=40"),
         ({"gap0": 60e-6}, r"gap0=6e-05"),
         ({"bw_gamma": 0.05}, r"bw_gamma=0\.05"),

@@ -5,13 +5,13 @@ input unit of the identified transfer functions) and returns SI outputs,
 except the ``to_display`` / ``to_dict`` helpers, which convert to the
 paper's display units (µm, µrad; or nm, nrad with ``scale=NANO_SCALE``).
 
-Shape convention (``MODEL.md`` §1): a series is ``(n_steps, 3)`` with the
+Shape convention (``docs/model.md`` §1): a series is ``(n_steps, 3)`` with the
 axes in the order :data:`ztt_env.paper.AXES` = ``("Z", "theta_x",
 "theta_y")``; a batch is ``(n_envs, n_steps, 3)``. Statistics are taken over
 the time axis (``axis=-2``) from sample ``start`` on, so that the lead-in and
 dwell of a reference are left out.
 
-The definitions follow ``MODEL.md`` §5:
+The definitions follow ``docs/model.md`` §5:
 
 - RMSE and max |error| per axis (:func:`rmse`, :func:`max_abs`);
 - improvement % ``100 (1 - RMSE_new / RMSE_baseline)`` (:func:`improvement_pct`);
@@ -31,7 +31,15 @@ from typing import Any
 
 import numpy as np
 
+from ztt_env.flags import FLAG_PROBE, FLAG_SAT
 from ztt_env.paper import AXES
+from ztt_env.validation import (
+    check_finite,
+    check_index,
+    check_int,
+    check_number,
+    check_same_shape,
+)
 
 __all__ = [
     "DISPLAY_SCALE",
@@ -61,9 +69,6 @@ NANO_SCALE: float = 1e9
 #: Display unit of each axis after multiplying by :data:`NANO_SCALE`.
 NANO_UNITS: dict[str, str] = {"Z": "nm", "theta_x": "nrad", "theta_y": "nrad"}
 
-#: Default flag masks; equal to ``ztt_env.plant.FLAG_SAT`` and ``FLAG_PROBE``.
-_SAT_BIT = 1
-_PROBE_BIT = 2
 
 #: Fraction of the reference range cut at each end by :func:`hysteresis_pct`.
 _HYST_EDGE = 0.02
@@ -81,7 +86,7 @@ def _as_series(x: Any, name: str, *, batched: bool = True) -> np.ndarray:
         raise ValueError(f"{name} has shape {a.shape}; expected {allowed}")
     if a.shape[-2] == 0:
         raise ValueError(f"{name} has shape {a.shape}; it needs at least one sample")
-    _check_finite(a, name)
+    check_finite(name, a)
     return a
 
 
@@ -92,33 +97,8 @@ def _as_1d(x: Any, name: str) -> np.ndarray:
         raise ValueError(f"{name} has shape {a.shape}; expected (n_steps,)")
     if a.size == 0:
         raise ValueError(f"{name} has shape {a.shape}; it needs at least one sample")
-    _check_finite(a, name)
+    check_finite(name, a)
     return a
-
-
-def _check_finite(a: np.ndarray, name: str) -> None:
-    if not np.all(np.isfinite(a)):
-        bad = int(np.count_nonzero(~np.isfinite(a)))
-        raise ValueError(f"{name} contains {bad} non-finite value(s) (NaN or inf); "
-                         "all values must be finite")
-
-
-def _check_start(start: Any, n: int) -> int:
-    """Validate a start index against a series of ``n`` samples."""
-    if isinstance(start, bool) or not isinstance(start, (int, np.integer)):
-        raise ValueError(f"start={start!r} must be an integer in [0, {n - 1}]")
-    s = int(start)
-    if not 0 <= s < n:
-        raise ValueError(f"start={s} is out of range; allowed [0, {n - 1}] "
-                         f"for a series of {n} samples")
-    return s
-
-
-def _check_same_shape(arrays: Mapping[str, np.ndarray]) -> None:
-    shapes = {name: a.shape for name, a in arrays.items()}
-    if len(set(shapes.values())) > 1:
-        desc = ", ".join(f"{k} {v}" for k, v in shapes.items())
-        raise ValueError(f"mismatched shapes: {desc}; all must be equal")
 
 
 # --------------------------------------------------------------------------- error stats
@@ -147,7 +127,7 @@ def rmse(err: Any, start: int = 0) -> np.ndarray:
         of range.
     """
     e = _as_series(err, "err")
-    s = _check_start(start, e.shape[-2])
+    s = check_index("start", start, e.shape[-2])
     return np.sqrt(np.mean(e[..., s:, :] ** 2, axis=-2))
 
 
@@ -173,7 +153,7 @@ def max_abs(err: Any, start: int = 0) -> np.ndarray:
         of range.
     """
     e = _as_series(err, "err")
-    s = _check_start(start, e.shape[-2])
+    s = check_index("start", start, e.shape[-2])
     return np.max(np.abs(e[..., s:, :]), axis=-2)
 
 
@@ -204,8 +184,8 @@ def improvement_pct(rmse_baseline: Any, rmse_new: Any) -> np.ndarray | float:
     """
     b = np.asarray(rmse_baseline, dtype=float)
     n = np.asarray(rmse_new, dtype=float)
-    _check_finite(b, "rmse_baseline")
-    _check_finite(n, "rmse_new")
+    check_finite("rmse_baseline", b)
+    check_finite("rmse_new", n)
     if np.any(b <= 0.0):
         raise ValueError(f"rmse_baseline={rmse_baseline!r} must be > 0 (an RMSE of a "
                          "baseline that tracks imperfectly)")
@@ -247,7 +227,7 @@ def to_display(values_si: Any, scale: float = DISPLAY_SCALE) -> dict[str, float]
     if v.shape != (3,):
         raise ValueError(f"values_si has shape {v.shape}; expected (3,) in the axis order "
                          f"{AXES}")
-    _check_finite(v, "values_si")
+    check_finite("values_si", v)
     return {ax: float(x * scale) for ax, x in zip(AXES, v, strict=True)}
 
 
@@ -265,7 +245,7 @@ def effort_stats(effort: Any, start: int = 0) -> tuple[np.ndarray, np.ndarray]:
     ----------
     effort : array_like, shape (n_steps, 3) or (n_envs, n_steps, 3)
         Cartesian control effort ``u``, in effort units (the input unit of the
-        identified transfer functions, ``MODEL.md`` §2).
+        identified transfer functions, ``docs/model.md`` §2).
     start : int, optional
         First sample included (``0 <= start < n_steps``). Default 0.
 
@@ -283,7 +263,7 @@ def effort_stats(effort: Any, start: int = 0) -> tuple[np.ndarray, np.ndarray]:
         out of range.
     """
     u = _as_series(effort, "effort")
-    s = _check_start(start, u.shape[-2])
+    s = check_index("start", start, u.shape[-2])
     tail = u[..., s:, :]
     return np.sqrt(np.mean(tail**2, axis=-2)), np.max(np.abs(tail), axis=-2)
 
@@ -317,9 +297,8 @@ def count_flags(flags: Any, bit: int, start: int = 0) -> int | np.ndarray:
         raise ValueError(f"flags has shape {f.shape}; expected (n_steps,) or (n_envs, n_steps)")
     if not (np.issubdtype(f.dtype, np.integer) or np.issubdtype(f.dtype, np.bool_)):
         raise ValueError(f"flags has dtype {f.dtype}; expected an integer dtype")
-    if isinstance(bit, bool) or not isinstance(bit, (int, np.integer)) or int(bit) <= 0:
-        raise ValueError(f"bit={bit!r} must be a positive integer mask (e.g. 1 or 2)")
-    s = _check_start(start, f.shape[-1])
+    bit = check_int("bit", bit, 1)
+    s = check_index("start", start, f.shape[-1])
     hits = (f[..., s:].astype(np.int64) & int(bit)) != 0
     counts = np.count_nonzero(hits, axis=-1)
     if f.ndim == 1:
@@ -405,8 +384,8 @@ def tracking_metrics(
     effort: Any,
     flags: Any,
     start: int,
-    sat_bit: int = _SAT_BIT,
-    probe_bit: int = _PROBE_BIT,
+    sat_bit: int = FLAG_SAT,
+    probe_bit: int = FLAG_PROBE,
 ) -> TrackingMetrics:
     """Compute the tracking statistics of one run.
 
@@ -448,12 +427,12 @@ def tracking_metrics(
         "q_true": _as_series(q_true, "q_true", batched=False),
         "effort": _as_series(effort, "effort", batched=False),
     }
-    _check_same_shape(arrays)
+    check_same_shape(arrays)
     n = arrays["ref_pos"].shape[0]
     f = np.asarray(flags)
     if f.shape != (n,):
         raise ValueError(f"flags has shape {f.shape}; expected ({n},) to match ref_pos")
-    s = _check_start(start, n)
+    s = check_index("start", start, n)
     e_meas = arrays["q_meas"] - arrays["ref_pos"]
     e_true = arrays["q_true"] - arrays["ref_pos"]
     u_rms, u_max = effort_stats(arrays["effort"], s)
@@ -489,7 +468,7 @@ def _branch_curve(r: np.ndarray, y: np.ndarray, edges: np.ndarray) -> tuple[np.n
 def hysteresis_pct(reference: Any, output: Any, start: int = 0, n_bins: int = 200) -> float:
     """Closed-loop hysteresis: maximum loop width over the output range, in %.
 
-    The output-vs-reference loop (``MODEL.md`` §5) is split into its rising
+    The output-vs-reference loop (``docs/model.md`` §5) is split into its rising
     branch (samples where the reference increases) and its falling branch
     (reference decreases; samples with a flat reference are dropped). The
     reference range, less 2% at each end where the branches meet and the
@@ -537,9 +516,8 @@ def hysteresis_pct(reference: Any, output: Any, start: int = 0, n_bins: int = 20
     if r_all.shape != y_all.shape:
         raise ValueError(f"reference has shape {r_all.shape} and output {y_all.shape}; "
                          "they must have the same length")
-    if isinstance(n_bins, bool) or not isinstance(n_bins, (int, np.integer)) or n_bins < 2:
-        raise ValueError(f"n_bins={n_bins!r} must be an integer >= 2")
-    s = _check_start(start, r_all.size)
+    n_bins = check_int("n_bins", n_bins, 2)
+    s = check_index("start", start, r_all.size)
     r, y = r_all[s:], y_all[s:]
     if r.size < 3:
         raise ValueError(f"only {r.size} samples after start={s}; need at least 3")
@@ -596,7 +574,7 @@ def hysteresis_pct_axes(
     """
     r = _as_series(reference, "reference", batched=False)
     y = _as_series(output, "output", batched=False)
-    _check_same_shape({"reference": r, "output": y})
+    check_same_shape({"reference": r, "output": y})
     return np.array([hysteresis_pct(r[:, i], y[:, i], start, n_bins) for i in range(3)])
 
 
@@ -630,7 +608,7 @@ def staircase_resolution(
 ) -> dict[str, Any]:
     """Resolution of one axis from the settled plateaus of a staircase test.
 
-    Definition (``MODEL.md`` §5: the smallest step that stays
+    Definition (``docs/model.md`` §5: the smallest step that stays
     distinguishable, i.e. whose levels are separated by more than the ± noise
     band). On each plateau the output is averaged and its deviations about
     that mean are pooled into one noise standard deviation ``σ`` (pooled
@@ -668,9 +646,7 @@ def staircase_resolution(
         out of range, or ``k_sigma`` is not positive.
     """
     y = _as_1d(output, "output")
-    k = float(k_sigma)
-    if not np.isfinite(k) or k <= 0.0:
-        raise ValueError(f"k_sigma={k_sigma!r} must be a finite number > 0")
+    k = check_number("k_sigma", k_sigma, 0.0, lo_open=True)
     pairs = _check_plateaus(plateaus, y.size)
     means, stds, ss, dof = [], [], 0.0, 0
     for a, b in pairs:

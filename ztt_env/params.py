@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from ztt_env.paper import paper_results
+from ztt_env.validation import check_int, check_range
 
 __all__ = ["StageParams", "RandomizationSpec", "NominalModel", "nominal_model"]
 
@@ -126,24 +127,6 @@ def _default_coupling() -> Mat3:
     return tuple(tuple(0.03 * x for x in r) for r in COUPLING_PATTERN)  # type: ignore[return-value]
 
 
-def _finite(name: str, value: Any) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}={value!r} must be finite")
-    return arr
-
-
-def _check_range(name: str, value: Any, lo: float, hi: float, *, lo_open: bool = False,
-                 hi_open: bool = False) -> None:
-    arr = _finite(name, value)
-    bad_lo = np.any(arr <= lo) if lo_open else np.any(arr < lo)
-    bad_hi = np.any(arr >= hi) if hi_open else np.any(arr > hi)
-    if bad_lo or bad_hi:
-        lb = "(" if lo_open else "["
-        rb = ")" if hi_open else "]"
-        raise ValueError(f"{name}={value!r} is outside the allowed range {lb}{lo:g}, {hi:g}{rb}")
-
-
 @dataclass(frozen=True)
 class StageParams:
     """All parameters of the simulated stage (SI units, immutable).
@@ -246,37 +229,37 @@ quantization, probe_clip, velocity_filter : bool
     def __post_init__(self) -> None:
         # Normalise array-like inputs to tuples so the object stays hashable.
         for name in ("omega", "zeta", "dc_gain", "probe_angles_deg"):
-            arr = _finite(name, getattr(self, name))
+            arr = check_range(name, getattr(self, name))
             if arr.shape != (3,):
                 raise ValueError(f"{name} must have shape (3,), got {arr.shape} ({arr!r})")
             object.__setattr__(self, name, tuple(float(x) for x in arr))
         for name in ("jinv", "coupling"):
-            arr = _finite(name, getattr(self, name))
+            arr = check_range(name, getattr(self, name))
             if arr.shape != (3, 3):
                 raise ValueError(f"{name} must have shape (3, 3), got {arr.shape}")
             object.__setattr__(self, name, tuple(tuple(float(x) for x in r) for r in arr))
         self._validate()
 
     def _validate(self) -> None:
-        _check_range("dt", self.dt, 0.0, 1e-2, lo_open=True)
-        _check_range("omega", self.omega, 0.0, 0.5 * math.pi / self.dt, lo_open=True,
+        check_range("dt", self.dt, 0.0, 1e-2, lo_open=True)
+        check_range("omega", self.omega, 0.0, 0.5 * math.pi / self.dt, lo_open=True,
                      hi_open=True)
-        _check_range("zeta", self.zeta, 0.0, 1.0, lo_open=True, hi_open=True)
-        _check_range("dc_gain", self.dc_gain, 0.0, math.inf, lo_open=True)
+        check_range("zeta", self.zeta, 0.0, 1.0, lo_open=True, hi_open=True)
+        check_range("dc_gain", self.dc_gain, 0.0, math.inf, lo_open=True)
         jinv = np.asarray(self.jinv)
         cond = np.linalg.cond(jinv)
         if not cond < 1e8:
             raise ValueError(f"jinv={self.jinv!r} is singular or ill-conditioned (cond={cond:g})")
-        _check_range("stroke_per_volt", self.stroke_per_volt, 0.0, 1e-3, lo_open=True)
+        check_range("stroke_per_volt", self.stroke_per_volt, 0.0, 1e-3, lo_open=True)
         if not (math.isfinite(self.v_min) and math.isfinite(self.v_max)
                 and self.v_min < self.v_max):
             raise ValueError(f"v_min={self.v_min!r} must be finite and below "
                              f"v_max={self.v_max!r}")
-        _check_range("v_bias", self.v_bias, self.v_min, self.v_max, lo_open=True, hi_open=True)
-        _check_range("amp_lag_hz", self.amp_lag_hz, 0.0, math.inf, lo_open=True)
-        _check_range("bw_alpha", self.bw_alpha, 0.0, 1.0, hi_open=True)
-        _check_range("bw_beta", self.bw_beta, 0.0, 1.0)
-        _check_range("bw_gamma", self.bw_gamma, 0.0, 1.0)
+        check_range("v_bias", self.v_bias, self.v_min, self.v_max, lo_open=True, hi_open=True)
+        check_range("amp_lag_hz", self.amp_lag_hz, 0.0, math.inf, lo_open=True)
+        check_range("bw_alpha", self.bw_alpha, 0.0, 1.0, hi_open=True)
+        check_range("bw_beta", self.bw_beta, 0.0, 1.0)
+        check_range("bw_gamma", self.bw_gamma, 0.0, 1.0)
         if self.bw_beta + self.bw_gamma <= 0.0 and self.bw_alpha > 0.0:
             raise ValueError(f"bw_beta + bw_gamma = {self.bw_beta + self.bw_gamma!r} must be "
                              "> 0 when bw_alpha > 0 (otherwise h grows without bound)")
@@ -286,14 +269,13 @@ quantization, probe_clip, velocity_filter : bool
         c = np.asarray(self.coupling)
         if np.any(np.diag(c) != 0.0):
             raise ValueError(f"coupling diagonal {np.diag(c)!r} must be zero")
-        _check_range("coupling", c, -0.5, 0.5)
-        _check_range("probe_radius", self.probe_radius, 0.0, 1.0, lo_open=True)
-        _check_range("probe_range", self.probe_range, 0.0, 1e-2, lo_open=True)
-        _check_range("gap0", self.gap0, 0.0, self.probe_range, lo_open=True, hi_open=True)
-        _check_range("noise_std", self.noise_std, 0.0, 1e-6)
-        if not isinstance(self.adc_bits, (int, np.integer)) or not 1 <= int(self.adc_bits) <= 32:
-            raise ValueError(f"adc_bits={self.adc_bits!r} must be an integer in [1, 32]")
-        _check_range("vel_cutoff_hz", self.vel_cutoff_hz, 0.0, 0.5 / self.dt, lo_open=True)
+        check_range("coupling", c, -0.5, 0.5)
+        check_range("probe_radius", self.probe_radius, 0.0, 1.0, lo_open=True)
+        check_range("probe_range", self.probe_range, 0.0, 1e-2, lo_open=True)
+        check_range("gap0", self.gap0, 0.0, self.probe_range, lo_open=True, hi_open=True)
+        check_range("noise_std", self.noise_std, 0.0, 1e-6)
+        check_int("adc_bits", self.adc_bits, 1, 32)
+        check_range("vel_cutoff_hz", self.vel_cutoff_hz, 0.0, 0.5 / self.dt, lo_open=True)
         if np.linalg.cond(_probe_geometry(self.probe_angles_deg, 1.0)) > 1e6:
             raise ValueError(f"probe_angles_deg={self.probe_angles_deg!r} give a singular "
                              "probe geometry (the pose cannot be reconstructed)")
@@ -439,9 +421,9 @@ class RandomizationSpec:
 
     def __post_init__(self) -> None:
         for name in ("omega_rel", "zeta_rel", "gain_rel", "bouc_wen_rel"):
-            _check_range(name, getattr(self, name), 0.0, 0.9)
-        _check_range("coupling_abs", self.coupling_abs, 0.0, 0.5)
-        ns = _finite("noise_scale", self.noise_scale)
+            check_range(name, getattr(self, name), 0.0, 0.9)
+        check_range("coupling_abs", self.coupling_abs, 0.0, 0.5)
+        ns = check_range("noise_scale", self.noise_scale)
         if ns.shape != (2,) or not (0.0 < ns[0] <= ns[1]):
             raise ValueError(f"noise_scale={self.noise_scale!r} must be (lo, hi) with "
                              "0 < lo <= hi")

@@ -40,12 +40,20 @@ def fmt(value: Any) -> str:
 
 def _interval(lo: float, hi: float, lo_open: bool, hi_open: bool) -> str:
     """Describe the allowed interval: ``> 0``, ``>= 0`` or ``in (0, 0.01]``."""
+    if hi == math.inf and lo == -math.inf:
+        return ""
     if hi == math.inf and not hi_open:
         hi_open = True
-    if hi == math.inf and lo > -math.inf:
+    if hi == math.inf:
         return f"{'>' if lo_open else '>='} {lo:g}"
     lb, rb = ("(" if lo_open else "["), (")" if hi_open else "]")
     return f"in {lb}{lo:g}, {hi:g}{rb}"
+
+
+def _where(lo: float, hi: float, lo_open: bool, hi_open: bool, unit: str) -> str:
+    """Return the interval and unit as a message tail (leading space), or ``""``."""
+    where = _interval(lo, hi, lo_open, hi_open)
+    return (f" {where}" if where else "") + (f" [{unit}]" if unit else "")
 
 
 def check_range(name: str, value: Any, lo: float = -math.inf, hi: float = math.inf, *,
@@ -75,16 +83,16 @@ def check_range(name: str, value: Any, lo: float = -math.inf, hi: float = math.i
     ValueError
         ``"<name>=<value> must be finite and <interval> [unit]"``.
     """
-    where = _interval(lo, hi, lo_open, hi_open) + (f" [{unit}]" if unit else "")
+    where = _where(lo, hi, lo_open, hi_open, unit)
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{name}={fmt(value)} must be a finite number {where}") from None
+        raise ValueError(f"{name}={fmt(value)} must be a finite number{where}") from None
     below = arr <= lo if lo_open else arr < lo
     above = arr >= hi if hi_open else arr > hi
     if not np.all(np.isfinite(arr)) or np.any(below) or np.any(above):
-        kind = "a finite number" if arr.ndim == 0 else "finite and"
-        raise ValueError(f"{name}={fmt(value)} must be {kind} {where}")
+        kind = "a finite number" if arr.ndim == 0 else ("finite and" if where else "finite")
+        raise ValueError(f"{name}={fmt(value)} must be {kind}{where}")
     return arr
 
 
@@ -105,8 +113,8 @@ def check_number(name: str, value: Any, lo: float = -math.inf, hi: float = math.
     arr = np.asarray(value) if not isinstance(value, (str, bytes, bool, np.bool_)) else None
     if arr is None or arr.ndim != 0 or not np.issubdtype(arr.dtype, np.number) \
             or np.iscomplexobj(arr):
-        where = _interval(lo, hi, lo_open, hi_open) + (f" [{unit}]" if unit else "")
-        raise ValueError(f"{name}={fmt(value)} must be a finite number {where}")
+        raise ValueError(f"{name}={fmt(value)} must be a finite number"
+                         f"{_where(lo, hi, lo_open, hi_open, unit)}")
     return float(check_range(name, value, lo, hi, lo_open=lo_open, hi_open=hi_open, unit=unit))
 
 

@@ -16,12 +16,12 @@ from ztt_env.plant.state import PlantState, empty_state
 __all__ = ["Plant", "OpenLoopResult", "simulate_open_loop", "resolve_seeds", "check_series"]
 
 
-def resolve_seeds(seed: int | Sequence[int] | None, n_envs: int) -> np.ndarray:
+def resolve_seeds(seed: int | Sequence[int] | np.ndarray | None, n_envs: int) -> np.ndarray:
     """Return per-plant generator states for ``n_envs`` plants.
 
     Parameters
     ----------
-    seed : int, sequence of int, or None
+    seed : int, sequence or 1-D array of int, or None
         A sequence gives plant ``i`` exactly the stream of a single plant seeded
         ``seed[i]``. One int seeds the batch (plant ``i`` gets child ``i`` of
         ``SeedSequence(seed)``; for ``n_envs == 1`` that is the int itself).
@@ -35,6 +35,8 @@ def resolve_seeds(seed: int | Sequence[int] | None, n_envs: int) -> np.ndarray:
     """
     if seed is None:
         seed = int(np.random.SeedSequence().generate_state(1)[0])
+    if isinstance(seed, np.ndarray) and seed.ndim == 0 and np.issubdtype(seed.dtype, np.integer):
+        seed = int(seed)
     if isinstance(seed, (int, np.integer)):
         if n_envs == 1:
             return seed_states([int(seed)])
@@ -138,7 +140,8 @@ class Plant:
     """
 
     def __init__(self, params: StageParams | Sequence[StageParams] | None = None,
-                 n_envs: int | None = None, seed: int | Sequence[int] | None = None) -> None:
+                 n_envs: int | None = None,
+                 seed: int | Sequence[int] | np.ndarray | None = None) -> None:
         params = StageParams() if params is None else params
         if isinstance(params, StageParams):
             self.params: tuple[StageParams, ...] = (params,) * (1 if n_envs is None
@@ -157,7 +160,7 @@ class Plant:
         self.state: PlantState = empty_state(self.n_envs)
         self.reset(seed)
 
-    def reset(self, seed: int | Sequence[int] | None = None) -> np.ndarray:
+    def reset(self, seed: int | Sequence[int] | np.ndarray | None = None) -> np.ndarray:
         """Reseed the noise and put every plant at rest at the zero pose.
 
         Returns
@@ -228,7 +231,7 @@ class Plant:
 
 
 def simulate_open_loop(efforts: np.ndarray, params: StageParams | None = None,
-                       seed: int | Sequence[int] | None = 0) -> OpenLoopResult:
+                       seed: int | Sequence[int] | np.ndarray | None = 0) -> OpenLoopResult:
     """Run an open-loop effort sequence on fresh plants (at rest at the zero pose).
 
     Parameters

@@ -24,6 +24,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ztt_env.flags import FLAG_PROBE, FLAG_SAT
 from ztt_env.plant import packing as P
 from ztt_env.plant.rng import normal
 from ztt_env.plant.state import PlantState
@@ -35,10 +36,6 @@ __all__ = ["FLAG_SAT", "FLAG_PROBE", "env_view", "measure", "reset_plant",
            "load_state", "store_state", "params_tuple", "params_row", "step_core",
            "measure_core", "run_open_loop_final", "run_open_loop"]
 
-#: Bit set in a step's flags when an amplifier output was clipped.
-FLAG_SAT = 1
-#: Bit set when a probe gap left ``[0, probe_range]`` (reading clipped).
-FLAG_PROBE = 2
 
 
 @njit(cache=True, error_model="numpy")
