@@ -365,23 +365,3 @@ def test_check_series_returns_writable_c_arrays() -> None:
         check_series("effort", bad, 1, 5)
 
 
-def test_numba_cache_dir_is_keyed_by_every_kernel_source(tmp_path: Path, monkeypatch) -> None:
-    """numba checks only a kernel's own file; an edit to a file it inlines must still miss
-    the cache, so the cache directory is keyed by a hash of all the packages' sources."""
-    import numba
-
-    from ztt_env import _numba_cache as nc
-
-    monkeypatch.setattr(numba.config, "CACHE_DIR", numba.config.CACHE_DIR)  # restored after
-    for pkg in ("ztt_env", "baselines"):
-        (tmp_path / pkg / "plant").mkdir(parents=True)
-        (tmp_path / pkg / "plant" / "packing.py").write_text("I_A = 0\n")
-    h0 = nc._source_hash(tmp_path)
-    (tmp_path / "baselines" / "plant" / "packing.py").write_text("I_A = 1\n")
-    assert nc._source_hash(tmp_path) != h0
-    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "mine"))
-    assert nc.configure_numba_cache() is None  # the user's choice is kept
-    monkeypatch.delenv("NUMBA_CACHE_DIR")
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
-    used = nc.configure_numba_cache()
-    assert used is not None and used.startswith(str(tmp_path / "xdg" / "ztt" / "numba"))

@@ -1,8 +1,9 @@
 """ztt: the composition root of the toolkit (command line and paper benchmark).
 
-This is the only package that imports every layer: ``ztt_env`` (plant,
+This is the only package allowed to import every layer: ``ztt_env`` (plant,
 references, metrics), ``baselines`` (controllers, closed loop), ``tuning`` and
-``agents``.
+``agents``. The package itself imports only the version; its modules
+(:mod:`ztt.cli`, :mod:`ztt.experiments`) import the layers they use.
 """
 
 from ztt_env import __version__

@@ -6,9 +6,10 @@ agents. The task layer ``ztt_env.envs`` (the Gymnasium envs) sits above
 when an env is made.
 """
 
-from ztt_env._numba_cache import configure_numba_cache
+from ztt_env._numba_cache import install_cache_locator
+from ztt_env._version import __version__
 
-configure_numba_cache()  # before any kernel module is imported
+install_cache_locator()  # before any kernel module is imported
 
 from gymnasium.envs.registration import register, registry  # noqa: E402
 
@@ -18,8 +19,6 @@ from ztt_env.params import (  # noqa: E402
     StageParams,
     nominal_model,
 )
-
-__version__ = "0.1.0"
 
 if "ZTTStage-v0" not in registry:
     register(

@@ -1,26 +1,36 @@
-"""Point numba's on-disk cache at a directory keyed by the compiled sources.
+"""A numba cache locator for this project's kernels only, keyed by every kernel source.
 
-numba's ``cache=True`` checks only the timestamp of the file that defines a
-kernel. Our kernels inline functions and index constants from other files
-(``plant/packing.py``, ``plant/kernel.py``, ``baselines/kernels.py``, ...), so
-after an edit or a ``git pull`` that touches only such a file, a cached kernel
-would run the *old* code, silently. Keying the cache directory by a hash of
-every module of the packages that define kernels (``ztt_env`` and
-``baselines``, read as files, not imported) makes any source change start a
-fresh cache. A ``NUMBA_CACHE_DIR`` set by the user is left alone.
+numba's ``cache=True`` checks only the file that defines a kernel. Our kernels
+inline functions and index constants from other files (``plant/packing.py``,
+``plant/kernel.py``, ``baselines/kernels.py``, ...), so after an edit or a
+``git pull`` that touches only such a file, a cached kernel would run the
+*old* code, silently. The locator here puts the cache of every function
+defined in the ``ztt_env`` and ``baselines`` packages in a directory keyed by
+a hash of all their modules (read as files, not imported), so any source
+change starts a fresh cache.
+
+It is scoped: it is registered first in numba's list of cache locators
+(``numba.core.caching.CacheImpl._locator_classes``) and
+answers only for files inside those two packages; every other function in
+the process is cached where numba would put it anyway. Neither
+``NUMBA_CACHE_DIR`` nor numba's configuration is changed. When the user has
+set ``NUMBA_CACHE_DIR``, our kernels go under it (``$NUMBA_CACHE_DIR/ztt/<key>``),
+still keyed.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
-import sys
 import tempfile
 from pathlib import Path
 
-__all__ = ["configure_numba_cache"]
+from numba.core import caching
+
+__all__ = ["ZTTCacheLocator", "cache_dir", "install_cache_locator"]
 
 _PACKAGES = ("ztt_env", "baselines")
+_ROOT = Path(__file__).resolve().parent.parent
 
 
 def _source_hash(root: Path) -> str:
@@ -32,28 +42,72 @@ def _source_hash(root: Path) -> str:
     return h.hexdigest()[:16]
 
 
-def configure_numba_cache() -> str | None:
-    """Set ``NUMBA_CACHE_DIR`` to ``<cache>/ztt/numba/<source hash>`` unless already set.
+_KEY: str | None = None
 
-    ``<cache>`` is ``$XDG_CACHE_HOME`` or ``~/.cache`` (the temp directory if
-    that is not writable). Must run before the kernel modules are imported.
 
-    Returns
-    -------
-    str or None
-        The directory used, or None if the user had set ``NUMBA_CACHE_DIR``.
+def cache_dir() -> Path:
+    """Return the directory that holds this project's compiled kernels.
+
+    ``$NUMBA_CACHE_DIR/ztt/<key>`` if the user set ``NUMBA_CACHE_DIR``, else
+    ``<cache>/ztt/numba/<key>`` with ``<cache>`` = ``$XDG_CACHE_HOME`` or
+    ``~/.cache`` (the temp directory if that is not writable); ``<key>`` is
+    the hash of every ``ztt_env`` and ``baselines`` source file.
     """
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return None
-    key = _source_hash(Path(__file__).resolve().parent.parent)
+    global _KEY
+    if _KEY is None:
+        _KEY = _source_hash(_ROOT)
+    user = os.environ.get("NUMBA_CACHE_DIR")
+    if user:
+        return Path(user) / "ztt" / _KEY
     try:
         base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-        target = base / "ztt" / "numba" / key
+        target = base / "ztt" / "numba" / _KEY
         target.mkdir(parents=True, exist_ok=True)
     except (OSError, RuntimeError, KeyError):  # no writable home (or none at all)
-        target = Path(tempfile.gettempdir()) / "ztt-numba" / key
-        target.mkdir(parents=True, exist_ok=True)
-    os.environ["NUMBA_CACHE_DIR"] = str(target)
-    if "numba" in sys.modules:  # imported before us: its config was read already
-        sys.modules["numba"].config.CACHE_DIR = str(target)
-    return str(target)
+        target = Path(tempfile.gettempdir()) / "ztt-numba" / _KEY
+    return target
+
+
+def _ours(py_file: str) -> bool:
+    try:
+        rel = Path(py_file).resolve().relative_to(_ROOT)
+    except ValueError:
+        return False
+    return len(rel.parts) > 1 and rel.parts[0] in _PACKAGES
+
+
+class ZTTCacheLocator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
+    """numba cache locator for functions defined in ``ztt_env`` or ``baselines``.
+
+    Every other function gets ``None`` from :meth:`from_function`, so numba
+    falls through to its own locators for it.
+    """
+
+    def __init__(self, py_func, py_file: str) -> None:  # noqa: ANN001 - numba's signature
+        self._py_file = py_file
+        self._lineno = py_func.__code__.co_firstlineno
+        sub = self.get_suitable_cache_subpath(py_file)
+        self._cache_path = str(cache_dir() / sub)
+
+    def get_cache_path(self) -> str:
+        """Return the directory of this function's cache files."""
+        return self._cache_path
+
+    @classmethod
+    def from_function(cls, py_func, py_file: str):  # noqa: ANN001, ANN206 - numba's API
+        """Return a locator for a function of this project, else None."""
+        if not _ours(py_file):
+            return None
+        return super().from_function(py_func, py_file)
+
+
+def install_cache_locator() -> None:
+    """Put :class:`ZTTCacheLocator` first in numba's locator list (once).
+
+    Must run before the kernel modules are imported (numba picks a function's
+    locator when it is decorated).
+    """
+    impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl  # renamed in numba 0.61
+    classes = impl._locator_classes
+    if ZTTCacheLocator not in classes:
+        classes.insert(0, ZTTCacheLocator)

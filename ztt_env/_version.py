@@ -1,0 +1,3 @@
+"""The version of the ``ztt`` distribution: the one place it is written (pyproject reads it)."""
+
+__version__ = "0.1.0"
