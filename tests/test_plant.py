@@ -39,11 +39,14 @@ def test_defaults_follow_paper_tf() -> None:
         assert 2 * p.zeta[ax] * p.omega[ax] == pytest.approx(den[1], rel=1e-12)
         assert p.dc_gain[ax] == pytest.approx(num[0] / den[2], rel=1e-12)
     assert np.allclose(np.asarray(p.jinv), paper_results()["inverse_kinematics_Jinv"]["rows"])
-    assert p.adc_lsb == pytest.approx(50e-6 / 65536)
+    sensors = paper_results()["sensors"]
+    assert p.adc_lsb == pytest.approx(sensors["range_um"] * 1e-6 / 2 ** sensors["adc_bits"])
 
 
 # --------------------------------------------------------------- linear plant vs TF
-FREQS = [1.0, 5.0, 20.0, 60.0, 100.0, 113.4, 140.0, 173.1, 184.2, 220.0, 250.0]
+# a sweep across the band, plus each axis's resonance as the paper reports it
+FREQS = sorted([1.0, 5.0, 20.0, 60.0, 100.0, 140.0, 220.0, 250.0,
+                *paper_results()["system_identification"]["resonance_hz"].values()])
 
 
 @pytest.mark.parametrize("ax", [0, 1, 2])
@@ -150,7 +153,9 @@ def test_bouc_wen_full_cycle_width_and_stroke() -> None:
     delta = (np.asarray(p.jinv) @ res.q_true[0].T).T[:, 0]  # quasi-static stroke of PEA 1
     last = slice(len(cyc) - 2 * n, len(cyc))
     stroke = delta[last].max() - delta[last].min()
-    assert stroke == pytest.approx(90e-6, rel=0.01)  # 90 µm at 100 V
+    act = paper_results()["actuators"]  # the paper's stroke over its voltage range
+    assert v.max() - v.min() == pytest.approx(np.ptp(act["voltage_range_V"]))
+    assert stroke == pytest.approx(act["stroke_um"] * 1e-6, rel=0.01)
     width = hysteresis_pct(v[last], delta[last])
     # MODEL.md: about 11 % of range at full stroke (measured: 11.4 %)
     assert 9.5 < width < 12.5, width
@@ -182,8 +187,9 @@ def test_quantisation_step_and_probe_clip() -> None:
     assert steps.size > 10
     assert np.allclose(steps, np.round(steps), atol=1e-6)
     assert not res.probe_out.any()
-    # drive Z past the 25 µm half-range: the reading clips and the flag rises
-    u2 = np.tile([40.0 / 0.743 * 1.0, 0.0, 0.0], (8000, 1))
+    # drive Z 1.6x past the gap headroom: the reading clips and the flag rises
+    headroom = (p.probe_range - p.gap0) / p.probe_geometry[:, 0].max()  # Z to reach the end
+    u2 = np.tile([1.6 * headroom / p.dc_gain[0], 0.0, 0.0], (8000, 1))
     res2 = simulate_open_loop(u2, p, seed=0)
     assert res2.probe_out[0, -1]
     gaps2 = p.gap0 + res2.q_meas[0, -1] @ p.probe_geometry.T
@@ -191,19 +197,39 @@ def test_quantisation_step_and_probe_clip() -> None:
     assert np.any(np.isclose(gaps2, p.probe_range, atol=p.adc_lsb))
 
 
+N_REST = 200_000  # samples at rest in the noise tests
+
+
+def _noise_std(p: StageParams) -> np.ndarray:
+    """σ of the reconstructed pose at rest: the gap noise through ``M⁻¹``.
+
+    Each gap carries white noise σ plus the ADC's rounding error, uniform over
+    one LSB (variance LSB²/12, independent of the noise for σ >> LSB); the
+    pose is ``M⁻¹`` times the gaps, so each axis's variance is the gap variance
+    times the sum of squares of its row of ``M⁻¹``.
+    """
+    var_gap = p.noise_std**2 + (p.adc_lsb**2 / 12.0 if p.quantization else 0.0)
+    m_inv = np.linalg.inv(p.probe_geometry)
+    return np.sqrt(var_gap * np.sum(m_inv**2, axis=1))
+
+
 def test_noise_level_at_rest() -> None:
     p = StageParams(quantization=True)
-    res = simulate_open_loop(np.zeros((200000, 3)), p, seed=3)
-    q = res.q_meas[0]
-    minv = np.linalg.inv(p.probe_geometry)
-    expected = p.noise_std * np.sqrt(np.sum(minv**2, axis=1))  # σ through the geometry
-    assert expected[0] == pytest.approx(p.noise_std / np.sqrt(3), rel=1e-9)
-    assert expected[1] == pytest.approx(p.noise_std / (p.probe_radius * np.sqrt(1.5)), rel=1e-9)
-    assert np.allclose(q.std(axis=0), expected, rtol=0.10)
-    assert np.allclose(q.mean(axis=0), 0.0, atol=0.05 * expected.max())
-    # white: the lag-1 autocorrelation of the Z reading is ~0
-    z = q[:, 0] - q[:, 0].mean()
-    assert abs(np.dot(z[1:], z[:-1]) / np.dot(z, z)) < 0.02
+    n = N_REST
+    q = simulate_open_loop(np.zeros((n, 3)), p, seed=3).q_meas[0]
+    expected = _noise_std(p)
+    m_inv = np.linalg.inv(p.probe_geometry)
+    assert np.sqrt(np.sum(m_inv[0] ** 2)) == pytest.approx(1 / np.sqrt(3), rel=1e-9)
+    assert np.sqrt(np.sum(m_inv[1] ** 2)) == pytest.approx(1 / (p.probe_radius * np.sqrt(1.5)),
+                                                           rel=1e-9)
+    # 5σ of the estimates from n white Gaussian samples: a sample std has relative
+    # standard error 1/sqrt(2n), a mean the standard error σ/sqrt(n)
+    np.testing.assert_allclose(q.std(axis=0), expected, rtol=5 / np.sqrt(2 * n))
+    assert np.all(np.abs(q.mean(axis=0)) < 5 * expected / np.sqrt(n))
+    # white: the lag-1 autocorrelation of each reading is 0 within 5/sqrt(n) (its 5σ)
+    for ax in range(3):
+        z = q[:, ax] - q[:, ax].mean()
+        assert abs(np.dot(z[1:], z[:-1]) / np.dot(z, z)) < 5 / np.sqrt(n)
 
 
 def test_default_probe_radius_reproduces_the_papers_noise_bands() -> None:
@@ -211,28 +237,41 @@ def test_default_probe_radius_reproduces_the_papers_noise_bands() -> None:
 
     The default radius is derived from that ratio (docs/model.md); this checks
     the derivation on the simulated readings, quantisation included, and that
-    MODEL.md's σ = 2 nm then puts θ near the paper's band wherever Z is at its
-    ±4 nm, which MODEL.md's 15 mm did not (about 1.57x wider).
+    the 15 mm radius of the original design puts θ's band 23.6/15 ≈ 1.57x wider.
     """
     bands = paper_results()["staircase_resolution_test"]["resolution_plus_minus_in_abstract"]
     band_z = bands["Z_nm"] * 1e-9
     band_theta = 0.5 * (bands["theta_x_nrad"] + bands["theta_y_nrad"]) * 1e-9
-    for radius, theta_over_paper in ((None, 1.0), (0.015, 1.571)):
+    n = N_REST
+    for radius in (None, 0.015):
         p = StageParams() if radius is None else StageParams(probe_radius=radius)
-        std = simulate_open_loop(np.zeros((200000, 3)), p, seed=5).q_meas[0].std(axis=0)
+        std = simulate_open_loop(np.zeros((n, 3)), p, seed=5).q_meas[0].std(axis=0)
         k = band_z / std[0]  # the multiple of σ that makes Z's band ±4 nm
-        assert k * std[1] / band_theta == pytest.approx(theta_over_paper, rel=0.03)
-        assert k * std[2] / band_theta == pytest.approx(theta_over_paper, rel=0.03)
+        # θ's band at that k against the paper's: std(θ) ∝ 1/R, so it is R_default / R.
+        # The θ/Z ratio of two std estimates from n samples (independent: orthogonal rows
+        # of M⁻¹ on i.i.d. gaps, each with relative error 1/sqrt(2n)) has relative error
+        # 1/sqrt(n): tolerance 5/sqrt(n)
+        theta_over_paper = StageParams().probe_radius / p.probe_radius
+        for ax in (1, 2):
+            assert k * std[ax] / band_theta == pytest.approx(theta_over_paper,
+                                                             rel=5 / np.sqrt(n))
+    p = StageParams()
+    k = band_z / _noise_std(p)[0]
     assert 3.0 < k < 4.0  # σ = 2 nm: the ± band is between 3 and 4 σ of the Z reading
 
 
 def test_noise_is_gaussian() -> None:
+    from scipy import stats
+
     p = StageParams(quantization=False)
-    z = simulate_open_loop(np.zeros((200000, 3)), p, seed=1).q_meas[0, :, 0]
+    n = N_REST
+    z = simulate_open_loop(np.zeros((n, 3)), p, seed=1).q_meas[0, :, 0]
     z = (z - z.mean()) / z.std()
-    kurt = np.mean(z**4)
-    assert kurt == pytest.approx(3.0, abs=0.1)
-    assert np.mean(np.abs(z) > 3) == pytest.approx(2 * (1 - 0.99865), rel=0.25)
+    # 5σ bounds for n Gaussian samples: the sample kurtosis has variance 24/n, the
+    # fraction beyond 3σ is binomial with p = 2 sf(3)
+    assert np.mean(z**4) == pytest.approx(3.0, abs=5 * np.sqrt(24 / n))
+    tail = 2 * stats.norm.sf(3.0)
+    assert np.mean(np.abs(z) > 3) == pytest.approx(tail, abs=5 * np.sqrt(tail * (1 - tail) / n))
 
 
 def test_velocity_estimate_tracks_true_rate() -> None:
