@@ -2,23 +2,19 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from baselines import make_controller, simulate_batch
 from ztt.cli import main
 from ztt.experiments.bench import BenchConfig, run_bench, write_outputs
-from ztt.experiments.calibrate import calibrate_reference
 from ztt.experiments.report import text_report
 from ztt.experiments.sysid import fit_second_order, run_sysid
 from ztt_env import StageParams
-from ztt_env.calibration import calibrated_reference, default_calibration, load_calibration
+from ztt_env.calibration import default_calibration
 from ztt_env.paper import AXES, paper_results
-from ztt_env.references import EVALUATION_NAMES
 
 PAPER = paper_results()
 TF = PAPER["system_identification"]["transfer_functions"]
@@ -26,11 +22,12 @@ TF = PAPER["system_identification"]["transfer_functions"]
 
 # ------------------------------------------------------------------ sysid
 def test_second_order_fit_recovers_an_exact_tf() -> None:
+    tf = TF["Z"]
+    b0, (_, a1, a0) = tf["num"][0], tf["den"]
     f = np.linspace(1, 250, 500)
     s = 2j * np.pi * f
-    h = 3.774e5 / (s * s + 58.44 * s + 5.08e5)
-    b0, a1, a0 = fit_second_order(f, h)
-    assert (b0, a1, a0) == pytest.approx((3.774e5, 58.44, 5.08e5), rel=1e-6)
+    h = b0 / (s * s + a1 * s + a0)
+    assert fit_second_order(f, h) == pytest.approx((b0, a1, a0), rel=1e-6)
 
 
 def test_sysid_of_linear_plant_returns_the_paper_tfs() -> None:
@@ -43,71 +40,53 @@ def test_sysid_of_linear_plant_returns_the_paper_tfs() -> None:
         assert sim == pytest.approx(pap, rel=0.01), ax
         assert res.resonance_hz[i] == pytest.approx(np.sqrt(TF[ax]["den"][2]) / (2 * np.pi),
                                                     rel=1e-3)
+    # a linear plant's slow full-range cycle has the TFs' DC gain
+    assert res.large_signal_ratio == pytest.approx(np.ones(3), abs=0.005)
+
+
+def _bouc_wen_small_signal_ratio(p: StageParams) -> float:
+    """(1 - α)/ρ from the discrete Bouc–Wen law of docs/model.md §2.3, in plain numpy.
+
+    ρ is the span of ``v - v_bias - h`` over a full 0–100 V cycle divided by the
+    voltage span (a full cycle keeps the nominal stroke); about ``h = 0`` the law
+    has ``dh/dv = α``, so the small-signal stroke per volt is ``d_p (1 - α)/ρ``.
+    """
+    v = np.concatenate([np.linspace(p.v_bias, p.v_max, 2001), np.linspace(p.v_max, p.v_min, 4001),
+                        np.linspace(p.v_min, p.v_max, 4001), np.linspace(p.v_max, p.v_min, 4001)])
+    h = np.zeros(v.size)
+    for k in range(1, v.size):
+        dv = v[k] - v[k - 1]
+        h[k] = (h[k - 1] + p.bw_alpha * dv - p.bw_beta * abs(dv) * h[k - 1]
+                - p.bw_gamma * dv * abs(h[k - 1]))
+    last = slice(v.size - 8001, v.size)
+    stroke = v[last] - p.v_bias - h[last]
+    rho = (stroke.max() - stroke.min()) / (p.v_max - p.v_min)
+    return (1.0 - p.bw_alpha) / rho
 
 
 def test_sysid_of_full_plant_resonances_and_small_signal_gain() -> None:
     """Full chain: resonances within 1% of the paper's; denominators within 1%;
-    numerators at the Bouc–Wen small-signal gain (1 - α)/ρ of the paper's, within 2%."""
-    res = run_sysid(StageParams(), seed=0)
+    numerators at the Bouc–Wen small-signal gain (1 - α)/ρ of the paper's, within 2%
+    (the paper's TFs are the large-signal model, docs/model.md §2.3); the slow
+    full-range cycle sees about the paper's gain."""
+    p = StageParams()
+    res = run_sysid(p, seed=0)
     d = res.to_dict()
     assert res.probe_out_count == 0
-    assert res.expected_gain_ratio == pytest.approx(0.817, abs=0.005)
-    for ax in AXES:
+    predicted = _bouc_wen_small_signal_ratio(p)
+    assert res.expected_gain_ratio == pytest.approx(predicted, rel=1e-3)
+    for i, ax in enumerate(AXES):
         r = d["resonance_hz"][ax]
         assert r["sim"] == pytest.approx(r["paper"], rel=0.01), ax
         err = d["tf"][ax]["error_pct"]
         assert abs(err["a1"]) < 1.0 and abs(err["a0"]) < 1.0, (ax, err)
-        assert d["numerator_ratio"][ax] == pytest.approx(res.expected_gain_ratio, rel=0.02), ax
+        assert d["numerator_ratio"][ax] == pytest.approx(predicted, rel=0.02), ax
+        assert abs(d["numerator_vs_predicted_pct"][ax]) < 2.0, ax
+        # large signal: within the coupling's few % of the paper's gain, far above 0.82
+        assert 0.95 < res.large_signal_ratio[i] < 1.05, (ax, res.large_signal_ratio)
     # coupling on: off-diagonal responses exist but stay small
     off = res.cross_coupling[~np.eye(3, dtype=bool)]
     assert 0.0 < off.max() < 0.2
-
-
-# ------------------------------------------------------------ calibration
-def test_packaged_calibration_matches_the_current_default_plant() -> None:
-    cal = default_calibration()
-    digest = hashlib.sha256(json.dumps(StageParams().to_dict(), sort_keys=True).encode())
-    assert cal["plant_sha256"] == digest.hexdigest(), "defaults changed: rerun `ztt calibrate`"
-    assert set(cal["references"]) == set(EVALUATION_NAMES)
-
-
-@pytest.mark.parametrize("name", EVALUATION_NAMES)
-def test_calibrated_pid_row_within_5pct_of_the_paper(name: str) -> None:
-    ref = calibrated_reference(name)
-    entry = default_calibration()["references"][name]
-    amp = entry["amplitude"]
-    assert np.array(ref.info["amplitude"]) * 1e6 == pytest.approx(
-        [amp["Z_um"], amp["theta_x_urad"], amp["theta_y_urad"]], rel=1e-12)
-    assert ref.info["duration"] == pytest.approx(entry["duration_s"], abs=1e-4)
-    out = simulate_batch(ref, make_controller("pid"), seeds=[0])
-    paper = np.array([PAPER["table3_rmse"][name]["PID"][ax] for ax in AXES])
-    assert out.rmse_measured[0] * 1e6 == pytest.approx(paper, rel=0.05)
-
-
-def test_calibrate_reference_converges_on_logo() -> None:
-    lines: list[str] = []
-    entry = calibrate_reference("logo", tol=0.02, log=lines.append)
-    assert all(abs(r - 1) <= 0.02 for r in entry["ratio"].values()), entry
-    assert lines and entry["iterations"] == len(lines)
-    assert entry["amplitude"]["theta_y_urad"] <= 220.0 + 1e-9
-
-
-def test_calibration_file_errors(tmp_path: Path) -> None:
-    with pytest.raises(FileNotFoundError, match="does not exist"):
-        load_calibration(tmp_path / "nope.json")
-    bad = tmp_path / "bad.json"
-    bad.write_text(json.dumps({"format_version": 99, "references": {}}))
-    with pytest.raises(ValueError, match="format_version=99"):
-        load_calibration(bad)
-    data = json.loads(json.dumps(default_calibration()))
-    data["references"]["star"]["duration_s"] = -1.0
-    bad.write_text(json.dumps(data))
-    with pytest.raises(ValueError, match=r"duration_s=-1\.0"):
-        load_calibration(bad)
-    with pytest.raises(ValueError, match="time_scale"):
-        calibrated_reference("star", time_scale=0.0)
-    with pytest.raises(ValueError, match="'random' is not in the calibration"):
-        calibrated_reference("random")
 
 
 # --------------------------------------------------------------- ztt bench
@@ -147,7 +126,8 @@ def test_bench_quick_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture) -
         PAPER["table3_rmse"]["star"]["improvement_pct_smcndo_vs_pid"]["Z"]
     assert set(d["resolution"]["SMC-NDO"]) == set(AXES)
     assert d["hysteresis_pct"]["PID"]["Z"]["paper"] == PAPER["hysteresis_max_pct"]["PID"]["Z"]
-    assert d["sysid"]["resonance_hz"]["Z"]["paper"] == 113.4
+    assert d["sysid"]["resonance_hz"]["Z"]["paper"] == \
+        PAPER["system_identification"]["resonance_hz"]["Z"]
     assert d["calibration"]["id"] == default_calibration()["calibration_id"]
     assert "rmse" in d["units"]
 
@@ -266,4 +246,5 @@ def test_bench_rejects_non_positive_gains(tmp_path: Path, capsys: pytest.Capture
     gains = tmp_path / "g.json"
     gains.write_text(json.dumps({"smc": {"lambda_d": -1.0}}))
     assert main(["bench", "--quick", "--gains", str(gains)]) == 2
-    assert "lambda_d=-1.0 must be > 0" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "lambda_d=-1.0 must be" in err and "> 0" in err

@@ -4,7 +4,8 @@ Subcommands::
 
     ztt bench      the paper's four experiments beside its numbers (the main job)
     ztt sysid      the chirp identification alone
-    ztt calibrate  fit the evaluation references' durations/amplitudes to Table 3's PID row
+    ztt calibrate  fit what the paper leaves free (durations, amplitudes, sine frequency)
+                   to its PID rows
     ztt info       the plant summary and a short open-loop run
 """
 
@@ -59,8 +60,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         references=parse_references(args.references),
         controllers=parse_controllers(args.controllers),
         gains=load_gains_file(args.gains) if args.gains else {},
-        seed=args.seed, params=_params(args), plant_file=args.plant, quick=args.quick,
-        calibration=args.calibration,
+        seed=args.seed, seeds=args.seeds, speed=args.speed, params=_params(args),
+        plant_file=args.plant, quick=args.quick, calibration=args.calibration,
     )
     out = run_bench(cfg, log=_log)
     files = write_outputs(out, args.out, figures=not args.no_figures)
@@ -95,18 +96,22 @@ def _cmd_sysid(args: argparse.Namespace) -> int:
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from ztt.experiments.calibrate import calibrate, write_calibration
-    from ztt_env.calibration import calibration_path
 
+    _check_out_dir(args.out)
     refs = [r.strip() for r in args.references.split(",") if r.strip()]
-    data = calibrate(_params(args), seed=args.seed, references=refs, tol=args.tol, log=_log)
-    path = write_calibration(data, args.out or calibration_path())
-    print(f"{'reference':10s} {'T [s]':>8s} {'Z [um]':>8s} {'θx [urad]':>10s} {'θy [urad]':>10s}"
-          "   PID sim/paper (Z, θx, θy)")
+    data = calibrate(_params(args), references=refs, tol=args.tol, log=_log)
+    path = write_calibration(data, args.out)
+    print(f"{'reference':9s} {'T [s]':>7s} {'Z [um]':>7s} {'θx [urad]':>9s} {'θy [urad]':>9s}"
+          "  PID sim/paper (Z, θx, θy)")
     for name, e in data["references"].items():
         a = e["amplitude"]
-        print(f"{name:10s} {e['duration_s']:8.2f} {a['Z_um']:8.3f} {a['theta_x_urad']:10.2f} "
-              f"{a['theta_y_urad']:10.2f}   " + " ".join(f"{x:.3f}" for x in e["ratio"].values()))
-    print(f"wrote {path} ({data['calibration_id']})")
+        print(f"{name:9s} {e['duration_s']:7.2f} {a['Z_um']:7.3f} {a['theta_x_urad']:9.2f} "
+              f"{a['theta_y_urad']:9.2f}  " + " ".join(f"{x:.3f}" for x in e["ratio"].values()))
+    h = data["hysteresis"]
+    print(f"hysteresis sine {h['frequency_hz']:.5f} Hz  PID sim/paper "
+          + " ".join(f"{x:.3f}" for x in h["ratio"].values()))
+    print(f"wrote {path} ({data['calibration_id']}); use it with "
+          f"`ztt bench --calibration {path}`")
     return 0
 
 
@@ -133,7 +138,14 @@ def build_parser() -> argparse.ArgumentParser:
     p_bench.add_argument("--plant", default=None, help="JSON file of StageParams fields")
     p_bench.add_argument("--calibration", default=None,
                          help="calibration file (default the packaged one)")
-    p_bench.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
+    p_bench.add_argument("--seed", type=int, default=0,
+                         help="first sensor-noise seed (the figures use it)")
+    p_bench.add_argument("--seeds", type=int, default=None,
+                         help="noise seeds per tracking cell, seed..seed+N-1 (default 5; "
+                              "--quick: 1)")
+    p_bench.add_argument("--speed", type=float, default=1.0,
+                         help="track the calibrated references at xK (duration / K), "
+                              "K in [1, 100]; the paper's values are at x1")
     p_bench.add_argument("--quick", action="store_true",
                          help="short references (a smoke run; numbers not comparable)")
     p_bench.add_argument("--out", default="results", help="output directory (default results/)")
@@ -149,15 +161,21 @@ def build_parser() -> argparse.ArgumentParser:
     p_sys.add_argument("--no-figures", action="store_true")
     p_sys.set_defaults(func=_cmd_sysid)
 
-    p_cal = sub.add_parser("calibrate", help="fit reference durations/amplitudes to Table 3's "
-                           "PID row and write the calibration file")
+    p_cal = sub.add_parser("calibrate", help="fit reference durations/amplitudes and the "
+                           "hysteresis frequency to the paper's PID rows; write "
+                           "OUT/calibration.json")
     p_cal.add_argument("--references", default="star,logo,spiral")
     p_cal.add_argument("--plant", default=None, help="JSON file of StageParams fields")
-    p_cal.add_argument("--seed", type=int, default=0)
-    p_cal.add_argument("--tol", type=float, default=0.02, help="relative tolerance per cell")
-    p_cal.add_argument("--out", default=None,
-                       help="output file (default: the packaged ztt_env/data/calibration.json)")
+    p_cal.add_argument("--tol", type=float, default=1e-3,
+                       help="stop when a fixed-point step moves every parameter less than this")
+    p_cal.add_argument("--out", default="results",
+                       help="output directory (default results/); the packaged file is "
+                            "regenerated with --out ztt_env/data from the repository root")
     p_cal.set_defaults(func=_cmd_calibrate)
+    from ztt.agent_commands import add_parsers
+    add_parsers(sub)
+    from ztt.tune_command import add_parsers as add_tune_parsers
+    add_tune_parsers(sub)
     return parser
 
 

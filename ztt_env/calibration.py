@@ -1,22 +1,36 @@
-"""The calibrated evaluation references (durations and amplitudes fitted to Table 3's PID row).
+"""The calibrated evaluation references and hysteresis test (docs/model.md §4, calibration v2).
 
-The paper gives no durations for its star, logo and spiral references, and
-their amplitudes only loosely. ``ztt calibrate`` chooses, per reference, one
-duration and the per-axis amplitudes (inside the probe range) so that the
-*PID* row of Table 3 is matched, and writes them to a versioned JSON file.
-The copy shipped in the package, ``ztt_env/data/calibration.json``, is what
-``ztt bench`` and :func:`calibrated_reference` use by default. No plant or
-controller parameter is part of the calibration.
+The paper gives no durations for its star, logo and spiral references, the
+spiral's amplitudes only (through its SMC-NDO errors as a percentage of the
+motion), and no frequency for its hysteresis sine. ``ztt calibrate`` fits
+what the paper leaves free to Table 3's *PID* row and the PID hysteresis
+row, and writes a versioned JSON file:
 
-File format (``format_version`` 1)::
+- spiral: amplitudes fixed as the paper implies; the duration is fitted;
+- star, logo: duration and per-axis amplitudes fitted, with the in-plane
+  amplitude ratio θx:θy within a factor of 3 of the shape's own proportion;
+- the hysteresis sine: one frequency for the three axes.
 
-    {"format_version": 1, "calibration_id": "...", "created": "ISO date",
-     "fitted_to": "...", "method": "...", "seed": 0,
+Every PID cell is recorded with its residual (sim / paper). The fit runs on
+the noise seeds :data:`CALIBRATION_NOISE_SEEDS`, which the benchmark does not
+use. The copy shipped in the package, ``ztt_env/data/calibration.json``, is
+what ``ztt bench`` and :func:`calibrated_reference` use by default. No plant
+or controller parameter is part of the calibration.
+
+File format (``format_version`` 2)::
+
+    {"format_version": 2, "calibration_id": "cal2-...", "created": "ISO date",
+     "fitted_to": "...", "method": "...", "noise_seeds": [...],
+     "plant_sha256": "...",
      "references": {"star": {"duration_s": 61.2,
                              "amplitude": {"Z_um": 3.1, "theta_x_urad": 370.0,
                                            "theta_y_urad": 80.4},
-                             "pid_rmse_sim": {...}, "pid_rmse_paper": {...}},
-                    ...}}
+                             "fitted": ["duration", ...], "proportion": {...},
+                             "pid_rmse_sim": {...}, "pid_rmse_paper": {...},
+                             "ratio": {...}},
+                    ...},
+     "hysteresis": {"frequency_hz": 0.008, "n_cycles": 2, "pid_pct_sim": {...},
+                    "pid_pct_paper": {...}, "ratio": {...}}}
 """
 
 from __future__ import annotations
@@ -35,16 +49,21 @@ from ztt_env.references import EVALUATION_NAMES, Reference, make_reference
 
 __all__ = [
     "CALIBRATION_FORMAT_VERSION",
+    "CALIBRATION_NOISE_SEEDS",
     "AMPLITUDE_KEYS",
     "load_calibration",
     "default_calibration",
     "calibrated_reference",
     "calibration_path",
     "plant_sha256",
+    "hysteresis_frequency",
 ]
 
 #: Version of the calibration file layout this code reads and writes.
-CALIBRATION_FORMAT_VERSION = 1
+CALIBRATION_FORMAT_VERSION = 2
+#: Sensor-noise seeds of the calibration runs; the benchmark refuses them, so
+#: no reported cell is measured on the noise it was fitted on.
+CALIBRATION_NOISE_SEEDS: tuple[int, ...] = (900_001, 900_002, 900_003)
 #: Amplitude keys of a calibration entry, in axis order, with their SI factor.
 AMPLITUDE_KEYS: tuple[tuple[str, float], ...] = (
     ("Z_um", 1e-6), ("theta_x_urad", 1e-6), ("theta_y_urad", 1e-6),
@@ -102,7 +121,8 @@ def load_calibration(path: str | Path | None = None) -> dict[str, Any]:
         If ``path`` does not exist.
     ValueError
         If the file is not valid JSON, has another ``format_version``, or an
-        entry has a missing or non-positive duration or amplitude.
+        entry has a missing or non-positive duration or amplitude, or the
+        hysteresis frequency is missing or non-positive.
     """
     p = calibration_path() if path is None else Path(path)
     if not p.is_file():
@@ -114,12 +134,18 @@ def load_calibration(path: str | Path | None = None) -> dict[str, Any]:
     if not isinstance(data, dict) or data.get("format_version") != CALIBRATION_FORMAT_VERSION:
         got = data.get("format_version") if isinstance(data, dict) else None
         raise ValueError(f"calibration file {str(p)!r} has format_version={got!r}; this "
-                         f"version of ztt reads {CALIBRATION_FORMAT_VERSION}")
+                         f"version of ztt reads {CALIBRATION_FORMAT_VERSION} "
+                         "(rerun `ztt calibrate`)")
     refs = data.get("references")
     if not isinstance(refs, dict) or not refs:
         raise ValueError(f"calibration file {str(p)!r} has no 'references' object")
     for name, entry in refs.items():
         _check_entry(name, entry, str(p))
+    hy = data.get("hysteresis")
+    f = hy.get("frequency_hz") if isinstance(hy, dict) else None
+    if not isinstance(f, (int, float)) or not np.isfinite(f) or f <= 0:
+        raise ValueError(f"calibration file {str(p)!r}: hysteresis.frequency_hz={f!r} must be "
+                         "a finite number > 0 [Hz]")
     return data
 
 
@@ -131,6 +157,19 @@ def _packaged() -> dict[str, Any]:
 def default_calibration() -> dict[str, Any]:
     """Return the packaged calibration (read once; do not mutate it)."""
     return _packaged()
+
+
+def hysteresis_frequency(calibration: dict[str, Any] | str | Path | None = None) -> float:
+    """Return the calibrated frequency of the hysteresis sine [Hz].
+
+    Parameters
+    ----------
+    calibration : dict or path, optional
+        A calibration or its file; default the packaged one.
+    """
+    cal = (default_calibration() if calibration is None
+           else calibration if isinstance(calibration, dict) else load_calibration(calibration))
+    return float(cal["hysteresis"]["frequency_hz"])
 
 
 def calibrated_reference(name: str, calibration: dict[str, Any] | str | Path | None = None,

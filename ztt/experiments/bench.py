@@ -3,9 +3,13 @@
 :func:`run_bench` runs system identification, the staircase resolution test,
 tracking of the evaluation references (Table 3) and the sine hysteresis test,
 and returns a :class:`BenchOutcome`: the ``benchmark.json`` content (display
-units, paper values beside) and the traces the figures need. Progress goes to
-a ``log`` callable, one line per run. :func:`write_outputs` writes
-``benchmark.json``, ``benchmark.md`` and the PNG figures.
+units, paper values beside) and the traces the figures need. Every tracking
+cell is the mean over ``seeds`` sensor-noise seeds (one compiled batch per
+cell) with its spread; traces are recorded for the first seed only. Progress
+goes to a ``log`` callable, one line per run. :func:`write_outputs` writes
+``benchmark.json``, ``benchmark.md`` and the PNG figures. The acceptance
+block (:mod:`ztt.experiments.acceptance`) holds the paper's claims that the
+simulation could fail.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from baselines import GAINS, Controller, make_controller
+from ztt.experiments.acceptance import acceptance, row_summary
 from ztt.experiments.closed_loop_tests import (
     HysteresisRun,
     OpenLoopHysteresis,
@@ -29,32 +34,63 @@ from ztt.experiments.closed_loop_tests import (
     run_hysteresis,
     run_resolution,
     run_tracking,
+    run_tracking_seeds,
     sine_reference,
     staircase_reference,
 )
 from ztt.experiments.files import write_text_atomic
 from ztt.experiments.sysid import SysidResult, run_sysid
 from ztt_env import StageParams, __version__
-from ztt_env.calibration import calibrated_reference, load_calibration, plant_sha256
-from ztt_env.metrics import to_display
+from ztt_env.calibration import (
+    CALIBRATION_NOISE_SEEDS,
+    calibrated_reference,
+    load_calibration,
+    plant_sha256,
+)
+from ztt_env.metrics import DISPLAY_UNITS, NANO_UNITS, to_display
 from ztt_env.paper import AXES, CONTROLLER_KEYS, paper_results
 from ztt_env.references import EVALUATION_NAMES, REFERENCE_NAMES, Reference, load_reference
 
 __all__ = ["BenchConfig", "BenchOutcome", "run_bench", "write_outputs", "load_gains_file",
-           "load_plant_file", "parse_references", "parse_controllers", "QUICK_TIME_SCALE"]
+           "load_plant_file", "parse_references", "parse_controllers", "QUICK_TIME_SCALE",
+           "FULL_SEEDS", "noise_seeds"]
 
 #: Quick mode traces each calibrated reference over this fraction of its
 #: duration and amplitudes (same speed, a tenth of the samples).
 QUICK_TIME_SCALE = 0.1
+#: Noise seeds per tracking cell of a full run (``--seeds``); a quick run uses 1.
+FULL_SEEDS = 5
 #: Units of every number in ``benchmark.json``.
 UNITS = {
-    "rmse": {"Z": "um", "theta_x": "urad", "theta_y": "urad"},
-    "resolution": {"Z": "nm", "theta_x": "nrad", "theta_y": "nrad"},
+    "rmse": DISPLAY_UNITS,
+    "resolution": NANO_UNITS,
     "hysteresis_pct": "% of the output range",
     "improvement_pct": "%, 100 (1 - RMSE_SMC-NDO / RMSE_PID)",
-    "max_error": {"Z": "um", "theta_x": "urad", "theta_y": "urad"},
+    "max_error": DISPLAY_UNITS,
     "resonance_hz": "Hz",
+    "hysteresis_frequency_hz": "Hz",
 }
+
+
+def noise_seeds(first: int, n: int) -> list[int]:
+    """Return the ``n`` noise seeds ``first, first + 1, ...`` of a run.
+
+    Raises
+    ------
+    ValueError
+        If ``n < 1``, ``first < 0``, or a seed is one the calibration was
+        fitted on (:data:`~ztt_env.calibration.CALIBRATION_NOISE_SEEDS`).
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"seeds={n!r} must be an integer >= 1 (noise seeds per cell)")
+    if isinstance(first, bool) or not isinstance(first, (int, np.integer)) or first < 0:
+        raise ValueError(f"seed={first!r} must be an integer >= 0")
+    seeds = list(range(int(first), int(first) + int(n)))
+    used = sorted(set(seeds) & set(CALIBRATION_NOISE_SEEDS))
+    if used:
+        raise ValueError(f"noise seeds {used} were used by the calibration fit "
+                         f"({list(CALIBRATION_NOISE_SEEDS)}); choose --seed outside them")
+    return seeds
 
 
 def parse_controllers(spec: str | Sequence[str]) -> list[str]:
@@ -150,8 +186,10 @@ def load_gains_file(path: str | Path) -> dict[str, dict[str, float]]:
             raise ValueError(f"gains file {str(path)!r}: {raw!r} must map to an object of "
                              f"gains, got {gains!r}")
         for g, v in gains.items():
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ValueError(f"gains file {str(path)!r}: {raw}.{g}={v!r} must be a number")
+            vals = v if isinstance(v, list) and len(v) == 3 else [v]  # per axis: 3 numbers
+            if any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in vals):
+                raise ValueError(f"gains file {str(path)!r}: {raw}.{g}={v!r} must be a number "
+                                 "or a list of 3 numbers (Z, θx, θy)")
         GAINS[key].from_dict(gains)  # validates; raises ValueError naming the gain
         out[key] = dict(gains)
     return out
@@ -180,7 +218,14 @@ class BenchConfig:
     gains : dict
         Per controller gains overriding Table 2 (``{}``: the paper's).
     seed : int
-        Sensor-noise seed (every run uses it).
+        First sensor-noise seed; the figures' traces and every non-tracking
+        run use it.
+    seeds : int or None
+        Noise seeds per tracking cell (``seed, seed + 1, ...``); None: 5 for a
+        full run, 1 for a quick one.
+    speed : float
+        Speed variant ×k of the calibrated references (docs/model.md §4), in
+        [1, 100]; the paper's values are at ×1.
     params : StageParams
         The plant.
     plant_file : str or None
@@ -197,6 +242,8 @@ class BenchConfig:
     controllers: list[str] = field(default_factory=lambda: list(CONTROLLER_KEYS))
     gains: dict[str, dict[str, float]] = field(default_factory=dict)
     seed: int = 0
+    seeds: int | None = None
+    speed: float = 1.0
     params: StageParams = field(default_factory=StageParams)
     plant_file: str | None = None
     quick: bool = False
@@ -240,7 +287,11 @@ def _axes(values: np.ndarray, scale: float = 1.0) -> dict[str, float]:
 def _reference_for(spec: str, cfg: BenchConfig, cal: dict[str, Any]) -> Reference:
     scale = QUICK_TIME_SCALE if cfg.quick else 1.0
     if spec in cal["references"]:
-        return calibrated_reference(spec, cal, time_scale=scale, dt=cfg.params.dt)
+        return calibrated_reference(spec, cal, time_scale=scale, speed=cfg.speed,
+                                    dt=cfg.params.dt)
+    if cfg.speed != 1.0:
+        raise ValueError(f"--speed {cfg.speed:g} applies to the calibrated references "
+                         f"({sorted(cal['references'])}); {spec!r} is not one")
     if spec == "random":  # a held-out curve, reproducible under --seed
         return load_reference(spec, dt=cfg.params.dt, seed=cfg.seed)
     if spec in REFERENCE_NAMES:
@@ -279,75 +330,35 @@ def _calibration_applies(cfg: BenchConfig, cal: dict[str, Any]) -> tuple[bool, s
     return True, "fitted for this plant and the Table 2 PID gains"
 
 
-def _tracking_entry(run: TrackingRun, paper: dict[str, float] | None) -> dict[str, Any]:
-    m = run.metrics
-    rm = to_display(m.rmse_measured)
+def _spread(values: np.ndarray, scale: float = 1e6) -> dict[str, Any]:
+    """Mean, sample standard deviation, min and max over seeds per axis (display units)."""
+    v = np.asarray(values, dtype=float) * scale  # (n_seeds, 3)
+    sd = v.std(axis=0, ddof=1) if v.shape[0] > 1 else np.zeros(3)
+    return {"mean": _axes(v.mean(axis=0)), "sd": _axes(sd), "min": _axes(v.min(axis=0)),
+            "max": _axes(v.max(axis=0))}
+
+
+def _tracking_entry(run: TrackingRun, batch: Any, seeds: list[int],
+                    paper: dict[str, float] | None) -> dict[str, Any]:
+    """One Table 3 cell: metrics as the mean over ``seeds`` and their spread, paper beside."""
+    rm = _axes(batch.rmse_measured.mean(axis=0), 1e6)
     return {
         "rmse_measured": rm,
-        "rmse_true": to_display(m.rmse_true),
-        "max_error": to_display(m.max_error_measured),
-        "max_error_true": to_display(m.max_error_true),
+        "rmse_true": _axes(batch.rmse_true.mean(axis=0), 1e6),
+        "max_error": _axes(batch.max_error_measured.mean(axis=0), 1e6),
+        "max_error_true": _axes(batch.max_error_true.mean(axis=0), 1e6),
+        "seeds": list(seeds),
+        "spread": {"rmse_measured": _spread(batch.rmse_measured),
+                   "rmse_true": _spread(batch.rmse_true),
+                   "max_error": _spread(batch.max_error_measured)},
+        "figure_seed": {"seed": seeds[0], "rmse_measured": to_display(run.metrics.rmse_measured)},
         "paper_rmse": paper,
         "ratio_to_paper": ({ax: rm[ax] / paper[ax] for ax in AXES} if paper else None),
-        "effort_rms": _axes(m.effort_rms),
-        "saturation_count": int(m.saturation_count),
-        "probe_out_count": int(m.probe_out_count),
-        "diverged": run.diverged,
+        "effort_rms": _axes(batch.effort_rms.mean(axis=0)),
+        "saturation_count": int(batch.saturation_count.sum()),
+        "probe_out_count": int(batch.probe_out_count.sum()),
+        "diverged": bool(batch.diverged.any() or run.diverged),
     }
-
-
-def _acceptance(data: dict[str, Any]) -> dict[str, Any]:
-    """Evaluate issue 5's acceptance points from ``data`` (computed, never typed)."""
-    acc: dict[str, Any] = {}
-    sysid = data.get("sysid")
-    if sysid:
-        res_err = {ax: 100 * abs(v["sim"] / v["paper"] - 1) for ax, v in
-                   sysid["resonance_hz"].items()}
-        tf_err = {ax: max(abs(x) for x in v["error_pct"].values())
-                  for ax, v in sysid["tf"].items()}
-        acc["resonance_within_1pct"] = {"pass": max(res_err.values()) <= 1.0,
-                                        "max_error_pct": max(res_err.values())}
-        den_err = max(abs(v["error_pct"][k]) for v in sysid["tf"].values() for k in ("a1", "a0"))
-        acc["tf_coefficients_within_5pct"] = {
-            "pass": max(tf_err.values()) <= 5.0, "max_error_pct_per_axis": tf_err,
-            "max_denominator_error_pct": den_err,
-            "numerator_ratio": sysid["numerator_ratio"],
-            "expected_small_signal_gain_ratio": sysid["expected_small_signal_gain_ratio"]}
-    res = data.get("resolution", {}).get("SMC-NDO")
-    if res:
-        paper = data["resolution_paper"]
-        ratio = {ax: res[ax] / paper[ax] for ax in AXES}
-        acc["resolution_within_1.5x"] = {"pass": max(ratio.values()) <= 1.5, "ratio": ratio}
-    tr = {r: v for r, v in data.get("tracking", {}).items() if r in EVALUATION_NAMES}
-    keys = ("PID", "SMC", "SMC-NDO")
-    full = {r: v for r, v in tr.items() if all(k in v for k in keys)}
-    if full:
-        order = [(r, ax) for r, v in full.items() for ax in AXES
-                 if not (v["PID"]["rmse_measured"][ax] > v["SMC"]["rmse_measured"][ax]
-                         > v["SMC-NDO"]["rmse_measured"][ax])]
-        acc["ordering_pid_smc_ndo"] = {"pass": not order, "failing": order,
-                                       "cells": 3 * len(full)}
-        imp = data["improvement_pct"]
-        low = [(r, ax) for r in full for ax in AXES if imp[r][ax]["sim"] < 60.0]
-        acc["improvement_at_least_60pct"] = {"pass": not low, "failing": low}
-        within2 = {k: sum(1 for r in full for ax in AXES
-                          if 0.5 <= full[r][k]["ratio_to_paper"][ax] <= 2.0)
-                   for k in ("SMC", "SMC-NDO")}
-        acc["predicted_cells_within_2x"] = {**within2, "of": 3 * len(full)}
-    pid = [(r, ax, v["PID"]["ratio_to_paper"][ax]) for r, v in tr.items() if "PID" in v
-           for ax in AXES]
-    if pid:
-        bad = [(r, ax) for r, ax, x in pid if abs(x - 1.0) > 0.25]
-        acc["pid_within_25pct"] = {"pass": not bad, "failing": bad,
-                                   "max_abs_deviation_pct": 100 * max(abs(x - 1) for *_, x in pid)}
-    hy = data.get("hysteresis_pct", {})
-    if all(k in hy for k in keys):
-        bad = [ax for ax in AXES if not (hy["SMC-NDO"][ax]["sim"] < hy["PID"][ax]["sim"]
-                                         and hy["SMC-NDO"][ax]["sim"] < hy["SMC"][ax]["sim"])]
-        acc["hysteresis_ndo_lowest"] = {"pass": not bad, "failing": bad}
-    if data.get("quick"):
-        acc["note"] = "quick run: short references, not comparable with the paper"
-    return acc
 
 
 def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutcome:
@@ -365,6 +376,11 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
     """
     t_start = time.perf_counter()
     paper = paper_results()
+    n_seeds = cfg.seeds if cfg.seeds is not None else (1 if cfg.quick else FULL_SEEDS)
+    seeds = noise_seeds(cfg.seed, n_seeds)
+    if not (1.0 <= float(cfg.speed) <= 100.0):
+        raise ValueError(f"speed={cfg.speed!r} must be in [1, 100] (×k divides the duration "
+                         "by k)")
     cal_data = load_calibration(cfg.calibration)
     ctrls: dict[str, Controller] = {
         CONTROLLER_KEYS[c]: make_controller(c, cfg.gains.get(c), dt=cfg.params.dt)
@@ -392,7 +408,8 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
                 "amplitude": None if amp is None else to_display(np.asarray(amp)),
             }
     data: dict[str, Any] = {
-        "version": __version__, "seed": cfg.seed, "quick": cfg.quick,
+        "version": __version__, "seed": cfg.seed, "seeds": seeds, "speed": float(cfg.speed),
+        "quick": cfg.quick, "time_scale": QUICK_TIME_SCALE if cfg.quick else 1.0,
         "plant": cfg.plant_file or "default StageParams()",
         "controllers": list(ctrls),
         "gains": {CONTROLLER_KEYS[c]: (cfg.gains[c] if c in cfg.gains else "paper Table 2")
@@ -408,7 +425,9 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
                        if applies else f"nothing for this run: {why}"),
             "predicted": ("the SMC and SMC-NDO rows, improvement %, hysteresis, resolution, "
                           "sysid" if applies else "every number"),
+            "noise_seeds": cal_data.get("noise_seeds"),
             "references": cal_data["references"],
+            "hysteresis": cal_data["hysteresis"],
         },
     }
     out = BenchOutcome(data=data)
@@ -455,14 +474,15 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
                 t3 = paper["table3_rmse"].get(name) if name in EVALUATION_NAMES else None
                 for key, ctrl in ctrls.items():
                     t0 = time.perf_counter()
-                    run = run_tracking(ref, ctrl, cfg.params, cfg.seed)
+                    run = run_tracking(ref, ctrl, cfg.params, seeds[0])
+                    batch = run_tracking_seeds(ref, ctrl, cfg.params, seeds)
                     out.tracking.setdefault(name, {})[key] = run
-                    entry = _tracking_entry(run, dict(t3[key]) if t3 else None)
+                    entry = _tracking_entry(run, batch, seeds, dict(t3[key]) if t3 else None)
                     pmax = _paper_max_error(paper, name, key)
                     if pmax is not None:
                         entry["paper_max_error"] = pmax
                     data["tracking"].setdefault(name, {})[key] = entry
-                    step(f"tracking: {name[:14]}, {key}", t0)
+                    step(f"tracking: {name[:14]}, {key}, {len(seeds)} seeds", t0)
                 tr = data["tracking"][name]
                 if "PID" in tr and "SMC-NDO" in tr:
                     data["improvement_pct"][name] = {
@@ -471,10 +491,15 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
                              "paper": (t3["improvement_pct_smcndo_vs_pid"][ax] if t3 else None)}
                         for ax in AXES}
         if "hysteresis" in cfg.experiments:
-            sine = sine_reference(cfg.quick, cfg.params.dt)
+            hcal = cal_data["hysteresis"]
+            sine = sine_reference(float(hcal["frequency_hz"]), int(hcal.get("n_cycles", 2)),
+                                  cfg.quick, cfg.params.dt)
             data["hysteresis_pct"], data["hysteresis_pct_true"] = {}, {}
             data["hysteresis_test"] = {"frequency_hz": sine.info["options"]["frequency"],
                                        "n_cycles": sine.info["options"]["n_cycles"],
+                                       "frequency_source": (
+                                           "quick: 0.5 Hz (not the calibrated one)"
+                                           if cfg.quick else "calibrated to the PID row"),
                                        "amplitude": to_display(np.asarray(
                                            sine.info["amplitude"]))}
             for key, ctrl in ctrls.items():
@@ -495,7 +520,9 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
     except KeyboardInterrupt:
         log("interrupted: keeping the runs that finished")
     data["complete"] = out.complete
-    data["acceptance"] = _acceptance(data)
+    if "tracking" in data:
+        data["row_summary"] = row_summary(data)
+    data["acceptance"] = acceptance(data)
     data["elapsed_s"] = time.perf_counter() - t_start
     return out
 

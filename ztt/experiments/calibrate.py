@@ -1,20 +1,39 @@
-"""``ztt calibrate``: fit each evaluation reference's duration and amplitudes to Table 3's PID row.
+"""``ztt calibrate``: what the paper leaves free, fitted to its PID rows (docs/model.md §4, v2).
 
-Only the PID row is used, and only reference parameters move: one duration
-per reference and its three per-axis amplitudes, each amplitude at most the
-shape's default (:data:`~ztt_env.references.DEFAULT_AMPLITUDE`, which keeps
-every probe inside its range). The SMC and SMC-NDO rows of the benchmark are
-then predictions.
+Only reference parameters move, never a plant or controller parameter, and
+where the paper states a quantity the fit may not move it:
+
+- **spiral**: the amplitudes are the paper's (its SMC-NDO maximum errors
+  divided by the same errors as a percentage of the motion,
+  :func:`spiral_amplitude`); the duration is the one free parameter for its
+  three PID cells, which therefore test the model.
+- **star, logo**: the duration and the three per-axis amplitudes are fitted,
+  each amplitude at most the shape's default (which keeps every probe in
+  range), and the in-plane ratio θx:θy within a factor
+  :data:`PROPORTION_FACTOR` of the shape's own proportion
+  (:func:`shape_proportion`: a regular star 1, the logo's letter height over
+  the width of the row R M R L).
+- **hysteresis**: one sine frequency for the three axes, fitted to the PID
+  hysteresis row; SMC and SMC-NDO hysteresis are then predictions.
+
+Every run uses the noise seeds
+:data:`~ztt_env.calibration.CALIBRATION_NOISE_SEEDS`, which the benchmark
+refuses. Every PID residual (sim / paper) is recorded.
 
 Method. Under PID the tracking error is dominated by the integral loop's lag,
-so the RMSE of axis ``j`` grows with its speed ``a_j / T`` (amplitude over
-duration). From a run at ``(T, a)`` giving RMSE ``m_j``, the speed that would
-give the paper's ``r_j`` is ``v_j = (a_j / T) · r_j / m_j``; the longest
-duration at which every axis can reach its speed without exceeding its
-maximum amplitude is ``T = min_j a_max_j / v_j``, and then ``a_j = v_j T``.
-This fixed-point step is repeated (it also absorbs the noise floor and the
-cross-axis coupling) until every PID cell is within ``tol`` of the paper or
-``max_iter`` runs are spent; the best iterate is kept.
+so the RMSE of axis ``j`` is close to ``k_j a_j / T`` (amplitude over
+duration). From a run at ``(T, a)`` giving RMSE ``m_j``, ``k_j = m_j T / a_j``;
+the log-speeds ``x_j = log(a_j / T)`` that minimise the squared log residuals
+``sum_j (log(k_j) + x_j - log(r_j))²`` under the proportion bound are the
+unconstrained ones with ``x_θx - x_θy`` clipped into the bound (the mean of
+the two kept); the longest duration at which every amplitude stays within its
+maximum is then ``T = min_j a_max_j / exp(x_j)``. For the spiral only ``T``
+moves: ``log T`` is shifted by the mean log residual. The step is repeated
+(it absorbs the noise floor and the cross-axis coupling) until it moves the
+parameters by less than ``tol`` or ``max_iter`` runs are spent; the iterate
+with the smallest squared log residual is kept. The hysteresis width under
+PID grows in proportion to the frequency (the loop's phase lag), so its
+frequency is fitted the same way.
 """
 
 from __future__ import annotations
@@ -28,38 +47,132 @@ from typing import Any
 
 import numpy as np
 
-from baselines import make_controller, simulate_batch
+from baselines import make_controller, simulate, simulate_batch
 from ztt.experiments.files import write_text_atomic
 from ztt_env import StageParams, __version__
-from ztt_env.calibration import AMPLITUDE_KEYS, CALIBRATION_FORMAT_VERSION, plant_sha256
+from ztt_env.calibration import (
+    AMPLITUDE_KEYS,
+    CALIBRATION_FORMAT_VERSION,
+    CALIBRATION_NOISE_SEEDS,
+    plant_sha256,
+)
+from ztt_env.metrics import hysteresis_pct
 from ztt_env.paper import AXES, paper_results
 from ztt_env.references import (
     DEFAULT_AMPLITUDE,
     DEFAULT_DURATION,
     EVALUATION_NAMES,
+    check_in_range,
     make_reference,
 )
+from ztt_env.references.shapes import _letters
 
-__all__ = ["calibrate", "calibrate_reference", "write_calibration"]
+__all__ = ["calibrate", "calibrate_reference", "calibrate_hysteresis", "write_calibration",
+           "spiral_amplitude", "shape_proportion", "PROPORTION_FACTOR", "HYSTERESIS_CYCLES",
+           "CALIBRATION_FILE"]
 
 #: Duration bounds of a calibrated reference [s] (keeps ``ztt bench`` fast).
-DURATION_RANGE = (2.0, 200.0)
+DURATION_RANGE = (2.0, 400.0)
+#: Frequency bounds of the hysteresis sine [Hz].
+FREQUENCY_RANGE = (1e-3, 1.0)
+#: The in-plane ratio θx:θy may differ from the shape's own by at most this factor.
+PROPORTION_FACTOR = 3.0
+#: Cycles of the hysteresis sine.
+HYSTERESIS_CYCLES = 2
+#: File name ``ztt calibrate`` writes in its output directory.
+CALIBRATION_FILE = "calibration.json"
+
+Log = Callable[[str], None]
+
+
+def spiral_amplitude() -> np.ndarray:
+    """Return the spiral's per-axis amplitude the paper implies [m, rad, rad], shape (3,).
+
+    The paper gives the SMC-NDO maximum errors on the spiral (nm, nrad) and
+    the same errors as a percentage of "the output displacement and
+    rotations"; their quotient is the range of the motion, and the amplitude
+    is half of it (about 12.2 µm, 366 µrad, 220 µrad).
+    """
+    p = paper_results()["max_tracking_error_smcndo"]
+    err = p["spiral"]
+    pct = p["spiral_error_pct_of_motion"]
+    max_err = np.array([err["Z_nm"], err["theta_x_nrad"], err["theta_y_nrad"]]) * 1e-9
+    return 0.5 * max_err / (np.array([pct[ax] for ax in AXES]) / 100.0)
+
+
+def _logo_proportion() -> float:
+    """Letter height over the width of the row R M R L, from the logo's own strokes."""
+    u, v = [], []
+    for stroke in _letters():
+        for prim in stroke:
+            if prim[0] == "line":
+                u += [prim[1][0], prim[2][0]]
+                v += [prim[1][1], prim[2][1]]
+            else:  # ("arc", centre, (ru, rv), a0, a1): u = cu + ru cos a, v = cv + rv sin a
+                (cu, cv), (ru, rv), a0, a1 = prim[1:]
+                a = np.linspace(a0, a1, 721)
+                u += list(cu + ru * np.cos(a))
+                v += list(cv + rv * np.sin(a))
+    return float((max(v) - min(v)) / (max(u) - min(u)))
+
+
+def shape_proportion(name: str) -> float | None:
+    """Return a shape's own in-plane proportion θx:θy (half-range over half-range).
+
+    Parameters
+    ----------
+    name : str
+        ``"star"`` (1: a regular star, its two half-ranges equal), ``"logo"``
+        (the letters' height over the width of the row, about 0.30, computed
+        from the letter strokes) or ``"spiral"`` (None: its amplitudes are
+        the paper's, not fitted).
+
+    Raises
+    ------
+    ValueError
+        On another name.
+    """
+    if name == "star":
+        return 1.0
+    if name == "logo":
+        return _logo_proportion()
+    if name == "spiral":
+        return None
+    raise ValueError(f"unknown evaluation reference {name!r}; allowed: {list(EVALUATION_NAMES)}")
 
 
 def _pid_rmse(name: str, duration: float, amp: np.ndarray, params: StageParams,
-              seed: int) -> np.ndarray:
+              seeds: Sequence[int]) -> np.ndarray:
+    """Mean measured-pose PID RMSE over ``seeds`` [m, rad], shape (3,)."""
     ref = make_reference(name, dt=params.dt, duration=duration, amplitude=amp)
-    out = simulate_batch(ref, make_controller("pid", dt=params.dt), params, seeds=[seed])
-    if out.diverged[0] or out.probe_out_count[0] or out.saturation_count[0]:
+    out = simulate_batch(ref, make_controller("pid", dt=params.dt), params, seeds=list(seeds))
+    if out.diverged.any() or out.probe_out_count.any() or out.saturation_count.any():
         raise ValueError(f"PID run of {name!r} at duration {duration:.3g} s, amplitude "
-                           f"{amp.tolist()} diverged, saturated or left the probe range")
-    return out.rmse_measured[0]
+                         f"{amp.tolist()} diverged, saturated or left the probe range")
+    return out.rmse_measured.mean(axis=0)
 
 
-def calibrate_reference(name: str, params: StageParams | None = None, seed: int = 0,
-                        tol: float = 0.02, max_iter: int = 12,
-                        log: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Fit one reference's duration and amplitudes to the paper's PID RMSEs.
+def _step(name: str, duration: float, amp: np.ndarray, m: np.ndarray, target: np.ndarray,
+          a_max: np.ndarray, proportion: float | None) -> tuple[float, np.ndarray]:
+    """One fixed-point step (module docstring): the next ``(duration, amplitude)``."""
+    if proportion is None:  # spiral: amplitudes fixed, log T shifted by the mean residual
+        t = duration * float(np.exp(np.mean(np.log(m / target))))
+        return float(np.clip(t, *DURATION_RANGE)), amp
+    k = m * duration / amp
+    x = np.log(target / k)  # unconstrained log-speeds
+    lo, hi = np.log(proportion / PROPORTION_FACTOR), np.log(proportion * PROPORTION_FACTOR)
+    d = float(np.clip(x[1] - x[2], lo, hi))
+    mid = 0.5 * (x[1] + x[2])
+    x[1], x[2] = mid + 0.5 * d, mid - 0.5 * d
+    speed = np.exp(x)
+    t = float(np.clip(np.min(a_max / speed), *DURATION_RANGE))
+    return t, np.minimum(speed * t, a_max)
+
+
+def calibrate_reference(name: str, params: StageParams | None = None,
+                        seeds: Sequence[int] = CALIBRATION_NOISE_SEEDS, tol: float = 1e-3,
+                        max_iter: int = 15, log: Log | None = None) -> dict[str, Any]:
+    """Fit one reference's free parameters to the paper's PID RMSEs.
 
     Parameters
     ----------
@@ -67,77 +180,163 @@ def calibrate_reference(name: str, params: StageParams | None = None, seed: int 
         One of :data:`~ztt_env.references.EVALUATION_NAMES`.
     params : StageParams, optional
         Plant (default ``StageParams()``).
-    seed : int
-        Sensor-noise seed of the PID runs.
+    seeds : sequence of int
+        Sensor-noise seeds of the PID runs (the RMSE is their mean).
     tol : float
-        Stop when every axis's ``|sim / paper - 1| <= tol``.
+        Stop when a step changes the duration and every amplitude by less
+        than this relative amount.
     max_iter : int
-        Maximum number of PID runs.
+        Maximum number of PID runs, >= 1.
     log : callable, optional
         Receives one progress line per iteration.
-
-    Raises
-    ------
-    ValueError
-        On an unknown name, or if a PID run saturates, diverges or leaves the
-        probe range (the plant cannot run that reference under PID).
 
     Returns
     -------
     dict
         The calibration entry: ``duration_s``, ``amplitude`` (µm / µrad),
-        ``pid_rmse_sim`` and ``pid_rmse_paper`` (µm / µrad), ``ratio``,
-        ``iterations``.
+        ``fitted`` (the free parameters), ``proportion`` (θx:θy of the fit,
+        the shape's own and the allowed band; None for the spiral),
+        ``amplitude_source``, ``pid_rmse_sim`` and ``pid_rmse_paper`` (µm /
+        µrad), ``ratio`` (the residuals sim / paper), ``iterations``.
+
+    Raises
+    ------
+    ValueError
+        On an unknown name, ``max_iter < 1``, or if a PID run saturates,
+        diverges or leaves the probe range.
     """
-    if name not in EVALUATION_NAMES:
-        raise ValueError(f"unknown evaluation reference {name!r}; allowed: "
-                         f"{list(EVALUATION_NAMES)}")
+    proportion = shape_proportion(name)  # validates the name
+    if int(max_iter) < 1:
+        raise ValueError(f"max_iter={max_iter!r} must be >= 1")
     p = StageParams() if params is None else params
     target = np.array([paper_results()["table3_rmse"][name]["PID"][ax] for ax in AXES]) * 1e-6
-    a_max = np.asarray(DEFAULT_AMPLITUDE, dtype=float)
-    duration, amp = float(DEFAULT_DURATION[name]), a_max.copy()
+    if proportion is None:
+        amp = spiral_amplitude()
+        check_in_range(make_reference(name, dt=p.dt, amplitude=amp), p)
+        a_max = amp
+    else:
+        a_max = np.asarray(DEFAULT_AMPLITUDE, dtype=float)
+        amp = a_max * np.array([1.0, min(1.0, proportion), min(1.0, 1.0 / proportion)])
+    duration = float(DEFAULT_DURATION[name])
     best: tuple[float, float, np.ndarray, np.ndarray] | None = None
     it = 0
-    for it in range(1, max_iter + 1):
-        m = _pid_rmse(name, duration, amp, p, seed)
-        err = float(np.max(np.abs(np.log(m / target))))
-        if best is None or err < best[0]:
-            best = (err, duration, amp.copy(), m)
+    for it in range(1, int(max_iter) + 1):
+        m = _pid_rmse(name, duration, amp, p, seeds)
+        cost = float(np.sum(np.log(m / target) ** 2))
+        if best is None or cost < best[0]:
+            best = (cost, duration, amp.copy(), m)
         if log is not None:
             log(f"  {name:7s} iter {it:2d}: T = {duration:7.2f} s, "
                 f"amp = {amp[0] * 1e6:6.2f} um {amp[1] * 1e6:6.1f} {amp[2] * 1e6:6.1f} urad, "
-                f"PID/paper = " + " ".join(f"{x:5.3f}" for x in m / target))
-        if np.all(np.abs(m / target - 1.0) <= tol):
+                "PID/paper = " + " ".join(f"{x:5.3f}" for x in m / target))
+        new_t, new_a = _step(name, duration, amp, m, target, a_max, proportion)
+        moved = max(abs(new_t / duration - 1.0), float(np.max(np.abs(new_a / amp - 1.0))))
+        duration, amp = new_t, new_a
+        if moved < tol:
             break
-        speed = amp / duration * target / m
-        new_t = float(np.clip(np.min(a_max / speed), *DURATION_RANGE))
-        amp = np.minimum(speed * new_t, a_max)
-        duration = new_t
     assert best is not None
     _, duration, amp, m = best
-    return {
+    entry: dict[str, Any] = {
         "duration_s": round(duration, 6),
         "amplitude": {k: float(amp[i] / f) for i, (k, f) in enumerate(AMPLITUDE_KEYS)},
+        "fitted": (["duration_s"] if proportion is None
+                   else ["duration_s", "Z_um", "theta_x_urad", "theta_y_urad"]),
+        "amplitude_source": ("the paper: SMC-NDO max errors / their % of the motion, halved"
+                             if proportion is None else
+                             "fitted, each at most the default amplitude, θx:θy within "
+                             f"×{PROPORTION_FACTOR:g} of the shape's proportion"),
+        "proportion": (None if proportion is None else {
+            "theta_x_over_theta_y": float(amp[1] / amp[2]), "shape": proportion,
+            "allowed": [proportion / PROPORTION_FACTOR, proportion * PROPORTION_FACTOR]}),
         "pid_rmse_sim": {ax: float(m[i] * 1e6) for i, ax in enumerate(AXES)},
         "pid_rmse_paper": {ax: float(target[i] * 1e6) for i, ax in enumerate(AXES)},
         "ratio": {ax: float(m[i] / target[i]) for i, ax in enumerate(AXES)},
         "iterations": it,
     }
+    return entry
 
 
-def calibrate(params: StageParams | None = None, seed: int = 0,
-              references: Sequence[str] = EVALUATION_NAMES, tol: float = 0.02,
-              max_iter: int = 12, log: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Calibrate every evaluation reference and return the calibration file's content.
+def _pid_hysteresis(frequency: float, params: StageParams, seed: int) -> np.ndarray:
+    """PID closed-loop hysteresis [%] per axis of the sine at ``frequency``, shape (3,)."""
+    ref = make_reference("sine", dt=params.dt, frequency=frequency, n_cycles=HYSTERESIS_CYCLES)
+    r = simulate(ref, make_controller("pid", dt=params.dt), params, seed=seed)
+    s = ref.metric_start
+    return np.array([hysteresis_pct(ref.pos[s:, j], r.q_meas[s:, j]) for j in range(3)])
+
+
+def calibrate_hysteresis(params: StageParams | None = None,
+                         seed: int = CALIBRATION_NOISE_SEEDS[0], tol: float = 1e-3,
+                         max_iter: int = 8, log: Log | None = None) -> dict[str, Any]:
+    """Fit the hysteresis sine's one frequency to the paper's PID hysteresis row.
+
+    Parameters
+    ----------
+    params : StageParams, optional
+        Plant (default ``StageParams()``).
+    seed : int
+        Sensor-noise seed of the PID runs.
+    tol : float
+        Stop when a step changes the frequency by less than this relative amount.
+    max_iter : int
+        Maximum number of PID runs, >= 1.
+    log : callable, optional
+        Receives one progress line per iteration.
+
+    Returns
+    -------
+    dict
+        ``frequency_hz``, ``n_cycles``, ``pid_pct_sim``, ``pid_pct_paper``,
+        ``ratio`` (sim / paper per axis), ``iterations``, ``seed``.
+    """
+    if int(max_iter) < 1:
+        raise ValueError(f"max_iter={max_iter!r} must be >= 1")
+    p = StageParams() if params is None else params
+    target = np.array([paper_results()["hysteresis_max_pct"]["PID"][ax] for ax in AXES])
+    f = 0.01
+    best: tuple[float, float, np.ndarray] | None = None
+    it = 0
+    for it in range(1, int(max_iter) + 1):
+        m = _pid_hysteresis(f, p, seed)
+        cost = float(np.sum(np.log(m / target) ** 2))
+        if best is None or cost < best[0]:
+            best = (cost, f, m)
+        if log is not None:
+            log(f"  sine    iter {it:2d}: f = {f:.5f} Hz, PID hysteresis sim/paper = "
+                + " ".join(f"{x:5.3f}" for x in m / target))
+        new_f = float(np.clip(f * np.exp(np.mean(np.log(target / m))), *FREQUENCY_RANGE))
+        moved = abs(new_f / f - 1.0)
+        f = new_f
+        if moved < tol:
+            break
+    assert best is not None
+    _, f, m = best
+    return {
+        "frequency_hz": round(f, 8),
+        "n_cycles": HYSTERESIS_CYCLES,
+        "pid_pct_sim": {ax: float(m[i]) for i, ax in enumerate(AXES)},
+        "pid_pct_paper": {ax: float(target[i]) for i, ax in enumerate(AXES)},
+        "ratio": {ax: float(m[i] / target[i]) for i, ax in enumerate(AXES)},
+        "iterations": it,
+        "seed": int(seed),
+    }
+
+
+def calibrate(params: StageParams | None = None,
+              references: Sequence[str] = EVALUATION_NAMES,
+              seeds: Sequence[int] = CALIBRATION_NOISE_SEEDS, tol: float = 1e-3,
+              max_iter: int = 15, log: Log | None = None) -> dict[str, Any]:
+    """Calibrate the evaluation references and the hysteresis sine; return the file's content.
 
     Parameters
     ----------
     params : StageParams, optional
         Plant (default ``StageParams()``); recorded by its hash.
-    seed : int
-        Noise seed.
     references : sequence of str
-        Evaluation references to calibrate.
+        Evaluation references to calibrate (non-empty, no repeats).
+    seeds : sequence of int
+        Noise seeds of the fit (default
+        :data:`~ztt_env.calibration.CALIBRATION_NOISE_SEEDS`); the hysteresis
+        fit uses the first.
     tol, max_iter, log
         As :func:`calibrate_reference`.
 
@@ -145,31 +344,39 @@ def calibrate(params: StageParams | None = None, seed: int = 0,
     -------
     dict
         Ready for :func:`write_calibration` (``format_version``,
-        ``calibration_id``, ``references``, provenance fields).
+        ``calibration_id``, ``references``, ``hysteresis``, provenance).
     """
     p = StageParams() if params is None else params
     names = list(references)
     if not names or len(set(names)) != len(names):
         raise ValueError(f"references={names!r} must be a non-empty list without repeats, "
                          f"from {list(EVALUATION_NAMES)}")
-    refs = {name: calibrate_reference(name, p, seed, tol, max_iter, log) for name in names}
-    body = json.dumps(refs, sort_keys=True).encode()
+    seed_list = [int(s) for s in seeds]
+    if not seed_list:
+        raise ValueError("seeds must hold at least one noise seed")
+    refs = {name: calibrate_reference(name, p, seed_list, tol, max_iter, log) for name in names}
+    hyst = calibrate_hysteresis(p, seed_list[0], tol, log=log)
+    body = json.dumps({"references": refs, "hysteresis": hyst}, sort_keys=True).encode()
     return {
         "format_version": CALIBRATION_FORMAT_VERSION,
         "calibration_id": f"cal{CALIBRATION_FORMAT_VERSION}-"
                           f"{hashlib.sha256(body).hexdigest()[:10]}",
         "created": _dt.date.today().isoformat(),
         "ztt_version": __version__,
-        "fitted_to": "Table 3 PID row (measured-pose RMSE) only; SMC and SMC-NDO are predictions",
-        "method": ("per reference: one duration and three per-axis amplitudes (each at most "
-                   "the default amplitude, inside the probe range), fixed-point on PID speed"),
+        "fitted_to": ("Table 3 PID row (measured-pose RMSE) and the PID hysteresis row only; "
+                      "SMC and SMC-NDO are predictions"),
+        "method": ("spiral: duration only (amplitudes the paper's); star, logo: duration and "
+                   "per-axis amplitudes with θx:θy within ×3 of the shape's proportion; "
+                   "hysteresis: one sine frequency; least squares in log(sim/paper), "
+                   "fixed point on the PID error's speed dependence"),
         "tolerance": tol,
-        "seed": seed,
+        "noise_seeds": seed_list,
         "plant_sha256": plant_sha256(p),
         "references": refs,
+        "hysteresis": hyst,
     }
 
 
-def write_calibration(data: dict[str, Any], path: str | Path) -> Path:
-    """Write a calibration to ``path`` (JSON, atomically) and return the path."""
-    return write_text_atomic(path, json.dumps(data, indent=2) + "\n")
+def write_calibration(data: dict[str, Any], out_dir: str | Path) -> Path:
+    """Write a calibration as ``out_dir/calibration.json`` (atomically); return the path."""
+    return write_text_atomic(Path(out_dir) / CALIBRATION_FILE, json.dumps(data, indent=2) + "\n")

@@ -11,7 +11,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from baselines import ClosedLoopResult, Controller, NoController, simulate
+from baselines import (
+    BatchResult,
+    ClosedLoopResult,
+    Controller,
+    NoController,
+    simulate,
+    simulate_batch,
+)
 from ztt_env import StageParams
 from ztt_env.metrics import TrackingMetrics, hysteresis_pct, staircase_resolution_axes
 from ztt_env.plant import allocation_matrix
@@ -20,7 +27,7 @@ from ztt_env.references import Reference, make_reference
 __all__ = [
     "TrackingRun", "run_tracking", "ResolutionRun", "run_resolution", "HysteresisRun",
     "run_hysteresis", "OpenLoopHysteresis", "open_loop_hysteresis", "decimate",
-    "staircase_reference", "sine_reference", "run_efforts",
+    "staircase_reference", "sine_reference", "run_efforts", "run_tracking_seeds",
 ]
 
 #: Longest trace kept per run for the figures [samples].
@@ -107,6 +114,26 @@ def run_tracking(reference: Reference, controller: Controller, params: StagePara
                        err_meas=r.error_measured[sl].copy())
 
 
+def run_tracking_seeds(reference: Reference, controller: Controller, params: StageParams,
+                       seeds: list[int]) -> BatchResult:
+    """Track ``reference`` once per noise seed in one compiled batch (metrics only, no traces).
+
+    Parameters
+    ----------
+    reference : Reference
+    controller : Controller
+    params : StageParams
+    seeds : list of int
+        Sensor-noise seeds; run ``i`` equals ``simulate(..., seed=seeds[i])``.
+
+    Returns
+    -------
+    BatchResult
+        Per-seed metrics, arrays ``(len(seeds), 3)`` in SI.
+    """
+    return simulate_batch(reference, controller, params, seeds=list(seeds))
+
+
 @dataclass
 class ResolutionRun:
     """The staircase test under one controller.
@@ -189,11 +216,24 @@ class HysteresisRun:
     q_meas: np.ndarray
 
 
-def sine_reference(quick: bool = False, dt: float = 1e-4) -> Reference:
-    """Return the hysteresis-test sine (0.05 Hz, 2 cycles; 0.5 Hz, 1 cycle if ``quick``)."""
+def sine_reference(frequency: float, n_cycles: int = 2, quick: bool = False,
+                   dt: float = 1e-4) -> Reference:
+    """Return the hysteresis-test sine (in phase on the three axes, 0.8 × the default amplitude).
+
+    Parameters
+    ----------
+    frequency : float
+        Sine frequency [Hz], > 0 (the calibrated one, docs/model.md §4).
+    n_cycles : int
+        Whole cycles, >= 1.
+    quick : bool
+        A 0.5 Hz single cycle instead (a smoke run; not comparable).
+    dt : float
+        Sample period [s].
+    """
     if quick:
         return make_reference("sine", dt=dt, frequency=0.5, n_cycles=1)
-    return make_reference("sine", dt=dt)
+    return make_reference("sine", dt=dt, frequency=frequency, n_cycles=n_cycles)
 
 
 def run_hysteresis(reference: Reference, controller: Controller, params: StageParams,

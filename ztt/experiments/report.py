@@ -35,8 +35,14 @@ def _sections(d: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]], 
                     ["axis", "f_n sim", "paper", "b0 sim", "paper", "a1 sim", "paper",
                      "a0 sim", "paper"], rows,
                     ["TF = b0 / (s^2 + a1 s + a0); f_n = sqrt(a0)/2pi [Hz]",
-                     f"b0 sim/paper {s['numerator_ratio']['Z']:.3f}; model's small-signal "
-                     f"gain (1-alpha)/rho = {s['expected_small_signal_gain_ratio']:.3f}"]
+                     "b0 sim/paper " + " ".join(f"{s['numerator_ratio'][ax]:.3f}"
+                                                for ax in AXES)
+                     + f"; predicted (1-alpha)/rho {s['expected_small_signal_gain_ratio']:.3f}"]
+                    + ([("large-signal gain/paper (full-range cycle) "
+                         + " ".join(f"{v:.3f}" for v in s["large_signal_gain_ratio"].values()))]
+                       if all(v is not None
+                              for v in s.get("large_signal_gain_ratio", {None: None}).values())
+                       else [])
                     + ([f"! a probe left its range on {s['probe_out_count']} samples"]
                        if s.get("probe_out_count") else [])))
     if "resolution" in d:
@@ -56,16 +62,29 @@ def _sections(d: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]], 
                     sim = v["rmse_measured"][ax]
                     pap = v["paper_rmse"][ax] if v["paper_rmse"] else None
                     row += [_num(sim), _num(pap), f"{sim / pap:.2f}" if pap else "-"]
+                sp = v.get("spread", {}).get("rmse_measured")
+                row.append(f"{max(100 * sp['sd'][ax] / sp['mean'][ax] for ax in AXES):.1f}"
+                           if sp else "-")
                 rows.append(row)
         head = ["ref", "ctrl"]
         for ax in AXES:
             head += [f"{_AX[ax]}", "paper", "x"]
-        notes = ["sim RMSE of the measured pose, Z [um], θx θy [urad]; x = sim / paper"]
+        head.append("sd%")
+        seeds = d.get("seeds") or [d.get("seed")]
+        notes = ["sim RMSE of the measured pose, Z [um], θx θy [urad]; x = sim / paper",
+                 f"mean of {len(seeds)} noise seeds ({seeds[0]}..{seeds[-1]}); sd% = row's "
+                 "largest sd over seeds, % of mean"]
+        if float(d.get("speed", 1.0)) != 1.0:
+            notes.append(f"speed x{d['speed']:g}: the paper's values are at x1 (not comparable)")
+        for key, row in d.get("row_summary", {}).items():
+            notes.append(f"{key}: {row['within_1.25x']}/{row['cells']} cells within x1.25, "
+                         f"{row['within_2x']}/{row['cells']} within x2 ({row['role']})")
         cal = d.get("calibration", {})
         fitted = [r for r, i in d.get("references", {}).items() if i.get("source") == "calibrated"]
         if cal.get("applies", True) and fitted:
-            notes.append(f"PID rows fitted by the calibration: {', '.join(fitted)}")
-            notes.append("SMC and SMC-NDO rows: predictions")
+            notes.append("PID: the fit's residuals (spiral: its duration only, amplitudes "
+                         "the paper's)")
+            notes.append("SMC, SMC-NDO: predictions")
         else:
             notes.append("no row is fitted: " + cal.get("applies_reason", "no calibrated "
                                                          "reference"))
@@ -102,7 +121,9 @@ def _sections(d: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]], 
                                for ax in AXES])
         ol = d.get("hysteresis_open_loop_pct", {})
         test = d.get("hysteresis_test", {})
-        notes = [f"sine {test.get('frequency_hz', 0):g} Hz, {test.get('n_cycles')} cycles"]
+        notes = [f"sine {test.get('frequency_hz', 0):.4g} Hz, {test.get('n_cycles')} cycles "
+                 f"({test.get('frequency_source')})", "PID row fitted by the frequency, "
+                 "SMC and SMC-NDO predicted"]
         if ol:
             notes.append("open-loop piezo loop width: "
                          + ", ".join(f"{k} {w:.1f} %" for k, w in ol.items()))
@@ -113,16 +134,15 @@ def _sections(d: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]], 
 
 def _acceptance_lines(d: dict[str, Any]) -> list[str]:
     acc = d.get("acceptance", {})
-    lines = []
-    for key, v in acc.items():
-        if isinstance(v, dict) and "pass" in v:
-            lines.append(f"{'PASS' if v['pass'] else 'FAIL'}  {key}")
-        elif key == "predicted_cells_within_2x":
-            lines.append(f"info  predicted cells within 2x of the paper: SMC {v['SMC']}/{v['of']},"
-                         f" SMC-NDO {v['SMC-NDO']}/{v['of']}")
-        elif key == "note":
-            lines.append(f"note  {v}")
+    lines = [f"{'PASS' if v['pass'] else 'FAIL'}  {v['text']}"
+             for v in acc.get("checks", {}).values()]
+    lines += [f"info  {x}" for x in acc.get("info", [])]
+    lines += [f"note  {x}" for x in acc.get("notes", [])]
     return lines
+
+
+def _acceptance_title(d: dict[str, Any]) -> str:
+    return d.get("acceptance", {}).get("title", "Against the paper")
 
 
 def text_report(d: dict[str, Any]) -> str:
@@ -140,7 +160,7 @@ def text_report(d: dict[str, Any]) -> str:
         lines += [f"  {n}" for n in notes]
     acc = _acceptance_lines(d)
     if acc:
-        lines += ["", "Acceptance (issue 5)"] + [f"  {a}" for a in acc]
+        lines += ["", _acceptance_title(d)] + [f"  {a}" for a in acc]
     return "\n".join(lines)
 
 
@@ -158,5 +178,5 @@ def markdown_report(d: dict[str, Any]) -> str:
         lines += [""] + [f"- {n}" for n in notes] + [""]
     acc = _acceptance_lines(d)
     if acc:
-        lines += ["## Acceptance (issue 5)", ""] + [f"- {a}" for a in acc] + [""]
+        lines += [f"## {_acceptance_title(d)}", ""] + [f"- {a}" for a in acc] + [""]
     return "\n".join(lines)

@@ -16,16 +16,19 @@ divided by the zero-order-hold factor ``exp(-jωT/2) sinc(ωT/2)`` of the
 (Levy's linear least squares, refined by relative complex nonlinear least
 squares).
 
-With hysteresis on, the small-signal gain of the Bouc–Wen element is
-``(1 - α) / ρ`` = 0.817 (MODEL.md's α and full-cycle ρ), so the identified
+The paper's TFs are the stage's nominal, large-signal model (docs/model.md
+§2.3). With hysteresis on, the small-signal gain of the Bouc–Wen element is
+``(1 - α) / ρ`` = 0.817 (the model's α and full-cycle ρ), so the identified
 numerators come out at that fraction of the paper's while the denominators
 (resonance and damping) match; :attr:`SysidResult.expected_gain_ratio`
-carries the prediction so the two can be compared.
+carries the prediction and the numerators are judged against the paper's
+times it. Beside them, :func:`large_signal_gain` measures the slope of a slow
+full-range cycle per axis, the gain the paper's TFs describe.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import optimize, signal
@@ -36,7 +39,7 @@ from ztt_env.paper import AXES, paper_results
 from ztt_env.plant import FLAG_PROBE, allocation_matrix, small_signal_stroke_per_volt
 from ztt_env.references import chirp_signal
 
-__all__ = ["SysidResult", "run_sysid", "fit_second_order"]
+__all__ = ["SysidResult", "run_sysid", "fit_second_order", "large_signal_gain"]
 
 
 def fit_second_order(f: np.ndarray, h: np.ndarray) -> tuple[float, float, float]:
@@ -100,6 +103,9 @@ class SysidResult:
         The model's small-signal gain relative to the TFs, ``(1 - α) / ρ``
         with hysteresis on (1 without): the numerator ratio a small-signal
         chirp should find [-].
+    large_signal_ratio : numpy.ndarray, shape (3,)
+        Slope of a slow full-range cycle per axis over the paper's DC gain
+        ``num / den[2]`` (:func:`large_signal_gain`) [-]; NaN if not measured.
     """
 
     f: np.ndarray
@@ -111,6 +117,7 @@ class SysidResult:
     amplitude_v: float
     probe_out_count: int
     expected_gain_ratio: float = 1.0
+    large_signal_ratio: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
 
     def fit_response(self, axis: int) -> np.ndarray:
         """Return the fitted TF of ``axis`` evaluated on :attr:`f` (complex, (n_f,))."""
@@ -143,6 +150,13 @@ class SysidResult:
             "numerator_ratio": {ax: self.tf[ax]["num"][0]
                                 / paper["transfer_functions"][ax]["num"][0] for ax in AXES},
             "expected_small_signal_gain_ratio": self.expected_gain_ratio,
+            "numerator_vs_predicted_pct": {
+                ax: 100.0 * (self.tf[ax]["num"][0] / (paper["transfer_functions"][ax]["num"][0]
+                                                      * self.expected_gain_ratio) - 1.0)
+                for ax in AXES},
+            "large_signal_gain_ratio": {ax: (None if not np.isfinite(x) else float(x))
+                                        for ax, x in zip(AXES, self.large_signal_ratio,
+                                                         strict=True)},
             "amplitude_V": self.amplitude_v,
             "probe_out_count": self.probe_out_count,
             "units": {"num": "unit/s^2 (um or urad per effort unit)", "den": "[1, 1/s, 1/s^2]"},
@@ -150,7 +164,8 @@ class SysidResult:
 
 
 def run_sysid(params: StageParams | None = None, seed: int = 0, *, sweep_s: float = 10.0,
-              amplitude_v: float = 0.5, f0: float = 1.0, f1: float = 250.0) -> SysidResult:
+              amplitude_v: float = 0.5, f0: float = 1.0, f1: float = 250.0,
+              n_large: int = 20000) -> SysidResult:
     """Run the chirp identification and fit a second-order TF per axis.
 
     Parameters
@@ -167,6 +182,8 @@ def run_sysid(params: StageParams | None = None, seed: int = 0, *, sweep_s: floa
         gap at the Z resonance).
     f0, f1 : float
         Sweep band [Hz]; the fit uses the same band.
+    n_large : int
+        Samples per sweep of the large-signal cycle (:func:`large_signal_gain`).
 
     Returns
     -------
@@ -230,4 +247,56 @@ def run_sysid(params: StageParams | None = None, seed: int = 0, *, sweep_s: floa
     return SysidResult(f=f, frf=frf, tf=tf, resonance_hz=res_hz, peak_hz=peak,
                        cross_coupling=cc, amplitude_v=float(amplitude_v),
                        probe_out_count=probe_out,
-                       expected_gain_ratio=small_signal_stroke_per_volt(p) / p.stroke_per_volt)
+                       expected_gain_ratio=small_signal_stroke_per_volt(p) / p.stroke_per_volt,
+                       large_signal_ratio=large_signal_gain(p, n_sweep=n_large))
+
+
+def large_signal_gain(params: StageParams | None = None, n_sweep: int = 20000) -> np.ndarray:
+    """Measure each axis's large-signal gain over the paper's, from a slow full-range cycle.
+
+    For axis ``j`` the effort ``u_j`` (the other two at 0) goes from 0 to
+    ``+U``, down to ``-U`` and back to ``+U`` in linear sweeps of ``n_sweep``
+    samples each (2 s at 10 kHz: quasi-static against the 113–184 Hz
+    modes), with ``U`` chosen so that the actuator with the largest
+    allocation entry swings over the full 0–100 V. The gain is the slope of
+    the last full cycle, ``(max q_j − min q_j) / 2U``, of the *true* pose
+    (noise, quantisation and probe clipping off: the motion is far beyond
+    the probes' range), divided by the paper's DC gain ``num / den[2]``.
+
+    Parameters
+    ----------
+    params : StageParams, optional
+        Plant (default ``StageParams()``, hysteresis and coupling as given).
+    n_sweep : int
+        Samples per sweep (>= 100).
+
+    Returns
+    -------
+    numpy.ndarray, shape (3,)
+        Large-signal gain / paper gain per axis [-] (1 for a plant whose
+        full-cycle stroke is that of the TFs).
+
+    Raises
+    ------
+    ValueError
+        If ``n_sweep < 100``.
+    """
+    if int(n_sweep) < 100:
+        raise ValueError(f"n_sweep={n_sweep!r} must be >= 100 samples")
+    base = StageParams() if params is None else params
+    p = base.replace(sensor_noise=False, quantization=False, probe_clip=False)
+    n = int(n_sweep)
+    a = allocation_matrix(p)
+    shape = np.concatenate([np.linspace(0.0, 1.0, n // 2), np.linspace(1.0, -1.0, n),
+                            np.linspace(-1.0, 1.0, n)])
+    last = slice(shape.size - 2 * n, shape.size)
+    tfs = paper_results()["system_identification"]["transfer_functions"]
+    out = np.zeros(3)
+    for j, ax in enumerate(AXES):
+        u_max = 0.5 * (p.v_max - p.v_min) / float(np.max(np.abs(a[:, j])))
+        efforts = np.zeros((shape.size, 3))
+        efforts[:, j] = u_max * shape
+        q = run_efforts(efforts, p, seed=0).q_true[last, j]
+        g0 = tfs[ax]["num"][0] / tfs[ax]["den"][2] * 1e-6  # SI per effort unit
+        out[j] = (q.max() - q.min()) / (2.0 * u_max) / g0
+    return out
