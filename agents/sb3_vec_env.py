@@ -14,15 +14,21 @@ Semantics of :meth:`ZTTStageSB3VecEnv.step_wait`, as ``DummyVecEnv``:
 - ``dones[i] = terminated or truncated``;
 - for a done sub-env the returned observation is already the first one of its
   next episode; ``infos[i]["terminal_observation"]`` is the last one of the
-  finished episode and ``infos[i]["episode_metrics"]`` its metrics (RMSE in
-  µm / µrad, return; see :meth:`ztt_env.envs.task.StageTask.episode_metrics`);
+  finished episode and ``infos[i]["episode_metrics"]`` its metrics
+  (``rmse_true_um_urad``, ``rmse_measured_um_urad``, NaN for an episode that
+  ended in the lead-in, ``ended_early``, return; see
+  :meth:`ztt_env.envs.task.StageTask.episode_metrics`);
+- every ``infos[i]`` holds the step's ``error_true_rms_m_rad`` and
+  ``error_measured_rms_m_rad`` (3,) [m, rad];
 - ``infos[i]["TimeLimit.truncated"] = truncated and not terminated`` at every
   step (truncation: the end of the reference; termination: the safety bound).
 
 Seeding follows SB3: ``seed(s)`` gives sub-env ``i`` the seed ``s + i`` at
 the next :meth:`~ZTTStageSB3VecEnv.reset`, as ``DummyVecEnv`` of single envs
-seeded ``s + i`` would (identical rollouts for a fixed reference; with
-``reference="random"`` the native env draws its curves from one seeded bank).
+seeded ``s + i`` would: identical rollouts, random references included (each
+sub-env draws a fresh curve from its own stream at every episode).
+``set_options`` takes the native env's reset options (``reference``,
+``plant_params``; one dict for all sub-envs), used at the next reset only.
 """
 
 from __future__ import annotations

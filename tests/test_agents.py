@@ -17,7 +17,9 @@ from stable_baselines3.common.logger import configure  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor  # noqa: E402
 
 from agents import ZTTStageSB3VecEnv, make_sb3_vec_env  # noqa: E402
+from ztt_env import StageParams  # noqa: E402
 from ztt_env.envs import ZTTStageEnv, ZTTStageVectorEnv  # noqa: E402
+from ztt_env.plant.packing import pack_params  # noqa: E402
 from ztt_env.references import DEFAULT_AMPLITUDE, make_reference  # noqa: E402
 
 ENV_ID = "ztt_env:ZTTStage-v0"
@@ -46,7 +48,8 @@ def test_adapter_equals_dummy_vec_env_of_single_envs() -> None:
     A tight ``error_bound`` ends episodes every ~10 steps at different times
     for different sub-envs, so the check crosses several staggered resets.
     """
-    n, kw = 3, {"reference": REF, "base_controller": "pid", "error_bound": 2e-6}
+    n, kw = 3, {"reference": REF, "base_controller": "pid", "error_bound": 2e-6,
+                "residual_scale": 0.5}
     venv = ZTTStageSB3VecEnv(ZTTStageVectorEnv(n, **kw))
     dummy = DummyVecEnv([lambda: ZTTStageEnv(**kw) for _ in range(n)])
     assert venv.seed(10) == dummy.seed(10) == [10, 11, 12]
@@ -68,7 +71,10 @@ def test_adapter_equals_dummy_vec_env_of_single_envs() -> None:
             if dv[i]:
                 assert np.array_equal(iv[i]["terminal_observation"],
                                       id_[i]["terminal_observation"])
-                assert iv[i]["episode_metrics"] == id_[i]["episode_metrics"]
+                # (NaN RMSEs of episodes ended in the lead-in compare equal here)
+                np.testing.assert_equal(iv[i]["episode_metrics"], id_[i]["episode_metrics"])
+                assert iv[i]["episode_metrics"]["ended_early"] == (
+                    iv[i]["episode_metrics"]["n_samples"] == 0)
                 # same-step reset: the returned obs starts the next episode
                 assert venv.venv.task.k[i] == 0 and np.all(ov[i, -3:] == 0.0)
                 assert not np.array_equal(ov[i], iv[i]["terminal_observation"])
@@ -136,8 +142,13 @@ def test_seed_options_and_attribute_contract() -> None:
     venv.reset()  # seeds are used once: fresh noise now
     assert not np.array_equal(venv.step(zero)[0], first)
     venv.set_options({"unused": 1})
+    with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['unused'\]; allowed"):
+        venv.reset()
+    plant = StageParams().replace(noise_std=0.0)
+    venv.set_options({"plant_params": plant})
     venv.reset()
-    assert venv._options == [{}, {}]
+    assert venv._options == [{}, {}]  # options are used once, as seeds
+    assert np.array_equal(venv.venv.task.batch.pp[1], pack_params(plant))
     venv.set_options([{"a": 1}, {"a": 2}])
     with pytest.raises(ValueError, match="one options dict for all sub-envs"):
         venv.reset()

@@ -71,7 +71,8 @@ def test_native_vector_env_equals_single_envs() -> None:
         outs = [e.step(a[i]) for i, e in enumerate(singles)]
         assert np.array_equal(ov, np.stack([o[0] for o in outs]))
         assert np.array_equal(rv, np.array([o[1] for o in outs]))
-        for key in ("error_true_rms", "error_measured_rms"):  # Gymnasium vector info layout
+        # Gymnasium vector info layout
+        for key in ("error_true_rms_m_rad", "error_measured_rms_m_rad"):
             assert iv[key].shape == (n, 3) and iv[f"_{key}"].all()
             assert np.array_equal(iv[key], np.stack([o[4][key] for o in outs]))
 
@@ -93,9 +94,9 @@ def test_vector_env_next_step_autoreset() -> None:
     assert np.all(venv.task.k == 0)
     # each episode is reported once, and the reset step reports no step of its own
     assert "episode_metrics" not in info
-    assert not info["_error_true_rms"].any() and not info["_error_measured_rms"].any()
+    assert not info["_error_true_rms_m_rad"].any() and not info["_error_measured_rms_m_rad"].any()
     _, _, _, _, info = venv.step(np.zeros((2, 3)))
-    assert info["_error_true_rms"].all() and "episode_metrics" not in info
+    assert info["_error_true_rms_m_rad"].all() and "episode_metrics" not in info
 
 
 @pytest.mark.parametrize(

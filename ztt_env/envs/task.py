@@ -3,19 +3,29 @@
 One :class:`StageTask` drives ``n`` plants with their base controllers through
 :class:`baselines.LoopBatch`; the single env is the task with ``n = 1`` and the
 vector env the task with ``n = num_envs``, so both step identically.
+
+References live in a *bank* of rows (``bank_pos``, ``bank_vel``,
+``bank_acc``, shape (n_rows, T, 3), SI) that the compiled step indexes by
+``ref_idx`` (one row per member). With ``reference="random"`` rows
+``0 .. n-1`` belong to the members: a member's row is overwritten with a
+fresh curve at each of its resets (memory ``n · T · 72`` bytes, 1.9 MB per
+member for the default 2 s curve). A fixed reference is one shared row;
+references given to ``reset(options=...)`` are further shared rows.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
+from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from baselines import Controller, LoopBatch, make_controller
 from baselines import kernels as K
+from ztt_env.envs.defaults import default_error_bound, default_residual_scale
 from ztt_env.envs.task_kernel import (
     EFFORT_SCALE,
     ERROR_SCALE,
@@ -24,28 +34,43 @@ from ztt_env.envs.task_kernel import (
     observe_into,
     task_step,
 )
+from ztt_env.metrics import DISPLAY_UNITS
 from ztt_env.params import RandomizationSpec, StageParams
 from ztt_env.plant.packing import pack_params
 from ztt_env.plant.rng import seed_states
+from ztt_env.protocol import SPLITS, random_references
 from ztt_env.references import (
     REFERENCE_NAMES,
     Reference,
     from_array,
     load_reference,
-    make_reference,
 )
 
-__all__ = ["TaskConfig", "StageTask", "ERROR_SCALE", "VEL_SCALE", "EFFORT_SCALE",
-           "TERMINATION_PENALTY"]
+__all__ = ["TaskConfig", "StageTask", "StepOutput", "RESET_OPTIONS", "ERROR_SCALE",
+           "VEL_SCALE", "EFFORT_SCALE", "TERMINATION_PENALTY"]
+
+#: Keys ``reset(options=...)`` accepts.
+RESET_OPTIONS: tuple[str, ...] = ("reference", "plant_params")
+# keys of reference_options fixed by the env itself
+_RESERVED_REFERENCE_OPTIONS = {"seed": "drawn per episode from the split",
+                               "dt": "the plant's dt",
+                               "duration": "give episode_duration="}
 
 
 @dataclass(frozen=True)
 class TaskConfig:
-    """Validated arguments of the env (see :class:`ztt_env.envs.ZTTStageEnv`)."""
+    """Validated arguments of the env (see :class:`ztt_env.envs.ZTTStageEnv`).
+
+    ``residual_scale`` and ``error_bound`` left ``None`` take the defaults of
+    the base controller (:mod:`ztt_env.envs.defaults`); after construction
+    they hold the values in use.
+    """
 
     reference: Any = "random"
+    reference_split: str = "train"
+    reference_options: dict[str, Any] | None = None
     base_controller: Any = "smc_ndo"
-    residual_scale: tuple[float, float, float] = (0.5, 0.5, 0.5)
+    residual_scale: Any = None
     control_decimation: int = 10
     episode_duration: float = 2.0
     plant_params: StageParams | None = None
@@ -54,18 +79,32 @@ class TaskConfig:
     reward_weights: tuple[float, float, float] = (1.0, 1.0, 1.0)
     action_penalty: float = 1e-3
     reward_pose: str = "true"
-    error_bound: float = 5e-5
-    n_ref_bank: int = 16
+    error_bound: float | None = None
+    base_name: str = field(default="", init=False)
 
     def __post_init__(self) -> None:
-        rs = np.asarray(self.residual_scale, dtype=float)
+        if self.plant_params is not None and not isinstance(self.plant_params, StageParams):
+            raise ValueError(f"plant_params={self.plant_params!r} must be a StageParams")
+        dt = self.params.dt
+        ctrl = self.base_controller
+        if isinstance(ctrl, Controller):
+            if abs(ctrl.dt - dt) > 1e-15:
+                raise ValueError(f"base_controller dt={ctrl.dt!r} s differs from the plant's "
+                                 f"dt={dt!r} s; build it with dt={dt!r}")
+            name = ctrl.name
+        else:
+            name = make_controller(ctrl).name  # raises on an unknown name
+        object.__setattr__(self, "base_name", name)
+        rs = default_residual_scale(name) if self.residual_scale is None else self.residual_scale
+        rs = np.asarray(rs, dtype=float)
         if rs.ndim == 0:
             rs = np.repeat(rs, 3)
         if rs.shape != (3,) or not np.all(np.isfinite(rs)) or np.any(rs < 0):
-            raise ValueError(f"residual_scale={self.residual_scale!r} must be 3 finite values "
-                             ">= 0 (effort units per unit action)")
+            raise ValueError(f"residual_scale={self.residual_scale!r} must be 1 or 3 finite "
+                             "values >= 0 (effort units per unit action), or None")
         object.__setattr__(self, "residual_scale", tuple(float(x) for x in rs))
-        if not isinstance(self.control_decimation, (int, np.integer)) or not (
+        if isinstance(self.control_decimation, bool) or not isinstance(
+                self.control_decimation, (int, np.integer)) or not (
                 1 <= int(self.control_decimation) <= 10000):
             raise ValueError(f"control_decimation={self.control_decimation!r} must be an "
                              "integer in [1, 10000]")
@@ -77,35 +116,129 @@ class TaskConfig:
                              "spacing >= 1 agent steps)")
         object.__setattr__(self, "lookahead", la)
         w = np.asarray(self.reward_weights, dtype=float)
-        if w.shape != (3,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+        if w.shape != (3,) or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
             raise ValueError(f"reward_weights={self.reward_weights!r} must be 3 finite "
-                             "values >= 0")
+                             "values >= 0, not all 0")
         object.__setattr__(self, "reward_weights", tuple(float(x) for x in w))
         if not (np.isfinite(self.action_penalty) and self.action_penalty >= 0):
             raise ValueError(f"action_penalty={self.action_penalty!r} must be >= 0")
         if self.reward_pose not in ("true", "measured"):
             raise ValueError(f"reward_pose={self.reward_pose!r} must be 'true' or 'measured'")
-        if not (np.isfinite(self.error_bound) and self.error_bound > 0):
-            raise ValueError(f"error_bound={self.error_bound!r} must be > 0 [m or rad]")
-        if self.plant_params is not None and not isinstance(self.plant_params, StageParams):
-            raise ValueError(f"plant_params={self.plant_params!r} must be a StageParams")
+        eb = default_error_bound(name) if self.error_bound is None else self.error_bound
+        if not (isinstance(eb, (int, float, np.floating)) and np.isfinite(eb) and eb > 0):
+            raise ValueError(f"error_bound={self.error_bound!r} must be > 0 [m or rad], or None")
+        object.__setattr__(self, "error_bound", float(eb))
         if self.randomize is not None and not isinstance(self.randomize, RandomizationSpec):
             raise ValueError(f"randomize={self.randomize!r} must be a RandomizationSpec")
-        ctrl = self.base_controller
-        if not isinstance(ctrl, Controller):
-            make_controller(ctrl)  # raises on an unknown name
+        if self.reference_split not in SPLITS:
+            raise ValueError(f"reference_split={self.reference_split!r}; allowed: "
+                             f"{sorted(SPLITS)}")
+        opts = {} if self.reference_options is None else self.reference_options
+        if not isinstance(opts, dict):
+            raise ValueError(f"reference_options={opts!r} must be a dict of options of "
+                             "make_reference('random', ...)")
+        for key, why in _RESERVED_REFERENCE_OPTIONS.items():
+            if key in opts:
+                raise ValueError(f"reference_options may not set {key!r} ({why})")
+        object.__setattr__(self, "reference_options", dict(opts))
         ref = self.reference
-        if isinstance(ref, str) and ref != "random" and ref in REFERENCE_NAMES:
+        if isinstance(ref, str) and ref == "random":
             pass
-        elif isinstance(ref, (str, Path)) and ref != "random":
-            if isinstance(ref, str) and not ref.lower().endswith(".csv"):
-                raise ValueError(f"unknown reference {ref!r}; allowed: "
+        elif isinstance(ref, Reference):
+            if abs(ref.dt - dt) > 1e-15:
+                raise ValueError(f"reference dt={ref.dt!r} s differs from the plant's "
+                                 f"dt={dt!r} s")
+        elif isinstance(ref, (str, Path)):
+            if ref not in REFERENCE_NAMES and not str(ref).lower().endswith(".csv"):
+                raise ValueError(f"unknown reference {ref!r}; allowed: 'random', "
                                  f"{sorted(REFERENCE_NAMES)}, or a path to a .csv file")
+        elif not isinstance(ref, np.ndarray):
+            raise ValueError(f"reference={ref!r} must be 'random', a name, a Reference, an "
+                             "(n, 3) SI array or a CSV path")
 
     @property
     def params(self) -> StageParams:
         """The nominal plant parameters."""
         return StageParams() if self.plant_params is None else self.plant_params
+
+    @classmethod
+    def argument_names(cls) -> list[str]:
+        """Return the keyword arguments the env takes (the init fields)."""
+        return [f.name for f in fields(cls) if f.init]
+
+
+class StepOutput(NamedTuple):
+    """Results of :meth:`StageTask.advance`, arrays over the ``n`` members (fresh each call).
+
+    Attributes
+    ----------
+    obs : numpy.ndarray of float32, shape (n, obs_dim)
+        Observation after the step.
+    reward : numpy.ndarray, shape (n,)
+    terminated, truncated : numpy.ndarray of bool, shape (n,)
+    err_rms : numpy.ndarray, shape (n, 6)
+        RMS tracking error over the step's window, true (0:3) and measured
+        (3:6) [m, rad].
+    any_ended : bool
+        Whether some member terminated or was truncated.
+    """
+
+    obs: np.ndarray
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    err_rms: np.ndarray
+    any_ended: bool
+
+
+def resolve_reference(ref: Any, dt: float) -> Reference:
+    """Turn a fixed-reference argument into a :class:`Reference` at the plant's ``dt``.
+
+    Parameters
+    ----------
+    ref : str, pathlib.Path, Reference or numpy.ndarray
+        A name of :data:`ztt_env.references.REFERENCE_NAMES`, a CSV path, a
+        Reference (its ``dt`` must be ``dt``) or an (n, 3) SI array sampled at ``dt``.
+    dt : float
+        The plant's sample period [s].
+
+    Raises
+    ------
+    ValueError
+        On ``"random"``, a reference of another ``dt``, or anything else.
+    """
+    if isinstance(ref, Reference):
+        if abs(ref.dt - dt) > 1e-15:
+            raise ValueError(f"reference dt={ref.dt!r} s differs from the plant's dt={dt!r} s")
+        return ref
+    if isinstance(ref, np.ndarray):
+        return from_array(ref, dt=dt, dt_out=dt)
+    if isinstance(ref, str) and ref == "random":
+        raise ValueError("reference='random' is not a fixed reference; reset options take a "
+                         "name, a Reference, an (n, 3) array or a CSV path")
+    if isinstance(ref, str) and ref in REFERENCE_NAMES:
+        return load_reference(ref, dt=dt)
+    if isinstance(ref, (str, Path)):
+        return load_reference(ref, dt_out=dt)
+    raise ValueError(f"reference={ref!r} must be a name, a Reference, an (n, 3) SI array or "
+                     "a CSV path")
+
+
+def _options_key(options: dict[str, Any]) -> tuple:
+    """Return ``reference_options`` in a hashable form (values: scalars or 1-D)."""
+    return tuple(sorted((k, v if np.ndim(v) == 0 else tuple(np.ravel(v).tolist()))
+                        for k, v in options.items()))
+
+
+@lru_cache(maxsize=8)
+def _probe_curve(split: str, duration: float, dt: float, options_key: tuple) -> Reference:
+    """One curve of the configured kind: checks the options and gives the bank length.
+
+    Cached, so that many envs of one configuration (a ``SyncVectorEnv``) build it once.
+    """
+    options = dict(options_key)
+    return random_references(split, [SPLITS[split].start], duration=duration, dt=dt,
+                             **options)[0]
 
 
 class StageTask:
@@ -131,24 +264,25 @@ class StageTask:
         self.batch = LoopBatch([p] * self.n, [self.controller] * self.n,
                                np.zeros(self.n, dtype=np.uint64))
         self.scale = np.asarray(config.residual_scale)
-        self.weights = np.asarray(config.reward_weights) / np.maximum(
-            np.sum(config.reward_weights), 1e-300)
+        self.weights = np.asarray(config.reward_weights) / np.sum(config.reward_weights)
         self.random_ref = isinstance(config.reference, str) and config.reference == "random"
-        self.fixed_ref: Reference | None = None
-        if not self.random_ref:
-            r = config.reference
-            if isinstance(r, Reference):
-                self.fixed_ref = r
-            elif isinstance(r, np.ndarray):
-                self.fixed_ref = from_array(r, dt=p.dt, dt_out=p.dt)
-            else:
-                self.fixed_ref = load_reference(r, dt=p.dt) if isinstance(r, str) and \
-                    r in REFERENCE_NAMES else load_reference(r, dt_out=p.dt)
-            self._set_bank([self.fixed_ref])
+        self.split = SPLITS[config.reference_split]
+        self.ref_options = dict(config.reference_options or {})
+        self.ref_idx = np.zeros(self.n, dtype=np.int64)
+        # bank row of each member's own random curve (-1: none allocated)
+        self.own_row = np.full(self.n, -1, dtype=np.int64)
+        if self.random_ref:
+            probe = _probe_curve(config.reference_split, config.episode_duration, p.dt,
+                                 _options_key(self.ref_options))
+            self.own_row[:] = np.arange(self.n)
+            self.ref_idx[:] = self.own_row
+            self._set_bank([probe] * self.n)
+        else:
+            self._fixed = resolve_reference(config.reference, p.dt)
+            self._set_bank([self._fixed])
         n_la, spacing = config.lookahead
         self.la_offsets = (np.arange(1, n_la + 1) * spacing * self.decim).astype(np.int64)
         self.obs_dim = 3 * (3 + (1 if self.has_ndo else 0) + n_la + 1)
-        self.ref_idx = np.zeros(self.n, dtype=np.int64)
         self.k = np.zeros(self.n, dtype=np.int64)
         self.prev_action = np.zeros((self.n, 3))
         self.noise_seed = np.zeros(self.n, dtype=np.int64)  # ``simulate(seed=...)`` equivalent
@@ -156,75 +290,142 @@ class StageTask:
         self.ep_sse = np.zeros((self.n, 6))
         self.ep_count = np.zeros(self.n)
         self.ep_return = np.zeros(self.n)
-        self._zero_start = np.zeros(self.n, dtype=np.int64)
-        self._empty3 = np.zeros((self.n, 0, 3))
-        self._empty2 = np.zeros((self.n, 0), dtype=np.int8)
-        self._no_dist = np.zeros((self.n, 0, 3))
-        # outputs of the last compiled step (advance() replaces them with fresh arrays)
-        self._obs = np.zeros((self.n, self.obs_dim), dtype=np.float32)
-        self._reward = np.zeros(self.n)
-        self._term = np.zeros(self.n, dtype=bool)
-        self._trunc = np.zeros(self.n, dtype=bool)
-        self._err_rms = np.zeros((self.n, 6))
+        self.ep_terminated = np.zeros(self.n, dtype=bool)
         self._reward_true = config.reward_pose == "true"
         self._cfg = np.concatenate([self.scale, self.weights,
                                     [float(config.action_penalty), float(config.error_bound)]])
 
     # ---------------------------------------------------------------- references
-    def _set_bank(self, refs: Sequence[Reference]) -> None:
-        t = max(r.n_steps for r in refs)
-        shape = (len(refs), t, 3)
-        self.bank_pos = np.zeros(shape)
-        self.bank_vel = np.zeros(shape)
-        self.bank_acc = np.zeros(shape)
-        self.bank_len = np.zeros(len(refs), dtype=np.int64)
-        self.bank_start = np.zeros(len(refs), dtype=np.int64)
-        for j, r in enumerate(refs):
-            self.bank_pos[j, :r.n_steps] = r.pos
-            self.bank_pos[j, r.n_steps:] = r.pos[-1]
-            self.bank_vel[j, :r.n_steps] = r.vel
-            self.bank_acc[j, :r.n_steps] = r.acc
-            self.bank_len[j] = r.n_steps
-            self.bank_start[j] = r.metric_start
-        self.refs = list(refs)
+    def _draw_curve(self, rng: np.random.Generator) -> Reference:
+        """One ``random`` curve of the configured split, its seed drawn from ``rng``."""
+        seed = self.split.start + int(rng.integers(0, len(self.split)))
+        return random_references(self.cfg.reference_split, [seed],
+                                 duration=self.cfg.episode_duration, dt=self.dt,
+                                 **self.ref_options)[0]
 
-    def draw_random_bank(self, rng: np.random.Generator, size: int) -> None:
-        """Draw ``size`` seeded random references (training curves) into the bank."""
-        seeds = rng.integers(0, 2**31 - 1, size=size)
-        self._set_bank([make_reference("random", duration=self.cfg.episode_duration,
-                                       seed=int(s), dt=self.dt) for s in seeds])
+    def _set_bank(self, refs: Sequence[Reference]) -> None:
+        """Allocate the bank for ``refs`` (one row each) and write them."""
+        n_rows = len(refs)
+        t = max(r.n_steps for r in refs)
+        self.bank_pos = np.zeros((n_rows, t, 3))
+        self.bank_vel = np.zeros((n_rows, t, 3))
+        self.bank_acc = np.zeros((n_rows, t, 3))
+        self.bank_len = np.zeros(n_rows, dtype=np.int64)
+        self.bank_start = np.zeros(n_rows, dtype=np.int64)
+        self.refs: list[Reference] = [refs[0]] * n_rows
+        for j, r in enumerate(refs):
+            self._write_row(j, r)
+
+    def _write_row(self, j: int, r: Reference) -> None:
+        """Write reference ``r`` into bank row ``j`` (held at its last sample beyond its end)."""
+        m = r.n_steps
+        self.bank_pos[j, :m] = r.pos
+        self.bank_pos[j, m:] = r.pos[-1]
+        self.bank_vel[j, :m] = r.vel
+        self.bank_vel[j, m:] = 0.0
+        self.bank_acc[j, :m] = r.acc
+        self.bank_acc[j, m:] = 0.0
+        self.bank_len[j] = m
+        self.bank_start[j] = r.metric_start
+        self.refs[j] = r
+
+    def layout_for_reset(self, overrides: Sequence[Reference | None]) -> list[int | None]:
+        """Lay the bank out for a reset of every member; return each member's override row.
+
+        ``overrides[i]`` is member ``i``'s reference for its next episode, or
+        None for the configured one. Rows: the fixed reference (if any), an
+        own row per member without an override (random references), then
+        each distinct override once. The bank is reallocated only if this
+        layout differs from the current one.
+        """
+        distinct: list[Reference] = []
+        for r in overrides:
+            if r is not None and all(r is not d for d in distinct):
+                distinct.append(r)
+        rows: list[Reference] = []
+        own = np.full(self.n, -1, dtype=np.int64)
+        if not self.random_ref:
+            rows.append(self._fixed)
+        else:
+            for i, r in enumerate(overrides):
+                if r is None:
+                    own[i] = len(rows)
+                    rows.append(self.refs[self.own_row[i]] if self.own_row[i] >= 0
+                                else self.refs[0])
+        first = len(rows)
+        rows += distinct
+        same = (len(rows) == len(self.refs) and np.array_equal(own, self.own_row)
+                and all(a is b for a, b in zip(rows, self.refs, strict=True)))
+        if not same:
+            self.own_row = own
+            self._set_bank(rows)
+        return [None if r is None else first + next(j for j, d in enumerate(distinct) if d is r)
+                for r in overrides]
+
+    def reference(self, i: int) -> Reference:
+        """Return the reference member ``i`` follows in its current episode."""
+        return self.refs[int(self.ref_idx[i])]
 
     # ------------------------------------------------------------------- episode
-    def reset_one(self, i: int, rng: np.random.Generator, ref_choice: int) -> None:
-        """Reset member ``i``: noise seed and parameters from ``rng``, reference ``ref_choice``."""
-        p = self.cfg.params
-        if self.cfg.randomize is not None:
+    def reset_one(self, i: int, rng: np.random.Generator, *, override_row: int | None = None,
+                  plant_params: StageParams | None = None) -> None:
+        """Start member ``i``'s next episode, drawing from its generator ``rng``.
+
+        In this order: a fresh random curve (with ``reference="random"`` and
+        no override), the plant (``plant_params`` as given, else the nominal
+        one randomised when ``randomize`` is set), the sensor-noise seed.
+
+        Parameters
+        ----------
+        i : int
+            Member.
+        rng : numpy.random.Generator
+            The member's own stream.
+        override_row : int, optional
+            Bank row of a reference given to ``reset(options=...)``.
+        plant_params : StageParams, optional
+            Plant for this episode (no randomisation on top).
+        """
+        if override_row is not None:
+            self.ref_idx[i] = override_row
+        elif self.random_ref:
+            curve = self._draw_curve(rng)
+            if self.own_row[i] < 0:  # back from an override: give it a row again
+                self.own_row[i] = len(self.refs)
+                self._set_bank([*self.refs, curve])
+            else:
+                self._write_row(int(self.own_row[i]), curve)
+            self.ref_idx[i] = self.own_row[i]
+        else:
+            self.ref_idx[i] = 0
+        p = self.cfg.params if plant_params is None else plant_params
+        if plant_params is None and self.cfg.randomize is not None:
             p = p.randomize(rng, self.cfg.randomize)
         self.noise_seed[i] = int(rng.integers(0, 2**63 - 1))
         self.batch.reset_one(i, seed_state=seed_states([int(self.noise_seed[i])])[0],
                              packed_params=pack_params(p))
-        self.ref_idx[i] = ref_choice
         self.k[i] = 0
         self.prev_action[i] = 0.0
         self.ep_sse[i] = 0.0
         self.ep_count[i] = 0.0
         self.ep_return[i] = 0.0
+        self.ep_terminated[i] = False
 
-    def advance(self, action: np.ndarray) -> bool:
+    def advance(self, action: np.ndarray) -> StepOutput:
         """Advance every member by one agent step with ``action`` in [-1, 1].
 
         One compiled call (:func:`ztt_env.envs.task_kernel.task_step`) runs the
         window and computes reward, flags, the window's RMS errors and the next
-        observation. ``action`` must be a float64 array of shape
-        (n, 3). The results are written into arrays allocated afresh on each
-        call (so a caller may keep them without a copy): ``_reward``,
-        ``_term``, ``_trunc`` (n,), ``_err_rms`` (n, 6), true (0:3) and
-        measured (3:6) [m, rad], and ``_obs`` (see :meth:`last_obs`).
+        observation, into arrays allocated afresh on each call (a caller may
+        keep them without a copy).
+
+        Parameters
+        ----------
+        action : numpy.ndarray of float64, shape (n, 3)
 
         Returns
         -------
-        bool
-            Whether some member terminated or was truncated on this step.
+        StepOutput
 
         Raises
         ------
@@ -248,17 +449,10 @@ class StageTask:
         if code >= 0:
             raise ValueError(f"action contains a non-finite value {float(action.flat[code])!r}; "
                              "actions must be finite, in [-1, 1]")
-        self._obs, self._reward, self._term, self._trunc, self._err_rms = (
-            obs, reward, term, trunc, err_rms)
-        return code == -2
-
-    def last_obs(self) -> np.ndarray:
-        """Return the observation computed by the last :meth:`advance` (n, obs_dim), float32.
-
-        Equal to :meth:`observe` until a member is reset. Not a copy: the next
-        :meth:`advance` writes a new array.
-        """
-        return self._obs
+        ended = code == -2
+        if ended:
+            self.ep_terminated |= term
+        return StepOutput(obs, reward, term, trunc, err_rms, ended)
 
     def observe(self) -> np.ndarray:
         """Return the observation of every member, shape (n, obs_dim), float32."""
@@ -268,14 +462,34 @@ class StageTask:
         return out
 
     def episode_metrics(self, i: int) -> dict[str, Any]:
-        """Metrics of member ``i``'s episode so far (µm / µrad, over the reference proper)."""
-        c = max(self.ep_count[i], 1.0)
-        rmse = np.sqrt(self.ep_sse[i] / c) * 1e6
-        axes = ("Z", "theta_x", "theta_y")
+        """Metrics of member ``i``'s episode so far, over the reference proper.
+
+        Returns
+        -------
+        dict
+            ``rmse_true_um_urad`` and ``rmse_measured_um_urad``: per-axis RMSE
+            [µm, µrad, µrad] (units in ``units``, :data:`ztt_env.metrics.DISPLAY_UNITS`),
+            NaN when no sample of the path proper was reached; ``n_samples``
+            (plant samples of the agent steps that began on the path proper),
+            ``path_fraction`` (that over the path's ``n - 1 - metric_start``
+            transitions, at most 1; 1 for an episode run to its end),
+            ``terminated`` (ended by the safety
+            bound or a probe), ``ended_early`` (terminated before the path
+            proper began, so no RMSE) and ``return``.
+        """
+        c = float(self.ep_count[i])
+        rmse = (np.sqrt(self.ep_sse[i] / c) * 1e6 if c > 0 else np.full(6, np.nan))
+        j = int(self.ref_idx[i])
+        n_path = int(self.bank_len[j] - 1 - self.bank_start[j])  # transitions on the path
+        axes = tuple(DISPLAY_UNITS)
+        term = bool(self.ep_terminated[i])
         return {
-            "rmse_true": dict(zip(axes, rmse[0:3].tolist(), strict=True)),
-            "rmse_measured": dict(zip(axes, rmse[3:6].tolist(), strict=True)),
-            "units": {"Z": "um", "theta_x": "urad", "theta_y": "urad"},
-            "n_samples": int(self.ep_count[i]),
+            "rmse_true_um_urad": dict(zip(axes, rmse[0:3].tolist(), strict=True)),
+            "rmse_measured_um_urad": dict(zip(axes, rmse[3:6].tolist(), strict=True)),
+            "units": dict(DISPLAY_UNITS),
+            "n_samples": int(c),
+            "path_fraction": min(1.0, c / n_path) if n_path > 0 else float(c > 0),
+            "terminated": term,
+            "ended_early": term and c == 0,
             "return": float(self.ep_return[i]),
         }

@@ -1,0 +1,70 @@
+"""Per-base-controller defaults of the env: safety bound and residual scale.
+
+Both are chosen from the base controller's own error on the env's default
+training curves (``random``, 2 s path proper, training split) with zero
+residual, measured by ``python benchmarks/env_defaults.py 200`` (200 curves,
+on the nominal plant and on 200 randomised training plants; docs/env.md has
+the full table). The rules:
+
+- ``error_bound`` = twice the largest peak true-pose error on any axis over
+  all those runs (lead-in and dwell included), rounded up to one significant
+  digit: every base reaches and finishes the path with the default bound,
+  with room for a residual of the default scale.
+- ``residual_scale`` (per axis) = the 95th percentile over curves of the
+  per-curve peak of the effort that would cancel the base's own true error
+  through the nominal model, ``m ë + c ė + k e`` [effort units] (the larger
+  of the nominal and the randomised plants), rounded up to two significant
+  digits: a full action can cancel the base's whole error at every instant
+  on 95 % of the training curves. With ``"none"`` the error is the reference
+  itself, so its scale is the effort that tracks the curves alone.
+
+Measured (peak true error over 200 + 200 runs [µm or µrad, the largest
+axis, θx for all]; 95th-percentile peak cancelling effort Z, θx, θy):
+
+=========  ==========  ======================  ===========  ================
+base       peak error  p95 peak effort         error_bound  residual_scale
+=========  ==========  ======================  ===========  ================
+none       369.2 µrad  15.9, 733.5, 193.5      8e-4         16, 740, 200
+pid        329.4 µrad  9.18, 537.3, 90.9       7e-4         9.2, 540, 91
+smc        68.9 µrad   1.20, 103.1, 12.4       2e-4         1.2, 110, 13
+smc_ndo    13.9 µrad   0.327, 20.3, 0.843      3e-5         0.33, 21, 0.85
+=========  ==========  ======================  ===========  ================
+
+(SMC-NDO's θx true RMSE on these curves: median 1.9 µrad, 95th percentile
+4.5 µrad nominal, 5.4 µrad randomised.) A :class:`baselines.Controller`
+instance (e.g. tuned gains) takes the defaults of its kind (``name``); the
+bound stays hard whatever the scale (actions are clipped to [-1, 1]).
+"""
+
+from __future__ import annotations
+
+from types import MappingProxyType
+
+__all__ = ["ERROR_BOUND", "RESIDUAL_SCALE", "default_error_bound", "default_residual_scale"]
+
+#: Default safety bound on the true error [m or rad], per base controller.
+ERROR_BOUND = MappingProxyType({"none": 8e-4, "pid": 7e-4, "smc": 2e-4, "smc_ndo": 3e-5})
+#: Default effort of a full action per axis (Z, θx, θy) [effort units], per base controller.
+RESIDUAL_SCALE = MappingProxyType({
+    "none": (16.0, 740.0, 200.0),
+    "pid": (9.2, 540.0, 91.0),
+    "smc": (1.2, 110.0, 13.0),
+    "smc_ndo": (0.33, 21.0, 0.85),
+})
+
+
+def _check(name: str) -> str:
+    if name not in ERROR_BOUND:
+        raise ValueError(f"no env defaults for base controller {name!r}; allowed: "
+                         f"{sorted(ERROR_BOUND)}")
+    return name
+
+
+def default_error_bound(name: str) -> float:
+    """Default ``error_bound`` [m or rad] for the base controller ``name``."""
+    return ERROR_BOUND[_check(name)]
+
+
+def default_residual_scale(name: str) -> tuple[float, float, float]:
+    """Default ``residual_scale`` (3,) [effort units] for the base controller ``name``."""
+    return RESIDUAL_SCALE[_check(name)]
