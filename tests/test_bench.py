@@ -3,17 +3,19 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from baselines import make_controller, simulate
 from ztt.cli import main
 from ztt.experiments.bench import BenchConfig, run_bench, write_outputs
 from ztt.experiments.report import text_report
 from ztt.experiments.sysid import fit_second_order, run_sysid
 from ztt_env import StageParams
-from ztt_env.calibration import default_calibration
+from ztt_env.calibration import calibrated_reference, default_calibration
 from ztt_env.paper import AXES, paper_results
 
 PAPER = paper_results()
@@ -248,3 +250,57 @@ def test_bench_rejects_non_positive_gains(tmp_path: Path, capsys: pytest.Capture
     assert main(["bench", "--quick", "--gains", str(gains)]) == 2
     err = capsys.readouterr().err
     assert "lambda_d=-1.0 must be" in err and "> 0" in err
+
+
+def test_bench_speed_divides_the_path_duration(tmp_path: Path) -> None:
+    def run(speed: float) -> dict:
+        cfg = BenchConfig(references=["logo"], controllers=["pid"], quick=True, speed=speed,
+                          experiments=("tracking",))
+        return run_bench(cfg, log=lambda s: None).data
+
+    d1, d5 = run(1.0), run(5.0)
+    dt = StageParams().dt
+
+    def path_s(d: dict) -> float:
+        info = d["references"]["logo"]
+        return info["duration_s"] - info["metric_start"] * dt
+
+    cal = default_calibration()["references"]["logo"]["duration_s"]
+    assert path_s(d1) == pytest.approx(cal * 0.1, abs=2 * dt)  # --quick: a tenth
+    assert path_s(d5) == pytest.approx(cal * 0.1 / 5, abs=2 * dt)
+    assert d5["speed"] == 5.0 and d5["references"]["logo"]["amplitude"] == \
+        d1["references"]["logo"]["amplitude"]
+    # the same path five times faster: the PID's lag error grows on the in-plane axes
+    r1, r5 = (d["tracking"]["logo"]["PID"]["rmse_measured"] for d in (d1, d5))
+    assert r5["theta_x"] > r1["theta_x"] and r5["theta_y"] > 2 * r1["theta_y"]
+    assert "not judged" in " ".join(d5["acceptance"]["notes"])
+
+
+def test_bench_seeds_give_the_mean_and_spread_of_independent_runs() -> None:
+    cfg = BenchConfig(references=["logo"], controllers=["smc_ndo"], quick=True, seeds=3,
+                      experiments=("tracking",))
+    d = run_bench(cfg, log=lambda s: None).data
+    cell = d["tracking"]["logo"]["SMC-NDO"]
+    assert d["seeds"] == cell["seeds"] == [0, 1, 2]
+    ref = calibrated_reference("logo", time_scale=0.1)
+    runs = np.array([simulate(ref, make_controller("smc_ndo"), seed=s).metrics.rmse_measured
+                     for s in (0, 1, 2)]) * 1e6
+    assert [cell["rmse_measured"][ax] for ax in AXES] == pytest.approx(runs.mean(0), rel=1e-9)
+    sd = cell["spread"]["rmse_measured"]["sd"]
+    assert [sd[ax] for ax in AXES] == pytest.approx(runs.std(0, ddof=1), rel=1e-6)
+    assert all(v > 0 for v in sd.values())  # SMC-NDO sits at the noise floor
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (["--seeds", "0"], "seeds=0 must be an integer >= 1"),
+        (["--seed", "900000", "--seeds", "2"], "were used by the calibration fit"),
+        (["--speed", "0.5"], r"speed=0.5 must be in \[1, 100\]"),
+        (["--speed", "5", "--references", "sine"], "--speed 5 applies to the calibrated"),
+    ],
+)
+def test_bench_rejects_bad_seeds_and_speed(args: list[str], match: str,
+                                           capsys: pytest.CaptureFixture) -> None:
+    assert main(["bench", "--quick", "--no-figures", *args]) == 2
+    assert re.search(match, capsys.readouterr().err)

@@ -22,7 +22,7 @@ def plant_summary(params: StageParams | None = None, seed: int = 0) -> str:
         Noise seed of the step run.
     """
     p = StageParams() if params is None else params
-    lines = ["ZΘxΘy stage model (MODEL.md)", ""]
+    lines = ["ZΘxΘy stage model (docs/model.md)", ""]
     lines.append(f"{'axis':8s} {'f_n [Hz]':>9s} {'zeta':>7s} {'G0':>16s}")
     units = ("um/unit", "urad/unit", "urad/unit")
     for ax, name in enumerate(AXES):
