@@ -22,7 +22,7 @@ from ztt_env import StageParams, nominal_model
 from ztt_env.metrics import tracking_metrics
 from ztt_env.paper import AXES, paper_results
 from ztt_env.plant import Plant
-from ztt_env.references import DEFAULT_AMPLITUDE, EVALUATION_NAMES, Reference, make_reference
+from ztt_env.references import EVALUATION_NAMES, Reference, make_reference
 
 CTRLS = ("pid", "smc", "smc_ndo")
 
@@ -50,8 +50,10 @@ def test_nominal_model_from_transfer_functions() -> None:
     for ax, name in enumerate(AXES):
         assert m.m[ax] == pytest.approx(1 / (tfs[name]["num"][0] * 1e-6))
         assert m.k[ax] / m.m[ax] == pytest.approx(tfs[name]["den"][2])
-    # MODEL.md: the NDO converges at l/m ~ 38, 58, 145 1/s
-    assert np.allclose(100 / m.m, [37.74, 57.92, 145.4], rtol=1e-3)
+    # the NDO converges at l/m = l b0 (TF b0 / (s² + a1 s + a0), so m = 1/b0)
+    l_gain = paper_results()["table2_gains"]["SMC-NDO"]["l"]
+    b0 = np.array([tfs[name]["num"][0] * 1e-6 for name in AXES])
+    np.testing.assert_allclose(l_gain / m.m, l_gain * b0, rtol=1e-12)
 
 
 @pytest.mark.parametrize("name", ["smc", "smc_ndo"])
@@ -163,8 +165,64 @@ def test_python_law_matches_compiled_loop() -> None:
                         short.acc[k])
             _, flags = plant.step(u[k])
             ctrl.observe(u[k], bool(flags[0] & 1))
-        scale = np.abs(res.effort).max(axis=0)
-        assert np.max(np.abs(u - res.effort) / scale) < 1e-12, name
+        assert np.array_equal(u, res.effort), name  # the same compiled law: bit for bit
+
+
+def _paper_law(name: str, dt: float, inputs: np.ndarray, sat: np.ndarray) -> np.ndarray:
+    """The paper's laws written out in numpy (Eqs. 4-6 and 9-14; PID with anti-windup).
+
+    ``inputs`` (n, 5, 3): measured pose, velocity, reference pose, velocity and
+    acceleration per sample; ``sat`` (n,): the amplifier clipped on that sample.
+    The effort applied is the law's own output.
+    """
+    g = paper_results()["table2_gains"][{"pid": "PID", "smc": "SMC", "smc_ndo": "SMC-NDO"}[name]]
+    tfs = paper_results()["system_identification"]["transfer_functions"]
+    b0 = np.array([tfs[a]["num"][0] * 1e-6 for a in AXES])  # TF b0/(s² + a1 s + a0)
+    m = 1.0 / b0
+    c = np.array([tfs[a]["den"][1] for a in AXES]) * m
+    k = np.array([tfs[a]["den"][2] for a in AXES]) * m
+    integ, z, sat_prev = np.zeros(3), np.zeros(3), False
+    out = np.empty((len(inputs), 3))
+    for i, (q, qd, r, rd, rdd) in enumerate(inputs):
+        e, ed = q - r, qd - rd
+        if name == "pid":
+            if not sat_prev:  # conditional integration: frozen after a clipped sample
+                integ = integ + e * dt
+            u = -(g["kp"] * e + g["ki"] * integ + g["kd"] * ed)
+        else:
+            integ = integ + e * dt
+            lp, li, ld = g["lambda_p"], g["lambda_i"], g["lambda_d"]
+            s = lp * e + li * integ + ld * ed
+            u = (c * qd + k * q + m * rdd - m * (li / ld) * e - m * (lp / ld) * ed
+                 - g["a1"] * s - g["a2"] * np.tanh(s))
+            if name == "smc_ndo":
+                lg = g["l"]
+                u = u - (z + lg * qd)
+                f = -(c / m) * qd - (k / m) * q
+                z = z + dt * (-(lg / m) * z - (lg / m) * (lg * qd) - lg * f - (lg / m) * u)
+        sat_prev = bool(sat[i])
+        out[i] = u
+    return out
+
+
+@pytest.mark.parametrize("name", CTRLS)
+def test_controllers_follow_the_papers_equations(name: str) -> None:
+    rng = np.random.default_rng(11)
+    n, dt = 400, 1e-4
+    # pose ~1 µm / 30 µrad, velocities ~1e3 /s and accelerations ~1e3 /s² of that
+    per_axis = np.array([1e-6, 30e-6, 30e-6])
+    scale = per_axis[None, None, :] * np.array([1.0, 1e3, 1.0, 1e3, 1e3])[None, :, None]
+    inputs = rng.normal(size=(n, 5, 3)) * scale
+    sat = rng.random(n) < 0.2
+    expected = _paper_law(name, dt, inputs, sat)
+    ctrl = make_controller(name, dt=dt)
+    got = np.empty_like(expected)
+    for i in range(n):
+        got[i] = ctrl(*inputs[i])
+        ctrl.observe(got[i], bool(sat[i]))
+    # same equations, a different order of rounding (the packed m λi/λd, the series tanh):
+    # a few ulp of the largest term, which the integral (n samples) carries on
+    np.testing.assert_allclose(got, expected, rtol=1e-10, atol=1e-12 * np.abs(expected).max())
 
 
 @pytest.mark.parametrize(
@@ -193,8 +251,13 @@ def test_batch_matches_single_runs() -> None:
     batch = simulate_batch(ref, [SMCNDO(g) for g in gains], params, seeds)
     for i in range(3):
         single = simulate(ref, SMCNDO(gains[i]), params[i], seed=seeds[i])
-        assert np.allclose(batch.rmse_measured[i], single.metrics.rmse_measured, rtol=1e-10)
-        assert np.allclose(batch.max_error_true[i], single.metrics.max_error_true, rtol=1e-12)
+        for f in dataclasses.fields(batch):  # the same loop, the same sums: bit for bit
+            if f.name != "diverged":
+                assert np.array_equal(getattr(batch, f.name)[i], getattr(single.metrics, f.name))
+    # a numpy array of seeds is a batch of seeds like a list
+    by_array = simulate_batch(ref, SMCNDO(gains[0]), params[0], seeds=np.arange(3, 6))
+    by_list = simulate_batch(ref, SMCNDO(gains[0]), params[0], seeds=[3, 4, 5])
+    assert np.array_equal(by_array.rmse_true, by_list.rmse_true)
 
 
 def test_paper_ordering_on_star_logo_spiral() -> None:
@@ -207,7 +270,7 @@ def test_paper_ordering_on_star_logo_spiral() -> None:
             r = simulate(ref, make_controller(name), p, seed=0)
             assert not r.diverged, (ref_name, name)
             assert r.metrics.saturation_count == 0 and r.metrics.probe_out_count == 0
-            assert np.all(r.metrics.max_error_true < 0.25 * DEFAULT_AMPLITUDE)
+            # (how large the errors are against the paper's is the benchmark's check)
             rmse[name] = r.metrics.rmse_measured
         assert np.all(rmse["pid"] > rmse["smc"]), (ref_name, rmse)
         assert np.all(rmse["smc"] > rmse["smc_ndo"]), (ref_name, rmse)
@@ -226,7 +289,7 @@ def test_simulate_metrics_equal_tracking_metrics_of_recorded_arrays(name: str) -
         assert np.array_equal(getattr(res.metrics, f.name), getattr(tm, f.name)), f.name
 
 
-@pytest.mark.parametrize("name", ["pid", "smc_ndo"])
+@pytest.mark.parametrize("name", ["pid", "smc", "smc_ndo", "none"])
 def test_batch_in_short_chunks_equals_single_runs(name: str) -> None:
     # Short chunks of a batch take the sample-by-sample path of the kernel; every
     # member must still match its single run bit for bit.
@@ -242,7 +305,7 @@ def test_batch_in_short_chunks_equals_single_runs(name: str) -> None:
     k = np.zeros(n, dtype=np.int64)
     q = []
     for chunk in [1, 2, 3] * (ref.n_steps // 6):
-        assert chunk < K.PHASED_MAX_STEPS
+        assert K.use_phased(n, chunk)
         batch.run(pos, vel, acc, np.zeros(n, dtype=np.int64), k, chunk,
                   np.zeros((n, 0, 3)), np.full(n, ref.metric_start, dtype=np.int64))
         k += chunk
@@ -251,6 +314,55 @@ def test_batch_in_short_chunks_equals_single_runs(name: str) -> None:
         single = simulate(ref, ctrl, StageParams(), seed=s)
         assert np.array_equal(batch.st.x[i], single.q_true[int(k[i])])
         assert np.array_equal(q[-1][i], single.q_meas[int(k[i])])
+
+
+def test_phased_path_equals_serial_path_in_every_case() -> None:
+    """Both kernel paths on one batch, chunk by chunk, compared bit for bit.
+
+    Every controller kind (and two plants each), a residual per sample on some
+    chunks and held on others, an unknown disturbance per sample, the records,
+    and a guard tight enough that some members diverge mid-run while the
+    others go on.
+    """
+    from baselines import LoopBatch
+    from baselines import kernels as K
+    from ztt_env.plant.api import resolve_seeds
+
+    amp = 0.01 * np.array([12e-6, 370e-6, 220e-6])  # a fast, small star
+    ref = make_reference("star", duration=0.1, lead_in=0.05, dwell=0.0, amplitude=amp)
+    names = ["pid", "smc", "smc_ndo", "none"] * 2
+    n, total = len(names), ref.n_steps
+    params = [StageParams()] * 4 + [StageParams().randomize(i) for i in range(4)]
+    rng = np.random.default_rng(0)
+    residual = rng.normal(0.0, 0.01, (n, total, 3))
+    disturbance = rng.normal(0.0, 0.01, (n, total, 3))
+    guard = 3e-6  # PID's and no control's errors pass 3.5 µrad here, the SMCs' stay below 2.8
+    pos, vel, acc = (np.ascontiguousarray(a[None]) for a in (ref.pos, ref.vel, ref.acc))
+    paths = {"serial": K._closed_loop_serial, "phased": K._closed_loop_phased}
+    batches = {key: LoopBatch(params, [make_controller(c) for c in names],
+                              resolve_seeds(np.arange(n), n)) for key in paths}
+    zeros = np.zeros(n, dtype=np.int64)
+    ms = np.full(n, ref.metric_start, dtype=np.int64)
+    k, step = 0, 0
+    while k < total:
+        chunk = min(1 + step % 3, total - k)
+        res = residual[:, k:k + chunk] if step % 2 else residual[:, k:k + 1]  # per sample / held
+        out = {}
+        for key, kern in paths.items():
+            b = batches[key]
+            rec = [np.zeros((n, chunk, 3)) for _ in range(4)]
+            flags, dhat = np.zeros((n, chunk), dtype=np.int8), np.zeros((n, chunk, 3))
+            kern(b.pp, b.st, b.cp, b.cs, pos, vel, acc, zeros, np.full(n, k), chunk,
+                 np.ascontiguousarray(res), np.ascontiguousarray(disturbance[:, k:k + chunk]),
+                 ms, guard, b.acc, *rec, flags, dhat)
+            out[key] = [*rec, flags, dhat, b.acc, b.cs, *b.st]
+        for a, b in zip(out["serial"], out["phased"], strict=True):
+            assert np.array_equal(a, b)
+        k += chunk
+        step += 1
+    div = batches["phased"].acc[:, K.A_DIVERGED] != 0.0
+    assert div.any() and not div.all(), div
+    assert div[[0, 3, 4, 7]].all() and not div[[1, 2, 5, 6]].any()
 
 
 def test_switching_tanh_matches_libm_and_the_exact_value() -> None:
