@@ -84,7 +84,8 @@ def test_sysid_of_full_plant_resonances_and_small_signal_gain() -> None:
         assert abs(err["a1"]) < 1.0 and abs(err["a0"]) < 1.0, (ax, err)
         assert d["numerator_ratio"][ax] == pytest.approx(predicted, rel=0.02), ax
         assert abs(d["numerator_vs_predicted_pct"][ax]) < 2.0, ax
-        # large signal: within the coupling's few % of the paper's gain, far above 0.82
+        # large signal: the full-cycle ρ keeps the TFs' gain (partial swings of some
+        # actuators move it by a few %), far above the small-signal 0.82
         assert 0.95 < res.large_signal_ratio[i] < 1.05, (ax, res.large_signal_ratio)
     # coupling on: off-diagonal responses exist but stay small
     off = res.cross_coupling[~np.eye(3, dtype=bool)]

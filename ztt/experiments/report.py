@@ -82,9 +82,7 @@ def _sections(d: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]], 
         cal = d.get("calibration", {})
         fitted = [r for r, i in d.get("references", {}).items() if i.get("source") == "calibrated"]
         if cal.get("applies", True) and fitted:
-            notes.append("PID: the fit's residuals (spiral: its duration only, amplitudes "
-                         "the paper's)")
-            notes.append("SMC, SMC-NDO: predictions")
+            notes.append("spiral: only its duration is fitted (amplitudes the paper's)")
         else:
             notes.append("no row is fitted: " + cal.get("applies_reason", "no calibrated "
                                                          "reference"))
