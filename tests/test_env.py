@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
 import pickle
 
 import gymnasium as gym
@@ -12,7 +14,8 @@ from gymnasium.utils.env_checker import check_env
 from baselines import make_controller, simulate
 from ztt_env import StageParams
 from ztt_env.envs import ZTTStageEnv, ZTTStageVectorEnv
-from ztt_env.references import make_reference
+from ztt_env.envs.task import TaskConfig
+from ztt_env.references import DEFAULT_AMPLITUDE, make_reference
 
 ENV_ID = "ztt_env:ZTTStage-v0"
 
@@ -133,3 +136,83 @@ def test_render_rgb_array() -> None:
         env.step(np.zeros(3, np.float32))
     img = env.render()
     assert img.ndim == 3 and img.shape[2] == 3 and img.dtype == np.uint8
+
+
+# ------------------------------------------------------------------ the env's API
+@pytest.mark.parametrize("cls", [ZTTStageEnv, ZTTStageVectorEnv])
+def test_constructor_lists_its_arguments(cls: type) -> None:
+    """``help()`` / ``inspect.signature`` show every argument, with TaskConfig's defaults."""
+    params = inspect.signature(cls).parameters
+    defaults = {f.name: f.default for f in dataclasses.fields(TaskConfig) if f.init}
+    for name, default in defaults.items():
+        assert name in params and params[name].default == default, name
+    with pytest.raises(ValueError, match=r"unknown argument\(s\) \['resdual_scale'\]; valid: "
+                                         r"\['render_mode', 'reference', .*'error_bound'\]"):
+        cls(resdual_scale=1.0)
+
+
+def test_gym_make_passes_unknown_arguments_to_the_clear_error() -> None:
+    with pytest.raises(ValueError, match=r"unknown argument\(s\) \['n_ref_bank'\]"):
+        gym.make(ENV_ID, n_ref_bank=4)
+
+
+def test_reset_options_reference_for_one_episode() -> None:
+    """``options["reference"]`` replaces the random curve for that episode only."""
+    ref = make_reference("star", duration=0.2, lead_in=0.05, dwell=0.02,
+                         amplitude=0.1 * DEFAULT_AMPLITUDE)
+    env = ZTTStageEnv(base_controller="smc_ndo")
+    env.reset(seed=1, options={"reference": ref})
+    assert env.task.reference(0) is ref
+    for _ in range(40):
+        assert not env.step(np.zeros(3))[2]
+    res = simulate(ref, make_controller("smc_ndo"), StageParams(),
+                   seed=int(env.task.noise_seed[0]))
+    assert np.array_equal(env.task.batch.st.x[0], res.q_true[40 * env.task.decim])
+    env.reset()
+    assert env.task.reference(0).name == "random"
+
+
+def test_vector_reset_options_put_many_plants_in_one_batch() -> None:
+    """A list of ``plant_params`` gives sub-env i plant i: each equals simulate() on it."""
+    ref = make_reference("spiral", duration=0.1, lead_in=0.05, dwell=0.02)
+    plants = [StageParams().randomize(s) for s in (1000, 1001, 1002)]
+    venv = ZTTStageVectorEnv(3, reference="random", base_controller="pid")
+    venv.reset(seed=4, options={"reference": ref, "plant_params": plants})
+    n_steps = 30
+    for _ in range(n_steps):
+        assert not venv.step(np.zeros((3, 3)))[2].any()
+    for i, p in enumerate(plants):
+        res = simulate(ref, make_controller("pid"), p, seed=int(venv.task.noise_seed[i]))
+        assert np.array_equal(venv.task.batch.st.x[i], res.q_true[n_steps * venv.task.decim])
+    # an autoreset returns a sub-env to the configured random curves, nominal plant
+    venv.reset_members(np.array([True, False, False]))
+    assert venv.task.reference(0).name == "random" and venv.task.reference(1) is ref
+
+
+@pytest.mark.parametrize(
+    ("options", "match"),
+    [
+        ({"seed": 3}, r"unknown reset option\(s\) \['seed'\]; allowed: \['reference', "
+                      r"'plant_params'\]"),
+        ({"plant_params": [StageParams()] * 2}, r"a list of 2; give one value or a list of "
+                                                r"num_envs=3"),
+        ({"plant_params": "nominal"}, r"must be a StageParams"),
+        ({"reference": "random"}, r"reference='random' is not a fixed reference"),
+        ({"reference": "circle"}, r"unknown reference 'circle'"),
+    ],
+)
+def test_bad_reset_options(options: dict, match: str) -> None:
+    venv = ZTTStageVectorEnv(3)
+    with pytest.raises(ValueError, match=match):
+        venv.reset(seed=0, options=options)
+
+
+def test_reference_or_controller_at_another_dt_is_rejected() -> None:
+    ref = make_reference("star", duration=0.2, dt=2e-4)
+    with pytest.raises(ValueError, match=r"reference dt=0\.0002 s differs from the plant's"):
+        ZTTStageEnv(reference=ref)
+    with pytest.raises(ValueError, match=r"base_controller dt=0\.0002 s differs"):
+        ZTTStageEnv(base_controller=make_controller("pid", dt=2e-4))
+    env = ZTTStageEnv()
+    with pytest.raises(ValueError, match=r"reference dt=0\.0002 s differs"):
+        env.reset(options={"reference": ref})

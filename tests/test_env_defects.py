@@ -31,8 +31,7 @@ BASES = ("pid", "smc", "smc_ndo")
 
 def _current_curve(task, i: int) -> np.ndarray:
     """The reference positions member ``i`` of a task is following now (n_steps, 3)."""
-    j = int(task.ref_idx[i])
-    return task.bank_pos[j, :int(task.bank_len[j])].copy()
+    return np.array(task.reference(i).pos)
 
 
 def _episode_curves(venv: ZTTStageVectorEnv, n_episodes: int) -> list[list[np.ndarray]]:
@@ -64,12 +63,12 @@ def test_curve_seeds_come_from_the_training_split_by_default() -> None:
     venv.reset(seed=0)
     for _ in range(30):
         venv.step(np.zeros((4, 3)))
-    for ref in venv.task.refs:
-        assert ref.info["seed"] in TRAIN_REFERENCE_SEEDS
+    for i in range(4):
+        assert venv.task.reference(i).info["seed"] in TRAIN_REFERENCE_SEEDS
     env = ZTTStageEnv(reference_split="validation", **SHORT)
     for s in range(5):
         env.reset(seed=s)
-        assert env.task.refs[0].info["seed"] in VALIDATION_REFERENCE_SEEDS
+        assert env.task.reference(0).info["seed"] in VALIDATION_REFERENCE_SEEDS
 
 
 def test_vector_env_on_random_curves_equals_single_envs_across_resets() -> None:

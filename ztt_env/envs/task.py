@@ -274,9 +274,11 @@ class StageTask:
         if self.random_ref:
             probe = _probe_curve(config.reference_split, config.episode_duration, p.dt,
                                  _options_key(self.ref_options))
+            self._probe = probe  # placeholder of an own row (the curves' length)
             self.own_row[:] = np.arange(self.n)
             self.ref_idx[:] = self.own_row
             self._set_bank([probe] * self.n)
+            self._row_ref = [None] * self.n
         else:
             self._fixed = resolve_reference(config.reference, p.dt)
             self._set_bank([self._fixed])
@@ -303,21 +305,46 @@ class StageTask:
                                  duration=self.cfg.episode_duration, dt=self.dt,
                                  **self.ref_options)[0]
 
-    def _set_bank(self, refs: Sequence[Reference]) -> None:
-        """Allocate the bank for ``refs`` (one row each) and write them."""
-        n_rows = len(refs)
-        t = max(r.n_steps for r in refs)
+    def _set_bank(self, sources: Sequence[Reference | int]) -> None:
+        """Lay the bank out anew: one row per source, a Reference or a row of the current bank.
+
+        A row keeps its :class:`Reference` object only for fixed and override
+        references (shared, few); a member's random curve lives in the bank alone.
+        """
+        lens = [r.n_steps if isinstance(r, Reference) else int(self.bank_len[r])
+                for r in sources]
+        n_rows, t = len(sources), max(lens)
+        old = None
+        if hasattr(self, "bank_pos"):
+            old = (self.bank_pos, self.bank_vel, self.bank_acc, self.bank_len.copy(),
+                   self.bank_start.copy(), list(self._row_ref), list(self._row_info))
         self.bank_pos = np.zeros((n_rows, t, 3))
         self.bank_vel = np.zeros((n_rows, t, 3))
         self.bank_acc = np.zeros((n_rows, t, 3))
         self.bank_len = np.zeros(n_rows, dtype=np.int64)
         self.bank_start = np.zeros(n_rows, dtype=np.int64)
-        self.refs: list[Reference] = [refs[0]] * n_rows
-        for j, r in enumerate(refs):
-            self._write_row(j, r)
+        self._row_ref: list[Reference | None] = [None] * n_rows
+        self._row_info: list[tuple[str, dict]] = [("", {})] * n_rows
+        for j, r in enumerate(sources):
+            if isinstance(r, Reference):
+                self._write_row(j, r, keep=True)
+                continue
+            assert old is not None
+            m = int(old[3][r])
+            self.bank_pos[j, :m] = old[0][r, :m]
+            self.bank_pos[j, m:] = old[0][r, m - 1]
+            self.bank_vel[j, :m] = old[1][r, :m]
+            self.bank_acc[j, :m] = old[2][r, :m]
+            self.bank_len[j] = m
+            self.bank_start[j] = old[4][r]
+            self._row_ref[j] = old[5][r]
+            self._row_info[j] = old[6][r]
 
-    def _write_row(self, j: int, r: Reference) -> None:
-        """Write reference ``r`` into bank row ``j`` (held at its last sample beyond its end)."""
+    def _write_row(self, j: int, r: Reference, keep: bool) -> None:
+        """Write ``r`` into bank row ``j`` (held at its last sample beyond its end).
+
+        ``keep``: hold on to the Reference object (else only its name and info).
+        """
         m = r.n_steps
         self.bank_pos[j, :m] = r.pos
         self.bank_pos[j, m:] = r.pos[-1]
@@ -327,7 +354,8 @@ class StageTask:
         self.bank_acc[j, m:] = 0.0
         self.bank_len[j] = m
         self.bank_start[j] = r.metric_start
-        self.refs[j] = r
+        self._row_ref[j] = r if keep else None
+        self._row_info[j] = (r.name, r.info)
 
     def layout_for_reset(self, overrides: Sequence[Reference | None]) -> list[int | None]:
         """Lay the bank out for a reset of every member; return each member's override row.
@@ -335,36 +363,43 @@ class StageTask:
         ``overrides[i]`` is member ``i``'s reference for its next episode, or
         None for the configured one. Rows: the fixed reference (if any), an
         own row per member without an override (random references), then
-        each distinct override once. The bank is reallocated only if this
+        each distinct override once. The bank is laid out anew only if this
         layout differs from the current one.
         """
         distinct: list[Reference] = []
         for r in overrides:
             if r is not None and all(r is not d for d in distinct):
                 distinct.append(r)
-        rows: list[Reference] = []
+        sources: list[Reference | int] = []
         own = np.full(self.n, -1, dtype=np.int64)
         if not self.random_ref:
-            rows.append(self._fixed)
+            sources.append(self._fixed)
         else:
             for i, r in enumerate(overrides):
                 if r is None:
-                    own[i] = len(rows)
-                    rows.append(self.refs[self.own_row[i]] if self.own_row[i] >= 0
-                                else self.refs[0])
-        first = len(rows)
-        rows += distinct
-        same = (len(rows) == len(self.refs) and np.array_equal(own, self.own_row)
-                and all(a is b for a, b in zip(rows, self.refs, strict=True)))
+                    own[i] = len(sources)
+                    sources.append(int(self.own_row[i]) if self.own_row[i] >= 0
+                                   else self._probe)
+        first = len(sources)
+        sources += distinct
+        same = len(sources) == len(self._row_ref) and all(
+            (r == j) if isinstance(r, int) else (r is self._row_ref[j])
+            for j, r in enumerate(sources))
         if not same:
-            self.own_row = own
-            self._set_bank(rows)
+            self._set_bank(sources)
+        self.own_row = own
         return [None if r is None else first + next(j for j, d in enumerate(distinct) if d is r)
                 for r in overrides]
 
     def reference(self, i: int) -> Reference:
-        """Return the reference member ``i`` follows in its current episode."""
-        return self.refs[int(self.ref_idx[i])]
+        """Return the reference member ``i`` follows in its current episode (SI)."""
+        j = int(self.ref_idx[i])
+        if self._row_ref[j] is not None:
+            return self._row_ref[j]
+        m = int(self.bank_len[j])
+        name, info = self._row_info[j]
+        return Reference(name, self.dt, self.bank_pos[j, :m], self.bank_vel[j, :m],
+                         self.bank_acc[j, :m], int(self.bank_start[j]), info)
 
     # ------------------------------------------------------------------- episode
     def reset_one(self, i: int, rng: np.random.Generator, *, override_row: int | None = None,
@@ -391,10 +426,10 @@ class StageTask:
         elif self.random_ref:
             curve = self._draw_curve(rng)
             if self.own_row[i] < 0:  # back from an override: give it a row again
-                self.own_row[i] = len(self.refs)
-                self._set_bank([*self.refs, curve])
-            else:
-                self._write_row(int(self.own_row[i]), curve)
+                n_rows = len(self._row_ref)
+                self._set_bank(list(range(n_rows)) + [self._probe])
+                self.own_row[i] = n_rows
+            self._write_row(int(self.own_row[i]), curve, keep=False)
             self.ref_idx[i] = self.own_row[i]
         else:
             self.ref_idx[i] = 0
