@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ztt_env import metrics as M
-from ztt_env.paper import AXES
+from ztt_env.paper import AXES, paper_results
 
 # --------------------------------------------------------------------------- rmse, max_abs
 
@@ -68,7 +68,14 @@ def test_to_display_units():
     assert d == pytest.approx({"Z": 1.0, "theta_x": 2.0, "theta_y": 3.0})
     dn = M.to_display([1e-9, 2e-9, 3e-9], scale=M.NANO_SCALE)
     assert dn == pytest.approx({"Z": 1.0, "theta_x": 2.0, "theta_y": 3.0})
-    assert M.DISPLAY_UNITS == {"Z": "um", "theta_x": "urad", "theta_y": "urad"}
+    # the display units are the paper's Table 3 units, and each is its scale's prefix
+    # on the axis's SI unit (m for Z, rad for the rotations)
+    paper_units = paper_results()["units"]
+    assert M.DISPLAY_UNITS == {ax: paper_units[ax] for ax in AXES}
+    prefix = {1e6: "u", 1e9: "n"}
+    for units, scale in ((M.DISPLAY_UNITS, M.DISPLAY_SCALE), (M.NANO_UNITS, M.NANO_SCALE)):
+        assert list(units) == list(AXES)
+        assert units == {ax: prefix[scale] + ("m" if ax == "Z" else "rad") for ax in AXES}
     with pytest.raises(ValueError, match=r"values_si has shape \(2,\)"):
         M.to_display([1.0, 2.0])
 
@@ -111,8 +118,7 @@ def test_tracking_metrics_values_and_dict():
     assert d["max_error_true"]["Z"] == pytest.approx(3.0)
     assert d["effort_max"] == pytest.approx({"Z": 1.0, "theta_x": 7.0, "theta_y": 0.5})
     assert d["saturation_count"] == 6 and d["probe_out_count"] == 4 and d["n_samples"] == m
-    assert d["units"]["Z"] == "um" and d["units"]["theta_x"] == "urad"
-    assert d["units"]["theta_y"] == "urad"
+    assert {ax: d["units"][ax] for ax in AXES} == M.DISPLAY_UNITS  # the numbers' own units
 
     with pytest.raises(Exception, match="frozen|assign"):
         tm.n_samples = 3  # type: ignore[misc]
@@ -201,11 +207,19 @@ def test_hysteresis_memoryless_is_zero():
 
 
 def test_hysteresis_noise_robust():
+    noise, n_bins = 1e-3, 200
     for phi in (0.0, 0.1):
         r, y = _lagged_sine(phi)
-        _, yn = _lagged_sine(phi, noise=1e-3)
+        _, yn = _lagged_sine(phi, noise=noise)
         clean, noisy = M.hysteresis_pct(r, y), M.hysteresis_pct(r, yn)
-        assert abs(noisy - clean) < 0.2  # percentage points; noise σ is 0.05% of range
+        # 5σ of the noise's effect. The sparsest bin (at r = 0, where the sine is
+        # fastest) holds c = n_branch · bin width / π samples of each branch, so a width
+        # there is off by σ sqrt(2/c); in % of the output range 2. The range itself
+        # grows by at most 5σ at each end, scaling the result by (1 + 5σ).
+        n_branch = r.size // 2
+        c_min = n_branch * (2 * (1 - 0.02) / n_bins) / np.pi
+        bound = 5 * 100 * noise * np.sqrt(2 / c_min) / 2 + clean * 5 * noise
+        assert abs(noisy - clean) < bound, (noisy, clean, bound)
 
 
 def test_hysteresis_axes():
@@ -250,12 +264,17 @@ def test_staircase_resolution_six_sigma():
     levels = [0.0, 20e-9, 40e-9, 45e-9, 65e-9]
     y, plateaus = _staircase(levels, sigma)
     res = M.staircase_resolution(y, plateaus)
+    # 5σ: a pooled σ from `dof` degrees of freedom has relative error 1/sqrt(2 dof); a
+    # step, the difference of two plateau means of m samples, has error σ sqrt(2/m)
+    dof = sum(b - a - 1 for a, b in plateaus)
+    m = plateaus[0][1] - plateaus[0][0]
+    rel = 5 / np.sqrt(2 * dof)
     assert res["k_sigma"] == 3.0
-    assert res["sigma"] == pytest.approx(sigma, rel=0.05)
-    assert res["band"] == pytest.approx(3 * sigma, rel=0.05)
-    assert res["resolution"] == pytest.approx(6 * sigma, rel=0.05)
+    assert res["sigma"] == pytest.approx(sigma, rel=rel)
+    assert res["band"] == pytest.approx(3 * sigma, rel=rel)
+    assert res["resolution"] == pytest.approx(6 * sigma, rel=rel)
     assert res["resolution"] == pytest.approx(2 * res["band"])
-    np.testing.assert_allclose(res["steps"], [20e-9, 20e-9, 5e-9, 20e-9], atol=3e-10)
+    np.testing.assert_allclose(res["steps"], np.diff(levels), atol=5 * sigma * np.sqrt(2 / m))
     # 5 nm < 12 nm resolution: not distinguishable
     assert res["distinguishable"] == [True, True, False, True]
     json.dumps(res)
@@ -264,8 +283,10 @@ def test_staircase_resolution_six_sigma():
 def test_staircase_down_steps_and_k():
     y, plateaus = _staircase([0.0, -30e-9, -32e-9], 1e-9)
     res = M.staircase_resolution(y, plateaus, k_sigma=2.0)
-    assert res["resolution"] == pytest.approx(4e-9, rel=0.05)
-    assert res["steps"][0] == pytest.approx(-30e-9, abs=1e-10)
+    dof = sum(b - a - 1 for a, b in plateaus)
+    m = plateaus[0][1] - plateaus[0][0]  # 5σ bounds as in the test above
+    assert res["resolution"] == pytest.approx(4e-9, rel=5 / np.sqrt(2 * dof))
+    assert res["steps"][0] == pytest.approx(-30e-9, abs=5 * 1e-9 * np.sqrt(2 / m))
     assert res["distinguishable"] == [True, False]
 
 
@@ -275,7 +296,8 @@ def test_staircase_axes():
     y2, _ = _staircase([0.0, 900e-9], 50e-9, seed=3)
     out = np.stack([y0, y1, y2], axis=1)
     r = M.staircase_resolution_axes(out, plateaus)
-    np.testing.assert_allclose(r, [12e-9, 600e-9, 300e-9], rtol=0.05)
+    dof = sum(b - a - 1 for a, b in plateaus)  # 5σ of a pooled σ, as above
+    np.testing.assert_allclose(r, 6 * np.array([2e-9, 100e-9, 50e-9]), rtol=5 / np.sqrt(2 * dof))
     r2 = M.staircase_resolution_axes(out, {ax: plateaus for ax in AXES})
     np.testing.assert_allclose(r2, r)
     with pytest.raises(ValueError, match="lacks axes"):

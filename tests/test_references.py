@@ -51,11 +51,13 @@ def rel_err(approx: np.ndarray, exact: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------- basics
-def test_names_and_constants() -> None:
-    assert REFERENCE_NAMES == ("star", "logo", "spiral", "staircase", "sine", "chirp", "random")
-    assert EVALUATION_NAMES == ("star", "logo", "spiral")
-    np.testing.assert_array_equal(DEFAULT_AMPLITUDE, [12e-6, 370e-6, 220e-6])
+def test_names_and_constants(defaults: dict[str, Reference]) -> None:
+    # every listed name builds, and the evaluation shapes are the paper's Table 3 ones
+    assert all(defaults[name].name == name for name in REFERENCE_NAMES)
+    assert set(EVALUATION_NAMES) == set(paper_results()["table3_rmse"]) <= set(REFERENCE_NAMES)
     assert set(SHAPE_OPTIONS) == set(REFERENCE_NAMES) == set(DEFAULT_DURATION)
+    # the default amplitude is the paper's motion (see test_probe_range_with_paper_amplitudes)
+    assert DEFAULT_AMPLITUDE.shape == (3,) and np.all(DEFAULT_AMPLITUDE > 0)
     with pytest.raises(TypeError):
         SHAPE_OPTIONS["star"]["n_loops"] = 2  # type: ignore[index]
     with pytest.raises(ValueError):
@@ -84,14 +86,19 @@ def test_shapes_dtypes_and_info(defaults: dict[str, Reference], name: str) -> No
 
 
 def test_default_durations(defaults: dict[str, Reference]) -> None:
+    """The path proper lasts the documented default, or what the options imply."""
     got = {name: ref.info["duration"] for name, ref in defaults.items()}
-    assert got["star"] == pytest.approx(20.0)
-    assert got["logo"] == pytest.approx(40.0)
-    assert got["spiral"] == pytest.approx(30.0)
-    assert got["random"] == pytest.approx(5.0)
-    assert got["sine"] == pytest.approx(2 / 0.05)
-    assert got["staircase"] == pytest.approx(11 * 0.5 + 10 * 5e-3)
-    assert got["chirp"] == pytest.approx(3 * 10.0 + 2 * 0.5)
+    for name in ("star", "logo", "spiral", "random"):
+        assert got[name] == pytest.approx(DEFAULT_DURATION[name])
+        assert defaults[name].n_steps == pytest.approx(  # samples = lead-in + dwell + path
+            round((0.5 + 0.2 + DEFAULT_DURATION[name]) / 1e-4) + 1, abs=1)
+    sine, stair, chirp = (SHAPE_OPTIONS[n] for n in ("sine", "staircase", "chirp"))
+    assert got["sine"] == pytest.approx(sine["n_cycles"] / sine["frequency"])
+    levels = 2 * stair["n_steps"] + 1  # up n_steps, down n_steps
+    assert got["staircase"] == pytest.approx(levels * stair["hold"]
+                                             + (levels - 1) * stair["transition"])
+    # one sweep per actuator, at rest in between
+    assert got["chirp"] == pytest.approx(3 * DEFAULT_DURATION["chirp"] + 2 * chirp["rest"])
     assert make_reference("star", duration=3.0).info["duration"] == pytest.approx(3.0)
 
 
@@ -278,23 +285,26 @@ def test_spiral_geometry(defaults: dict[str, Reference]) -> None:
 
 def test_staircase_steps_exact(defaults: dict[str, Reference]) -> None:
     ref = defaults["staircase"]
-    step = np.array([20e-9, 900e-9, 900e-9])
+    size = paper_results()["staircase_resolution_test"]["step_size"]  # the paper's steps
+    step = np.array([size["Z_nm"], size["theta_nrad"], size["theta_nrad"]]) * 1e-9
+    opt = SHAPE_OPTIONS["staircase"]
+    n_up = opt["n_steps"]
     levels = np.array(ref.info["levels"])
-    assert levels.shape == (11, 3)
-    np.testing.assert_allclose(np.abs(np.diff(levels, axis=0)), np.broadcast_to(step, (10, 3)),
-                               rtol=1e-12)
-    np.testing.assert_allclose(levels[5], 5 * step, rtol=1e-15)
+    assert levels.shape == (2 * n_up + 1, 3)
+    np.testing.assert_allclose(np.abs(np.diff(levels, axis=0)),
+                               np.broadcast_to(step, (2 * n_up, 3)), rtol=1e-12)
+    np.testing.assert_allclose(levels[n_up], n_up * step, rtol=1e-15)
     plateaus = ref.info["plateaus"]
-    assert len(plateaus) == 11
-    hold = 5000
+    assert len(plateaus) == 2 * n_up + 1
+    hold = round(opt["hold"] / ref.dt)
     for (k0, k1), level in zip(plateaus, levels, strict=True):
-        assert k1 - k0 == hold - int(0.4 * hold)
+        assert k1 - k0 == hold - int(opt["settle"] * hold)  # the settled part of each hold
         assert k0 >= ref.metric_start
         np.testing.assert_array_equal(ref.pos[k0:k1], np.broadcast_to(level, (k1 - k0, 3)))
         np.testing.assert_array_equal(ref.vel[k0:k1], 0.0)
     means = np.array([ref.pos[k0:k1].mean(axis=0) for k0, k1 in plateaus])
-    np.testing.assert_allclose(np.abs(np.diff(means, axis=0)), np.broadcast_to(step, (10, 3)),
-                               rtol=1e-9)
+    np.testing.assert_allclose(np.abs(np.diff(means, axis=0)),
+                               np.broadcast_to(step, (2 * n_up, 3)), rtol=1e-9)
     # Amplitude is ignored; options change the steps.
     small = make_reference("staircase", step=(10e-9, 1e-7, 2e-7), n_steps=2, hold=0.1,
                            amplitude=[1e-6, 1e-5, 1e-5])
