@@ -40,7 +40,7 @@ def main() -> None:
     single_nr = _rate(Plant(params, seed=0), u1, record=False)
     batch = _rate(Plant(params, n_envs=n_batch, seed=0), ub)
     batch_nr = _rate(Plant(params, n_envs=n_batch, seed=0), ub, record=False)
-    print("open-loop plant, full MODEL.md chain (hysteresis, coupling, noise, ADC), one core")
+    print("open-loop plant, full docs/model.md chain (hysteresis, coupling, noise, ADC), one core")
     print(f"  single plant, recording every sample : {single / 1e6:6.2f} M steps/s (target >= 5)")
     print(f"  single plant, state only             : {single_nr / 1e6:6.2f} M steps/s")
     print(f"  batch of {n_batch}, recording every sample : {batch / 1e6:6.2f} M plant-steps/s "

@@ -1,4 +1,4 @@
-"""Physics of the plant chain (MODEL.md §2), checked against independent computations."""
+"""Physics of the plant chain (docs/model.md §2), checked against independent computations."""
 
 from __future__ import annotations
 
@@ -157,7 +157,7 @@ def test_bouc_wen_full_cycle_width_and_stroke() -> None:
     assert v.max() - v.min() == pytest.approx(np.ptp(act["voltage_range_V"]))
     assert stroke == pytest.approx(act["stroke_um"] * 1e-6, rel=0.01)
     width = hysteresis_pct(v[last], delta[last])
-    # MODEL.md: about 11 % of range at full stroke (measured: 11.4 %)
+    # docs/model.md: about 11 % of range at full stroke (measured: 11.4 %)
     assert 9.5 < width < 12.5, width
 
 

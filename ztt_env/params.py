@@ -1,10 +1,10 @@
 """Typed, frozen parameters of the simulated ZΘxΘy stage.
 
-Every number of the plant chain (``docs/model.md``, the project's MODEL.md)
+Every number of the plant chain (``docs/model.md``)
 lives in :class:`StageParams`. Defaults that come from the paper (transfer
 functions, ``Jinv``, stroke, voltage range, sensor range, ADC bits, sample
 rate) are read from the shipped ``paper_results.json``; the rest are the
-documented choices of MODEL.md. All values are SI: metres, radians, seconds,
+documented choices of docs/model.md. All values are SI: metres, radians, seconds,
 volts. Axis order is ``(Z, theta_x, theta_y)``; actuator order PEA 1, 2, 3.
 
 :class:`RandomizationSpec` describes the ranges of domain randomisation and
@@ -79,7 +79,7 @@ def _default_adc_bits() -> int:
     return int(paper_results()["sensors"]["adc_bits"])
 
 
-#: Angular positions of the three probes [deg] (MODEL.md §2.6, chosen).
+#: Angular positions of the three probes [deg] (docs/model.md §2.6, chosen).
 PROBE_ANGLES_DEG: Vec3 = (90.0, 210.0, 330.0)
 
 
@@ -100,7 +100,7 @@ def _default_probe_radius() -> float:
     radius ``R`` (``a``, ``b`` from the unit-radius geometry). The ratio of the
     paper's ±Z band to its ±θ band (the abstract's ±4 nm against the mean of
     ±250 and ±230 nrad) therefore fixes ``R = (band_Z / band_θ)·(b / a)``,
-    whatever σ and whatever multiple of σ the ± denotes. MODEL.md's 15 mm
+    whatever σ and whatever multiple of σ the ± denotes. The original design's 15 mm
     gives θ bands 1.57× the paper's with any σ (with its σ = 2 nm: ±327
     nrad at 3σ, where Z is ±3.5 nm), though the page chose σ to reproduce
     both (docs/model.md, departures).
@@ -119,7 +119,7 @@ def _default_dt() -> float:
     return 1.0 / paper_results()["sensors"]["sample_rate_hz"]
 
 
-#: Chosen sign pattern of the actuator-space coupling matrix ``C`` (MODEL.md §2.4).
+#: Chosen sign pattern of the actuator-space coupling matrix ``C`` (docs/model.md §2.4).
 COUPLING_PATTERN: Mat3 = ((0.0, 1.0, -1.0), (-1.0, 0.0, 1.0), (1.0, -1.0, 0.0))
 
 
@@ -167,7 +167,7 @@ class StageParams:
     probe_radius : float
         Radius of the probe circle under the platform [m]; default 0.02357,
         the radius at which the paper's ±4 nm and ±250/230 nrad noise bands
-        agree (MODEL.md chose 0.015; see docs/model.md, departures).
+        agree (the original design chose 0.015; see docs/model.md, departures).
     probe_angles_deg : tuple of 3 float
         Angular positions of the three probes [deg]; default (90, 210, 330).
     gap0 : float
@@ -183,7 +183,7 @@ class StageParams:
         estimate [Hz]; default 500.
     hysteresis, cross_coupling, amplifier_clip, amplifier_lag, sensor_noise, \
 quantization, probe_clip, velocity_filter : bool
-        Switches for each stage of the chain (MODEL.md §2). All on by default
+        Switches for each stage of the chain (docs/model.md §2). All on by default
         except ``amplifier_lag``. With a stage off: no Bouc–Wen (ρ = 1, h = 0),
         ``C = 0``, no clip to ``[v_min, v_max]``, no lag, no noise, no ADC
         rounding, no clip to ``[0, probe_range]``, raw backward difference.
@@ -393,7 +393,7 @@ quantization, probe_clip, velocity_filter : bool
 
 @dataclass(frozen=True)
 class RandomizationSpec:
-    """Ranges of domain randomisation (MODEL.md §2, last paragraph).
+    """Ranges of domain randomisation (docs/model.md §2, last paragraph).
 
     Parameters
     ----------

@@ -1,6 +1,6 @@
 """Compiled plant chain: one step, a measurement and a whole open-loop run.
 
-The chain of MODEL.md §2, for plant ``i`` of a batch:
+The chain of docs/model.md §2, for plant ``i`` of a batch:
 
 1. voltages ``v = v_bias + A u`` (optional first-order lag), clipped to
    ``[v_min, v_max]`` (flag ``FLAG_SAT``);
@@ -228,7 +228,7 @@ def step_core(p: tuple, s: tuple, rs: np.uint64, u0: float, u1: float,
               u2: float) -> tuple:
     """Apply effort ``(u0, u1, u2)`` to one plant for one sample and measure.
 
-    The whole chain of MODEL.md §2 on the flat state tuple ``s``
+    The whole chain of docs/model.md §2 on the flat state tuple ``s``
     (:func:`load_state`, from ``t_k`` to ``t_{k+1}``) with the packed
     parameters ``p`` (:func:`params_row`) and the plant's noise generator
     state ``rs``: allocation, amplifier clip (``FLAG_SAT``), Bouc–Wen, coupled

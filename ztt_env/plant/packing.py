@@ -64,7 +64,7 @@ def bouc_wen_span(alpha: float, beta: float, gamma: float, v_lo: float, v_hi: fl
     The discrete Bouc–Wen law is swept up and down ``n_cycles`` times in steps
     of ``(v_hi - v_lo) / n_per_sweep`` volts, starting at mid-range with
     ``h = 0``; the span on the last cycle is returned. Dividing it by
-    ``v_hi - v_lo`` gives the stroke rescaling ρ of MODEL.md §2.3.
+    ``v_hi - v_lo`` gives the stroke rescaling ρ of docs/model.md §2.3.
     """
     dv = (v_hi - v_lo) / n_per_sweep
     v = 0.5 * (v_lo + v_hi)
@@ -93,7 +93,7 @@ def _rho(alpha: float, beta: float, gamma: float, v_lo: float, v_hi: float) -> f
 
 
 def stroke_rho(p: StageParams) -> float:
-    """Return the Bouc–Wen stroke rescaling ρ [-] (MODEL.md §2.3; 1 with hysteresis off).
+    """Return the Bouc–Wen stroke rescaling ρ [-] (docs/model.md §2.3; 1 with hysteresis off).
 
     ρ is the span of ``v - h`` over a settled full ``v_min``–``v_max`` cycle
     divided by that voltage range, so that the full cycle keeps the stroke
@@ -121,11 +121,11 @@ def small_signal_stroke_per_volt(p: StageParams) -> float:
 def allocation_matrix(p: StageParams) -> np.ndarray:
     """Return the allocation ``A`` (3, 3) [V / effort unit]: ``v = v_bias + A u``.
 
-    ``A = Jinv · diag(G0) / d_p`` (MODEL.md §2.2). With hysteresis on, the
+    ``A = Jinv · diag(G0) / d_p`` (docs/model.md §2.2). With hysteresis on, the
     small-signal gain of the chain is then ``(1 - α) / ρ`` = 0.817 of ``G0``
     (:func:`small_signal_stroke_per_volt`), so a small-signal identification
     of the simulated stage finds numerators 0.817 of the paper's. ztt keeps
-    MODEL.md's ``d_p`` here: allocating with the small-signal gain instead
+    docs/model.md's ``d_p`` here: allocating with the small-signal gain instead
     (so that the identified gain equals ``G0``) makes the plant's gain exceed
     the controllers' nominal model at large signal, and the SMC and SMC-NDO
     laws, which cancel the model stiffness ``k x1``, then diverge on the
