@@ -26,6 +26,10 @@ def _gaps(ref: Reference | ArrayLike, params: StageParams | None) -> tuple[np.nd
     return params.gap0 + pos @ params.probe_geometry.T, params
 
 
+def _margin(gaps: np.ndarray, params: StageParams) -> float:
+    return float(min(gaps.min(), (params.probe_range - gaps).min()))
+
+
 def probe_margin(ref: Reference | ArrayLike, params: StageParams | None = None) -> float:
     """Smallest distance of any probe gap to either end of its range [m].
 
@@ -43,7 +47,7 @@ def probe_margin(ref: Reference | ArrayLike, params: StageParams | None = None) 
         ``gap = gap0 + M @ q``; negative if a gap leaves ``[0, probe_range]``.
     """
     gaps, params = _gaps(ref, params)
-    return float(min(gaps.min(), (params.probe_range - gaps).min()))
+    return _margin(gaps, params)
 
 
 def check_in_range(ref: Reference | ArrayLike, params: StageParams | None = None) -> float:
@@ -67,7 +71,7 @@ def check_in_range(ref: Reference | ArrayLike, params: StageParams | None = None
         Naming the reference, its per-axis peak |pose| and the worst gap.
     """
     gaps, params = _gaps(ref, params)
-    margin = float(min(gaps.min(), (params.probe_range - gaps).min()))
+    margin = _margin(gaps, params)
     if margin >= 0.0:
         return margin
     worst = np.minimum(gaps, params.probe_range - gaps)
