@@ -1,0 +1,290 @@
+"""The robust tuning objective: the docs/model.md §7 score over random references × plants.
+
+A :class:`ReferenceSet` is a seeded set of ``random`` references of one split
+(train or validation) in speed bands (:data:`BANDS`), run on K plants (the
+nominal one and K-1 domain-randomised training plants), each (reference,
+plant) with its own sensor-noise seed. The :class:`Objective` holds the
+paper's SMC-NDO on that set (the score's denominator, run once) and scores
+many gain sets in one batched compiled call.
+
+A gain set that diverges, saturates an amplifier or drives a probe out of its
+range on any run is infeasible: the outcome carries the constraint values and
+the reason, and the study records it as such (never as a plain score).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from baselines import make_controller
+from baselines.evaluate import Evaluation, aggregate, evaluate, paper_baseline
+from tuning.space import SearchSpace
+from ztt_env.params import StageParams
+from ztt_env.protocol import random_references, reference_seeds, training_plants
+from ztt_env.references import DEFAULT_AMPLITUDE, Reference
+
+__all__ = ["Band", "BANDS", "ReferenceSet", "reference_set", "validation_plant_seed",
+           "Outcome", "Objective",
+           "DEFAULT_DURATION", "DEFAULT_LEAD_IN", "DEFAULT_DWELL"]
+
+#: Path proper of each training/validation curve [s].
+DEFAULT_DURATION = 1.0
+#: Lead-in and dwell of each curve [s] (shorter than the references' 0.5 / 0.2 s
+#: defaults: the tuner's cost is proportional to the samples run).
+DEFAULT_LEAD_IN = 0.3
+DEFAULT_DWELL = 0.1
+
+
+@dataclass(frozen=True)
+class Band:
+    """One speed band of the ``random`` curves.
+
+    Parameters
+    ----------
+    min_freq, max_freq : float
+        Range of the sinusoids' frequencies [Hz].
+    amplitude : float
+        Peak per axis as a fraction of the default amplitude (Z 12 µm,
+        θx 370 µrad, θy 220 µrad).
+    min_scale : float
+        Lowest peak drawn per curve, as a fraction of ``amplitude``.
+    """
+
+    min_freq: float
+    max_freq: float
+    amplitude: float
+    min_scale: float
+
+    def options(self) -> dict[str, Any]:
+        """Options of :func:`ztt_env.protocol.random_references` for this band."""
+        return {"min_freq": self.min_freq, "max_freq": self.max_freq,
+                "min_scale": self.min_scale,
+                "amplitude": DEFAULT_AMPLITUDE * self.amplitude}
+
+
+#: Speed bands of the training and validation curves, one curve in each in
+#: turn (docs/tuning.md gives the reasoning from the test shapes' definitions:
+#: their per-axis RMS speeds at ×1 and ×5, from 0.9 µm/s and 6 µrad/s up to
+#: 6 µm/s and 880 µrad/s, with content up to ~30 Hz in the logo's strokes):
+#: very slow (0.02–0.2 Hz at 30 % amplitude: star and spiral at ×1), slow
+#: (0.1–1 Hz: star and spiral at ×5), medium (0.5–4 Hz: the logo at ×1) and
+#: fast at a quarter of the amplitude (3–15 Hz: the logo's rest-to-rest
+#: strokes at ×5).
+BANDS: tuple[Band, ...] = (
+    Band(0.02, 0.2, 0.3, 0.1),
+    Band(0.1, 1.0, 1.0, 0.05),
+    Band(0.5, 4.0, 1.0, 0.02),
+    Band(3.0, 15.0, 0.25, 0.05),
+)
+
+
+@dataclass(frozen=True)
+class ReferenceSet:
+    """References × plants × noise seeds a gain set is scored on.
+
+    Attributes
+    ----------
+    split : {"train", "validation"}
+    references : list of Reference, length n_refs (all of one length)
+    plants : list of StageParams, length n_plants
+    noise_seeds : numpy.ndarray of int64, shape (n_refs, n_plants)
+    info : dict
+        JSON-serialisable record (reference seeds, bands, plant seed, ...).
+    """
+
+    split: str
+    references: list[Reference]
+    plants: list[StageParams]
+    noise_seeds: np.ndarray
+    info: dict = field(default_factory=dict)
+
+
+def reference_set(split: str, n_references: int, n_plants: int, seed: int = 0, *,
+                  duration: float = DEFAULT_DURATION, bands: Sequence[Band] = BANDS,
+                  lead_in: float = DEFAULT_LEAD_IN, dwell: float = DEFAULT_DWELL,
+                  plant_seed: int | None = None,
+                  plants: Sequence[StageParams] | None = None) -> ReferenceSet:
+    """Build a seeded set of ``random`` curves of ``split`` on the training plants.
+
+    Curve ``i`` is drawn in band ``i mod len(bands)``; its reference seed comes
+    from :func:`ztt_env.protocol.reference_seeds` (split, n, seed), the plants
+    from :func:`ztt_env.protocol.training_plants` (n_plants, plant_seed): the
+    nominal plant and randomised ones from the training distribution (never a
+    test plant).
+
+    Parameters
+    ----------
+    split : {"train", "validation"}
+    n_references : int
+        Number of curves, >= 1.
+    n_plants : int
+        Number of plants (the nominal one first), >= 1.
+    seed : int
+        Seed of the reference draw and of the noise seeds.
+    duration : float
+        Path proper of each curve [s].
+    bands : sequence of Band
+    lead_in, dwell : float
+        Lead-in and dwell of each curve [s].
+    plant_seed : int, optional
+        Seed of the plant draw (default ``seed``; the validation set of a
+        study uses :func:`validation_plant_seed` so that it has plants of its
+        own).
+    plants : sequence of StageParams, optional
+        Use these plants instead of drawing training plants.
+
+    Returns
+    -------
+    ReferenceSet
+    """
+    if isinstance(n_references, bool) or not isinstance(n_references, (int, np.integer)) \
+            or n_references < 1:
+        raise ValueError(f"n_references={n_references!r} must be an integer >= 1")
+    if not bands:
+        raise ValueError("bands must not be empty")
+    seeds = reference_seeds(split, int(n_references), seed)
+    refs = []
+    for i, s in enumerate(seeds):
+        refs.extend(random_references(split, [int(s)], duration=duration, lead_in=lead_in,
+                                      dwell=dwell, **bands[i % len(bands)].options()))
+    pseed = int(seed) if plant_seed is None else int(plant_seed)
+    plist = list(plants) if plants is not None else training_plants(int(n_plants), pseed)
+    base = 1_000_003 * (1 + int(seed)) + (0 if split == "train" else 500_000)
+    noise = base + np.arange(len(refs) * len(plist), dtype=np.int64).reshape(len(refs),
+                                                                             len(plist))
+    info = {"split": split, "reference_seeds": seeds.tolist(), "n_plants": len(plist),
+            "plant_seed": pseed if plants is None else None, "duration_s": float(duration),
+            "lead_in_s": lead_in, "dwell_s": dwell, "bands": [b.__dict__ for b in bands],
+            "noise_seed_base": int(base)}
+    return ReferenceSet(split, refs, plist, noise, info)
+
+
+def validation_plant_seed(seed: int) -> int:
+    """Plant seed of a study's validation set: other randomised plants than training's.
+
+    Both come from :func:`ztt_env.protocol.training_plants` (the training
+    distribution, never a test plant), drawn with different seeds, so the
+    choice of the best trial sees plants the sampler never scored.
+    """
+    return 1_000_000 + int(seed)
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """Result of one gain set on a reference set.
+
+    Attributes
+    ----------
+    score : float
+        Aggregated §7 score (mean or CVaR over plants); lower is better.
+    per_plant : numpy.ndarray, shape (n_plants,)
+        Score per plant (mean over references and axes).
+    feasible : bool
+    reason : str or None
+        Why not feasible.
+    constraints : list of float
+        ``[diverged runs, saturated samples, probe-out samples]`` (feasible iff all 0).
+    effort : float
+        RMS effort over the paper's, averaged over runs and axes.
+    chattering : float or None
+        RMS effort change over the paper's, averaged over runs and axes.
+    """
+
+    score: float
+    per_plant: np.ndarray
+    feasible: bool
+    reason: str | None
+    constraints: list[float]
+    effort: float
+    chattering: float | None
+
+
+class Objective:
+    """Score gain sets of one search space on a reference set, many at a time.
+
+    Parameters
+    ----------
+    space : SearchSpace
+    refset : ReferenceSet
+    cvar_alpha : float, optional
+        Aggregate over plants as the mean of the worst ``alpha`` fraction
+        (CVaR); default the mean.
+    chattering : bool
+        Also measure the chattering (records the effort; slower).
+    """
+
+    def __init__(self, space: SearchSpace, refset: ReferenceSet,
+                 cvar_alpha: float | None = None, chattering: bool = False) -> None:
+        if cvar_alpha is not None and not 0.0 < float(cvar_alpha) <= 1.0:
+            raise ValueError(f"cvar_alpha={cvar_alpha!r} must be in (0, 1]")
+        self.space = space
+        self.refset = refset
+        self.cvar_alpha = cvar_alpha
+        self.chattering = bool(chattering)
+        self.baseline: Evaluation = paper_baseline(refset.references, refset.plants,
+                                                   refset.noise_seeds, chattering=chattering)
+        if self.baseline.diverged.any() or not np.all(self.baseline.rmse_true > 0):
+            raise ValueError(f"the paper's SMC-NDO diverged on the {refset.split} set; it "
+                             "cannot normalise the score")
+
+    @property
+    def n_plants(self) -> int:
+        """Number of plants of the set."""
+        return len(self.refset.plants)
+
+    def controllers(self, params_list: Sequence[Mapping[str, float]]) -> list[Any]:
+        """Build one controller per parameter dict."""
+        dt = self.refset.plants[0].dt
+        return [make_controller(self.space.controller, self.space.gains_from_params(p), dt=dt)
+                for p in params_list]
+
+    def per_plant_scores(self, params_list: Sequence[Mapping[str, float]],
+                         plant_index: int | None = None) -> tuple[np.ndarray, Evaluation]:
+        """Per-plant scores of each gain set, on all plants or one.
+
+        Returns
+        -------
+        scores : numpy.ndarray, shape (n_gains, n_plants) or (n_gains, 1)
+        evaluation : Evaluation
+        """
+        rs = self.refset
+        if plant_index is None:
+            cols = slice(None)
+            plants = rs.plants
+        else:
+            cols = slice(plant_index, plant_index + 1)
+            plants = [rs.plants[plant_index]]
+        ev = evaluate(self.controllers(params_list), rs.references, plants,
+                      rs.noise_seeds[:, cols], chattering=self.chattering)
+        base = self.baseline.rmse_true[0][:, cols]
+        ratio = ev.rmse_true / base[None]  # (g, r, p, 3)
+        return ratio.mean(axis=(1, 3)), ev
+
+    def outcomes(self, per_plant: np.ndarray, ev: Evaluation,
+                 plant_cols: slice | None = None) -> list[Outcome]:
+        """Turn per-plant scores and their evaluation into outcomes."""
+        cols = slice(None) if plant_cols is None else plant_cols
+        agg = aggregate(per_plant, self.cvar_alpha)
+        eff = np.mean(ev.effort_rms / self.baseline.effort_rms[0][:, cols][None], axis=(1, 2, 3))
+        chat = None
+        if ev.chattering is not None and self.baseline.chattering is not None:
+            chat = np.mean(ev.chattering / self.baseline.chattering[0][:, cols][None],
+                           axis=(1, 2, 3))
+        feas = ev.feasible
+        return [Outcome(float(agg[g]), per_plant[g].copy(), bool(feas[g]),
+                        ev.infeasible_reason(g), ev.constraints(g), float(eff[g]),
+                        None if chat is None else float(chat[g]))
+                for g in range(len(agg))]
+
+    def __call__(self, params_list: Sequence[Mapping[str, float]]) -> list[Outcome]:
+        """Score gain sets (Optuna parameter dicts) on the whole set in one batch."""
+        per_plant, ev = self.per_plant_scores(params_list)
+        return self.outcomes(per_plant, ev)
+
+    def score_gains(self, gains_list: Sequence[Any]) -> list[Outcome]:
+        """Score gain objects (e.g. the paper's) rather than parameter dicts."""
+        return self([self.space.params_from_gains(g) for g in gains_list])

@@ -1,0 +1,166 @@
+"""Outputs of a study: ``gains.json``, ``study.md``, ``trials.csv``, Pareto front, figures.
+
+``gains.json`` holds a top-level ``"gains"`` object keyed by controller (what
+``ztt bench --gains`` reads) and a ``"study"`` object with the metadata
+(sampler, seeds, training and validation sets, the paper's score, the best
+training and validation scores).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import tempfile
+import warnings
+from pathlib import Path
+from typing import Any
+
+from ztt_env.paper import AXES
+
+__all__ = ["write_study_outputs", "summary_table", "write_json_atomic", "pareto_table"]
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """Write JSON to ``path`` through a temporary file and a rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    with os.fdopen(fd, "w") as fh:
+        fh.write(json.dumps(data, indent=2, default=float) + "\n")
+    os.replace(tmp, path)
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, (list, tuple)):
+        return ", ".join(_fmt(x) for x in v)
+    return f"{float(v):.4g}"
+
+
+def summary_table(meta: dict[str, Any]) -> str:
+    """Markdown summary: scores, then the chosen gains beside the paper's per axis."""
+    s = meta["scores"]
+    lines = [
+        f"# Tuning study `{meta['study_name']}` ({meta['controller']})", "",
+        f"Sampler {meta['sampler']} (seed {meta['seed']}), {meta['n_trials_counted']} trials "
+        f"({meta['n_complete']} complete, {meta['n_infeasible']} infeasible, "
+        f"{meta['n_pruned']} pruned); storage {meta['storage']}.",
+        f"Training: {meta['training']['n_references']} random curves × "
+        f"{meta['training']['n_plants']} plants; validation: "
+        f"{meta['validation']['n_references']} curves × {meta['validation']['n_plants']} "
+        "other plants. Score = docs/model.md §7 (true-pose "
+        "RMSE over SMC-NDO with the paper's gains, mean over axes; 1 = paper, lower is better).",
+        "", "| | training score | validation score |", "|---|---:|---:|",
+        f"| paper's gains (trial 0) | {s['paper_train']:.4f} | {s['paper_validation']:.4f} |",
+        f"| best training trial (#{s['best_train_trial']}) | {s['best_train']:.4f} | "
+        f"{s['best_train_validation']:.4f} |",
+        f"| **chosen on validation (#{meta['chosen_trial']})** | {s['chosen_train']:.4f} | "
+        f"**{s['chosen_validation']:.4f}** |", "",
+        "| gain | " + " | ".join(f"paper {a}" for a in AXES) + " | "
+        + " | ".join(f"tuned {a}" for a in AXES) + " |",
+        "|---|" + "---:|" * 6,
+    ]
+    paper, tuned = meta["paper_gains"], meta["gains"]
+    for name in paper:
+        p = paper[name] if isinstance(paper[name], list) else [paper[name]] * 3
+        t = tuned[name] if isinstance(tuned[name], list) else [tuned[name]] * 3
+        lines.append(f"| {name} | " + " | ".join(_fmt(x) for x in p) + " | "
+                     + " | ".join(_fmt(x) for x in t) + " |")
+    lines += ["", "Re-scored candidates:", "",
+              "| trial | training | validation | feasible on validation |", "|---:|---:|---:|---|"]
+    for c in meta["candidates"]:
+        tag = " (paper)" if c["paper"] else ""
+        lines.append(f"| {c['number']}{tag} | {c['train_score']:.4f} | "
+                     f"{c['validation_score']:.4f} | "
+                     f"{'yes' if c['validation_feasible'] else c['validation_reason']} |")
+    if meta.get("pareto"):
+        lines += ["", pareto_table(meta["pareto"], meta.get("multi_objective") or "")]
+    return "\n".join(lines) + "\n"
+
+
+def pareto_table(front: list[dict[str, Any]], second: str) -> str:
+    """Markdown table of the Pareto front (score vs the second objective)."""
+    lines = [f"Pareto front (score vs {second} relative to the paper's):", "",
+             f"| trial | score | {second} |", "|---:|---:|---:|"]
+    for p in front:
+        lines.append(f"| {p['number']} | {p['values'][0]:.4f} | {p['values'][1]:.4f} |")
+    return "\n".join(lines)
+
+
+def _trials_csv(study: Any, path: Path) -> None:
+    trials = study.get_trials(deepcopy=False)
+    names = sorted({k for t in trials for k in t.params})
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["number", "state", "values", "feasible", "reason", *names])
+        for t in trials:
+            w.writerow([t.number, t.state.name,
+                        ";".join(f"{v:.6g}" for v in (t.values or [])),
+                        all(c <= 0 for c in t.constraints.values()),
+                        t.user_attrs.get("reason", ""),
+                        *[t.params.get(n, "") for n in names]])
+
+
+def _figures(study: Any, out: Path, multi: bool) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import optuna
+    from optuna.visualization import matplotlib as ovm
+
+    files = []
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    plots = []
+    if multi:
+        plots.append(("pareto_front.png", lambda: ovm.plot_pareto_front(
+            study, target_names=["score", "second objective"])))
+        plots.append(("history.png", lambda: ovm.plot_optimization_history(
+            study, target=lambda t: t.values[0], target_name="score")))
+    else:
+        plots.append(("history.png", lambda: ovm.plot_optimization_history(study)))
+        plots.append(("importances.png", lambda: ovm.plot_param_importances(study)))
+    for name, fn in plots:
+        try:
+            ax = fn()
+            fig = ax.figure if hasattr(ax, "figure") else plt.gcf()
+            fig.set_size_inches(8, 5)
+            fig.tight_layout()
+            fig.savefig(out / name, dpi=100)
+            plt.close(fig)
+            files.append(out / name)
+        except (ValueError, RuntimeError, ZeroDivisionError) as exc:  # too few trials
+            warnings.warn(f"figure {name} skipped: {exc}", stacklevel=2)
+            plt.close("all")
+    return files
+
+
+def write_study_outputs(out_dir: str | Path, study: Any, meta: dict[str, Any],
+                        figures: bool = True) -> list[Path]:
+    """Write ``gains.json``, ``study.md``, ``trials.csv`` (and ``pareto.json``, figures).
+
+    Parameters
+    ----------
+    out_dir : str or Path
+    study : optuna.Study
+    meta : dict
+        Metadata (see :mod:`ztt.tune_command`); ``meta["gains"]`` the chosen gains.
+    figures : bool
+        Also write the PNG figures.
+
+    Returns
+    -------
+    list of Path
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / "gains.json", {"gains": {meta["controller"]: meta["gains"]},
+                                           "study": meta})
+    (out / "study.md").write_text(summary_table(meta))
+    _trials_csv(study, out / "trials.csv")
+    files = [out / "gains.json", out / "study.md", out / "trials.csv"]
+    if meta.get("pareto"):
+        write_json_atomic(out / "pareto.json", meta["pareto"])
+        files.append(out / "pareto.json")
+    if figures:
+        files += _figures(study, out, bool(meta.get("multi_objective")))
+    return files

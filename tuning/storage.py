@@ -1,0 +1,244 @@
+"""Optuna storages from a URL, with the locks and liveness checks several workers need.
+
+Accepted ``--storage`` values:
+
+- nothing: a journal file ``study.journal`` in the output directory
+  (``JournalStorage(JournalFileBackend(path))``, which Optuna recommends for
+  several processes on one machine);
+- a path ending in ``.journal`` or ``.log``, or ``journal:PATH``: that journal file;
+- ``sqlite:///FILE``: an RDB storage in one SQLite file (one process);
+- ``postgresql://USER[:PASSWORD]@HOST[:PORT]/DB`` (driver psycopg 3): an RDB
+  storage for several machines, with a heartbeat; a trial whose worker stops
+  beating is failed and re-queued (``RetryHeartbeatStaleTrialCallback``).
+
+Several workers on one study must not ask more trials than requested, so the
+count-and-ask step runs under a lock: a file lock next to a journal or SQLite
+file, a PostgreSQL advisory lock on PostgreSQL. On file storages (no
+heartbeat) a RUNNING trial whose worker process on this host is gone is failed
+when a worker starts a batch.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+import socket
+import threading
+import zlib
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+__all__ = ["StorageHandle", "open_storage", "WORKER_ATTR", "REASON_ATTR", "reap_dead_trials"]
+
+#: User attribute naming the worker (host, pid) that runs a trial.
+WORKER_ATTR = "worker"
+#: User attribute holding why a trial failed or is infeasible.
+REASON_ATTR = "reason"
+
+_HEARTBEAT_S = 5
+_GRACE_S = 30
+_HELP = ("allowed: a journal file path (*.journal, *.log or journal:PATH), sqlite:///FILE, "
+         "postgresql://USER@HOST[:PORT]/DB")
+
+
+def _redact(url: str) -> str:
+    """Return the URL with any password replaced by ``***``."""
+    if "://" not in url or "@" not in url:
+        return url
+    scheme, rest = url.split("://", 1)
+    cred, host = rest.rsplit("@", 1)
+    if ":" in cred:
+        cred = cred.split(":", 1)[0] + ":***"
+    return f"{scheme}://{cred}@{host}"
+
+
+@dataclass
+class StorageHandle:
+    """An Optuna storage plus how to lock it and keep its trials alive.
+
+    Attributes
+    ----------
+    storage : optuna storage
+        Pass to :func:`optuna.create_study`.
+    kind : {"journal", "sqlite", "postgresql"}
+    url : str
+        What was given, password redacted (for metadata).
+    lock_path : Path or None
+        File lock of file storages.
+    """
+
+    storage: Any
+    kind: str
+    url: str
+    lock_path: Path | None = None
+    _rdb: Any = None
+
+    @contextlib.contextmanager
+    def lock(self, study_name: str) -> Iterator[None]:
+        """Hold the study's exclusive lock (count-and-ask of one batch)."""
+        if self.lock_path is not None:
+            with open(self.lock_path, "a+") as fh:
+                fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+                try:
+                    yield
+                finally:
+                    fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+            return
+        if self.kind == "postgresql":
+            from sqlalchemy import text
+
+            key = zlib.crc32(study_name.encode()) - 2**31
+            with self._rdb.engine.connect() as conn:
+                conn.execute(text("SELECT pg_advisory_lock(:k)"), {"k": key})
+                try:
+                    yield
+                finally:
+                    conn.execute(text("SELECT pg_advisory_unlock(:k)"), {"k": key})
+            return
+        yield
+
+    @contextlib.contextmanager
+    def heartbeat(self, trial_ids: Sequence[int]) -> Iterator[None]:
+        """Record heartbeats of ``trial_ids`` while the block runs (RDB storages)."""
+        if self._rdb is None or not trial_ids:
+            yield
+            return
+        stop = threading.Event()
+        ids = list(trial_ids)
+
+        def beat() -> None:
+            while True:
+                for tid in ids:
+                    with contextlib.suppress(Exception):  # a told trial is no longer running
+                        self._rdb.record_heartbeat(tid)
+                if stop.wait(_HEARTBEAT_S):
+                    return
+
+        th = threading.Thread(target=beat, daemon=True)
+        th.start()
+        try:
+            yield
+        finally:
+            stop.set()
+            th.join()
+
+    def fail_stale(self, study: Any) -> None:
+        """Fail (and re-queue, on RDB) the trials of workers that are gone."""
+        if self._rdb is not None:
+            import optuna
+
+            optuna.storages.fail_stale_trials(study)
+        else:
+            reap_dead_trials(study)
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def reap_dead_trials(study: Any) -> list[int]:
+    """Fail the RUNNING trials whose worker on this host has exited; return their numbers."""
+    import optuna
+
+    host = socket.gethostname()
+    out = []
+    for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+        w = t.user_attrs.get(WORKER_ATTR)
+        if not isinstance(w, dict) or w.get("host") != host:
+            continue
+        pid = int(w.get("pid", -1))
+        if pid == os.getpid() or _pid_alive(pid):
+            continue
+        with contextlib.suppress(optuna.exceptions.UpdateFinishedTrialError):
+            study._storage.set_trial_user_attr(t._trial_id, REASON_ATTR,
+                                               f"worker pid {pid} on {host} exited")
+            study._storage.set_trial_state_values(t._trial_id,
+                                                  state=optuna.trial.TrialState.FAIL)
+            out.append(t.number)
+    return out
+
+
+def _journal(path: Path, url: str) -> StorageHandle:
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend, JournalFileOpenLock
+
+    if path.exists() and path.is_dir():
+        raise ValueError(f"journal storage {str(path)!r} is a directory")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    backend = JournalFileBackend(str(path), lock_obj=JournalFileOpenLock(str(path)))
+    return StorageHandle(JournalStorage(backend), "journal", url,
+                         Path(str(path) + ".ztt-lock"))
+
+
+def _connect_error(url: str, exc: BaseException) -> ValueError:
+    msg = str(getattr(exc, "orig", None) or exc).strip().splitlines()
+    first = msg[0] if msg else type(exc).__name__
+    return ValueError(f"cannot open storage {_redact(url)!r}: {first}")
+
+
+def open_storage(url: str | None, out_dir: str | Path) -> StorageHandle:
+    """Open the storage named by ``url`` (default: a journal file in ``out_dir``).
+
+    Raises
+    ------
+    ValueError
+        On a malformed URL (the message lists the accepted forms) or a
+        database that cannot be reached (one line, the driver's reason).
+    """
+    if url is None or url == "":
+        return _journal(Path(out_dir) / "study.journal", str(Path(out_dir) / "study.journal"))
+    url = str(url)
+    if url.startswith("journal:"):
+        rest = url[len("journal:"):]
+        if rest.startswith("//"):
+            rest = rest[2:]
+        if not rest:
+            raise ValueError(f"malformed storage URL {url!r}: no journal path; {_HELP}")
+        return _journal(Path(rest), url)
+    if "://" not in url:
+        if url.endswith((".journal", ".log")):
+            return _journal(Path(url), url)
+        raise ValueError(f"malformed storage URL {url!r}; {_HELP}")
+    scheme = url.split("://", 1)[0].lower()
+    import optuna
+    import sqlalchemy.exc
+
+    retry = optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=3)
+    if scheme == "sqlite":
+        path = url[len("sqlite:///"):] if url.startswith("sqlite:///") else ""
+        if not path:
+            raise ValueError(f"malformed storage URL {url!r}: sqlite needs sqlite:///FILE; "
+                             f"{_HELP}")
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        try:
+            rdb = optuna.storages.RDBStorage(url, heartbeat_interval=_HEARTBEAT_S,
+                                             grace_period=_GRACE_S,
+                                             heartbeat_stale_trial_callback=retry)
+        except (sqlalchemy.exc.SQLAlchemyError, OSError) as exc:
+            raise _connect_error(url, exc) from None
+        return StorageHandle(rdb, "sqlite", url, Path(path + ".ztt-lock"), rdb)
+    if scheme in ("postgresql", "postgres", "postgresql+psycopg"):
+        rest = url.split("://", 1)[1]
+        if not rest or rest.startswith("/") and "host=" not in rest:
+            raise ValueError(f"malformed storage URL {_redact(url)!r}: no host; {_HELP}")
+        full = "postgresql+psycopg://" + rest
+        try:
+            rdb = optuna.storages.RDBStorage(
+                full, engine_kwargs={"connect_args": {"connect_timeout": 5},
+                                     "pool_pre_ping": True},
+                heartbeat_interval=_HEARTBEAT_S, grace_period=_GRACE_S,
+                heartbeat_stale_trial_callback=retry)
+        except (sqlalchemy.exc.SQLAlchemyError, OSError, ValueError) as exc:
+            raise _connect_error(url, exc) from None
+        return StorageHandle(rdb, "postgresql", _redact(url), None, rdb)
+    raise ValueError(f"malformed storage URL {_redact(url)!r}: unknown scheme {scheme!r}; "
+                     f"{_HELP}")

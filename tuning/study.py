@@ -1,0 +1,471 @@
+"""A tuning study: batched ask-and-tell workers on a shared storage, then the choice.
+
+:func:`run_worker` asks a batch of trials under the storage lock (never more
+than the requested total), evaluates them in one compiled call, and tells
+them. Trial 0 is the paper's gains. With a pruner, the batch runs plant by
+plant in a fixed shuffled order and each trial reports its per-plant score;
+pruned trials drop out of the next plants' calls.
+
+:func:`choose` re-scores the best few feasible trials (the Pareto front in
+multi-objective mode) on *validation* references and picks the best there
+(docs/model.md §7): the training score never chooses.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from tuning.objective import (
+    Objective,
+    Outcome,
+    ReferenceSet,
+    reference_set,
+    validation_plant_seed,
+)
+from tuning.samplers import (
+    CONSTRAINT_NAMES,
+    MULTI_OBJECTIVE_SAMPLERS,
+    SAMPLERS,
+    is_feasible,
+    make_pruner,
+    make_sampler,
+    supports_constraints,
+)
+from tuning.space import SearchSpace, default_space
+from tuning.storage import REASON_ATTR, WORKER_ATTR, StorageHandle
+
+__all__ = ["TuneConfig", "WorkerStats", "Choice", "create_or_load", "run_worker", "choose",
+           "counted_trials", "MULTI_OBJECTIVES"]
+
+#: Second objectives of the multi-objective mode.
+MULTI_OBJECTIVES: tuple[str, ...] = ("effort", "chattering")
+_INFEASIBLE_ATTR = "infeasible"
+_INTERRUPTED = "interrupted"
+
+
+@dataclass(frozen=True)
+class TuneConfig:
+    """Everything that defines a study (workers of one study must agree on it).
+
+    Parameters
+    ----------
+    controller : {"pid", "smc", "smc_ndo"}
+    n_trials : int
+        Total trials of the study (over all workers and reruns), >= 1.
+    sampler : str
+        :data:`tuning.samplers.SAMPLERS` (or the multi-objective ones).
+    multi_objective : {"effort", "chattering"} or None
+    shared : bool
+        One gain set for all axes.
+    n_plants : int
+        Training plants K (nominal + K-1 randomised).
+    n_references : int
+        Training curves.
+    n_validation : int
+        Validation curves (re-scoring of the best trials).
+    n_validation_plants : int
+        Validation plants (nominal + randomised ones that training never saw).
+    top_k : int
+        Best feasible training trials re-scored on validation.
+    seed : int
+        Seed of the sets and of the samplers (worker i uses ``seed + i``).
+    batch : int
+        Trials asked and evaluated per compiled call.
+    pruner : {"none", "wilcoxon", "median"}
+    cvar_alpha : float or None
+        Aggregate plants by CVaR at this tail fraction instead of the mean.
+    bounds : dict
+        Gain range overrides ``{name: (low, high)}``.
+    timeout : float or None
+        Stop asking after this many seconds (per worker) [s].
+    """
+
+    controller: str = "smc_ndo"
+    n_trials: int = 200
+    sampler: str = "tpe"
+    multi_objective: str | None = None
+    shared: bool = False
+    n_plants: int = 8
+    n_references: int = 4
+    n_validation: int = 8
+    n_validation_plants: int = 16
+    top_k: int = 10
+    seed: int = 0
+    batch: int = 8
+    pruner: str = "none"
+    cvar_alpha: float | None = None
+    bounds: dict = field(default_factory=dict)
+    timeout: float | None = None
+
+    def __post_init__(self) -> None:
+        for name, lo in (("n_trials", 1), ("n_plants", 1), ("n_references", 1),
+                         ("n_validation", 1), ("n_validation_plants", 1), ("top_k", 1),
+                         ("batch", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ValueError(f"{name}={v!r} must be an integer >= {lo}")
+        if self.multi_objective is not None and self.multi_objective not in MULTI_OBJECTIVES:
+            raise ValueError(f"unknown multi-objective {self.multi_objective!r}; allowed: "
+                             f"{', '.join(MULTI_OBJECTIVES)}")
+        allowed = MULTI_OBJECTIVE_SAMPLERS if self.multi_objective else SAMPLERS
+        if self.sampler not in allowed:
+            mode = "multi-objective" if self.multi_objective else "single-objective"
+            raise ValueError(f"unknown {mode} sampler {self.sampler!r}; allowed: "
+                             f"{', '.join(allowed)}")
+        if self.multi_objective and self.pruner != "none":
+            raise ValueError(f"pruner {self.pruner!r} cannot prune a multi-objective study; "
+                             "use --pruner none")
+        if self.timeout is not None and not (self.timeout > 0):
+            raise ValueError(f"timeout={self.timeout!r} must be > 0 s")
+        self.space()  # validates controller and bounds
+        make_pruner(self.pruner)
+
+    def space(self) -> SearchSpace:
+        """Return the search space."""
+        return default_space(self.controller, self.shared, self.bounds)
+
+    def identity(self) -> dict[str, Any]:
+        """Return what every worker of one study must share (stored in the study)."""
+        d = asdict(self)
+        for k in ("n_trials", "timeout", "batch", "top_k", "n_validation",
+                  "n_validation_plants"):
+            d.pop(k)
+        d["bounds"] = {k: list(v) for k, v in sorted(self.bounds.items())}
+        return d
+
+    def training_set(self) -> ReferenceSet:
+        """Build the seeded training set."""
+        return reference_set("train", self.n_references, self.n_plants, self.seed)
+
+    def validation_set(self) -> ReferenceSet:
+        """Build the seeded validation set (validation curves on plants of its own)."""
+        return reference_set("validation", self.n_validation, self.n_validation_plants,
+                             self.seed, plant_seed=validation_plant_seed(self.seed))
+
+
+@dataclass
+class WorkerStats:
+    """What one worker did."""
+
+    told: int = 0
+    pruned: int = 0
+    infeasible: int = 0
+    batches: int = 0
+    wall_s: float = 0.0
+    eval_s: float = 0.0
+    interrupted: bool = False
+
+
+def _directions(cfg: TuneConfig) -> list[str]:
+    return ["minimize", "minimize"] if cfg.multi_objective else ["minimize"]
+
+
+def create_or_load(cfg: TuneConfig, handle: StorageHandle, study_name: str,
+                   worker_index: int = 0) -> Any:
+    """Create the study or load it; enqueue the paper's gains as trial 0 in a new one.
+
+    Raises
+    ------
+    ValueError
+        If an existing study of that name was made with other options.
+    """
+    import optuna
+
+    space = cfg.space()
+    sampler = make_sampler(cfg.sampler, cfg.seed + worker_index,
+                           multi_objective=cfg.multi_objective is not None,
+                           x0=space.params_from_gains(space.paper_gains()),
+                           popsize=cfg.batch if cfg.sampler in ("cmaes", "nsga2") else None)
+    with handle.lock(study_name):
+        study = optuna.create_study(storage=handle.storage, study_name=study_name,
+                                    directions=_directions(cfg), sampler=sampler,
+                                    pruner=make_pruner(cfg.pruner), load_if_exists=True)
+        ident = cfg.identity()
+        have = study.user_attrs.get("config")
+        if have is None:
+            study.set_user_attr("config", ident)
+            study.set_user_attr("space", space.to_dict())
+        elif have != ident:
+            diff = sorted(k for k in set(have) | set(ident) if have.get(k) != ident.get(k))
+            raise ValueError(f"study {study_name!r} in this storage was made with other "
+                             f"options ({', '.join(f'{k}={have.get(k)!r}' for k in diff)}); "
+                             "use the same options or another --study-name")
+        if not study.get_trials(deepcopy=False):
+            study.enqueue_trial(space.params_from_gains(space.paper_gains()),
+                                user_attrs={"paper": True})
+    return study
+
+
+def _counts(trials: Sequence[Any]) -> tuple[int, int]:
+    """(trials that count towards the total, trials waiting to run)."""
+    from optuna.trial import TrialState
+
+    n, waiting = 0, 0
+    for t in trials:
+        if t.state == TrialState.WAITING:
+            waiting += 1
+            n += 1
+        elif t.state in (TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING):
+            n += 1
+        elif t.state == TrialState.FAIL and t.user_attrs.get(_INFEASIBLE_ATTR):
+            n += 1
+    return n, waiting
+
+
+def counted_trials(study: Any) -> int:
+    """Trials that count towards the requested total (finished, running or queued)."""
+    return _counts(study.get_trials(deepcopy=False))[0]
+
+
+def _tell(study: Any, trial: Any, out: Outcome, cfg: TuneConfig, stats: WorkerStats) -> None:
+    import optuna
+
+    for name, v in zip(CONSTRAINT_NAMES, out.constraints, strict=True):
+        trial.set_constraint(name, v)
+    trial.set_user_attr("per_plant", [float(x) for x in out.per_plant])
+    trial.set_user_attr("effort", out.effort)
+    if out.chattering is not None:
+        trial.set_user_attr("chattering", out.chattering)
+    values: list[float] = [out.score]
+    if cfg.multi_objective == "effort":
+        values.append(out.effort)
+    elif cfg.multi_objective == "chattering":
+        values.append(float("nan") if out.chattering is None else out.chattering)
+    finite = all(math.isfinite(v) for v in values)
+    if not out.feasible:
+        stats.infeasible += 1
+        trial.set_user_attr(REASON_ATTR, out.reason)
+    if not finite or (not out.feasible and not supports_constraints(cfg.sampler)):
+        trial.set_user_attr(_INFEASIBLE_ATTR, True)
+        if not finite:
+            trial.set_user_attr(REASON_ATTR, out.reason or "non-finite score")
+        study.tell(trial, state=optuna.trial.TrialState.FAIL)
+        return
+    study.tell(trial, values)
+
+
+def _evaluate_batch(study: Any, trials: list[Any], objective: Objective, cfg: TuneConfig,
+                    stats: WorkerStats, plant_order: np.ndarray) -> None:
+    import optuna
+
+    params = [t.params for t in trials]
+    if cfg.pruner == "none":
+        for t, out in zip(trials, objective(params), strict=True):
+            _tell(study, t, out, cfg, stats)
+        return
+    alive = list(range(len(trials)))
+    per_plant = np.zeros((len(trials), objective.n_plants))
+    evs: list[list[Any]] = [[None] * objective.n_plants for _ in trials]
+    for step, j in enumerate(plant_order):
+        scores, ev = objective.per_plant_scores([params[i] for i in alive], int(j))
+        still = []
+        for k, i in enumerate(alive):
+            per_plant[i, j] = scores[k, 0]
+            evs[i][j] = (ev, k)
+            trials[i].report(float(scores[k, 0]), step)
+            if trials[i].should_prune():
+                trials[i].set_user_attr("pruned_after_plants", step + 1)
+                study.tell(trials[i], state=optuna.trial.TrialState.PRUNED)
+                stats.pruned += 1
+            else:
+                still.append(i)
+        alive = still
+        if not alive:
+            return
+    for i in alive:
+        merged = _merge_plants([evs[i][j] for j in range(objective.n_plants)])
+        out = objective.outcomes(per_plant[i:i + 1], merged)[0]
+        _tell(study, trials[i], out, cfg, stats)
+
+
+def _merge_plants(parts: Sequence[tuple[Any, int]]) -> Any:
+    """One gain set's Evaluation over all plants from per-plant evaluations."""
+    from baselines.evaluate import Evaluation
+
+    def cat(name: str) -> Any:
+        arrs = [getattr(ev, name) for ev, _ in parts]
+        if arrs[0] is None:
+            return None
+        return np.concatenate([a[k:k + 1] for a, (_, k) in zip(arrs, parts, strict=True)],
+                              axis=2)
+
+    return Evaluation(cat("rmse_true"), cat("rmse_measured"), cat("effort_rms"),
+                      cat("chattering"), cat("saturation_count"), cat("probe_out_count"),
+                      cat("diverged"))
+
+
+def run_worker(cfg: TuneConfig, handle: StorageHandle, study_name: str, worker_index: int = 0,
+               objective: Objective | None = None,
+               on_batch: Callable[[Any, WorkerStats], None] | None = None) -> WorkerStats:
+    """Run batches of trials until the study holds ``cfg.n_trials`` (or the timeout).
+
+    Parameters
+    ----------
+    cfg : TuneConfig
+    handle : StorageHandle
+    study_name : str
+    worker_index : int
+        Offsets the sampler seed (each worker samples its own points).
+    objective : Objective, optional
+        A prepared objective (else built from ``cfg``).
+    on_batch : callable, optional
+        Called ``(study, stats)`` after every batch (progress).
+
+    Returns
+    -------
+    WorkerStats
+        On Ctrl-C the running batch is failed (marked interrupted, not
+        counted, so a rerun redoes it) and ``interrupted`` is set.
+    """
+    import optuna
+
+    t0 = time.perf_counter()
+    stats = WorkerStats()
+    study = create_or_load(cfg, handle, study_name, worker_index)
+    obj = objective if objective is not None else Objective(
+        cfg.space(), cfg.training_set(), cfg.cvar_alpha,
+        chattering=cfg.multi_objective == "chattering")
+    dists = cfg.space().distributions()
+    plant_order = np.random.default_rng(cfg.seed).permutation(obj.n_plants)
+    me = {"host": socket.gethostname(), "pid": os.getpid(), "index": worker_index}
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    while True:
+        if cfg.timeout is not None and time.perf_counter() - t0 > cfg.timeout:
+            break
+        asked: list[Any] = []
+        try:
+            with handle.lock(study_name):
+                handle.fail_stale(study)
+                n, waiting = _counts(study.get_trials(deepcopy=False))
+                n_ask = min(cfg.batch, waiting + max(0, cfg.n_trials - n))
+                for _ in range(n_ask):
+                    t = study.ask(dists)
+                    t.set_user_attr(WORKER_ATTR, me)
+                    asked.append(t)
+            if not asked:
+                break
+            te = time.perf_counter()
+            with handle.heartbeat([t._trial_id for t in asked]):
+                _evaluate_batch(study, asked, obj, cfg, stats, plant_order)
+            stats.eval_s += time.perf_counter() - te
+            stats.told += len(asked)
+            stats.batches += 1
+        except KeyboardInterrupt:
+            stats.interrupted = True
+            for t in asked:
+                try:
+                    t.set_user_attr(REASON_ATTR, _INTERRUPTED)
+                    study.tell(t, state=optuna.trial.TrialState.FAIL)
+                except Exception:  # noqa: BLE001 - already told, or storage gone
+                    pass
+            break
+        if on_batch is not None:
+            on_batch(study, stats)
+    stats.wall_s = time.perf_counter() - t0
+    return stats
+
+
+@dataclass
+class Choice:
+    """The chosen gains and the evidence for them.
+
+    Attributes
+    ----------
+    trial_number : int
+    params : dict
+        Optuna parameters of the chosen trial.
+    gains : dict
+        Gains as ``gains.json`` stores them.
+    train_score, validation_score : float
+    paper_validation_score : float
+        The paper's gains on the validation set (1.0 by construction).
+    candidates : list of dict
+        Every re-scored trial: number, training and validation score,
+        feasibility on validation.
+    pareto : list of dict
+        Multi-objective: the feasible Pareto front (number, values).
+    """
+
+    trial_number: int
+    params: dict
+    gains: dict
+    train_score: float
+    validation_score: float
+    paper_validation_score: float
+    candidates: list = field(default_factory=list)
+    pareto: list = field(default_factory=list)
+
+
+def _feasible_complete(study: Any) -> list[Any]:
+    from optuna.trial import TrialState
+
+    out = []
+    for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
+        if is_feasible(t):
+            out.append(t)
+    return out
+
+
+def _pareto(trials: Sequence[Any]) -> list[Any]:
+    vals = np.array([t.values for t in trials])
+    keep = []
+    for i, v in enumerate(vals):
+        dominated = np.any(np.all(vals <= v, axis=1) & np.any(vals < v, axis=1))
+        if not dominated:
+            keep.append(trials[i])
+    return keep
+
+
+def choose(cfg: TuneConfig, study: Any, validation: ReferenceSet | None = None) -> Choice:
+    """Re-score the best feasible trials on validation curves; return the best there.
+
+    Single objective: the ``top_k`` best training scores (and the paper's
+    trial). Multi-objective: the feasible Pareto front (and the paper's).
+    A candidate infeasible on validation cannot be chosen.
+
+    Raises
+    ------
+    ValueError
+        If the study has no feasible complete trial.
+    """
+    feas = _feasible_complete(study)
+    if not feas:
+        raise ValueError(f"study {study.study_name!r} has no feasible complete trial to "
+                         "choose from")
+    space = cfg.space()
+    paper_trials = [t for t in feas if t.user_attrs.get("paper")]
+    pareto: list[Any] = []
+    if cfg.multi_objective:
+        pareto = sorted(_pareto(feas), key=lambda t: t.values[0])
+        cands = list(pareto)
+    else:
+        cands = sorted(feas, key=lambda t: t.value)[:cfg.top_k]
+    for p in paper_trials[:1]:
+        if p not in cands:
+            cands.append(p)
+    vset = cfg.validation_set() if validation is None else validation
+    vobj = Objective(space, vset, cfg.cvar_alpha)
+    outs = vobj([t.params for t in cands])
+    paper_val = vobj.score_gains([space.paper_gains()])[0].score
+    rows = []
+    for t, o in zip(cands, outs, strict=True):
+        rows.append({"number": t.number, "train_score": float(t.values[0]),
+                     "validation_score": o.score, "validation_feasible": o.feasible,
+                     "validation_reason": o.reason, "paper": bool(t.user_attrs.get("paper"))})
+    ok = [(r, t) for r, t in zip(rows, cands, strict=True) if r["validation_feasible"]]
+    if not ok:
+        raise ValueError("no re-scored trial is feasible on the validation set")
+    best_row, best = min(ok, key=lambda rt: rt[0]["validation_score"])
+    return Choice(best.number, dict(best.params), space.gains_from_params(best.params),
+                  float(best.values[0]), float(best_row["validation_score"]), float(paper_val),
+                  rows, [{"number": t.number, "values": [float(v) for v in t.values]}
+                         for t in pareto])

@@ -1,0 +1,298 @@
+"""The ``ztt tune`` and ``ztt compare`` subcommands.
+
+``ztt tune CONTROLLER`` runs (or resumes) an Optuna study of the controller's
+gains on the docs/model.md §7 training set, chooses the best trial on the
+validation set and writes ``gains.json`` (the ``ztt bench --gains`` format),
+``study.md``, ``trials.csv`` and figures. ``ztt compare --gains FILE`` runs
+the paper's and the tuned gains side by side on the held-out test set.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import multiprocessing as mp
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_parsers"]
+
+
+def _log(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def _float_or_none(text: str) -> float | None:
+    return None if text.lower() in ("none", "") else float(text)
+
+
+def add_parsers(sub: Any) -> None:
+    """Add the ``tune`` and ``compare`` subcommands to ``ztt``'s subparsers."""
+    from tuning.samplers import PRUNERS
+    from tuning.space import CONTROLLER_NAMES
+    from tuning.study import MULTI_OBJECTIVES
+
+    p = sub.add_parser("tune", help="tune a controller's gains with Optuna (train on random "
+                       "curves, choose on validation curves)")
+    p.add_argument("controller", help=f"one of {', '.join(CONTROLLER_NAMES)}")
+    p.add_argument("--n-trials", type=int, default=200,
+                   help="total trials of the study, over all workers and reruns (200)")
+    p.add_argument("--timeout", type=float, default=None, help="stop asking after this [s]")
+    p.add_argument("--sampler", default="tpe",
+                   help="tpe, gp, cmaes, random; multi-objective: nsga2, gp, tpe, random")
+    p.add_argument("--multi-objective", choices=MULTI_OBJECTIVES, default=None,
+                   help="second objective: RMS effort or chattering (relative to the paper)")
+    p.add_argument("--shared", action="store_true", help="one gain set for all three axes")
+    p.add_argument("--plants", type=int, default=8, help="training plants K (nominal + K-1 "
+                   "randomised; 8)")
+    p.add_argument("--references", type=int, default=4,
+                   help="training curves, one per speed band in turn (4)")
+    p.add_argument("--validation", type=int, default=8, help="validation curves (8)")
+    p.add_argument("--validation-plants", type=int, default=16,
+                   help="validation plants (nominal + randomised ones training never saw; 16)")
+    p.add_argument("--top-k", type=int, default=10,
+                   help="best training trials re-scored on validation (10)")
+    p.add_argument("--batch", type=int, default=8, help="trials per compiled call (8)")
+    p.add_argument("--pruner", choices=PRUNERS, default="none",
+                   help="prune over plants: wilcoxon, median or none (default)")
+    p.add_argument("--cvar", type=_float_or_none, default=None, metavar="ALPHA",
+                   help="aggregate plants by the mean of the worst ALPHA fraction (CVaR)")
+    p.add_argument("--bounds", default=None, metavar="NAME=LOW:HIGH,...",
+                   help="override gain ranges, e.g. l=10:1e4")
+    p.add_argument("--storage", default=None,
+                   help="Optuna storage: a journal file (default DIR/study.journal), "
+                        "sqlite:///FILE or postgresql://USER@HOST/DB")
+    p.add_argument("--study-name", default=None, help="default ztt-CONTROLLER")
+    p.add_argument("--workers", type=int, default=1, help="worker processes on this machine")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="results/tune", help="output directory (results/tune)")
+    p.add_argument("--force", action="store_true",
+                   help="start over: delete the study of that name and DIR's outputs")
+    p.add_argument("--heldout", action="store_true",
+                   help="at the end, also run `ztt compare` on the chosen gains (report only)")
+    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_tune)
+
+    c = sub.add_parser("compare", help="paper gains vs tuned gains on the held-out test set "
+                       "(star, logo, spiral at x1 and x5; nominal and 20 test plants)")
+    c.add_argument("--gains", required=True, help="gains.json written by `ztt tune`")
+    c.add_argument("--controller", default="smc_ndo", help="controller in the gains file")
+    c.add_argument("--calibration", default=None, help="calibration file (default packaged)")
+    c.add_argument("--quick", action="store_true",
+                   help="references at a tenth of their length (smoke run)")
+    c.add_argument("--out", default=None, help="output directory (default: the gains file's)")
+    c.add_argument("--no-figures", action="store_true")
+    c.set_defaults(func=_cmd_compare)
+
+
+def _config(args: argparse.Namespace) -> Any:
+    from tuning.space import parse_bounds
+    from tuning.study import TuneConfig
+
+    return TuneConfig(
+        controller=str(args.controller).lower().replace("-", "_"), n_trials=args.n_trials,
+        sampler=args.sampler, multi_objective=args.multi_objective, shared=args.shared,
+        n_plants=args.plants, n_references=args.references, n_validation=args.validation,
+        n_validation_plants=args.validation_plants,
+        top_k=args.top_k, seed=args.seed, batch=args.batch, pruner=args.pruner,
+        cvar_alpha=args.cvar, bounds=parse_bounds(args.bounds), timeout=args.timeout)
+
+
+def _best(study: Any) -> float | None:
+    from tuning.study import _feasible_complete
+
+    vals = [t.values[0] for t in _feasible_complete(study)]
+    return min(vals) if vals else None
+
+
+class _Progress:
+    """A tqdm bar over the study's counted trials: best feasible score, trials/s."""
+
+    def __init__(self, total: int, start: int, enabled: bool) -> None:
+        self.bar = None
+        self.t0 = time.perf_counter()
+        self.start = start
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=start, unit="trial", file=sys.stderr,
+                            dynamic_ncols=True)
+
+    def update(self, study: Any) -> None:
+        from tuning.study import counted_trials
+
+        n = counted_trials(study)
+        best = _best(study)
+        rate = (n - self.start) / max(time.perf_counter() - self.t0, 1e-9)
+        if self.bar is not None:
+            self.bar.n = n
+            self.bar.set_postfix_str(f"best {best:.4f}, {rate:.1f} trials/s"
+                                     if best is not None else f"{rate:.1f} trials/s")
+            self.bar.refresh()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _worker_entry(cfg: Any, storage: str | None, out: str, study_name: str,
+                  index: int) -> None:
+    """Body of a ``--workers`` child process."""
+    from tuning.storage import open_storage
+    from tuning.study import run_worker
+
+    with contextlib.suppress(KeyboardInterrupt):
+        run_worker(cfg, open_storage(storage, out), study_name, index)
+
+
+def _force(handle: Any, study_name: str, out: Path, default_storage: bool) -> None:
+    import optuna
+
+    with contextlib.suppress(KeyError):
+        optuna.delete_study(study_name=study_name, storage=handle.storage)
+    for name in ("gains.json", "study.md", "trials.csv", "pareto.json", "history.png",
+                 "importances.png", "pareto_front.png", "compare.json", "compare.md",
+                 "compare.png"):
+        (out / name).unlink(missing_ok=True)
+    if default_storage:
+        for p in (out / "study.journal", out / "study.journal.ztt-lock"):
+            p.unlink(missing_ok=True)
+
+
+def _metadata(cfg: Any, study: Any, handle: Any, choice: Any, train_paper: float,
+              stats: dict[str, Any]) -> dict[str, Any]:
+    from optuna.trial import TrialState
+
+    from tuning.study import counted_trials
+
+    trials = study.get_trials(deepcopy=False)
+    space = cfg.space()
+    feas = [c for c in choice.candidates if not c["paper"]]
+    best_train = min(choice.candidates, key=lambda c: c["train_score"])
+    tr, va = cfg.training_set(), cfg.validation_set()
+    return {
+        "controller": cfg.controller, "study_name": study.study_name,
+        "storage": handle.url, "sampler": cfg.sampler, "seed": cfg.seed,
+        "multi_objective": cfg.multi_objective, "shared": cfg.shared, "pruner": cfg.pruner,
+        "cvar_alpha": cfg.cvar_alpha, "space": space.to_dict(),
+        "n_trials_requested": cfg.n_trials, "n_trials_counted": counted_trials(study),
+        "n_complete": sum(t.state == TrialState.COMPLETE for t in trials),
+        "n_pruned": sum(t.state == TrialState.PRUNED for t in trials),
+        "n_infeasible": sum(bool(t.user_attrs.get("reason")) and t.state != TrialState.PRUNED
+                            for t in trials),
+        "training": {**tr.info, "n_references": len(tr.references)},
+        "validation": {**va.info, "n_references": len(va.references)},
+        "paper_gains": space.paper_gains().to_dict(), "gains": choice.gains,
+        "chosen_trial": choice.trial_number, "chosen_params": choice.params,
+        "scores": {"paper_train": train_paper, "paper_validation": choice.paper_validation_score,
+                   "best_train": best_train["train_score"],
+                   "best_train_trial": best_train["number"],
+                   "best_train_validation": best_train["validation_score"],
+                   "chosen_train": choice.train_score,
+                   "chosen_validation": choice.validation_score},
+        "candidates": choice.candidates, "pareto": choice.pareto,
+        "n_tuned_candidates": len(feas), "run": stats,
+    }
+
+
+def _cmd_tune(args: argparse.Namespace) -> int:
+    import optuna
+
+    from tuning.report import pareto_table, write_study_outputs
+    from tuning.storage import open_storage
+    from tuning.study import choose, counted_trials, create_or_load, run_worker
+
+    cfg = _config(args)
+    if isinstance(args.workers, bool) or args.workers < 1:
+        raise ValueError(f"--workers {args.workers!r} must be an integer >= 1")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {args.out!r} exists and is not a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study_name = args.study_name or f"ztt-{cfg.controller}"
+    handle = open_storage(args.storage, out)
+    if args.force:
+        _force(handle, study_name, out, args.storage is None)
+        handle = open_storage(args.storage, out)
+    t0 = time.perf_counter()
+    study = create_or_load(cfg, handle, study_name)
+    start = counted_trials(study)
+    _log(f"study {study_name!r} in {handle.url}: {start}/{cfg.n_trials} trials so far; "
+         f"{cfg.n_references} training curves x {cfg.n_plants} plants, batch {cfg.batch}, "
+         f"sampler {cfg.sampler}, {args.workers} worker(s)")
+    bar = _Progress(cfg.n_trials, start, not args.no_progress)
+    interrupted = False
+    if args.workers == 1:
+        try:
+            st = run_worker(cfg, handle, study_name, 0, on_batch=lambda s, _st: bar.update(s))
+            interrupted = st.interrupted
+            stats = {"workers": 1, "eval_s": st.eval_s, "batches": st.batches}
+        except KeyboardInterrupt:  # before the first batch (building the training set)
+            interrupted = True
+            stats = {"workers": 1}
+    else:
+        ctx = mp.get_context("spawn")
+        procs = [ctx.Process(target=_worker_entry,
+                             args=(cfg, args.storage, str(out), study_name, i))
+                 for i in range(args.workers)]
+        for p in procs:
+            p.start()
+        try:
+            while any(p.is_alive() for p in procs):
+                time.sleep(1.0)
+                bar.update(study)
+        except KeyboardInterrupt:
+            interrupted = True
+        for p in procs:
+            p.join()
+        stats = {"workers": args.workers, "exit_codes": [p.exitcode for p in procs]}
+    bar.update(study)
+    bar.close()
+    wall = time.perf_counter() - t0
+    done = counted_trials(study) - start
+    stats.update({"wall_s": wall, "trials_this_run": done,
+                  "trials_per_s": done / wall if wall > 0 else None})
+    _log(f"{done} trials in {wall:.1f} s ({done / max(wall, 1e-9):.1f} trials/s)"
+         + (" (interrupted: finished trials are kept; rerun to resume)" if interrupted else ""))
+    choice = choose(cfg, study)
+    paper_train = next((c["train_score"] for c in choice.candidates if c["paper"]), 1.0)
+    meta = _metadata(cfg, study, handle, choice, paper_train, stats)
+    files = write_study_outputs(out, study, meta, figures=not args.no_figures)
+    print((out / "study.md").read_text())
+    if choice.pareto:
+        print(pareto_table(choice.pareto, cfg.multi_objective))
+    print(f"wrote {', '.join(p.name for p in files)} under {out}/")
+    if args.heldout and not interrupted:
+        _heldout(cfg.controller, out / "gains.json", out, None, 1.0, not args.no_figures)
+    return 130 if interrupted else 0
+
+
+def _heldout(controller: str, gains_path: Path, out: Path, calibration: str | None,
+             time_scale: float, figures: bool) -> None:
+    from ztt.experiments.bench import load_gains_file
+    from ztt.experiments.heldout import heldout_markdown, run_heldout, write_heldout
+
+    gains = load_gains_file(gains_path)
+    key = controller.lower().replace("-", "_")
+    if key not in gains:
+        raise ValueError(f"gains file {str(gains_path)!r} has no {key!r} gains; it has "
+                         f"{sorted(gains)}")
+    data = run_heldout(key, gains[key], calibration=calibration, time_scale=time_scale,
+                       log=_log)
+    files = write_heldout(data, out, figure=figures)
+    print(heldout_markdown(data))
+    print(f"wrote {', '.join(p.name for p in files)} under {out}/")
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    gains_path = Path(args.gains)
+    out = Path(args.out) if args.out else gains_path.parent
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {str(out)!r} exists and is not a directory")
+    _heldout(args.controller, gains_path, out, args.calibration, 0.1 if args.quick else 1.0,
+             not args.no_figures)
+    return 0
