@@ -137,7 +137,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "(e.g. from the tuner); default the paper's Table 2")
     p_bench.add_argument("--plant", default=None, help="JSON file of StageParams fields")
     p_bench.add_argument("--calibration", default=None,
-                         help="calibration file (default the packaged one)")
+                         help="calibration file written by `ztt calibrate` "
+                              "(OUT/calibration.json); default the packaged one")
     p_bench.add_argument("--seed", type=int, default=0,
                          help="first sensor-noise seed (the figures use it)")
     p_bench.add_argument("--seeds", type=int, default=None,

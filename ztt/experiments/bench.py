@@ -520,7 +520,7 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
     except KeyboardInterrupt:
         log("interrupted: keeping the runs that finished")
     data["complete"] = out.complete
-    if "tracking" in data:
+    if "tracking" in data and float(cfg.speed) == 1.0:  # Table 3 is at x1
         data["row_summary"] = row_summary(data)
     data["acceptance"] = acceptance(data)
     data["elapsed_s"] = time.perf_counter() - t_start
