@@ -305,3 +305,66 @@ def test_bench_rejects_bad_seeds_and_speed(args: list[str], match: str,
                                            capsys: pytest.CaptureFixture) -> None:
     assert main(["bench", "--quick", "--no-figures", *args]) == 2
     assert re.search(match, capsys.readouterr().err)
+
+
+def test_row_summary_counts_cells_by_fold_factor() -> None:
+    from ztt.experiments.acceptance import row_summary
+
+    ratios = {"Z": 1.2, "theta_x": 1 / 1.3, "theta_y": 3.0}  # x1.2, x1.3, x3
+    data = {"tracking": {"star": {"PID": {"ratio_to_paper": ratios},
+                                  "SMC": {"ratio_to_paper": {ax: 0.5 for ax in AXES}}},
+                         "wave": {"PID": {"ratio_to_paper": None}}}}
+    rows = row_summary(data)
+    assert rows["PID"]["cells"] == 3 and rows["PID"]["within_1.25x"] == 1
+    assert rows["PID"]["within_2x"] == 2 and rows["PID"]["ratio_range"] == [1 / 1.3, 3.0]
+    assert rows["SMC"]["within_1.25x"] == 0 and rows["SMC"]["within_2x"] == 3  # x2 included
+
+
+def test_acceptance_checks_can_fail() -> None:
+    """Each paper check flips to FAIL when the numbers it judges are made wrong."""
+    from ztt.experiments.acceptance import acceptance
+
+    cfg = BenchConfig(quick=True, experiments=("tracking", "hysteresis"))
+    base = run_bench(cfg, log=lambda s: None).data
+    checks = base["acceptance"]["checks"]
+    for name in ("spiral_amplitudes_are_the_papers", "shapes_keep_their_proportion",
+                 "ordering_pid_smc_ndo", "hysteresis_smc_ndo_lowest"):
+        assert checks[name]["pass"], (name, checks[name])
+    # (a quick run's short logo may miss the 60 % improvement on Z; only the change counts)
+    before = {k for k, v in checks.items() if not v["pass"]}
+
+    def failing(edit) -> set[str]:
+        d = json.loads(json.dumps(base))
+        edit(d)
+        return {k for k, v in acceptance(d)["checks"].items() if not v["pass"]} - before
+
+    def squash_star(d: dict) -> None:  # a star 4 times wider in θx than a regular one
+        d["references"]["star"]["amplitude"]["theta_y"] = \
+            d["references"]["star"]["amplitude"]["theta_x"] / 4
+
+    def move_spiral(d: dict) -> None:
+        d["references"]["spiral"]["amplitude"]["Z"] *= 0.98
+
+    def swap_star_z(d: dict) -> None:
+        cells = d["tracking"]["star"]
+        cells["PID"]["rmse_measured"]["Z"], cells["SMC-NDO"]["rmse_measured"]["Z"] = \
+            cells["SMC-NDO"]["rmse_measured"]["Z"], cells["PID"]["rmse_measured"]["Z"]
+        d["improvement_pct"]["star"]["Z"]["sim"] = 10.0
+
+    def ndo_hysteresis_up(d: dict) -> None:
+        d["hysteresis_pct"]["SMC-NDO"]["theta_x"]["sim"] = 10.0
+
+    assert failing(squash_star) == {"shapes_keep_their_proportion"}
+    assert failing(move_spiral) == {"spiral_amplitudes_are_the_papers"}
+    assert failing(swap_star_z) == {"ordering_pid_smc_ndo", "improvement_at_least_60pct"} - before
+    assert failing(ndo_hysteresis_up) == {"hysteresis_smc_ndo_lowest"}
+
+    def improvement(d: dict, star_z: float) -> bool:
+        for per in d["improvement_pct"].values():
+            for cell in per.values():
+                cell["sim"] = 90.0
+        d["improvement_pct"]["star"]["Z"]["sim"] = star_z
+        return acceptance(d)["checks"]["improvement_at_least_60pct"]["pass"]
+
+    assert improvement(json.loads(json.dumps(base)), 60.0)
+    assert not improvement(json.loads(json.dumps(base)), 59.9)
