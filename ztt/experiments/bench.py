@@ -75,6 +75,18 @@ UNITS = {
 def noise_seeds(first: int, n: int) -> list[int]:
     """Return the ``n`` noise seeds ``first, first + 1, ...`` of a run.
 
+    Parameters
+    ----------
+    first : int
+        First seed (``--seed``), >= 0; the figures' traces use it.
+    n : int
+        Number of seeds per tracking cell (``--seeds``), >= 1.
+
+    Returns
+    -------
+    list of int
+        ``[first, ..., first + n - 1]``.
+
     Raises
     ------
     ValueError
