@@ -29,7 +29,7 @@ from ztt_env.calibration import (
 )
 from ztt_env.paper import AXES, paper_results
 from ztt_env.protocol import TEST_NOISE_SEEDS
-from ztt_env.references import EVALUATION_NAMES
+from ztt_env.references import DEFAULT_AMPLITUDE, EVALUATION_NAMES
 
 PAPER = paper_results()
 CAL = default_calibration()
@@ -80,8 +80,8 @@ def test_packaged_shapes_keep_their_proportion(name: str) -> None:
     amp = CAL["references"][name]["amplitude"]
     ratio = amp["theta_x_urad"] / amp["theta_y_urad"] / shape_proportion(name)
     assert 1 / PROPORTION_FACTOR * (1 - 1e-9) <= ratio <= PROPORTION_FACTOR * (1 + 1e-9)
-    for (key, a_max) in zip(("Z_um", "theta_x_urad", "theta_y_urad"), (12.0, 370.0, 220.0),
-                            strict=True):
+    for key, a_max in zip(("Z_um", "theta_x_urad", "theta_y_urad"), DEFAULT_AMPLITUDE * 1e6,
+                          strict=True):
         assert 0 < amp[key] <= a_max * (1 + 1e-12), (key, amp)  # the probe-range limits
 
 
