@@ -15,6 +15,7 @@ from baselines.closed_loop import (
 from baselines.pid import PID, PIDGains
 from baselines.smc import SMC, SMCGains
 from baselines.smc_ndo import SMCNDO, SMCNDOGains
+from ztt_env.validation import check_choice
 
 #: Controller classes by name.
 CONTROLLERS: dict[str, type[Controller]] = {
@@ -43,8 +44,7 @@ def make_controller(name: str, gains: Gains | dict[str, Any] | None = None,
         On an unknown name or invalid gains.
     """
     key = str(name).lower().replace("-", "_")
-    if key not in CONTROLLERS:
-        raise ValueError(f"unknown controller {name!r}; allowed: {sorted(CONTROLLERS)}")
+    check_choice("controller", key, CONTROLLERS)
     if key == "none":
         return NoController(None, dt)
     if isinstance(gains, dict):

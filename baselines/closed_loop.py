@@ -104,9 +104,10 @@ class LoopBatch:
             flags = self._empty2
             dhat = self._empty3
         dist = self._empty3 if disturbance is None else disturbance
-        # K.use_phased is K.closed_loop's own choice; calling the chosen path directly
-        # compiles (tens of seconds, once) only the path a caller uses
-        kern = K._closed_loop_phased if K.use_phased(n, int(n_steps)) else K._closed_loop_serial
+        # K.use_phased is K.closed_loop's own choice (its Python form: no dispatch cost per
+        # env step); calling the chosen path directly compiles only the path a caller uses
+        phased = K.use_phased.py_func(n, int(n_steps))
+        kern = K._closed_loop_phased if phased else K._closed_loop_serial
         kern(self.pp, self.st, self.cp, self.cs, ref_pos, ref_vel, ref_acc, ref_idx,
              k0, int(n_steps), residual, dist, metric_start, float(guard), self.acc,
              recs[0], recs[1], recs[2], recs[3], flags, dhat)

@@ -33,7 +33,7 @@ from ztt_env.references.timing import (
     _render,
     _smoothstep,
 )
-from ztt_env.validation import check_int, check_number, check_vector, fmt
+from ztt_env.validation import check_choice, check_int, check_number, check_vector, fmt
 
 __all__ = ["make_reference", "chirp_signal"]
 
@@ -417,8 +417,7 @@ def make_reference(name: str, *, dt: float = 1e-4, duration: float | None = None
         On an unknown name or option, an invalid argument or option value, or
         a trajectory that drives a probe out of its range.
     """
-    if name not in _BUILDERS:
-        raise ValueError(f"unknown reference name {name!r}; allowed: {', '.join(REFERENCE_NAMES)}")
+    check_choice("reference name", name, REFERENCE_NAMES)
     dt = check_number("dt", dt, 0.0, lo_open=True)
     lead_in = check_number("lead_in", lead_in, 0.0, unit="s")
     dwell = check_number("dwell", dwell, 0.0, unit="s")
