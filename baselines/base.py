@@ -10,7 +10,7 @@ import numpy as np
 
 from baselines import kernels as K
 from ztt_env.params import NominalModel, nominal_model
-from ztt_env.validation import check_number, check_per_axis
+from ztt_env.validation import check_keys, check_number, check_per_axis
 
 __all__ = ["Controller", "Gains", "check_gain"]
 
@@ -52,9 +52,7 @@ class Gains:
     def from_dict(cls, data: dict[str, Any]) -> Gains:
         """Build gains from a dict; unknown keys raise ``ValueError``."""
         names = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ValueError(f"unknown {cls.__name__} gain(s) {unknown}; allowed {sorted(names)}")
+        check_keys(data, names, f"{cls.__name__} gain(s)")
         return cls(**data)
 
 

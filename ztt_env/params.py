@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ztt_env.paper import paper_results
-from ztt_env.validation import check_int, check_range
+from ztt_env.validation import check_int, check_keys, check_range
 
 __all__ = ["StageParams", "RandomizationSpec", "NominalModel", "nominal_model"]
 
@@ -294,9 +294,7 @@ quantization, probe_clip, velocity_filter : bool
             On an unknown field name or an invalid value.
         """
         names = {f.name for f in dataclasses.fields(self)}
-        unknown = sorted(set(changes) - names)
-        if unknown:
-            raise ValueError(f"unknown StageParams field(s) {unknown}; allowed: {sorted(names)}")
+        check_keys(changes, names, "StageParams field(s)")
         return dataclasses.replace(self, **changes)
 
     @classmethod

@@ -22,6 +22,7 @@ __all__ = [
     "check_finite",
     "check_index",
     "check_int",
+    "check_keys",
     "check_number",
     "check_per_axis",
     "check_range",
@@ -255,6 +256,29 @@ def check_choice(name: str, value: Any, choices: Iterable[Any]) -> Any:
         raise ValueError(f"unknown {name} {fmt(value)}; allowed: "
                          f"{', '.join(str(c) for c in allowed)}")
     return value
+
+
+def check_keys(keys: Iterable[str], allowed: Iterable[str], what: str, where: str = "") -> None:
+    """Check that every key is allowed (keyword arguments, dict fields, options).
+
+    Parameters
+    ----------
+    keys, allowed : iterable of str
+        The keys given and the keys accepted.
+    what : str
+        What the keys are, e.g. ``"StageParams field(s)"``.
+    where : str
+        Text after the list, e.g. ``" for reference 'star'"``.
+
+    Raises
+    ------
+    ValueError
+        ``"unknown <what> ['x', 'y']<where>; allowed: [...]"``.
+    """
+    allowed = sorted(allowed)
+    unknown = sorted(set(keys) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown {what} {unknown}{where}; allowed: {allowed}")
 
 
 def check_same_shape(arrays: Mapping[str, np.ndarray]) -> None:

@@ -18,7 +18,7 @@ from ztt_env.paper import AXES
 from ztt_env.references.container import REFERENCE_NAMES, Reference
 from ztt_env.references.shapes import make_reference
 from ztt_env.references.timing import _assemble
-from ztt_env.validation import check_number
+from ztt_env.validation import check_keys, check_number
 
 __all__ = ["from_array", "from_csv", "load_reference"]
 
@@ -228,8 +228,5 @@ def load_reference(spec: str | Path, **kwargs: Any) -> Reference:
         raise ValueError(f"unknown reference {str(spec)!r}: not one of "
                          f"{', '.join(REFERENCE_NAMES)} and not a path to a .csv file")
     allowed = {"dt_out", "lead_in", "dwell"}
-    unknown = sorted(set(kwargs) - allowed)
-    if unknown:
-        raise ValueError(f"unknown argument(s) {unknown} for a CSV reference; allowed: "
-                         f"{sorted(allowed)}")
+    check_keys(kwargs, allowed, "argument(s)", " for a CSV reference")
     return from_csv(path, **kwargs)

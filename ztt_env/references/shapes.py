@@ -33,7 +33,7 @@ from ztt_env.references.timing import (
     _render,
     _smoothstep,
 )
-from ztt_env.validation import check_choice, check_int, check_number, check_vector, fmt
+from ztt_env.validation import check_choice, check_int, check_keys, check_number, check_vector, fmt
 
 __all__ = ["make_reference", "chirp_signal"]
 
@@ -422,10 +422,7 @@ def make_reference(name: str, *, dt: float = 1e-4, duration: float | None = None
     lead_in = check_number("lead_in", lead_in, 0.0, unit="s")
     dwell = check_number("dwell", dwell, 0.0, unit="s")
     allowed = SHAPE_OPTIONS[name]
-    unknown = sorted(set(options) - set(allowed))
-    if unknown:
-        raise ValueError(f"unknown option(s) {unknown} for reference {name!r}; allowed: "
-                         f"{sorted(allowed)}")
+    check_keys(options, allowed, "option(s)", f" for reference {name!r}")
     opt = {**allowed, **options}
     if amplitude is not None:
         amplitude = check_vector("amplitude", amplitude, positive=True, what=_AXES_SI)
