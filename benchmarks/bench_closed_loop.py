@@ -11,6 +11,8 @@ import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
+import numpy as np  # noqa: E402
+
 from baselines import make_controller, simulate, simulate_batch  # noqa: E402
 from ztt_env import StageParams  # noqa: E402
 from ztt_env.references import make_reference  # noqa: E402
@@ -37,10 +39,10 @@ def main() -> None:
     for name in ("pid", "smc", "smc_ndo"):
         ctrl = make_controller(name)
         simulate(warm, ctrl, p)
-        simulate_batch(warm, ctrl, p, seeds=list(range(4)))
+        simulate_batch(warm, ctrl, p, seeds=np.arange(4))
         t1 = _best(lambda ctrl=ctrl: simulate(long_ref, ctrl, p, seed=0))
         tb = _best(lambda ctrl=ctrl: simulate_batch(short_ref, ctrl, p,
-                                                    seeds=list(range(n_batch))))
+                                                    seeds=np.arange(n_batch)))
         single = long_ref.n_steps / t1
         batch = n_batch * short_ref.n_steps / tb
         print(f"{name:10s} {single / 1e6:20.2f} {batch / 1e6:23.2f}")
