@@ -1,8 +1,11 @@
 """The paper's published numbers, read from the copy shipped with the package.
 
-The file ``ztt_env/data/paper_results.json`` is a verbatim copy of the project's
-``shared/paper/paper_results.json``; a test checks the two agree whenever the
-shared file is present. Nothing in the package retypes these numbers.
+The paper: Ghafarian et al., "Experimental System Identification and
+Disturbance Observer-based Control for a Monolithic Zθxθy Precision
+Positioning System". The file ``ztt_env/data/paper_results.json`` holds its
+published numbers (a verbatim copy of the project's working file, which
+``tests/test_plant.py`` compares it with wherever that file is present).
+Nothing in the package retypes these numbers.
 """
 
 from __future__ import annotations
