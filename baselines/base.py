@@ -120,19 +120,21 @@ class Controller:
             Effort (effort units). Call :meth:`observe` afterwards with the
             effort actually applied and the saturation flag.
         """
-        args = [np.asarray(a, dtype=float) for a in (q_meas, vel, ref_pos, ref_vel, ref_acc)]
-        for nm, a in zip(("q_meas", "vel", "ref_pos", "ref_vel", "ref_acc"), args, strict=True):
-            if a.shape != (3,) or not np.all(np.isfinite(a)):
-                raise ValueError(f"{nm}={a!r} must be 3 finite values")
-        q, qd, r, rd, rdd = args
-        self._last = (q.copy(), qd.copy())
-        c, st = self._row(), self.state
+        inputs = (q_meas, vel, ref_pos, ref_vel, ref_acc)
+        try:
+            x = np.array(inputs, dtype=float)  # (5, 3): one check for the common case
+        except ValueError:
+            x = np.empty(0)
+        if x.shape != (5, 3) or not np.isfinite(x).all():
+            for nm, a in zip(("q_meas", "vel", "ref_pos", "ref_vel", "ref_acc"), inputs,
+                             strict=True):
+                arr = np.asarray(a, dtype=float)
+                if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+                    raise ValueError(f"{nm}={arr!r} must be 3 finite values")
+        q, qd, r, rd, rdd = x
+        self._last = (q, qd)
         u = np.empty(3)
-        for ax in range(3):
-            u[ax], st[K.S_INT + ax], st[K.S_DHAT + ax] = K.law_core(
-                c, self.kind, ax, q[ax], qd[ax], r[ax], rd[ax], rdd[ax], st[K.S_INT + ax],
-                st[K.S_SATPREV], st[K.S_Z + ax], st[K.S_DHAT + ax])
-        st[K.S_UBASE:K.S_UBASE + 3] = u
+        K.law_step(self._packed(), q, qd, r, rd, rdd, self.state, u)
         return u
 
     def observe(self, applied_effort: Sequence[float], saturated: bool) -> None:
@@ -144,22 +146,18 @@ class Controller:
         self.state[K.S_SATPREV] = 1.0 if saturated else 0.0
         if self.kind != K.KIND_SMC_NDO:
             return
-        u = np.asarray(applied_effort, dtype=float)
+        u = np.array(applied_effort, dtype=float)
         if u.shape != (3,) or not np.all(np.isfinite(u)):
             raise ValueError(f"applied_effort={u!r} must be 3 finite values")
-        q, qd = self._last
-        c = self._row()
-        for ax in range(3):
-            self.state[K.S_Z + ax] = K.ndo_core(c, ax, q[ax], qd[ax], u[ax],
-                                                self.state[K.S_Z + ax])
+        K.ndo_step(self._packed(), *self._last, u, self.state)
 
-    def _row(self) -> tuple[float, ...]:
-        """Return the packed parameters as the tuple the compiled laws take (cached)."""
+    def _packed(self) -> np.ndarray:
+        """Return the packed parameters (N_CTRL,), packed again only when the gains change."""
         key = (self.gains, self.dt, self.anti_windup)
-        if getattr(self, "_row_key", None) != key:
-            self._row_cache = tuple(float(x) for x in self.pack())
-            self._row_key = key
-        return self._row_cache
+        if getattr(self, "_pack_key", None) != key:
+            self._pack_cache = self.pack()
+            self._pack_key = key
+        return self._pack_cache
 
     @property
     def disturbance_estimate(self) -> np.ndarray:

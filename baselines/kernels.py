@@ -37,7 +37,8 @@ from ztt_env.plant.state import PlantState
 
 __all__ = [
     "KIND_NONE", "KIND_PID", "KIND_SMC", "KIND_SMC_NDO", "N_CTRL", "N_CSTATE", "N_ACC",
-    "closed_loop", "finish_pack", "ctrl_tuple", "law_core", "ndo_core", "use_phased",
+    "closed_loop", "finish_pack", "ctrl_tuple", "law_core", "ndo_core", "law_step", "ndo_step",
+    "use_phased",
 ]
 
 KIND_NONE = 0
@@ -240,6 +241,49 @@ def ndo_core(c: tuple, ax: int, q: float, qd: float, u: float, z: float) -> floa
     f = -c[g + G_C_M] * qd - c[g + G_K_M] * q
     zdot = -lm * z - lm * (lgain * qd) - lgain * f - lm * u
     return z + c[C_DT] * zdot
+
+
+@njit(cache=True, error_model="numpy")
+def law_step(cp: np.ndarray, q: np.ndarray, qd: np.ndarray, r: np.ndarray, rd: np.ndarray,
+             rdd: np.ndarray, cs: np.ndarray, u: np.ndarray) -> None:
+    """One sample of :func:`law_core` on all three axes, for a controller called from Python.
+
+    Parameters
+    ----------
+    cp : numpy.ndarray, shape (N_CTRL,)
+        Packed controller parameters.
+    q, qd, r, rd, rdd : numpy.ndarray, shape (3,)
+        Measured pose, velocity estimate, reference position, velocity and
+        acceleration (SI).
+    cs : numpy.ndarray, shape (N_CSTATE,)
+        Controller state, advanced in place (integrals, disturbance estimate,
+        base effort) exactly as the closed loop advances it.
+    u : numpy.ndarray, shape (3,)
+        Output: the base effort (effort units).
+    """
+    c = ctrl_tuple(cp)
+    kind = int(c[C_KIND])
+    sp = cs[S_SATPREV]
+    for ax in range(3):
+        ua, integ, dh = law_core(c, kind, ax, q[ax], qd[ax], r[ax], rd[ax], rdd[ax],
+                                 cs[S_INT + ax], sp, cs[S_Z + ax], cs[S_DHAT + ax])
+        cs[S_INT + ax] = integ
+        cs[S_DHAT + ax] = dh
+        cs[S_UBASE + ax] = ua
+        u[ax] = ua
+
+
+@njit(cache=True, error_model="numpy")
+def ndo_step(cp: np.ndarray, q: np.ndarray, qd: np.ndarray, u: np.ndarray,
+             cs: np.ndarray) -> None:
+    """Advance the NDO state ``z`` of ``cs`` (N_CSTATE,) one sample with :func:`ndo_core`.
+
+    ``q, qd`` (3,) are the measured pose and velocity the law saw, ``u`` (3,)
+    the total effort applied over the sample.
+    """
+    c = ctrl_tuple(cp)
+    for ax in range(3):
+        cs[S_Z + ax] = ndo_core(c, ax, q[ax], qd[ax], u[ax], cs[S_Z + ax])
 
 
 @njit(cache=True)
