@@ -268,7 +268,8 @@ class StageTask:
         self.random_ref = isinstance(config.reference, str) and config.reference == "random"
         self.split = SPLITS[config.reference_split]
         self.ref_options = dict(config.reference_options or {})
-        self.ref_idx = np.zeros(self.n, dtype=np.int64)
+        # per member: bank row (0) and current plant sample (1), one array for the kernel
+        self.member = np.zeros((2, self.n), dtype=np.int64)
         # bank row of each member's own random curve (-1: none allocated)
         self.own_row = np.full(self.n, -1, dtype=np.int64)
         if self.random_ref:
@@ -285,17 +286,54 @@ class StageTask:
         n_la, spacing = config.lookahead
         self.la_offsets = (np.arange(1, n_la + 1) * spacing * self.decim).astype(np.int64)
         self.obs_dim = 3 * (3 + (1 if self.has_ndo else 0) + n_la + 1)
-        self.k = np.zeros(self.n, dtype=np.int64)
         self.prev_action = np.zeros((self.n, 3))
         self.noise_seed = np.zeros(self.n, dtype=np.int64)  # ``simulate(seed=...)`` equivalent
         self.residual = np.zeros((self.n, 1, 3))
-        self.ep_sse = np.zeros((self.n, 6))
-        self.ep_count = np.zeros(self.n)
-        self.ep_return = np.zeros(self.n)
+        # episode accumulators: SSE true (0:3) and measured (3:6), count (6), return (7)
+        self.ep = np.zeros((self.n, 8))
         self.ep_terminated = np.zeros(self.n, dtype=bool)
-        self._reward_true = config.reward_pose == "true"
+        self._layout = np.array([self.decim, int(config.reward_pose == "true"),
+                                 int(self.has_ndo), *self.la_offsets], dtype=np.int64)
+        self._st = tuple(self.batch.st)  # the plant-state arrays (updated in place)
         self._cfg = np.concatenate([self.scale, self.weights,
                                     [float(config.action_penalty), float(config.error_bound)]])
+
+    # ------------------------------------------------- views of the kernel's arrays
+    # (properties, not attributes: a view would come back as a copy from a pickle)
+    @property
+    def ref_idx(self) -> np.ndarray:
+        """Each member's bank row, shape (n,), int64 (a view)."""
+        return self.member[0]
+
+    @property
+    def k(self) -> np.ndarray:
+        """Each member's current plant sample, shape (n,), int64 (a view)."""
+        return self.member[1]
+
+    @property
+    def bank_pos(self) -> np.ndarray:
+        """Reference positions of the bank rows, (n_rows, T, 3) [m, rad] (a view)."""
+        return self.bank[0]
+
+    @property
+    def bank_vel(self) -> np.ndarray:
+        """Reference velocities, (n_rows, T, 3) [m/s, rad/s] (a view)."""
+        return self.bank[1]
+
+    @property
+    def bank_acc(self) -> np.ndarray:
+        """Reference accelerations, (n_rows, T, 3) [m/s², rad/s²] (a view)."""
+        return self.bank[2]
+
+    @property
+    def bank_len(self) -> np.ndarray:
+        """Length of each bank row [samples], (n_rows,) (a view)."""
+        return self.bank_meta[0]
+
+    @property
+    def bank_start(self) -> np.ndarray:
+        """Metric start of each bank row [samples], (n_rows,) (a view)."""
+        return self.bank_meta[1]
 
     # ---------------------------------------------------------------- references
     def _draw_curve(self, rng: np.random.Generator) -> Reference:
@@ -315,14 +353,11 @@ class StageTask:
                 for r in sources]
         n_rows, t = len(sources), max(lens)
         old = None
-        if hasattr(self, "bank_pos"):
+        if hasattr(self, "bank"):
             old = (self.bank_pos, self.bank_vel, self.bank_acc, self.bank_len.copy(),
                    self.bank_start.copy(), list(self._row_ref), list(self._row_info))
-        self.bank_pos = np.zeros((n_rows, t, 3))
-        self.bank_vel = np.zeros((n_rows, t, 3))
-        self.bank_acc = np.zeros((n_rows, t, 3))
-        self.bank_len = np.zeros(n_rows, dtype=np.int64)
-        self.bank_start = np.zeros(n_rows, dtype=np.int64)
+        self.bank = np.zeros((3, n_rows, t, 3))  # positions, velocities, accelerations
+        self.bank_meta = np.zeros((2, n_rows), dtype=np.int64)  # lengths, metric starts
         self._row_ref: list[Reference | None] = [None] * n_rows
         self._row_info: list[tuple[str, dict]] = [("", {})] * n_rows
         for j, r in enumerate(sources):
@@ -441,9 +476,7 @@ class StageTask:
                              packed_params=pack_params(p))
         self.k[i] = 0
         self.prev_action[i] = 0.0
-        self.ep_sse[i] = 0.0
-        self.ep_count[i] = 0.0
-        self.ep_return[i] = 0.0
+        self.ep[i] = 0.0
         self.ep_terminated[i] = False
 
     def advance(self, action: np.ndarray) -> StepOutput:
@@ -468,31 +501,27 @@ class StageTask:
             If ``action`` has a non-finite entry.
         """
         b = self.batch
-        st = b.st
         n = self.n
         obs = np.empty((n, self.obs_dim), dtype=np.float32)
-        reward = np.empty(n)
-        term = np.empty(n, dtype=bool)
-        trunc = np.empty(n, dtype=bool)
-        err_rms = np.empty((n, 6))
-        code = task_step(b.pp, st.x, st.xdot, st.v, st.v_lag, st.h, st.q_meas, st.vel, st.rng,
-                         b.cp, b.cs, b.acc, self.bank_pos, self.bank_vel, self.bank_acc,
-                         self.bank_len, self.bank_start, self.ref_idx, self.k, self.decim,
-                         action, self._cfg, self.residual, self._reward_true, self.la_offsets,
-                         self.has_ndo, self.prev_action, self.ep_sse, self.ep_count,
-                         self.ep_return, obs, reward, term, trunc, err_rms)
+        out = np.empty((n, 7))
+        flags = np.empty((n, 2), dtype=bool)
+        code = task_step(b.pp, self._st, b.cp, b.cs, b.acc, self.bank, self.bank_meta,
+                         self.member, action, self._cfg, self._layout, self.residual,
+                         self.prev_action, self.ep, obs, out, flags)
         if code >= 0:
             raise ValueError(f"action contains a non-finite value {float(action.flat[code])!r}; "
                              "actions must be finite, in [-1, 1]")
         ended = code == -2
+        term = flags[:, 0]
         if ended:
             self.ep_terminated |= term
-        return StepOutput(obs, reward, term, trunc, err_rms, ended)
+        return StepOutput(obs, out[:, 0], term, flags[:, 1], out[:, 1:], ended)
 
     def observe(self) -> np.ndarray:
         """Return the observation of every member, shape (n, obs_dim), float32."""
         out = np.empty((self.n, self.obs_dim), dtype=np.float32)
-        observe_into(out, self.batch.st, self.batch.cs, self.bank_pos, self.bank_len,
+        st = self.batch.st
+        observe_into(out, st.q_meas, st.vel, self.batch.cs, self.bank_pos, self.bank_len,
                      self.ref_idx, self.k, self.la_offsets, self.has_ndo, self.prev_action)
         return out
 
@@ -512,8 +541,8 @@ class StageTask:
             bound or a probe), ``ended_early`` (terminated before the path
             proper began, so no RMSE) and ``return``.
         """
-        c = float(self.ep_count[i])
-        rmse = (np.sqrt(self.ep_sse[i] / c) * 1e6 if c > 0 else np.full(6, np.nan))
+        c = float(self.ep[i, 6])
+        rmse = (np.sqrt(self.ep[i, 0:6] / c) * 1e6 if c > 0 else np.full(6, np.nan))
         j = int(self.ref_idx[i])
         n_path = int(self.bank_len[j] - 1 - self.bank_start[j])  # transitions on the path
         axes = tuple(DISPLAY_UNITS)
@@ -526,5 +555,5 @@ class StageTask:
             "path_fraction": min(1.0, c / n_path) if n_path > 0 else float(c > 0),
             "terminated": term,
             "ended_early": term and c == 0,
-            "return": float(self.ep_return[i]),
+            "return": float(self.ep[i, 7]),
         }

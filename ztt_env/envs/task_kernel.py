@@ -38,9 +38,10 @@ _INV_AMP = 1.0 / _AMP
 
 
 @njit(cache=True, error_model="numpy")
-def observe_into(obs: np.ndarray, st: PlantState, cs: np.ndarray, bank_pos: np.ndarray,
-                 bank_len: np.ndarray, ref_idx: np.ndarray, k: np.ndarray,
-                 la_offsets: np.ndarray, has_ndo: bool, prev_action: np.ndarray) -> None:
+def observe_into(obs: np.ndarray, q_meas: np.ndarray, vel: np.ndarray, cs: np.ndarray,
+                 bank_pos: np.ndarray, bank_len: np.ndarray, ref_idx: np.ndarray,
+                 k: np.ndarray, la_offsets: np.ndarray, has_ndo: bool,
+                 prev_action: np.ndarray) -> None:
     """Write the observation of every member into ``obs``.
 
     Parameters
@@ -49,14 +50,14 @@ def observe_into(obs: np.ndarray, st: PlantState, cs: np.ndarray, bank_pos: np.n
         Receives ``[(q_meas - r) / ERROR_SCALE, vel / VEL_SCALE,
         u_base / EFFORT_SCALE, (d_hat / EFFORT_SCALE), lookahead / amplitude,
         previous action]`` per member (see :class:`ztt_env.envs.ZTTStageEnv`).
-    st : PlantState
-        Plant state of the batch.
+    q_meas, vel : numpy.ndarray, shape (n, 3)
+        Measured pose [m, rad] and velocity estimate [m/s, rad/s] of the batch.
     cs : numpy.ndarray, shape (n, N_CSTATE)
         Controller state (base effort and NDO estimate).
-    bank_pos : numpy.ndarray, shape (n_refs, T, 3)
+    bank_pos : numpy.ndarray, shape (n_rows, T, 3)
         Reference bank positions [m, rad].
-    bank_len, ref_idx, k : numpy.ndarray of int64, shape (n_refs,), (n,), (n,)
-        Reference lengths, each member's reference and its current sample.
+    bank_len, ref_idx, k : numpy.ndarray of int64, shape (n_rows,), (n,), (n,)
+        Reference lengths, each member's bank row and its current sample.
     la_offsets : numpy.ndarray of int64, shape (n_lookahead,)
         Lookahead offsets [samples].
     has_ndo : bool
@@ -73,11 +74,11 @@ def observe_into(obs: np.ndarray, st: PlantState, cs: np.ndarray, bank_pos: np.n
         r0 = bank_pos[ri, kk, 0]
         r1 = bank_pos[ri, kk, 1]
         r2 = bank_pos[ri, kk, 2]
-        obs[i, 0] = (st.q_meas[i, 0] - r0) * _INV_ES[0]
-        obs[i, 1] = (st.q_meas[i, 1] - r1) * _INV_ES[1]
-        obs[i, 2] = (st.q_meas[i, 2] - r2) * _INV_ES[2]
+        obs[i, 0] = (q_meas[i, 0] - r0) * _INV_ES[0]
+        obs[i, 1] = (q_meas[i, 1] - r1) * _INV_ES[1]
+        obs[i, 2] = (q_meas[i, 2] - r2) * _INV_ES[2]
         for j in range(3):
-            obs[i, 3 + j] = st.vel[i, j] * _INV_VS[j]
+            obs[i, 3 + j] = vel[i, j] * _INV_VS[j]
             obs[i, 6 + j] = cs[i, K.S_UBASE + j] * _INV_EF[j]
         o = 9
         if has_ndo:
@@ -95,56 +96,52 @@ def observe_into(obs: np.ndarray, st: PlantState, cs: np.ndarray, bank_pos: np.n
 
 
 @njit(cache=True, error_model="numpy")
-def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
-              v_lag: np.ndarray, h: np.ndarray, q_meas: np.ndarray, vel: np.ndarray,
-              rng: np.ndarray, cp: np.ndarray, cs: np.ndarray, acc: np.ndarray,
-              bank_pos: np.ndarray, bank_vel: np.ndarray, bank_acc: np.ndarray,
-              bank_len: np.ndarray, bank_start: np.ndarray, ref_idx: np.ndarray,
-              k: np.ndarray, decim: int, action: np.ndarray, cfg: np.ndarray,
-              residual: np.ndarray, reward_true: bool, la_offsets: np.ndarray, has_ndo: bool,
-              prev_action: np.ndarray, ep_sse: np.ndarray, ep_count: np.ndarray,
-              ep_return: np.ndarray, obs: np.ndarray, reward: np.ndarray,
-              terminated: np.ndarray, truncated: np.ndarray, err_rms: np.ndarray) -> int:
+def task_step(pp: np.ndarray, st: tuple, cp: np.ndarray, cs: np.ndarray, acc: np.ndarray,
+              bank: np.ndarray, bank_meta: np.ndarray, member: np.ndarray,
+              action: np.ndarray, cfg: np.ndarray, layout: np.ndarray, residual: np.ndarray,
+              prev_action: np.ndarray, ep: np.ndarray, obs: np.ndarray, out: np.ndarray,
+              flags: np.ndarray) -> int:
     """Advance every member by one agent step and write its results.
 
     Parameters
     ----------
     pp : numpy.ndarray, shape (n, N_PARAMS)
         Packed plant parameters.
-    x, xdot, v, v_lag, h, q_meas, vel, rng : numpy.ndarray
+    st : tuple of numpy.ndarray
         The fields of the batch's :class:`~ztt_env.plant.state.PlantState`
-        (passed one by one: cheaper to hand over than the named tuple).
+        ``(x, xdot, v, v_lag, h, q_meas, vel, rng)`` as a plain tuple (the
+        named tuple costs more to hand over).
     cp, cs, acc : numpy.ndarray, shape (n, N_CTRL), (n, N_CSTATE), (n, N_ACC)
         Packed controller parameters, controller state and accumulators.
-    bank_pos, bank_vel, bank_acc : numpy.ndarray, shape (n_refs, T, 3)
-        Reference bank (SI).
-    bank_len, bank_start : numpy.ndarray of int64, shape (n_refs,)
-        Length and metric start of each reference [samples].
-    ref_idx, k : numpy.ndarray of int64, shape (n,)
-        Each member's reference and current sample (``k`` is advanced by ``decim``).
-    decim : int
-        Plant samples per agent step.
+    bank : numpy.ndarray, shape (3, n_rows, T, 3)
+        Reference bank (SI): positions, velocities, accelerations.
+    bank_meta : numpy.ndarray of int64, shape (2, n_rows)
+        Length and metric start of each row [samples].
+    member : numpy.ndarray of int64, shape (2, n)
+        Each member's bank row and current sample (the sample is advanced by
+        the decimation).
     action : numpy.ndarray, shape (n, 3)
         Actions; clipped to [-1, 1] and scaled into ``residual`` (n, 1, 3).
     cfg : numpy.ndarray, shape (8,)
         ``[residual_scale (3) [effort units], normalised reward weights (3),
         action_penalty, error_bound [m or rad]]``.
-    reward_true : bool
-        Reward on the true pose's error (else the measured one's).
-    la_offsets, has_ndo
-        Observation layout (:func:`observe_into`).
+    layout : numpy.ndarray of int64, shape (3 + n_lookahead,)
+        ``[decimation (plant samples per agent step), reward on the true pose
+        (1) or the measured one (0), NDO estimate observed (1/0), lookahead
+        offsets [samples]...]``.
     prev_action : numpy.ndarray, shape (n, 3)
         Receives the clipped action.
-    ep_sse, ep_count, ep_return : numpy.ndarray, shape (n, 6), (n,), (n,)
-        Episode sums of squared errors (true 0:3, measured 3:6) over the
-        reference proper, their sample count, and the return; accumulated.
+    ep : numpy.ndarray, shape (n, 8)
+        Episode accumulators, added to: sums of squared errors over the
+        reference proper (true 0:3, measured 3:6), their sample count (6)
+        and the return (7).
     obs : numpy.ndarray of float32, shape (n, obs_dim)
         Receives the observation after the step.
-    reward : numpy.ndarray, shape (n,)
-    terminated, truncated : numpy.ndarray of bool, shape (n,)
-    err_rms : numpy.ndarray, shape (n, 6)
-        Receive reward, flags and the window's RMS tracking errors, true
-        (0:3) and measured (3:6) [m, rad].
+    out : numpy.ndarray, shape (n, 7)
+        Receives the reward (0) and the window's RMS tracking errors, true
+        (1:4) and measured (4:7) [m, rad].
+    flags : numpy.ndarray of bool, shape (n, 2)
+        Receives terminated (0) and truncated (1).
 
     Returns
     -------
@@ -163,10 +160,19 @@ def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
             a = -1.0 if a < -1.0 else (1.0 if a > 1.0 else a)
             prev_action[i, j] = a
             residual[i, 0, j] = a * cfg[j]
+    decim = layout[0]
+    reward_true = layout[1] != 0
+    has_ndo = layout[2] != 0
+    la_offsets = layout[3:]
+    bank_pos = bank[0]
+    bank_len = bank_meta[0]
+    bank_start = bank_meta[1]
+    ref_idx = member[0]
+    k = member[1]
     acc[:] = 0.0
-    st = PlantState(x, xdot, v, v_lag, h, q_meas, vel, rng)
+    pst = PlantState(st[0], st[1], st[2], st[3], st[4], st[5], st[6], st[7])
     empty3 = np.zeros((n, 0, 3))
-    K.closed_loop(pp, st, cp, cs, bank_pos, bank_vel, bank_acc, ref_idx, k, decim, residual,
+    K.closed_loop(pp, pst, cp, cs, bank_pos, bank[1], bank[2], ref_idx, k, decim, residual,
                   empty3, np.zeros(n, dtype=np.int64), cfg[7], acc, empty3, empty3, empty3,
                   empty3, np.zeros((n, 0), dtype=np.int8), empty3)
     weights = cfg[3:6]
@@ -182,13 +188,13 @@ def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
             m = acc[i, K.A_SSE_MEAS + j]
             err_ms[j] = t * inv_cnt
             err_ms[3 + j] = m * inv_cnt
-            err_rms[i, j] = np.sqrt(err_ms[j])
-            err_rms[i, 3 + j] = np.sqrt(err_ms[3 + j])
+            out[i, 1 + j] = np.sqrt(err_ms[j])
+            out[i, 4 + j] = np.sqrt(err_ms[3 + j])
             if in_win:
-                ep_sse[i, j] += t
-                ep_sse[i, 3 + j] += m
+                ep[i, j] += t
+                ep[i, 3 + j] += m
         if in_win:
-            ep_count[i] += acc[i, K.A_N]
+            ep[i, 6] += acc[i, K.A_N]
         k[i] += decim
         o = 0 if reward_true else 3
         r = -((err_ms[o] * _INV_ES2[0] * weights[0] + err_ms[o + 1] * _INV_ES2[1] * weights[1])
@@ -200,12 +206,13 @@ def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
         term = acc[i, K.A_DIVERGED] != 0.0 or acc[i, K.A_PROBE] > 0
         if term:
             r = r - TERMINATION_PENALTY
-        terminated[i] = term
-        truncated[i] = (not term) and k[i] >= bank_len[ri] - 1
-        ep_return[i] += r
-        reward[i] = r
-        if terminated[i] or truncated[i]:
+        trunc = (not term) and k[i] >= bank_len[ri] - 1
+        flags[i, 0] = term
+        flags[i, 1] = trunc
+        ep[i, 7] += r
+        out[i, 0] = r
+        if term or trunc:
             ended = -2
-    observe_into(obs, st, cs, bank_pos, bank_len, ref_idx, k, la_offsets, has_ndo,
+    observe_into(obs, st[5], st[6], cs, bank_pos, bank_len, ref_idx, k, la_offsets, has_ndo,
                  prev_action)
     return ended
