@@ -27,7 +27,7 @@ from ztt_env.params import StageParams
 from ztt_env.plant.api import resolve_seeds
 from ztt_env.references import Reference
 
-__all__ = ["Evaluation", "evaluate", "paper_baseline", "relative_scores", "aggregate",
+__all__ = ["Evaluation", "Evaluator", "evaluate", "paper_baseline", "relative_scores", "aggregate",
            "CHUNK_MEMBER_STEPS"]
 
 #: With chattering, members × samples recorded per compiled call (bounds the memory:
@@ -130,6 +130,87 @@ def _noise_seeds(seeds: int | Sequence[int] | np.ndarray | None, n_refs: int,
                      f"({n_refs}, {n_plants})")
 
 
+class Evaluator:
+    """Evaluate gain sets on fixed references × plants × seeds, reusing the batches.
+
+    Packing a plant (its exact zero-order-hold matrices) costs tens of ms, far
+    more than the controller; the evaluator packs each batch layout once and,
+    on later calls with as many gain sets, only swaps the packed controllers
+    and resets the state (:meth:`baselines.LoopBatch.reset_all`), so each call
+    runs exactly as a fresh :func:`evaluate` would.
+
+    Parameters are those of :func:`evaluate` without the controllers.
+    """
+
+    def __init__(self, references: Sequence[Reference], plants: Sequence[StageParams],
+                 seeds: int | Sequence[int] | np.ndarray | None = None, *,
+                 chattering: bool = False, guard: float = DEFAULT_GUARD) -> None:
+        self.references = list(references)
+        self.plants = list(plants)
+        if not self.references:
+            raise ValueError("no references to evaluate on")
+        if not self.plants:
+            raise ValueError("no plants to evaluate on")
+        self.noise = _noise_seeds(seeds, len(self.references), len(self.plants))
+        self.chattering = bool(chattering)
+        self.guard = float(guard)
+        self._groups: dict[int, list[int]] = {}
+        for i, r in enumerate(self.references):
+            self._groups.setdefault(r.n_steps, []).append(i)
+        self._refs = {n: tuple(np.ascontiguousarray(np.stack([getattr(self.references[i], k)
+                                                              for i in idx]))
+                               for k in ("pos", "vel", "acc"))
+                      for n, idx in self._groups.items()}
+        self._batches: dict[tuple[int, int], LoopBatch] = {}
+
+    def __call__(self, controllers: Sequence[Controller]) -> Evaluation:
+        """Run every controller on every reference and plant; see :func:`evaluate`."""
+        ctrls = list(controllers)
+        refs, plist = self.references, self.plants
+        _check_inputs(ctrls, refs, plist)
+        ng, nr, npl = len(ctrls), len(refs), len(plist)
+        shape = (ng, nr, npl)
+        out = {k: np.zeros(shape + (3,)) for k in ("rmse_true", "rmse_measured", "effort_rms")}
+        chat = np.zeros(shape + (3,)) if self.chattering else None
+        sat = np.zeros(shape, dtype=np.int64)
+        probe = np.zeros(shape, dtype=np.int64)
+        div = np.zeros(shape, dtype=bool)
+        for n_steps, idx in self._groups.items():
+            # members ordered (gain, reference of the group, plant)
+            g_of, r_of, p_of = (a.ravel() for a in np.meshgrid(
+                np.arange(ng), np.asarray(idx), np.arange(npl), indexing="ij"))
+            local = {ri: k for k, ri in enumerate(idx)}
+            seed_states = resolve_seeds(self.noise[r_of, p_of].tolist(), len(g_of))
+            members = [ctrls[g] for g in g_of]
+            batch = self._batches.get((n_steps, ng))
+            if batch is None:
+                batch = LoopBatch([plist[p] for p in p_of], members, seed_states)
+                self._batches[(n_steps, ng)] = batch
+            else:
+                packed = [c.pack() for c in ctrls]
+                batch.cp[:] = np.stack([packed[g] for g in g_of])
+                batch.reset_all(seed_states)
+            pos, vel, acc = self._refs[n_steps]
+            ref_idx = np.array([local[r] for r in r_of], dtype=np.int64)
+            mstart = np.array([refs[r].metric_start for r in r_of], dtype=np.int64)
+            sq_du = _run(batch, pos, vel, acc, ref_idx, mstart, n_steps, self.guard,
+                         self.chattering)
+            a = batch.acc
+            cnt = np.maximum(a[:, K.A_N], 1.0)[:, None]
+            sel = (g_of, r_of, p_of)
+            out["rmse_true"][sel] = np.sqrt(a[:, K.A_SSE_TRUE:K.A_SSE_TRUE + 3] / cnt)
+            out["rmse_measured"][sel] = np.sqrt(a[:, K.A_SSE_MEAS:K.A_SSE_MEAS + 3] / cnt)
+            out["effort_rms"][sel] = np.sqrt(a[:, K.A_SSU:K.A_SSU + 3] / cnt)
+            sat[sel] = a[:, K.A_SAT].astype(np.int64)
+            probe[sel] = a[:, K.A_PROBE].astype(np.int64)
+            div[sel] = a[:, K.A_DIVERGED] != 0.0
+            if chat is not None and sq_du is not None:
+                n_diff = np.maximum(a[:, K.A_N] - 1.0, 1.0)[:, None]
+                chat[sel] = np.sqrt(sq_du / n_diff)
+        return Evaluation(out["rmse_true"], out["rmse_measured"], out["effort_rms"], chat,
+                          sat, probe, div)
+
+
 def evaluate(controllers: Sequence[Controller], references: Sequence[Reference],
              plants: Sequence[StageParams], seeds: int | Sequence[int] | np.ndarray | None = None,
              *, chattering: bool = False, guard: float = DEFAULT_GUARD) -> Evaluation:
@@ -160,48 +241,7 @@ def evaluate(controllers: Sequence[Controller], references: Sequence[Reference],
     -------
     Evaluation
     """
-    ctrls = list(controllers)
-    refs = list(references)
-    plist = list(plants)
-    _check_inputs(ctrls, refs, plist)
-    ng, nr, npl = len(ctrls), len(refs), len(plist)
-    noise = _noise_seeds(seeds, nr, npl)
-    shape = (ng, nr, npl)
-    out = {k: np.zeros(shape + (3,)) for k in ("rmse_true", "rmse_measured", "effort_rms")}
-    chat = np.zeros(shape + (3,)) if chattering else None
-    sat = np.zeros(shape, dtype=np.int64)
-    probe = np.zeros(shape, dtype=np.int64)
-    div = np.zeros(shape, dtype=bool)
-    by_len: dict[int, list[int]] = {}
-    for i, r in enumerate(refs):
-        by_len.setdefault(r.n_steps, []).append(i)
-    for n_steps, idx in by_len.items():
-        # members ordered (gain, reference of the group, plant)
-        g_of, r_of, p_of = (a.ravel() for a in np.meshgrid(
-            np.arange(ng), np.asarray(idx), np.arange(npl), indexing="ij"))
-        local = {ri: k for k, ri in enumerate(idx)}
-        batch = LoopBatch([plist[p] for p in p_of], [ctrls[g] for g in g_of],
-                          resolve_seeds(noise[r_of, p_of].tolist(), len(g_of)))
-        pos = np.ascontiguousarray(np.stack([refs[i].pos for i in idx]))
-        vel = np.ascontiguousarray(np.stack([refs[i].vel for i in idx]))
-        acc = np.ascontiguousarray(np.stack([refs[i].acc for i in idx]))
-        ref_idx = np.array([local[r] for r in r_of], dtype=np.int64)
-        mstart = np.array([refs[r].metric_start for r in r_of], dtype=np.int64)
-        sq_du = _run(batch, pos, vel, acc, ref_idx, mstart, n_steps, guard, chattering)
-        a = batch.acc
-        cnt = np.maximum(a[:, K.A_N], 1.0)[:, None]
-        sel = (g_of, r_of, p_of)
-        out["rmse_true"][sel] = np.sqrt(a[:, K.A_SSE_TRUE:K.A_SSE_TRUE + 3] / cnt)
-        out["rmse_measured"][sel] = np.sqrt(a[:, K.A_SSE_MEAS:K.A_SSE_MEAS + 3] / cnt)
-        out["effort_rms"][sel] = np.sqrt(a[:, K.A_SSU:K.A_SSU + 3] / cnt)
-        sat[sel] = a[:, K.A_SAT].astype(np.int64)
-        probe[sel] = a[:, K.A_PROBE].astype(np.int64)
-        div[sel] = a[:, K.A_DIVERGED] != 0.0
-        if chat is not None and sq_du is not None:
-            n_diff = np.maximum(a[:, K.A_N] - 1.0, 1.0)[:, None]
-            chat[sel] = np.sqrt(sq_du / n_diff)
-    return Evaluation(out["rmse_true"], out["rmse_measured"], out["effort_rms"], chat,
-                      sat, probe, div)
+    return Evaluator(references, plants, seeds, chattering=chattering, guard=guard)(controllers)
 
 
 def _run(batch: LoopBatch, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray,

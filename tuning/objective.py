@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from baselines import make_controller
-from baselines.evaluate import Evaluation, aggregate, evaluate, paper_baseline
+from baselines.evaluate import Evaluation, Evaluator, aggregate, paper_baseline
 from tuning.space import SearchSpace
 from ztt_env.params import StageParams
 from ztt_env.protocol import random_references, reference_seeds, training_plants
@@ -230,6 +230,9 @@ class Objective:
         if self.baseline.diverged.any() or not np.all(self.baseline.rmse_true > 0):
             raise ValueError(f"the paper's SMC-NDO diverged on the {refset.split} set; it "
                              "cannot normalise the score")
+        self._all = Evaluator(refset.references, refset.plants, refset.noise_seeds,
+                              chattering=chattering)
+        self._one: dict[int, Evaluator] = {}
 
     @property
     def n_plants(self) -> int:
@@ -254,12 +257,15 @@ class Objective:
         rs = self.refset
         if plant_index is None:
             cols = slice(None)
-            plants = rs.plants
+            evaluator = self._all
         else:
-            cols = slice(plant_index, plant_index + 1)
-            plants = [rs.plants[plant_index]]
-        ev = evaluate(self.controllers(params_list), rs.references, plants,
-                      rs.noise_seeds[:, cols], chattering=self.chattering)
+            j = int(plant_index)
+            cols = slice(j, j + 1)
+            if j not in self._one:
+                self._one[j] = Evaluator(rs.references, [rs.plants[j]], rs.noise_seeds[:, cols],
+                                         chattering=self.chattering)
+            evaluator = self._one[j]
+        ev = evaluator(self.controllers(params_list))
         base = self.baseline.rmse_true[0][:, cols]
         ratio = ev.rmse_true / base[None]  # (g, r, p, 3)
         return ratio.mean(axis=(1, 3)), ev

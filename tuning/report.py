@@ -96,7 +96,7 @@ def _trials_csv(study: Any, path: Path) -> None:
             w.writerow([t.number, t.state.name,
                         ";".join(f"{v:.6g}" for v in (t.values or [])),
                         all(c <= 0 for c in t.constraints.values()),
-                        t.user_attrs.get("reason", ""),
+                        (t.user_attrs.get("reason") or {}).get("why", ""),
                         *[t.params.get(n, "") for n in names]])
 
 

@@ -7,7 +7,7 @@ of asked trials do not pile onto one point); ``gp``: Optuna's GPSampler;
 allowed samplers are ``nsga2``, ``gp``, ``tpe`` and ``random``.
 
 Constraints: a study sets each trial's constraint values with
-``Trial.set_constraint`` (:data:`CONSTRAINT_NAMES`; feasible iff all <= 0),
+``Trial.set_constraint`` (:data:`CONSTRAINT_NAME`; feasible iff <= 0),
 which TPE, GP and NSGA-II model; CMA-ES does not support constraints, so its
 study records infeasible trials as failed (with the reason) instead.
 """
@@ -18,7 +18,7 @@ from collections.abc import Mapping
 from typing import Any
 
 __all__ = ["SAMPLERS", "MULTI_OBJECTIVE_SAMPLERS", "PRUNERS", "make_sampler", "make_pruner",
-           "supports_constraints", "is_feasible", "CONSTRAINT_NAMES"]
+           "supports_constraints", "is_feasible", "CONSTRAINT_NAME", "VIOLATIONS"]
 
 #: Single-objective sampler names.
 SAMPLERS: tuple[str, ...] = ("tpe", "gp", "cmaes", "random")
@@ -26,8 +26,11 @@ SAMPLERS: tuple[str, ...] = ("tpe", "gp", "cmaes", "random")
 MULTI_OBJECTIVE_SAMPLERS: tuple[str, ...] = ("nsga2", "gp", "tpe", "random")
 #: Pruner names (``none``: no pruning).
 PRUNERS: tuple[str, ...] = ("none", "wilcoxon", "median")
-#: Constraint names of a trial: diverged runs, saturated samples, probe-out samples.
-CONSTRAINT_NAMES: tuple[str, ...] = ("diverged_runs", "saturated_samples", "probe_out_samples")
+#: The constraint of a trial: diverged runs + saturated samples + probe-out samples
+#: (feasible iff 0); the three counts are kept apart in the trial's user attributes.
+CONSTRAINT_NAME = "violations"
+#: Names of the three counts.
+VIOLATIONS: tuple[str, ...] = ("diverged_runs", "saturated_samples", "probe_out_samples")
 
 
 def is_feasible(trial: Any) -> bool:

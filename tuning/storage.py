@@ -25,6 +25,7 @@ import fcntl
 import os
 import socket
 import threading
+import time
 import zlib
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -35,11 +36,13 @@ __all__ = ["StorageHandle", "open_storage", "WORKER_ATTR", "REASON_ATTR", "reap_
 
 #: User attribute naming the worker (host, pid) that runs a trial.
 WORKER_ATTR = "worker"
-#: User attribute holding why a trial failed or is infeasible.
+#: User attribute of a failed or infeasible trial: ``{"infeasible": bool, "why": str}``
+#: (an infeasible failure counts as a finished trial; a lost one does not).
 REASON_ATTR = "reason"
 
 _HEARTBEAT_S = 5
 _GRACE_S = 30
+_CREATE_RETRIES = 5
 _HELP = ("allowed: a journal file path (*.journal, *.log or journal:PATH), sqlite:///FILE, "
          "postgresql://USER@HOST[:PORT]/DB")
 
@@ -159,22 +162,49 @@ def reap_dead_trials(study: Any) -> list[int]:
         if pid == os.getpid() or _pid_alive(pid):
             continue
         with contextlib.suppress(optuna.exceptions.UpdateFinishedTrialError):
-            study._storage.set_trial_user_attr(t._trial_id, REASON_ATTR,
-                                               f"worker pid {pid} on {host} exited")
+            study._storage.set_trial_user_attr(
+                t._trial_id, REASON_ATTR,
+                {"infeasible": False, "why": f"worker pid {pid} on {host} exited"})
             study._storage.set_trial_state_values(t._trial_id,
                                                   state=optuna.trial.TrialState.FAIL)
             out.append(t.number)
     return out
 
 
+def _journal_backend(path: str) -> Any:
+    """Optuna's journal file backend, appending without an ``fsync`` per record.
+
+    Every storage call (each parameter, attribute and state of a trial) is one
+    appended record, and Optuna's backend ``fsync``s each: about 4.5 ms on
+    this machine's disk, 100+ ms per trial. Without it a killed or interrupted
+    worker still loses nothing it wrote (the records are in the kernel's page
+    cache); only a crash of the machine itself can drop the last records.
+    """
+    import json
+
+    from optuna.storages.journal import JournalFileBackend, JournalFileOpenLock
+
+    class _Backend(JournalFileBackend):
+        def append_logs(self, logs: list[dict[str, Any]]) -> None:
+            text = "\n".join(json.dumps(log, separators=(",", ":")) for log in logs) + "\n"
+            self._lock.acquire()
+            try:
+                with open(self._file_path, "ab") as f:
+                    f.write(text.encode("utf-8"))
+                    f.flush()
+            finally:
+                self._lock.release()
+
+    return _Backend(path, lock_obj=JournalFileOpenLock(path))
+
+
 def _journal(path: Path, url: str) -> StorageHandle:
     from optuna.storages import JournalStorage
-    from optuna.storages.journal import JournalFileBackend, JournalFileOpenLock
 
     if path.exists() and path.is_dir():
         raise ValueError(f"journal storage {str(path)!r} is a directory")
     path.parent.mkdir(parents=True, exist_ok=True)
-    backend = JournalFileBackend(str(path), lock_obj=JournalFileOpenLock(str(path)))
+    backend = _journal_backend(str(path))
     return StorageHandle(JournalStorage(backend), "journal", url,
                          Path(str(path) + ".ztt-lock"))
 
@@ -231,14 +261,21 @@ def open_storage(url: str | None, out_dir: str | Path) -> StorageHandle:
         if not rest or rest.startswith("/") and "host=" not in rest:
             raise ValueError(f"malformed storage URL {_redact(url)!r}: no host; {_HELP}")
         full = "postgresql+psycopg://" + rest
-        try:
-            rdb = optuna.storages.RDBStorage(
-                full, engine_kwargs={"connect_args": {"connect_timeout": 5},
-                                     "pool_pre_ping": True},
-                heartbeat_interval=_HEARTBEAT_S, grace_period=_GRACE_S,
-                heartbeat_stale_trial_callback=retry)
-        except (sqlalchemy.exc.SQLAlchemyError, OSError, ValueError) as exc:
-            raise _connect_error(url, exc) from None
+        for attempt in range(_CREATE_RETRIES):
+            try:
+                rdb = optuna.storages.RDBStorage(
+                    full, engine_kwargs={"connect_args": {"connect_timeout": 5},
+                                         "pool_pre_ping": True},
+                    heartbeat_interval=_HEARTBEAT_S, grace_period=_GRACE_S,
+                    heartbeat_stale_trial_callback=retry)
+                break
+            except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.ProgrammingError) as exc:
+                # two workers creating Optuna's tables at once: one wins, the other retries
+                if attempt == _CREATE_RETRIES - 1:
+                    raise _connect_error(url, exc) from None
+                time.sleep(0.5 * (attempt + 1))
+            except (sqlalchemy.exc.SQLAlchemyError, OSError, ValueError) as exc:
+                raise _connect_error(url, exc) from None
         return StorageHandle(rdb, "postgresql", _redact(url), None, rdb)
     raise ValueError(f"malformed storage URL {_redact(url)!r}: unknown scheme {scheme!r}; "
                      f"{_HELP}")

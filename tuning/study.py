@@ -32,9 +32,10 @@ from tuning.objective import (
     validation_plant_seed,
 )
 from tuning.samplers import (
-    CONSTRAINT_NAMES,
+    CONSTRAINT_NAME,
     MULTI_OBJECTIVE_SAMPLERS,
     SAMPLERS,
+    VIOLATIONS,
     is_feasible,
     make_pruner,
     make_sampler,
@@ -44,11 +45,12 @@ from tuning.space import SearchSpace, default_space
 from tuning.storage import REASON_ATTR, WORKER_ATTR, StorageHandle
 
 __all__ = ["TuneConfig", "WorkerStats", "Choice", "create_or_load", "run_worker", "choose",
-           "counted_trials", "MULTI_OBJECTIVES"]
+           "counted_trials", "is_infeasible_failure", "MULTI_OBJECTIVES", "EVAL_ATTR"]
 
 #: Second objectives of the multi-objective mode.
 MULTI_OBJECTIVES: tuple[str, ...] = ("effort", "chattering")
-_INFEASIBLE_ATTR = "infeasible"
+#: User attribute of a scored trial: per-plant scores, effort, chattering, violations.
+EVAL_ATTR = "eval"
 _INTERRUPTED = "interrupted"
 
 
@@ -216,9 +218,15 @@ def _counts(trials: Sequence[Any]) -> tuple[int, int]:
             n += 1
         elif t.state in (TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING):
             n += 1
-        elif t.state == TrialState.FAIL and t.user_attrs.get(_INFEASIBLE_ATTR):
+        elif t.state == TrialState.FAIL and is_infeasible_failure(t):
             n += 1
     return n, waiting
+
+
+def is_infeasible_failure(trial: Any) -> bool:
+    """Whether a FAIL trial was scored infeasible (it counts; a lost one does not)."""
+    r = trial.user_attrs.get(REASON_ATTR)
+    return isinstance(r, dict) and bool(r.get("infeasible"))
 
 
 def counted_trials(study: Any) -> int:
@@ -229,12 +237,13 @@ def counted_trials(study: Any) -> int:
 def _tell(study: Any, trial: Any, out: Outcome, cfg: TuneConfig, stats: WorkerStats) -> None:
     import optuna
 
-    for name, v in zip(CONSTRAINT_NAMES, out.constraints, strict=True):
-        trial.set_constraint(name, v)
-    trial.set_user_attr("per_plant", [float(x) for x in out.per_plant])
-    trial.set_user_attr("effort", out.effort)
-    if out.chattering is not None:
-        trial.set_user_attr("chattering", out.chattering)
+    # one constraint (the count of bad runs and samples) and one user attribute: every
+    # storage write is a journal append, so a trial writes as few as it can
+    trial.set_constraint(CONSTRAINT_NAME, float(sum(out.constraints)))
+    trial.set_user_attr(EVAL_ATTR, {
+        "per_plant": [float(x) for x in out.per_plant], "effort": out.effort,
+        "chattering": out.chattering,
+        "violations": dict(zip(VIOLATIONS, out.constraints, strict=True))})
     values: list[float] = [out.score]
     if cfg.multi_objective == "effort":
         values.append(out.effort)
@@ -243,13 +252,13 @@ def _tell(study: Any, trial: Any, out: Outcome, cfg: TuneConfig, stats: WorkerSt
     finite = all(math.isfinite(v) for v in values)
     if not out.feasible:
         stats.infeasible += 1
-        trial.set_user_attr(REASON_ATTR, out.reason)
     if not finite or (not out.feasible and not supports_constraints(cfg.sampler)):
-        trial.set_user_attr(_INFEASIBLE_ATTR, True)
-        if not finite:
-            trial.set_user_attr(REASON_ATTR, out.reason or "non-finite score")
+        trial.set_user_attr(REASON_ATTR, {"infeasible": True,
+                                          "why": out.reason or "non-finite score"})
         study.tell(trial, state=optuna.trial.TrialState.FAIL)
         return
+    if not out.feasible:
+        trial.set_user_attr(REASON_ATTR, {"infeasible": True, "why": out.reason})
     study.tell(trial, values)
 
 
@@ -363,7 +372,7 @@ def run_worker(cfg: TuneConfig, handle: StorageHandle, study_name: str, worker_i
             stats.interrupted = True
             for t in asked:
                 try:
-                    t.set_user_attr(REASON_ATTR, _INTERRUPTED)
+                    t.set_user_attr(REASON_ATTR, {"infeasible": False, "why": _INTERRUPTED})
                     study.tell(t, state=optuna.trial.TrialState.FAIL)
                 except Exception:  # noqa: BLE001 - already told, or storage gone
                     pass

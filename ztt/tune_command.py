@@ -181,7 +181,7 @@ def _metadata(cfg: Any, study: Any, handle: Any, choice: Any, train_paper: float
         "n_trials_requested": cfg.n_trials, "n_trials_counted": counted_trials(study),
         "n_complete": sum(t.state == TrialState.COMPLETE for t in trials),
         "n_pruned": sum(t.state == TrialState.PRUNED for t in trials),
-        "n_infeasible": sum(bool(t.user_attrs.get("reason")) and t.state != TrialState.PRUNED
+        "n_infeasible": sum(bool((t.user_attrs.get("reason") or {}).get("infeasible"))
                             for t in trials),
         "training": {**tr.info, "n_references": len(tr.references)},
         "validation": {**va.info, "n_references": len(va.references)},

@@ -1,0 +1,359 @@
+"""Tests of the Optuna gain tuner (tuning/, baselines.evaluate, ztt tune / ztt compare)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+optuna = pytest.importorskip("optuna")
+
+from baselines import SMCNDOGains, make_controller, simulate  # noqa: E402
+from baselines.evaluate import aggregate, evaluate, paper_baseline, relative_scores  # noqa: E402
+from tuning.objective import Band, Objective, reference_set  # noqa: E402
+from tuning.space import default_space, parse_bounds  # noqa: E402
+from tuning.storage import open_storage  # noqa: E402
+from tuning.study import TuneConfig, choose, counted_trials, run_worker  # noqa: E402
+from ztt.cli import main  # noqa: E402
+from ztt.experiments.bench import load_gains_file  # noqa: E402
+from ztt_env import StageParams  # noqa: E402
+from ztt_env.protocol import random_references, training_plants  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+#: A tiny, fast study: one short curve per band on two plants.
+TINY = ["--references", "2", "--plants", "2", "--validation", "2", "--validation-plants", "2",
+        "--top-k", "2", "--no-figures", "--no-progress"]
+
+
+def _tiny_set(split: str = "train", n_refs: int = 2, n_plants: int = 2, seed: int = 0):
+    return reference_set(split, n_refs, n_plants, seed, duration=0.2, lead_in=0.05, dwell=0.05)
+
+
+# ----------------------------------------------------------------- search space
+def test_space_names_roundtrip_and_paper_inside():
+    sp = default_space("smc_ndo")
+    assert len(sp.param_names()) == 18 and "l_theta_y" in sp.param_names()
+    paper = sp.paper_gains()
+    params = sp.params_from_gains(paper)
+    assert SMCNDOGains(**sp.gains_from_params(params)) == paper
+    shared = default_space("smc_ndo", shared=True)
+    assert shared.param_names() == ["lambda_p", "lambda_i", "lambda_d", "a1", "a2", "l"]
+    for name, d in sp.distributions().items():  # every gain spanning decades is log-uniform
+        assert d.log and d.high / d.low >= 100, name
+    assert default_space("pid").distributions()["kd_Z"].log is False  # kd from 0 (the paper's)
+
+
+@pytest.mark.parametrize("bounds, match", [
+    ({"l": (100.0, 10.0)}, "is empty"),
+    ({"l": (0.0, 10.0)}, "must be > 0"),
+    ({"l": (200.0, 1e3)}, "exclude the paper's l=100"),
+    ({"nope": (1.0, 2.0)}, "unknown smc_ndo gain 'nope'"),
+])
+def test_bad_bounds(bounds, match):
+    with pytest.raises(ValueError, match=match):
+        default_space("smc_ndo", bounds=bounds)
+
+
+def test_parse_bounds():
+    assert parse_bounds("l=10:1e4, a1=0.1:10") == {"l": (10.0, 1e4), "a1": (0.1, 10.0)}
+    with pytest.raises(ValueError, match="NAME=LOW:HIGH"):
+        parse_bounds("l=10")
+
+
+# ------------------------------------------------------------ batched evaluation
+def test_evaluate_matches_recorded_runs():
+    """Each batch member equals simulate() of that run, checked with numpy on its arrays."""
+    refs = random_references("train", [3, 4], duration=0.15, lead_in=0.05, dwell=0.02,
+                             max_freq=5.0)
+    plants = training_plants(2, seed=1)
+    gains = [SMCNDOGains.paper(), SMCNDOGains(l=[800.0, 600.0, 400.0])]
+    ctrls = [make_controller("smc_ndo", g) for g in gains]
+    seeds = np.array([[11, 12], [13, 14]])
+    ev = evaluate(ctrls, refs, plants, seeds, chattering=True)
+    for g, c in enumerate(ctrls):
+        for i, ref in enumerate(refs):
+            for j, p in enumerate(plants):
+                run = simulate(ref, c, p, seed=int(seeds[i, j]))
+                w = slice(ref.metric_start, None)
+                e = run.q_true[w] - ref.pos[w]
+                np.testing.assert_allclose(ev.rmse_true[g, i, j], np.sqrt(np.mean(e**2, 0)),
+                                           rtol=1e-12)
+                em = run.q_meas[w] - ref.pos[w]
+                np.testing.assert_allclose(ev.rmse_measured[g, i, j],
+                                           np.sqrt(np.mean(em**2, 0)), rtol=1e-12)
+                np.testing.assert_allclose(ev.effort_rms[g, i, j],
+                                           np.sqrt(np.mean(run.effort[w] ** 2, 0)), rtol=1e-12)
+                du = np.diff(run.effort[w], axis=0)
+                np.testing.assert_allclose(ev.chattering[g, i, j], np.sqrt(np.mean(du**2, 0)),
+                                           rtol=1e-10)
+                assert ev.saturation_count[g, i, j] == np.count_nonzero(run.flags[w] & 1)
+    assert ev.feasible.all()
+
+
+def test_paper_gains_score_exactly_one_and_cvar():
+    """Same runs (same noise seeds) as the denominator: the ratio is 1 up to rounding.
+
+    The paper's gains run bit-identically to the baseline, so every per-axis ratio
+    is exactly 1.0; averaging 3 axes and a few runs of ones rounds to 1.0 within
+    a few ulp (tolerance 1e-12, far above 1e-16 x the number of terms).
+    """
+    rs = _tiny_set()
+    base = paper_baseline(rs.references, rs.plants, rs.noise_seeds)
+    ev = evaluate([make_controller("smc_ndo")], rs.references, rs.plants, rs.noise_seeds)
+    np.testing.assert_allclose(relative_scores(ev, base), 1.0, rtol=0, atol=1e-12)
+    per_plant = np.array([[1.0, 3.0, 2.0, 8.0]])
+    assert aggregate(per_plant)[0] == pytest.approx(3.5)
+    assert aggregate(per_plant, 0.5)[0] == pytest.approx(5.5)  # mean of the 2 worst (8, 3)
+    assert aggregate(per_plant, 0.25)[0] == pytest.approx(8.0)
+
+
+def test_objective_deterministic_for_a_seed():
+    sp = default_space("smc_ndo")
+    p = sp.params_from_gains(SMCNDOGains(l=[500.0, 700.0, 900.0]))
+    a = Objective(sp, _tiny_set(seed=3))([p])[0]
+    b = Objective(sp, _tiny_set(seed=3))([p])[0]
+    c = Objective(sp, _tiny_set(seed=4))([p])[0]
+    assert a.score == b.score and np.array_equal(a.per_plant, b.per_plant)
+    assert c.score != a.score  # another seed: other curves, plants and noise
+
+
+def test_infeasible_gains_are_flagged_with_reason():
+    """l/m dt > 2 makes the observer's forward Euler unstable (θy: m = 0.69, l = 2e4)."""
+    sp = default_space("smc_ndo")
+    bad = sp.params_from_gains(SMCNDOGains(l=[100.0, 100.0, 2e4]))
+    out = Objective(sp, _tiny_set())([bad])[0]
+    assert not out.feasible and "diverged" in out.reason and out.constraints[0] > 0
+
+
+# --------------------------------------------------------------------- studies
+def _cfg(**kw) -> TuneConfig:
+    base = dict(n_trials=10, n_references=2, n_plants=2, n_validation=2, n_validation_plants=2,
+                top_k=3, batch=4)
+    base.update(kw)
+    return TuneConfig(**base)
+
+
+def _tiny_objective(cfg: TuneConfig) -> Objective:
+    rs = reference_set("train", cfg.n_references, cfg.n_plants, cfg.seed, duration=0.2,
+                       lead_in=0.05, dwell=0.05)
+    return Objective(cfg.space(), rs, cfg.cvar_alpha,
+                     chattering=cfg.multi_objective == "chattering")
+
+
+@pytest.mark.parametrize("sampler", ["tpe", "gp", "cmaes", "random"])
+def test_study_trial0_is_paper_and_counts_exact(tmp_path, sampler):
+    cfg = _cfg(sampler=sampler)
+    h = open_storage(None, tmp_path)
+    run_worker(cfg, h, "s", objective=_tiny_objective(cfg))
+    study = optuna.load_study(study_name="s", storage=h.storage)
+    trials = study.get_trials()
+    assert [t.number for t in trials] == list(range(10)) and counted_trials(study) == 10
+    t0 = trials[0]
+    assert t0.user_attrs.get("paper") and t0.params == cfg.space().params_from_gains(
+        cfg.space().paper_gains())
+    assert t0.value == pytest.approx(1.0, abs=1e-12)  # see test_paper_gains_score_exactly_one
+    choice = choose(cfg, study, _tiny_set("validation"))
+    assert choice.paper_validation_score == pytest.approx(1.0, abs=1e-12)
+    assert choice.validation_score <= 1.0 + 1e-12  # the paper is a candidate
+
+
+def test_cmaes_records_infeasible_as_failed_with_reason(tmp_path):
+    cfg = _cfg(sampler="cmaes", n_trials=3, batch=3, bounds={"l": (10.0, 3e4)})
+    h = open_storage(None, tmp_path)
+    from tuning.study import create_or_load
+
+    study = create_or_load(cfg, h, "s")
+    bad = cfg.space().params_from_gains(SMCNDOGains(l=[100.0, 100.0, 2.5e4]))
+    study.enqueue_trial(bad)
+    run_worker(cfg, h, "s", objective=_tiny_objective(cfg))
+    failed = [t for t in study.get_trials() if t.state == optuna.trial.TrialState.FAIL]
+    assert failed and "diverged" in failed[0].user_attrs["reason"]["why"]
+    assert counted_trials(study) == 3  # an infeasible failure counts as a finished trial
+
+
+def test_wilcoxon_pruner_reports_per_plant(tmp_path):
+    cfg = _cfg(n_plants=3, pruner="wilcoxon", n_trials=12)
+    h = open_storage(None, tmp_path)
+    run_worker(cfg, h, "s", objective=_tiny_objective(cfg))
+    study = optuna.load_study(study_name="s", storage=h.storage)
+    done = [t for t in study.get_trials() if t.state == optuna.trial.TrialState.COMPLETE]
+    assert all(sorted(t.intermediate_values) == [0, 1, 2] for t in done)
+    for t in done:  # the final mean score is the mean of the per-plant reports
+        assert t.value == pytest.approx(np.mean(list(t.intermediate_values.values())))
+    assert counted_trials(study) == 12
+
+
+def test_multi_objective_pareto_front(tmp_path):
+    cfg = _cfg(multi_objective="effort", sampler="nsga2", n_trials=12)
+    h = open_storage(None, tmp_path)
+    run_worker(cfg, h, "s", objective=_tiny_objective(cfg))
+    study = optuna.load_study(study_name="s", storage=h.storage)
+    choice = choose(cfg, study, _tiny_set("validation"))
+    front = np.array([p["values"] for p in choice.pareto])
+    allv = np.array([t.values for t in study.get_trials()
+                     if t.state == optuna.trial.TrialState.COMPLETE
+                     and all(v <= 0 for v in t.constraints.values())])
+    for v in front:  # no feasible trial dominates a front member (checked by brute force)
+        assert not np.any(np.all(allv <= v, axis=1) & np.any(allv < v, axis=1))
+    paper = [t for t in study.get_trials() if t.user_attrs.get("paper")][0]
+    assert paper.values[1] == pytest.approx(1.0, abs=1e-12)  # effort relative to the paper's
+
+
+def test_study_with_other_options_is_refused(tmp_path):
+    h = open_storage(None, tmp_path)
+    cfg = _cfg(n_trials=1)
+    run_worker(cfg, h, "s", objective=_tiny_objective(cfg))
+    with pytest.raises(ValueError, match="made with other options"):
+        run_worker(_cfg(n_trials=1, seed=5), h, "s", objective=_tiny_objective(cfg))
+
+
+# ----------------------------------------------------------------- the CLI
+@pytest.mark.parametrize("argv, match", [
+    (["tune", "smc_ndo", "--bounds", "l=100:10"], "bounds of l"),
+    (["tune", "lqr"], "unknown controller 'lqr'"),
+    (["tune", "smc_ndo", "--sampler", "annealing"], "unknown single-objective sampler"),
+    (["tune", "smc_ndo", "--storage", "mysql+nothing"], "malformed storage URL"),
+    (["tune", "smc_ndo", "--storage", "sqlite://nofile"], "malformed storage URL"),
+    (["tune", "smc_ndo", "--storage", "postgresql://ztt@127.0.0.1:1/ztt"],
+     "cannot open storage"),
+])
+def test_cli_errors_are_one_line(tmp_path, capsys, argv, match):
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("ztt: error: ") and match in err[0], err
+
+
+def test_cli_tune_writes_bench_gains(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["tune", "smc_ndo", "--n-trials", "6", "--batch", "3", *TINY,
+                 "--out", str(out)]) == 0
+    meta = json.loads((out / "gains.json").read_text())["study"]
+    gains = load_gains_file(out / "gains.json")["smc_ndo"]
+    assert gains == meta["gains"] and SMCNDOGains(**gains)  # the ztt bench --gains format
+    assert meta["scores"]["paper_train"] == pytest.approx(1.0, abs=1e-12)
+    assert meta["n_trials_counted"] == 6 and (out / "study.md").is_file()
+    # a rerun with more trials resumes the same study
+    assert main(["tune", "smc_ndo", "--n-trials", "9", "--batch", "3", *TINY,
+                 "--out", str(out)]) == 0
+    study = optuna.load_study(study_name="ztt-smc_ndo",
+                              storage=open_storage(None, out).storage)
+    assert [t.number for t in study.get_trials()] == list(range(9))
+
+
+def _spawn(args: list[str], **kw) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen([PY, "-m", "ztt.cli", *args], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _two_workers(storage: str, tmp_path: Path, n: int = 40) -> None:
+    # batch 1 and 40 trials: seconds of work each, so the two processes overlap
+    procs = [_spawn(["tune", "smc_ndo", "--n-trials", str(n), "--batch", "1", "--sampler",
+                     "random", "--storage", storage, "--study-name", "two", *TINY,
+                     "--seed", "0", "--out", str(tmp_path / f"w{i}")]) for i in range(2)]
+    for p in procs:
+        _, err = p.communicate(timeout=240)
+        assert p.returncode == 0, err[-2000:]
+
+
+def _check_exact(storage: object, n: int) -> None:
+    study = optuna.load_study(study_name="two", storage=storage)
+    trials = study.get_trials()
+    numbers = [t.number for t in trials]
+    assert sorted(numbers) == list(range(n))  # exactly n, none duplicated, none lost
+    assert all(t.state.is_finished() for t in trials)
+    assert sum(bool(t.user_attrs.get("paper")) for t in trials) == 1
+    workers = {t.user_attrs["worker"]["pid"] for t in trials}
+    assert len(workers) == 2  # both processes ran trials
+
+
+def test_two_workers_on_one_journal_file(tmp_path):
+    path = tmp_path / "shared.journal"
+    _two_workers(str(path), tmp_path)
+    _check_exact(open_storage(str(path), tmp_path).storage, 40)
+
+
+@pytest.mark.slow  # ~25 s: a PostgreSQL server and two worker processes
+def test_two_workers_on_postgresql(tmp_path):
+    pgserver = pytest.importorskip("pgserver", reason="pgserver is not installed")
+    try:
+        srv = pgserver.get_server(str(tmp_path / "pg"), cleanup_mode="stop")
+        uri = srv.get_uri()
+    except Exception as exc:  # noqa: BLE001 - any failure to start is a skip
+        pytest.skip(f"pgserver could not start a PostgreSQL server here: {exc}")
+    try:
+        _two_workers(uri, tmp_path)
+        _check_exact(open_storage(uri, tmp_path).storage, 40)
+    finally:
+        srv.cleanup()
+
+
+def test_killed_study_resumes(tmp_path):
+    """SIGKILL a worker mid-study; a rerun keeps its trials and completes the rest."""
+    out = tmp_path / "o"
+    args = ["tune", "smc_ndo", "--n-trials", "60", "--sampler", "random", *TINY,
+            "--out", str(out)]
+    p = _spawn([*args, "--batch", "1"])
+    storage = None
+    deadline = time.time() + 120
+    n_done = 0
+    while time.time() < deadline and p.poll() is None:
+        time.sleep(0.3)
+        if (out / "study.journal").exists():
+            storage = storage or open_storage(None, out).storage
+            try:
+                study = optuna.load_study(study_name="ztt-smc_ndo", storage=storage)
+            except KeyError:
+                continue
+            n_done = sum(t.state.is_finished() for t in study.get_trials())
+            if n_done >= 10:
+                break
+    assert p.poll() is None, "the study finished before it could be killed; make it longer"
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    before = {t.number: t.params for t in optuna.load_study(
+        study_name="ztt-smc_ndo", storage=open_storage(None, out).storage).get_trials()
+        if t.state == optuna.trial.TrialState.COMPLETE}
+    assert len(before) >= 10
+    q = _spawn([*args, "--batch", "8"])  # the batch size is not part of the study
+    _, err = q.communicate(timeout=240)
+    assert q.returncode == 0, err[-2000:]
+    study = optuna.load_study(study_name="ztt-smc_ndo", storage=open_storage(None, out).storage)
+    after = {t.number: t for t in study.get_trials()}
+    assert all(after[k].params == v for k, v in before.items())  # kept
+    assert counted_trials(study) == 60
+    lost = [t for t in after.values() if t.state == optuna.trial.TrialState.FAIL]
+    assert all("exited" in t.user_attrs["reason"]["why"] for t in lost)  # the killed running one(s)
+    assert len(lost) <= 1  # batch 1: at most the running trial is lost
+    assert counted_trials(study) == sum(t.state.is_finished() for t in after.values()) - len(lost)
+
+
+# ------------------------------------------------------------- held-out report
+def test_heldout_paper_against_itself_is_zero(tmp_path):
+    """Tuned = paper gains: identical runs, so every reduction is exactly 0."""
+    from ztt.experiments.heldout import heldout_markdown, run_heldout, write_heldout
+
+    paper = SMCNDOGains.paper().to_dict()
+    data = run_heldout("smc_ndo", paper, references=["logo"], speeds=[5.0], noise_seeds=[0],
+                       plants=[StageParams().randomize(1000)], time_scale=0.05,
+                       log=lambda s: None)
+    row = data["rows"]["logo x5"]
+    for red in row["reduction_true"].values():
+        assert all(v == 0.0 for v in red.values())
+    assert not data["acceptance"]["all_met"]  # 0 % is below the 30 % target
+    files = write_heldout(data, tmp_path, figure=False)
+    assert "logo x5" in heldout_markdown(data) and all(f.is_file() for f in files)
+
+
+def test_band_options_reach_the_reference():
+    rs = reference_set("train", 1, 1, 0, duration=0.2, bands=(Band(1.0, 2.0, 0.5, 0.5),))
+    f = np.array(rs.references[0].info["frequencies_hz"])
+    assert np.all((f >= 1.0) & (f <= 2.0))
