@@ -255,6 +255,11 @@ class StageTask:
         self.cfg = config
         self.n = int(n)
         p = config.params
+        self.params = p  # the nominal plant (``config.params`` builds a new one each time)
+        # packing a plant costs milliseconds (three matrix exponentials): the nominal
+        # one is packed once, plants given to reset(options=...) once per object
+        self._packed_nominal = pack_params(p)
+        self._packed: dict[int, tuple[StageParams, np.ndarray]] = {}
         self.dt = p.dt
         self.decim = int(config.control_decimation)
         ctrl = config.base_controller
@@ -437,6 +442,16 @@ class StageTask:
                          self.bank_acc[j, :m], int(self.bank_start[j]), info)
 
     # ------------------------------------------------------------------- episode
+    def _pack(self, p: StageParams) -> np.ndarray:
+        """Packed parameters of ``p``, cached by object (StageParams is frozen)."""
+        hit = self._packed.get(id(p))
+        if hit is None or hit[0] is not p:
+            if len(self._packed) > 256:
+                self._packed.clear()
+            hit = (p, pack_params(p))
+            self._packed[id(p)] = hit
+        return hit[1]
+
     def reset_one(self, i: int, rng: np.random.Generator, *, override_row: int | None = None,
                   plant_params: StageParams | None = None) -> None:
         """Start member ``i``'s next episode, drawing from its generator ``rng``.
@@ -468,12 +483,15 @@ class StageTask:
             self.ref_idx[i] = self.own_row[i]
         else:
             self.ref_idx[i] = 0
-        p = self.cfg.params if plant_params is None else plant_params
-        if plant_params is None and self.cfg.randomize is not None:
-            p = p.randomize(rng, self.cfg.randomize)
+        if plant_params is not None:
+            packed = self._pack(plant_params)
+        elif self.cfg.randomize is not None:
+            packed = pack_params(self.params.randomize(rng, self.cfg.randomize))
+        else:
+            packed = self._packed_nominal
         self.noise_seed[i] = int(rng.integers(0, 2**63 - 1))
         self.batch.reset_one(i, seed_state=seed_states([int(self.noise_seed[i])])[0],
-                             packed_params=pack_params(p))
+                             packed_params=packed)
         self.k[i] = 0
         self.prev_action[i] = 0.0
         self.ep[i] = 0.0
