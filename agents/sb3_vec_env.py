@@ -28,7 +28,8 @@ the next :meth:`~ZTTStageSB3VecEnv.reset`, as ``DummyVecEnv`` of single envs
 seeded ``s + i`` would: identical rollouts, random references included (each
 sub-env draws a fresh curve from its own stream at every episode).
 ``set_options`` takes the native env's reset options (``reference``,
-``plant_params``; one dict for all sub-envs), used at the next reset only.
+``plant_params``), used at the next reset only: one dict for all sub-envs,
+or one per sub-env (merged into per-sub-env lists).
 """
 
 from __future__ import annotations
@@ -98,11 +99,7 @@ class ZTTStageSB3VecEnv(VecEnv):
         """
         seeds = list(self._seeds)
         seed_arg = None if all(s is None for s in seeds) else seeds
-        opts = self._options
-        if any(opts) and any(o != opts[0] for o in opts):
-            raise ValueError("the native env takes one options dict for all sub-envs; got "
-                             f"different options per sub-env: {opts!r}")
-        obs, info = self.venv.reset(seed=seed_arg, options=dict(opts[0]) if opts[0] else None)
+        obs, info = self.venv.reset(seed=seed_arg, options=_merge_options(self._options))
         self.reset_infos = _split_info(info, self.num_envs)
         self._reset_seeds()
         self._reset_options()
@@ -194,6 +191,22 @@ class ZTTStageSB3VecEnv(VecEnv):
         if idx != list(range(self.num_envs)):
             raise ValueError(f"{what}: the {self.num_envs} sub-envs share one native "
                              f"ZTTStageVectorEnv, so indices must be all of them, got {idx}")
+
+
+def _merge_options(opts: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """Turn SB3's per-env options into the native env's one dict.
+
+    Dicts holding the same objects pass as one; different ones become, per
+    key, a list with one value per sub-env (``None`` where a sub-env's dict
+    lacks the key: that sub-env keeps the configured value).
+    """
+    if not any(opts):
+        return None
+    first = opts[0]
+    if all(o.keys() == first.keys() and all(o[k] is first[k] for k in o) for o in opts):
+        return dict(first)
+    keys = sorted({k for o in opts for k in o})
+    return {k: [o.get(k) for o in opts] for k in keys}
 
 
 def _split_info(info: dict[str, Any], n: int) -> list[dict[str, Any]]:

@@ -149,9 +149,11 @@ def test_seed_options_and_attribute_contract() -> None:
     venv.reset()
     assert venv._options == [{}, {}]  # options are used once, as seeds
     assert np.array_equal(venv.venv.task.batch.pp[1], pack_params(plant))
-    venv.set_options([{"a": 1}, {"a": 2}])
-    with pytest.raises(ValueError, match="one options dict for all sub-envs"):
-        venv.reset()
+    other = StageParams().randomize(1000)
+    venv.set_options([{"plant_params": other}, {}])  # per sub-env: merged into lists
+    venv.reset()
+    assert np.array_equal(venv.venv.task.batch.pp[0], pack_params(other))
+    assert np.array_equal(venv.venv.task.batch.pp[1], pack_params(StageParams()))
     assert venv.get_attr("num_envs") == [2, 2] and venv.get_attr("config", 1)[0].reference is REF
     assert venv.render_mode is None and venv.env_is_wrapped(gym.Wrapper) == [False, False]
     venv.set_attr("tag", 7)
