@@ -222,7 +222,8 @@ def test_peaks_reach_amplitude(defaults: dict[str, Reference]) -> None:
     peak = {n: np.max(np.abs(defaults[n].pos), axis=0) for n in AMPLITUDE_SHAPES}
     np.testing.assert_allclose(peak["star"], DEFAULT_AMPLITUDE, rtol=1e-9)
     np.testing.assert_allclose(peak["logo"][1:], DEFAULT_AMPLITUDE[1:], rtol=1e-9)
-    np.testing.assert_allclose(peak["logo"][0], 0.2 * DEFAULT_AMPLITUDE[0], rtol=1e-6)
+    lift = SHAPE_OPTIONS["logo"]["lift"]  # the pen-up Z lift, a fraction of amp_Z
+    np.testing.assert_allclose(peak["logo"][0], lift * DEFAULT_AMPLITUDE[0], rtol=1e-6)
     np.testing.assert_allclose(peak["spiral"][[0, 2]], DEFAULT_AMPLITUDE[[0, 2]], rtol=1e-9)
     np.testing.assert_allclose(peak["sine"], 0.8 * DEFAULT_AMPLITUDE, rtol=1e-6)
 
