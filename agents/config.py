@@ -1,0 +1,230 @@
+"""Configuration of a residual agent: what it was trained on, how, and its observation layout.
+
+One :class:`AgentConfig` is saved beside every model (``config.json``), so an
+agent can be rebuilt, evaluated and resumed with the very env it learned on.
+The config never names a test reference (docs/model.md §7): training and
+validation use ``random`` curves only.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["ALGOS", "BASES", "FEATURES", "AgentConfig", "read_gains_file", "base_controller"]
+
+#: Algorithms by name (SAC is the default).
+ALGOS: tuple[str, ...] = ("sac", "td3", "ppo")
+#: Base controllers by name (``"none"``: the agent is the whole controller).
+BASES: tuple[str, ...] = ("smc_ndo", "smc", "pid", "none")
+#: Observation feature sets the policy sees (see :mod:`agents.features`).
+FEATURES: tuple[str, ...] = ("all", "reference")
+
+
+def _positive_int(name: str, value: Any, lo: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
+        raise ValueError(f"{name}={value!r} must be an integer >= {lo}")
+    return int(value)
+
+
+def _nonneg(name: str, value: Any) -> float:
+    v = float(value)
+    if not (math.isfinite(v) and v >= 0):
+        raise ValueError(f"{name}={value!r} must be a finite number >= 0")
+    return v
+
+
+def read_gains_file(path: str | Path, base: str) -> dict[str, Any]:
+    """Read the gains of ``base`` from a ``ztt bench --gains`` / ``ztt tune`` JSON file.
+
+    The file holds ``{"pid": {...}, "smc": {...}, "smc_ndo": {...}}`` (keys
+    may be spelled as in the paper, ``"SMC-NDO"``), optionally under a
+    top-level ``"gains"`` object.
+
+    Parameters
+    ----------
+    path : str or Path
+        The JSON file.
+    base : str
+        The controller whose gains are wanted (one of :data:`BASES` but ``"none"``).
+
+    Returns
+    -------
+    dict
+        The gains, validated by the controller's gain class.
+
+    Raises
+    ------
+    ValueError
+        A missing or unreadable file, or no valid gains for ``base`` in it.
+    """
+    from baselines import GAINS
+
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"gains file {str(path)!r} does not exist")
+    try:
+        data = json.loads(p.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"gains file {str(path)!r} is not valid JSON: {exc}") from None
+    if isinstance(data, dict) and isinstance(data.get("gains"), dict):
+        data = data["gains"]
+    if not isinstance(data, dict):
+        raise ValueError(f"gains file {str(path)!r} must hold a JSON object keyed by "
+                         f"controller ({sorted(GAINS)})")
+    found = {str(k).lower().replace("-", "_"): v for k, v in data.items()}
+    if base not in found or not isinstance(found[base], dict):
+        raise ValueError(f"gains file {str(path)!r} has no gains for base {base!r}; it has "
+                         f"{sorted(found)}")
+    gains = dict(found[base])
+    GAINS[base].from_dict(gains)  # raises ValueError naming the bad gain
+    return gains
+
+
+def base_controller(base: str, gains: dict[str, Any] | None = None, dt: float = 1e-4) -> Any:
+    """Build the base :class:`baselines.Controller` (paper gains unless ``gains``)."""
+    from baselines import make_controller
+
+    return make_controller(base, gains if base != "none" else None, dt=dt)
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Everything that defines a residual agent's training run.
+
+    Parameters
+    ----------
+    algo : {"sac", "td3", "ppo"}
+        The learner.
+    base : {"smc_ndo", "smc", "pid", "none"}
+        Base controller; ``gains`` its gains (None: the paper's Table 2).
+    gains_file : str or None
+        Where ``gains`` came from (recorded only).
+    timesteps : int
+        Env steps (agent steps, summed over the sub-envs) to train, >= 1.
+    n_envs : int
+        Plants stepped together in the native vector env.
+    seed : int
+        Seed of the learner and of the env streams.
+    residual_scale : tuple of 3 float or None
+        Effort of a full action per axis [effort units]; None: the env's
+        default for the base controller.
+    features : {"all", "reference"}
+        What the policy sees: the whole observation, or only the reference
+        lookahead and the previous action (a feed-forward residual that
+        cannot amplify sensor noise).
+    rate_penalty, action_penalty : float
+        Reward penalties on ``|a_t - a_{t-1}|²`` and ``|a_t|²`` (actions in [-1, 1]).
+    reward_weights : tuple of 3 float or None
+        Per-axis reward weights; None: ``1 / e_base²`` from the base's
+        true-pose RMSE on training curves, so that each axis counts by its
+        error relative to the base (the score of docs/model.md §7).
+    episode_duration : float
+        Path proper of the training curves [s].
+    reference_options : dict
+        Options of the ``random`` training curves (``max_freq``, ...), passed to the env.
+    randomize : bool
+        Train on domain-randomised plants (docs/model.md §2) as well.
+    control_decimation : int
+        Plant samples per agent step.
+    lookahead : tuple of 2 int
+        ``(n, spacing)`` of the reference lookahead in the observation.
+    hyper : dict
+        Learner hyperparameters (see :func:`agents.residual.default_hyper`).
+    val_every : int
+        Env steps between validations.
+    val_curves : int
+        Validation curves per speed group (each group: a spread of ``random``
+        curves of the validation split; see :mod:`agents.validation`).
+    """
+
+    algo: str = "sac"
+    base: str = "smc_ndo"
+    gains: dict[str, Any] | None = None
+    gains_file: str | None = None
+    timesteps: int = 300_000
+    n_envs: int = 16
+    seed: int = 0
+    residual_scale: tuple[float, float, float] | None = None
+    features: str = "reference"
+    rate_penalty: float = 0.0
+    action_penalty: float = 1e-3
+    reward_weights: tuple[float, float, float] | None = None
+    episode_duration: float = 2.0
+    reference_options: dict[str, Any] = field(default_factory=dict)
+    randomize: bool = True
+    control_decimation: int = 10
+    lookahead: tuple[int, int] = (5, 10)
+    hyper: dict[str, Any] = field(default_factory=dict)
+    val_every: int = 50_000
+    val_curves: int = 4
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"unknown algorithm {self.algo!r}; allowed: {list(ALGOS)}")
+        if self.base not in BASES:
+            raise ValueError(f"unknown base controller {self.base!r}; allowed: {list(BASES)}")
+        if self.features not in FEATURES:
+            raise ValueError(f"features={self.features!r}; allowed: {list(FEATURES)}")
+        _positive_int("timesteps", self.timesteps)
+        _positive_int("n_envs", self.n_envs)
+        _positive_int("val_every", self.val_every)
+        _positive_int("val_curves", self.val_curves)
+        _positive_int("seed", self.seed, lo=0)
+        _positive_int("control_decimation", self.control_decimation)
+        _nonneg("rate_penalty", self.rate_penalty)
+        _nonneg("action_penalty", self.action_penalty)
+        if self.residual_scale is not None:
+            rs = np.asarray(self.residual_scale, dtype=float)
+            if rs.ndim == 0:
+                rs = np.repeat(rs, 3)
+            if rs.shape != (3,) or not np.all(np.isfinite(rs)) or np.any(rs <= 0):
+                raise ValueError(f"residual_scale={self.residual_scale!r} must be 1 or 3 "
+                                 "finite values > 0 [effort units]")
+            object.__setattr__(self, "residual_scale", tuple(float(x) for x in rs))
+        if self.reward_weights is not None:
+            object.__setattr__(self, "reward_weights",
+                               tuple(float(x) for x in self.reward_weights))
+        object.__setattr__(self, "lookahead", tuple(int(x) for x in self.lookahead))
+        if not (math.isfinite(self.episode_duration) and self.episode_duration > 0):
+            raise ValueError(f"episode_duration={self.episode_duration!r} must be > 0 [s]")
+        if self.gains is not None and self.base != "none":
+            from baselines import GAINS
+
+            GAINS[self.base].from_dict(self.gains)
+
+    def controller(self, dt: float = 1e-4) -> Any:
+        """Return the base :class:`baselines.Controller`."""
+        return base_controller(self.base, self.gains, dt)
+
+    def replace(self, **changes: Any) -> AgentConfig:
+        """Return a copy with ``changes`` applied (validated again)."""
+        d = asdict(self)
+        d.update(changes)
+        return AgentConfig(**d)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return a JSON-serialisable dict."""
+        d = asdict(self)
+        for k in ("residual_scale", "reward_weights", "lookahead"):
+            if d[k] is not None:
+                d[k] = list(d[k])
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> AgentConfig:
+        """Build from :meth:`to_dict`'s output; unknown keys raise a ``ValueError``."""
+        names = {f.name for f in fields(cls)}
+        extra = sorted(set(data) - names)
+        if extra:
+            raise ValueError(f"agent config has unknown keys {extra}; allowed: {sorted(names)}")
+        d = dict(data)
+        for k in ("residual_scale", "reward_weights", "lookahead"):
+            if d.get(k) is not None:
+                d[k] = tuple(d[k])
+        return cls(**d)

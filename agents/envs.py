@@ -1,0 +1,113 @@
+"""The training env of a residual agent, built from its :class:`~agents.config.AgentConfig`.
+
+Settings that depend on measurements are resolved once, at the start of a run,
+and saved with the agent (``env_settings``): the residual scale (the env's
+default for the base controller unless given) and the per-axis reward weights
+``1 / e_base²``, from the base controller's true-pose RMSE on training curves,
+so that the reward counts each axis's error relative to what the base achieves
+there (the score of docs/model.md §7 is a per-axis ratio to the base).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from agents.config import AgentConfig
+from agents.features import feature_index, layout
+
+__all__ = ["resolve_settings", "env_kwargs", "make_training_env", "env_layout"]
+
+#: Training curves on which the reward weights are measured.
+N_WEIGHT_CURVES = 8
+
+
+def env_layout(venv: Any) -> dict[str, Any]:
+    """Return the observation layout of a native env (single or vector)."""
+    task = venv.task
+    return layout(task.has_ndo, tuple(task.cfg.lookahead), task.decim)
+
+
+def _default_residual_scale(cfg: AgentConfig) -> tuple[float, float, float]:
+    from ztt_env.envs import ZTTStageVectorEnv
+
+    env = ZTTStageVectorEnv(1, base_controller=cfg.controller(), reference="random",
+                            episode_duration=0.1)
+    return tuple(float(x) for x in env.config.residual_scale)  # type: ignore[return-value]
+
+
+def _base_reward_weights(cfg: AgentConfig) -> tuple[float, float, float]:
+    from baselines import simulate_batch
+    from ztt_env.protocol import random_references, reference_seeds
+
+    seeds = reference_seeds("train", N_WEIGHT_CURVES, seed=cfg.seed)
+    refs = random_references("train", seeds, duration=cfg.episode_duration,
+                             **cfg.reference_options)
+    ctrl = cfg.controller()
+    ms = np.zeros(3)
+    for r in refs:
+        ms += np.mean(simulate_batch(r, ctrl, seeds=0).rmse_true ** 2, axis=0)
+    from ztt_env.envs.task import ERROR_SCALE
+
+    # the env's reward divides each axis by ERROR_SCALE² before weighting
+    w = 1.0 / np.maximum(ms / len(refs) / ERROR_SCALE**2, 1e-30)
+    w = w / w.sum()
+    return tuple(float(x) for x in w)  # type: ignore[return-value]
+
+
+def resolve_settings(cfg: AgentConfig) -> dict[str, Any]:
+    """Resolve the measured env settings of ``cfg`` (JSON-serialisable).
+
+    Returns
+    -------
+    dict
+        ``residual_scale`` (3,) [effort units] and ``reward_weights`` (3,).
+    """
+    rs = cfg.residual_scale if cfg.residual_scale is not None else _default_residual_scale(cfg)
+    rw = cfg.reward_weights if cfg.reward_weights is not None else _base_reward_weights(cfg)
+    return {"residual_scale": [float(x) for x in rs], "reward_weights": [float(x) for x in rw]}
+
+
+def env_kwargs(cfg: AgentConfig, settings: dict[str, Any], **overrides: Any) -> dict[str, Any]:
+    """Keyword arguments of :class:`ztt_env.envs.ZTTStageEnv` for ``cfg``.
+
+    Parameters
+    ----------
+    cfg : AgentConfig
+    settings : dict
+        From :func:`resolve_settings`.
+    **overrides
+        Replace entries (e.g. ``reference=`` for evaluation).
+    """
+    from ztt_env.params import RandomizationSpec
+
+    kw: dict[str, Any] = {
+        "reference": "random", "base_controller": cfg.controller(),
+        "residual_scale": tuple(settings["residual_scale"]),
+        "reward_weights": tuple(settings["reward_weights"]),
+        "action_penalty": cfg.action_penalty, "control_decimation": cfg.control_decimation,
+        "lookahead": tuple(cfg.lookahead), "episode_duration": cfg.episode_duration,
+        "randomize": RandomizationSpec() if cfg.randomize else None,
+    }
+    if cfg.reference_options:
+        kw["reference_options"] = dict(cfg.reference_options)
+    kw.update(overrides)
+    return kw
+
+
+def make_training_env(cfg: AgentConfig, settings: dict[str, Any]) -> Any:
+    """Build the shaped SB3 batch of ``cfg.n_envs`` native sub-envs (train split curves).
+
+    Returns
+    -------
+    agents.wrappers.ResidualShaping
+        Over :func:`agents.make_sb3_vec_env` (``VecMonitor`` inside).
+    """
+    from agents.sb3_vec_env import make_sb3_vec_env
+    from agents.wrappers import ResidualShaping
+
+    venv = make_sb3_vec_env(cfg.n_envs, seed=cfg.seed, **env_kwargs(cfg, settings))
+    native = venv.venv.venv  # VecMonitor -> ZTTStageSB3VecEnv -> ZTTStageVectorEnv
+    idx = feature_index(env_layout(native), cfg.features)
+    return ResidualShaping(venv, idx, cfg.rate_penalty)

@@ -1,0 +1,66 @@
+"""The observation layout of the stage env and the features a residual policy sees.
+
+The env's observation (see :class:`ztt_env.envs.ZTTStageEnv`) is, per agent step,
+``[error (3), velocity (3), base effort (3), NDO estimate (3, SMC-NDO only),
+lookahead (3 n), previous action (3)]``, already normalised by physical
+scales. A policy sees either all of it (``"all"``) or only the reference
+lookahead and its previous action (``"reference"``): a feed-forward residual
+that depends on the reference alone and so cannot feed sensor noise back.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+__all__ = ["layout", "feature_index", "check_layout"]
+
+
+def layout(has_ndo: bool, lookahead: tuple[int, int], control_decimation: int) -> dict[str, Any]:
+    """Return the observation layout signature (a JSON-serialisable dict).
+
+    Parameters
+    ----------
+    has_ndo : bool
+        The base controller has an NDO (its estimate is observed).
+    lookahead : (int, int)
+        ``(n samples, spacing in agent steps)``.
+    control_decimation : int
+        Plant samples per agent step.
+    """
+    n_la = int(lookahead[0])
+    return {"obs_dim": 3 * (3 + (1 if has_ndo else 0) + n_la + 1), "has_ndo": bool(has_ndo),
+            "lookahead": [n_la, int(lookahead[1])],
+            "control_decimation": int(control_decimation)}
+
+
+def feature_index(lay: dict[str, Any], features: str) -> np.ndarray:
+    """Return the indices of the env observation a policy with ``features`` sees.
+
+    Parameters
+    ----------
+    lay : dict
+        From :func:`layout`.
+    features : {"all", "reference"}
+
+    Returns
+    -------
+    numpy.ndarray of int64, shape (n_features,)
+    """
+    dim = int(lay["obs_dim"])
+    if features == "all":
+        return np.arange(dim, dtype=np.int64)
+    if features == "reference":
+        start = 12 if lay["has_ndo"] else 9
+        return np.arange(start, dim, dtype=np.int64)  # lookahead and previous action
+    raise ValueError(f"features={features!r}; allowed: ['all', 'reference']")
+
+
+def check_layout(expected: dict[str, Any], actual: dict[str, Any]) -> None:
+    """Raise a one-line ``ValueError`` if an agent's layout differs from an env's."""
+    diff = {k: (expected.get(k), actual.get(k)) for k in set(expected) | set(actual)
+            if expected.get(k) != actual.get(k)}
+    if diff:
+        parts = ", ".join(f"{k} {a!r} (agent) vs {b!r} (env)" for k, (a, b) in sorted(diff.items()))
+        raise ValueError(f"the agent was trained with another observation layout: {parts}")

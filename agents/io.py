@@ -1,0 +1,172 @@
+"""A trained residual agent on disk: ``model.zip`` (SB3) beside ``agent.json`` (its config).
+
+``agent.json`` holds the :class:`~agents.config.AgentConfig`, the resolved env
+settings the policy learned with (residual scale, reward weights), the
+observation layout, and the training record (validation curve, wall time,
+a check RMSE). :func:`load_agent` refuses an agent whose layout does not
+match the env its config builds (one-line ``ValueError``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.config import AgentConfig
+from agents.features import check_layout, feature_index, layout
+
+__all__ = ["ResidualAgent", "save_agent", "load_agent", "default_agent_path", "AGENT_FILE",
+           "MODEL_FILE"]
+
+AGENT_FILE = "agent.json"
+MODEL_FILE = "model.zip"
+
+
+def default_agent_path() -> Path:
+    """Return the directory of the shipped default agent (``agents/data/default``)."""
+    return Path(__file__).resolve().parent / "data" / "default"
+
+
+@dataclass
+class ResidualAgent:
+    """A residual policy with what it needs to act on the stage env.
+
+    Attributes
+    ----------
+    model : stable_baselines3.common.base_class.BaseAlgorithm
+        The SB3 learner (its policy acts).
+    config : AgentConfig
+    env_settings : dict
+        ``residual_scale`` (3,) [effort units], ``reward_weights`` (3,) and
+        the other env keyword arguments the agent was trained with.
+    layout : dict
+        Observation layout (:func:`agents.features.layout`).
+    record : dict
+        Training record (validation history, wall time, check RMSE, ...).
+    """
+
+    model: Any
+    config: AgentConfig
+    env_settings: dict[str, Any]
+    layout: dict[str, Any]
+    record: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.index = feature_index(self.layout, self.config.features)
+        n_model = int(np.prod(self.model.observation_space.shape))
+        if n_model != len(self.index):
+            raise ValueError(f"the agent was trained with another observation layout: the "
+                             f"model takes {n_model} features, its config gives "
+                             f"{len(self.index)}")
+
+    @property
+    def name(self) -> str:
+        """A short label, e.g. ``"smc_ndo+sac"``."""
+        return f"{self.config.base}+{self.config.algo}"
+
+    @property
+    def residual_scale(self) -> tuple[float, float, float]:
+        """Effort of a full action per axis [effort units]."""
+        return tuple(float(x) for x in self.env_settings["residual_scale"])  # type: ignore
+
+    def controller(self, dt: float = 1e-4) -> Any:
+        """Return the base :class:`baselines.Controller`."""
+        return self.config.controller(dt)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Deterministic actions for env observations.
+
+        Parameters
+        ----------
+        obs : numpy.ndarray, shape (n, obs_dim), float32
+            Full env observations (this agent's layout).
+
+        Returns
+        -------
+        numpy.ndarray, shape (n, 3), float64
+            Actions in [-1, 1].
+        """
+        o = np.asarray(obs, dtype=np.float32)
+        if o.ndim != 2 or o.shape[1] != self.layout["obs_dim"]:
+            raise ValueError(f"observations have shape {o.shape}; this agent takes (n, "
+                             f"{self.layout['obs_dim']})")
+        a, _ = self.model.predict(o[:, self.index], deterministic=True)
+        return np.asarray(a, dtype=np.float64)
+
+    def check_env_layout(self, env_layout: dict[str, Any]) -> None:
+        """Raise a one-line ``ValueError`` if ``env_layout`` is not this agent's."""
+        check_layout(self.layout, env_layout)
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def agent_document(config: AgentConfig, env_settings: dict[str, Any], lay: dict[str, Any],
+                   record: dict[str, Any]) -> dict[str, Any]:
+    """Return the content of ``agent.json``."""
+    return {"format": "ztt-residual-agent/1", "config": config.to_dict(),
+            "env_settings": env_settings, "layout": lay, "record": record}
+
+
+def save_agent(directory: str | Path, model: Any, config: AgentConfig,
+               env_settings: dict[str, Any], lay: dict[str, Any],
+               record: dict[str, Any] | None = None) -> Path:
+    """Write ``model.zip`` and ``agent.json`` into ``directory``; return it."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    tmp = d / "model.tmp.zip"
+    model.save(tmp)
+    os.replace(tmp, d / MODEL_FILE)
+    doc = agent_document(config, env_settings, lay, record or {})
+    _write_atomic(d / AGENT_FILE, json.dumps(doc, indent=2) + "\n")
+    return d
+
+
+def _expected_layout(config: AgentConfig) -> dict[str, Any]:
+    from baselines import kernels as K
+
+    has_ndo = config.controller().kind == K.KIND_SMC_NDO
+    return layout(has_ndo, config.lookahead, config.control_decimation)
+
+
+def load_agent(path: str | Path) -> ResidualAgent:
+    """Load an agent: a directory with ``agent.json`` and ``model.zip``, or ``"default"``.
+
+    Raises
+    ------
+    ValueError
+        A missing directory or file, an unreadable ``agent.json``, or an
+        observation layout that does not match the one its config builds.
+    """
+    from agents.residual import ALGO_CLASSES, set_torch_threads
+
+    d = default_agent_path() if str(path) == "default" else Path(path)
+    if d.is_file() and d.name in (AGENT_FILE, MODEL_FILE):
+        d = d.parent
+    if not d.is_dir():
+        raise ValueError(f"agent {str(path)!r} not found (give a directory with {AGENT_FILE} "
+                         f"and {MODEL_FILE}, or 'default')")
+    for name in (AGENT_FILE, MODEL_FILE):
+        if not (d / name).is_file():
+            raise ValueError(f"agent {str(path)!r}: missing {name} in {str(d)!r}")
+    try:
+        doc = json.loads((d / AGENT_FILE).read_text())
+        config = AgentConfig.from_dict(doc["config"])
+        env_settings, lay, record = doc["env_settings"], doc["layout"], doc.get("record", {})
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ValueError(f"agent {str(path)!r}: unreadable {AGENT_FILE} ({exc!r})") from None
+    check_layout(lay, _expected_layout(config))
+    set_torch_threads()
+    model = ALGO_CLASSES[config.algo].load(d / MODEL_FILE, device="cpu")
+    return ResidualAgent(model, config, env_settings, lay, record)

@@ -1,0 +1,176 @@
+"""Closed-loop runs of a residual agent on a fixed reference, as the baselines' runners give.
+
+The agent acts on the native vector env (one sub-env per plant); the residual it
+applied, held over each decimation window, is then replayed through
+:func:`baselines.simulate`, so an agent's run is a
+:class:`baselines.ClosedLoopResult` like any controller's (the replay is the
+same arithmetic as the env's step, sample for sample; a test checks it).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from agents.envs import env_kwargs, env_layout
+
+__all__ = ["agent_residuals", "simulate_agent", "simulate_agent_batch"]
+
+
+def _check_plants(params: Any, seeds: Any) -> tuple[list[Any], list[int]]:
+    from ztt_env.params import StageParams
+
+    if params is None or isinstance(params, StageParams):
+        plist = [StageParams() if params is None else params]
+    else:
+        plist = list(params)
+    slist = [int(seeds)] * len(plist) if isinstance(seeds, (int, np.integer)) else list(seeds)
+    if len(plist) == 1 and len(slist) > 1:
+        plist = plist * len(slist)
+    if len(plist) != len(slist) or not plist:
+        raise ValueError(f"got {len(plist)} plants and {len(slist)} seeds; give one seed per "
+                         "plant (or one of either)")
+    for s in slist:
+        if isinstance(s, bool) or s < 0:
+            raise ValueError(f"seed={s!r} must be an integer >= 0")
+    return plist, [int(s) for s in slist]
+
+
+def agent_residuals(agent: Any, reference: Any, params: Any = None,
+                    seeds: int | Sequence[int] = 0) -> list[np.ndarray]:
+    """Run the agent on each (reference, plant, noise seed) at once; return its residuals.
+
+    Parameters
+    ----------
+    agent : agents.io.ResidualAgent
+    reference : Reference or sequence of Reference
+        One reference for every run, or one per run.
+    params : StageParams or sequence of StageParams, optional
+        One plant for every run, or one per run (default the nominal plant).
+    seeds : int or sequence of int
+        Sensor-noise seed per run (``baselines.simulate(seed=...)``'s).
+
+    Returns
+    -------
+    list of numpy.ndarray, each shape (n_steps, 3)
+        Per run, the residual effort per plant sample of its reference
+        [effort units] (0 after an early end).
+    """
+    from baselines.closed_loop import DEFAULT_GUARD
+    from ztt_env.envs import ZTTStageVectorEnv
+    from ztt_env.plant.rng import seed_states
+
+    plist, slist = _check_plants(params, seeds)
+    refs = list(reference) if isinstance(reference, (list, tuple)) else [reference]
+    if len(plist) == 1 and len(refs) > 1:
+        plist, slist = plist * len(refs), slist * len(refs)
+    if len(refs) == 1:
+        refs = refs * len(plist)
+    if len(refs) != len(plist):
+        raise ValueError(f"got {len(refs)} references for {len(plist)} runs; give one or one "
+                         "per run")
+    n = len(plist)
+    kw = env_kwargs(agent.config, agent.env_settings, reference=refs[0], randomize=None,
+                    error_bound=DEFAULT_GUARD)
+    kw.pop("reference_options", None)
+    kw.pop("episode_duration", None)
+    env = ZTTStageVectorEnv(n, **kw)
+    agent.check_env_layout(env_layout(env))
+    if n == 1:
+        env.reset(seed=0, options={"plant_params": plist[0]})
+    else:
+        env.reset(seed=0, options={"reference": refs, "plant_params": plist})
+    task = env.task
+    for i in range(n):  # run i with the noise stream of simulate(seed=slist[i])
+        task.batch.reset_one(i, seed_state=seed_states([slist[i]])[0])
+    obs = task.observe()
+    decim = task.decim
+    lengths = np.array([r.n_steps for r in refs])
+    n_agent = -(-int(lengths.max()) // decim)
+    scale = np.asarray(agent.residual_scale)
+    res = np.zeros((n, n_agent, 3))
+    live = np.ones(n, dtype=bool)
+    for j in range(n_agent):
+        a = np.clip(agent.act(obs), -1.0, 1.0)
+        a[~live] = 0.0
+        res[:, j] = a * scale
+        obs, _, term, trunc, _ = env.step(a)
+        live &= ~(term | trunc)
+        if not live.any():
+            break
+    env.close()
+    return [np.repeat(res[i, :-(-int(lengths[i]) // decim)], decim, axis=0)[:lengths[i]]
+            for i in range(n)]
+
+
+def simulate_agent(agent: Any, reference: Any, params: Any = None, seed: int = 0) -> Any:
+    """One closed-loop run of the agent over its base controller.
+
+    Parameters
+    ----------
+    agent : agents.io.ResidualAgent
+    reference : ztt_env.references.Reference
+    params : StageParams, optional
+        The plant (default nominal).
+    seed : int
+        Sensor-noise seed, as :func:`baselines.simulate`'s.
+
+    Returns
+    -------
+    baselines.ClosedLoopResult
+        ``controller`` is the agent's name (e.g. ``"smc_ndo+sac"``).
+    """
+    from baselines import simulate
+    from ztt_env.params import StageParams
+
+    p = StageParams() if params is None else params
+    res = agent_residuals(agent, reference, p, [seed])[0]
+    out = simulate(reference, agent.controller(p.dt), p, seed=seed, residual=res)
+    return dataclasses.replace(out, controller=agent.name)
+
+
+def simulate_agent_batch(agent: Any, reference: Any, params: Any = None,
+                         seeds: int | Sequence[int] = 0) -> Any:
+    """Run the agent on many plants (one vector env); return the metrics only.
+
+    Parameters
+    ----------
+    agent : agents.io.ResidualAgent
+    reference : Reference or sequence of Reference
+        One for every run or one per run.
+    params : StageParams or sequence of StageParams, optional
+    seeds : int or sequence of int
+        Noise seed per run.
+
+    Returns
+    -------
+    baselines.BatchResult
+        As :func:`baselines.simulate_batch` returns for a controller (SI units).
+    """
+    from baselines import BatchResult, simulate
+
+    plist, slist = _check_plants(params, seeds)
+    refs = list(reference) if isinstance(reference, (list, tuple)) else [reference]
+    if len(plist) == 1 and len(refs) > 1:
+        plist, slist = plist * len(refs), slist * len(refs)
+    refs = refs * len(plist) if len(refs) == 1 else refs
+    res = agent_residuals(agent, refs, plist, slist)
+    ms = []
+    for i, (p, s) in enumerate(zip(plist, slist, strict=True)):
+        r = simulate(refs[i], agent.controller(p.dt), p, seed=s, residual=res[i])
+        ms.append((r.metrics, r.diverged))
+    m = [x[0] for x in ms]
+    return BatchResult(
+        rmse_measured=np.array([x.rmse_measured for x in m]),
+        rmse_true=np.array([x.rmse_true for x in m]),
+        max_error_measured=np.array([x.max_error_measured for x in m]),
+        max_error_true=np.array([x.max_error_true for x in m]),
+        effort_rms=np.array([x.effort_rms for x in m]),
+        effort_max=np.array([x.effort_max for x in m]),
+        saturation_count=np.array([x.saturation_count for x in m], dtype=np.int64),
+        probe_out_count=np.array([x.probe_out_count for x in m], dtype=np.int64),
+        diverged=np.array([x[1] for x in ms]),
+    )

@@ -1,0 +1,306 @@
+"""Train a residual agent: progress, periodic validation, checkpoints, best model, resume.
+
+Layout of the output directory ``out``:
+
+- ``agent.json``, ``model.zip``: the best agent so far (lowest admissible
+  validation score; the untrained agent, score 1.0, is the first), loadable by
+  :func:`agents.io.load_agent` and ``ztt eval --agent out``;
+- ``checkpoint/``: the latest learner state (model, replay buffer, step count)
+  for ``--resume``; written every validation and on Ctrl-C;
+- ``validation.json``, ``validation.png``: the validation curve;
+- ``tb/``: TensorBoard logs, when tensorboard is installed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.config import AgentConfig
+from agents.io import AGENT_FILE, MODEL_FILE, _write_atomic, save_agent
+
+__all__ = ["train", "TrainResult"]
+
+CHECKPOINT = "checkpoint"
+RUN_FILE = "run.json"
+
+
+def _log_stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+class TrainResult(dict):
+    """The training record (a dict): ``validation`` history, ``best``, ``wall_s``, ..."""
+
+
+def _check_out(out: Path, force: bool, resume: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {str(out)!r} exists and is not a directory")
+    if resume:
+        if not (out / CHECKPOINT / MODEL_FILE).is_file():
+            raise ValueError(f"--resume: no checkpoint in {str(out / CHECKPOINT)!r}")
+        return
+    if out.is_dir() and any(out.iterdir()):
+        if not force:
+            raise ValueError(f"--out {str(out)!r} is not empty; pass --force to overwrite or "
+                             "--resume to continue")
+        for name in (AGENT_FILE, MODEL_FILE, RUN_FILE, "validation.json", "validation.png"):
+            (out / name).unlink(missing_ok=True)
+        for name in (CHECKPOINT, "tb"):
+            shutil.rmtree(out / name, ignore_errors=True)
+
+
+def _tensorboard_dir(out: Path) -> str | None:
+    try:
+        import tensorboard  # noqa: F401
+    except ImportError:
+        return None
+    return str(out / "tb")
+
+
+class _Progress:
+    """tqdm bar (or a periodic line) of steps, steps/s and the latest validation score."""
+
+    def __init__(self, total: int, start: int, enabled: bool, log: Callable[[str], None]):
+        self.total, self.n, self.log = total, start, log
+        self.t0, self.n0, self.last_line = time.perf_counter(), start, time.perf_counter()
+        self.val = "-"
+        self.bar = None
+        if enabled:
+            try:
+                from tqdm import tqdm
+
+                self.bar = tqdm(total=total, initial=start, unit="step", dynamic_ncols=True,
+                                file=sys.stderr)
+            except ImportError:
+                self.bar = None
+
+    def update(self, n: int) -> None:
+        if self.bar is not None:
+            self.bar.update(n - self.n)
+        self.n = n
+        now = time.perf_counter()
+        rate = (n - self.n0) / max(now - self.t0, 1e-9)
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"{rate:.0f} steps/s, val {self.val}", refresh=False)
+        elif now - self.last_line > 10.0:
+            self.last_line = now
+            self.log(f"step {n}/{self.total}  {rate:.0f} steps/s  validation {self.val}")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _plot(history: list[dict[str, Any]], path: Path) -> None:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    steps = [h["steps"] for h in history]
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for key, style in (("train", "-o"), ("slow", "-s"), ("fast", "-^"), ("score", "-k")):
+        ax.plot(steps, [h[key] for h in history], style, ms=3, label=key)
+    ax.axhline(1.0, color="grey", lw=0.8, ls="--")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("true RMSE / base (validation)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def train(cfg: AgentConfig, out: str | Path, *, force: bool = False, resume: bool = False,
+          progress: bool = True, log: Callable[[str], None] = _log_stderr,
+          command: str | None = None) -> TrainResult:
+    """Train the residual agent of ``cfg`` into ``out``.
+
+    Parameters
+    ----------
+    cfg : AgentConfig
+        With ``resume``, only ``timesteps`` is taken from it (a larger total
+        extends the run); the rest comes from ``out/run.json``.
+    out : str or Path
+        Output directory (see the module docstring).
+    force : bool
+        Overwrite a non-empty ``out``.
+    resume : bool
+        Continue from ``out/checkpoint``.
+    progress : bool
+        Show a tqdm bar.
+    log : callable
+        Receives one-line messages.
+    command : str, optional
+        The command line, recorded.
+
+    Returns
+    -------
+    TrainResult
+        The record written into ``agent.json``; ``interrupted`` is True after Ctrl-C.
+    """
+    from agents.envs import env_layout, make_training_env, resolve_settings
+    from agents.io import ResidualAgent
+    from agents.residual import (
+        ALGO_CLASSES,
+        build_model,
+        default_hyper,
+        mask_cross_axis,
+        set_torch_threads,
+    )
+    from agents.validation import Validator
+
+    out = Path(out)
+    _check_out(out, force, resume)
+    threads = set_torch_threads()
+    prior: dict[str, Any] = {}
+    if resume:
+        prior = json.loads((out / RUN_FILE).read_text())
+        saved = AgentConfig.from_dict(prior["config"])
+        cfg = saved.replace(timesteps=max(cfg.timesteps, saved.timesteps)) \
+            if cfg.timesteps != saved.timesteps else saved
+        settings = prior["env_settings"]
+    else:
+        cfg = cfg.replace(hyper={**default_hyper(cfg.algo, cfg.n_envs), **cfg.hyper})
+        settings = resolve_settings(cfg)
+    out.mkdir(parents=True, exist_ok=True)
+    env = make_training_env(cfg, settings)
+    lay = env_layout(env.venv.venv.venv)
+    run_doc = {"config": cfg.to_dict(), "env_settings": settings, "layout": lay,
+               "command": command or prior.get("command")}
+    _write_atomic(out / RUN_FILE, json.dumps(run_doc, indent=2) + "\n")
+    tb = _tensorboard_dir(out)
+    if resume:
+        model = ALGO_CLASSES[cfg.algo].load(out / CHECKPOINT / MODEL_FILE, env=env, device="cpu",
+                                            tensorboard_log=tb)
+        if cfg.hyper.get("per_axis") and not cfg.hyper.get("actor_net"):
+            mask_cross_axis(model)
+        buf = out / CHECKPOINT / "replay_buffer.pkl"
+        if buf.is_file() and hasattr(model, "load_replay_buffer"):
+            model.load_replay_buffer(buf)
+        history: list[dict[str, Any]] = prior.get("validation", [])
+        wall0 = float(prior.get("wall_s", 0.0))
+        log(f"resuming at step {model.num_timesteps} of {cfg.timesteps}")
+    else:
+        model = build_model(cfg.algo, env, seed=cfg.seed, hyper=cfg.hyper, tensorboard_log=tb)
+        history, wall0 = [], 0.0
+    validator = Validator(cfg)
+    t_start = time.perf_counter()
+    state: dict[str, Any] = {"best": prior.get("best")}
+
+    def record(interrupted: bool) -> TrainResult:
+        return TrainResult(validation=history, best=state["best"],
+                           wall_s=wall0 + time.perf_counter() - t_start,
+                           steps=int(model.num_timesteps), torch_threads=threads,
+                           interrupted=interrupted, command=run_doc["command"])
+
+    def checkpoint(interrupted: bool = False) -> None:
+        ck = out / CHECKPOINT
+        ck.mkdir(exist_ok=True)
+        model.save(ck / "model.tmp.zip")
+        (ck / "model.tmp.zip").replace(ck / MODEL_FILE)
+        if hasattr(model, "save_replay_buffer"):
+            model.save_replay_buffer(ck / "replay_buffer.pkl")
+        rec = record(interrupted)
+        _write_atomic(out / RUN_FILE, json.dumps({**run_doc, **rec}, indent=2) + "\n")
+        _write_atomic(out / "validation.json", json.dumps(history, indent=2) + "\n")
+        _plot(history, out / "validation.png")
+
+    def validate() -> None:
+        agent = ResidualAgent(model, cfg, settings, lay)
+        s = validator.score(agent)
+        entry = {"steps": int(model.num_timesteps),
+                 "wall_s": wall0 + time.perf_counter() - t_start, **s}
+        history.append(entry)
+        if getattr(model, "_logger", None) is not None:  # set once learn() has started
+            for key in ("score", "train", "slow", "fast"):
+                model.logger.record(f"validation/{key}", s[key])
+        best = state["best"]
+        if s["admissible"] and math.isfinite(s["score"]) and (best is None
+                                                            or s["score"] < best["score"]):
+            state["best"] = entry
+            save_agent(out, model, cfg, settings, lay, record(False))
+        bar.val = f"{s['score']:.3f} (best {state['best']['score']:.3f})" \
+            if state["best"] else f"{s['score']:.3f}"
+        log(f"validation at {entry['steps']} steps: score {s['score']:.4f} (train "
+            f"{s['train']:.4f}, slow {s['slow']:.4f}, fast {s['fast']:.4f}"
+            f"{'' if s['admissible'] else ', rejected'})")
+        checkpoint()
+
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class _Loop(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            done = history[-1]["steps"] if history else -1
+            self.next_val = done + cfg.val_every if done >= 0 else 0
+
+        def _on_step(self) -> bool:
+            bar.update(self.num_timesteps)
+            if self.num_timesteps >= self.next_val:
+                validate()
+                self.next_val = self.num_timesteps + cfg.val_every
+            return True
+
+    bar = _Progress(cfg.timesteps, int(model.num_timesteps), progress, log)
+    if not history:
+        validate()  # the untrained agent: its base controller, score 1.0
+    remaining = cfg.timesteps - int(model.num_timesteps)
+    interrupted = False
+    try:
+        if remaining > 0:
+            model.learn(total_timesteps=remaining, callback=_Loop(),
+                        reset_num_timesteps=not resume, tb_log_name="run",
+                        progress_bar=False)
+        if history[-1]["steps"] != model.num_timesteps:
+            validate()
+    except KeyboardInterrupt:
+        interrupted = True
+        log(f"interrupted at step {model.num_timesteps}: checkpoint saved; continue with "
+            "--resume")
+    finally:
+        bar.close()
+    checkpoint(interrupted)
+    rec = record(interrupted)
+    _finalise(out, cfg, settings, lay, rec, validator)
+    env.close()
+    return rec
+
+
+def _finalise(out: Path, cfg: AgentConfig, settings: dict[str, Any], lay: dict[str, Any],
+              rec: TrainResult, validator: Any) -> None:
+    """Record, in the best agent's ``agent.json``, the run and a check RMSE to reproduce."""
+    from agents.io import agent_document, load_agent
+    from agents.rollout import simulate_agent
+
+    agent = load_agent(out)
+    ref = validator.groups["train"][0]
+    r = simulate_agent(agent, ref, seed=0)
+    rec["check"] = {"reference": "random", "split": "validation",
+                    "reference_seed": validator.seeds[0],
+                    "reference_options": dict(cfg.reference_options),
+                    "duration_s": cfg.episode_duration, "noise_seed": 0,
+                    "rmse_true": [float(x) * 1e6 for x in r.metrics.rmse_true],
+                    "rmse_measured": [float(x) * 1e6 for x in r.metrics.rmse_measured],
+                    "units": ["um", "urad", "urad"]}
+    rec["best_record"] = agent.record.get("best")
+    doc = agent_document(agent.config, agent.env_settings, agent.layout, dict(rec))
+    _write_atomic(out / AGENT_FILE, json.dumps(doc, indent=2, default=_jsonable) + "\n")
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(f"not JSON-serialisable: {type(x).__name__}")

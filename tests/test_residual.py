@@ -1,0 +1,250 @@
+"""Residual agents: zero at the start, bounded, warm-up, save/load, training, CLI errors."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+import torch as th  # noqa: E402
+
+from agents.config import AgentConfig  # noqa: E402
+from agents.envs import env_layout, make_training_env, resolve_settings  # noqa: E402
+from agents.io import ResidualAgent, default_agent_path, load_agent, save_agent  # noqa: E402
+from agents.residual import build_model, residual_is_zero  # noqa: E402
+from agents.rollout import agent_residuals, simulate_agent  # noqa: E402
+from baselines import simulate  # noqa: E402
+from ztt_env.references import make_reference  # noqa: E402
+
+SHORT = {"learning_starts": 100, "critic_warmup": 20, "buffer_size": 5000, "batch_size": 64}
+PPO_SHORT = {"n_steps": 64, "batch_size": 64, "n_epochs": 1}
+
+
+def _cfg(algo: str = "sac", **kw) -> AgentConfig:
+    base = {"algo": algo, "n_envs": 2, "timesteps": 300, "episode_duration": 0.1,
+            "val_curves": 1, "val_every": 200, "reward_weights": (1.0, 1.0, 1.0),
+            "hyper": PPO_SHORT if algo == "ppo" else SHORT}
+    base.update(kw)
+    return AgentConfig(**base)
+
+
+def _agent(algo: str = "sac", **kw) -> tuple[ResidualAgent, object]:
+    cfg = _cfg(algo, **kw)
+    settings = resolve_settings(cfg)
+    env = make_training_env(cfg, settings)
+    model = build_model(algo, env, seed=0, hyper=cfg.hyper)
+    return ResidualAgent(model, cfg, settings, env_layout(env.venv.venv.venv)), env
+
+
+def _perturb(agent: ResidualAgent, scale: float = 5.0) -> None:
+    """Give the actor's mean output layer large weights (a residual pushed to the bound)."""
+    from agents.residual import _mean_layer
+
+    g = th.Generator().manual_seed(0)
+    with th.no_grad():
+        for lin in _mean_layer(agent.model):
+            lin.weight.copy_(scale * th.randn(lin.weight.shape, generator=g))
+            lin.bias.copy_(scale * th.randn(lin.bias.shape, generator=g))
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
+def test_untrained_agent_is_its_base_bit_for_bit(algo: str) -> None:
+    agent, _ = _agent(algo)
+    assert residual_is_zero(agent.model)
+    ref = make_reference("star", duration=0.3)
+    got = simulate_agent(agent, ref, seed=7)
+    want = simulate(ref, agent.controller(), seed=7)
+    assert np.array_equal(got.q_true, want.q_true)
+    assert np.array_equal(got.q_meas, want.q_meas)
+    assert np.array_equal(got.metrics.rmse_true, want.metrics.rmse_true)
+
+
+def test_replay_equals_the_env_run() -> None:
+    """The env's own state after the agent's run equals the replay through simulate."""
+    from ztt_env.envs import ZTTStageVectorEnv
+
+    agent, _ = _agent("sac")
+    _perturb(agent, 0.3)
+    ref = make_reference("star", duration=0.2)
+    res = agent_residuals(agent, ref, None, [3])
+    assert np.abs(res).max() > 0
+    out = simulate(ref, agent.controller(), seed=3, residual=res[0])
+    # run the env again by hand, one step per agent action, and compare the final pose
+    from agents.envs import env_kwargs
+    from baselines.closed_loop import DEFAULT_GUARD
+    from ztt_env.plant.rng import seed_states
+
+    kw = env_kwargs(agent.config, agent.env_settings, reference=ref, randomize=None,
+                    error_bound=DEFAULT_GUARD)
+    kw.pop("reference_options", None)
+    kw.pop("episode_duration", None)
+    env = ZTTStageVectorEnv(1, **kw)
+    env.reset(seed=0)
+    env.task.batch.reset_one(0, seed_state=seed_states([3])[0])
+    obs = env.task.observe()
+    decim = env.task.decim
+    m = ref.n_steps // decim - 1
+    for j in range(m):
+        a = np.clip(agent.act(obs), -1, 1)
+        np.testing.assert_array_equal(a[0] * np.asarray(agent.residual_scale), res[0][j * decim])
+        obs, *_ = env.step(a)
+    # as in the env's own test: after m agent steps the pose is simulate's sample m * decim
+    assert np.array_equal(env.task.batch.st.x[0], out.q_true[m * decim])
+    assert np.array_equal(env.task.batch.st.q_meas[0], out.q_meas[m * decim])
+
+
+def test_residual_is_bounded_by_the_scale() -> None:
+    agent, _ = _agent("sac", residual_scale=(0.01, 0.2, 0.05))
+    _perturb(agent, 50.0)
+    ref = make_reference("star", duration=0.2)
+    res = agent_residuals(agent, ref, None, [0])[0]
+    scale = np.array([0.01, 0.2, 0.05])
+    assert np.all(np.abs(res) <= scale)
+    # a residual pushed this hard sits at the bound on most samples
+    assert np.mean(np.isclose(np.abs(res), scale, rtol=1e-3)) > 0.5
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
+def test_a_few_hundred_steps_train(algo: str) -> None:
+    agent, env = _agent(algo)
+    before = [p.detach().clone() for p in agent.model.policy.parameters()]
+    agent.model.learn(400)
+    after = list(agent.model.policy.parameters())
+    assert agent.model.num_timesteps >= 400
+    assert any(not th.equal(a, b) for a, b in zip(before, after, strict=True))
+    obs = env.reset()
+    a, _ = agent.model.predict(obs, deterministic=True)
+    assert a.shape == (2, 3) and np.all(np.isfinite(a)) and np.all(np.abs(a) <= 1)
+    from agents.residual import _mean_layer
+
+    for lin in _mean_layer(agent.model):  # the linear actor stays diagonal in the axes
+        w = lin.weight.detach().numpy()
+        i, j = np.indices(w.shape)
+        assert np.all(w[i % 3 != j % 3] == 0.0) and np.any(w[i % 3 == j % 3] != 0.0)
+
+
+def test_warmup_takes_zero_residual_and_holds_the_actor() -> None:
+    # learning_starts 100 steps of zero action; then 20 critic-only updates (> the run's)
+    agent, _ = _agent("sac", hyper={**SHORT, "critic_warmup": 10_000})
+    m = agent.model
+    critic0 = [p.detach().clone() for p in m.critic.parameters()]
+    m.learn(300)
+    n_warm = 100 // 2  # vector steps before learning_starts (2 envs)
+    assert np.all(m.replay_buffer.actions[:n_warm] == 0.0)
+    assert np.any(m.replay_buffer.actions[n_warm:m.replay_buffer.pos] != 0.0)  # exploring
+    assert residual_is_zero(m)  # the actor did not move during the critic warm-up
+    assert any(not th.equal(a, b) for a, b in zip(critic0, m.critic.parameters(), strict=True))
+
+
+def test_rate_penalty_is_subtracted() -> None:
+    cfg = _cfg("sac")
+    settings = resolve_settings(cfg)
+    plain = make_training_env(cfg, settings)
+    shaped = make_training_env(cfg.replace(rate_penalty=0.5), settings)
+    plain.reset()
+    shaped.reset()
+    rng = np.random.default_rng(1)
+    prev = np.zeros((2, 3))
+    for _ in range(5):
+        a = rng.uniform(-1, 1, (2, 3)).astype(np.float32)
+        _, r0, _, _ = plain.step(a)
+        _, r1, _, _ = shaped.step(a)
+        want = r0 - 0.5 * np.sum((a.astype(np.float64) - prev) ** 2, axis=1)
+        np.testing.assert_allclose(r1, want, rtol=1e-6, atol=1e-6)  # float32 rewards
+        prev = a.astype(np.float64)
+
+
+def test_save_load_round_trip_and_deterministic_eval(tmp_path: Path) -> None:
+    agent, _ = _agent("td3")
+    _perturb(agent, 0.5)
+    save_agent(tmp_path, agent.model, agent.config, agent.env_settings, agent.layout,
+               {"note": 1})
+    back = load_agent(tmp_path)
+    assert back.config == agent.config and back.record == {"note": 1}
+    obs = np.random.default_rng(0).normal(size=(4, agent.layout["obs_dim"])).astype(np.float32)
+    assert np.array_equal(back.act(obs), agent.act(obs))
+    ref = make_reference("star", duration=0.2)
+    a = simulate_agent(back, ref, seed=5)
+    b = simulate_agent(back, ref, seed=5)
+    assert np.array_equal(a.q_true, b.q_true)
+    c = simulate_agent(back, ref, seed=6)
+    assert not np.array_equal(a.q_meas, c.q_meas)  # another noise seed is another run
+
+
+def test_bad_arguments_give_one_line_errors(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="unknown algorithm 'a2c'"):
+        AgentConfig(algo="a2c")
+    with pytest.raises(ValueError, match="timesteps=0"):
+        AgentConfig(timesteps=0)
+    with pytest.raises(ValueError, match="not found"):
+        load_agent(tmp_path / "nope")
+    agent, _ = _agent("sac")
+    save_agent(tmp_path / "a", agent.model, agent.config, agent.env_settings, agent.layout)
+    (tmp_path / "a" / "model.zip").unlink()
+    with pytest.raises(ValueError, match="missing model.zip"):
+        load_agent(tmp_path / "a")
+    # an agent whose observation layout is not the one its config builds
+    save_agent(tmp_path / "b", agent.model, agent.config, agent.env_settings, agent.layout)
+    doc = json.loads((tmp_path / "b" / "agent.json").read_text())
+    doc["config"]["lookahead"] = [3, 10]
+    (tmp_path / "b" / "agent.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="another observation layout"):
+        load_agent(tmp_path / "b")
+
+
+def test_cli_bad_arguments(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from ztt.cli import main
+
+    for argv, msg in ((["train", "--algo", "a2c", "--out", str(tmp_path / "o")],
+                       "unknown algorithm 'a2c'"),
+                      (["train", "--timesteps", "0", "--out", str(tmp_path / "o")],
+                       "--timesteps 0 must be >= 1"),
+                      (["eval", "--agent", str(tmp_path / "missing")], "not found")):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and msg in err
+
+
+def test_train_writes_the_best_agent_and_resumes(tmp_path: Path) -> None:
+    from agents.train import train
+
+    cfg = _cfg("sac", timesteps=400)
+    rec = train(cfg, tmp_path, progress=False, log=lambda s: None)
+    assert rec["steps"] >= 400 and not rec["interrupted"]
+    assert rec["validation"][0]["score"] == 1.0  # the untrained agent is its base
+    agent = load_agent(tmp_path)
+    r = simulate_agent(agent, _check_reference(agent.record["check"]), seed=0)
+    np.testing.assert_array_equal(r.metrics.rmse_true * 1e6, agent.record["check"]["rmse_true"])
+    with pytest.raises(ValueError, match="not empty"):
+        train(cfg, tmp_path, progress=False, log=lambda s: None)
+    rec2 = train(cfg.replace(timesteps=600), tmp_path, resume=True, progress=False,
+                 log=lambda s: None)
+    assert rec2["steps"] >= 600
+    assert [h["steps"] for h in rec2["validation"]][:len(rec["validation"])] == \
+        [h["steps"] for h in rec["validation"]]
+
+
+def _check_reference(check: dict) -> object:
+    from ztt_env.protocol import random_references
+    from ztt_env.references import SHAPE_OPTIONS
+
+    opts = {**dict(SHAPE_OPTIONS["random"]), **check["reference_options"]}
+    return random_references(check["split"], [check["reference_seed"]],
+                             duration=check["duration_s"], **opts)[0]
+
+
+@pytest.mark.skipif(not (default_agent_path() / "agent.json").is_file(),
+                    reason="no shipped default agent")
+def test_default_agent_reproduces_its_recorded_rmse(tmp_path: Path) -> None:
+    agent = load_agent("default")
+    check = agent.record["check"]
+    r = simulate_agent(agent, _check_reference(check), seed=check["noise_seed"])
+    # Same reference, plant and noise seed: the run is deterministic, so the RMSE is the
+    # recorded one up to float32 rounding of the policy on another CPU / torch build
+    # (actions differ in the last bits: relative 1e-6 of the RMSE is far above that).
+    np.testing.assert_allclose(r.metrics.rmse_true * 1e6, check["rmse_true"], rtol=1e-6)
+    shutil.rmtree(tmp_path, ignore_errors=True)

@@ -1,0 +1,145 @@
+"""``ztt train`` and ``ztt eval``: residual RL agents from the command line.
+
+``ztt train`` learns a bounded residual on top of a baseline (SAC by default)
+on random training curves and keeps the checkpoint that scores best on the
+validation curves (docs/model.md §7); ``ztt eval`` runs an agent and its base
+side by side on the test references. Both need the ``rl`` extra.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+
+__all__ = ["add_parsers"]
+
+
+def _log(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{v} must be >= 1")
+    return v
+
+
+def _scale(text: str) -> tuple[float, ...]:
+    try:
+        vals = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give 1 or 3 comma-separated numbers "
+                                         "[effort units]") from None
+    if len(vals) not in (1, 3):
+        raise argparse.ArgumentTypeError(f"{text!r}: give 1 or 3 comma-separated numbers")
+    return vals
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from agents.config import ALGOS, BASES, AgentConfig, read_gains_file
+    from agents.train import train
+
+    if args.timesteps is not None and args.timesteps < 1:
+        raise ValueError(f"--timesteps {args.timesteps} must be >= 1")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {args.out!r} exists and is not a directory")
+    if args.algo not in ALGOS:
+        raise ValueError(f"unknown algorithm {args.algo!r}; allowed: {list(ALGOS)}")
+    if args.base not in BASES:
+        raise ValueError(f"unknown base controller {args.base!r}; allowed: {list(BASES)}")
+    gains = read_gains_file(args.gains, args.base) if args.gains else None
+    kw = {"algo": args.algo, "base": args.base, "gains": gains, "gains_file": args.gains,
+          "n_envs": args.n_envs, "seed": args.seed, "features": args.features}
+    if args.timesteps is not None:
+        kw["timesteps"] = args.timesteps
+    if args.residual_scale is not None:
+        kw["residual_scale"] = args.residual_scale
+    if args.val_every is not None:
+        kw["val_every"] = args.val_every
+    if args.reference_options:
+        try:
+            opts = json.loads(args.reference_options)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"--reference-options {args.reference_options!r} is not JSON: "
+                             f"{exc}") from None
+        if not isinstance(opts, dict):
+            raise ValueError(f"--reference-options {args.reference_options!r} must be a JSON "
+                             "object, e.g. '{\"max_freq\": 4.0}'")
+        kw["reference_options"] = opts
+    cfg = AgentConfig(**kw)
+    rec = train(cfg, out, force=args.force, resume=args.resume, progress=not args.no_progress,
+                log=_log, command="ztt " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    best = rec["best"]
+    print(f"trained {rec['steps']} steps in {rec['wall_s']:.0f} s; best validation score "
+          f"{best['score']:.4f} at {best['steps']} steps (1.0 = the base alone); "
+          f"agent in {out}/")
+    return 130 if rec["interrupted"] else 0
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from agents.evaluate import markdown, run_eval, write_eval
+    from agents.io import load_agent
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {args.out!r} exists and is not a directory")
+    agent = load_agent(args.agent)
+    refs = [r.strip() for r in args.references.split(",") if r.strip()]
+    speeds = [float(s) for s in args.speed.split(",") if s.strip()]
+    plant_sets = ("nominal",) if args.nominal_only else ("nominal", "randomised")
+    result = run_eval(agent, references=refs, speeds=speeds, plant_sets=plant_sets, log=_log)
+    files = write_eval(result, out, figures=not args.no_figures)
+    print(markdown(result))
+    print(f"wrote {', '.join(p.name for p in files)} under {out}/")
+    return 0
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """Add the ``train`` and ``eval`` subcommands to the ``ztt`` parser's ``sub``."""
+    from agents.config import ALGOS, BASES, FEATURES
+
+    p = sub.add_parser("train", help="train a residual RL agent on top of a baseline")
+    p.add_argument("--algo", default="sac", help=f"learner: {', '.join(ALGOS)} (default sac)")
+    p.add_argument("--base", default="smc_ndo",
+                   help=f"base controller: {', '.join(BASES)} (default smc_ndo)")
+    p.add_argument("--gains", default=None, help="JSON gains file (ztt tune / ztt bench "
+                   "--gains format); default the paper's Table 2")
+    p.add_argument("--timesteps", type=int, default=None,
+                   help="env steps to train, summed over the envs (default 300000)")
+    p.add_argument("--n-envs", type=_positive_int, default=16, help="plants stepped together")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--residual-scale", type=_scale, default=None,
+                   help="effort of a full action, 1 or 3 values [effort units]; default the "
+                        "env's default for the base")
+    p.add_argument("--features", default="reference",
+                   help=f"what the policy sees: {', '.join(FEATURES)} (default reference: the "
+                        "reference lookahead and the previous action)")
+    p.add_argument("--reference-options", default=None,
+                   help="JSON options of the random training curves, e.g. "
+                        "'{\"max_freq\": 4.0}' (see ztt_env.references.make_reference)")
+    p.add_argument("--val-every", type=_positive_int, default=None,
+                   help="env steps between validations (default 50000)")
+    p.add_argument("--out", default="results/agent", help="output directory")
+    p.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
+    p.add_argument("--resume", action="store_true", help="continue from --out's checkpoint")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train)
+
+    e = sub.add_parser("eval", help="evaluate an agent beside its base on the test references")
+    e.add_argument("--agent", required=True,
+                   help="agent directory (from ztt train), or 'default' (the shipped one)")
+    e.add_argument("--references", default="star,logo,spiral")
+    e.add_argument("--speed", default="1,5", help="comma-separated speed factors (default 1,5)")
+    e.add_argument("--nominal-only", action="store_true",
+                   help="skip the 20 randomised test plants")
+    e.add_argument("--out", default="results/eval", help="output directory")
+    e.add_argument("--no-figures", action="store_true")
+    e.set_defaults(func=_cmd_eval)
