@@ -42,7 +42,8 @@ class Evaluation:
     Attributes
     ----------
     rmse_true, rmse_measured : numpy.ndarray, shape (n_gains, n_refs, n_plants, 3)
-        True- and measured-pose RMSE over each reference proper [m, rad].
+        True- and measured-pose RMSE over each reference proper [m, rad]; ``inf``
+        for a run that diverged (as are its effort and chattering).
     effort_rms : numpy.ndarray, shape (n_gains, n_refs, n_plants, 3)
         RMS of the total effort (effort units).
     chattering : numpy.ndarray or None, shape (n_gains, n_refs, n_plants, 3)
@@ -207,6 +208,10 @@ class Evaluator:
             if chat is not None and sq_du is not None:
                 n_diff = np.maximum(a[:, K.A_N] - 1.0, 1.0)[:, None]
                 chat[sel] = np.sqrt(sq_du / n_diff)
+        # a diverged run stopped early: its partial sums are no RMSE of the reference
+        for arr in (out["rmse_true"], out["rmse_measured"], out["effort_rms"], chat):
+            if arr is not None:
+                arr[div] = np.inf
         return Evaluation(out["rmse_true"], out["rmse_measured"], out["effort_rms"], chat,
                           sat, probe, div)
 

@@ -29,7 +29,7 @@ from ztt_env.references import DEFAULT_AMPLITUDE, Reference
 
 __all__ = ["Band", "BANDS", "ReferenceSet", "reference_set", "validation_plant_seed",
            "Outcome", "Objective",
-           "DEFAULT_DURATION", "DEFAULT_LEAD_IN", "DEFAULT_DWELL"]
+           "DEFAULT_DURATION", "DEFAULT_LEAD_IN", "DEFAULT_DWELL", "DIVERGED_RATIO"]
 
 #: Path proper of each training/validation curve [s].
 DEFAULT_DURATION = 1.0
@@ -37,6 +37,12 @@ DEFAULT_DURATION = 1.0
 #: defaults: the tuner's cost is proportional to the samples run).
 DEFAULT_LEAD_IN = 0.3
 DEFAULT_DWELL = 0.1
+
+
+#: Ratio to the paper's RMSE that a diverged run (RMSE ``inf``) enters the score
+#: with: finite, so that a sampler still learns the region is bad, and above any
+#: run that stayed in the guard (the trial is infeasible in any case).
+DIVERGED_RATIO = 1e3
 
 
 @dataclass(frozen=True)
@@ -267,7 +273,7 @@ class Objective:
             evaluator = self._one[j]
         ev = evaluator(self.controllers(params_list))
         base = self.baseline.rmse_true[0][:, cols]
-        ratio = ev.rmse_true / base[None]  # (g, r, p, 3)
+        ratio = np.minimum(ev.rmse_true / base[None], DIVERGED_RATIO)  # (g, r, p, 3)
         return ratio.mean(axis=(1, 3)), ev
 
     def outcomes(self, per_plant: np.ndarray, ev: Evaluation,
@@ -275,11 +281,12 @@ class Objective:
         """Turn per-plant scores and their evaluation into outcomes."""
         cols = slice(None) if plant_cols is None else plant_cols
         agg = aggregate(per_plant, self.cvar_alpha)
-        eff = np.mean(ev.effort_rms / self.baseline.effort_rms[0][:, cols][None], axis=(1, 2, 3))
+        eff = np.mean(np.minimum(ev.effort_rms / self.baseline.effort_rms[0][:, cols][None],
+                                 DIVERGED_RATIO), axis=(1, 2, 3))
         chat = None
         if ev.chattering is not None and self.baseline.chattering is not None:
-            chat = np.mean(ev.chattering / self.baseline.chattering[0][:, cols][None],
-                           axis=(1, 2, 3))
+            chat = np.mean(np.minimum(ev.chattering / self.baseline.chattering[0][:, cols][None],
+                                      DIVERGED_RATIO), axis=(1, 2, 3))
         feas = ev.feasible
         return [Outcome(float(agg[g]), per_plant[g].copy(), bool(feas[g]),
                         ev.infeasible_reason(g), ev.constraints(g), float(eff[g]),

@@ -434,19 +434,31 @@ def _pareto(trials: Sequence[Any]) -> list[Any]:
     return keep
 
 
-def choose(cfg: TuneConfig, study: Any, validation: ReferenceSet | None = None) -> Choice:
+def choose(cfg: TuneConfig, study: Any, validation: ReferenceSet | None = None, *,
+           upto: int | None = None, objective: Objective | None = None) -> Choice:
     """Re-score the best feasible trials on validation curves; return the best there.
 
     Single objective: the ``top_k`` best training scores (and the paper's
     trial). Multi-objective: the feasible Pareto front (and the paper's).
     A candidate infeasible on validation cannot be chosen.
 
+    Parameters
+    ----------
+    cfg : TuneConfig
+    study : optuna.Study
+    validation : ReferenceSet, optional
+        Default ``cfg.validation_set()``.
+    upto : int, optional
+        Consider only trials numbered below this (the choice after ``upto`` trials).
+    objective : Objective, optional
+        A prepared validation objective (saves its baseline runs).
+
     Raises
     ------
     ValueError
         If the study has no feasible complete trial.
     """
-    feas = _feasible_complete(study)
+    feas = [t for t in _feasible_complete(study) if upto is None or t.number < upto]
     if not feas:
         raise ValueError(f"study {study.study_name!r} has no feasible complete trial to "
                          "choose from")
@@ -461,8 +473,11 @@ def choose(cfg: TuneConfig, study: Any, validation: ReferenceSet | None = None) 
     for p in paper_trials[:1]:
         if p not in cands:
             cands.append(p)
-    vset = cfg.validation_set() if validation is None else validation
-    vobj = Objective(space, vset, cfg.cvar_alpha)
+    if objective is not None:
+        vobj = objective
+    else:
+        vobj = Objective(space, cfg.validation_set() if validation is None else validation,
+                         cfg.cvar_alpha)
     outs = vobj([t.params for t in cands])
     paper_val = vobj.score_gains([space.paper_gains()])[0].score
     rows = []

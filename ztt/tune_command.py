@@ -141,9 +141,12 @@ class _Progress:
 def _worker_entry(cfg: Any, storage: str | None, out: str, study_name: str,
                   index: int) -> None:
     """Body of a ``--workers`` child process."""
+    import optuna
+
     from tuning.storage import open_storage
     from tuning.study import run_worker
 
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
     with contextlib.suppress(KeyboardInterrupt):
         run_worker(cfg, open_storage(storage, out), study_name, index)
 
@@ -201,7 +204,7 @@ def _metadata(cfg: Any, study: Any, handle: Any, choice: Any, train_paper: float
 def _cmd_tune(args: argparse.Namespace) -> int:
     import optuna
 
-    from tuning.report import pareto_table, write_study_outputs
+    from tuning.report import write_study_outputs
     from tuning.storage import open_storage
     from tuning.study import choose, counted_trials, create_or_load, run_worker
 
@@ -262,9 +265,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     paper_train = next((c["train_score"] for c in choice.candidates if c["paper"]), 1.0)
     meta = _metadata(cfg, study, handle, choice, paper_train, stats)
     files = write_study_outputs(out, study, meta, figures=not args.no_figures)
-    print((out / "study.md").read_text())
-    if choice.pareto:
-        print(pareto_table(choice.pareto, cfg.multi_objective))
+    print((out / "study.md").read_text())  # includes the Pareto front in that mode
     print(f"wrote {', '.join(p.name for p in files)} under {out}/")
     if args.heldout and not interrupted:
         _heldout(cfg.controller, out / "gains.json", out, None, 1.0, not args.no_figures)
