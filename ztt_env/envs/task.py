@@ -523,7 +523,7 @@ class StageTask:
         obs = np.empty((n, self.obs_dim), dtype=np.float32)
         out = np.empty((n, 7))
         flags = np.empty((n, 2), dtype=bool)
-        code = task_step(b.pp, self._st, b.cp, b.cs, b.acc, self.bank, self.bank_meta,
+        code = task_step(b.pp, *self._st, b.cp, b.cs, b.acc, self.bank, self.bank_meta,
                          self.member, action, self._cfg, self._layout, self.residual,
                          self.prev_action, self.ep, obs, out, flags)
         if code >= 0:

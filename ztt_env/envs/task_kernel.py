@@ -2,10 +2,13 @@
 
 One call advances every member of the batch by the decimation window (the
 closed loop of :func:`baselines.kernels.closed_loop` with the action held as
-residual) and writes the reward, the window's mean squared errors, the
-termination and truncation flags and the next observation into preallocated
-arrays, so the env does no per-step numpy work of its own. The arithmetic is
-the one the numpy version did, in the same order, so the numbers are the same.
+residual) and writes the reward, the window's RMS errors, the termination and
+truncation flags and the next observation into preallocated arrays, so the
+env does no per-step numpy work of its own. Its arguments are grouped into a
+few arrays (bank, per-member indices, episode accumulators, outputs): numba's
+call costs about 0.1 µs per array argument, a large part of a single env's
+step. The plant state's 8 arrays stay separate arguments (numba takes them in
+0.64 µs one by one, 1.1 µs as a tuple, more as the named tuple).
 """
 
 from __future__ import annotations
@@ -96,7 +99,9 @@ def observe_into(obs: np.ndarray, q_meas: np.ndarray, vel: np.ndarray, cs: np.nd
 
 
 @njit(cache=True, error_model="numpy")
-def task_step(pp: np.ndarray, st: tuple, cp: np.ndarray, cs: np.ndarray, acc: np.ndarray,
+def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
+              v_lag: np.ndarray, h: np.ndarray, q_meas: np.ndarray, vel: np.ndarray,
+              rng: np.ndarray, cp: np.ndarray, cs: np.ndarray, acc: np.ndarray,
               bank: np.ndarray, bank_meta: np.ndarray, member: np.ndarray,
               action: np.ndarray, cfg: np.ndarray, layout: np.ndarray, residual: np.ndarray,
               prev_action: np.ndarray, ep: np.ndarray, obs: np.ndarray, out: np.ndarray,
@@ -107,10 +112,9 @@ def task_step(pp: np.ndarray, st: tuple, cp: np.ndarray, cs: np.ndarray, acc: np
     ----------
     pp : numpy.ndarray, shape (n, N_PARAMS)
         Packed plant parameters.
-    st : tuple of numpy.ndarray
-        The fields of the batch's :class:`~ztt_env.plant.state.PlantState`
-        ``(x, xdot, v, v_lag, h, q_meas, vel, rng)`` as a plain tuple (the
-        named tuple costs more to hand over).
+    x, xdot, v, v_lag, h, q_meas, vel, rng : numpy.ndarray
+        The fields of the batch's :class:`~ztt_env.plant.state.PlantState`,
+        one by one (see the module docstring).
     cp, cs, acc : numpy.ndarray, shape (n, N_CTRL), (n, N_CSTATE), (n, N_ACC)
         Packed controller parameters, controller state and accumulators.
     bank : numpy.ndarray, shape (3, n_rows, T, 3)
@@ -170,7 +174,7 @@ def task_step(pp: np.ndarray, st: tuple, cp: np.ndarray, cs: np.ndarray, acc: np
     ref_idx = member[0]
     k = member[1]
     acc[:] = 0.0
-    pst = PlantState(st[0], st[1], st[2], st[3], st[4], st[5], st[6], st[7])
+    pst = PlantState(x, xdot, v, v_lag, h, q_meas, vel, rng)
     empty3 = np.zeros((n, 0, 3))
     K.closed_loop(pp, pst, cp, cs, bank_pos, bank[1], bank[2], ref_idx, k, decim, residual,
                   empty3, np.zeros(n, dtype=np.int64), cfg[7], acc, empty3, empty3, empty3,
@@ -213,6 +217,6 @@ def task_step(pp: np.ndarray, st: tuple, cp: np.ndarray, cs: np.ndarray, acc: np
         out[i, 0] = r
         if term or trunc:
             ended = -2
-    observe_into(obs, st[5], st[6], cs, bank_pos, bank_len, ref_idx, k, la_offsets, has_ndo,
+    observe_into(obs, q_meas, vel, cs, bank_pos, bank_len, ref_idx, k, la_offsets, has_ndo,
                  prev_action)
     return ended
