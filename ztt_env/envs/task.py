@@ -4,9 +4,10 @@ One :class:`StageTask` drives ``n`` plants with their base controllers through
 :class:`baselines.LoopBatch`; the single env is the task with ``n = 1`` and the
 vector env the task with ``n = num_envs``, so both step identically.
 
-References live in a *bank* of rows (``bank_pos``, ``bank_vel``,
-``bank_acc``, shape (n_rows, T, 3), SI) that the compiled step indexes by
-``ref_idx`` (one row per member). With ``reference="random"`` rows
+References live in a *bank* of rows (views ``bank_pos``, ``bank_vel``,
+``bank_acc``, shape (n_rows, T, 3), SI, of one sample-major array ``bank``
+(3, T, n_rows, 3)) that the compiled step indexes by ``ref_idx`` (one row
+per member). With ``reference="random"`` rows
 ``0 .. n-1`` belong to the members: a member's row is overwritten with a
 fresh curve at each of its resets (memory ``n · T · 72`` bytes, 1.9 MB per
 member for the default 2 s curve). A fixed reference is one shared row;
@@ -318,17 +319,17 @@ class StageTask:
     @property
     def bank_pos(self) -> np.ndarray:
         """Reference positions of the bank rows, (n_rows, T, 3) [m, rad] (a view)."""
-        return self.bank[0]
+        return self.bank[0].transpose(1, 0, 2)
 
     @property
     def bank_vel(self) -> np.ndarray:
         """Reference velocities, (n_rows, T, 3) [m/s, rad/s] (a view)."""
-        return self.bank[1]
+        return self.bank[1].transpose(1, 0, 2)
 
     @property
     def bank_acc(self) -> np.ndarray:
         """Reference accelerations, (n_rows, T, 3) [m/s², rad/s²] (a view)."""
-        return self.bank[2]
+        return self.bank[2].transpose(1, 0, 2)
 
     @property
     def bank_len(self) -> np.ndarray:
@@ -359,9 +360,11 @@ class StageTask:
         n_rows, t = len(sources), max(lens)
         old = None
         if hasattr(self, "bank"):
-            old = (self.bank_pos, self.bank_vel, self.bank_acc, self.bank_len.copy(),
-                   self.bank_start.copy(), list(self._row_ref), list(self._row_info))
-        self.bank = np.zeros((3, n_rows, t, 3))  # positions, velocities, accelerations
+            old = (self.bank, self.bank_meta.copy(), list(self._row_ref), list(self._row_info))
+        # positions, velocities, accelerations, sample-major: members that run in step
+        # (the usual case) read neighbouring memory (row-major: 68 instead of 41 µs
+        # per vector step of 256 envs at decimation 1)
+        self.bank = np.zeros((3, t, n_rows, 3))
         self.bank_meta = np.zeros((2, n_rows), dtype=np.int64)  # lengths, metric starts
         self._row_ref: list[Reference | None] = [None] * n_rows
         self._row_info: list[tuple[str, dict]] = [("", {})] * n_rows
@@ -370,15 +373,12 @@ class StageTask:
                 self._write_row(j, r, keep=True)
                 continue
             assert old is not None
-            m = int(old[3][r])
-            self.bank_pos[j, :m] = old[0][r, :m]
-            self.bank_pos[j, m:] = old[0][r, m - 1]
-            self.bank_vel[j, :m] = old[1][r, :m]
-            self.bank_acc[j, :m] = old[2][r, :m]
-            self.bank_len[j] = m
-            self.bank_start[j] = old[4][r]
-            self._row_ref[j] = old[5][r]
-            self._row_info[j] = old[6][r]
+            m = int(old[1][0, r])
+            self.bank[:, :m, j] = old[0][:, :m, r]
+            self.bank[0, m:, j] = old[0][0, m - 1, r]
+            self.bank_meta[:, j] = old[1][:, r]
+            self._row_ref[j] = old[2][r]
+            self._row_info[j] = old[3][r]
 
     def _write_row(self, j: int, r: Reference, keep: bool) -> None:
         """Write ``r`` into bank row ``j`` (held at its last sample beyond its end).
@@ -386,12 +386,12 @@ class StageTask:
         ``keep``: hold on to the Reference object (else only its name and info).
         """
         m = r.n_steps
-        self.bank_pos[j, :m] = r.pos
-        self.bank_pos[j, m:] = r.pos[-1]
-        self.bank_vel[j, :m] = r.vel
-        self.bank_vel[j, m:] = 0.0
-        self.bank_acc[j, :m] = r.acc
-        self.bank_acc[j, m:] = 0.0
+        self.bank[0, :m, j] = r.pos
+        self.bank[0, m:, j] = r.pos[-1]
+        self.bank[1, :m, j] = r.vel
+        self.bank[1, m:, j] = 0.0
+        self.bank[2, :m, j] = r.acc
+        self.bank[2, m:, j] = 0.0
         self.bank_len[j] = m
         self.bank_start[j] = r.metric_start
         self._row_ref[j] = r if keep else None

@@ -117,8 +117,8 @@ def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
         one by one (see the module docstring).
     cp, cs, acc : numpy.ndarray, shape (n, N_CTRL), (n, N_CSTATE), (n, N_ACC)
         Packed controller parameters, controller state and accumulators.
-    bank : numpy.ndarray, shape (3, n_rows, T, 3)
-        Reference bank (SI): positions, velocities, accelerations.
+    bank : numpy.ndarray, shape (3, T, n_rows, 3)
+        Reference bank (SI): positions, velocities, accelerations, sample-major.
     bank_meta : numpy.ndarray of int64, shape (2, n_rows)
         Length and metric start of each row [samples].
     member : numpy.ndarray of int64, shape (2, n)
@@ -168,7 +168,9 @@ def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
     reward_true = layout[1] != 0
     has_ndo = layout[2] != 0
     la_offsets = layout[3:]
-    bank_pos = bank[0]
+    bank_pos = bank[0].transpose((1, 0, 2))  # (n_rows, T, 3) views of the sample-major bank
+    bank_vel = bank[1].transpose((1, 0, 2))
+    bank_acc = bank[2].transpose((1, 0, 2))
     bank_len = bank_meta[0]
     bank_start = bank_meta[1]
     ref_idx = member[0]
@@ -176,7 +178,7 @@ def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
     acc[:] = 0.0
     pst = PlantState(x, xdot, v, v_lag, h, q_meas, vel, rng)
     empty3 = np.zeros((n, 0, 3))
-    K.closed_loop(pp, pst, cp, cs, bank_pos, bank[1], bank[2], ref_idx, k, decim, residual,
+    K.closed_loop(pp, pst, cp, cs, bank_pos, bank_vel, bank_acc, ref_idx, k, decim, residual,
                   empty3, np.zeros(n, dtype=np.int64), cfg[7], acc, empty3, empty3, empty3,
                   empty3, np.zeros((n, 0), dtype=np.int8), empty3)
     weights = cfg[3:6]
