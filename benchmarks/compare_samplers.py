@@ -45,7 +45,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="results/compare_samplers")
     ap.add_argument("--samplers", default=",".join(SAMPLERS))
+    ap.add_argument("--seeds", default=",".join(map(str, SEEDS)),
+                    help="sampler seeds (GP costs seconds per trial: fewer seeds for it)")
     args = ap.parse_args()
+    seeds = [int(x) for x in args.seeds.split(",")]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     base = TuneConfig(n_trials=max(CHECKPOINTS))
@@ -53,7 +56,7 @@ def main() -> None:
     val = Objective(base.space(), base.validation_set())
     rows = []
     for name in args.samplers.split(","):
-        for seed in SEEDS:
+        for seed in seeds:
             # the sampler's seed varies; the training/validation sets stay seed 0's
             cfg = replace(base, sampler=name, seed=0)
             with tempfile.TemporaryDirectory() as tmp:
@@ -83,7 +86,8 @@ def main() -> None:
         cells = []
         for n in CHECKPOINTS:
             v = np.array([r[f"val_{n}"] for r in rs])
-            cells.append(f"{v.mean():.3f} ± {v.std(ddof=1):.3f} ({v.min():.3f}–{v.max():.3f})")
+            cells.append(f"{v.mean():.3f} ± {v.std(ddof=1):.3f} ({v.min():.3f}–{v.max():.3f})"
+                         if len(v) > 1 else f"{v[0]:.3f} (1 seed)")
         lines.append(f"| {name} | " + " | ".join(cells)
                      + f" | {np.mean([r['wall_s'] for r in rs]):.0f} |")
     table = "\n".join(lines) + "\n"

@@ -156,14 +156,15 @@ def heldout_markdown(data: dict[str, Any]) -> str:
                 pv, tv = p[f"rmse_{kind}_{stat}"], t[f"rmse_{kind}_{stat}"]
                 cells = [f"{pv[a]:.4g} | {tv[a]:.4g} | {100 * (1 - tv[a] / pv[a]):+.0f} %"
                          for a in AXES]
-                label = "nominal" if plant == "nominal" else f"20 plants {stat}"
+                label = ("nominal" if plant == "nominal"
+                         else f"{data['n_test_plants']} plants {stat}")
                 lines.append(f"| {key} | {label} | " + " | ".join(cells)
                              + f" | {p['saturation_count']}/{t['saturation_count']} | "
                              f"{p['diverged_runs']}/{t['diverged_runs']} |")
         lines.append("")
     acc = data["acceptance"]
     lines.append(f"Target: ≥ {100 * acc['target_reduction']:.0f} % lower true-pose RMSE on every "
-                 "axis, nominal and 20-plant mean, no saturation or divergence: "
+                 "axis, nominal and test-plant mean, no saturation or divergence: "
                  f"{'met' if acc['all_met'] else 'NOT met'} (worst reduction "
                  f"{100 * acc['worst_reduction']:.1f} %).")
     return "\n".join(lines) + "\n"
