@@ -49,6 +49,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         BenchConfig,
         load_gains_file,
         parse_controllers,
+        parse_experiments,
         parse_references,
         run_bench,
         write_outputs,
@@ -56,12 +57,17 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from ztt.experiments.report import text_report
 
     _check_out_dir(args.out)
+    if args.agent:  # one-line errors (missing rl extra, missing path) before any run
+        from ztt.experiments.agent_rows import check_agent_paths
+
+        check_agent_paths(args.agent)
     cfg = BenchConfig(
         references=parse_references(args.references),
         controllers=parse_controllers(args.controllers),
         gains=load_gains_file(args.gains) if args.gains else {},
         seed=args.seed, seeds=args.seeds, speed=args.speed, params=_params(args),
         plant_file=args.plant, quick=args.quick, calibration=args.calibration,
+        experiments=parse_experiments(args.experiments), agents=list(args.agent or []),
     )
     out = run_bench(cfg, log=_log)
     files = write_outputs(out, args.out, figures=not args.no_figures)
@@ -149,6 +155,13 @@ def build_parser() -> argparse.ArgumentParser:
                               "K in [1, 100]; the paper's values are at x1")
     p_bench.add_argument("--quick", action="store_true",
                          help="short references (a smoke run; numbers not comparable)")
+    p_bench.add_argument("--experiments", default="sysid,resolution,tracking,hysteresis",
+                         help="comma-separated subset of sysid, resolution, tracking, "
+                              "hysteresis (default all)")
+    p_bench.add_argument("--agent", action="append", default=None, metavar="PATH",
+                         help="a residual agent (a `ztt train` directory, or 'default'): "
+                              "its tracking rows beside its base controller's, not in "
+                              "Table 3; repeat for several (needs the rl extra)")
     p_bench.add_argument("--out", default="results", help="output directory (default results/)")
     p_bench.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p_bench.set_defaults(func=_cmd_bench)

@@ -53,13 +53,15 @@ from ztt_env.references import EVALUATION_NAMES, REFERENCE_NAMES, Reference, loa
 
 __all__ = ["BenchConfig", "BenchOutcome", "run_bench", "write_outputs", "load_gains_file",
            "load_plant_file", "parse_references", "parse_controllers", "QUICK_TIME_SCALE",
-           "FULL_SEEDS", "noise_seeds"]
+           "FULL_SEEDS", "noise_seeds", "EXPERIMENTS", "parse_experiments"]
 
 #: Quick mode traces each calibrated reference over this fraction of its
 #: duration and amplitudes (same speed, a tenth of the samples).
 QUICK_TIME_SCALE = 0.1
 #: Noise seeds per tracking cell of a full run (``--seeds``); a quick run uses 1.
 FULL_SEEDS = 5
+#: The experiments of a run, in the order they run.
+EXPERIMENTS = ("sysid", "resolution", "tracking", "hysteresis")
 #: Units of every number in ``benchmark.json``.
 UNITS = {
     "rmse": DISPLAY_UNITS,
@@ -127,6 +129,29 @@ def parse_controllers(spec: str | Sequence[str]) -> list[str]:
     if not out:
         raise ValueError("no controllers given; allowed: pid, smc, smc_ndo")
     return out
+
+
+def parse_experiments(spec: str | Sequence[str]) -> tuple[str, ...]:
+    """Parse ``"tracking,hysteresis"`` (or a list) into a subset of :data:`EXPERIMENTS`.
+
+    Returns
+    -------
+    tuple of str
+        The experiments given, in :data:`EXPERIMENTS` order.
+
+    Raises
+    ------
+    ValueError
+        On an unknown name or an empty list.
+    """
+    names = spec.split(",") if isinstance(spec, str) else list(spec)
+    keys = [str(n).strip().lower() for n in names if str(n).strip()]
+    bad = [k for k in keys if k not in EXPERIMENTS]
+    if bad:
+        raise ValueError(f"unknown experiment {bad[0]!r}; allowed: {', '.join(EXPERIMENTS)}")
+    if not keys:
+        raise ValueError(f"no experiments given; allowed: {', '.join(EXPERIMENTS)}")
+    return tuple(e for e in EXPERIMENTS if e in keys)
 
 
 def parse_references(spec: str | Sequence[str]) -> list[str]:
@@ -247,7 +272,12 @@ class BenchConfig:
     calibration : str or None
         Calibration file (``None``: the packaged one).
     experiments : tuple of str
-        Subset of ``("sysid", "resolution", "tracking", "hysteresis")``.
+        Subset of :data:`EXPERIMENTS`.
+    agents : list of str
+        Residual agents (``ztt train`` directories or ``"default"``) run as extra
+        tracking rows beside their base controller (``tracking_agents``; not
+        Table 3 rows, see :mod:`ztt.experiments.agent_rows`). Needs the ``rl``
+        extra and the ``tracking`` experiment.
     """
 
     references: list[str] = field(default_factory=lambda: list(EVALUATION_NAMES))
@@ -261,6 +291,7 @@ class BenchConfig:
     quick: bool = False
     calibration: str | None = None
     experiments: tuple[str, ...] = ("sysid", "resolution", "tracking", "hysteresis")
+    agents: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -278,6 +309,8 @@ class BenchOutcome:
     hysteresis : dict
         ``{controller key: HysteresisRun}``.
     open_loop : OpenLoopHysteresis or None
+    agent_tracking : dict
+        ``{reference: {agent label: TrackingRun}}`` of ``--agent`` rows.
     sysid : SysidResult or None
     complete : bool
         False if the run was interrupted; ``data`` then holds what finished.
@@ -290,6 +323,7 @@ class BenchOutcome:
     open_loop: OpenLoopHysteresis | None = None
     sysid: SysidResult | None = None
     complete: bool = False
+    agent_tracking: dict[str, dict[str, TrackingRun]] = field(default_factory=dict)
 
 
 def _axes(values: np.ndarray, scale: float = 1.0) -> dict[str, float]:
@@ -373,6 +407,43 @@ def _tracking_entry(run: TrackingRun, batch: Any, seeds: list[int],
     }
 
 
+def _agent_rows(bench_agents: list[tuple[str, str, Any]], name: str, ref: Reference,
+                cfg: BenchConfig, ctrls: dict[str, Controller], seeds: list[int],
+                data: dict[str, Any], out: BenchOutcome,
+                step: Callable[[str, float], None]) -> None:
+    """Run each agent on ``ref`` and put its cell, beside its base's, in ``tracking_agents``."""
+    from ztt.experiments.agent_rows import (
+        agent_tracking,
+        base_entry_batch,
+        base_row_matches,
+        vs_base,
+    )
+
+    for label, _path, agent in bench_agents:
+        t0 = time.perf_counter()
+        run, batch = agent_tracking(agent, ref, cfg.params, seeds)
+        out.agent_tracking.setdefault(name, {})[label] = run
+        entry = _tracking_entry(run, batch, seeds, None)
+        del entry["paper_rmse"], entry["ratio_to_paper"]  # not a Table 3 row
+        row = base_row_matches(agent, [c for c in cfg.controllers], cfg.gains)
+        if row is not None and row in data["tracking"][name]:
+            base = data["tracking"][name][row]
+            entry["base"] = {"row": row, "source": "the bench row"}
+        else:  # the base with the agent's own gains is not a bench row: run it alone
+            bb = base_entry_batch(agent, ref, cfg.params, seeds)
+            base = {"rmse_true": _axes(bb.rmse_true.mean(axis=0), 1e6),
+                    "rmse_measured": _axes(bb.rmse_measured.mean(axis=0), 1e6),
+                    "saturation_count": int(bb.saturation_count.sum())}
+            entry["base"] = {"row": CONTROLLER_KEYS.get(agent.config.base, agent.config.base),
+                             "source": "run alone with the agent's gains",
+                             "rmse_true": base["rmse_true"],
+                             "rmse_measured": base["rmse_measured"],
+                             "saturation_count": base["saturation_count"]}
+        entry["vs_base"] = vs_base(entry, base)
+        data.setdefault("tracking_agents", {}).setdefault(name, {})[label] = entry
+        step(f"tracking: {name[:14]}, {label}, {len(seeds)} seeds", t0)
+
+
 def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutcome:
     """Run the benchmark; Ctrl-C returns what finished (``complete=False``).
 
@@ -399,6 +470,16 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
         for c in cfg.controllers
     }
     applies, why = _calibration_applies(cfg, cal_data)
+    bad = [e for e in cfg.experiments if e not in EXPERIMENTS]
+    if bad:
+        raise ValueError(f"unknown experiment {bad[0]!r}; allowed: {', '.join(EXPERIMENTS)}")
+    bench_agents: list[tuple[str, str, Any]] = []
+    if cfg.agents:
+        if "tracking" not in cfg.experiments:
+            raise ValueError("--agent adds tracking rows: include 'tracking' in the experiments")
+        from ztt.experiments.agent_rows import load_bench_agents
+
+        bench_agents = load_bench_agents(list(cfg.agents))  # fails before any run
     # build every reference first, so a bad CSV fails before minutes of runs
     refs: dict[str, Reference] = {}
     ref_info: dict[str, Any] = {}
@@ -428,6 +509,10 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
                   for c in cfg.controllers},
         "units": UNITS,
         "references": ref_info,
+        **({"agents": {label: {"path": path, "base": a.config.base, "algo": a.config.algo,
+                               "gains": a.config.gains or "paper Table 2",
+                               "residual_scale": list(a.residual_scale)}
+                       for label, path, a in bench_agents}} if bench_agents else {}),
         "calibration": {
             "id": cal_data.get("calibration_id"),
             "applies": applies,
@@ -443,7 +528,8 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
         },
     }
     out = BenchOutcome(data=data)
-    n_track = len(cfg.references) * len(ctrls) if "tracking" in cfg.experiments else 0
+    n_track = (len(cfg.references) * (len(ctrls) + len(bench_agents))
+               if "tracking" in cfg.experiments else 0)
     n_tasks = (("sysid" in cfg.experiments) * 1 + ("resolution" in cfg.experiments) * len(ctrls)
                + n_track + ("hysteresis" in cfg.experiments) * (len(ctrls) + 1))
     done = 0
@@ -495,6 +581,8 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
                         entry["paper_max_error"] = pmax
                     data["tracking"].setdefault(name, {})[key] = entry
                     step(f"tracking: {name[:14]}, {key}, {len(seeds)} seeds", t0)
+                if bench_agents:
+                    _agent_rows(bench_agents, name, ref, cfg, ctrls, seeds, data, out, step)
                 tr = data["tracking"][name]
                 if "PID" in tr and "SMC-NDO" in tr:
                     data["improvement_pct"][name] = {

@@ -97,6 +97,8 @@ def _sections(d: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]], 
         if d.get("quick"):
             notes.append("QUICK run: shortened references, not comparable with the paper")
         out.append(("Tracking (Table 3)", head, rows, notes))
+        if d.get("tracking_agents"):
+            out.append(_agent_section(d))
         pm = [(ref, v["SMC-NDO"]) for ref, v in d["tracking"].items()
               if "paper_max_error" in v.get("SMC-NDO", {})]
         if pm:
@@ -128,6 +130,39 @@ def _sections(d: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]], 
         out.append(("Closed-loop hysteresis [%] (sim / paper)", ["controller", "Z", "θx", "θy"],
                     rows, notes))
     return out
+
+
+def _agent_section(d: dict[str, Any]) -> tuple[str, list[str], list[list[str]], list[str]]:
+    """Return the ``--agent`` rows beside their base controller (not Table 3 rows)."""
+    rows = []
+    for ref, per in d["tracking_agents"].items():
+        for label, v in per.items():
+            base = v["base"]
+            bcell = d["tracking"].get(ref, {}).get(base["row"], {}) \
+                if base["source"] == "the bench row" else base
+            row = [ref[:10], label, base["row"]]
+            for ax in AXES:
+                row += [_num(v["rmse_true"][ax]), f"{v['vs_base']['rmse_true'][ax]:.3f}"]
+            row.append(" ".join(f"{v['vs_base']['rmse_measured'][ax]:.3f}" for ax in AXES))
+            row.append(f"{v['saturation_count']}/{bcell.get('saturation_count', '-')}")
+            rows.append(row)
+    head = ["ref", "agent", "base"]
+    for ax in AXES:
+        head += [f"{_AX[ax]} true", "/base"]
+    head += ["meas /base (Z θx θy)", "sat"]
+    notes = ["true-pose RMSE of the agent, Z [um], θx θy [urad]",
+             "/base = agent / its base controller on the same references, speed and noise "
+             "seeds (below 1: better)",
+             "sat = saturated samples, agent/base, summed over seeds",
+             "not Table 3 rows: no paper value, not in the acceptance checks or the "
+             "per-row counts"]
+    for ref, per in d["tracking_agents"].items():
+        for label, v in per.items():
+            if v["base"]["source"] != "the bench row":
+                notes.append(f"{ref} {label}: base {v['base']['row']} {v['base']['source']}")
+            if v.get("diverged"):
+                notes.append(f"! {ref} {label}: DIVERGED")
+    return ("Residual agents beside their base controller", head, rows, notes)
 
 
 def _acceptance_lines(d: dict[str, Any]) -> list[str]:
