@@ -71,13 +71,14 @@ def evaluations(cfg: TuneConfig, batch: int = 8) -> dict[str, float]:
             "batched_M_steps_per_s": batch * steps / t_batch / 1e6}
 
 
-def optuna_overhead(cfg: TuneConfig, n_trials: int = 200) -> dict[str, dict[str, float]]:
+def optuna_overhead(cfg: TuneConfig, samplers: list[str],
+                    n_trials: int = 200) -> dict[str, dict[str, float]]:
     """Seconds per trial of ask + tell (a cheap synthetic value), per sampler and storage."""
     space = cfg.space()
     dists = space.distributions()
     x0 = space.params_from_gains(space.paper_gains())
     out: dict[str, dict[str, float]] = {}
-    for name in SAMPLERS:
+    for name in samplers:
         row = {}
         # the sampler's cost is the same on any storage; the journal's own cost once (TPE)
         for kind in ("memory", "journal") if name == "tpe" else ("memory",):
@@ -115,6 +116,8 @@ def main() -> None:
     """Measure and print the tuner's throughput."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="results/bench_tune.json")
+    ap.add_argument("--samplers", default=",".join(SAMPLERS),
+                    help="samplers whose overhead to measure (gp takes minutes)")
     args = ap.parse_args()
     cfg = TuneConfig()
     res: dict[str, object] = {"config": cfg.identity(), "batch": cfg.batch}
@@ -126,7 +129,7 @@ def main() -> None:
           f"({ev['batched_M_steps_per_s']:.1f} M closed-loop steps/s)")
     print(f"  one by one:              {ev['one_by_one_eval_per_s']:.1f} evaluations/s")
     print("Optuna overhead per trial [ms] (ask + tell, 200 trials, batches of 8)", flush=True)
-    res["optuna_overhead"] = optuna_overhead(cfg)
+    res["optuna_overhead"] = optuna_overhead(cfg, args.samplers.split(","))
     e2e = end_to_end(cfg)
     res["end_to_end_tpe"] = e2e
     print(f"end to end, TPE, {e2e['trials']} trials: {e2e['trials_per_s']:.1f} trials/s "
