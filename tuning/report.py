@@ -48,7 +48,8 @@ def summary_table(meta: dict[str, Any]) -> str:
         f"{meta['training']['n_plants']} plants; validation: "
         f"{meta['validation']['n_references']} curves × {meta['validation']['n_plants']} "
         "other plants. Score = docs/model.md §7 (true-pose "
-        "RMSE over SMC-NDO with the paper's gains, mean over axes; 1 = paper, lower is better).",
+        "RMSE over SMC-NDO with the paper's gains, mean over axes; 1 = the paper's SMC-NDO, "
+        "lower is better).",
         "", "| | training score | validation score |", "|---|---:|---:|",
         f"| paper's gains (trial 0) | {s['paper_train']:.4f} | {s['paper_validation']:.4f} |",
         f"| best training trial (#{s['best_train_trial']}) | {s['best_train']:.4f} | "
