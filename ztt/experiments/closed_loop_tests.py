@@ -75,7 +75,7 @@ class TrackingRun:
     Attributes
     ----------
     metrics : TrackingMetrics
-        MODEL.md §5 metrics over the reference proper (SI).
+        docs/model.md §5 metrics over the reference proper (SI).
     diverged : bool
         The run left the divergence guard.
     t, ref, q_meas, err_meas : numpy.ndarray
