@@ -1,0 +1,58 @@
+"""Writing files so that an interrupted run never leaves a half-written one.
+
+The one atomic writer of the project: agents, tuning and the experiments all use
+:func:`write_text_atomic`.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+__all__ = ["write_text_atomic"]
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def write_text_atomic(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file and a rename; return the path.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to write. Its parent directory is created if needed.
+    text : str
+        The whole content (written as UTF-8).
+
+    Returns
+    -------
+    Path
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Notes
+    -----
+    A reader (or a Ctrl-C) sees either the old file or the whole new one. The
+    temporary file sits next to ``path`` (same file system, so the rename is
+    atomic), is removed if anything fails, and the result gets the ordinary mode
+    of a new file, ``0o666 & ~umask`` (not the ``0o600`` of ``mkstemp``).
+    """
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=out.name + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, out)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return out
