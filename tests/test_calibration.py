@@ -179,3 +179,15 @@ def test_full_bench_meets_the_papers_claims_on_the_shipped_calibration() -> None
         for cell in per.values():
             assert set(cell["ratio_to_paper"]) == set(AXES)
             assert cell["spread"]["rmse_measured"]["sd"]["Z"] >= 0.0
+
+
+def test_a_boolean_duration_is_not_a_number(tmp_path):
+    from ztt_env.calibration import calibration_path, load_calibration
+
+    data = json.loads(calibration_path().read_text())
+    name = next(iter(data["references"]))
+    data["references"][name]["duration_s"] = True  # JSON true is an int to Python
+    bad = tmp_path / "calibration.json"
+    bad.write_text(json.dumps(data))
+    with pytest.raises(ValueError, match=r"duration_s=True must be a finite number > 0"):
+        load_calibration(bad)

@@ -34,7 +34,7 @@ def test_random_references_refuse_a_seed_of_the_other_split():
         P.random_references("validation", [5])
     with pytest.raises(ValueError, match="unknown split 'test'"):
         P.reference_seeds("test", 3)
-    with pytest.raises(ValueError, match=r"n=0 reference seeds must be an integer in \[1, 10000\]"):
+    with pytest.raises(ValueError, match=r"n=0 must be an integer in \[1, 10000\]"):
         P.reference_seeds("train", 0)
 
 
@@ -58,7 +58,12 @@ def test_training_plants_are_nominal_then_randomised_and_never_a_test_plant():
         assert tuple(p.omega) not in test_omegas
     # the documented definition of a test plant
     assert test[0] == StageParams().randomize(1000)
-    with pytest.raises(ValueError, match="n=0 training plants"):
+    # the real risk is a shared stream, not a chance coincidence: a training seed equal to
+    # a test plant's seed must still give other plants (the streams are salted apart)
+    for s in P.TEST_PLANT_SEEDS:
+        drawn = P.training_plants(3, seed=s)[1:]
+        assert all(tuple(p.omega) not in test_omegas for p in drawn)
+    with pytest.raises(ValueError, match="n=0 must be an integer >= 1"):
         P.training_plants(0)
 
 

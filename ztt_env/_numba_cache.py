@@ -50,20 +50,21 @@ def cache_dir() -> Path:
 
     ``$NUMBA_CACHE_DIR/ztt/<key>`` if the user set ``NUMBA_CACHE_DIR``, else
     ``<cache>/ztt/numba/<key>`` with ``<cache>`` = ``$XDG_CACHE_HOME`` or
-    ``~/.cache`` (the temp directory if that is not writable); ``<key>`` is
+    ``~/.cache`` (either: the temp directory if it is not writable); ``<key>`` is
     the hash of every ``ztt_env`` and ``baselines`` source file.
     """
     global _KEY
     if _KEY is None:
         _KEY = _source_hash(_ROOT)
     user = os.environ.get("NUMBA_CACHE_DIR")
-    if user:
-        return Path(user) / "ztt" / _KEY
     try:
-        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-        target = base / "ztt" / "numba" / _KEY
+        if user:
+            target = Path(user) / "ztt" / _KEY
+        else:
+            base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+            target = base / "ztt" / "numba" / _KEY
         target.mkdir(parents=True, exist_ok=True)
-    except (OSError, RuntimeError, KeyError):  # no writable home (or none at all)
+    except (OSError, RuntimeError, KeyError):  # not writable (or no home at all)
         target = Path(tempfile.gettempdir()) / "ztt-numba" / _KEY
     return target
 

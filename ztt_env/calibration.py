@@ -88,7 +88,7 @@ def _check_entry(name: str, entry: Any, source: str) -> None:
     if not isinstance(entry, dict):
         raise ValueError(f"{source}: references[{name!r}] must be an object, got {entry!r}")
     d = entry.get("duration_s")
-    if not isinstance(d, (int, float)) or not np.isfinite(d) or d <= 0:
+    if isinstance(d, bool) or not isinstance(d, (int, float)) or not np.isfinite(d) or d <= 0:
         raise ValueError(f"{source}: references[{name!r}].duration_s={d!r} must be a "
                          "finite number > 0 [s]")
     amp = entry.get("amplitude")
@@ -97,7 +97,7 @@ def _check_entry(name: str, entry: Any, source: str) -> None:
                          f"keys {[k for k, _ in AMPLITUDE_KEYS]}")
     for key, _ in AMPLITUDE_KEYS:
         a = amp.get(key)
-        if not isinstance(a, (int, float)) or not np.isfinite(a) or a <= 0:
+        if isinstance(a, bool) or not isinstance(a, (int, float)) or not np.isfinite(a) or a <= 0:
             raise ValueError(f"{source}: references[{name!r}].amplitude.{key}={a!r} must "
                              "be a finite number > 0")
 

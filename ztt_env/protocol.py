@@ -26,6 +26,7 @@ import numpy as np
 
 from ztt_env.params import RandomizationSpec, StageParams
 from ztt_env.references import Reference, make_reference
+from ztt_env.validation import check_int
 
 __all__ = [
     "SPLITS",
@@ -79,10 +80,11 @@ def check_reference_seed(split: str, seed: int) -> int:
         the range).
     """
     r = _split_range(split)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or int(seed) not in r:
+    try:
+        return check_int("seed", seed, r.start, r.stop - 1)
+    except ValueError:
         raise ValueError(f"seed={seed!r} is not a {split} reference seed; allowed "
-                         f"[{r.start}, {r.stop})")
-    return int(seed)
+                         f"[{r.start}, {r.stop})") from None
 
 
 def reference_seeds(split: str, n: int, seed: int = 0) -> np.ndarray:
@@ -101,8 +103,7 @@ def reference_seeds(split: str, n: int, seed: int = 0) -> np.ndarray:
     numpy.ndarray of int64, shape (n,)
     """
     r = _split_range(split)
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= len(r):
-        raise ValueError(f"n={n!r} reference seeds must be an integer in [1, {len(r)}]")
+    n = check_int("n", n, 1, len(r))
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), r.start]))
     return (r.start + rng.choice(len(r), size=int(n), replace=False)).astype(np.int64)
 
@@ -157,8 +158,7 @@ def training_plants(n: int, seed: int = 0, nominal: StageParams | None = None,
     -------
     list of StageParams, length n
     """
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"n={n!r} training plants must be an integer >= 1")
+    n = check_int("n", n, 1)
     base = StageParams() if nominal is None else nominal
     ss = np.random.SeedSequence([_TRAIN_PLANT_SALT, int(seed)])
     return [base] + [base.randomize(np.random.default_rng(child), spec)
