@@ -1,4 +1,9 @@
-"""The env's MDP against an independent derivation from ``baselines.simulate()``.
+"""The env's MDP (observation, reward, flags) derived independently of the task layer.
+
+The plant side is shared: ``simulate()`` runs the same compiled closed loop
+as the env, so what these tests check independently is the task layer on top
+of it (the observation layout and scaling, the reward formula, the
+termination, its penalty and the episode metrics), not the plant.
 
 Each test runs the env with some actions, then runs ``simulate()`` on the
 same reference, plant and noise seed with the per-sample residual those
