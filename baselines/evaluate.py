@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from baselines import kernels as K
+from baselines.accumulators import accumulated_metrics
 from baselines.base import Controller
 from baselines.closed_loop import DEFAULT_GUARD, LoopBatch
 from ztt_env.params import StageParams
@@ -196,24 +197,34 @@ class Evaluator:
             mstart = np.array([refs[r].metric_start for r in r_of], dtype=np.int64)
             sq_du = _run(batch, pos, vel, acc, ref_idx, mstart, n_steps, self.guard,
                          self.chattering)
-            a = batch.acc
-            cnt = np.maximum(a[:, K.A_N], 1.0)[:, None]
+            m = accumulated_metrics(batch.acc)
             sel = (g_of, r_of, p_of)
-            out["rmse_true"][sel] = np.sqrt(a[:, K.A_SSE_TRUE:K.A_SSE_TRUE + 3] / cnt)
-            out["rmse_measured"][sel] = np.sqrt(a[:, K.A_SSE_MEAS:K.A_SSE_MEAS + 3] / cnt)
-            out["effort_rms"][sel] = np.sqrt(a[:, K.A_SSU:K.A_SSU + 3] / cnt)
-            sat[sel] = a[:, K.A_SAT].astype(np.int64)
-            probe[sel] = a[:, K.A_PROBE].astype(np.int64)
-            div[sel] = a[:, K.A_DIVERGED] != 0.0
+            for k in out:
+                out[k][sel] = m[k]
+            sat[sel] = m["saturation_count"]
+            probe[sel] = m["probe_out_count"]
+            div[sel] = m["diverged"]
             if chat is not None and sq_du is not None:
-                n_diff = np.maximum(a[:, K.A_N] - 1.0, 1.0)[:, None]
+                n_diff = np.maximum(m["n_samples"] - 1, 1)[:, None]
                 chat[sel] = np.sqrt(sq_du / n_diff)
-        # a diverged run stopped early: its partial sums are no RMSE of the reference
-        for arr in (out["rmse_true"], out["rmse_measured"], out["effort_rms"], chat):
-            if arr is not None:
-                arr[div] = np.inf
+        _diverged_to_inf(div, out["rmse_true"], out["rmse_measured"], out["effort_rms"], chat)
         return Evaluation(out["rmse_true"], out["rmse_measured"], out["effort_rms"], chat,
                           sat, probe, div)
+
+
+def _diverged_to_inf(diverged: np.ndarray, *metrics: np.ndarray | None) -> None:
+    """Set the per-axis metrics of diverged runs to ``inf``, in place (the one rule).
+
+    A diverged run stopped early: its partial sums are no RMSE of the reference.
+
+    Parameters
+    ----------
+    diverged : numpy.ndarray of bool, shape (n_gains, n_refs, n_plants)
+    *metrics : numpy.ndarray, shape (n_gains, n_refs, n_plants, 3), or None (skipped)
+    """
+    for arr in metrics:
+        if arr is not None:
+            arr[diverged] = np.inf
 
 
 def evaluate(controllers: Sequence[Controller], references: Sequence[Reference],
