@@ -7,24 +7,15 @@ per controller; asserts nothing. Run: ``python benchmarks/bench_closed_loop.py``
 from __future__ import annotations
 
 import os
-import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from _timing import best_of  # noqa: E402
 
 from baselines import make_controller, simulate, simulate_batch  # noqa: E402
 from ztt_env import StageParams  # noqa: E402
 from ztt_env.references import make_reference  # noqa: E402
-
-
-def _best(fn, repeats: int = 3) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def main() -> None:
@@ -40,8 +31,8 @@ def main() -> None:
         ctrl = make_controller(name)
         simulate(warm, ctrl, p)
         simulate_batch(warm, ctrl, p, seeds=np.arange(4))
-        t1 = _best(lambda ctrl=ctrl: simulate(long_ref, ctrl, p, seed=0))
-        tb = _best(lambda ctrl=ctrl: simulate_batch(short_ref, ctrl, p,
+        t1 = best_of(lambda ctrl=ctrl: simulate(long_ref, ctrl, p, seed=0))
+        tb = best_of(lambda ctrl=ctrl: simulate_batch(short_ref, ctrl, p,
                                                     seeds=np.arange(n_batch)))
         single = long_ref.n_steps / t1
         batch = n_batch * short_ref.n_steps / tb

@@ -29,6 +29,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 import optuna  # noqa: E402
+from _timing import best_of  # noqa: E402
 
 from tuning.objective import Objective  # noqa: E402
 from tuning.samplers import SAMPLERS, make_sampler  # noqa: E402
@@ -37,15 +38,6 @@ from tuning.study import TuneConfig, run_worker  # noqa: E402
 
 warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
 optuna.logging.set_verbosity(optuna.logging.WARNING)
-
-
-def _best(fn, repeats: int = 3) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def evaluations(cfg: TuneConfig, batch: int = 8) -> dict[str, float]:
@@ -61,8 +53,8 @@ def evaluations(cfg: TuneConfig, batch: int = 8) -> dict[str, float]:
     sets = [draw() for _ in range(batch)]
     obj(sets)  # warm (compiles on a cold cache)
     obj(sets[:1])
-    t_batch = _best(lambda: obj(sets))
-    t_one = _best(lambda: [obj([p]) for p in sets])
+    t_batch = best_of(lambda: obj(sets))
+    t_one = best_of(lambda: [obj([p]) for p in sets])
     rs = obj.refset
     steps = len(rs.references) * len(rs.plants) * rs.references[0].n_steps
     return {"runs_per_evaluation": len(rs.references) * len(rs.plants),

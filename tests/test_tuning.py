@@ -357,3 +357,122 @@ def test_band_options_reach_the_reference():
     rs = reference_set("train", 1, 1, 0, duration=0.2, bands=(Band(1.0, 2.0, 0.5, 0.5),))
     f = np.array(rs.references[0].info["frequencies_hz"])
     assert np.all((f >= 1.0) & (f <= 2.0))
+
+
+# ------------------------------------------------------- checks before any file
+@pytest.mark.parametrize("kw, match", [
+    ({"cvar_alpha": 2.0}, r"cvar_alpha=2.0 must be a finite number in \(0, 1\]"),
+    ({"cvar_alpha": 0.0}, r"cvar_alpha=0.0 must be a finite number in \(0, 1\]"),
+    ({"seed": -1}, "seed=-1 must be an integer >= 0"),
+    ({"n_plants": 1.5}, "n_plants=1.5 must be an integer >= 1"),
+])
+def test_tune_config_checks_every_option(kw, match):
+    with pytest.raises(ValueError, match=match):
+        TuneConfig(**kw)
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--cvar", "2"], "cvar_alpha=2.0 must be"),
+    (["--seed", "-1"], "seed=-1 must be an integer >= 0"),
+    (["--workers", "0"], "--workers=0 must be an integer >= 1"),
+])
+def test_bad_option_leaves_no_study(tmp_path, capsys, argv, match):
+    """A bad option is refused before the study exists: a corrected rerun is not blocked."""
+    out = tmp_path / "o"
+    assert main(["tune", "pid", *argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("ztt: error: ") and match in err[0], err
+    assert not (out / "study.journal").exists()
+
+
+def test_cli_defaults_are_tune_config_defaults():
+    import argparse
+
+    from ztt.tune_command import add_parsers
+
+    parser = argparse.ArgumentParser()
+    add_parsers(parser.add_subparsers())
+    args = parser.parse_args(["tune", "smc_ndo"])
+    from ztt.tune_command import _config
+
+    assert _config(args) == TuneConfig(controller="smc_ndo")
+
+
+def _failing_worker(*args) -> None:  # a --workers child that fails (module level: spawn)
+    raise ValueError("no such plant file 'x.json'")
+
+
+def test_failing_worker_fails_the_run(tmp_path, capfd, monkeypatch):
+    import ztt.tune_command as tc
+
+    monkeypatch.setattr(tc, "_run_one_worker", _failing_worker)
+    out = tmp_path / "o"
+    assert main(["tune", "pid", "--workers", "2", "--n-trials", "4", *TINY,
+                 "--out", str(out)]) == 2
+    err = capfd.readouterr().err.strip().splitlines()
+    mine = [e for e in err if e.startswith("ztt: error: ")]
+    assert len(mine) == 1 and "worker 0 exited with code 1" in mine[0] \
+        and "worker 1 exited with code 1" in mine[0], err
+    assert sum("worker 0: ValueError: no such plant file" in e for e in err) == 1, err
+    assert not any("Traceback" in e for e in err), err
+    assert not (out / "gains.json").exists()  # nothing chosen from a failed run
+
+
+def test_failed_workers_rule():
+    from ztt.tune_command import _failed_workers
+
+    assert _failed_workers([0, 0], False) is None
+    assert _failed_workers([0, -signal.SIGINT], True) is None  # Ctrl-C of the whole run
+    assert _failed_workers([0, -signal.SIGKILL], True) == "worker 1 exited with code -9"
+    assert _failed_workers([1, 0], False) == "worker 0 exited with code 1"
+
+
+# ------------------------------------------------------------------ heartbeat
+def test_heartbeat_batch_keeps_each_call_under_the_bound():
+    from tuning.storage import _GRACE_S, MAX_CALL_S
+    from tuning.study import heartbeat_batch
+
+    assert MAX_CALL_S < _GRACE_S  # a call always ends inside the grace period
+    assert heartbeat_batch(8, None) == 1  # nothing measured yet: one trial
+    for per_trial in (1e-3, 0.5, 1.0, 3.0, 4.0, 9.9):
+        n = heartbeat_batch(8, per_trial)
+        assert 1 <= n <= 8 and n * per_trial <= MAX_CALL_S
+        assert n == 8 or (n + 1) * per_trial > MAX_CALL_S  # the largest that fits
+    assert heartbeat_batch(8, 60.0) == 1  # a trial longer than the bound still runs
+
+
+def test_sqlite_worker_beats_and_finishes(tmp_path):
+    """On a heartbeat storage the worker records beats and still asks exactly n trials."""
+    h = open_storage(f"sqlite:///{tmp_path / 's.db'}", tmp_path)
+    assert h.has_heartbeat and not open_storage(None, tmp_path).has_heartbeat
+    cfg = _cfg(n_trials=5, batch=4, n_plants=2, pruner="median")
+    run_worker(cfg, h, "s", objective=_tiny_objective(cfg))
+    study = optuna.load_study(study_name="s", storage=h.storage)
+    assert counted_trials(study) == 5 and all(t.state.is_finished() for t in study.get_trials())
+    from optuna.storages._rdb import models
+
+    with h._rdb.scoped_session() as session:  # every trial had a beat recorded
+        beats = session.query(models.TrialHeartbeatModel).count()
+    assert beats == 5
+
+
+# ------------------------------------------------------------- atomic writer
+def test_atomic_writer_mode_and_cleanup(tmp_path, monkeypatch):
+    import ztt.experiments.files
+    from ztt_env import files
+
+    assert ztt.experiments.files.write_text_atomic is files.write_text_atomic  # one copy
+    old = os.umask(0o022)
+    try:
+        p = files.write_text_atomic(tmp_path / "d" / "a.json", "x\n")
+    finally:
+        os.umask(old)
+    assert p.read_text() == "x\n" and (p.stat().st_mode & 0o777) == 0o644  # not mkstemp's 0600
+
+    def boom(*a):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(files.os, "replace", boom)
+    with pytest.raises(OSError, match="disk full"):
+        files.write_text_atomic(tmp_path / "d" / "b.json", "y")
+    assert sorted(q.name for q in (tmp_path / "d").iterdir()) == ["a.json"]  # no temp left

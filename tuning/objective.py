@@ -26,6 +26,7 @@ from tuning.space import SearchSpace
 from ztt_env.params import StageParams
 from ztt_env.protocol import random_references, reference_seeds, training_plants
 from ztt_env.references import DEFAULT_AMPLITUDE, Reference
+from ztt_env.validation import check_int, check_number
 
 __all__ = ["Band", "BANDS", "ReferenceSet", "reference_set", "validation_plant_seed",
            "Outcome", "Objective",
@@ -147,9 +148,10 @@ def reference_set(split: str, n_references: int, n_plants: int, seed: int = 0, *
     -------
     ReferenceSet
     """
-    if isinstance(n_references, bool) or not isinstance(n_references, (int, np.integer)) \
-            or n_references < 1:
-        raise ValueError(f"n_references={n_references!r} must be an integer >= 1")
+    check_int("n_references", n_references, lo=1)
+    if plants is None:
+        check_int("n_plants", n_plants, lo=1)
+    check_int("seed", seed, lo=0)
     if not bands:
         raise ValueError("bands must not be empty")
     seeds = reference_seeds(split, int(n_references), seed)
@@ -225,8 +227,8 @@ class Objective:
 
     def __init__(self, space: SearchSpace, refset: ReferenceSet,
                  cvar_alpha: float | None = None, chattering: bool = False) -> None:
-        if cvar_alpha is not None and not 0.0 < float(cvar_alpha) <= 1.0:
-            raise ValueError(f"cvar_alpha={cvar_alpha!r} must be in (0, 1]")
+        if cvar_alpha is not None:
+            check_number("cvar_alpha", cvar_alpha, 0.0, 1.0, lo_open=True)
         self.space = space
         self.refset = refset
         self.cvar_alpha = cvar_alpha

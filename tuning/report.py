@@ -9,25 +9,24 @@ training and validation scores).
 from __future__ import annotations
 
 import csv
+import io
 import json
-import os
-import tempfile
 import warnings
 from pathlib import Path
 from typing import Any
 
+from ztt_env.files import write_text_atomic
 from ztt_env.paper import AXES
 
 __all__ = ["write_study_outputs", "summary_table", "write_json_atomic", "pareto_table"]
 
 
-def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON to ``path`` through a temporary file and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(json.dumps(data, indent=2, default=float) + "\n")
-    os.replace(tmp, path)
+def write_json_atomic(path: Path, data: Any) -> Path:
+    """Write ``data`` as indented JSON to ``path`` atomically; return the path.
+
+    See :func:`ztt_env.files.write_text_atomic` (the one atomic writer).
+    """
+    return write_text_atomic(path, json.dumps(data, indent=2, default=float) + "\n")
 
 
 def _fmt(v: Any) -> str:
@@ -90,15 +89,16 @@ def pareto_table(front: list[dict[str, Any]], second: str) -> str:
 def _trials_csv(study: Any, path: Path) -> None:
     trials = study.get_trials(deepcopy=False)
     names = sorted({k for t in trials for k in t.params})
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["number", "state", "values", "feasible", "reason", *names])
-        for t in trials:
-            w.writerow([t.number, t.state.name,
-                        ";".join(f"{v:.6g}" for v in (t.values or [])),
-                        all(c <= 0 for c in t.constraints.values()),
-                        (t.user_attrs.get("reason") or {}).get("why", ""),
-                        *[t.params.get(n, "") for n in names]])
+    fh = io.StringIO(newline="")
+    w = csv.writer(fh)
+    w.writerow(["number", "state", "values", "feasible", "reason", *names])
+    for t in trials:
+        w.writerow([t.number, t.state.name,
+                    ";".join(f"{v:.6g}" for v in (t.values or [])),
+                    all(c <= 0 for c in t.constraints.values()),
+                    (t.user_attrs.get("reason") or {}).get("why", ""),
+                    *[t.params.get(n, "") for n in names]])
+    write_text_atomic(path, fh.getvalue())
 
 
 def _figures(study: Any, out: Path, multi: bool) -> list[Path]:
@@ -156,7 +156,7 @@ def write_study_outputs(out_dir: str | Path, study: Any, meta: dict[str, Any],
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "gains.json", {"gains": {meta["controller"]: meta["gains"]},
                                            "study": meta})
-    (out / "study.md").write_text(summary_table(meta))
+    write_text_atomic(out / "study.md", summary_table(meta))
     _trials_csv(study, out / "trials.csv")
     files = [out / "gains.json", out / "study.md", out / "trials.csv"]
     if meta.get("pareto"):

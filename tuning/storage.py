@@ -32,7 +32,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["StorageHandle", "open_storage", "WORKER_ATTR", "REASON_ATTR", "reap_dead_trials"]
+__all__ = ["StorageHandle", "open_storage", "WORKER_ATTR", "REASON_ATTR", "reap_dead_trials",
+           "MAX_CALL_S"]
 
 #: User attribute naming the worker (host, pid) that runs a trial.
 WORKER_ATTR = "worker"
@@ -42,6 +43,11 @@ REASON_ATTR = "reason"
 
 _HEARTBEAT_S = 5
 _GRACE_S = 30
+#: Longest evaluation call a worker on a heartbeat storage plans for [s]. The
+#: compiled kernels hold the GIL, so the heartbeat thread cannot beat during a
+#: call: :func:`tuning.study.run_worker` sizes its batches to stay under this,
+#: a third of the grace period, and beats before and after every call.
+MAX_CALL_S = _GRACE_S / 3
 _CREATE_RETRIES = 5
 _HELP = ("allowed: a journal file path (*.journal, *.log or journal:PATH), sqlite:///FILE, "
          "postgresql://USER@HOST[:PORT]/DB")
@@ -103,22 +109,40 @@ class StorageHandle:
             return
         yield
 
+    @property
+    def has_heartbeat(self) -> bool:
+        """Whether this storage fails trials whose worker stops beating (RDB storages)."""
+        return self._rdb is not None
+
+    def beat(self, trial_ids: Sequence[int]) -> None:
+        """Record one heartbeat of each of ``trial_ids`` now (no-op without heartbeat).
+
+        Called between compiled calls: a call holds the GIL, so the thread of
+        :meth:`heartbeat` cannot beat during one.
+        """
+        if self._rdb is None:
+            return
+        for tid in trial_ids:
+            with contextlib.suppress(Exception):  # a told trial is no longer running
+                self._rdb.record_heartbeat(tid)
+
     @contextlib.contextmanager
     def heartbeat(self, trial_ids: Sequence[int]) -> Iterator[None]:
-        """Record heartbeats of ``trial_ids`` while the block runs (RDB storages)."""
+        """Record heartbeats of ``trial_ids`` while the block runs (RDB storages).
+
+        A thread beats every 5 s, but only while Python code runs (the compiled
+        calls hold the GIL): keep every call under :data:`MAX_CALL_S`.
+        """
         if self._rdb is None or not trial_ids:
             yield
             return
         stop = threading.Event()
         ids = list(trial_ids)
+        self.beat(ids)
 
         def beat() -> None:
-            while True:
-                for tid in ids:
-                    with contextlib.suppress(Exception):  # a told trial is no longer running
-                        self._rdb.record_heartbeat(tid)
-                if stop.wait(_HEARTBEAT_S):
-                    return
+            while not stop.wait(_HEARTBEAT_S):
+                self.beat(ids)
 
         th = threading.Thread(target=beat, daemon=True)
         th.start()

@@ -42,10 +42,12 @@ from tuning.samplers import (
     supports_constraints,
 )
 from tuning.space import SearchSpace, default_space
-from tuning.storage import REASON_ATTR, WORKER_ATTR, StorageHandle
+from tuning.storage import MAX_CALL_S, REASON_ATTR, WORKER_ATTR, StorageHandle
+from ztt_env.validation import check_int, check_number
 
 __all__ = ["TuneConfig", "WorkerStats", "Choice", "create_or_load", "run_worker", "choose",
-           "counted_trials", "is_infeasible_failure", "MULTI_OBJECTIVES", "EVAL_ATTR"]
+           "counted_trials", "is_infeasible_failure", "heartbeat_batch", "MULTI_OBJECTIVES",
+           "EVAL_ATTR"]
 
 #: Second objectives of the multi-objective mode.
 MULTI_OBJECTIVES: tuple[str, ...] = ("effort", "chattering")
@@ -112,9 +114,10 @@ class TuneConfig:
         for name, lo in (("n_trials", 1), ("n_plants", 1), ("n_references", 1),
                          ("n_validation", 1), ("n_validation_plants", 1), ("top_k", 1),
                          ("batch", 1)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise ValueError(f"{name}={v!r} must be an integer >= {lo}")
+            check_int(name, getattr(self, name), lo=lo)
+        check_int("seed", self.seed, lo=0)
+        if self.cvar_alpha is not None:
+            check_number("cvar_alpha", self.cvar_alpha, 0.0, 1.0, lo_open=True)
         if self.multi_objective is not None and self.multi_objective not in MULTI_OBJECTIVES:
             raise ValueError(f"unknown multi-objective {self.multi_objective!r}; allowed: "
                              f"{', '.join(MULTI_OBJECTIVES)}")
@@ -263,7 +266,8 @@ def _tell(study: Any, trial: Any, out: Outcome, cfg: TuneConfig, stats: WorkerSt
 
 
 def _evaluate_batch(study: Any, trials: list[Any], objective: Objective, cfg: TuneConfig,
-                    stats: WorkerStats, plant_order: np.ndarray) -> None:
+                    stats: WorkerStats, plant_order: np.ndarray,
+                    beat: Callable[[list[int]], None] | None = None) -> None:
     import optuna
 
     params = [t.params for t in trials]
@@ -290,6 +294,8 @@ def _evaluate_batch(study: Any, trials: list[Any], objective: Objective, cfg: Tu
         alive = still
         if not alive:
             return
+        if beat is not None:  # between compiled calls (they hold the GIL)
+            beat([trials[i]._trial_id for i in alive])
     for i in alive:
         merged = _merge_plants([evs[i][j] for j in range(objective.n_plants)])
         out = objective.outcomes(per_plant[i:i + 1], merged)[0]
@@ -310,6 +316,33 @@ def _merge_plants(parts: Sequence[tuple[Any, int]]) -> Any:
     return Evaluation(cat("rmse_true"), cat("rmse_measured"), cat("effort_rms"),
                       cat("chattering"), cat("saturation_count"), cat("probe_out_count"),
                       cat("diverged"))
+
+
+def heartbeat_batch(batch: int, per_trial_s: float | None) -> int:
+    """Trials per batch on a heartbeat storage: each compiled call under ``MAX_CALL_S``.
+
+    The kernels hold the GIL, so the heartbeat thread is silent during a
+    call; the batch is sized from the measured time of one trial so that a
+    call stays under a third of the grace period. The first batch (nothing
+    measured yet) is one trial.
+
+    Parameters
+    ----------
+    batch : int
+        Requested trials per batch (``--batch``).
+    per_trial_s : float or None
+        Measured evaluation time of one trial [s].
+
+    Returns
+    -------
+    int
+        In ``[1, batch]``.
+    """
+    if per_trial_s is None:
+        return 1
+    if per_trial_s <= 0:
+        return batch
+    return max(1, min(batch, int(MAX_CALL_S / per_trial_s)))
 
 
 def run_worker(cfg: TuneConfig, handle: StorageHandle, study_name: str, worker_index: int = 0,
@@ -346,6 +379,8 @@ def run_worker(cfg: TuneConfig, handle: StorageHandle, study_name: str, worker_i
     dists = cfg.space().distributions()
     plant_order = np.random.default_rng(cfg.seed).permutation(obj.n_plants)
     me = {"host": socket.gethostname(), "pid": os.getpid(), "index": worker_index}
+    per_trial_s: float | None = None  # measured evaluation time of one trial [s]
+    warned = False
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     while True:
         if cfg.timeout is not None and time.perf_counter() - t0 > cfg.timeout:
@@ -356,6 +391,8 @@ def run_worker(cfg: TuneConfig, handle: StorageHandle, study_name: str, worker_i
                 handle.fail_stale(study)
                 n, waiting = _counts(study.get_trials(deepcopy=False))
                 n_ask = min(cfg.batch, waiting + max(0, cfg.n_trials - n))
+                if handle.has_heartbeat:
+                    n_ask = min(n_ask, heartbeat_batch(cfg.batch, per_trial_s))
                 for _ in range(n_ask):
                     t = study.ask(dists)
                     t.set_user_attr(WORKER_ATTR, me)
@@ -364,8 +401,17 @@ def run_worker(cfg: TuneConfig, handle: StorageHandle, study_name: str, worker_i
                 break
             te = time.perf_counter()
             with handle.heartbeat([t._trial_id for t in asked]):
-                _evaluate_batch(study, asked, obj, cfg, stats, plant_order)
-            stats.eval_s += time.perf_counter() - te
+                _evaluate_batch(study, asked, obj, cfg, stats, plant_order, handle.beat)
+            took = time.perf_counter() - te
+            stats.eval_s += took
+            per_trial_s = took / len(asked)
+            if handle.has_heartbeat and per_trial_s > MAX_CALL_S and not warned:
+                warned = True
+                warnings.warn(f"one trial takes {per_trial_s:.1f} s in one compiled call, "
+                              f"more than {MAX_CALL_S:.0f} s: the heartbeat cannot beat "
+                              "during it (the kernels hold the GIL) and other workers may "
+                              "re-queue live trials; use fewer --references/--plants or "
+                              "--pruner (one call per plant)", RuntimeWarning, stacklevel=2)
             stats.told += len(asked)
             stats.batches += 1
         except KeyboardInterrupt:

@@ -12,10 +12,13 @@ from __future__ import annotations
 import argparse
 import contextlib
 import multiprocessing as mp
+import signal
 import sys
 import time
 from pathlib import Path
 from typing import Any
+
+from ztt_env.validation import check_int
 
 __all__ = ["add_parsers"]
 
@@ -32,33 +35,40 @@ def add_parsers(sub: Any) -> None:
     """Add the ``tune`` and ``compare`` subcommands to ``ztt``'s subparsers."""
     from tuning.samplers import PRUNERS
     from tuning.space import CONTROLLER_NAMES
-    from tuning.study import MULTI_OBJECTIVES
+    from tuning.study import MULTI_OBJECTIVES, TuneConfig
 
+    d = TuneConfig()  # the one place of the defaults
     p = sub.add_parser("tune", help="tune a controller's gains with Optuna (train on random "
                        "curves, choose on validation curves)")
     p.add_argument("controller", help=f"one of {', '.join(CONTROLLER_NAMES)}")
-    p.add_argument("--n-trials", type=int, default=200,
-                   help="total trials of the study, over all workers and reruns (200)")
-    p.add_argument("--timeout", type=float, default=None, help="stop asking after this [s]")
-    p.add_argument("--sampler", default="tpe",
-                   help="tpe, gp, cmaes, random; multi-objective: nsga2, gp, tpe, random")
-    p.add_argument("--multi-objective", choices=MULTI_OBJECTIVES, default=None,
+    p.add_argument("--n-trials", type=int, default=d.n_trials,
+                   help=f"total trials of the study, over all workers and reruns ({d.n_trials})")
+    p.add_argument("--timeout", type=float, default=d.timeout,
+                   help="stop asking after this [s]")
+    p.add_argument("--sampler", default=d.sampler,
+                   help=f"tpe, gp, cmaes, random; multi-objective: nsga2, gp, tpe, random "
+                        f"({d.sampler})")
+    p.add_argument("--multi-objective", choices=MULTI_OBJECTIVES, default=d.multi_objective,
                    help="second objective: RMS effort or chattering (relative to the paper)")
     p.add_argument("--shared", action="store_true", help="one gain set for all three axes")
-    p.add_argument("--plants", type=int, default=8, help="training plants K (nominal + K-1 "
-                   "randomised; 8)")
-    p.add_argument("--references", type=int, default=4,
-                   help="training curves, one per speed band in turn (4)")
-    p.add_argument("--validation", type=int, default=8, help="validation curves (8)")
-    p.add_argument("--validation-plants", type=int, default=16,
-                   help="validation plants (nominal + randomised ones training never saw; 16)")
-    p.add_argument("--top-k", type=int, default=10,
-                   help="best training trials re-scored on validation (10)")
-    p.add_argument("--batch", type=int, default=8, help="trials per compiled call (8)")
-    p.add_argument("--pruner", choices=PRUNERS, default="none",
-                   help="prune over plants: wilcoxon, median or none (default)")
-    p.add_argument("--cvar", type=_float_or_none, default=None, metavar="ALPHA",
-                   help="aggregate plants by the mean of the worst ALPHA fraction (CVaR)")
+    p.add_argument("--plants", type=int, default=d.n_plants, help="training plants K (nominal "
+                   f"+ K-1 randomised; {d.n_plants})")
+    p.add_argument("--references", type=int, default=d.n_references,
+                   help=f"training curves, one per speed band in turn ({d.n_references})")
+    p.add_argument("--validation", type=int, default=d.n_validation,
+                   help=f"validation curves ({d.n_validation})")
+    p.add_argument("--validation-plants", type=int, default=d.n_validation_plants,
+                   help="validation plants (nominal + randomised ones training never saw; "
+                        f"{d.n_validation_plants})")
+    p.add_argument("--top-k", type=int, default=d.top_k,
+                   help=f"best training trials re-scored on validation ({d.top_k})")
+    p.add_argument("--batch", type=int, default=d.batch,
+                   help=f"trials per compiled call ({d.batch})")
+    p.add_argument("--pruner", choices=PRUNERS, default=d.pruner,
+                   help=f"prune over plants: wilcoxon, median or none ({d.pruner})")
+    p.add_argument("--cvar", type=_float_or_none, default=d.cvar_alpha, metavar="ALPHA",
+                   help="aggregate plants by the mean of the worst ALPHA fraction (CVaR), "
+                        "ALPHA in (0, 1]; default the mean")
     p.add_argument("--bounds", default=None, metavar="NAME=LOW:HIGH,...",
                    help="override gain ranges, e.g. l=10:1e4")
     p.add_argument("--storage", default=None,
@@ -66,7 +76,8 @@ def add_parsers(sub: Any) -> None:
                         "sqlite:///FILE or postgresql://USER@HOST/DB")
     p.add_argument("--study-name", default=None, help="default ztt-CONTROLLER")
     p.add_argument("--workers", type=int, default=1, help="worker processes on this machine")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=d.seed,
+                   help=f"seed of the curves, plants and samplers, >= 0 ({d.seed})")
     p.add_argument("--out", default="results/tune", help="output directory (results/tune)")
     p.add_argument("--force", action="store_true",
                    help="start over: delete the study of that name and DIR's outputs")
@@ -138,17 +149,46 @@ class _Progress:
             self.bar.close()
 
 
-def _worker_entry(cfg: Any, storage: str | None, out: str, study_name: str,
-                  index: int) -> None:
-    """Body of a ``--workers`` child process."""
+def _run_one_worker(cfg: Any, storage: str | None, out: str, study_name: str,
+                    index: int) -> None:
+    """Run worker ``index`` of a ``--workers`` study (in its own process)."""
     import optuna
 
     from tuning.storage import open_storage
     from tuning.study import run_worker
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    with contextlib.suppress(KeyboardInterrupt):
-        run_worker(cfg, open_storage(storage, out), study_name, index)
+    run_worker(cfg, open_storage(storage, out), study_name, index)
+
+
+def _worker_entry(body: Any, index: int, *args: Any) -> None:
+    """Body of a ``--workers`` child process: ``body(*args, index)``, one line on failure.
+
+    A Ctrl-C ends the child quietly (exit code 0: the parent reports the
+    interruption); any exception prints one line naming the worker and exits
+    with code 1, which the parent turns into a ``ztt: error`` (exit 2).
+    """
+    try:
+        body(*args, index)
+    except KeyboardInterrupt:
+        pass
+    except Exception as exc:  # noqa: BLE001 - reported in one line, the parent fails the run
+        print(f"ztt tune: worker {index}: {type(exc).__name__}: {exc}", file=sys.stderr,
+              flush=True)
+        sys.exit(1)
+
+
+def _failed_workers(exit_codes: list[int | None], interrupted: bool) -> str | None:
+    """Describe the workers that failed (``None`` if none did).
+
+    A worker fails if its exit code is non-zero, except a Ctrl-C of the whole
+    run (``-SIGINT``) when the parent was interrupted too.
+    """
+    bad = [(i, c) for i, c in enumerate(exit_codes)
+           if c != 0 and not (interrupted and c == -signal.SIGINT)]
+    if not bad:
+        return None
+    return ", ".join(f"worker {i} exited with code {c}" for i, c in bad)
 
 
 def _force(handle: Any, study_name: str, out: Path, default_storage: bool) -> None:
@@ -209,8 +249,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     from tuning.study import choose, counted_trials, create_or_load, run_worker
 
     cfg = _config(args)
-    if isinstance(args.workers, bool) or args.workers < 1:
-        raise ValueError(f"--workers {args.workers!r} must be an integer >= 1")
+    check_int("--workers", args.workers, lo=1)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {args.out!r} exists and is not a directory")
@@ -240,7 +279,8 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     else:
         ctx = mp.get_context("spawn")
         procs = [ctx.Process(target=_worker_entry,
-                             args=(cfg, args.storage, str(out), study_name, i))
+                             args=(_run_one_worker, i, cfg, args.storage, str(out),
+                                   study_name))
                  for i in range(args.workers)]
         for p in procs:
             p.start()
@@ -252,7 +292,14 @@ def _cmd_tune(args: argparse.Namespace) -> int:
             interrupted = True
         for p in procs:
             p.join()
-        stats = {"workers": args.workers, "exit_codes": [p.exitcode for p in procs]}
+        codes = [p.exitcode for p in procs]
+        failed = _failed_workers(codes, interrupted)
+        if failed is not None:
+            bar.close()
+            raise ValueError(f"{failed} (reason above); the study is not chosen; its finished "
+                             f"trials are kept in {handle.url}: fix the cause and rerun to "
+                             "resume")
+        stats = {"workers": args.workers, "exit_codes": codes}
     bar.update(study)
     bar.close()
     wall = time.perf_counter() - t0
