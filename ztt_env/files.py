@@ -14,6 +14,19 @@ __all__ = ["write_text_atomic"]
 
 
 def _umask() -> int:
+    """Return the process umask without changing it where the system allows.
+
+    Linux shows it in ``/proc/self/status``; elsewhere it is read by setting
+    and restoring it (a short window in which another thread's new file would
+    get the wrong mode).
+    """
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
     mask = os.umask(0)
     os.umask(mask)
     return mask
