@@ -1,6 +1,6 @@
 """Configuration of a residual agent: what it was trained on, how, and its observation layout.
 
-One :class:`AgentConfig` is saved beside every model (``config.json``), so an
+One :class:`AgentConfig` is saved beside every model (in ``agent.json``), so an
 agent can be rebuilt, evaluated and resumed with the very env it learned on.
 The config never names a test reference (docs/model.md §7): training and
 validation use ``random`` curves only.
@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from ztt_env.validation import check_int
+
 __all__ = ["ALGOS", "BASES", "FEATURES", "AgentConfig", "read_gains_file", "base_controller"]
 
 #: Algorithms by name (SAC is the default).
@@ -24,12 +26,6 @@ ALGOS: tuple[str, ...] = ("sac", "td3", "ppo")
 BASES: tuple[str, ...] = ("smc_ndo", "smc", "pid", "none")
 #: Observation feature sets the policy sees (see :mod:`agents.features`).
 FEATURES: tuple[str, ...] = ("all", "reference")
-
-
-def _positive_int(name: str, value: Any, lo: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
-        raise ValueError(f"{name}={value!r} must be an integer >= {lo}")
-    return int(value)
 
 
 def _nonneg(name: str, value: Any) -> float:
@@ -171,12 +167,12 @@ class AgentConfig:
             raise ValueError(f"unknown base controller {self.base!r}; allowed: {list(BASES)}")
         if self.features not in FEATURES:
             raise ValueError(f"features={self.features!r}; allowed: {list(FEATURES)}")
-        _positive_int("timesteps", self.timesteps)
-        _positive_int("n_envs", self.n_envs)
-        _positive_int("val_every", self.val_every)
-        _positive_int("val_curves", self.val_curves)
-        _positive_int("seed", self.seed, lo=0)
-        _positive_int("control_decimation", self.control_decimation)
+        check_int("timesteps", self.timesteps, lo=1)
+        check_int("n_envs", self.n_envs, lo=1)
+        check_int("val_every", self.val_every, lo=1)
+        check_int("val_curves", self.val_curves, lo=1)
+        check_int("seed", self.seed, lo=0)
+        check_int("control_decimation", self.control_decimation, lo=1)
         _nonneg("rate_penalty", self.rate_penalty)
         _nonneg("action_penalty", self.action_penalty)
         if self.residual_scale is not None:

@@ -24,13 +24,15 @@ from typing import Any
 
 import numpy as np
 
-from agents.io import _write_atomic
 from agents.rollout import agent_residuals, simulate_agent, simulate_agent_batch
+from ztt_env.files import write_text_atomic
 
 __all__ = ["simulate_agent", "simulate_agent_batch", "run_eval", "write_eval", "markdown"]
 
 AXES = ("Z", "theta_x", "theta_y")
 UNITS = ("um", "urad", "urad")
+#: Sensor-noise seed of every run on a randomised test plant.
+RANDOMISED_NOISE_SEED = 0
 
 
 def _log_stderr(line: str) -> None:
@@ -100,7 +102,7 @@ def run_eval(agent: Any, *, references: Sequence[str] | None = None,
     if "randomised" in plant_sets:
         groups["randomised"] = slice(len(plants), len(plants) + len(TEST_PLANT_SEEDS))
         plants += test_plants()
-        seeds += [0] * len(TEST_PLANT_SEEDS)
+        seeds += [RANDOMISED_NOISE_SEED] * len(TEST_PLANT_SEEDS)
     ctrl = agent.controller()
     cells: list[dict[str, Any]] = []
     traces: dict[str, Any] = {}
@@ -135,16 +137,45 @@ def run_eval(agent: Any, *, references: Sequence[str] | None = None,
                     + f"  (mean {cell['ratio_true_mean']:.3f}; {time.perf_counter() - t0:.0f} s)")
     score = {f"x{k:g}": float(np.mean([c["ratio_true_mean"] for c in cells if c["speed"] == k]))
              for k in spd}
-    return {"agent": agent.name, "config": agent.config.to_dict(),
+    runs: dict[str, Any] = {}
+    if "nominal" in groups:
+        runs["nominal"] = {"noise_seeds": [int(s) for s in TEST_NOISE_SEEDS]}
+    if "randomised" in groups:
+        runs["randomised"] = {"plant_seeds": [int(s) for s in TEST_PLANT_SEEDS],
+                              "noise_seeds": [RANDOMISED_NOISE_SEED]}
+    return {"agent": agent.name, "config": agent.config.to_dict(), "runs": runs,
             "residual_scale": list(agent.residual_scale), "cells": cells, "score": score,
             "units": dict(zip(AXES, UNITS, strict=True)), "traces": traces}
+
+
+def _seeds_text(seeds: Sequence[int]) -> str:
+    """``"0–4"`` for a contiguous run of seeds, else the comma-separated list."""
+    s = [int(x) for x in seeds]
+    if len(s) > 2 and s == list(range(s[0], s[0] + len(s))):
+        return f"{s[0]}–{s[-1]}"
+    return ", ".join(str(x) for x in s)
+
+
+def _runs_text(runs: dict[str, Any]) -> str:
+    """Describe the runs of each plant set (``result["runs"]``) in words."""
+    parts = []
+    if "nominal" in runs:
+        seeds = runs["nominal"]["noise_seeds"]
+        parts.append(f"nominal: the nominal plant, noise seed{'s' if len(seeds) > 1 else ''} "
+                     f"{_seeds_text(seeds)}")
+    if "randomised" in runs:
+        r = runs["randomised"]
+        parts.append(f"randomised: the {len(r['plant_seeds'])} test plants (plant seeds "
+                     f"{_seeds_text(r['plant_seeds'])}), noise seed "
+                     f"{_seeds_text(r['noise_seeds'])}")
+    return "; ".join(parts) if parts else "no runs"
 
 
 def markdown(result: dict[str, Any]) -> str:
     """Return the evaluation as a Markdown table (RMSE in µm / µrad)."""
     lines = [f"# Agent `{result['agent']}` vs its base controller (test references)", "",
              "True-pose RMSE (Z µm, θx µrad, θy µrad), mean over the runs of each cell; "
-             "nominal: noise seeds 0–4; randomised: the 20 test plants.", "",
+             + _runs_text(result.get("runs", {})) + ".", "",
              "| reference | speed | plants | base true | agent true | agent/base | "
              "agent measured | sat. (base/agent) | diverged |",
              "|---|---|---|---|---|---|---|---|---|"]
@@ -194,8 +225,8 @@ def write_eval(result: dict[str, Any], out: str | Path, figures: bool = True) ->
     d = Path(out)
     d.mkdir(parents=True, exist_ok=True)
     data = {k: v for k, v in result.items() if k != "traces"}
-    _write_atomic(d / "eval.json", json.dumps(data, indent=2) + "\n")
-    _write_atomic(d / "eval.md", markdown(result))
+    write_text_atomic(d / "eval.json", json.dumps(data, indent=2) + "\n")
+    write_text_atomic(d / "eval.md", markdown(result))
     files = [d / "eval.json", d / "eval.md"]
     if figures:
         files += _figures(result, d)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ import numpy as np
 
 from agents.config import AgentConfig
 from agents.features import check_layout, feature_index, layout
+from ztt_env.files import write_text_atomic
 
 __all__ = ["ResidualAgent", "save_agent", "load_agent", "default_agent_path", "AGENT_FILE",
            "MODEL_FILE"]
@@ -104,14 +104,6 @@ class ResidualAgent:
         check_layout(self.layout, env_layout)
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def agent_document(config: AgentConfig, env_settings: dict[str, Any], lay: dict[str, Any],
                    record: dict[str, Any]) -> dict[str, Any]:
     """Return the content of ``agent.json``."""
@@ -129,7 +121,7 @@ def save_agent(directory: str | Path, model: Any, config: AgentConfig,
     model.save(tmp)
     os.replace(tmp, d / MODEL_FILE)
     doc = agent_document(config, env_settings, lay, record or {})
-    _write_atomic(d / AGENT_FILE, json.dumps(doc, indent=2) + "\n")
+    write_text_atomic(d / AGENT_FILE, json.dumps(doc, indent=2) + "\n")
     return d
 
 

@@ -25,9 +25,10 @@ from typing import Any
 import numpy as np
 
 from agents.config import AgentConfig
-from agents.io import AGENT_FILE, MODEL_FILE, _write_atomic, save_agent
+from agents.io import AGENT_FILE, MODEL_FILE, save_agent
+from ztt_env.files import write_text_atomic
 
-__all__ = ["train", "TrainResult"]
+__all__ = ["train", "TrainResult", "resumed_config", "resume_seed"]
 
 CHECKPOINT = "checkpoint"
 RUN_FILE = "run.json"
@@ -56,6 +57,67 @@ def _check_out(out: Path, force: bool, resume: bool) -> None:
             (out / name).unlink(missing_ok=True)
         for name in (CHECKPOINT, "tb"):
             shutil.rmtree(out / name, ignore_errors=True)
+
+
+def _saved_config(out: Path) -> tuple[AgentConfig, dict[str, Any]]:
+    path = out / RUN_FILE
+    try:
+        prior = json.loads(path.read_text())
+        return AgentConfig.from_dict(prior["config"]), prior
+    except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ValueError(f"--resume: unreadable {str(path)!r} ({exc!r})") from None
+
+
+def _as_json(cfg: AgentConfig) -> dict[str, Any]:
+    """``cfg`` as it reads back from JSON (tuples as lists), for comparisons."""
+    return json.loads(json.dumps(cfg.to_dict(), default=_jsonable))
+
+
+def resumed_config(out: str | Path, given: dict[str, Any]) -> AgentConfig:
+    """Return the config to resume the run in ``out`` with, given explicitly set options.
+
+    Parameters
+    ----------
+    out : str or Path
+        A training directory (with ``run.json``).
+    given : dict
+        :class:`AgentConfig` fields the user set explicitly. ``timesteps`` may
+        extend the run (a smaller total than the run's keeps the run's); any
+        other field must equal the run's.
+
+    Returns
+    -------
+    AgentConfig
+        The run's config, with the extended ``timesteps``.
+
+    Raises
+    ------
+    ValueError
+        One line naming the first option that differs from the run's.
+    """
+    saved, _ = _saved_config(Path(out))
+    for key, value in given.items():
+        if key == "timesteps":
+            continue
+        if _as_json(saved.replace(**{key: value}))[key] != _as_json(saved)[key]:
+            raise ValueError(f"--resume: {key}={value!r} differs from the run in {str(out)!r} "
+                             f"({key}={getattr(saved, key)!r}); drop the option to resume, or "
+                             "start a new run with --force")
+    steps = max(int(given.get("timesteps", saved.timesteps)), saved.timesteps)
+    return saved.replace(timesteps=steps)
+
+
+def resume_seed(seed: int, steps: int) -> int:
+    """Seed of the training env streams when a run of ``seed`` resumes after ``steps`` steps.
+
+    SB3 re-seeds a loaded learner's env with the run's own seed, which would
+    replay the run's first episodes; a resumed run instead continues with
+    streams derived from the seed and the step count (deterministic, distinct
+    for every resume point). The result is below ``2**31 - 4097``, so that
+    sub-env ``i`` (seeded ``result + i``) still gets a valid seed.
+    """
+    return int(np.random.SeedSequence([int(seed), int(steps)]).generate_state(1)[0]
+               % (2**31 - 1 - 4096))
 
 
 def _tensorboard_dir(out: Path) -> str | None:
@@ -121,16 +183,18 @@ def _plot(history: list[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
-def train(cfg: AgentConfig, out: str | Path, *, force: bool = False, resume: bool = False,
+def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resume: bool = False,
           progress: bool = True, log: Callable[[str], None] = _log_stderr,
           command: str | None = None) -> TrainResult:
     """Train the residual agent of ``cfg`` into ``out``.
 
     Parameters
     ----------
-    cfg : AgentConfig
-        With ``resume``, only ``timesteps`` is taken from it (a larger total
-        extends the run); the rest comes from ``out/run.json``.
+    cfg : AgentConfig or None
+        With ``resume``: None (the run's config), or a config equal to the
+        run's but for ``timesteps`` (a larger total extends the run; see
+        :func:`resumed_config`); any other difference raises a ``ValueError``.
+        The resumed env streams are seeded by :func:`resume_seed`.
     out : str or Path
         Output directory (see the module docstring).
     force : bool
@@ -165,11 +229,20 @@ def train(cfg: AgentConfig, out: str | Path, *, force: bool = False, resume: boo
     threads = set_torch_threads()
     prior: dict[str, Any] = {}
     if resume:
-        prior = json.loads((out / RUN_FILE).read_text())
-        saved = AgentConfig.from_dict(prior["config"])
-        cfg = saved.replace(timesteps=max(cfg.timesteps, saved.timesteps)) \
-            if cfg.timesteps != saved.timesteps else saved
+        saved, prior = _saved_config(out)
+        if cfg is not None:
+            merged = _as_json(cfg.replace(
+                hyper={**default_hyper(cfg.algo, cfg.n_envs), **cfg.hyper}))
+            run = _as_json(saved)
+            for key in run:
+                if key != "timesteps" and merged[key] != run[key]:
+                    raise ValueError(f"--resume: {key}={getattr(cfg, key)!r} differs from the "
+                                     f"run in {str(out)!r} ({key}={getattr(saved, key)!r})")
+        steps = saved.timesteps if cfg is None else max(cfg.timesteps, saved.timesteps)
+        cfg = saved.replace(timesteps=steps)
         settings = prior["env_settings"]
+    elif cfg is None:
+        raise ValueError("train: a config is needed unless resuming")
     else:
         cfg = cfg.replace(hyper={**default_hyper(cfg.algo, cfg.n_envs), **cfg.hyper})
         settings = resolve_settings(cfg)
@@ -177,8 +250,10 @@ def train(cfg: AgentConfig, out: str | Path, *, force: bool = False, resume: boo
     env = make_training_env(cfg, settings)
     lay = env_layout(env.venv.venv.venv)
     run_doc = {"config": cfg.to_dict(), "env_settings": settings, "layout": lay,
-               "command": command or prior.get("command")}
-    _write_atomic(out / RUN_FILE, json.dumps(run_doc, indent=2) + "\n")
+               "command": command or prior.get("command"),
+               "resumes": list(prior.get("resumes", []))}
+    # keep the prior history (validation, best, wall time) until the next checkpoint
+    write_text_atomic(out / RUN_FILE, json.dumps({**prior, **run_doc}, indent=2) + "\n")
     tb = _tensorboard_dir(out)
     if resume:
         model = ALGO_CLASSES[cfg.algo].load(out / CHECKPOINT / MODEL_FILE, env=env, device="cpu",
@@ -188,6 +263,9 @@ def train(cfg: AgentConfig, out: str | Path, *, force: bool = False, resume: boo
         buf = out / CHECKPOINT / "replay_buffer.pkl"
         if buf.is_file() and hasattr(model, "load_replay_buffer"):
             model.load_replay_buffer(buf)
+        env_seed = resume_seed(cfg.seed, model.num_timesteps)
+        model.set_random_seed(env_seed)  # SB3's load re-seeded the env with cfg.seed
+        run_doc["resumes"].append({"steps": int(model.num_timesteps), "env_seed": env_seed})
         history: list[dict[str, Any]] = prior.get("validation", [])
         wall0 = float(prior.get("wall_s", 0.0))
         log(f"resuming at step {model.num_timesteps} of {cfg.timesteps}")
@@ -212,8 +290,8 @@ def train(cfg: AgentConfig, out: str | Path, *, force: bool = False, resume: boo
         if hasattr(model, "save_replay_buffer"):
             model.save_replay_buffer(ck / "replay_buffer.pkl")
         rec = record(interrupted)
-        _write_atomic(out / RUN_FILE, json.dumps({**run_doc, **rec}, indent=2) + "\n")
-        _write_atomic(out / "validation.json", json.dumps(history, indent=2) + "\n")
+        write_text_atomic(out / RUN_FILE, json.dumps({**run_doc, **rec}, indent=2) + "\n")
+        write_text_atomic(out / "validation.json", json.dumps(history, indent=2) + "\n")
         _plot(history, out / "validation.png")
 
     def validate() -> None:
@@ -295,7 +373,7 @@ def _finalise(out: Path, cfg: AgentConfig, settings: dict[str, Any], lay: dict[s
                     "units": ["um", "urad", "urad"]}
     rec["best_record"] = agent.record.get("best")
     doc = agent_document(agent.config, agent.env_settings, agent.layout, dict(rec))
-    _write_atomic(out / AGENT_FILE, json.dumps(doc, indent=2, default=_jsonable) + "\n")
+    write_text_atomic(out / AGENT_FILE, json.dumps(doc, indent=2, default=_jsonable) + "\n")
 
 
 def _jsonable(x: Any) -> Any:

@@ -7,7 +7,9 @@ base controller sits at the sensor-noise floor as on the ×1 test shapes, and
 ``"fast"`` curves (frequencies times :data:`FAST_FACTOR`), content beyond the
 training band, where a correction that does not generalise shows. A
 checkpoint that hurts on the slow or the fast group by more than
-:data:`LIMIT` is not admissible. The score of a group is the mean over its
+:data:`LIMIT` is not admissible, nor one under which any validation run
+diverged or saturated its actuators on more samples than its base controller
+alone on the same curve and noise. The score of a group is the mean over its
 curves and axes of the agent's true-pose RMSE divided by its base
 controller's on the same curve and noise (1.0 = no change; lower is better);
 the selection score is the mean of the groups' scores.
@@ -66,8 +68,13 @@ class Validator:
             for j, g in enumerate(GROUPS)}
         self.seeds = [int(s) for s in seeds]
         ctrl = cfg.controller()
-        self.base = {g: np.array([simulate_batch(r, ctrl, seeds=[NOISE_SEED]).rmse_true[0]
-                                  for r in refs]) for g, refs in self.groups.items()}
+        runs = {g: [simulate_batch(r, ctrl, seeds=[NOISE_SEED]) for r in refs]
+                for g, refs in self.groups.items()}
+        #: Per group, the base controller's true-pose RMSE per curve, shape (m, 3) [SI].
+        self.base = {g: np.array([b.rmse_true[0] for b in bs]) for g, bs in runs.items()}
+        #: Per group, the base controller's saturated-sample count per curve, shape (m,).
+        self.base_saturation = {g: np.array([int(b.saturation_count[0]) for b in bs])
+                                for g, bs in runs.items()}
 
     def score(self, agent: Any) -> dict[str, float]:
         """Scores of ``agent`` (a :class:`~agents.io.ResidualAgent`).
@@ -76,14 +83,22 @@ class Validator:
         -------
         dict
             ``"train"``, ``"slow"``, ``"fast"`` (group scores), ``"score"``
-            (their mean) and ``"admissible"`` (slow and fast <= :data:`LIMIT`).
+            (their mean), ``"diverged"`` (runs that diverged), ``"saturation"``
+            and ``"base_saturation"`` (saturated samples summed over the runs,
+            agent and base), ``"saturated_more"`` (runs where the agent
+            saturated on more samples than its base) and ``"admissible"``
+            (slow and fast <= :data:`LIMIT`, no run diverged, none saturated
+            more than its base).
         """
         from agents.rollout import simulate_agent_batch
 
         out: dict[str, Any] = {}
         names = list(self.groups)
         refs = [r for g in names for r in self.groups[g]]
-        rm = simulate_agent_batch(agent, refs, None, [NOISE_SEED] * len(refs)).rmse_true
+        batch = simulate_agent_batch(agent, refs, None, [NOISE_SEED] * len(refs))
+        rm = batch.rmse_true
+        base_sat = np.concatenate([self.base_saturation[g] for g in names])
+        sat = np.asarray(batch.saturation_count, dtype=np.int64)
         k = 0
         for g in names:
             m = len(self.groups[g])
@@ -91,5 +106,10 @@ class Validator:
             k += m
             out[g] = float(np.mean(ratio)) if np.all(np.isfinite(ratio)) else float("inf")
         out["score"] = float(np.mean([out[g] for g in GROUPS]))
-        out["admissible"] = bool(out["slow"] <= LIMIT and out["fast"] <= LIMIT)
+        out["diverged"] = int(np.sum(batch.diverged))
+        out["saturation"] = int(np.sum(sat))
+        out["base_saturation"] = int(np.sum(base_sat))
+        out["saturated_more"] = int(np.sum(sat > base_sat))
+        out["admissible"] = bool(out["slow"] <= LIMIT and out["fast"] <= LIMIT
+                                 and out["diverged"] == 0 and out["saturated_more"] == 0)
         return out

@@ -209,7 +209,62 @@ def test_cli_bad_arguments(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
         assert len(err.splitlines()) == 1 and msg in err
 
 
-def test_train_writes_the_best_agent_and_resumes(tmp_path: Path) -> None:
+def test_eval_cli_rejects_empty_lists_and_bad_speeds(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from ztt.cli import main
+
+    for argv, flag in ((["--references", ","], "--references"),
+                       (["--references", ""], "--references"),
+                       (["--references", "star,,logo"], "--references"),
+                       (["--references", "circle"], "--references"),
+                       (["--speed", "abc"], "--speed"), (["--speed", ","], "--speed"),
+                       (["--speed", "0.5"], "--speed"), (["--speed", "nan"], "--speed")):
+        assert main(["eval", "--agent", "default", *argv]) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and err.startswith("ztt: error:") and flag in err
+
+
+def test_a_diverged_or_saturating_checkpoint_is_not_admissible(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The admissibility rule on given run outcomes (RMSE ratios all below 1)."""
+    from agents import rollout, validation
+    from baselines import BatchResult
+
+    v = object.__new__(validation.Validator)
+    v.groups = {g: [object(), object()] for g in validation.GROUPS}
+    v.base = {g: np.ones((2, 3)) for g in validation.GROUPS}
+    v.base_saturation = {g: np.array([0, 3]) for g in validation.GROUPS}
+    n = 2 * len(validation.GROUPS)
+
+    def fake(diverged: list[bool], sat: list[int]):
+        def run(agent, refs, params, seeds):
+            assert len(refs) == n
+            z = np.zeros((n, 3))
+            return BatchResult(rmse_measured=z + 0.9, rmse_true=z + 0.9,
+                               max_error_measured=z, max_error_true=z, effort_rms=z,
+                               effort_max=z, saturation_count=np.array(sat),
+                               probe_out_count=np.zeros(n, dtype=np.int64),
+                               diverged=np.array(diverged))
+        return run
+
+    ok_sat = [0, 3] * len(validation.GROUPS)
+    monkeypatch.setattr(rollout, "simulate_agent_batch", fake([False] * n, ok_sat))
+    s = v.score(None)
+    assert s["admissible"] and s["score"] == pytest.approx(0.9) and s["saturated_more"] == 0
+    monkeypatch.setattr(rollout, "simulate_agent_batch",
+                        fake([False] * (n - 1) + [True], ok_sat))
+    s = v.score(None)
+    assert not s["admissible"] and s["diverged"] == 1
+    more = list(ok_sat)
+    more[2] = 1  # one sample saturated where the base saturated none
+    monkeypatch.setattr(rollout, "simulate_agent_batch", fake([False] * n, more))
+    s = v.score(None)
+    assert not s["admissible"] and s["saturated_more"] == 1 and s["base_saturation"] == 9
+
+
+def test_train_writes_the_best_agent_and_resumes(tmp_path: Path,
+                                                monkeypatch: pytest.MonkeyPatch,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
     from agents.train import train
 
     cfg = _cfg("sac", timesteps=400)
@@ -221,11 +276,52 @@ def test_train_writes_the_best_agent_and_resumes(tmp_path: Path) -> None:
     np.testing.assert_array_equal(r.metrics.rmse_true * 1e6, agent.record["check"]["rmse_true"])
     with pytest.raises(ValueError, match="not empty"):
         train(cfg, tmp_path, progress=False, log=lambda s: None)
+    _resume_errors_keep_the_history(cfg, tmp_path, rec, monkeypatch, capsys)
     rec2 = train(cfg.replace(timesteps=600), tmp_path, resume=True, progress=False,
                  log=lambda s: None)
     assert rec2["steps"] >= 600
     assert [h["steps"] for h in rec2["validation"]][:len(rec["validation"])] == \
         [h["steps"] for h in rec["validation"]]
+    # the resumed env streams are not the run's first ones (cfg.seed), but derived ones
+    from agents.train import resume_seed
+
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["resumes"] == [{"steps": rec["steps"], "env_seed": resume_seed(0, rec["steps"])}]
+    assert resume_seed(0, rec["steps"]) not in (0, resume_seed(0, rec["steps"] + 1))
+
+
+def _resume_errors_keep_the_history(cfg: AgentConfig, out: Path, rec: dict,
+                                    monkeypatch: pytest.MonkeyPatch,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    """A resume that fails (here: the checkpoint cannot load) leaves the run's history."""
+    from agents import residual
+    from agents.train import train
+    from ztt.cli import main
+
+    before = json.loads((out / "run.json").read_text())
+    assert before["validation"] and before["best"] is not None
+
+    class _Broken:
+        @staticmethod
+        def load(*args: object, **kwargs: object) -> None:
+            raise KeyboardInterrupt
+
+    monkeypatch.setitem(residual.ALGO_CLASSES, cfg.algo, _Broken)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg.replace(timesteps=600), out, resume=True, progress=False, log=lambda s: None)
+    monkeypatch.undo()
+    after = json.loads((out / "run.json").read_text())
+    for key in ("validation", "best", "wall_s", "steps"):
+        assert after[key] == before[key], key
+    assert [h["steps"] for h in after["validation"]] == [h["steps"] for h in rec["validation"]]
+    # an option that differs from the run's is an error, not silently ignored
+    with pytest.raises(ValueError, match="n_envs=3 differs"):
+        train(cfg.replace(n_envs=3), out, resume=True, progress=False, log=lambda s: None)
+    for argv, flag in ((["--seed", "5"], "seed=5 differs"), (["--n-envs", "4"], "n_envs=4"),
+                       (["--force"], "--resume and --force")):
+        assert main(["train", "--resume", "--out", str(out), *argv]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and err.startswith("ztt: error:") and flag in err
 
 
 def _check_reference(check: dict) -> object:
@@ -248,3 +344,16 @@ def test_default_agent_reproduces_its_recorded_rmse(tmp_path: Path) -> None:
     # (actions differ in the last bits: relative 1e-6 of the RMSE is far above that).
     np.testing.assert_allclose(r.metrics.rmse_true * 1e6, check["rmse_true"], rtol=1e-6)
     shutil.rmtree(tmp_path, ignore_errors=True)
+
+
+def test_eval_md_header_says_what_ran() -> None:
+    from agents.evaluate import markdown
+    from ztt_env.protocol import TEST_NOISE_SEEDS, TEST_PLANT_SEEDS
+
+    nominal = {"nominal": {"noise_seeds": list(TEST_NOISE_SEEDS)}}
+    md = markdown({"agent": "a", "cells": [], "score": {}, "runs": nominal})
+    seeds = f"noise seeds {TEST_NOISE_SEEDS[0]}–{TEST_NOISE_SEEDS[-1]}"
+    assert seeds in md and "randomised" not in md  # --nominal-only ran no test plant
+    both = {**nominal, "randomised": {"plant_seeds": list(TEST_PLANT_SEEDS), "noise_seeds": [0]}}
+    md = markdown({"agent": "a", "cells": [], "score": {}, "runs": both})
+    assert f"the {len(TEST_PLANT_SEEDS)} test plants" in md and seeds in md

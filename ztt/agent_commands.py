@@ -42,28 +42,69 @@ def _scale(text: str) -> tuple[float, ...]:
     return vals
 
 
+def _items(flag: str, text: str) -> list[str]:
+    """Split a comma-separated option value; one-line ``ValueError`` naming ``flag``."""
+    items = [x.strip() for x in text.split(",")]
+    if not any(items) or not all(items):
+        raise ValueError(f"{flag} {text!r}: give a comma-separated list with no empty item")
+    return items
+
+
+def _eval_references(text: str) -> list[str]:
+    from ztt_env.calibration import default_calibration
+
+    names = sorted(default_calibration()["references"])
+    refs = _items("--references", text)
+    for r in refs:
+        if r not in names:
+            raise ValueError(f"--references: unknown reference {r!r}; allowed: {names}")
+    return refs
+
+
+def _eval_speeds(text: str) -> list[float]:
+    import math
+
+    out = []
+    for x in _items("--speed", text):
+        try:
+            v = float(x)
+        except ValueError:
+            v = math.nan
+        if not (math.isfinite(v) and 1.0 <= v <= 100.0):
+            raise ValueError(f"--speed: {x!r} must be a number in [1, 100] (x k divides the "
+                             "reference's duration by k)")
+        out.append(v)
+    return out
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     from agents.config import ALGOS, BASES, AgentConfig, read_gains_file
-    from agents.train import train
+    from agents.train import resumed_config, train
 
     if args.timesteps is not None and args.timesteps < 1:
         raise ValueError(f"--timesteps {args.timesteps} must be >= 1")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {args.out!r} exists and is not a directory")
-    if args.algo not in ALGOS:
+    if args.resume and args.force:
+        raise ValueError("--resume and --force conflict: --force starts a new run in --out")
+    if args.algo is not None and args.algo not in ALGOS:
         raise ValueError(f"unknown algorithm {args.algo!r}; allowed: {list(ALGOS)}")
-    if args.base not in BASES:
+    if args.base is not None and args.base not in BASES:
         raise ValueError(f"unknown base controller {args.base!r}; allowed: {list(BASES)}")
-    gains = read_gains_file(args.gains, args.base) if args.gains else None
-    kw = {"algo": args.algo, "base": args.base, "gains": gains, "gains_file": args.gains,
-          "n_envs": args.n_envs, "seed": args.seed, "features": args.features}
-    if args.timesteps is not None:
-        kw["timesteps"] = args.timesteps
-    if args.residual_scale is not None:
-        kw["residual_scale"] = args.residual_scale
-    if args.val_every is not None:
-        kw["val_every"] = args.val_every
+    # the options given explicitly (None: not given)
+    kw = {k: v for k, v in (("algo", args.algo), ("base", args.base), ("n_envs", args.n_envs),
+                            ("seed", args.seed), ("features", args.features),
+                            ("timesteps", args.timesteps),
+                            ("residual_scale", args.residual_scale),
+                            ("val_every", args.val_every)) if v is not None}
+    if args.gains:
+        base = args.base
+        if base is None:
+            base = (resumed_config(out, {}).base if args.resume and (out / "run.json").is_file()
+                    else AgentConfig().base)
+        kw["gains"] = read_gains_file(args.gains, base)
+        kw["gains_file"] = args.gains
     if args.reference_options:
         try:
             opts = json.loads(args.reference_options)
@@ -74,7 +115,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
             raise ValueError(f"--reference-options {args.reference_options!r} must be a JSON "
                              "object, e.g. '{\"max_freq\": 4.0}'")
         kw["reference_options"] = opts
-    cfg = AgentConfig(**kw)
+    if args.resume:
+        if not (out / "run.json").is_file():
+            raise ValueError(f"--resume: no run in {args.out!r} (no run.json)")
+        cfg = resumed_config(out, kw)
+    else:
+        cfg = AgentConfig(**kw)
     rec = train(cfg, out, force=args.force, resume=args.resume, progress=not args.no_progress,
                 log=_log, command="ztt " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     best = rec["best"]
@@ -91,9 +137,9 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {args.out!r} exists and is not a directory")
+    refs = _eval_references(args.references)
+    speeds = _eval_speeds(args.speed)
     agent = load_agent(args.agent)
-    refs = [r.strip() for r in args.references.split(",") if r.strip()]
-    speeds = [float(s) for s in args.speed.split(",") if s.strip()]
     plant_sets = ("nominal",) if args.nominal_only else ("nominal", "randomised")
     result = run_eval(agent, references=refs, speeds=speeds, plant_sets=plant_sets, log=_log)
     files = write_eval(result, out, figures=not args.no_figures)
@@ -104,32 +150,39 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Add the ``train`` and ``eval`` subcommands to the ``ztt`` parser's ``sub``."""
-    from agents.config import ALGOS, BASES, FEATURES
+    from agents.config import ALGOS, BASES, FEATURES, AgentConfig
+
+    d = AgentConfig()
 
     p = sub.add_parser("train", help="train a residual RL agent on top of a baseline")
-    p.add_argument("--algo", default="sac", help=f"learner: {', '.join(ALGOS)} (default sac)")
-    p.add_argument("--base", default="smc_ndo",
-                   help=f"base controller: {', '.join(BASES)} (default smc_ndo)")
+    p.add_argument("--algo", default=None,
+                   help=f"learner: {', '.join(ALGOS)} (default {d.algo})")
+    p.add_argument("--base", default=None,
+                   help=f"base controller: {', '.join(BASES)} (default {d.base})")
     p.add_argument("--gains", default=None, help="JSON gains file (ztt tune / ztt bench "
                    "--gains format); default the paper's Table 2")
     p.add_argument("--timesteps", type=int, default=None,
-                   help="env steps to train, summed over the envs (default 300000)")
-    p.add_argument("--n-envs", type=_positive_int, default=16, help="plants stepped together")
-    p.add_argument("--seed", type=int, default=0)
+                   help=f"env steps to train, summed over the envs (default {d.timesteps})")
+    p.add_argument("--n-envs", type=_positive_int, default=None,
+                   help=f"plants stepped together (default {d.n_envs})")
+    p.add_argument("--seed", type=int, default=None, help=f"seed (default {d.seed})")
     p.add_argument("--residual-scale", type=_scale, default=None,
                    help="effort of a full action, 1 or 3 values [effort units]; default the "
                         "env's default for the base")
-    p.add_argument("--features", default="reference",
-                   help=f"what the policy sees: {', '.join(FEATURES)} (default reference: the "
-                        "reference lookahead and the previous action)")
+    p.add_argument("--features", default=None,
+                   help=f"what the policy sees: {', '.join(FEATURES)} (default {d.features}: "
+                        "the reference lookahead and the previous action)")
     p.add_argument("--reference-options", default=None,
                    help="JSON options of the random training curves, e.g. "
                         "'{\"max_freq\": 4.0}' (see ztt_env.references.make_reference)")
     p.add_argument("--val-every", type=_positive_int, default=None,
-                   help="env steps between validations (default 50000)")
+                   help=f"env steps between validations (default {d.val_every})")
     p.add_argument("--out", default="results/agent", help="output directory")
     p.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
-    p.add_argument("--resume", action="store_true", help="continue from --out's checkpoint")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from --out's checkpoint with its run's options (only a "
+                        "larger --timesteps may be given; another option that differs is an "
+                        "error)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train)
 
