@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import multiprocessing as mp
 import signal
 import sys
@@ -37,7 +38,10 @@ def add_parsers(sub: Any) -> None:
     from tuning.space import CONTROLLER_NAMES
     from tuning.study import MULTI_OBJECTIVES, TuneConfig
 
-    d = TuneConfig()  # the one place of the defaults
+    # the one place of the defaults, read without building a TuneConfig (whose checks import
+    # optuna: `ztt bench` on the core install must not need the tune extra)
+    d = argparse.Namespace(**{f.name: f.default for f in dataclasses.fields(TuneConfig)
+                              if f.default is not dataclasses.MISSING})
     p = sub.add_parser("tune", help="tune a controller's gains with Optuna (train on random "
                        "curves, choose on validation curves)")
     p.add_argument("controller", help=f"one of {', '.join(CONTROLLER_NAMES)}")
