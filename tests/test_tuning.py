@@ -296,6 +296,20 @@ def test_two_workers_on_postgresql(tmp_path):
         srv.cleanup()
 
 
+def test_a_trial_whose_worker_died_before_owning_it_is_failed(tmp_path):
+    """Killed between ``ask`` and writing its owner: the next worker fails it, not counts it."""
+    handle = open_storage(None, tmp_path)
+    study = optuna.create_study(study_name="s", storage=handle.storage)
+    orphan = study.ask()  # RUNNING, no owner: what a SIGKILL right after ask leaves
+    assert counted_trials(study) == 1
+    with handle.lock("s"):
+        handle.fail_stale(study)
+    t = study.get_trials()[orphan.number]
+    assert t.state == optuna.trial.TrialState.FAIL
+    assert "exited" in t.user_attrs["reason"]["why"]
+    assert counted_trials(study) == 0  # lost, so it no longer counts towards --n-trials
+
+
 def test_killed_study_resumes(tmp_path):
     """SIGKILL a worker mid-study; a rerun keeps its trials and completes the rest."""
     out = tmp_path / "o"

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["StorageHandle", "open_storage", "WORKER_ATTR", "REASON_ATTR", "reap_dead_trials",
+           "reap_unowned_trials",
            "MAX_CALL_S"]
 
 #: User attribute naming the worker (host, pid) that runs a trial.
@@ -153,7 +154,13 @@ class StorageHandle:
             th.join()
 
     def fail_stale(self, study: Any) -> None:
-        """Fail (and re-queue, on RDB) the trials of workers that are gone."""
+        """Fail (and re-queue, on RDB) the trials of workers that are gone.
+
+        Call it holding :meth:`lock`: a worker asks its trials and writes their owner
+        under that lock, so a RUNNING trial with no owner then is one whose worker died
+        in between (it would otherwise count as running forever).
+        """
+        reap_unowned_trials(study)
         if self._rdb is not None:
             import optuna
 
@@ -172,6 +179,32 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+def _fail_lost(study: Any, trial: Any, why: str) -> bool:
+    import optuna
+
+    with contextlib.suppress(optuna.exceptions.UpdateFinishedTrialError):
+        study._storage.set_trial_user_attr(trial._trial_id, REASON_ATTR,
+                                           {"infeasible": False, "why": why})
+        study._storage.set_trial_state_values(trial._trial_id,
+                                              state=optuna.trial.TrialState.FAIL)
+        return True
+    return False
+
+
+def reap_unowned_trials(study: Any) -> list[int]:
+    """Fail the RUNNING trials that have no owner; return their numbers.
+
+    Only safe under the storage lock (see :meth:`StorageHandle.fail_stale`).
+    """
+    import optuna
+
+    return [t.number for t in study.get_trials(deepcopy=False,
+                                               states=(optuna.trial.TrialState.RUNNING,))
+            if not isinstance(t.user_attrs.get(WORKER_ATTR), dict)
+            and _fail_lost(study, t, "its worker exited between asking the trial and "
+                                     "recording itself as the owner")]
+
+
 def reap_dead_trials(study: Any) -> list[int]:
     """Fail the RUNNING trials whose worker on this host has exited; return their numbers."""
     import optuna
@@ -185,12 +218,7 @@ def reap_dead_trials(study: Any) -> list[int]:
         pid = int(w.get("pid", -1))
         if pid == os.getpid() or _pid_alive(pid):
             continue
-        with contextlib.suppress(optuna.exceptions.UpdateFinishedTrialError):
-            study._storage.set_trial_user_attr(
-                t._trial_id, REASON_ATTR,
-                {"infeasible": False, "why": f"worker pid {pid} on {host} exited"})
-            study._storage.set_trial_state_values(t._trial_id,
-                                                  state=optuna.trial.TrialState.FAIL)
+        if _fail_lost(study, t, f"worker pid {pid} on {host} exited"):
             out.append(t.number)
     return out
 
