@@ -18,7 +18,8 @@ import numpy as np
 
 from ztt_env.validation import check_int
 
-__all__ = ["ALGOS", "BASES", "FEATURES", "AgentConfig", "read_gains_file", "base_controller"]
+__all__ = ["ALGOS", "BASES", "FEATURES", "INITS", "CURVES", "AgentConfig", "read_gains_file",
+           "base_controller"]
 
 #: Algorithms by name (SAC is the default).
 ALGOS: tuple[str, ...] = ("sac", "td3", "ppo")
@@ -26,6 +27,11 @@ ALGOS: tuple[str, ...] = ("sac", "td3", "ppo")
 BASES: tuple[str, ...] = ("smc_ndo", "smc", "pid", "none")
 #: Observation feature sets the policy sees (see :mod:`agents.features`).
 FEATURES: tuple[str, ...] = ("all", "reference")
+#: Training/validation curve families (see :mod:`agents.validation`).
+CURVES: tuple[str, ...] = ("bands", "single")
+#: Initialisations of the actor before RL: ``"zero"`` (the base alone) or ``"lstsq"`` (a
+#: least-squares feed-forward on training curves, :mod:`agents.feedforward`).
+INITS: tuple[str, ...] = ("lstsq", "zero")
 
 
 def _nonneg(name: str, value: Any) -> float:
@@ -108,12 +114,32 @@ class AgentConfig:
     seed : int
         Seed of the learner and of the env streams.
     residual_scale : tuple of 3 float or None
-        Effort of a full action per axis [effort units]; None: the env's
-        default for the base controller.
+        Effort of a full action per axis [effort units]; None:
+        :func:`agents.envs.default_bound` (the env's default for the base
+        controller, times :data:`agents.envs.BOUND_FACTOR` with ``init="lstsq"``).
     features : {"all", "reference"}
         What the policy sees: the whole observation, or only the reference
         lookahead and the previous action (a feed-forward residual that
         cannot amplify sensor noise).
+    critic_features : {"all", "reference"} or None
+        What the critic sees; None: ``"all"`` for SAC and TD3 (an asymmetric
+        actor-critic: the critic knows the tracking error the actor does not
+        see), ``features`` for PPO (whose shared extractor takes one view).
+    init : {"lstsq", "zero"}
+        The actor before RL: a least-squares feed-forward fitted on training
+        curves (:mod:`agents.feedforward`; needs a linear actor), or zero
+        (the base alone). Either way the agent as built is exactly zero; the
+        fit is the first stage of :func:`agents.train.train`.
+    curves : {"bands", "single"}
+        Curves of the least-squares fit and of validation: ``"bands"``, a
+        curve in each speed band of :data:`ztt_env.protocol.SPEED_BANDS` in
+        turn (the bands span the test shapes' definitions), or ``"single"``,
+        all drawn with ``reference_options``. The RL stage's env draws its
+        curves with ``reference_options`` either way.
+    relative_reward : bool
+        Pay the reward relative to the base controller's on the same curve,
+        plant and sensor noise (:class:`agents.wrappers.ResidualShaping`): the
+        error no action changes is taken out of the critic's targets.
     rate_penalty, action_penalty : float
         Reward penalties on ``|a_t - a_{t-1}|²`` and ``|a_t|²`` (actions in [-1, 1]).
     reward_weights : tuple of 3 float or None
@@ -148,6 +174,10 @@ class AgentConfig:
     seed: int = 0
     residual_scale: tuple[float, float, float] | None = None
     features: str = "reference"
+    critic_features: str | None = None
+    init: str = "lstsq"
+    curves: str = "bands"
+    relative_reward: bool = True
     rate_penalty: float = 0.0
     action_penalty: float = 1e-3
     reward_weights: tuple[float, float, float] | None = None
@@ -167,6 +197,21 @@ class AgentConfig:
             raise ValueError(f"unknown base controller {self.base!r}; allowed: {list(BASES)}")
         if self.features not in FEATURES:
             raise ValueError(f"features={self.features!r}; allowed: {list(FEATURES)}")
+        if self.critic_features is not None and self.critic_features not in FEATURES:
+            raise ValueError(f"critic_features={self.critic_features!r}; allowed: "
+                             f"{list(FEATURES)}")
+        if self.features == "all" and self.critic_view == "reference":
+            raise ValueError("critic_features='reference' with features='all': the critic "
+                             "sees at least what the actor sees; allowed pairs (features, "
+                             "critic_features): (reference, reference), (reference, all), "
+                             "(all, all)")
+        if self.algo == "ppo" and self.critic_view != self.features:
+            raise ValueError(f"critic_features={self.critic_features!r}: PPO's critic sees what "
+                             f"its actor sees (features={self.features!r})")
+        if self.curves not in CURVES:
+            raise ValueError(f"curves={self.curves!r}; allowed: {list(CURVES)}")
+        if self.init not in INITS:
+            raise ValueError(f"init={self.init!r}; allowed: {list(INITS)}")
         check_int("timesteps", self.timesteps, lo=1)
         check_int("n_envs", self.n_envs, lo=1)
         check_int("val_every", self.val_every, lo=1)
@@ -194,6 +239,13 @@ class AgentConfig:
 
             GAINS[self.base].from_dict(self.gains)
 
+    @property
+    def critic_view(self) -> str:
+        """What the critic sees (``critic_features`` resolved)."""
+        if self.critic_features is not None:
+            return self.critic_features
+        return self.features if self.algo == "ppo" else "all"
+
     def controller(self, dt: float = 1e-4) -> Any:
         """Return the base :class:`baselines.Controller`."""
         return base_controller(self.base, self.gains, dt)
@@ -220,6 +272,11 @@ class AgentConfig:
         if extra:
             raise ValueError(f"agent config has unknown keys {extra}; allowed: {sorted(names)}")
         d = dict(data)
+        # records from before these fields: a zero-initialised actor, a critic of the same view
+        d.setdefault("init", "zero")
+        d.setdefault("relative_reward", False)
+        d.setdefault("curves", "single")
+        d.setdefault("critic_features", d.get("features", "reference"))
         for k in ("residual_scale", "reward_weights", "lookahead"):
             if d.get(k) is not None:
                 d[k] = tuple(d[k])

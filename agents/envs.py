@@ -15,12 +15,18 @@ from typing import Any
 import numpy as np
 
 from agents.config import AgentConfig
-from agents.features import feature_index, layout
+from agents.features import feature_index, layout, model_features
 
-__all__ = ["resolve_settings", "env_kwargs", "make_training_env", "env_layout"]
+__all__ = ["resolve_settings", "env_kwargs", "make_training_env", "env_layout",
+           "default_bound", "BOUND_FACTOR"]
 
 #: Training curves on which the reward weights are measured.
 N_WEIGHT_CURVES = 8
+#: With ``init="lstsq"`` the default bound is this many times the env's per-base
+#: default ``residual_scale``. Chosen on validation curves (docs/agents.md): with
+#: it the fitted feed-forward lowered the error in every speed band, where twice
+#: the linear fit's peak left θy at the env's default and the fit at 0.88 of the base.
+BOUND_FACTOR = 3.0
 
 
 def env_layout(venv: Any) -> dict[str, Any]:
@@ -35,6 +41,18 @@ def _default_residual_scale(cfg: AgentConfig) -> tuple[float, float, float]:
     env = ZTTStageVectorEnv(1, base_controller=cfg.controller(), reference="random",
                             episode_duration=0.1)
     return tuple(float(x) for x in env.config.residual_scale)  # type: ignore[return-value]
+
+
+def default_bound(cfg: AgentConfig) -> tuple[float, float, float]:
+    """Return the bound of ``cfg`` when ``residual_scale`` is not given [effort units], (3,).
+
+    The env's default for the base controller, times :data:`BOUND_FACTOR` with
+    ``init="lstsq"`` (a fitted feed-forward asks for more than the base's own error).
+    """
+    s = np.asarray(_default_residual_scale(cfg), dtype=float)
+    if cfg.init == "lstsq":
+        s = BOUND_FACTOR * s
+    return tuple(float(x) for x in s)  # type: ignore[return-value]
 
 
 def _base_reward_weights(cfg: AgentConfig) -> tuple[float, float, float]:
@@ -62,9 +80,10 @@ def resolve_settings(cfg: AgentConfig) -> dict[str, Any]:
     Returns
     -------
     dict
-        ``residual_scale`` (3,) [effort units] and ``reward_weights`` (3,).
+        ``residual_scale`` (3,) [effort units; :func:`default_bound` unless
+        given] and ``reward_weights`` (3,).
     """
-    rs = cfg.residual_scale if cfg.residual_scale is not None else _default_residual_scale(cfg)
+    rs = cfg.residual_scale if cfg.residual_scale is not None else default_bound(cfg)
     rw = cfg.reward_weights if cfg.reward_weights is not None else _base_reward_weights(cfg)
     return {"residual_scale": [float(x) for x in rs], "reward_weights": [float(x) for x in rw]}
 
@@ -109,5 +128,6 @@ def make_training_env(cfg: AgentConfig, settings: dict[str, Any]) -> Any:
 
     venv = make_sb3_vec_env(cfg.n_envs, seed=cfg.seed, **env_kwargs(cfg, settings))
     native = venv.venv.venv  # VecMonitor -> ZTTStageSB3VecEnv -> ZTTStageVectorEnv
-    idx = feature_index(env_layout(native), cfg.features)
-    return ResidualShaping(venv, idx, cfg.rate_penalty)
+    idx = feature_index(env_layout(native), model_features(cfg.features, cfg.critic_view))
+    return ResidualShaping(venv, idx, cfg.rate_penalty,
+                           native=native if cfg.relative_reward else None)

@@ -6,6 +6,10 @@ lookahead (3 n), previous action (3)]``, already normalised by physical
 scales. A policy sees either all of it (``"all"``) or only the reference
 lookahead and its previous action (``"reference"``): a feed-forward residual
 that depends on the reference alone and so cannot feed sensor noise back.
+The critic of SAC and TD3 sees all of it by default (an asymmetric
+actor-critic: the value of an action depends on the tracking error the actor
+does not see), so the model takes the union of the two views and the actor
+selects its own (:func:`actor_positions`).
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["layout", "feature_index", "check_layout"]
+__all__ = ["layout", "feature_index", "model_features", "actor_positions", "check_layout"]
 
 
 def layout(has_ndo: bool, lookahead: tuple[int, int], control_decimation: int) -> dict[str, Any]:
@@ -55,6 +59,28 @@ def feature_index(lay: dict[str, Any], features: str) -> np.ndarray:
         start = 12 if lay["has_ndo"] else 9
         return np.arange(start, dim, dtype=np.int64)  # lookahead and previous action
     raise ValueError(f"features={features!r}; allowed: ['all', 'reference']")
+
+
+def model_features(features: str, critic_features: str) -> str:
+    """Return what the SB3 model takes: the union of the actor's and the critic's views."""
+    for name, v in (("features", features), ("critic_features", critic_features)):
+        if v not in ("all", "reference"):
+            raise ValueError(f"{name}={v!r}; allowed: ['all', 'reference']")
+    return "all" if "all" in (features, critic_features) else "reference"
+
+
+def actor_positions(lay: dict[str, Any], features: str,
+                    critic_features: str) -> np.ndarray | None:
+    """Positions of the actor's features in the model's observation.
+
+    Returns
+    -------
+    numpy.ndarray of int64 or None
+        None when the actor sees the whole model observation (symmetric views).
+    """
+    if model_features(features, critic_features) == features:
+        return None
+    return feature_index(lay, features)  # the model takes the full observation
 
 
 def check_layout(expected: dict[str, Any], actual: dict[str, Any]) -> None:

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from agents.config import AgentConfig
-from agents.features import check_layout, feature_index, layout
+from agents.features import check_layout, feature_index, layout, model_features
 from ztt_env.files import write_text_atomic
 
 __all__ = ["ResidualAgent", "save_agent", "load_agent", "default_agent_path", "AGENT_FILE",
@@ -58,7 +58,8 @@ class ResidualAgent:
     record: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.index = feature_index(self.layout, self.config.features)
+        cfg = self.config
+        self.index = feature_index(self.layout, model_features(cfg.features, cfg.critic_view))
         n_model = int(np.prod(self.model.observation_space.shape))
         if n_model != len(self.index):
             raise ValueError(f"the agent was trained with another observation layout: the "

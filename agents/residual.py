@@ -8,15 +8,21 @@ learns a correction on top of a working controller. What that takes here:
   zero-initialised, so the deterministic action is ``tanh(0) = 0`` (SAC,
   TD3) or ``clip(0) = 0`` (PPO): the untrained agent *is* its base
   controller, bit for bit.
-- **Zero-residual warm-up.** SB3's ``learning_starts`` fills the buffer with
+- **Initial-policy warm-up.** SB3's ``learning_starts`` fills the buffer with
   uniformly random actions, i.e. a residual at the full bound: here those
-  first steps take the zero residual instead (base transitions), and then the
+  first steps take the initial policy's deterministic action instead (zero,
+  i.e. base transitions, or the least-squares feed-forward of
+  :mod:`agents.feedforward` that :func:`agents.train.train` loads first), and then the
   critic alone is trained for ``critic_warmup`` gradient steps (the actor's and
   the entropy coefficient's learning rates are held at 0) before the actor moves.
 - **Exploration at the scale of the need.** The initial policy std is small
   (``init_std``, a fraction of the bound), and SAC's entropy target is set
   from it, so that exploring does not cost more than the residual can gain.
 - ``gradient_steps`` tied to the number of envs (``utd`` updates per env step).
+- **An asymmetric actor-critic** (Pinto et al. 2018, "Asymmetric Actor Critic
+  for Image-Based Robot Learning") for SAC and TD3: the actor sees the
+  reference features only, the critic the whole observation, tracking error
+  included, without which the value of a residual is a guess.
 """
 
 from __future__ import annotations
@@ -26,14 +32,21 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.utils import update_learning_rate
 from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.sac.policies import SACPolicy
+from stable_baselines3.td3.policies import TD3Policy
+
+from agents.feedforward import INIT_CURVES, INIT_ITERS
 
 __all__ = ["ResidualSAC", "ResidualTD3", "ALGO_CLASSES", "default_hyper", "build_model",
-           "zero_init_residual", "residual_is_zero", "set_torch_threads", "mask_cross_axis"]
+           "zero_init_residual", "residual_is_zero", "set_torch_threads", "mask_cross_axis",
+           "SelectFeatures", "AsymmetricSACPolicy", "AsymmetricTD3Policy", "build_for_config"]
 
 
 def set_torch_threads(n: int | None = None) -> int:
@@ -53,20 +66,78 @@ def set_torch_threads(n: int | None = None) -> int:
     return k
 
 
+class SelectFeatures(BaseFeaturesExtractor):
+    """Features extractor that takes the observation entries ``index`` (the actor's view).
+
+    Parameters
+    ----------
+    observation_space : gymnasium.spaces.Box
+        The model's observation space, shape (obs_dim,).
+    index : sequence of int
+        Entries of the observation the actor sees.
+    """
+
+    def __init__(self, observation_space: spaces.Box, index: Any) -> None:
+        idx = [int(i) for i in index]
+        super().__init__(observation_space, features_dim=len(idx))
+        self._index = th.as_tensor(idx, dtype=th.long)
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        """Return ``observations[:, index]`` (n, n_features)."""
+        return observations.flatten(1)[:, self._index]
+
+
+class _ActorView:
+    """Policy mix-in: the actor (and its target) sees ``actor_index``; the critic everything."""
+
+    def __init__(self, *args: Any, actor_index: Any, **kwargs: Any) -> None:
+        self.actor_index = [int(i) for i in actor_index]
+        super().__init__(*args, **kwargs)
+
+    def make_actor(self, features_extractor: Any = None) -> Any:
+        view = SelectFeatures(self.observation_space, self.actor_index)  # type: ignore[attr-defined]
+        return super().make_actor(view)  # type: ignore[misc]
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()  # type: ignore[misc]
+        data["actor_index"] = self.actor_index
+        return data
+
+
+class AsymmetricSACPolicy(_ActorView, SACPolicy):
+    """SAC policy whose actor sees ``actor_index`` and whose critics see the observation."""
+
+
+class AsymmetricTD3Policy(_ActorView, TD3Policy):
+    """TD3 policy whose actor sees ``actor_index`` and whose critics see the observation."""
+
+
 class _ZeroWarmup:
-    """Mix-in for the off-policy learners: zero-residual warm-up, then critic-only updates."""
+    """Mix-in for the off-policy learners: initial-policy warm-up, then critic-only updates.
+
+    The first ``learning_starts`` steps take the initial policy's deterministic
+    action (zero for the untrained agent: the base's transitions); the first
+    ``critic_warmup`` updates leave the actor (and SAC's entropy coefficient)
+    at learning rate 0; ``actor_learning_rate``, when set, is the actor's
+    learning rate after that.
+    """
 
     critic_warmup: int = 0
+    actor_learning_rate: float | None = None
 
     def _sample_action(self, learning_starts: int, action_noise: Any = None,
                        n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
-        if self.num_timesteps < learning_starts:  # base transitions, not uniform actions
-            a = np.zeros((n_envs, *self.action_space.shape), dtype=np.float32)
+        if self.num_timesteps < learning_starts:
+            # the initial policy's own transitions (zero: the base's), not uniform actions
+            a, _ = self.predict(self._last_obs, deterministic=True)  # type: ignore[attr-defined]
+            a = np.asarray(a, dtype=np.float32).reshape(n_envs, *self.action_space.shape)
             return a, a.copy()
         return super()._sample_action(learning_starts, action_noise, n_envs)  # type: ignore[misc]
 
     def _update_learning_rate(self, optimizers: Any) -> None:
         super()._update_learning_rate(optimizers)  # type: ignore[misc]
+        if self.actor_learning_rate is not None:
+            update_learning_rate(self.actor.optimizer, self.actor_learning_rate)
         if self._n_updates < self.critic_warmup:
             frozen = [self.actor.optimizer]
             if getattr(self, "ent_coef_optimizer", None) is not None:
@@ -76,18 +147,24 @@ class _ZeroWarmup:
 
 
 class ResidualSAC(_ZeroWarmup, SAC):
-    """SAC with the zero-residual warm-up of :class:`_ZeroWarmup` (``critic_warmup`` steps)."""
+    """SAC with the warm-up of :class:`_ZeroWarmup` (``critic_warmup`` steps)."""
 
-    def __init__(self, *args: Any, critic_warmup: int = 0, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, critic_warmup: int = 0,
+                 actor_learning_rate: float | None = None, **kwargs: Any) -> None:
         self.critic_warmup = int(critic_warmup)
+        self.actor_learning_rate = (None if actor_learning_rate is None
+                                    else float(actor_learning_rate))
         super().__init__(*args, **kwargs)
 
 
 class ResidualTD3(_ZeroWarmup, TD3):
-    """TD3 with the zero-residual warm-up of :class:`_ZeroWarmup` (``critic_warmup`` steps)."""
+    """TD3 with the warm-up of :class:`_ZeroWarmup` (``critic_warmup`` steps)."""
 
-    def __init__(self, *args: Any, critic_warmup: int = 0, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, critic_warmup: int = 0,
+                 actor_learning_rate: float | None = None, **kwargs: Any) -> None:
         self.critic_warmup = int(critic_warmup)
+        self.actor_learning_rate = (None if actor_learning_rate is None
+                                    else float(actor_learning_rate))
         super().__init__(*args, **kwargs)
 
 
@@ -96,30 +173,39 @@ ALGO_CLASSES: dict[str, type[BaseAlgorithm]] = {"sac": ResidualSAC, "td3": Resid
                                                 "ppo": PPO}
 
 
-def default_hyper(algo: str, n_envs: int) -> dict[str, Any]:
+def default_hyper(algo: str, n_envs: int, init: str = "zero") -> dict[str, Any]:
     """Default hyperparameters of ``algo`` for ``n_envs`` plants (JSON-serialisable).
 
     ``actor_net`` and ``critic_net`` are the hidden layer sizes (an empty actor:
     the residual is a linear function of the features, through the tanh bound,
     i.e. a learned feed-forward filter of the reference lookahead); ``init_std`` the
     initial exploration std in action units (the bound is 1); ``utd``
-    gradient steps per env step (off-policy: ``gradient_steps = utd · n_envs``).
+    gradient steps per env step (off-policy: ``gradient_steps = utd · n_envs``);
+    ``init_curves`` and ``init_iters`` the training curves and Gauss-Newton
+    steps of the least-squares initialisation (``AgentConfig.init``,
+    :func:`agents.feedforward.fit_feedforward`); ``actor_learning_rate`` (SAC,
+    TD3; None: ``learning_rate``) is 1e-5 after that initialisation (``init``
+    ``"lstsq"``): at the critic's 3e-4 the actor drifted away from the fitted
+    feed-forward within 50 000 steps (docs/agents.md).
     """
     if algo in ("sac", "td3"):
         return {"actor_net": [], "critic_net": [64, 64], "learning_rate": 3e-4,
                 "batch_size": 256, "buffer_size": 300_000, "gamma": 0.95, "tau": 0.005,
                 "utd": 0.125, "learning_starts": 10 * 2700, "critic_warmup": 2000,
-                "init_std": 0.05, "per_axis": True}
+                "init_std": 0.05, "per_axis": True, "init_curves": INIT_CURVES,
+                "init_iters": INIT_ITERS, "actor_learning_rate": 1e-5 if init == "lstsq" else None}
     if algo == "ppo":
         return {"actor_net": [], "critic_net": [64, 64], "learning_rate": 1e-4,
                 "n_steps": 256, "batch_size": 1024,
                 "n_epochs": 5, "gamma": 0.95, "gae_lambda": 0.9, "init_std": 0.05,
-                "clip_range": 0.1, "per_axis": True}
+                "clip_range": 0.1, "per_axis": True, "init_curves": INIT_CURVES,
+                "init_iters": INIT_ITERS}
     raise ValueError(f"unknown algorithm {algo!r}; allowed: {sorted(ALGO_CLASSES)}")
 
 
 def build_model(algo: str, env: VecEnv, *, seed: int, hyper: dict[str, Any] | None = None,
-                tensorboard_log: str | None = None) -> BaseAlgorithm:
+                tensorboard_log: str | None = None,
+                actor_index: Any = None) -> BaseAlgorithm:
     """Build a residual learner on ``env`` whose deterministic action is exactly zero.
 
     Parameters
@@ -133,6 +219,9 @@ def build_model(algo: str, env: VecEnv, *, seed: int, hyper: dict[str, Any] | No
         Overrides of :func:`default_hyper`.
     tensorboard_log : str, optional
         TensorBoard log directory (needs tensorboard).
+    actor_index : sequence of int, optional
+        SAC and TD3: the observation entries the actor sees, the critic seeing
+        all (:func:`agents.features.actor_positions`); None: both see all.
 
     Returns
     -------
@@ -152,19 +241,25 @@ def build_model(algo: str, env: VecEnv, *, seed: int, hyper: dict[str, Any] | No
                "tau": float(h["tau"]), "learning_starts": int(h["learning_starts"]),
                "train_freq": 1,
                "gradient_steps": max(1, round(float(h["utd"]) * env.num_envs)),
-               "critic_warmup": int(h["critic_warmup"])}
+               "critic_warmup": int(h["critic_warmup"]),
+               "actor_learning_rate": h.get("actor_learning_rate")}
+        kwargs: dict[str, Any] = {"net_arch": {"pi": pi, "qf": qf}}
+        policy: Any = "MlpPolicy"
+        if actor_index is not None:
+            kwargs["actor_index"] = [int(i) for i in actor_index]
+            policy = AsymmetricSACPolicy if algo == "sac" else AsymmetricTD3Policy
         if algo == "sac":
             # entropy target of a tanh-Gaussian of std init_std per axis (about)
             target = 3 * (math.log(std) + 0.5 * math.log(2 * math.pi * math.e))
-            model = ResidualSAC("MlpPolicy", env,
-                                policy_kwargs={"net_arch": {"pi": pi, "qf": qf}},
+            model = ResidualSAC(policy, env, policy_kwargs=kwargs,
                                 ent_coef="auto_0.01", target_entropy=target, **off, **common)
         else:
             noise = NormalActionNoise(np.zeros(3), np.full(3, std))
-            model = ResidualTD3("MlpPolicy", env,
-                                policy_kwargs={"net_arch": {"pi": pi, "qf": qf}},
+            model = ResidualTD3(policy, env, policy_kwargs=kwargs,
                                 action_noise=noise, **off, **common)
     else:
+        if actor_index is not None:
+            raise ValueError("PPO's actor and critic share one view: actor_index must be None")
         model = PPO("MlpPolicy", env, policy_kwargs={"net_arch": {"pi": pi, "vf": qf},
                                                      "log_std_init": math.log(std)},
                     n_steps=int(h["n_steps"]), batch_size=int(h["batch_size"]),
@@ -174,6 +269,20 @@ def build_model(algo: str, env: VecEnv, *, seed: int, hyper: dict[str, Any] | No
     if h.get("per_axis") and not pi:
         mask_cross_axis(model)
     return model
+
+
+def build_for_config(cfg: Any, env: VecEnv, lay: dict[str, Any],
+                     tensorboard_log: str | None = None) -> BaseAlgorithm:
+    """Build the learner of an :class:`agents.config.AgentConfig` on its training env.
+
+    The actor sees ``cfg.features``, the critic ``cfg.critic_view``
+    (:func:`agents.features.actor_positions`); the residual is exactly zero.
+    """
+    from agents.features import actor_positions
+
+    return build_model(cfg.algo, env, seed=cfg.seed, hyper=cfg.hyper,
+                       tensorboard_log=tensorboard_log,
+                       actor_index=actor_positions(lay, cfg.features, cfg.critic_view))
 
 
 def mask_cross_axis(model: BaseAlgorithm) -> None:

@@ -3,7 +3,8 @@
 Layout of the output directory ``out``:
 
 - ``agent.json``, ``model.zip``: the best agent so far (lowest admissible
-  validation score; the untrained agent, score 1.0, is the first), loadable by
+  validation score; the untrained agent, score 1.0, is the first, then with
+  ``init="lstsq"`` the least-squares feed-forward it starts RL from), loadable by
   :func:`agents.io.load_agent` and ``ztt eval --agent out``;
 - ``checkpoint/``: the latest learner state (model, replay buffer, step count)
   for ``--resume``; written every validation and on Ctrl-C;
@@ -162,6 +163,15 @@ class _Progress:
             self.bar.close()
 
 
+def _group_names() -> set[str]:
+    from ztt_env.protocol import SPEED_BANDS
+
+    return {"train", "slow", "fast", *(b.name for b in SPEED_BANDS)}
+
+
+_GROUP_NAMES = _group_names()
+
+
 def _plot(history: list[dict[str, Any]], path: Path) -> None:
     try:
         import matplotlib
@@ -172,7 +182,8 @@ def _plot(history: list[dict[str, Any]], path: Path) -> None:
         return
     steps = [h["steps"] for h in history]
     fig, ax = plt.subplots(figsize=(6, 3.5))
-    for key, style in (("train", "-o"), ("slow", "-s"), ("fast", "-^"), ("score", "-k")):
+    groups = [k for k in history[-1] if k in _GROUP_NAMES]
+    for key, style in [*((g, "-o") for g in groups), ("score", "-k")]:
         ax.plot(steps, [h[key] for h in history], style, ms=3, label=key)
     ax.axhline(1.0, color="grey", lw=0.8, ls="--")
     ax.set_xlabel("env steps")
@@ -214,10 +225,11 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
         The record written into ``agent.json``; ``interrupted`` is True after Ctrl-C.
     """
     from agents.envs import env_layout, make_training_env, resolve_settings
+    from agents.feedforward import FeedforwardFit, load_feedforward
     from agents.io import ResidualAgent
     from agents.residual import (
         ALGO_CLASSES,
-        build_model,
+        build_for_config,
         default_hyper,
         mask_cross_axis,
         set_torch_threads,
@@ -232,8 +244,9 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
         saved, prior = _saved_config(out)
         if cfg is not None:
             merged = _as_json(cfg.replace(
-                hyper={**default_hyper(cfg.algo, cfg.n_envs), **cfg.hyper}))
-            run = _as_json(saved)
+                hyper={**default_hyper(cfg.algo, cfg.n_envs, cfg.init), **cfg.hyper}))
+            run = _as_json(saved.replace(hyper={
+                **default_hyper(saved.algo, saved.n_envs, saved.init), **saved.hyper}))
             for key in run:
                 if key != "timesteps" and merged[key] != run[key]:
                     raise ValueError(f"--resume: {key}={getattr(cfg, key)!r} differs from the "
@@ -241,17 +254,21 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
         steps = saved.timesteps if cfg is None else max(cfg.timesteps, saved.timesteps)
         cfg = saved.replace(timesteps=steps)
         settings = prior["env_settings"]
+        fit = None
     elif cfg is None:
         raise ValueError("train: a config is needed unless resuming")
     else:
-        cfg = cfg.replace(hyper={**default_hyper(cfg.algo, cfg.n_envs), **cfg.hyper})
+        cfg = cfg.replace(hyper={**default_hyper(cfg.algo, cfg.n_envs, cfg.init),
+                                 **cfg.hyper})
         settings = resolve_settings(cfg)
+        fit = _feedforward(cfg, settings, log)
     out.mkdir(parents=True, exist_ok=True)
     env = make_training_env(cfg, settings)
     lay = env_layout(env.venv.venv.venv)
     run_doc = {"config": cfg.to_dict(), "env_settings": settings, "layout": lay,
                "command": command or prior.get("command"),
-               "resumes": list(prior.get("resumes", []))}
+               "resumes": list(prior.get("resumes", [])),
+               "feedforward": fit.to_dict() if fit is not None else prior.get("feedforward")}
     # keep the prior history (validation, best, wall time) until the next checkpoint
     write_text_atomic(out / RUN_FILE, json.dumps({**prior, **run_doc}, indent=2) + "\n")
     tb = _tensorboard_dir(out)
@@ -270,8 +287,8 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
         wall0 = float(prior.get("wall_s", 0.0))
         log(f"resuming at step {model.num_timesteps} of {cfg.timesteps}")
     else:
-        model = build_model(cfg.algo, env, seed=cfg.seed, hyper=cfg.hyper, tensorboard_log=tb)
-        history, wall0 = [], 0.0
+        model = build_for_config(cfg, env, lay, tensorboard_log=tb)
+        history, wall0 = [], fit.wall_s if fit is not None else 0.0  # the fit is part of the run
     validator = Validator(cfg)
     t_start = time.perf_counter()
     state: dict[str, Any] = {"best": prior.get("best")}
@@ -280,7 +297,8 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
         return TrainResult(validation=history, best=state["best"],
                            wall_s=wall0 + time.perf_counter() - t_start,
                            steps=int(model.num_timesteps), torch_threads=threads,
-                           interrupted=interrupted, command=run_doc["command"])
+                           interrupted=interrupted, command=run_doc["command"],
+                           feedforward=run_doc["feedforward"])
 
     def checkpoint(interrupted: bool = False) -> None:
         ck = out / CHECKPOINT
@@ -294,14 +312,14 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
         write_text_atomic(out / "validation.json", json.dumps(history, indent=2) + "\n")
         _plot(history, out / "validation.png")
 
-    def validate() -> None:
+    def validate(stage: str = "rl") -> None:
         agent = ResidualAgent(model, cfg, settings, lay)
         s = validator.score(agent)
-        entry = {"steps": int(model.num_timesteps),
+        entry = {"steps": int(model.num_timesteps), "stage": stage,
                  "wall_s": wall0 + time.perf_counter() - t_start, **s}
         history.append(entry)
         if getattr(model, "_logger", None) is not None:  # set once learn() has started
-            for key in ("score", "train", "slow", "fast"):
+            for key in ("score", *validator.groups):
                 model.logger.record(f"validation/{key}", s[key])
         best = state["best"]
         if s["admissible"] and math.isfinite(s["score"]) and (best is None
@@ -310,8 +328,8 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
             save_agent(out, model, cfg, settings, lay, record(False))
         bar.val = f"{s['score']:.3f} (best {state['best']['score']:.3f})" \
             if state["best"] else f"{s['score']:.3f}"
-        log(f"validation at {entry['steps']} steps: score {s['score']:.4f} (train "
-            f"{s['train']:.4f}, slow {s['slow']:.4f}, fast {s['fast']:.4f}"
+        groups = ", ".join(f"{g} {s[g]:.4f}" for g in validator.groups)
+        log(f"validation at {entry['steps']} steps ({stage}): score {s['score']:.4f} ({groups}"
             f"{'' if s['admissible'] else ', rejected'})")
         checkpoint()
 
@@ -331,11 +349,18 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
             return True
 
     bar = _Progress(cfg.timesteps, int(model.num_timesteps), progress, log)
-    if not history:
-        validate()  # the untrained agent: its base controller, score 1.0
-    remaining = cfg.timesteps - int(model.num_timesteps)
     interrupted = False
     try:
+        if not history:
+            validate("untrained")  # the untrained agent: its base controller, score 1.0
+        fitted = any(h.get("stage") == "feedforward" for h in history)
+        if fit is None and run_doc["feedforward"] is not None and not fitted:
+            # interrupted between the untrained checkpoint and the fitted one
+            fit = FeedforwardFit.from_dict(run_doc["feedforward"])
+        if fit is not None and not fitted:
+            load_feedforward(model, fit, lay, cfg.features)
+            validate("feedforward")
+        remaining = cfg.timesteps - int(model.num_timesteps)
         if remaining > 0:
             model.learn(total_timesteps=remaining, callback=_Loop(),
                         reset_num_timesteps=not resume, tb_log_name="run",
@@ -355,6 +380,26 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
     return rec
 
 
+def _feedforward(cfg: AgentConfig, settings: dict[str, Any],
+                 log: Callable[[str], None]) -> Any:
+    """Fit the least-squares feed-forward of ``cfg`` (None unless ``cfg.init == "lstsq"``)."""
+    if cfg.init != "lstsq":
+        return None
+    if cfg.hyper.get("actor_net"):
+        raise ValueError(f"init 'lstsq' needs a linear actor (actor_net []), not actor_net "
+                         f"{list(cfg.hyper['actor_net'])}; use init 'zero' (--init zero)")
+    from agents.feedforward import INIT_CURVES, INIT_ITERS, fit_feedforward
+    from ztt_env.validation import check_int
+
+    return fit_feedforward(cfg, scale=settings["residual_scale"],
+                           squash="clip" if cfg.algo == "ppo" else "tanh",
+                           n_curves=check_int("init_curves",
+                                              cfg.hyper.get("init_curves", INIT_CURVES), lo=1),
+                           iters=check_int("init_iters",
+                                           cfg.hyper.get("init_iters", INIT_ITERS), lo=0),
+                           log=log)
+
+
 def _finalise(out: Path, cfg: AgentConfig, settings: dict[str, Any], lay: dict[str, Any],
               rec: TrainResult, validator: Any) -> None:
     """Record, in the best agent's ``agent.json``, the run and a check RMSE to reproduce."""
@@ -362,11 +407,12 @@ def _finalise(out: Path, cfg: AgentConfig, settings: dict[str, Any], lay: dict[s
     from agents.rollout import simulate_agent
 
     agent = load_agent(out)
-    ref = validator.groups["train"][0]
+    group = next(iter(validator.groups))
+    ref = validator.groups[group][0]
     r = simulate_agent(agent, ref, seed=0)
     rec["check"] = {"reference": "random", "split": "validation",
-                    "reference_seed": validator.seeds[0],
-                    "reference_options": dict(cfg.reference_options),
+                    "reference_seed": validator.seeds[0], "group": group,
+                    "reference_options": dict(validator.options[group]),
                     "duration_s": cfg.episode_duration, "noise_seed": 0,
                     "rmse_true": [float(x) * 1e6 for x in r.metrics.rmse_true],
                     "rmse_measured": [float(x) * 1e6 for x in r.metrics.rmse_measured],

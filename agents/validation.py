@@ -1,18 +1,25 @@
 """Validation of a residual agent on the docs/model.md §7 validation curves.
 
-Three groups of ``random`` curves from the validation split (seeds 10 000 to
-19 999, never a test shape): ``"train"`` curves of the training spread,
-``"slow"`` curves (frequencies divided by :data:`SLOW_FACTOR`), where the
-base controller sits at the sensor-noise floor as on the ×1 test shapes, and
-``"fast"`` curves (frequencies times :data:`FAST_FACTOR`), content beyond the
-training band, where a correction that does not generalise shows. A
-checkpoint that hurts on the slow or the fast group by more than
-:data:`LIMIT` is not admissible, nor one under which any validation run
-diverged or saturated its actuators on more samples than its base controller
-alone on the same curve and noise. The score of a group is the mean over its
-curves and axes of the agent's true-pose RMSE divided by its base
-controller's on the same curve and noise (1.0 = no change; lower is better);
-the selection score is the mean of the groups' scores.
+The curves are ``random`` curves of the validation split (seeds 10 000 to
+19 999, never a test shape), in groups:
+
+- ``curves="bands"`` (the default): one group per speed band of
+  :data:`ztt_env.protocol.SPEED_BANDS` (``very_slow``, ``slow``, ``medium``,
+  ``fast``), the bands that span the test shapes' definitions, from the
+  sensor-floor regime of the ×1 test shapes to the logo's strokes at ×5;
+- ``curves="single"``: ``"train"`` curves of the training spread
+  (``reference_options``), ``"slow"`` curves (frequencies divided by
+  :data:`SLOW_FACTOR`) and ``"fast"`` curves (frequencies times
+  :data:`FAST_FACTOR`).
+
+A checkpoint that hurts in any group but the training spread by more than
+:data:`LIMIT` is not admissible (with bands: in any group), nor one under
+which any validation run diverged or saturated its actuators on more samples
+than its base controller alone on the same curve and noise. The score of a
+group is the mean over its curves and axes of the agent's true-pose RMSE
+divided by its base controller's on the same curve and noise (1.0 = no
+change; lower is better); the selection score is the mean of the groups'
+scores.
 """
 
 from __future__ import annotations
@@ -23,27 +30,34 @@ import numpy as np
 
 from agents.config import AgentConfig
 
-__all__ = ["SLOW_FACTOR", "FAST_FACTOR", "LIMIT", "GROUPS", "Validator"]
+__all__ = ["SLOW_FACTOR", "FAST_FACTOR", "LIMIT", "GROUPS", "group_options", "Validator"]
 
-#: The slow group's frequencies are the training spread's divided by this.
+#: The slow group's frequencies are the training spread's divided by this (``single``).
 SLOW_FACTOR = 10.0
-#: The fast group's frequencies are the training spread's times this.
+#: The fast group's frequencies are the training spread's times this (``single``).
 FAST_FACTOR = 2.0
-#: A checkpoint whose slow- or fast-group score exceeds this is not admissible.
+#: A checkpoint whose score in a guarded group exceeds this is not admissible.
 LIMIT = 1.02
+#: The groups of ``curves="single"``.
 GROUPS = ("train", "slow", "fast")
 #: Sensor-noise seed of the validation runs.
 NOISE_SEED = 0
 
 
-def _options(cfg: AgentConfig, group: str) -> dict[str, Any]:
+def group_options(cfg: AgentConfig) -> dict[str, dict[str, Any]]:
+    """Return the ``random``-curve options of each validation group of ``cfg``, by name."""
+    from ztt_env.protocol import SPEED_BANDS
     from ztt_env.references import SHAPE_OPTIONS
 
-    opt = {**dict(SHAPE_OPTIONS["random"]), **cfg.reference_options}
-    f = {"train": 1.0, "slow": 1.0 / SLOW_FACTOR, "fast": FAST_FACTOR}[group]
-    opt["min_freq"] = float(opt["min_freq"]) * f
-    opt["max_freq"] = float(opt["max_freq"]) * f
-    return opt
+    if cfg.curves == "bands":
+        return {b.name: {**cfg.reference_options, **b.options()} for b in SPEED_BANDS}
+    out = {}
+    for g, f in (("train", 1.0), ("slow", 1.0 / SLOW_FACTOR), ("fast", FAST_FACTOR)):
+        opt = {**dict(SHAPE_OPTIONS["random"]), **cfg.reference_options}
+        opt["min_freq"] = float(opt["min_freq"]) * f
+        opt["max_freq"] = float(opt["max_freq"]) * f
+        out[g] = opt
+    return out
 
 
 class Validator:
@@ -61,11 +75,15 @@ class Validator:
 
         self.cfg = cfg
         m = cfg.val_curves
-        seeds = reference_seeds("validation", len(GROUPS) * m, seed=cfg.seed)
+        #: The options of each group's curves, by group name.
+        self.options = group_options(cfg)
+        #: The groups whose score must stay within :data:`LIMIT`.
+        self.guarded = [g for g in self.options if cfg.curves == "bands" or g != "train"]
+        seeds = reference_seeds("validation", len(self.options) * m, seed=cfg.seed)
         self.groups: dict[str, list[Any]] = {
             g: random_references("validation", seeds[j * m:(j + 1) * m],
-                                 duration=cfg.episode_duration, **_options(cfg, g))
-            for j, g in enumerate(GROUPS)}
+                                 duration=cfg.episode_duration, **opt)
+            for j, (g, opt) in enumerate(self.options.items())}
         self.seeds = [int(s) for s in seeds]
         ctrl = cfg.controller()
         runs = {g: [simulate_batch(r, ctrl, seeds=[NOISE_SEED]) for r in refs]
@@ -82,13 +100,13 @@ class Validator:
         Returns
         -------
         dict
-            ``"train"``, ``"slow"``, ``"fast"`` (group scores), ``"score"``
-            (their mean), ``"diverged"`` (runs that diverged), ``"saturation"``
-            and ``"base_saturation"`` (saturated samples summed over the runs,
+            One score per group (by its name), ``"score"`` (their mean),
+            ``"diverged"`` (runs that diverged), ``"saturation"`` and
+            ``"base_saturation"`` (saturated samples summed over the runs,
             agent and base), ``"saturated_more"`` (runs where the agent
             saturated on more samples than its base) and ``"admissible"``
-            (slow and fast <= :data:`LIMIT`, no run diverged, none saturated
-            more than its base).
+            (every guarded group <= :data:`LIMIT`, no run diverged, none
+            saturated more than its base).
         """
         from agents.rollout import simulate_agent_batch
 
@@ -105,11 +123,11 @@ class Validator:
             ratio = rm[k:k + m] / np.maximum(self.base[g], 1e-30)
             k += m
             out[g] = float(np.mean(ratio)) if np.all(np.isfinite(ratio)) else float("inf")
-        out["score"] = float(np.mean([out[g] for g in GROUPS]))
+        out["score"] = float(np.mean([out[g] for g in names]))
         out["diverged"] = int(np.sum(batch.diverged))
         out["saturation"] = int(np.sum(sat))
         out["base_saturation"] = int(np.sum(base_sat))
         out["saturated_more"] = int(np.sum(sat > base_sat))
-        out["admissible"] = bool(out["slow"] <= LIMIT and out["fast"] <= LIMIT
+        out["admissible"] = bool(all(out[g] <= LIMIT for g in self.guarded)
                                  and out["diverged"] == 0 and out["saturated_more"] == 0)
         return out

@@ -21,8 +21,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
 from agents.config import AgentConfig
 from agents.envs import env_kwargs, env_layout, make_training_env, resolve_settings
-from agents.features import feature_index
-from agents.residual import build_model, set_torch_threads
+from agents.features import feature_index, model_features
+from agents.residual import build_for_config, set_torch_threads
 from agents.wrappers import ResidualShaping
 from ztt_env.envs import ZTTStageEnv
 
@@ -33,7 +33,8 @@ def _dummy(cfg: AgentConfig, settings: dict) -> ResidualShaping:
     venv = VecMonitor(DummyVecEnv(envs))
     venv.seed(cfg.seed)
     probe = ZTTStageEnv(**kw)
-    return ResidualShaping(venv, feature_index(env_layout(probe), cfg.features), cfg.rate_penalty)
+    view = model_features(cfg.features, cfg.critic_view)
+    return ResidualShaping(venv, feature_index(env_layout(probe), view), cfg.rate_penalty)
 
 
 def _grad_steps(model) -> int:
@@ -51,12 +52,15 @@ def main() -> None:
     print(f"{'algo':5s} {'env':8s} {'warm-up steps/s':>16s} {'env steps/s':>12s} "
           f"{'grad steps/s':>13s}")
     for algo in ("sac", "ppo"):
-        cfg = AgentConfig(algo=algo, n_envs=n_envs, reward_weights=(1.0, 1.0, 1.0))
+        # the relative reward needs the native env, so both envs run without it here
+        cfg = AgentConfig(algo=algo, n_envs=n_envs, reward_weights=(1.0, 1.0, 1.0),
+                          relative_reward=False)
         settings = resolve_settings(cfg)
+        lay = env_layout(ZTTStageEnv(**env_kwargs(cfg, settings)))
         for kind in ("native", "dummy"):
             env = make_training_env(cfg, settings) if kind == "native" else _dummy(cfg, settings)
             hyper = {"learning_starts": 2048} if algo == "sac" else {}
-            model = build_model(algo, env, seed=0, hyper=hyper)
+            model = build_for_config(cfg.replace(hyper=hyper), env, lay)
             warm = ""
             if algo == "sac":
                 t = time.perf_counter()

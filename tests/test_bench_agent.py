@@ -13,7 +13,7 @@ pytest.importorskip("stable_baselines3")
 from agents.config import AgentConfig  # noqa: E402
 from agents.envs import env_layout, make_training_env, resolve_settings  # noqa: E402
 from agents.io import save_agent  # noqa: E402
-from agents.residual import build_model, residual_is_zero  # noqa: E402
+from agents.residual import build_for_config, residual_is_zero  # noqa: E402
 from ztt.cli import main  # noqa: E402
 from ztt.experiments import agent_rows  # noqa: E402
 
@@ -28,9 +28,10 @@ def _untrained_agent(directory: Path) -> Path:
                       val_every=200, reward_weights=(1.0, 1.0, 1.0), hyper=SHORT)
     settings = resolve_settings(cfg)
     env = make_training_env(cfg, settings)
-    model = build_model("sac", env, seed=0, hyper=cfg.hyper)
+    lay = env_layout(env.venv.venv.venv)
+    model = build_for_config(cfg, env, lay)
     assert residual_is_zero(model)
-    save_agent(directory, model, cfg, settings, env_layout(env.venv.venv.venv))
+    save_agent(directory, model, cfg, settings, lay)
     env.close()
     return directory
 

@@ -76,3 +76,20 @@ def test_speed_variant_divides_the_duration_keeps_the_amplitude():
     assert r5.info["speed"] == 5.0
     with pytest.raises(ValueError, match=r"speed=0.5 must be in \[1, 100\]"):
         calibrated_reference(name, speed=0.5)
+
+
+def test_band_references_take_the_bands_in_turn():
+    """Curve i is drawn in band i mod 4, with the band's frequencies and peak amplitude."""
+    import numpy as np
+
+    from ztt_env.protocol import SPEED_BANDS, band_references
+    from ztt_env.references import DEFAULT_AMPLITUDE
+
+    refs = band_references("train", [11, 12, 13, 14, 15], duration=1.0)
+    for i, r in enumerate(refs):
+        band = SPEED_BANDS[i % len(SPEED_BANDS)]
+        opt = r.info["options"]
+        assert (opt["min_freq"], opt["max_freq"]) == (band.min_freq, band.max_freq)
+        peak = np.max(np.abs(r.pos[r.metric_start:]), axis=0)
+        assert np.all(peak <= band.amplitude * np.asarray(DEFAULT_AMPLITUDE) * (1 + 1e-9))
+    assert [b.name for b in SPEED_BANDS] == ["very_slow", "slow", "medium", "fast"]

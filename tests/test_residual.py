@@ -15,12 +15,13 @@ import torch as th  # noqa: E402
 from agents.config import AgentConfig  # noqa: E402
 from agents.envs import env_layout, make_training_env, resolve_settings  # noqa: E402
 from agents.io import ResidualAgent, default_agent_path, load_agent, save_agent  # noqa: E402
-from agents.residual import build_model, residual_is_zero  # noqa: E402
+from agents.residual import build_for_config, residual_is_zero  # noqa: E402
 from agents.rollout import agent_residuals, simulate_agent  # noqa: E402
 from baselines import simulate  # noqa: E402
 from ztt_env.references import make_reference  # noqa: E402
 
-SHORT = {"learning_starts": 100, "critic_warmup": 20, "buffer_size": 5000, "batch_size": 64}
+SHORT = {"learning_starts": 100, "critic_warmup": 20, "buffer_size": 5000, "batch_size": 64,
+         "init_curves": 2, "init_iters": 1}
 PPO_SHORT = {"n_steps": 64, "batch_size": 64, "n_epochs": 1}
 
 
@@ -36,8 +37,9 @@ def _agent(algo: str = "sac", **kw) -> tuple[ResidualAgent, object]:
     cfg = _cfg(algo, **kw)
     settings = resolve_settings(cfg)
     env = make_training_env(cfg, settings)
-    model = build_model(algo, env, seed=0, hyper=cfg.hyper)
-    return ResidualAgent(model, cfg, settings, env_layout(env.venv.venv.venv)), env
+    lay = env_layout(env.venv.venv.venv)
+    model = build_for_config(cfg, env, lay)
+    return ResidualAgent(model, cfg, settings, lay), env
 
 
 def _perturb(agent: ResidualAgent, scale: float = 5.0) -> None:
@@ -234,6 +236,7 @@ def test_a_diverged_or_saturating_checkpoint_is_not_admissible(
     v.groups = {g: [object(), object()] for g in validation.GROUPS}
     v.base = {g: np.ones((2, 3)) for g in validation.GROUPS}
     v.base_saturation = {g: np.array([0, 3]) for g in validation.GROUPS}
+    v.guarded = ["slow", "fast"]
     n = 2 * len(validation.GROUPS)
 
     def fake(diverged: list[bool], sat: list[int]):

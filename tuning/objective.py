@@ -24,8 +24,14 @@ from baselines import make_controller
 from baselines.evaluate import Evaluation, Evaluator, aggregate, paper_baseline
 from tuning.space import SearchSpace
 from ztt_env.params import StageParams
-from ztt_env.protocol import random_references, reference_seeds, training_plants
-from ztt_env.references import DEFAULT_AMPLITUDE, Reference
+from ztt_env.protocol import (
+    SPEED_BANDS,
+    Band,
+    band_references,
+    reference_seeds,
+    training_plants,
+)
+from ztt_env.references import Reference
 from ztt_env.validation import check_int, check_number
 
 __all__ = ["Band", "BANDS", "ReferenceSet", "reference_set", "validation_plant_seed",
@@ -45,48 +51,9 @@ DEFAULT_DWELL = 0.1
 #: run that stayed in the guard (the trial is infeasible in any case).
 DIVERGED_RATIO = 1e3
 
-
-@dataclass(frozen=True)
-class Band:
-    """One speed band of the ``random`` curves.
-
-    Parameters
-    ----------
-    min_freq, max_freq : float
-        Range of the sinusoids' frequencies [Hz].
-    amplitude : float
-        Peak per axis as a fraction of the default amplitude (Z 12 µm,
-        θx 370 µrad, θy 220 µrad).
-    min_scale : float
-        Lowest peak drawn per curve, as a fraction of ``amplitude``.
-    """
-
-    min_freq: float
-    max_freq: float
-    amplitude: float
-    min_scale: float
-
-    def options(self) -> dict[str, Any]:
-        """Options of :func:`ztt_env.protocol.random_references` for this band."""
-        return {"min_freq": self.min_freq, "max_freq": self.max_freq,
-                "min_scale": self.min_scale,
-                "amplitude": DEFAULT_AMPLITUDE * self.amplitude}
-
-
-#: Speed bands of the training and validation curves, one curve in each in
-#: turn (docs/tuning.md gives the reasoning from the test shapes' definitions:
-#: their per-axis RMS speeds at ×1 and ×5, from 0.9 µm/s and 6 µrad/s up to
-#: 6 µm/s and 880 µrad/s, with content up to ~30 Hz in the logo's strokes):
-#: very slow (0.02–0.2 Hz at 30 % amplitude: star and spiral at ×1), slow
-#: (0.1–1 Hz: star and spiral at ×5), medium (0.5–4 Hz: the logo at ×1) and
-#: fast at a quarter of the amplitude (3–15 Hz: the logo's rest-to-rest
-#: strokes at ×5).
-BANDS: tuple[Band, ...] = (
-    Band(0.02, 0.2, 0.3, 0.1),
-    Band(0.1, 1.0, 1.0, 0.05),
-    Band(0.5, 4.0, 1.0, 0.02),
-    Band(3.0, 15.0, 0.25, 0.05),
-)
+#: Speed bands of the training and validation curves (:data:`ztt_env.protocol.SPEED_BANDS`;
+#: docs/tuning.md gives the reasoning from the test shapes' definitions).
+BANDS: tuple[Band, ...] = SPEED_BANDS
 
 
 @dataclass(frozen=True)
@@ -155,10 +122,8 @@ def reference_set(split: str, n_references: int, n_plants: int, seed: int = 0, *
     if not bands:
         raise ValueError("bands must not be empty")
     seeds = reference_seeds(split, int(n_references), seed)
-    refs = []
-    for i, s in enumerate(seeds):
-        refs.extend(random_references(split, [int(s)], duration=duration, lead_in=lead_in,
-                                      dwell=dwell, **bands[i % len(bands)].options()))
+    refs = band_references(split, seeds, duration=duration, bands=bands, lead_in=lead_in,
+                           dwell=dwell)
     pseed = int(seed) if plant_seed is None else int(plant_seed)
     plist = list(plants) if plants is not None else training_plants(int(n_plants), pseed)
     base = 1_000_003 * (1 + int(seed)) + (0 if split == "train" else 500_000)

@@ -95,6 +95,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     # the options given explicitly (None: not given)
     kw = {k: v for k, v in (("algo", args.algo), ("base", args.base), ("n_envs", args.n_envs),
                             ("seed", args.seed), ("features", args.features),
+                            ("init", args.init), ("curves", args.curves),
                             ("timesteps", args.timesteps),
                             ("residual_scale", args.residual_scale),
                             ("val_every", args.val_every)) if v is not None}
@@ -150,7 +151,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Add the ``train`` and ``eval`` subcommands to the ``ztt`` parser's ``sub``."""
-    from agents.config import ALGOS, BASES, FEATURES, AgentConfig
+    from agents.config import ALGOS, BASES, CURVES, FEATURES, INITS, AgentConfig
+    from agents.envs import BOUND_FACTOR
 
     d = AgentConfig()
 
@@ -167,11 +169,21 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help=f"plants stepped together (default {d.n_envs})")
     p.add_argument("--seed", type=int, default=None, help=f"seed (default {d.seed})")
     p.add_argument("--residual-scale", type=_scale, default=None,
-                   help="effort of a full action, 1 or 3 values [effort units]; default the "
-                        "env's default for the base")
+                   help="effort of a full action, 1 or 3 values [effort units]; default: "
+                        f"the env's default for the base, times {BOUND_FACTOR:g} with --init "
+                        "lstsq")
     p.add_argument("--features", default=None,
                    help=f"what the policy sees: {', '.join(FEATURES)} (default {d.features}: "
                         "the reference lookahead and the previous action)")
+    p.add_argument("--init", default=None,
+                   help=f"the actor before RL: {', '.join(INITS)} (default {d.init}: a "
+                        "least-squares feed-forward fitted on training curves; zero: the "
+                        "base alone)")
+    p.add_argument("--curves", default=None,
+                   help=f"curves of the least-squares fit and of validation: "
+                        f"{', '.join(CURVES)} (default {d.curves}: a curve in each speed band "
+                        "of ztt_env.protocol.SPEED_BANDS in turn; single: all drawn with "
+                        "--reference-options)")
     p.add_argument("--reference-options", default=None,
                    help="JSON options of the random training curves, e.g. "
                         "'{\"max_freq\": 4.0}' (see ztt_env.references.make_reference)")

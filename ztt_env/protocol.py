@@ -20,12 +20,13 @@ a controller on a set lives with the controllers and the tuner.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ztt_env.params import RandomizationSpec, StageParams
-from ztt_env.references import Reference, make_reference
+from ztt_env.references import DEFAULT_AMPLITUDE, Reference, make_reference
 from ztt_env.validation import check_int
 
 __all__ = [
@@ -39,6 +40,9 @@ __all__ = [
     "check_reference_seed",
     "reference_seeds",
     "random_references",
+    "Band",
+    "SPEED_BANDS",
+    "band_references",
     "training_plants",
     "test_plants",
 ]
@@ -134,6 +138,73 @@ def random_references(split: str, seeds: Sequence[int] | np.ndarray, *,
     return [make_reference("random", seed=check_reference_seed(split, int(s)),
                            duration=duration, dt=dt, **options)
             for s in np.asarray(seeds).ravel()]
+
+
+@dataclass(frozen=True)
+class Band:
+    """One speed band of the ``random`` curves.
+
+    Parameters
+    ----------
+    min_freq, max_freq : float
+        Range of the sinusoids' frequencies [Hz].
+    amplitude : float
+        Peak per axis as a fraction of the default amplitude (Z 12 µm,
+        θx 370 µrad, θy 220 µrad).
+    min_scale : float
+        Lowest peak drawn per curve, as a fraction of ``amplitude``.
+    name : str
+        A label (e.g. for validation groups).
+    """
+
+    min_freq: float
+    max_freq: float
+    amplitude: float
+    min_scale: float
+    name: str = ""
+
+    def options(self) -> dict[str, Any]:
+        """Options of :func:`random_references` for this band."""
+        return {"min_freq": self.min_freq, "max_freq": self.max_freq,
+                "min_scale": self.min_scale,
+                "amplitude": DEFAULT_AMPLITUDE * self.amplitude}
+
+
+#: Speed bands of the training and validation curves of tuned and learned
+#: controllers, a curve in each in turn. They span the test shapes'
+#: *definitions* (never their results; docs/tuning.md gives the reasoning):
+#: per-axis RMS speeds at ×1 and ×5 from 0.9 µm/s and 6 µrad/s up to 6 µm/s
+#: and 880 µrad/s, with content up to ~30 Hz in the logo's strokes: very slow
+#: (0.02–0.2 Hz at 30 % amplitude: star and spiral at ×1), slow (0.1–1 Hz: star
+#: and spiral at ×5), medium (0.5–4 Hz: the logo at ×1) and fast at a quarter
+#: of the amplitude (3–15 Hz: the logo's rest-to-rest strokes at ×5).
+SPEED_BANDS: tuple[Band, ...] = (
+    Band(0.02, 0.2, 0.3, 0.1, "very_slow"),
+    Band(0.1, 1.0, 1.0, 0.05, "slow"),
+    Band(0.5, 4.0, 1.0, 0.02, "medium"),
+    Band(3.0, 15.0, 0.25, 0.05, "fast"),
+)
+
+
+def band_references(split: str, seeds: Sequence[int] | np.ndarray, *,
+                    duration: float = 2.0, bands: Sequence[Band] = SPEED_BANDS,
+                    dt: float = 1e-4, **options: Any) -> list[Reference]:
+    """Build ``random`` references of ``split``, curve ``i`` in band ``i mod len(bands)``.
+
+    The arguments are those of :func:`random_references` (``seeds`` of shape
+    (n,), ``duration`` of the path proper [s], ``dt`` [s], further ``random``
+    options such as ``n_components`` or ``lead_in``), plus ``bands``, a
+    sequence of :class:`Band` whose options override those given.
+
+    Returns
+    -------
+    list of Reference
+    """
+    if not bands:
+        raise ValueError("bands must not be empty")
+    return [random_references(split, [int(s)], duration=duration, dt=dt,
+                              **{**options, **bands[i % len(bands)].options()})[0]
+            for i, s in enumerate(np.asarray(seeds).ravel())]
 
 
 def training_plants(n: int, seed: int = 0, nominal: StageParams | None = None,

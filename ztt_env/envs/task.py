@@ -260,6 +260,8 @@ class StageTask:
         # packing a plant costs milliseconds (three matrix exponentials): the nominal
         # one is packed once, plants given to reset(options=...) once per object
         self._packed_nominal = pack_params(p)
+        #: Each member's plant in its current episode (a ``StageParams``).
+        self.member_params: list[StageParams] = [p] * self.n
         self._packed: dict[int, tuple[StageParams, np.ndarray]] = {}
         self.dt = p.dt
         self.decim = int(config.control_decimation)
@@ -485,10 +487,14 @@ class StageTask:
             self.ref_idx[i] = 0
         if plant_params is not None:
             packed = self._pack(plant_params)
+            self.member_params[i] = plant_params
         elif self.cfg.randomize is not None:
-            packed = pack_params(self.params.randomize(rng, self.cfg.randomize))
+            drawn = self.params.randomize(rng, self.cfg.randomize)
+            packed = pack_params(drawn)
+            self.member_params[i] = drawn
         else:
             packed = self._packed_nominal
+            self.member_params[i] = self.params
         self.noise_seed[i] = int(rng.integers(0, 2**63 - 1))
         self.batch.reset_one(i, seed_state=seed_states([int(self.noise_seed[i])])[0],
                              packed_params=packed)
