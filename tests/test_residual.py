@@ -153,11 +153,12 @@ def test_rate_penalty_is_subtracted() -> None:
     prev = np.zeros((2, 3))
     for _ in range(5):
         a = rng.uniform(-1, 1, (2, 3)).astype(np.float32)
-        _, r0, _, _ = plain.step(a)
+        _, r0, d0, _ = plain.step(a)
         _, r1, _, _ = shaped.step(a)
         want = r0 - 0.5 * np.sum((a.astype(np.float64) - prev) ** 2, axis=1)
         np.testing.assert_allclose(r1, want, rtol=1e-6, atol=1e-6)  # float32 rewards
         prev = a.astype(np.float64)
+        prev[d0] = 0.0  # a new episode's rate starts from a zero previous action
 
 
 def test_save_load_round_trip_and_deterministic_eval(tmp_path: Path) -> None:
