@@ -276,9 +276,9 @@ def fit_feedforward(cfg: AgentConfig, *, scale: Any = None, squash: str = "tanh"
         raise ValueError(f"lookahead={tuple(cfg.lookahead)!r}: the least-squares feed-forward "
                          "needs at least 1 lookahead sample; use init 'zero' (--init zero)")
     if scale is not None:
-        s = np.broadcast_to(np.asarray(scale, dtype=float), (3,)).copy()
-        if not np.all(np.isfinite(s) & (s > 0)):
-            raise ValueError(f"scale={scale!r} must be 1 or 3 finite values > 0 [effort units]")
+        from ztt_env.validation import check_per_axis
+
+        s = np.asarray(check_per_axis("scale", scale))  # [effort units]
     t0 = time.perf_counter()
     seed = cfg.seed if seed is None else int(seed)
     curves = _Curves(cfg, n_curves, seed)

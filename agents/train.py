@@ -100,7 +100,11 @@ def resumed_config(out: str | Path, given: dict[str, Any]) -> AgentConfig:
     for key, value in given.items():
         if key == "timesteps":
             continue
-        if _as_json(saved.replace(**{key: value}))[key] != _as_json(saved)[key]:
+        try:
+            changed = _as_json(saved.replace(**{key: value}))[key] != _as_json(saved)[key]
+        except ValueError:  # the value does not even combine with the run's other options
+            changed = True
+        if changed:
             raise ValueError(f"--resume: {key}={value!r} differs from the run in {str(out)!r} "
                              f"({key}={getattr(saved, key)!r}); drop the option to resume, or "
                              "start a new run with --force")
@@ -179,6 +183,8 @@ def _plot(history: list[dict[str, Any]], path: Path) -> None:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
+        return
+    if not history:
         return
     steps = [h["steps"] for h in history]
     fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -375,6 +381,9 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
         bar.close()
     checkpoint(interrupted)
     rec = record(interrupted)
+    if state["best"] is None:  # interrupted in the untrained agent's validation
+        env.close()
+        raise KeyboardInterrupt
     _finalise(out, cfg, settings, lay, rec, validator)
     env.close()
     return rec

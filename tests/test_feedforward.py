@@ -188,7 +188,7 @@ def test_bad_init_and_views_give_one_line_errors(tmp_path) -> None:
         AgentConfig(features="all", critic_features="reference")
     with pytest.raises(ValueError, match="at least 1 lookahead sample"):
         fit_feedforward(AgentConfig(lookahead=(0, 10)), n_curves=1)
-    with pytest.raises(ValueError, match="finite values > 0"):
+    with pytest.raises(ValueError, match=r"scale=\(1.0, -2.0, 3.0\) must be finite and > 0"):
         fit_feedforward(AgentConfig(), scale=(1.0, -2.0, 3.0), n_curves=1)
     with pytest.raises(ValueError, match="needs a linear actor"):
         train(_cfg("sac", hyper={**SHORT, "actor_net": [8]}), tmp_path, progress=False,
@@ -294,3 +294,65 @@ def test_an_interrupted_fit_is_loaded_again_on_resume(tmp_path, monkeypatch) -> 
     assert want["stage"] == "feedforward" and want["score"] != 1.0
     assert got["score"] == want["score"]  # the same fitted actor
     assert rec["feedforward"] == straight["feedforward"] | {"wall_s": rec["feedforward"]["wall_s"]}
+
+
+def test_more_bad_input_gives_one_line_errors(tmp_path, monkeypatch) -> None:
+    from agents import feedforward
+    from agents.train import train
+
+    with pytest.raises(ValueError, match="init_curves=0 must be an integer >= 1"):
+        train(_cfg("sac", hyper={**SHORT, "init_curves": 0}), tmp_path / "a", progress=False,
+              log=lambda s: None)
+    with pytest.raises(ValueError, match="scale=.* must be a float or 3 per-axis floats"):
+        fit_feedforward(AgentConfig(), scale=(1.0, 2.0), n_curves=1)
+    # a fit made through tanh does not go into PPO's clipped actor
+    cfg = _cfg("ppo")
+    settings = resolve_settings(cfg)
+    env = make_training_env(cfg, settings)
+    lay = env_layout(env.venv.venv.venv)
+    fit = FeedforwardFit(weights=np.zeros((3, 5)), scale=np.ones(3), squash="tanh",
+                         peak=np.zeros(3))
+    with pytest.raises(ValueError, match="made through 'tanh'.*'clip'"):
+        load_feedforward(build_for_config(cfg, env, lay), fit, lay, cfg.features)
+    # a base that diverges on a training curve: no fit, and a line that says so
+    monkeypatch.setattr(feedforward._Curves, "error",
+                        lambda self, i, residual: np.full((10, 3), np.inf))
+    with pytest.raises(ValueError, match="base controller diverged on training curve 0"):
+        fit_feedforward(AgentConfig(episode_duration=0.2), n_curves=1)
+
+
+def test_a_run_recorded_before_the_new_options_resumes(tmp_path) -> None:
+    """A ``run.json`` without ``init``, ``critic_features``, ``relative_reward``, ``curves``
+    or the new hyperparameters (the previous format) resumes with their old meaning."""
+    import json
+
+    from agents.train import train
+
+    old_hyper = {k: v for k, v in SHORT.items()}
+    cfg = _cfg("sac", timesteps=200, val_every=200, init="zero", critic_features="reference",
+               relative_reward=False, curves="single", hyper=old_hyper)
+    train(cfg, tmp_path, progress=False, log=lambda s: None)
+    path = tmp_path / "run.json"
+    run = json.loads(path.read_text())
+    for key in ("init", "critic_features", "relative_reward", "curves"):
+        del run["config"][key]
+    for key in ("init_curves", "init_iters", "actor_learning_rate"):
+        run["config"]["hyper"].pop(key, None)
+    path.write_text(json.dumps(run))
+    rec = train(AgentConfig.from_dict(run["config"]).replace(timesteps=400), tmp_path,
+                resume=True, progress=False, log=lambda s: None)
+    assert rec["steps"] >= 400 and not rec["interrupted"]
+
+
+def test_ctrl_c_before_the_first_checkpoint_exits_130(tmp_path, monkeypatch, capsys) -> None:
+    from agents import validation
+    from ztt.cli import main
+
+    def interrupted(self, agent):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(validation.Validator, "score", interrupted)
+    code = main(["train", "--init", "zero", "--n-envs", "2", "--timesteps", "200",
+                 "--no-progress", "--out", str(tmp_path / "run")])
+    assert code == 130
+    assert "nothing in" in capsys.readouterr().err

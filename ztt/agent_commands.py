@@ -122,8 +122,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
         cfg = resumed_config(out, kw)
     else:
         cfg = AgentConfig(**kw)
-    rec = train(cfg, out, force=args.force, resume=args.resume, progress=not args.no_progress,
-                log=_log, command="ztt " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    try:
+        rec = train(cfg, out, force=args.force, resume=args.resume,
+                    progress=not args.no_progress, log=_log,
+                    command="ztt " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    except KeyboardInterrupt:
+        _log(f"ztt train: interrupted before the first checkpoint; nothing in {args.out!r} to "
+             "resume: start again (with --force)")
+        return 130
     best = rec["best"]
     print(f"trained {rec['steps']} steps in {rec['wall_s']:.0f} s; best validation score "
           f"{best['score']:.4f} at {best['steps']} steps (1.0 = the base alone); "
