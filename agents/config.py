@@ -131,11 +131,11 @@ class AgentConfig:
         (the base alone). Either way the agent as built is exactly zero; the
         fit is the first stage of :func:`agents.train.train`.
     curves : {"bands", "single"}
-        Curves of the least-squares fit and of validation: ``"bands"``, a
-        curve in each speed band of :data:`ztt_env.protocol.SPEED_BANDS` in
-        turn (the bands span the test shapes' definitions), or ``"single"``,
-        all drawn with ``reference_options``. The RL stage's env draws its
-        curves with ``reference_options`` either way.
+        Curves of the least-squares fit, the reward weights, the RL stage's
+        episodes and validation: ``"bands"``, a curve in each speed band of
+        :data:`ztt_env.protocol.SPEED_BANDS` in turn (the bands span the test
+        shapes' definitions; in the RL env, sub-env ``i`` draws in band ``i mod
+        4``), or ``"single"``, all drawn with ``reference_options``.
     relative_reward : bool
         Pay the reward relative to the base controller's on the same curve,
         plant and sensor noise (:class:`agents.wrappers.ResidualShaping`): the

@@ -57,11 +57,15 @@ def default_bound(cfg: AgentConfig) -> tuple[float, float, float]:
 
 def _base_reward_weights(cfg: AgentConfig) -> tuple[float, float, float]:
     from baselines import simulate_batch
-    from ztt_env.protocol import random_references, reference_seeds
+    from ztt_env.protocol import band_references, random_references, reference_seeds
 
     seeds = reference_seeds("train", N_WEIGHT_CURVES, seed=cfg.seed)
-    refs = random_references("train", seeds, duration=cfg.episode_duration,
-                             **cfg.reference_options)
+    if cfg.curves == "bands":
+        refs = band_references("train", seeds, duration=cfg.episode_duration,
+                               **cfg.reference_options)
+    else:
+        refs = random_references("train", seeds, duration=cfg.episode_duration,
+                                 **cfg.reference_options)
     ctrl = cfg.controller()
     ms = np.zeros(3)
     for r in refs:
@@ -109,7 +113,12 @@ def env_kwargs(cfg: AgentConfig, settings: dict[str, Any], **overrides: Any) -> 
         "lookahead": tuple(cfg.lookahead), "episode_duration": cfg.episode_duration,
         "randomize": RandomizationSpec() if cfg.randomize else None,
     }
-    if cfg.reference_options:
+    if cfg.curves == "bands":  # sub-env i draws its episodes in band i mod 4
+        from ztt_env.protocol import SPEED_BANDS
+
+        kw["reference_options"] = [{**cfg.reference_options, **b.options()}
+                                   for b in SPEED_BANDS]
+    elif cfg.reference_options:
         kw["reference_options"] = dict(cfg.reference_options)
     kw.update(overrides)
     return kw

@@ -52,9 +52,10 @@ def main() -> None:
     print(f"{'algo':5s} {'env':8s} {'warm-up steps/s':>16s} {'env steps/s':>12s} "
           f"{'grad steps/s':>13s}")
     for algo in ("sac", "ppo"):
-        # the relative reward needs the native env, so both envs run without it here
+        # the relative reward needs the native env, and the single env takes one set of
+        # curve options: both envs run without the one and with the default curves
         cfg = AgentConfig(algo=algo, n_envs=n_envs, reward_weights=(1.0, 1.0, 1.0),
-                          relative_reward=False)
+                          relative_reward=False, curves="single")
         settings = resolve_settings(cfg)
         lay = env_layout(ZTTStageEnv(**env_kwargs(cfg, settings)))
         for kind in ("native", "dummy"):

@@ -178,3 +178,29 @@ def test_units_are_named_in_the_keys() -> None:
     # the step errors are SI (m, rad), the episode's are µm / µrad: same order, ×1e6
     assert all(1e-12 < v < 1e-3 for v in info["error_true_rms_m_rad"])
     assert all(1e-6 < v < 1e3 for v in m["rmse_true_um_urad"].values())
+
+
+def test_vector_env_takes_one_curve_option_set_per_member() -> None:
+    """A list of ``reference_options``: member i draws every episode with item i mod n;
+    a dict (the usual case) gives the very curves it gave before."""
+    from ztt_env.protocol import SPEED_BANDS
+
+    opts = [b.options() for b in SPEED_BANDS]
+    env = ZTTStageVectorEnv(6, reference_options=opts, episode_duration=0.2)
+    env.reset(seed=3)
+    for _ in range(2):  # the first episode, then one after a reset of every member
+        for i in range(6):
+            got = env.task.reference(i).info["options"]
+            band = SPEED_BANDS[i % 4]
+            assert (got["min_freq"], got["max_freq"]) == (band.min_freq, band.max_freq)
+        env.reset_members(np.ones(6, dtype=bool))
+    one = ZTTStageVectorEnv(2, reference_options=dict(opts[1]), episode_duration=0.2)
+    listed = ZTTStageVectorEnv(2, reference_options=[dict(opts[1])], episode_duration=0.2)
+    one.reset(seed=5)
+    listed.reset(seed=5)
+    for i in range(2):
+        np.testing.assert_array_equal(one.task.reference(i).pos, listed.task.reference(i).pos)
+    with pytest.raises(ValueError, match="non-empty list of such dicts"):
+        ZTTStageVectorEnv(2, reference_options=[])
+    with pytest.raises(ValueError, match="may not set 'seed'"):
+        ZTTStageVectorEnv(2, reference_options=[{}, {"seed": 1}])

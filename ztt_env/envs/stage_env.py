@@ -129,7 +129,9 @@ class ZTTStageEnv(gym.Env):
     - ``reference_options``: options of the random curves, passed to
       ``make_reference("random", ...)`` (``max_freq``, ``min_freq``,
       ``min_scale``, ``n_components``, ``ramp``, ``amplitude``, ``lead_in``,
-      ``dwell``); their length is ``episode_duration``.
+      ``dwell``); their length is ``episode_duration``. The vector env also
+      takes a list of such dicts: member ``i`` draws its curves with item
+      ``i mod len(list)`` (e.g. one speed band per member).
     - ``base_controller``: ``"pid"``, ``"smc"``, ``"smc_ndo"`` (default),
       ``"none"`` or a :class:`baselines.Controller` instance (its ``dt`` must be
       the plant's).
@@ -293,7 +295,7 @@ class ZTTStageVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 8, *,
                  reference: Any = "random",
                  reference_split: str = "train",
-                 reference_options: dict[str, Any] | None = None,
+                 reference_options: dict[str, Any] | list[dict[str, Any]] | None = None,
                  base_controller: Any = "smc_ndo",
                  residual_scale: Any = None,
                  control_decimation: int = 10,

@@ -69,7 +69,7 @@ class TaskConfig:
 
     reference: Any = "random"
     reference_split: str = "train"
-    reference_options: dict[str, Any] | None = None
+    reference_options: dict[str, Any] | Sequence[dict[str, Any]] | None = None
     base_controller: Any = "smc_ndo"
     residual_scale: Any = None
     control_decimation: int = 10
@@ -135,13 +135,18 @@ class TaskConfig:
             raise ValueError(f"reference_split={self.reference_split!r}; allowed: "
                              f"{sorted(SPLITS)}")
         opts = {} if self.reference_options is None else self.reference_options
-        if not isinstance(opts, dict):
+        sets = [opts] if isinstance(opts, dict) else list(opts) if isinstance(
+            opts, (list, tuple)) else None
+        if not sets or not all(isinstance(o, dict) for o in sets):
             raise ValueError(f"reference_options={opts!r} must be a dict of options of "
-                             "make_reference('random', ...)")
-        for key, why in _RESERVED_REFERENCE_OPTIONS.items():
-            if key in opts:
-                raise ValueError(f"reference_options may not set {key!r} ({why})")
-        object.__setattr__(self, "reference_options", dict(opts))
+                             "make_reference('random', ...), or a non-empty list of such "
+                             "dicts (member i draws with item i mod its length)")
+        for o in sets:
+            for key, why in _RESERVED_REFERENCE_OPTIONS.items():
+                if key in o:
+                    raise ValueError(f"reference_options may not set {key!r} ({why})")
+        object.__setattr__(self, "reference_options",
+                           dict(opts) if isinstance(opts, dict) else tuple(dict(o) for o in sets))
         ref = self.reference
         if isinstance(ref, str) and ref == "random":
             pass
@@ -275,14 +280,22 @@ class StageTask:
         self.weights = np.asarray(config.reward_weights) / np.sum(config.reward_weights)
         self.random_ref = isinstance(config.reference, str) and config.reference == "random"
         self.split = SPLITS[config.reference_split]
-        self.ref_options = dict(config.reference_options or {})
+        ro = config.reference_options
+        #: The random curves' options of each member (member i: item i mod the length).
+        self.ref_option_sets = [dict(ro or {})] if not isinstance(ro, tuple) else list(ro)
+        self.ref_options = self.ref_option_sets[0]
         # per member: bank row (0) and current plant sample (1), one array for the kernel
         self.member = np.zeros((2, self.n), dtype=np.int64)
         # bank row of each member's own random curve (-1: none allocated)
         self.own_row = np.full(self.n, -1, dtype=np.int64)
         if self.random_ref:
-            probe = _probe_curve(config.reference_split, config.episode_duration, p.dt,
-                                 _options_key(self.ref_options))
+            probes = [_probe_curve(config.reference_split, config.episode_duration, p.dt,
+                                   _options_key(o)) for o in self.ref_option_sets]
+            if len({r.n_steps for r in probes}) != 1:
+                raise ValueError("reference_options: every set must give curves of one length "
+                                 f"(got {sorted({r.n_steps for r in probes})} samples; the "
+                                 "lead-in and dwell must agree)")
+            probe = probes[0]
             self._probe = probe  # placeholder of an own row (the curves' length)
             self.own_row[:] = np.arange(self.n)
             self.ref_idx[:] = self.own_row
@@ -344,12 +357,12 @@ class StageTask:
         return self.bank_meta[1]
 
     # ---------------------------------------------------------------- references
-    def _draw_curve(self, rng: np.random.Generator) -> Reference:
-        """One ``random`` curve of the configured split, its seed drawn from ``rng``."""
+    def _draw_curve(self, rng: np.random.Generator, i: int = 0) -> Reference:
+        """One ``random`` curve of member ``i``'s options, its seed drawn from ``rng``."""
         seed = self.split.start + int(rng.integers(0, len(self.split)))
+        opts = self.ref_option_sets[i % len(self.ref_option_sets)]
         return random_references(self.cfg.reference_split, [seed],
-                                 duration=self.cfg.episode_duration, dt=self.dt,
-                                 **self.ref_options)[0]
+                                 duration=self.cfg.episode_duration, dt=self.dt, **opts)[0]
 
     def _set_bank(self, sources: Sequence[Reference | int]) -> None:
         """Lay the bank out anew: one row per source, a Reference or a row of the current bank.
@@ -476,7 +489,7 @@ class StageTask:
         if override_row is not None:
             self.ref_idx[i] = override_row
         elif self.random_ref:
-            curve = self._draw_curve(rng)
+            curve = self._draw_curve(rng, i)
             if self.own_row[i] < 0:  # back from an override: give it a row again
                 n_rows = len(self._row_ref)
                 self._set_bank(list(range(n_rows)) + [self._probe])
