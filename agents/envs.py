@@ -93,7 +93,13 @@ def resolve_settings(cfg: AgentConfig) -> dict[str, Any]:
 
 
 def env_kwargs(cfg: AgentConfig, settings: dict[str, Any], **overrides: Any) -> dict[str, Any]:
-    """Keyword arguments of :class:`ztt_env.envs.ZTTStageEnv` for ``cfg``.
+    """Keyword arguments of :class:`ztt_env.envs.ZTTStageVectorEnv` for ``cfg``.
+
+    With ``curves="bands"``, ``reference_options`` is a list of one option set
+    per speed band (sub-env ``i`` draws in band ``i mod 4``), which only the
+    vector env takes; give a ``reference=`` override (or ``curves="single"``)
+    for the single env. A batch whose ``n_envs`` is not a multiple of 4 weighs
+    the bands unevenly.
 
     Parameters
     ----------

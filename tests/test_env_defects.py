@@ -200,6 +200,8 @@ def test_vector_env_takes_one_curve_option_set_per_member() -> None:
     listed.reset(seed=5)
     for i in range(2):
         np.testing.assert_array_equal(one.task.reference(i).pos, listed.task.reference(i).pos)
+    with pytest.raises(ValueError, match="needs the vector env"):
+        ZTTStageEnv(reference_options=opts)
     with pytest.raises(ValueError, match="non-empty list of such dicts"):
         ZTTStageVectorEnv(2, reference_options=[])
     with pytest.raises(ValueError, match="may not set 'seed'"):

@@ -183,6 +183,10 @@ class ZTTStageEnv(gym.Env):
             raise ValueError(f"render_mode={render_mode!r}; allowed: "
                              f"{self.metadata['render_modes']} or None")
         self.render_mode = render_mode
+        if isinstance(reference_options, (list, tuple)) and len(reference_options) > 1:
+            raise ValueError(f"reference_options: a list of {len(reference_options)} option "
+                             "sets needs the vector env (ZTTStageVectorEnv, one set per "
+                             "sub-env); the single env takes one dict")
         args = locals()
         self.config = TaskConfig(**{k: args[k] for k in TaskConfig.argument_names()})
         self.task = StageTask(self.config, 1)
