@@ -125,6 +125,13 @@ class _ZeroWarmup:
     critic_warmup: int = 0
     actor_learning_rate: float | None = None
 
+    def __init__(self, *args: Any, critic_warmup: int = 0,
+                 actor_learning_rate: float | None = None, **kwargs: Any) -> None:
+        self.critic_warmup = int(critic_warmup)
+        self.actor_learning_rate = (None if actor_learning_rate is None
+                                    else float(actor_learning_rate))
+        super().__init__(*args, **kwargs)  # type: ignore[call-arg]
+
     def _sample_action(self, learning_starts: int, action_noise: Any = None,
                        n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
         if self.num_timesteps < learning_starts:
@@ -149,23 +156,9 @@ class _ZeroWarmup:
 class ResidualSAC(_ZeroWarmup, SAC):
     """SAC with the warm-up of :class:`_ZeroWarmup` (``critic_warmup`` steps)."""
 
-    def __init__(self, *args: Any, critic_warmup: int = 0,
-                 actor_learning_rate: float | None = None, **kwargs: Any) -> None:
-        self.critic_warmup = int(critic_warmup)
-        self.actor_learning_rate = (None if actor_learning_rate is None
-                                    else float(actor_learning_rate))
-        super().__init__(*args, **kwargs)
-
 
 class ResidualTD3(_ZeroWarmup, TD3):
     """TD3 with the warm-up of :class:`_ZeroWarmup` (``critic_warmup`` steps)."""
-
-    def __init__(self, *args: Any, critic_warmup: int = 0,
-                 actor_learning_rate: float | None = None, **kwargs: Any) -> None:
-        self.critic_warmup = int(critic_warmup)
-        self.actor_learning_rate = (None if actor_learning_rate is None
-                                    else float(actor_learning_rate))
-        super().__init__(*args, **kwargs)
 
 
 #: Learner classes by algorithm name.
