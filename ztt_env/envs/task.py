@@ -283,7 +283,6 @@ class StageTask:
         ro = config.reference_options
         #: The random curves' options of each member (member i: item i mod the length).
         self.ref_option_sets = [dict(ro or {})] if not isinstance(ro, tuple) else list(ro)
-        self.ref_options = self.ref_option_sets[0]
         # per member: bank row (0) and current plant sample (1), one array for the kernel
         self.member = np.zeros((2, self.n), dtype=np.int64)
         # bank row of each member's own random curve (-1: none allocated)
