@@ -18,7 +18,7 @@ from agents.config import AgentConfig
 from agents.features import feature_index, layout, model_features
 
 __all__ = ["resolve_settings", "env_kwargs", "make_training_env", "env_layout",
-           "default_bound", "BOUND_FACTOR"]
+           "default_bound", "BOUND_FACTOR", "band_options", "training_curves"]
 
 #: Training curves on which the reward weights are measured.
 N_WEIGHT_CURVES = 8
@@ -55,17 +55,37 @@ def default_bound(cfg: AgentConfig) -> tuple[float, float, float]:
     return tuple(float(x) for x in s)  # type: ignore[return-value]
 
 
+def band_options(cfg: AgentConfig) -> dict[str, dict[str, Any]]:
+    """Return the ``random``-curve options of each speed band for ``cfg``, by band name.
+
+    ``cfg.reference_options`` with each band's frequencies and amplitude on top
+    (:data:`ztt_env.protocol.SPEED_BANDS`).
+    """
+    from ztt_env.protocol import SPEED_BANDS
+
+    return {b.name: {**cfg.reference_options, **b.options()} for b in SPEED_BANDS}
+
+
+def training_curves(cfg: AgentConfig, seeds: Any) -> list[Any]:
+    """Return the train-split ``random`` curves of ``cfg`` with the given reference seeds.
+
+    With ``curves="bands"`` curve ``i`` is in speed band ``i mod 4``; else all are
+    drawn with ``reference_options``. Each has ``episode_duration`` seconds of path.
+    """
+    from ztt_env.protocol import band_references, random_references
+
+    if cfg.curves == "bands":
+        return band_references("train", seeds, duration=cfg.episode_duration,
+                               **cfg.reference_options)
+    return random_references("train", seeds, duration=cfg.episode_duration,
+                             **cfg.reference_options)
+
+
 def _base_reward_weights(cfg: AgentConfig) -> tuple[float, float, float]:
     from baselines import simulate_batch
-    from ztt_env.protocol import band_references, random_references, reference_seeds
+    from ztt_env.protocol import reference_seeds
 
-    seeds = reference_seeds("train", N_WEIGHT_CURVES, seed=cfg.seed)
-    if cfg.curves == "bands":
-        refs = band_references("train", seeds, duration=cfg.episode_duration,
-                               **cfg.reference_options)
-    else:
-        refs = random_references("train", seeds, duration=cfg.episode_duration,
-                                 **cfg.reference_options)
+    refs = training_curves(cfg, reference_seeds("train", N_WEIGHT_CURVES, seed=cfg.seed))
     ctrl = cfg.controller()
     ms = np.zeros(3)
     for r in refs:
@@ -120,10 +140,7 @@ def env_kwargs(cfg: AgentConfig, settings: dict[str, Any], **overrides: Any) -> 
         "randomize": RandomizationSpec() if cfg.randomize else None,
     }
     if cfg.curves == "bands":  # sub-env i draws its episodes in band i mod 4
-        from ztt_env.protocol import SPEED_BANDS
-
-        kw["reference_options"] = [{**cfg.reference_options, **b.options()}
-                                   for b in SPEED_BANDS]
+        kw["reference_options"] = list(band_options(cfg).values())
     elif cfg.reference_options:
         kw["reference_options"] = dict(cfg.reference_options)
     kw.update(overrides)

@@ -152,21 +152,12 @@ class _Curves:
     """The training curves, plants and noise seeds of a fit, with the base runs."""
 
     def __init__(self, cfg: AgentConfig, n_curves: int, seed: int) -> None:
+        from agents.envs import training_curves
         from ztt_env.params import StageParams
-        from ztt_env.protocol import (
-            band_references,
-            random_references,
-            reference_seeds,
-            training_plants,
-        )
+        from ztt_env.protocol import reference_seeds, training_plants
 
         seeds = reference_seeds("train", n_curves, seed=seed)
-        if cfg.curves == "bands":
-            self.refs = band_references("train", seeds, duration=cfg.episode_duration,
-                                        **cfg.reference_options)
-        else:
-            self.refs = random_references("train", seeds, duration=cfg.episode_duration,
-                                          **cfg.reference_options)
+        self.refs = training_curves(cfg, seeds)
         self.plants = (training_plants(n_curves, seed=seed) if cfg.randomize
                        else [StageParams()] * n_curves)
         self.noise = list(range(n_curves))

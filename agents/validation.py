@@ -46,11 +46,11 @@ NOISE_SEED = 0
 
 def group_options(cfg: AgentConfig) -> dict[str, dict[str, Any]]:
     """Return the ``random``-curve options of each validation group of ``cfg``, by name."""
-    from ztt_env.protocol import SPEED_BANDS
+    from agents.envs import band_options
     from ztt_env.references import SHAPE_OPTIONS
 
     if cfg.curves == "bands":
-        return {b.name: {**cfg.reference_options, **b.options()} for b in SPEED_BANDS}
+        return band_options(cfg)
     out = {}
     for g, f in (("train", 1.0), ("slow", 1.0 / SLOW_FACTOR), ("fast", FAST_FACTOR)):
         opt = {**dict(SHAPE_OPTIONS["random"]), **cfg.reference_options}
