@@ -167,16 +167,7 @@ class _Progress:
             self.bar.close()
 
 
-def _group_names() -> set[str]:
-    from ztt_env.protocol import SPEED_BANDS
-
-    return {"train", "slow", "fast", *(b.name for b in SPEED_BANDS)}
-
-
-_GROUP_NAMES = _group_names()
-
-
-def _plot(history: list[dict[str, Any]], path: Path) -> None:
+def _plot(history: list[dict[str, Any]], groups: list[str], path: Path) -> None:
     try:
         import matplotlib
 
@@ -188,7 +179,6 @@ def _plot(history: list[dict[str, Any]], path: Path) -> None:
         return
     steps = [h["steps"] for h in history]
     fig, ax = plt.subplots(figsize=(6, 3.5))
-    groups = [k for k in history[-1] if k in _GROUP_NAMES]
     for key, style in [*((g, "-o") for g in groups), ("score", "-k")]:
         ax.plot(steps, [h[key] for h in history], style, ms=3, label=key)
     ax.axhline(1.0, color="grey", lw=0.8, ls="--")
@@ -316,7 +306,7 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
         rec = record(interrupted)
         write_text_atomic(out / RUN_FILE, json.dumps({**run_doc, **rec}, indent=2) + "\n")
         write_text_atomic(out / "validation.json", json.dumps(history, indent=2) + "\n")
-        _plot(history, out / "validation.png")
+        _plot(history, list(validator.groups), out / "validation.png")
 
     def validate(stage: str = "rl") -> None:
         agent = ResidualAgent(model, cfg, settings, lay)
