@@ -255,7 +255,15 @@ def _spawn(args: list[str], **kw) -> subprocess.Popen:
 
 
 def _two_workers(storage: str, tmp_path: Path, n: int = 40) -> None:
-    # batch 1 and 40 trials: seconds of work each, so the two processes overlap
+    # batch 1 and 40 trials: seconds of work each, so the two processes overlap. On an
+    # empty numba cache a worker compiles for longer than that, and whichever finished
+    # compiling first ran every trial (seen once in CI): so one worker of a throwaway
+    # study compiles first, and the two start alike.
+    warm = _spawn(["tune", "smc_ndo", "--n-trials", "1", "--batch", "1", "--sampler", "random",
+                   "--storage", str(tmp_path / "warm.journal"), *TINY, "--seed", "0",
+                   "--out", str(tmp_path / "warm")])
+    _, err = warm.communicate(timeout=240)
+    assert warm.returncode == 0, err[-2000:]
     procs = [_spawn(["tune", "smc_ndo", "--n-trials", str(n), "--batch", "1", "--sampler",
                      "random", "--storage", storage, "--study-name", "two", *TINY,
                      "--seed", "0", "--out", str(tmp_path / f"w{i}")]) for i in range(2)]
