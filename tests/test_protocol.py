@@ -93,3 +93,21 @@ def test_band_references_take_the_bands_in_turn():
         peak = np.max(np.abs(r.pos[r.metric_start:]), axis=0)
         assert np.all(peak <= band.amplitude * np.asarray(DEFAULT_AMPLITUDE) * (1 + 1e-9))
     assert [b.name for b in SPEED_BANDS] == ["very_slow", "slow", "medium", "fast"]
+
+
+def test_the_moves_band_gives_rest_to_rest_curves():
+    """With :data:`BANDS_WITH_MOVES` curve 4 of each 5 is a moves curve in the band's range."""
+    import numpy as np
+
+    from ztt_env.protocol import BANDS_WITH_MOVES, MOVES_BAND, SPEED_BANDS, band_references
+    from ztt_env.references import DEFAULT_AMPLITUDE
+
+    assert BANDS_WITH_MOVES == SPEED_BANDS + (MOVES_BAND,)
+    assert "kind" not in SPEED_BANDS[0].options()  # the tuner's curves are unchanged
+    refs = band_references("validation", range(10_000, 10_005), duration=1.0,
+                           bands=BANDS_WITH_MOVES)
+    assert [r.info.get("kind") for r in refs] == [None] * 4 + ["moves"]
+    opt = refs[4].info["options"]
+    assert (opt["kind"], opt["min_freq"], opt["max_freq"]) == ("moves", 2.0, 200.0)
+    peak = np.max(np.abs(refs[4].pos), axis=0)
+    assert np.all(peak <= MOVES_BAND.amplitude * np.asarray(DEFAULT_AMPLITUDE) * (1 + 1e-9))

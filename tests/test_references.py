@@ -397,6 +397,35 @@ def test_random_determinism_and_bounds() -> None:
     np.testing.assert_array_equal(fresh.pos, again.pos)
 
 
+def test_random_moves_rest_to_rest() -> None:
+    """``kind="moves"``: rests between quintic moves no shorter than 1/max_freq; its
+    analytic velocity and acceleration integrate to its position and velocity."""
+    opts = {"kind": "moves", "min_freq": 2.0, "max_freq": 200.0, "duration": 2.0}
+    a = make_reference("random", seed=7, **opts)
+    np.testing.assert_array_equal(a.pos, make_reference("random", seed=7, **opts).pos)
+    assert not np.allclose(a.pos, make_reference("random", seed=7, duration=2.0).pos)
+    assert a.info["kind"] == "moves" and min(a.info["n_moves"]) >= 3
+    peak = np.max(np.abs(a.pos), axis=0)
+    np.testing.assert_allclose(peak, DEFAULT_AMPLITUDE * np.array(a.info["scale"]), rtol=1e-9)
+    dt = a.dt
+    # trapezoidal integrals of the analytic derivatives; the rule's error is of order
+    # (dt / T)² = 4e-4 on the shortest move (T = 5 ms, 50 samples), a wrong derivative O(1)
+    for x, dx in ((a.pos, a.vel), (a.vel, a.acc)):
+        integral = np.concatenate([np.zeros((1, 3)),
+                                   np.cumsum(0.5 * (dx[1:] + dx[:-1]) * dt, axis=0)])
+        assert np.all(np.abs(x - x[0] - integral) <= 2e-3 * np.max(np.abs(x), axis=0))
+    path = slice(a.metric_start + int(0.2 / dt), a.n_steps - int(0.4 / dt))  # off the ramps
+    runs = []
+    for k in range(3):
+        moving = np.abs(a.vel[path, k]) > 1e-9 * np.max(np.abs(a.vel[:, k]))
+        assert 0.15 < 1.0 - moving.mean() < 0.9  # rests of up to twice each move
+        edges = np.flatnonzero(np.diff(moving.astype(int)))
+        runs += list(np.diff(edges)[(1 if moving[0] else 0)::2] * dt)  # whole moves [s]
+    assert len(runs) >= 5 and min(runs) >= 1.0 / 200.0 - 2 * dt
+    with pytest.raises(ValueError, match="kind"):
+        make_reference("random", seed=7, kind="steps")
+
+
 # -------------------------------------------------------- user trajectories
 def smooth_user_curve(t: np.ndarray) -> np.ndarray:
     """Curve at rest, with zero acceleration, at t = 0 and t = 2 s, [m, rad, rad]."""

@@ -42,6 +42,8 @@ __all__ = [
     "random_references",
     "Band",
     "SPEED_BANDS",
+    "MOVES_BAND",
+    "BANDS_WITH_MOVES",
     "band_references",
     "training_plants",
     "test_plants",
@@ -147,7 +149,8 @@ class Band:
     Parameters
     ----------
     min_freq, max_freq : float
-        Range of the sinusoids' frequencies [Hz].
+        Range of the sinusoids' frequencies [Hz]; with ``kind="moves"``, of
+        the inverse move durations.
     amplitude : float
         Peak per axis as a fraction of the default amplitude (Z 12 µm,
         θx 370 µrad, θy 220 µrad).
@@ -155,6 +158,8 @@ class Band:
         Lowest peak drawn per curve, as a fraction of ``amplitude``.
     name : str
         A label (e.g. for validation groups).
+    kind : {"sines", "moves"}
+        The ``random`` shape's ``kind``: sums of sinusoids or rest-to-rest moves.
     """
 
     min_freq: float
@@ -162,12 +167,16 @@ class Band:
     amplitude: float
     min_scale: float
     name: str = ""
+    kind: str = "sines"
 
     def options(self) -> dict[str, Any]:
         """Options of :func:`random_references` for this band."""
-        return {"min_freq": self.min_freq, "max_freq": self.max_freq,
+        opts = {"min_freq": self.min_freq, "max_freq": self.max_freq,
                 "min_scale": self.min_scale,
                 "amplitude": DEFAULT_AMPLITUDE * self.amplitude}
+        if self.kind != "sines":
+            opts["kind"] = self.kind
+        return opts
 
 
 #: Speed bands of the training and validation curves of tuned and learned
@@ -184,6 +193,16 @@ SPEED_BANDS: tuple[Band, ...] = (
     Band(0.5, 4.0, 1.0, 0.02, "medium"),
     Band(3.0, 15.0, 0.25, 0.05, "fast"),
 )
+
+#: Rest-to-rest moves of every duration from 5 ms (the staircase's default
+#: transition, the fastest move of the package's shapes) to 0.5 s, to random
+#: levels of every size up to 30 % of the amplitude, each followed by a rest.
+#: Sums of sinusoids never rest; a feed-forward fitted on them alone can be
+#: wrong on fast moves from rest (docs/agents.md measures it).
+MOVES_BAND: Band = Band(2.0, 200.0, 0.3, 0.02, "moves", kind="moves")
+
+#: The speed bands and the moves band: the curves of residual agents.
+BANDS_WITH_MOVES: tuple[Band, ...] = SPEED_BANDS + (MOVES_BAND,)
 
 
 def band_references(split: str, seeds: Sequence[int] | np.ndarray, *,

@@ -318,13 +318,63 @@ def _chirp(duration: float, amp: np.ndarray, opt: dict, rng: np.random.Generator
     return _Build(pieces, np.ones(3), info=info, indexed=indexed)
 
 
+def _random_moves(duration: float, amp: np.ndarray, f_lo: float, f_hi: float,
+                  min_scale: float, ramp: float, rng: np.random.Generator) -> _Build:
+    """Rest-to-rest moves per axis to random levels, each followed by a random rest.
+
+    Each move is a quintic smoothstep from the current level to one drawn
+    uniformly in [-1, 1] (then the axis is scaled so that its peak is a random
+    fraction of ``amp``), lasting ``1 / f`` with ``f`` log-uniform in
+    ``[f_lo, f_hi]`` [Hz], and followed by a rest uniform in [0, 2] times the
+    move's duration. The first move starts at 0.
+    """
+    scale = rng.uniform(min_scale, 1.0, size=3)
+    knots = []  # per axis: (start, end) in units of the path parameter, (from, to)
+    n_moves = []
+    for _ in range(3):
+        start, end, frm, to = [], [], [], []
+        t, level = 0.0, 0.0
+        while t < duration:
+            move = 1.0 / math.exp(rng.uniform(math.log(f_lo), math.log(f_hi)))  # [s]
+            target = rng.uniform(-1.0, 1.0)
+            start.append(t / duration)
+            end.append((t + move) / duration)
+            frm.append(level)
+            to.append(target)
+            level = target
+            t += move * (1.0 + rng.uniform(0.0, 2.0))
+        knots.append(tuple(np.asarray(x) for x in (start, end, frm, to)))
+        n_moves.append(len(start))
+
+    def path(s: np.ndarray) -> Triple:
+        out = np.empty((3, s.size, 3))
+        for k, (s0, s1, a, b) in enumerate(knots):
+            i = np.clip(np.searchsorted(s0, s, side="right") - 1, 0, len(s0) - 1)
+            span = s1[i] - s0[i]
+            h, dh, ddh = _smoothstep((s - s0[i]) / span)
+            d = b[i] - a[i]
+            out[0, :, k] = a[i] + d * h
+            out[1, :, k] = d * dh / span
+            out[2, :, k] = d * ddh / span**2
+        return out[0], out[1], out[2]
+
+    info = {"kind": "moves", "n_moves": n_moves, "scale": scale.tolist()}
+    return _Build([_path_piece(path, duration, ramp)], amp * scale, (True, True, True), info)
+
+
 def _random(duration: float, amp: np.ndarray, opt: dict, rng: np.random.Generator) -> _Build:
-    """Sum of random sinusoids per axis, peak scaled to a random fraction of ``amp``."""
+    """Random curves: a sum of sinusoids per axis (``kind="sines"``) or rest-to-rest moves.
+
+    The peak of each axis is scaled to a random fraction of ``amp``.
+    """
+    kind = check_choice("kind", opt["kind"], ("sines", "moves"))
     n_comp = check_int("n_components", opt["n_components"], 1)
     f_lo = check_number("min_freq", opt["min_freq"], 0.0, lo_open=True)
     f_hi = check_number("max_freq", opt["max_freq"], f_lo, math.inf)
     min_scale = check_number("min_scale", opt["min_scale"], 0.0, 1.0, lo_open=True)
     ramp = check_number("ramp", opt["ramp"], 0.0, 0.5, lo_open=True)
+    if kind == "moves":
+        return _random_moves(duration, amp, f_lo, f_hi, min_scale, ramp, rng)
     freq = rng.uniform(f_lo, f_hi, size=(n_comp, 3))
     phase = rng.uniform(0.0, 2.0 * np.pi, size=(n_comp, 3))
     weight = rng.uniform(0.2, 1.0, size=(n_comp, 3))
@@ -397,9 +447,14 @@ def make_reference(name: str, *, dt: float = 1e-4, duration: float | None = None
           all three in turn (None), ``stroke`` actuator amplitude [m] (1e-6),
           ``rest`` between segments [s] (0.5), ``taper`` smooth amplitude
           ramp at each segment end [s] (0.2).
-        - random: ``n_components`` sinusoids per axis (3), ``min_freq``,
-          ``max_freq`` [Hz] (0.05, 2), ``min_scale`` lowest peak as a fraction
-          of the amplitude (0.3), ``ramp`` (0.1).
+        - random: ``kind`` ``"sines"`` (a sum of ``n_components`` sinusoids
+          per axis, 3, of frequencies uniform in [``min_freq``, ``max_freq``])
+          or ``"moves"`` (rest-to-rest quintic moves to random levels, each
+          lasting ``1/f`` with ``f`` log-uniform in [``min_freq``,
+          ``max_freq``] and followed by a rest of up to twice that;
+          ``n_components`` unused) ("sines"), ``min_freq``, ``max_freq`` [Hz]
+          (0.05, 2), ``min_scale`` lowest peak as a fraction of the amplitude
+          (0.3), ``ramp`` (0.1).
 
     Returns
     -------
