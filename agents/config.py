@@ -28,7 +28,7 @@ BASES: tuple[str, ...] = ("smc_ndo", "smc", "pid", "none")
 #: Observation feature sets the policy sees (see :mod:`agents.features`).
 FEATURES: tuple[str, ...] = ("all", "reference")
 #: Training/validation curve families (see :mod:`agents.validation`).
-CURVES: tuple[str, ...] = ("bands", "single")
+CURVES: tuple[str, ...] = ("bands+moves", "bands", "single")
 #: Initialisations of the actor before RL: ``"zero"`` (the base alone) or ``"lstsq"`` (a
 #: least-squares feed-forward on training curves, :mod:`agents.feedforward`).
 INITS: tuple[str, ...] = ("lstsq", "zero")
@@ -118,9 +118,11 @@ class AgentConfig:
         :func:`agents.envs.default_bound` (the env's default for the base
         controller, times :data:`agents.envs.BOUND_FACTOR` with ``init="lstsq"``).
     features : {"all", "reference"}
-        What the policy sees: the whole observation, or only the reference
-        lookahead and the previous action (a feed-forward residual that
-        cannot amplify sensor noise).
+        What the policy sees: the whole observation (the default; with
+        ``init="lstsq"`` the fit is then run in the loop and weighs each axis's
+        error, velocity, base effort and NDO estimate beside its lookahead), or
+        only the reference lookahead and the previous action (a feed-forward
+        residual that cannot feed sensor noise back).
     critic_features : {"all", "reference"} or None
         What the critic sees; None: ``"all"`` for SAC and TD3 (an asymmetric
         actor-critic: the critic knows the tracking error the actor does not
@@ -130,12 +132,14 @@ class AgentConfig:
         curves (:mod:`agents.feedforward`; needs a linear actor), or zero
         (the base alone). Either way the agent as built is exactly zero; the
         fit is the first stage of :func:`agents.train.train`.
-    curves : {"bands", "single"}
+    curves : {"bands+moves", "bands", "single"}
         Curves of the least-squares fit, the reward weights, the RL stage's
         episodes and validation: ``"bands"``, a curve in each speed band of
         :data:`ztt_env.protocol.SPEED_BANDS` in turn (the bands span the test
         shapes' definitions; in the RL env, sub-env ``i`` draws in band ``i mod
-        4``), or ``"single"``, all drawn with ``reference_options``.
+        4``); ``"bands+moves"`` (the default), those and the rest-to-rest
+        moves of :data:`ztt_env.protocol.MOVES_BAND` (``i mod 5``); or
+        ``"single"``, all drawn with ``reference_options``.
     relative_reward : bool
         Pay the reward relative to the base controller's on the same curve,
         plant and sensor noise (:class:`agents.wrappers.ResidualShaping`): the
@@ -173,10 +177,10 @@ class AgentConfig:
     n_envs: int = 16
     seed: int = 0
     residual_scale: tuple[float, float, float] | None = None
-    features: str = "reference"
+    features: str = "all"
     critic_features: str | None = None
     init: str = "lstsq"
-    curves: str = "bands"
+    curves: str = "bands+moves"
     relative_reward: bool = True
     rate_penalty: float = 0.0
     action_penalty: float = 1e-3
@@ -276,6 +280,7 @@ class AgentConfig:
         d.setdefault("init", "zero")
         d.setdefault("relative_reward", False)
         d.setdefault("curves", "single")
+        d.setdefault("features", "reference")
         d.setdefault("critic_features", d.get("features", "reference"))
         for k in ("residual_scale", "reward_weights", "lookahead"):
             if d.get(k) is not None:

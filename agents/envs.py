@@ -18,7 +18,7 @@ from agents.config import AgentConfig
 from agents.features import feature_index, layout, model_features
 
 __all__ = ["resolve_settings", "env_kwargs", "make_training_env", "env_layout",
-           "default_bound", "BOUND_FACTOR", "band_options", "training_curves"]
+           "default_bound", "BOUND_FACTOR", "curve_bands", "band_options", "training_curves"]
 
 #: Training curves on which the reward weights are measured.
 N_WEIGHT_CURVES = 8
@@ -55,27 +55,38 @@ def default_bound(cfg: AgentConfig) -> tuple[float, float, float]:
     return tuple(float(x) for x in s)  # type: ignore[return-value]
 
 
-def band_options(cfg: AgentConfig) -> dict[str, dict[str, Any]]:
-    """Return the ``random``-curve options of each speed band for ``cfg``, by band name.
+def curve_bands(cfg: AgentConfig) -> tuple[Any, ...] | None:
+    """Return the bands of ``cfg``'s curves (:class:`ztt_env.protocol.Band`), or None.
 
-    ``cfg.reference_options`` with each band's frequencies and amplitude on top
-    (:data:`ztt_env.protocol.SPEED_BANDS`).
+    ``curves="bands"``: :data:`ztt_env.protocol.SPEED_BANDS`; ``"bands+moves"``:
+    :data:`ztt_env.protocol.BANDS_WITH_MOVES`; ``"single"``: None (one spread).
     """
-    from ztt_env.protocol import SPEED_BANDS
+    from ztt_env.protocol import BANDS_WITH_MOVES, SPEED_BANDS
 
-    return {b.name: {**cfg.reference_options, **b.options()} for b in SPEED_BANDS}
+    return {"bands": SPEED_BANDS, "bands+moves": BANDS_WITH_MOVES}.get(cfg.curves)
+
+
+def band_options(cfg: AgentConfig) -> dict[str, dict[str, Any]]:
+    """Return the ``random``-curve options of each band of ``cfg``, by band name.
+
+    ``cfg.reference_options`` with each band's options on top
+    (:func:`curve_bands`; empty for ``curves="single"``).
+    """
+    return {b.name: {**cfg.reference_options, **b.options()} for b in curve_bands(cfg) or ()}
 
 
 def training_curves(cfg: AgentConfig, seeds: Any) -> list[Any]:
     """Return the train-split ``random`` curves of ``cfg`` with the given reference seeds.
 
-    With ``curves="bands"`` curve ``i`` is in speed band ``i mod 4``; else all are
-    drawn with ``reference_options``. Each has ``episode_duration`` seconds of path.
+    With bands (:func:`curve_bands`) curve ``i`` is in band ``i mod n_bands``; else
+    all are drawn with ``reference_options``. Each has ``episode_duration``
+    seconds of path.
     """
     from ztt_env.protocol import band_references, random_references
 
-    if cfg.curves == "bands":
-        return band_references("train", seeds, duration=cfg.episode_duration,
+    bands = curve_bands(cfg)
+    if bands is not None:
+        return band_references("train", seeds, duration=cfg.episode_duration, bands=bands,
                                **cfg.reference_options)
     return random_references("train", seeds, duration=cfg.episode_duration,
                              **cfg.reference_options)
@@ -115,11 +126,11 @@ def resolve_settings(cfg: AgentConfig) -> dict[str, Any]:
 def env_kwargs(cfg: AgentConfig, settings: dict[str, Any], **overrides: Any) -> dict[str, Any]:
     """Keyword arguments of :class:`ztt_env.envs.ZTTStageVectorEnv` for ``cfg``.
 
-    With ``curves="bands"``, ``reference_options`` is a list of one option set
-    per speed band (sub-env ``i`` draws in band ``i mod 4``), which only the
-    vector env takes; give a ``reference=`` override (or ``curves="single"``)
-    for the single env. A batch whose ``n_envs`` is not a multiple of 4 weighs
-    the bands unevenly.
+    With bands (:func:`curve_bands`), ``reference_options`` is a list of one
+    option set per band (sub-env ``i`` draws in band ``i mod n_bands``), which
+    only the vector env takes; give a ``reference=`` override (or
+    ``curves="single"``) for the single env. A batch whose ``n_envs`` is not a
+    multiple of the number of bands weighs the bands unevenly.
 
     Parameters
     ----------
@@ -139,7 +150,7 @@ def env_kwargs(cfg: AgentConfig, settings: dict[str, Any], **overrides: Any) -> 
         "lookahead": tuple(cfg.lookahead), "episode_duration": cfg.episode_duration,
         "randomize": RandomizationSpec() if cfg.randomize else None,
     }
-    if cfg.curves == "bands":  # sub-env i draws its episodes in band i mod 4
+    if cfg.curves != "single":  # sub-env i draws its episodes in band i mod n_bands
         kw["reference_options"] = list(band_options(cfg).values())
     elif cfg.reference_options:
         kw["reference_options"] = dict(cfg.reference_options)

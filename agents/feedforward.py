@@ -10,8 +10,8 @@ on a set of training curves a least-squares problem, solved here directly
 instead of by a critic's gradient:
 
 1. On ``n_curves`` ``random`` curves of the train split (docs/model.md §7;
-   with ``curves="bands"`` a curve in each speed band of
-   :data:`ztt_env.protocol.SPEED_BANDS` in turn), on training plants and
+   with bands, :func:`agents.envs.curve_bands`, a curve in each band in
+   turn), on training plants and
    with sensor noise, run the base alone, then once per
    feature column with that column as the residual (``baselines.simulate``,
    ``residual=``); the differences are the regressors.
@@ -27,6 +27,14 @@ instead of by a critic's gradient:
    TD3, ``clip`` for PPO) and the plant's nonlinearities (hysteresis, the SMC
    boundary layer), from closed-loop runs at the current weights, each step
    kept only if it lowers the objective.
+
+With ``--features all`` (the default) the residual of axis ``k`` also
+weighs that axis's measured error, velocity, base effort and NDO estimate
+(:func:`observation_inputs`). It then feeds the sensor noise back, and the
+closed loop's response to a weight depends on all the weights: the fit is
+run in the loop (``_fit_in_loop``), each Gauss-Newton step from
+finite-difference runs of the compiled vector env with one linear policy per
+sub-env, Levenberg-Marquardt damped, with a line search.
 
 The fitted weights are loaded into the actor mean's output layer
 (:func:`load_feedforward`); the learner then trains from there. Everything
@@ -45,8 +53,8 @@ import numpy as np
 
 from agents.config import AgentConfig
 
-__all__ = ["FeedforwardFit", "lookahead_features", "fit_feedforward", "load_feedforward",
-           "INIT_CURVES", "INIT_ITERS"]
+__all__ = ["FeedforwardFit", "lookahead_features", "observation_inputs", "fit_feedforward",
+           "load_feedforward", "INIT_CURVES", "INIT_ITERS"]
 
 #: Default number of training curves (and plants) of the fit.
 INIT_CURVES = 48
@@ -76,6 +84,10 @@ class FeedforwardFit:
         Training curves used and the seed of their draw.
     wall_s : float
         Time the fit took [s].
+    inputs : list of 3 lists of int, optional
+        Per axis, the env-observation entries ``weights[k]`` applies to (the
+        in-loop fit of ``features="all"``: :func:`observation_inputs`); None:
+        axis ``k``'s lookahead samples (``weights`` of shape (3, n_lookahead)).
     """
 
     weights: np.ndarray
@@ -86,12 +98,16 @@ class FeedforwardFit:
     n_curves: int = 0
     seed: int = 0
     wall_s: float = 0.0
+    inputs: list[list[int]] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-serialisable record."""
-        return {"weights": self.weights.tolist(), "scale": self.scale.tolist(),
-                "squash": self.squash, "peak": self.peak.tolist(), "ratio": self.ratio,
-                "n_curves": self.n_curves, "seed": self.seed, "wall_s": self.wall_s}
+        out = {"weights": self.weights.tolist(), "scale": self.scale.tolist(),
+               "squash": self.squash, "peak": self.peak.tolist(), "ratio": self.ratio,
+               "n_curves": self.n_curves, "seed": self.seed, "wall_s": self.wall_s}
+        if self.inputs is not None:
+            out["inputs"] = [list(map(int, x)) for x in self.inputs]
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> FeedforwardFit:
@@ -100,7 +116,9 @@ class FeedforwardFit:
                    scale=np.asarray(data["scale"], dtype=float), squash=str(data["squash"]),
                    peak=np.asarray(data["peak"], dtype=float), ratio=list(data["ratio"]),
                    n_curves=int(data["n_curves"]), seed=int(data["seed"]),
-                   wall_s=float(data["wall_s"]))
+                   wall_s=float(data["wall_s"]),
+                   inputs=([list(map(int, x)) for x in data["inputs"]]
+                           if data.get("inputs") is not None else None))
 
 
 def lookahead_features(reference: Any, lookahead: tuple[int, int],
@@ -190,8 +208,13 @@ class _Curves:
 
 
 def _solve(curves: _Curves, errors: list[np.ndarray], columns: list[list[np.ndarray]],
-           ridge: float) -> np.ndarray:
-    """Ridge least squares: the step ``x`` minimising ``Σ w |e + Σ_j x_j Δe_j|²``."""
+           ridge: float, damping: float = 0.0) -> np.ndarray:
+    """Ridge least squares: the step ``x`` minimising ``Σ w |e + Σ_j x_j Δe_j|²``.
+
+    ``ridge`` adds that fraction of the normal matrix's mean diagonal to every
+    diagonal entry; ``damping`` that fraction of each entry's own diagonal
+    (Levenberg-Marquardt, for columns of very different sizes).
+    """
     n_par = len(columns[0])
     ata = np.zeros((n_par, n_par))
     atb = np.zeros(n_par)
@@ -207,7 +230,11 @@ def _solve(curves: _Curves, errors: list[np.ndarray], columns: list[list[np.ndar
     if used == 0:
         return np.zeros(n_par)
     lam = ridge * max(float(np.trace(ata)) / n_par, 1e-300)
-    return np.linalg.solve(ata + lam * np.eye(n_par), -atb)
+    reg = lam * np.eye(n_par)
+    if damping > 0.0:
+        diag = np.diag(ata).copy()
+        reg += damping * np.diag(diag) + 1e-12 * max(float(diag.max()), 1e-300) * np.eye(n_par)
+    return np.linalg.solve(ata + reg, -atb)
 
 
 def _columns(curves: _Curves, i: int, e: np.ndarray, residual: np.ndarray,
@@ -221,6 +248,172 @@ def _columns(curves: _Curves, i: int, e: np.ndarray, residual: np.ndarray,
             r[:, k] += gain[:, k] * f[:, k, m]
             cols.append(curves.error(i, r) - e)
     return cols
+
+
+def observation_inputs(lay: dict[str, Any]) -> list[list[int]]:
+    """Per axis, the env-observation entries of the in-loop fit (``features="all"``).
+
+    Axis ``k``'s measured error, velocity, base effort, NDO estimate (if the
+    base has one) and lookahead samples; not the previous action (a weight on
+    it would make the residual a recursive filter).
+
+    Parameters
+    ----------
+    lay : dict
+        The env's observation layout (:func:`agents.features.layout`).
+
+    Returns
+    -------
+    list of 3 lists of int
+    """
+    from agents.features import feature_index
+
+    start = int(feature_index(lay, "reference")[0])  # the lookahead's first entry
+    n_la = int(lay["lookahead"][0])
+    return [[k, 3 + k, 6 + k] + ([9 + k] if lay["has_ndo"] else [])
+            + [start + 3 * m + k for m in range(n_la)] for k in range(3)]
+
+
+class _LinearPolicies:
+    """One linear policy per sub-env, ``a = squash(W_i · obs_i)``.
+
+    For :func:`agents.rollout.agent_residuals`, which takes any object with these
+    attributes; with ``record`` it keeps the sum of the squared observations.
+    """
+
+    def __init__(self, cfg: AgentConfig, scale: np.ndarray, weights: np.ndarray, squash: str,
+                 lay: dict[str, Any], record: bool = False) -> None:
+        self.config = cfg
+        self.env_settings = {"residual_scale": [float(x) for x in scale],
+                             "reward_weights": [1.0 / 3.0] * 3}
+        self.residual_scale = tuple(float(x) for x in scale)
+        self.weights = weights  # (n, 3, obs_dim)
+        self.squash = squash
+        self.layout = lay
+        self.obs_sq = np.zeros(weights.shape[2]) if record else None
+        self.n_obs = 0
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        o = np.asarray(obs, dtype=np.float32).astype(np.float64)
+        if self.obs_sq is not None:
+            self.obs_sq += np.sum(o * o, axis=0)
+            self.n_obs += o.shape[0]
+        return _squash(np.einsum("nkj,nj->nk", self.weights, o), self.squash)[0]
+
+    def check_env_layout(self, env_layout: dict[str, Any]) -> None:
+        from agents.features import check_layout
+
+        check_layout(self.layout, env_layout)
+
+
+class _InLoop:
+    """Closed-loop errors of linear policies over the observation on a fit's curves."""
+
+    #: Parameter sets run per vector env (memory: residuals of n_curves runs each).
+    CHUNK = 8
+
+    def __init__(self, cfg: AgentConfig, curves: _Curves, scale: np.ndarray, squash: str,
+                 lay: dict[str, Any]) -> None:
+        self.cfg, self.curves, self.scale, self.squash, self.lay = cfg, curves, scale, squash, lay
+        self.inputs = observation_inputs(lay)
+        self.n_in = len(self.inputs[0])
+
+    def matrix(self, theta: np.ndarray) -> np.ndarray:
+        """Weights (3, obs_dim) of the parameter vector ``theta`` (3 · n_in,)."""
+        w = np.zeros((3, int(self.lay["obs_dim"])))
+        for k in range(3):
+            w[k, self.inputs[k]] = theta[k * self.n_in:(k + 1) * self.n_in]
+        return w
+
+    def errors(self, thetas: list[np.ndarray], record: bool = False
+               ) -> tuple[list[list[np.ndarray]], np.ndarray | None]:
+        """Return, per parameter set, the true-pose error of each curve.
+
+        With ``record``, also the RMS of each observation entry over the runs.
+        :attr:`peaks` keeps, per parameter set, the largest residual per axis
+        [effort units].
+        """
+        from agents.rollout import agent_residuals
+
+        c = self.curves
+        n = len(c.refs)
+        out: list[list[np.ndarray]] = []
+        rms = None
+        self.peaks: list[np.ndarray] = []
+        for j in range(0, len(thetas), self.CHUNK):
+            part = thetas[j:j + self.CHUNK]
+            w = np.repeat(np.stack([self.matrix(t) for t in part]), n, axis=0)
+            pol = _LinearPolicies(self.cfg, self.scale, w, self.squash, self.lay, record)
+            res = agent_residuals(pol, c.refs * len(part), c.plants * len(part),
+                                  c.noise * len(part))
+            out += [[c.error(i, res[t * n + i]) for i in range(n)] for t in range(len(part))]
+            self.peaks += [np.max([np.max(np.abs(res[t * n + i]), axis=0) for i in range(n)],
+                                  axis=0) for t in range(len(part))]
+            if record:
+                rms = np.sqrt(pol.obs_sq / max(pol.n_obs, 1))
+        return out, rms
+
+
+def _fit_in_loop(cfg: AgentConfig, curves: _Curves, s: np.ndarray, squash: str, iters: int,
+                 say: Callable[[str], None]) -> tuple[np.ndarray, list[list[int]],
+                                                      list[np.ndarray], list[list[float]]]:
+    """Gauss-Newton fit of a linear policy over :func:`observation_inputs`, run in the loop.
+
+    The policy feeds the measured error back, so the closed loop's response to
+    a weight is not a fixed regressor: each step perturbs each weight in turn
+    (by 0.3 of the pre-squash input's RMS on the lookahead, 0.03 on the
+    feedback entries, whose loop is far more sensitive), runs every curve in
+    the loop, and solves the Levenberg-Marquardt-damped least-squares problem;
+    a line search over 1, 1/2, 1/4, 1/8 of the step keeps the best fraction
+    if it lowers the objective. The first step, from zero, is the "linear fit".
+
+    Returns
+    -------
+    weights (3, n_in), inputs, peak (3,) [effort units], ratio per step kept
+    """
+    from agents.envs import env_layout
+    from agents.features import feature_index
+    from ztt_env.envs import ZTTStageVectorEnv
+
+    probe = ZTTStageVectorEnv(1, base_controller=cfg.controller(), reference="random",
+                              episode_duration=0.1, lookahead=tuple(cfg.lookahead),
+                              control_decimation=cfg.control_decimation)
+    lay = env_layout(probe)
+    probe.close()
+    loop = _InLoop(cfg, curves, s, squash, lay)
+    n_par = 3 * loop.n_in
+    theta = np.zeros(n_par)
+    (errs,), rms = loop.errors([theta], record=True)
+    assert rms is not None
+    start = int(feature_index(lay, "reference")[0])  # the lookahead's first entry
+    is_la = np.array([j >= start for k in range(3) for j in loop.inputs[k]])
+    rms_p = np.array([rms[j] for k in range(3) for j in loop.inputs[k]])
+    live = rms_p > 0.0  # an entry that is always 0 (e.g. base "none") gets no weight
+    delta = np.where(is_la, 0.3, 0.03) / np.where(live, rms_p, 1.0)
+    best = curves.ratio(errs)
+    ratios = [best.tolist()]
+    peak = np.zeros(3)
+    for it in range(iters + 1):
+        idx = np.flatnonzero(live)
+        cols_e, _ = loop.errors([theta + delta[j] * np.eye(n_par)[j] for j in idx])
+        cols = [[(cols_e[c][i] - errs[i]) / delta[j] for c, j in enumerate(idx)]
+                for i in range(len(errs))]
+        step = np.zeros(n_par)
+        step[idx] = _solve(curves, errs, cols, 0.0, damping=1e-3)
+        fracs = (1.0, 0.5, 0.25, 0.125)
+        trials, _ = loop.errors([theta + f * step for f in fracs])  # sets loop.peaks
+        scores = [curves.ratio(t) for t in trials]
+        k = int(np.argmin([np.mean(r * r) for r in scores]))
+        name = "linear fit" if it == 0 else f"Gauss-Newton step {it}"
+        if not np.mean(scores[k] ** 2) < np.mean(best * best):
+            say(f"feed-forward: {name} does not lower the error; stop")
+            break
+        theta, errs, best = theta + fracs[k] * step, trials[k], scores[k]
+        peak = loop.peaks[k]
+        ratios.append(best.tolist())
+        say(f"feed-forward: {name} (x{fracs[k]}, in the loop), error "
+            f"{np.round(best, 3).tolist()} of the base on {len(errs)} training curves")
+    return theta.reshape(3, loop.n_in), loop.inputs, peak, ratios
 
 
 def fit_feedforward(cfg: AgentConfig, *, scale: Any = None, squash: str = "tanh",
@@ -243,9 +436,12 @@ def fit_feedforward(cfg: AgentConfig, *, scale: Any = None, squash: str = "tanh"
     n_curves : int
         Training curves (and plants), >= 1.
     iters : int
-        Gauss-Newton steps through the squash, >= 0.
+        Gauss-Newton steps through the squash, >= 0 (in the loop, after the
+        first step from zero).
     ridge : float
-        Ridge weight relative to the mean diagonal of the normal matrix, >= 0.
+        Ridge weight relative to the mean diagonal of the normal matrix, >= 0
+        (the feed-forward of ``features="reference"``; the in-loop fit is
+        Levenberg-Marquardt damped instead).
     seed : int, optional
         Seed of the curves' and plants' draw (default ``cfg.seed``).
     log : callable, optional
@@ -274,13 +470,22 @@ def fit_feedforward(cfg: AgentConfig, *, scale: Any = None, squash: str = "tanh"
     seed = cfg.seed if seed is None else int(seed)
     curves = _Curves(cfg, n_curves, seed)
     say = log or (lambda line: None)
+    from agents.envs import default_bound
+
+    if cfg.features == "all":
+        if scale is None:
+            s = np.asarray(default_bound(cfg.replace(init="lstsq")), dtype=float)
+        say(f"feed-forward and feedback: in-loop fit, bound {np.round(s, 4).tolist()} effort "
+            f"units, on {n_curves} training curves")
+        w, inputs, peak, ratios = _fit_in_loop(cfg, curves, s, squash, iters, say)
+        return FeedforwardFit(weights=w, scale=s, squash=squash, peak=peak, ratio=ratios,
+                              n_curves=n_curves, seed=seed, wall_s=time.perf_counter() - t0,
+                              inputs=inputs)
     ratios = [curves.ratio(curves.base).tolist()]
 
     # 1. linear least squares, no squash; the columns are the responses to residuals of
     # the size of the env's default bound (a residual far below it would drown in the
     # ADC's quantisation and the SMC boundary layer's response to it)
-    from agents.envs import default_bound
-
     s0 = np.asarray(default_bound(cfg.replace(init="zero")), dtype=float)  # the env's default
     zero = [np.zeros_like(f[:, :, 0]) for f in curves.feats]
     cols = [_columns(curves, i, curves.base[i], zero[i], np.broadcast_to(s0, zero[i].shape))
@@ -357,14 +562,20 @@ def load_feedforward(model: Any, fit: FeedforwardFit, lay: dict[str, Any],
     idx = feature_index(lay, features)
     n_la = int(lay["lookahead"][0])
     start = int(feature_index(lay, "reference")[0])  # the lookahead's first entry
-    if fit.weights.shape != (3, n_la):
-        raise ValueError(f"feed-forward weights have shape {fit.weights.shape}; the layout's "
-                         f"lookahead needs (3, {n_la})")
-    weight = np.zeros((3, len(idx)))
+    inputs = (fit.inputs if fit.inputs is not None
+              else [[start + 3 * m + k for m in range(n_la)] for k in range(3)])
+    if fit.weights.shape != (3, len(inputs[0])):
+        raise ValueError(f"feed-forward weights have shape {fit.weights.shape}; its inputs "
+                         f"need (3, {len(inputs[0])})")
     pos = {int(j): p for p, j in enumerate(idx)}
+    unseen = sorted({int(j) for ins in inputs for j in ins} - set(pos))
+    if unseen:
+        raise ValueError(f"the fit weighs observation entries {unseen}, which an actor with "
+                         f"features={features!r} does not see")
+    weight = np.zeros((3, len(idx)))
     for k in range(3):
-        for m in range(n_la):
-            weight[k, pos[start + 3 * m + k]] = fit.weights[k, m]
+        for m, j in enumerate(inputs[k]):
+            weight[k, pos[int(j)]] = fit.weights[k, m]
     for lin in mean_layer(model):
         if tuple(lin.weight.shape) != weight.shape:
             raise ValueError(f"the actor's output layer takes {lin.weight.shape[1]} inputs, "

@@ -182,6 +182,9 @@ def _plot(history: list[dict[str, Any]], groups: list[str], path: Path) -> None:
     for key, style in [*((g, "-o") for g in groups), ("score", "-k")]:
         ax.plot(steps, [h[key] for h in history], style, ms=3, label=key)
     ax.axhline(1.0, color="grey", lw=0.8, ls="--")
+    values = [h[g] for h in history for g in [*groups, "score"] if h[g] > 0]
+    if values and max(values) / min(values) > 10.0:
+        ax.set_yscale("log")  # a checkpoint far off would flatten the others to a line
     ax.set_xlabel("env steps")
     ax.set_ylabel("true RMSE / base (validation)")
     ax.legend(fontsize=8)

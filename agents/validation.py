@@ -3,10 +3,12 @@
 The curves are ``random`` curves of the validation split (seeds 10 000 to
 19 999, never a test shape), in groups:
 
-- ``curves="bands"`` (the default): one group per speed band of
+- ``curves="bands"``: one group per speed band of
   :data:`ztt_env.protocol.SPEED_BANDS` (``very_slow``, ``slow``, ``medium``,
   ``fast``), the bands that span the test shapes' definitions, from the
   sensor-floor regime of the ×1 test shapes to the logo's strokes at ×5;
+- ``curves="bands+moves"`` (the default): those and ``moves``, the
+  rest-to-rest moves of :data:`ztt_env.protocol.MOVES_BAND` (5 ms to 0.5 s);
 - ``curves="single"``: ``"train"`` curves of the training spread
   (``reference_options``), ``"slow"`` curves (frequencies divided by
   :data:`SLOW_FACTOR`) and ``"fast"`` curves (frequencies times
@@ -49,7 +51,7 @@ def group_options(cfg: AgentConfig) -> dict[str, dict[str, Any]]:
     from agents.envs import band_options
     from ztt_env.references import SHAPE_OPTIONS
 
-    if cfg.curves == "bands":
+    if cfg.curves != "single":
         return band_options(cfg)
     out = {}
     for g, f in (("train", 1.0), ("slow", 1.0 / SLOW_FACTOR), ("fast", FAST_FACTOR)):
@@ -78,7 +80,7 @@ class Validator:
         #: The options of each group's curves, by group name.
         self.options = group_options(cfg)
         #: The groups whose score must stay within :data:`LIMIT`.
-        self.guarded = [g for g in self.options if cfg.curves == "bands" or g != "train"]
+        self.guarded = [g for g in self.options if cfg.curves != "single" or g != "train"]
         seeds = reference_seeds("validation", len(self.options) * m, seed=cfg.seed)
         self.groups: dict[str, list[Any]] = {
             g: random_references("validation", seeds[j * m:(j + 1) * m],

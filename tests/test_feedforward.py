@@ -16,10 +16,12 @@ from agents.features import feature_index  # noqa: E402
 from agents.feedforward import (  # noqa: E402
     FeedforwardFit,
     _Curves,
+    _InLoop,
     _solve,
     fit_feedforward,
     load_feedforward,
     lookahead_features,
+    observation_inputs,
 )
 from agents.io import ResidualAgent  # noqa: E402
 from agents.residual import SelectFeatures, build_for_config  # noqa: E402
@@ -114,7 +116,7 @@ def test_fit_generalises_to_validation_curves() -> None:
     from baselines import simulate
     from ztt_env.protocol import random_references, reference_seeds
 
-    cfg = AgentConfig(episode_duration=1.0)
+    cfg = AgentConfig(episode_duration=1.0, features="reference", curves="bands")
     fit = fit_feedforward(cfg, n_curves=4, iters=1)
     assert np.all(np.asarray(fit.ratio[-1]) < 1.0)  # the training objective went down
     refs = random_references("validation", reference_seeds("validation", 4, seed=1),
@@ -130,6 +132,79 @@ def test_fit_generalises_to_validation_curves() -> None:
     ratios = np.array(ratios)
     assert np.mean(ratios) < 0.8, ratios
     assert np.all(ratios.mean(axis=0) < 1.0), ratios  # every axis, on average
+
+
+def _probe_layout(cfg: AgentConfig) -> dict:
+    env = ZTTStageVectorEnv(1, base_controller=cfg.controller(), reference="random",
+                            episode_duration=0.1, lookahead=cfg.lookahead,
+                            control_decimation=cfg.control_decimation)
+    return env_layout(env)
+
+
+def test_in_loop_runs_on_the_lookahead_equal_the_open_loop_ones() -> None:
+    """The in-loop runner (the compiled vector env, a numpy policy per sub-env, the
+    residual replayed through ``simulate``) gives, for weights on the lookahead only,
+    the errors of the open-loop path (numpy features of the reference + ``simulate``)."""
+    cfg = AgentConfig(episode_duration=0.4)
+    curves = _Curves(cfg, 3, 0)
+    lay = _probe_layout(cfg)
+    scale = np.array([0.99, 63.0, 2.55])
+    loop = _InLoop(cfg, curves, scale, "tanh", lay)
+    w = np.array([[9.0, -3.0, 1.0, 2.0, -1.0], [5.0, -2.0, 0.0, 1.0, 1.0],
+                  [7.0, 1.0, -2.0, 0.5, 0.3]])
+    theta = np.zeros(3 * loop.n_in)
+    for k in range(3):  # the last 5 inputs of each axis are its lookahead samples
+        theta[(k + 1) * loop.n_in - 5:(k + 1) * loop.n_in] = w[k]
+    errs, _ = loop.errors([theta])
+    moved = 0.0
+    for i, f in enumerate(curves.feats):
+        want = curves.error(i, scale * np.tanh(np.einsum("tkm,km->tk", f, w)))
+        np.testing.assert_allclose(errs[0][i], want, rtol=0, atol=1e-9 * np.abs(want).max())
+        moved = max(moved, float(np.abs(want - curves.base[i]).max() / np.abs(want).max()))
+    assert moved > 0.01  # the residual changed the run
+
+
+def test_in_loop_fit_feeds_back_and_carries_over_to_validation_curves() -> None:
+    """``features="all"``: fitted in the loop on 5 training curves (one per band, the
+    moves included), the linear policy weighs the feedback entries, lowers its
+    training objective, and loaded into SAC's actor lowers SMC-NDO's error on 5
+    unseen validation curves. The runs are deterministic (fixed seeds), so the
+    bound is not a statistical tolerance: over three sets of validation seeds
+    this fit gave mean ratios of 0.80, 0.82 and 0.89 (seed 1, used here: axes
+    0.83, 0.78, 0.78); 0.95 fails a fit that removes less than a twentieth.
+    """
+    from agents.rollout import simulate_agent
+    from baselines import simulate
+    from ztt_env.protocol import BANDS_WITH_MOVES, band_references, reference_seeds
+
+    cfg = _cfg(episode_duration=1.0, features="all")
+    fit = fit_feedforward(cfg, n_curves=5, iters=1)
+    lay = _probe_layout(cfg)
+    assert fit.inputs == observation_inputs(lay)
+    assert np.mean(np.asarray(fit.ratio[-1]) ** 2) < 1.0
+    assert np.any(fit.weights[:, :4] != 0.0)  # error, velocity, base effort, NDO
+    back = FeedforwardFit.from_dict(fit.to_dict())
+    assert back.inputs == fit.inputs and np.array_equal(back.weights, fit.weights)
+    settings = resolve_settings(cfg.replace(residual_scale=tuple(fit.scale)))
+    env = make_training_env(cfg, settings)
+    model = build_for_config(cfg, env, lay)
+    load_feedforward(model, fit, lay, cfg.features)
+    agent = ResidualAgent(model, cfg, settings, lay)
+    obs = np.random.default_rng(0).normal(size=(7, lay["obs_dim"])).astype(np.float32)
+    w = np.zeros((3, lay["obs_dim"]))
+    for k in range(3):
+        w[k, fit.inputs[k]] = fit.weights[k]
+    np.testing.assert_allclose(agent.act(obs), np.tanh(obs.astype(float) @ w.T), atol=2e-6)
+    refs = band_references("validation", reference_seeds("validation", 5, seed=1),
+                           duration=1.0, bands=BANDS_WITH_MOVES)
+    ctrl = cfg.controller()
+    ratios = np.array([simulate_agent(agent, r, seed=3).metrics.rmse_true
+                       / simulate(r, ctrl, seed=3).metrics.rmse_true for r in refs])
+    assert np.mean(ratios) < 0.95, ratios
+    assert np.all(ratios.mean(axis=0) < 1.0), ratios
+    with pytest.raises(ValueError, match="does not see"):
+        ref_cfg = cfg.replace(features="reference")
+        load_feedforward(build_for_config(ref_cfg, env, lay), fit, lay, "reference")
 
 
 def test_default_bound_is_three_times_the_envs() -> None:
@@ -153,7 +228,7 @@ def test_curves_are_training_curves() -> None:
 
 
 def test_actor_sees_the_reference_only_and_the_critic_everything() -> None:
-    cfg = _cfg("sac")
+    cfg = _cfg("sac", features="reference")
     settings = resolve_settings(cfg)
     env = make_training_env(cfg, settings)
     lay = env_layout(env.venv.venv.venv)
@@ -183,7 +258,7 @@ def test_bad_init_and_views_give_one_line_errors(tmp_path) -> None:
     with pytest.raises(ValueError, match="init='nope'"):
         AgentConfig(init="nope")
     with pytest.raises(ValueError, match="PPO's critic sees what its actor sees"):
-        AgentConfig(algo="ppo", critic_features="all")
+        AgentConfig(algo="ppo", features="reference", critic_features="all")
     with pytest.raises(ValueError, match="allowed pairs"):
         AgentConfig(features="all", critic_features="reference")
     with pytest.raises(ValueError, match="at least 1 lookahead sample"):
@@ -194,7 +269,7 @@ def test_bad_init_and_views_give_one_line_errors(tmp_path) -> None:
         train(_cfg("sac", hyper={**SHORT, "actor_net": [8]}), tmp_path, progress=False,
               log=lambda s: None)
     # records from before the fields: a zero actor whose critic saw what the actor saw
-    old = AgentConfig().to_dict()
+    old = AgentConfig(features="reference").to_dict()
     del old["init"], old["critic_features"]
     del old["relative_reward"], old["curves"]
     back = AgentConfig.from_dict(old)
@@ -329,7 +404,8 @@ def test_a_run_recorded_before_the_new_options_resumes(tmp_path) -> None:
     from agents.train import train
 
     old_hyper = {k: v for k, v in SHORT.items()}
-    cfg = _cfg("sac", timesteps=200, val_every=200, init="zero", critic_features="reference",
+    cfg = _cfg("sac", timesteps=200, val_every=200, init="zero", features="reference",
+               critic_features="reference",
                relative_reward=False, curves="single", hyper=old_hyper)
     train(cfg, tmp_path, progress=False, log=lambda s: None)
     path = tmp_path / "run.json"

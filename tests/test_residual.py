@@ -69,7 +69,7 @@ def test_replay_equals_the_env_run() -> None:
     """The env's own state after the agent's run equals the replay through simulate."""
     from ztt_env.envs import ZTTStageVectorEnv
 
-    agent, _ = _agent("sac")
+    agent, _ = _agent("sac", features="reference")  # random feedback weights would diverge
     _perturb(agent, 0.3)
     ref = make_reference("star", duration=0.2)
     res = agent_residuals(agent, ref, None, [3])

@@ -180,16 +180,18 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                         "lstsq")
     p.add_argument("--features", default=None,
                    help=f"what the policy sees: {', '.join(FEATURES)} (default {d.features}: "
-                        "the reference lookahead and the previous action)")
+                        "the whole observation; reference: the reference lookahead and the "
+                        "previous action only)")
     p.add_argument("--init", default=None,
                    help=f"the actor before RL: {', '.join(INITS)} (default {d.init}: a "
                         "least-squares feed-forward fitted on training curves; zero: the "
                         "base alone)")
     p.add_argument("--curves", default=None,
-                   help=f"curves of the least-squares fit and of validation: "
+                   help=f"curves of the least-squares fit, the RL episodes and validation: "
                         f"{', '.join(CURVES)} (default {d.curves}: a curve in each speed band "
-                        "of ztt_env.protocol.SPEED_BANDS in turn; single: all drawn with "
-                        "--reference-options)")
+                        "of ztt_env.protocol.SPEED_BANDS and in the rest-to-rest moves of "
+                        "MOVES_BAND in turn; bands: the speed bands only; single: all drawn "
+                        "with --reference-options)")
     p.add_argument("--reference-options", default=None,
                    help="JSON options of the random training curves, e.g. "
                         "'{\"max_freq\": 4.0}' (see ztt_env.references.make_reference)")
