@@ -398,13 +398,14 @@ def test_random_determinism_and_bounds() -> None:
 
 
 def test_random_moves_rest_to_rest() -> None:
-    """``kind="moves"``: rests between quintic moves no shorter than 1/max_freq; its
-    analytic velocity and acceleration integrate to its position and velocity."""
+    """``kind="moves"``: whole quintic moves no shorter than 1/max_freq, rests of up to
+    twice each move (half the time at rest on average), ending at rest; its analytic
+    velocity and acceleration integrate to its position and velocity."""
     opts = {"kind": "moves", "min_freq": 2.0, "max_freq": 200.0, "duration": 2.0}
     a = make_reference("random", seed=7, **opts)
     np.testing.assert_array_equal(a.pos, make_reference("random", seed=7, **opts).pos)
     assert not np.allclose(a.pos, make_reference("random", seed=7, duration=2.0).pos)
-    assert a.info["kind"] == "moves" and min(a.info["n_moves"]) >= 3
+    assert a.info["kind"] == "moves" and min(a.info["n_moves"]) >= 2
     peak = np.max(np.abs(a.pos), axis=0)
     np.testing.assert_allclose(peak, DEFAULT_AMPLITUDE * np.array(a.info["scale"]), rtol=1e-9)
     dt = a.dt
@@ -414,14 +415,19 @@ def test_random_moves_rest_to_rest() -> None:
         integral = np.concatenate([np.zeros((1, 3)),
                                    np.cumsum(0.5 * (dx[1:] + dx[:-1]) * dt, axis=0)])
         assert np.all(np.abs(x - x[0] - integral) <= 2e-3 * np.max(np.abs(x), axis=0))
-    path = slice(a.metric_start + int(0.2 / dt), a.n_steps - int(0.4 / dt))  # off the ramps
-    runs = []
-    for k in range(3):
-        moving = np.abs(a.vel[path, k]) > 1e-9 * np.max(np.abs(a.vel[:, k]))
-        assert 0.15 < 1.0 - moving.mean() < 0.9  # rests of up to twice each move
-        edges = np.flatnonzero(np.diff(moving.astype(int)))
-        runs += list(np.diff(edges)[(1 if moving[0] else 0)::2] * dt)  # whole moves [s]
-    assert len(runs) >= 5 and min(runs) >= 1.0 / 200.0 - 2 * dt
+    for seed in (5, 7):  # seed 5 draws a move of under 6 ms
+        r = make_reference("random", seed=seed, **opts)
+        assert np.all(r.vel[-1] == 0.0) and np.all(r.acc[-1] == 0.0)
+        path = slice(r.metric_start, r.n_steps)
+        runs = []
+        for k in range(3):
+            moving = np.abs(r.vel[path, k]) > 1e-9 * np.max(np.abs(r.vel[:, k]))
+            # rests are uniform in [0, 2] moves: a rest fraction of 1/2 on average
+            # (0.33-0.66 over 120 axes of seeds 0-39)
+            assert 0.2 < 1.0 - moving.mean() < 0.8
+            edges = np.flatnonzero(np.diff(moving.astype(int)))
+            runs += list(np.diff(edges)[(1 if moving[0] else 0)::2] * dt)  # whole moves [s]
+        assert len(runs) >= 5 and min(runs) >= 1.0 / 200.0 - 2 * dt
     with pytest.raises(ValueError, match="kind"):
         make_reference("random", seed=7, kind="steps")
 

@@ -319,14 +319,16 @@ def _chirp(duration: float, amp: np.ndarray, opt: dict, rng: np.random.Generator
 
 
 def _random_moves(duration: float, amp: np.ndarray, f_lo: float, f_hi: float,
-                  min_scale: float, ramp: float, rng: np.random.Generator) -> _Build:
+                  min_scale: float, rng: np.random.Generator) -> _Build:
     """Rest-to-rest moves per axis to random levels, each followed by a random rest.
 
     Each move is a quintic smoothstep from the current level to one drawn
     uniformly in [-1, 1] (then the axis is scaled so that its peak is a random
     fraction of ``amp``), lasting ``1 / f`` with ``f`` log-uniform in
     ``[f_lo, f_hi]`` [Hz], and followed by a rest uniform in [0, 2] times the
-    move's duration. The first move starts at 0.
+    move's duration. The first move starts at 0; a move that would not end by
+    ``duration`` is not made (the first one is shortened to fit). Time runs
+    linearly (no speed ramp: every move starts and ends at rest).
     """
     scale = rng.uniform(min_scale, 1.0, size=3)
     knots = []  # per axis: (start, end) in units of the path parameter, (from, to)
@@ -337,6 +339,10 @@ def _random_moves(duration: float, amp: np.ndarray, f_lo: float, f_hi: float,
         while t < duration:
             move = 1.0 / math.exp(rng.uniform(math.log(f_lo), math.log(f_hi)))  # [s]
             target = rng.uniform(-1.0, 1.0)
+            if t + move > duration:
+                if start:
+                    break
+                move = duration
             start.append(t / duration)
             end.append((t + move) / duration)
             frm.append(level)
@@ -358,8 +364,12 @@ def _random_moves(duration: float, amp: np.ndarray, f_lo: float, f_hi: float,
             out[2, :, k] = d * ddh / span**2
         return out[0], out[1], out[2]
 
+    def fn(tl: np.ndarray, span: float) -> Triple:  # linear time: s = t / duration
+        p, ps, pss = path(tl / span)
+        return p, ps / span, pss / span**2
+
     info = {"kind": "moves", "n_moves": n_moves, "scale": scale.tolist()}
-    return _Build([_path_piece(path, duration, ramp)], amp * scale, (True, True, True), info)
+    return _Build([_Piece(duration, fn)], amp * scale, (True, True, True), info)
 
 
 def _random(duration: float, amp: np.ndarray, opt: dict, rng: np.random.Generator) -> _Build:
@@ -374,7 +384,7 @@ def _random(duration: float, amp: np.ndarray, opt: dict, rng: np.random.Generato
     min_scale = check_number("min_scale", opt["min_scale"], 0.0, 1.0, lo_open=True)
     ramp = check_number("ramp", opt["ramp"], 0.0, 0.5, lo_open=True)
     if kind == "moves":
-        return _random_moves(duration, amp, f_lo, f_hi, min_scale, ramp, rng)
+        return _random_moves(duration, amp, f_lo, f_hi, min_scale, rng)
     freq = rng.uniform(f_lo, f_hi, size=(n_comp, 3))
     phase = rng.uniform(0.0, 2.0 * np.pi, size=(n_comp, 3))
     weight = rng.uniform(0.2, 1.0, size=(n_comp, 3))
@@ -452,7 +462,7 @@ def make_reference(name: str, *, dt: float = 1e-4, duration: float | None = None
           or ``"moves"`` (rest-to-rest quintic moves to random levels, each
           lasting ``1/f`` with ``f`` log-uniform in [``min_freq``,
           ``max_freq``] and followed by a rest of up to twice that;
-          ``n_components`` unused) ("sines"), ``min_freq``, ``max_freq`` [Hz]
+          ``n_components`` and ``ramp`` unused) ("sines"), ``min_freq``, ``max_freq`` [Hz]
           (0.05, 2), ``min_scale`` lowest peak as a fraction of the amplitude
           (0.3), ``ramp`` (0.1).
 
