@@ -150,7 +150,7 @@ def env_kwargs(cfg: AgentConfig, settings: dict[str, Any], **overrides: Any) -> 
         "lookahead": tuple(cfg.lookahead), "episode_duration": cfg.episode_duration,
         "randomize": RandomizationSpec() if cfg.randomize else None,
     }
-    if cfg.curves != "single":  # sub-env i draws its episodes in band i mod n_bands
+    if curve_bands(cfg) is not None:  # sub-env i draws its episodes in band i mod n_bands
         kw["reference_options"] = list(band_options(cfg).values())
     elif cfg.reference_options:
         kw["reference_options"] = dict(cfg.reference_options)

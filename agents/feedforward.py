@@ -1,4 +1,4 @@
-"""Least-squares feed-forward: the linear residual actor fitted before reinforcement learning.
+"""The least-squares fit of the linear residual actor before reinforcement learning.
 
 With ``--features reference`` and a linear actor, the residual of axis ``k``
 is ``s_k · squash(w_k · φ_k)``: a feed-forward filter of the reference
@@ -11,10 +11,9 @@ instead of by a critic's gradient:
 
 1. On ``n_curves`` ``random`` curves of the train split (docs/model.md §7;
    with bands, :func:`agents.envs.curve_bands`, a curve in each band in
-   turn), on training plants and
-   with sensor noise, run the base alone, then once per
-   feature column with that column as the residual (``baselines.simulate``,
-   ``residual=``); the differences are the regressors.
+   turn), on training plants and with sensor noise, run the base alone, then
+   once per feature column with that column as the residual
+   (``baselines.simulate``, ``residual=``); the differences are the regressors.
 2. Solve the ridge least-squares problem for the weights [effort units per
    unit feature] that minimise the true-pose error, each curve and axis
    weighted by ``1 / e_base²`` (its error relative to the base, as the §7
@@ -317,6 +316,8 @@ class _InLoop:
         self.cfg, self.curves, self.scale, self.squash, self.lay = cfg, curves, scale, squash, lay
         self.inputs = observation_inputs(lay)
         self.n_in = len(self.inputs[0])
+        #: Per parameter set of the last :meth:`errors` call, the largest residual per axis.
+        self.peaks: list[np.ndarray] = []
 
     def matrix(self, theta: np.ndarray) -> np.ndarray:
         """Weights (3, obs_dim) of the parameter vector ``theta`` (3 · n_in,)."""
@@ -338,20 +339,25 @@ class _InLoop:
         c = self.curves
         n = len(c.refs)
         out: list[list[np.ndarray]] = []
-        rms = None
-        self.peaks: list[np.ndarray] = []
+        obs_sq, n_obs = 0.0, 0
+        self.peaks = []
         for j in range(0, len(thetas), self.CHUNK):
             part = thetas[j:j + self.CHUNK]
             w = np.repeat(np.stack([self.matrix(t) for t in part]), n, axis=0)
             pol = _LinearPolicies(self.cfg, self.scale, w, self.squash, self.lay, record)
+            ended: list[bool] = []
             res = agent_residuals(pol, c.refs * len(part), c.plants * len(part),
-                                  c.noise * len(part))
-            out += [[c.error(i, res[t * n + i]) for i in range(n)] for t in range(len(part))]
+                                  c.noise * len(part), ended=ended)
+            for t in range(len(part)):
+                # a run the env ended early (error bound, probe out) counts as diverged
+                out.append([np.full((c.refs[i].n_steps - c.refs[i].metric_start, 3), np.inf)
+                            if ended[t * n + i] else c.error(i, res[t * n + i])
+                            for i in range(n)])
             self.peaks += [np.max([np.max(np.abs(res[t * n + i]), axis=0) for i in range(n)],
                                   axis=0) for t in range(len(part))]
             if record:
-                rms = np.sqrt(pol.obs_sq / max(pol.n_obs, 1))
-        return out, rms
+                obs_sq, n_obs = obs_sq + pol.obs_sq, n_obs + pol.n_obs
+        return out, (np.sqrt(obs_sq / max(n_obs, 1)) if record else None)
 
 
 def _fit_in_loop(cfg: AgentConfig, curves: _Curves, s: np.ndarray, squash: str, iters: int,
@@ -361,8 +367,9 @@ def _fit_in_loop(cfg: AgentConfig, curves: _Curves, s: np.ndarray, squash: str, 
 
     The policy feeds the measured error back, so the closed loop's response to
     a weight is not a fixed regressor: each step perturbs each weight in turn
-    (by 0.3 of the pre-squash input's RMS on the lookahead, 0.03 on the
-    feedback entries, whose loop is far more sensitive), runs every curve in
+    (by 0.3 / its input's RMS on the lookahead, 0.03 / RMS on the feedback
+    entries, whose loop is far more sensitive: a pre-squash change of RMS 0.3
+    or 0.03), runs every curve in
     the loop, and solves the Levenberg-Marquardt-damped least-squares problem;
     a line search over 1, 1/2, 1/4, 1/8 of the step keeps the best fraction
     if it lowers the objective. The first step, from zero, is the "linear fit".
@@ -371,15 +378,10 @@ def _fit_in_loop(cfg: AgentConfig, curves: _Curves, s: np.ndarray, squash: str, 
     -------
     weights (3, n_in), inputs, peak (3,) [effort units], ratio per step kept
     """
-    from agents.envs import env_layout
     from agents.features import feature_index
-    from ztt_env.envs import ZTTStageVectorEnv
+    from agents.io import config_layout
 
-    probe = ZTTStageVectorEnv(1, base_controller=cfg.controller(), reference="random",
-                              episode_duration=0.1, lookahead=tuple(cfg.lookahead),
-                              control_decimation=cfg.control_decimation)
-    lay = env_layout(probe)
-    probe.close()
+    lay = config_layout(cfg)
     loop = _InLoop(cfg, curves, s, squash, lay)
     n_par = 3 * loop.n_in
     theta = np.zeros(n_par)
@@ -460,8 +462,8 @@ def fit_feedforward(cfg: AgentConfig, *, scale: Any = None, squash: str = "tanh"
         raise ValueError(f"ridge={ridge!r} must be a finite number >= 0")
     n_la = int(cfg.lookahead[0])
     if n_la < 1:
-        raise ValueError(f"lookahead={tuple(cfg.lookahead)!r}: the least-squares feed-forward "
-                         "needs at least 1 lookahead sample; use init 'zero' (--init zero)")
+        raise ValueError(f"lookahead={tuple(cfg.lookahead)!r}: the least-squares fit needs at "
+                         "least 1 lookahead sample; use init 'zero' (--init zero)")
     if scale is not None:
         from ztt_env.validation import check_per_axis
 
@@ -547,7 +549,9 @@ def load_feedforward(model: Any, fit: FeedforwardFit, lay: dict[str, Any],
     Raises
     ------
     ValueError
-        The actor is not linear in the observation.
+        The actor is not linear in the observation, the fit was made through
+        another squash or for another layout, or it weighs entries the actor
+        does not see.
     """
     import torch as th
     from stable_baselines3 import PPO
@@ -562,6 +566,9 @@ def load_feedforward(model: Any, fit: FeedforwardFit, lay: dict[str, Any],
     idx = feature_index(lay, features)
     n_la = int(lay["lookahead"][0])
     start = int(feature_index(lay, "reference")[0])  # the lookahead's first entry
+    if fit.inputs is not None and fit.inputs != observation_inputs(lay):
+        raise ValueError(f"the fit weighs observation entries {fit.inputs} of another layout; "
+                         f"this env's are {observation_inputs(lay)}")
     inputs = (fit.inputs if fit.inputs is not None
               else [[start + 3 * m + k for m in range(n_la)] for k in range(3)])
     if fit.weights.shape != (3, len(inputs[0])):

@@ -21,8 +21,8 @@ from agents.config import AgentConfig
 from agents.features import check_layout, feature_index, layout, model_features
 from ztt_env.files import write_text_atomic
 
-__all__ = ["ResidualAgent", "save_agent", "load_agent", "default_agent_path", "AGENT_FILE",
-           "MODEL_FILE"]
+__all__ = ["ResidualAgent", "save_agent", "load_agent", "default_agent_path", "config_layout",
+           "AGENT_FILE", "MODEL_FILE"]
 
 AGENT_FILE = "agent.json"
 MODEL_FILE = "model.zip"
@@ -126,7 +126,8 @@ def save_agent(directory: str | Path, model: Any, config: AgentConfig,
     return d
 
 
-def _expected_layout(config: AgentConfig) -> dict[str, Any]:
+def config_layout(config: AgentConfig) -> dict[str, Any]:
+    """Return the observation layout of ``config``'s env (:func:`agents.features.layout`)."""
     from baselines import kernels as K
 
     has_ndo = config.controller().kind == K.KIND_SMC_NDO
@@ -159,7 +160,7 @@ def load_agent(path: str | Path) -> ResidualAgent:
         env_settings, lay, record = doc["env_settings"], doc["layout"], doc.get("record", {})
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
         raise ValueError(f"agent {str(path)!r}: unreadable {AGENT_FILE} ({exc!r})") from None
-    check_layout(lay, _expected_layout(config))
+    check_layout(lay, config_layout(config))
     set_torch_threads()
     model = ALGO_CLASSES[config.algo].load(d / MODEL_FILE, device="cpu")
     return ResidualAgent(model, config, env_settings, lay, record)

@@ -40,7 +40,8 @@ def _check_plants(params: Any, seeds: Any) -> tuple[list[Any], list[int]]:
 
 
 def agent_residuals(agent: Any, reference: Any, params: Any = None,
-                    seeds: int | Sequence[int] = 0) -> list[np.ndarray]:
+                    seeds: int | Sequence[int] = 0, *, ended: list[bool] | None = None
+                    ) -> list[np.ndarray]:
     """Run the agent on each (reference, plant, noise seed) at once; return its residuals.
 
     Parameters
@@ -52,6 +53,11 @@ def agent_residuals(agent: Any, reference: Any, params: Any = None,
         One plant for every run, or one per run (default the nominal plant).
     seeds : int or sequence of int
         Sensor-noise seed per run (``baselines.simulate(seed=...)``'s).
+    ended : list, optional
+        If given, receives per run whether the env terminated it (its error
+        bound or a probe out of range) before the reference's end, after
+        which the residual is 0 and a replay through ``simulate`` runs on
+        with the base alone.
 
     Returns
     -------
@@ -93,15 +99,19 @@ def agent_residuals(agent: Any, reference: Any, params: Any = None,
     scale = np.asarray(agent.residual_scale)
     res = np.zeros((n, n_agent, 3))
     live = np.ones(n, dtype=bool)
+    stopped = np.zeros(n, dtype=bool)  # terminated (not truncated at the reference's end)
     for j in range(n_agent):
         a = np.clip(agent.act(obs), -1.0, 1.0)
         a[~live] = 0.0
         res[:, j] = a * scale
         obs, _, term, trunc, _ = env.step(a)
+        stopped |= live & term
         live &= ~(term | trunc)
         if not live.any():
             break
     env.close()
+    if ended is not None:
+        ended[:] = [bool(x) for x in stopped]
     return [np.repeat(res[i, :-(-int(lengths[i]) // decim)], decim, axis=0)[:lengths[i]]
             for i in range(n)]
 

@@ -48,10 +48,10 @@ NOISE_SEED = 0
 
 def group_options(cfg: AgentConfig) -> dict[str, dict[str, Any]]:
     """Return the ``random``-curve options of each validation group of ``cfg``, by name."""
-    from agents.envs import band_options
+    from agents.envs import band_options, curve_bands
     from ztt_env.references import SHAPE_OPTIONS
 
-    if cfg.curves != "single":
+    if curve_bands(cfg) is not None:
         return band_options(cfg)
     out = {}
     for g, f in (("train", 1.0), ("slow", 1.0 / SLOW_FACTOR), ("fast", FAST_FACTOR)):
@@ -80,7 +80,7 @@ class Validator:
         #: The options of each group's curves, by group name.
         self.options = group_options(cfg)
         #: The groups whose score must stay within :data:`LIMIT`.
-        self.guarded = [g for g in self.options if cfg.curves != "single" or g != "train"]
+        self.guarded = [g for g in self.options if g != "train"]  # "train": single's own spread
         seeds = reference_seeds("validation", len(self.options) * m, seed=cfg.seed)
         self.groups: dict[str, list[Any]] = {
             g: random_references("validation", seeds[j * m:(j + 1) * m],

@@ -135,10 +135,13 @@ def test_fit_generalises_to_validation_curves() -> None:
 
 
 def _probe_layout(cfg: AgentConfig) -> dict:
+    """The layout of ``cfg``'s env, read from a compiled env (not from the config)."""
     env = ZTTStageVectorEnv(1, base_controller=cfg.controller(), reference="random",
                             episode_duration=0.1, lookahead=cfg.lookahead,
                             control_decimation=cfg.control_decimation)
-    return env_layout(env)
+    lay = env_layout(env)
+    env.close()
+    return lay
 
 
 def test_in_loop_runs_on_the_lookahead_equal_the_open_loop_ones() -> None:
@@ -162,6 +165,13 @@ def test_in_loop_runs_on_the_lookahead_equal_the_open_loop_ones() -> None:
         np.testing.assert_allclose(errs[0][i], want, rtol=0, atol=1e-9 * np.abs(want).max())
         moved = max(moved, float(np.abs(want - curves.base[i]).max() / np.abs(want).max()))
     assert moved > 0.01  # the residual changed the run
+    # a destabilising velocity feedback (+5 per unit input, pre-squash) makes the env end
+    # some runs at its safety bound: those count as diverged, not as the base's error
+    theta[[1, loop.n_in + 1, 2 * loop.n_in + 1]] = 5.0
+    errs, _ = loop.errors([theta])
+    finite = [bool(np.all(np.isfinite(e))) for e in errs[0]]
+    assert not all(finite)
+    assert all(np.all(np.isinf(e)) for e, f in zip(errs[0], finite, strict=True) if not f)
 
 
 def test_in_loop_fit_feeds_back_and_carries_over_to_validation_curves() -> None:
@@ -170,8 +180,9 @@ def test_in_loop_fit_feeds_back_and_carries_over_to_validation_curves() -> None:
     training objective, and loaded into SAC's actor lowers SMC-NDO's error on 5
     unseen validation curves. The runs are deterministic (fixed seeds), so the
     bound is not a statistical tolerance: over three sets of validation seeds
-    this fit gave mean ratios of 0.80, 0.82 and 0.89 (seed 1, used here: axes
-    0.83, 0.78, 0.78); 0.95 fails a fit that removes less than a twentieth.
+    this fit gave mean ratios of 0.81, 0.89 and 0.84 (seed 1, used here: axes
+    0.81, 0.80, 0.82); 0.95 fails a fit that removes less than a twentieth.
+    With its fed-back weights zeroed the same fit gave 0.97, 1.06 and 0.94.
     """
     from agents.rollout import simulate_agent
     from baselines import simulate
@@ -182,7 +193,6 @@ def test_in_loop_fit_feeds_back_and_carries_over_to_validation_curves() -> None:
     lay = _probe_layout(cfg)
     assert fit.inputs == observation_inputs(lay)
     assert np.mean(np.asarray(fit.ratio[-1]) ** 2) < 1.0
-    assert np.any(fit.weights[:, :4] != 0.0)  # error, velocity, base effort, NDO
     back = FeedforwardFit.from_dict(fit.to_dict())
     assert back.inputs == fit.inputs and np.array_equal(back.weights, fit.weights)
     settings = resolve_settings(cfg.replace(residual_scale=tuple(fit.scale)))
@@ -198,13 +208,23 @@ def test_in_loop_fit_feeds_back_and_carries_over_to_validation_curves() -> None:
     refs = band_references("validation", reference_seeds("validation", 5, seed=1),
                            duration=1.0, bands=BANDS_WITH_MOVES)
     ctrl = cfg.controller()
-    ratios = np.array([simulate_agent(agent, r, seed=3).metrics.rmse_true
-                       / simulate(r, ctrl, seed=3).metrics.rmse_true for r in refs])
+    base = [simulate(r, ctrl, seed=3).metrics.rmse_true for r in refs]
+    ratios = np.array([simulate_agent(agent, r, seed=3).metrics.rmse_true / b
+                       for r, b in zip(refs, base, strict=True)])
     assert np.mean(ratios) < 0.95, ratios
     assert np.all(ratios.mean(axis=0) < 1.0), ratios
+    # the fed-back entries (error, velocity, base effort, NDO) carry part of the gain
+    fit.weights[:, :4] = 0.0
+    load_feedforward(model, fit, lay, cfg.features)
+    ff_only = np.array([simulate_agent(agent, r, seed=3).metrics.rmse_true / b
+                        for r, b in zip(refs, base, strict=True)])
+    assert np.mean(ff_only) > np.mean(ratios) + 0.02, (ff_only, ratios)
+    ref_model = build_for_config(cfg.replace(features="reference"), env, lay)
     with pytest.raises(ValueError, match="does not see"):
-        ref_cfg = cfg.replace(features="reference")
-        load_feedforward(build_for_config(ref_cfg, env, lay), fit, lay, "reference")
+        load_feedforward(ref_model, fit, lay, "reference")
+    with pytest.raises(ValueError, match="another layout"):
+        load_feedforward(model, FeedforwardFit.from_dict({**fit.to_dict(), "inputs": [
+            [j + 1 for j in ins] for ins in fit.inputs]}), lay, "all")
 
 
 def test_default_bound_is_three_times_the_envs() -> None:
@@ -270,10 +290,11 @@ def test_bad_init_and_views_give_one_line_errors(tmp_path) -> None:
               log=lambda s: None)
     # records from before the fields: a zero actor whose critic saw what the actor saw
     old = AgentConfig(features="reference").to_dict()
-    del old["init"], old["critic_features"]
+    del old["init"], old["critic_features"], old["features"]
     del old["relative_reward"], old["curves"]
     back = AgentConfig.from_dict(old)
     assert back.init == "zero" and back.critic_view == "reference"
+    assert back.features == "reference"
     assert back.relative_reward is False and back.curves == "single"
 
 

@@ -65,15 +65,19 @@ def test_untrained_agent_is_its_base_bit_for_bit(algo: str) -> None:
     assert np.array_equal(got.metrics.rmse_true, want.metrics.rmse_true)
 
 
-def test_replay_equals_the_env_run() -> None:
-    """The env's own state after the agent's run equals the replay through simulate."""
+@pytest.mark.parametrize(("features", "size"), [("reference", 0.3), ("all", 0.01)])
+def test_replay_equals_the_env_run(features: str, size: float) -> None:
+    """The env's own state after the agent's run equals the replay through simulate,
+    with a feed-forward and with weights on the fed-back entries (small enough that the
+    loop neither diverges nor ends early)."""
     from ztt_env.envs import ZTTStageVectorEnv
 
-    agent, _ = _agent("sac", features="reference")  # random feedback weights would diverge
-    _perturb(agent, 0.3)
+    agent, _ = _agent("sac", features=features)
+    _perturb(agent, size)
     ref = make_reference("star", duration=0.2)
-    res = agent_residuals(agent, ref, None, [3])
-    assert np.abs(res).max() > 0
+    ended: list[bool] = []
+    res = agent_residuals(agent, ref, None, [3], ended=ended)
+    assert np.abs(res).max() > 0 and ended == [False]
     out = simulate(ref, agent.controller(), seed=3, residual=res[0])
     # run the env again by hand, one step per agent action, and compare the final pose
     from agents.envs import env_kwargs
