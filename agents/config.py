@@ -30,7 +30,7 @@ FEATURES: tuple[str, ...] = ("all", "reference")
 #: Training/validation curve families (see :mod:`agents.validation`).
 CURVES: tuple[str, ...] = ("bands+moves", "bands", "single")
 #: Initialisations of the actor before RL: ``"zero"`` (the base alone) or ``"lstsq"`` (a
-#: least-squares feed-forward on training curves, :mod:`agents.feedforward`).
+#: linear policy fitted by least squares on training curves, :mod:`agents.feedforward`).
 INITS: tuple[str, ...] = ("lstsq", "zero")
 
 
@@ -128,8 +128,10 @@ class AgentConfig:
         actor-critic: the critic knows the tracking error the actor does not
         see), ``features`` for PPO (whose shared extractor takes one view).
     init : {"lstsq", "zero"}
-        The actor before RL: a least-squares feed-forward fitted on training
-        curves (:mod:`agents.feedforward`; needs a linear actor), or zero
+        The actor before RL: a linear policy fitted by least squares on
+        training curves (:mod:`agents.feedforward`: in the loop with
+        ``features="all"``, a feed-forward of the lookahead with
+        ``"reference"``; needs a linear actor), or zero
         (the base alone). Either way the agent as built is exactly zero; the
         fit is the first stage of :func:`agents.train.train`.
     curves : {"bands+moves", "bands", "single"}

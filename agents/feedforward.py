@@ -63,13 +63,14 @@ INIT_ITERS = 6
 
 @dataclass
 class FeedforwardFit:
-    """A least-squares feed-forward (see the module docstring).
+    """A least-squares fit of the linear actor (see the module docstring).
 
     Attributes
     ----------
-    weights : numpy.ndarray, shape (3, n_lookahead)
-        Pre-squash weights per axis and lookahead sample (residual of axis k
-        = ``scale[k] · squash(weights[k] · φ_k)``).
+    weights : numpy.ndarray, shape (3, n_in)
+        Pre-squash weights per axis and input (residual of axis k =
+        ``scale[k] · squash(weights[k] · φ_k)``): the lookahead samples
+        (``n_in = n_lookahead``) or, with ``inputs``, those entries.
     scale : numpy.ndarray, shape (3,)
         The bound [effort units].
     squash : {"tanh", "clip"}
@@ -387,6 +388,11 @@ def _fit_in_loop(cfg: AgentConfig, curves: _Curves, s: np.ndarray, squash: str, 
     theta = np.zeros(n_par)
     (errs,), rms = loop.errors([theta], record=True)
     assert rms is not None
+    for i, e in enumerate(errs):
+        if not np.all(np.isfinite(e)):
+            raise ValueError(f"the env ended the base controller's run on training curve {i} "
+                             "early (safety bound or probe out of range): the in-loop fit "
+                             "cannot start from it; use init 'zero' (--init zero)")
     start = int(feature_index(lay, "reference")[0])  # the lookahead's first entry
     is_la = np.array([j >= start for k in range(3) for j in loop.inputs[k]])
     rms_p = np.array([rms[j] for k in range(3) for j in loop.inputs[k]])
@@ -423,7 +429,10 @@ def fit_feedforward(cfg: AgentConfig, *, scale: Any = None, squash: str = "tanh"
                     ridge: float = 1e-4,
                     seed: int | None = None,
                     log: Callable[[str], None] | None = None) -> FeedforwardFit:
-    """Fit the least-squares feed-forward of ``cfg`` on training curves.
+    """Fit the linear actor of ``cfg`` on training curves (the module docstring).
+
+    ``cfg.features == "all"``: in the loop over :func:`observation_inputs`;
+    ``"reference"``: the feed-forward of the lookahead.
 
     Parameters
     ----------

@@ -20,9 +20,10 @@ learns a correction on top of a working controller. What that takes here:
   from it, so that exploring does not cost more than the residual can gain.
 - ``gradient_steps`` tied to the number of envs (``utd`` updates per env step).
 - **An asymmetric actor-critic** (Pinto et al. 2018, "Asymmetric Actor Critic
-  for Image-Based Robot Learning") for SAC and TD3: the actor sees the
-  reference features only, the critic the whole observation, tracking error
-  included, without which the value of a residual is a guess.
+  for Image-Based Robot Learning") for SAC and TD3 with ``features="reference"``:
+  the actor sees the reference features only, the critic the whole
+  observation, tracking error included, without which the value of a
+  residual is a guess (with the default ``"all"`` both see everything).
 """
 
 from __future__ import annotations
@@ -171,7 +172,8 @@ def default_hyper(algo: str, n_envs: int, init: str = "zero") -> dict[str, Any]:
 
     ``actor_net`` and ``critic_net`` are the hidden layer sizes (an empty actor:
     the residual is a linear function of the features, through the tanh bound,
-    i.e. a learned feed-forward filter of the reference lookahead); ``init_std`` the
+    i.e. a learned filter of the lookahead, and of the fed-back entries with
+    ``features="all"``); ``init_std`` the
     initial exploration std in action units (the bound is 1); ``utd``
     gradient steps per env step (off-policy: ``gradient_steps = utd · n_envs``);
     ``init_curves`` and ``init_iters`` the training curves and Gauss-Newton

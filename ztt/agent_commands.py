@@ -184,8 +184,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                         "previous action only)")
     p.add_argument("--init", default=None,
                    help=f"the actor before RL: {', '.join(INITS)} (default {d.init}: a "
-                        "least-squares feed-forward fitted on training curves; zero: the "
-                        "base alone)")
+                        "linear policy fitted by least squares on training curves, in the "
+                        "loop with --features all; zero: the base alone)")
     p.add_argument("--curves", default=None,
                    help=f"curves of the least-squares fit, the RL episodes and validation: "
                         f"{', '.join(CURVES)} (default {d.curves}: a curve in each speed band "
