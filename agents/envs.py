@@ -36,11 +36,10 @@ def env_layout(venv: Any) -> dict[str, Any]:
 
 
 def _default_residual_scale(cfg: AgentConfig) -> tuple[float, float, float]:
-    from ztt_env.envs import ZTTStageVectorEnv
+    from ztt_env.envs.defaults import default_residual_scale
 
-    env = ZTTStageVectorEnv(1, base_controller=cfg.controller(), reference="random",
-                            episode_duration=0.1)
-    return tuple(float(x) for x in env.config.residual_scale)  # type: ignore[return-value]
+    # the env's own default for this base (TaskConfig takes it from the same table)
+    return tuple(float(x) for x in default_residual_scale(cfg.controller().name))  # type: ignore
 
 
 def default_bound(cfg: AgentConfig) -> tuple[float, float, float]:
