@@ -46,6 +46,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -180,8 +181,7 @@ class _Curves:
                        else [StageParams()] * n_curves)
         self.noise = list(range(n_curves))
         self.ctrl = cfg.controller()
-        self.feats = [lookahead_features(r, cfg.lookahead, cfg.control_decimation)
-                      for r in self.refs]
+        self.cfg = cfg
         self.base = [self.error(i, None) for i in range(n_curves)]
         for i, e in enumerate(self.base):
             if not np.all(np.isfinite(e)):
@@ -192,11 +192,23 @@ class _Curves:
         self.weight = [1.0 / np.maximum(np.mean(e * e, axis=0), 1e-300) / len(e)
                        for e in self.base]
 
-    def error(self, i: int, residual: np.ndarray | None) -> np.ndarray:
-        """True-pose error over the metric window of curve ``i`` (n, 3) [SI]; inf if diverged."""
+    @cached_property
+    def feats(self) -> list[np.ndarray]:
+        """Per curve, :func:`lookahead_features` (the open-loop fit's regressors)."""
+        cfg = self.cfg
+        return [lookahead_features(r, cfg.lookahead, cfg.control_decimation) for r in self.refs]
+
+    def error(self, i: int, residual: np.ndarray | None, ended: bool = False) -> np.ndarray:
+        """True-pose error over the metric window of curve ``i`` (n, 3) [SI].
+
+        inf if the run diverged, or with ``ended`` (the env ended the run that
+        gave ``residual`` early, so its replay would run on with the base alone).
+        """
         from baselines import simulate
 
         ref = self.refs[i]
+        if ended:
+            return np.full_like(ref.pos[ref.metric_start:], np.inf)
         res = simulate(ref, self.ctrl, self.plants[i], seed=self.noise[i], residual=residual)
         e = (res.q_true - ref.pos)[ref.metric_start:]
         return np.full_like(e, np.inf) if res.diverged else e
@@ -349,11 +361,8 @@ class _InLoop:
             ended: list[bool] = []
             res = agent_residuals(pol, c.refs * len(part), c.plants * len(part),
                                   c.noise * len(part), ended=ended)
-            for t in range(len(part)):
-                # a run the env ended early (error bound, probe out) counts as diverged
-                out.append([np.full((c.refs[i].n_steps - c.refs[i].metric_start, 3), np.inf)
-                            if ended[t * n + i] else c.error(i, res[t * n + i])
-                            for i in range(n)])
+            out += [[c.error(i, res[t * n + i], ended[t * n + i]) for i in range(n)]
+                    for t in range(len(part))]
             self.peaks += [np.max([np.max(np.abs(res[t * n + i]), axis=0) for i in range(n)],
                                   axis=0) for t in range(len(part))]
             if record:
