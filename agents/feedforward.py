@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Any
 
@@ -109,6 +109,35 @@ class FeedforwardFit:
         if self.inputs is not None:
             out["inputs"] = [list(map(int, x)) for x in self.inputs]
         return out
+
+    def without_axes(self, axes: list[int]) -> FeedforwardFit:
+        """Return this fit with the weights of ``axes`` set to zero.
+
+        Those axes' residuals are then exactly 0 (``squash(0) = 0``): their base
+        controller acts alone, up to the kinematic coupling of the other axes'
+        residuals.
+
+        Parameters
+        ----------
+        axes : list of int
+            Axes to switch off: 0 (Z), 1 (θx), 2 (θy).
+
+        Returns
+        -------
+        FeedforwardFit
+            A copy; this fit is unchanged.
+
+        Raises
+        ------
+        ValueError
+            If an axis is not 0, 1 or 2.
+        """
+        bad = [a for a in axes if a not in (0, 1, 2)]
+        if bad:
+            raise ValueError(f"axes={list(axes)!r}: each axis must be 0 (Z), 1 (θx) or 2 (θy)")
+        w = self.weights.copy()
+        w[list(axes)] = 0.0
+        return replace(self, weights=w)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> FeedforwardFit:

@@ -4,7 +4,9 @@ Layout of the output directory ``out``:
 
 - ``agent.json``, ``model.zip``: the best agent so far (lowest admissible
   validation score; the untrained agent, score 1.0, is the first, then with
-  ``init="lstsq"`` the least-squares feed-forward it starts RL from), loadable by
+  ``init="lstsq"`` the least-squares feed-forward it starts RL from, and, if
+  validation refused the fit on some axes only, the fit with those axes'
+  residuals off (stage ``"feedforward-masked"``)), loadable by
   :func:`agents.io.load_agent` and ``ztt eval --agent out``;
 - ``checkpoint/``: the latest learner state (model, replay buffer, step count)
   for ``--resume``; written every validation and on Ctrl-C;
@@ -33,6 +35,9 @@ __all__ = ["train", "TrainResult", "resumed_config", "resume_seed"]
 
 CHECKPOINT = "checkpoint"
 RUN_FILE = "run.json"
+#: Stage name of the fit validated with the axes it hurt switched off.
+MASKED_STAGE = "feedforward-masked"
+AXIS_NAMES = ("Z", "θx", "θy")
 
 
 def _log_stderr(line: str) -> None:
@@ -311,11 +316,11 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
         write_text_atomic(out / "validation.json", json.dumps(history, indent=2) + "\n")
         _plot(history, list(validator.groups), out / "validation.png")
 
-    def validate(stage: str = "rl") -> None:
+    def validate(stage: str = "rl", **extra: Any) -> None:
         agent = ResidualAgent(model, cfg, settings, lay)
         s = validator.score(agent)
         entry = {"steps": int(model.num_timesteps), "stage": stage,
-                 "wall_s": wall0 + time.perf_counter() - t_start, **s}
+                 "wall_s": wall0 + time.perf_counter() - t_start, **extra, **s}
         history.append(entry)
         if getattr(model, "_logger", None) is not None:  # set once learn() has started
             for key in ("score", *validator.groups):
@@ -328,8 +333,9 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
         bar.val = f"{s['score']:.3f} (best {state['best']['score']:.3f})" \
             if state["best"] else f"{s['score']:.3f}"
         groups = ", ".join(f"{g} {s[g]:.4f}" for g in validator.groups)
+        hurt = "".join(f", {AXIS_NAMES[a]} hurt" for a in s["harmed_axes"])
         log(f"validation at {entry['steps']} steps ({stage}): score {s['score']:.4f} ({groups}"
-            f"{'' if s['admissible'] else ', rejected'})")
+            f"{'' if s['admissible'] else ', rejected' + hurt})")
         checkpoint()
 
     from stable_baselines3.common.callbacks import BaseCallback
@@ -353,12 +359,19 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
         if not history:
             validate("untrained")  # the untrained agent: its base controller, score 1.0
         fitted = any(h.get("stage") == "feedforward" for h in history)
-        if fit is None and run_doc["feedforward"] is not None and not fitted:
-            # interrupted between the untrained checkpoint and the fitted one
+        if fit is None and run_doc["feedforward"] is not None:
+            # resumed: interrupted before the fitted checkpoint, or before the masked one
             fit = FeedforwardFit.from_dict(run_doc["feedforward"])
         if fit is not None and not fitted:
             load_feedforward(model, fit, lay, cfg.features)
             validate("feedforward")
+        off = _axes_to_mask(history)
+        if fit is not None and off:
+            names = ", ".join(AXIS_NAMES[a] for a in off)
+            log(f"the fit hurts {names} on validation: validating it with the residual of "
+                f"{names} off")
+            load_feedforward(model, fit.without_axes(off), lay, cfg.features)
+            validate(MASKED_STAGE, masked_axes=off)
         remaining = cfg.timesteps - int(model.num_timesteps)
         if remaining > 0:
             model.learn(total_timesteps=remaining, callback=_Loop(),
@@ -380,6 +393,22 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
     _finalise(out, cfg, settings, lay, rec, validator)
     env.close()
     return rec
+
+
+def _axes_to_mask(history: list[dict[str, Any]]) -> list[int]:
+    """Return the axes whose fitted residual to switch off ([]: none, or done already).
+
+    When the fit's checkpoint is the latest and was refused only on some axes
+    (:class:`agents.validation.Validator`'s ``harmed_axes``, one or two of the
+    three), the fit is validated again with those axes' weights at zero: a
+    second checkpoint, admissible if the other axes gain without them. RL
+    then starts from it.
+    """
+    if not history or history[-1].get("stage") != "feedforward":
+        return []
+    last = history[-1]
+    off = [int(a) for a in last.get("harmed_axes", [])]
+    return off if not last["admissible"] and 0 < len(off) < 3 else []
 
 
 def _feedforward(cfg: AgentConfig, settings: dict[str, Any],

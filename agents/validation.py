@@ -14,14 +14,19 @@ The curves are ``random`` curves of the validation split (seeds 10 000 to
   :data:`SLOW_FACTOR`) and ``"fast"`` curves (frequencies times
   :data:`FAST_FACTOR`).
 
-A checkpoint that hurts in any group but the training spread by more than
-:data:`LIMIT` is not admissible (with bands: in any group), nor one under
-which any validation run diverged or saturated its actuators on more samples
-than its base controller alone on the same curve and noise. The score of a
-group is the mean over its curves and axes of the agent's true-pose RMSE
+A checkpoint that hurts any axis in any group but the training spread by
+more than :data:`LIMIT` is not admissible (with bands: in any group), nor one
+under which any validation run diverged or saturated its actuators on more
+samples than its base controller alone on the same curve and noise. The score
+of a group is the mean over its curves and axes of the agent's true-pose RMSE
 divided by its base controller's on the same curve and noise (1.0 = no
-change; lower is better); the selection score is the mean of the groups'
-scores.
+change; lower is better), an axis's score in a group the mean over the
+group's curves; the selection score is the mean of the groups' scores.
+
+The guard is per axis because a mean over the axes lets an axis that gains
+hide one that loses: the first in-loop fit of the default agent scored 0.77
+on validation while its Z error on the ``moves`` curves was 1.16 times its
+base's, and the paper's table reports every axis.
 """
 
 from __future__ import annotations
@@ -38,7 +43,7 @@ __all__ = ["SLOW_FACTOR", "FAST_FACTOR", "LIMIT", "GROUPS", "group_options", "Va
 SLOW_FACTOR = 10.0
 #: The fast group's frequencies are the training spread's times this (``single``).
 FAST_FACTOR = 2.0
-#: A checkpoint whose score in a guarded group exceeds this is not admissible.
+#: A checkpoint whose score on any axis in a guarded group exceeds this is not admissible.
 LIMIT = 1.02
 #: The groups of ``curves="single"``.
 GROUPS = ("train", "slow", "fast")
@@ -103,12 +108,14 @@ class Validator:
         -------
         dict
             One score per group (by its name), ``"score"`` (their mean),
-            ``"diverged"`` (runs that diverged), ``"saturation"`` and
+            ``"axes"`` (per group, the score of each axis Z, θx, θy),
+            ``"harmed_axes"`` (the axes whose score exceeds :data:`LIMIT` in a
+            guarded group), ``"diverged"`` (runs that diverged), ``"saturation"`` and
             ``"base_saturation"`` (saturated samples summed over the runs,
             agent and base), ``"saturated_more"`` (runs where the agent
             saturated on more samples than its base) and ``"admissible"``
-            (every guarded group <= :data:`LIMIT`, no run diverged, none
-            saturated more than its base).
+            (every axis of every guarded group <= :data:`LIMIT`, no run
+            diverged, none saturated more than its base).
         """
         from agents.rollout import simulate_agent_batch
 
@@ -120,16 +127,24 @@ class Validator:
         base_sat = np.concatenate([self.base_saturation[g] for g in names])
         sat = np.asarray(batch.saturation_count, dtype=np.int64)
         k = 0
+        axes: dict[str, list[float]] = {}
         for g in names:
             m = len(self.groups[g])
-            ratio = rm[k:k + m] / np.maximum(self.base[g], 1e-30)
+            ratio = rm[k:k + m] / np.maximum(self.base[g], 1e-30)  # (m, 3)
             k += m
             out[g] = float(np.mean(ratio)) if np.all(np.isfinite(ratio)) else float("inf")
+            # an axis with a non-finite ratio on any curve (a diverged run) scores inf
+            axes[g] = [float(np.mean(ratio[:, a])) if np.all(np.isfinite(ratio[:, a]))
+                       else float("inf") for a in range(3)]
         out["score"] = float(np.mean([out[g] for g in names]))
+        out["axes"] = axes
+        out["harmed_axes"] = [a for a in range(3)
+                              if any(not axes[g][a] <= LIMIT for g in self.guarded)]
         out["diverged"] = int(np.sum(batch.diverged))
         out["saturation"] = int(np.sum(sat))
         out["base_saturation"] = int(np.sum(base_sat))
         out["saturated_more"] = int(np.sum(sat > base_sat))
         out["admissible"] = bool(all(out[g] <= LIMIT for g in self.guarded)
+                                 and not out["harmed_axes"]
                                  and out["diverged"] == 0 and out["saturated_more"] == 0)
         return out

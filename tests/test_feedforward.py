@@ -392,6 +392,46 @@ def test_an_interrupted_fit_is_loaded_again_on_resume(tmp_path, monkeypatch) -> 
     assert rec["feedforward"] == straight["feedforward"] | {"wall_s": rec["feedforward"]["wall_s"]}
 
 
+def test_a_fit_refused_on_one_axis_is_validated_with_that_axis_off(tmp_path,
+                                                                   monkeypatch) -> None:
+    """Validation refuses the fit on Z alone: the next checkpoint is the fit with Z's
+    weights at zero, whose Z residual is exactly 0 while θx's and θy's are not; a
+    Ctrl-C before that checkpoint is resumed into it."""
+    from agents import validation
+    from agents.rollout import agent_residuals
+    from agents.train import MASKED_STAGE, train
+
+    cfg = _cfg("sac", timesteps=200, val_every=200,
+               hyper={**SHORT, "init_curves": 2, "init_iters": 0})
+    real = validation.Validator.score
+    calls = {"n": 0}
+    seen: list[np.ndarray] = []
+
+    def score(self, agent):
+        calls["n"] += 1
+        s = real(self, agent)
+        if calls["n"] == 2:  # the fit: say it hurt Z
+            return {**s, "harmed_axes": [0], "admissible": False}
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        if calls["n"] == 4:  # the masked fit, after --resume
+            seen.append(agent_residuals(agent, self.groups["fast"][0])[0])
+        return s
+
+    monkeypatch.setattr(validation.Validator, "score", score)
+    out = tmp_path / "run"
+    first = train(cfg, out, progress=False, log=lambda s: None)
+    assert first["interrupted"]
+    assert [h["stage"] for h in first["validation"]] == ["untrained", "feedforward"]
+    rec = train(None, out, resume=True, progress=False, log=lambda s: None)
+    stages = [h["stage"] for h in rec["validation"]]
+    assert stages[:3] == ["untrained", "feedforward", MASKED_STAGE]
+    assert stages.count(MASKED_STAGE) == 1 and rec["validation"][2]["masked_axes"] == [0]
+    (res,) = seen
+    assert np.all(res[:, 0] == 0.0)  # Z: the base alone
+    assert np.all(np.any(res[:, 1:] != 0.0, axis=0))  # θx, θy: the fit's residual
+
+
 def test_more_bad_input_gives_one_line_errors(tmp_path, monkeypatch) -> None:
     from agents import feedforward
     from agents.train import train

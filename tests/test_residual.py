@@ -270,6 +270,56 @@ def test_a_diverged_or_saturating_checkpoint_is_not_admissible(
     assert not s["admissible"] and s["saturated_more"] == 1 and s["base_saturation"] == 9
 
 
+def test_a_checkpoint_that_hurts_one_axis_is_not_admissible(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The per-axis guard: Z 1.1 times its base in one guarded group, the other axes 0.5.
+
+    The fast group's mean over the axes is 0.7 and the score 0.567, under the
+    limit; the checkpoint is still refused and Z (axis 0) named as the harmed
+    axis. A run that diverged on θx alone marks θx only.
+    """
+    from agents import rollout, validation
+    from baselines import BatchResult
+
+    v = object.__new__(validation.Validator)
+    v.groups = {g: [object(), object()] for g in validation.GROUPS}
+    v.base = {g: np.ones((2, 3)) for g in validation.GROUPS}
+    v.base_saturation = {g: np.zeros(2, dtype=np.int64) for g in validation.GROUPS}
+    v.guarded = ["slow", "fast"]
+    n = 2 * len(validation.GROUPS)
+
+    def fake(rm: np.ndarray):
+        def run(agent, refs, params, seeds):
+            z = np.zeros((n, 3))
+            return BatchResult(rmse_measured=rm, rmse_true=rm, max_error_measured=z,
+                               max_error_true=z, effort_rms=z, effort_max=z,
+                               saturation_count=np.zeros(n, dtype=np.int64),
+                               probe_out_count=np.zeros(n, dtype=np.int64),
+                               diverged=np.zeros(n, dtype=bool))
+        return run
+
+    rm = np.full((n, 3), 0.5)
+    g = list(v.groups).index("fast")
+    rm[2 * g:2 * g + 2, 0] = 1.1  # Z on both "fast" curves
+    monkeypatch.setattr(rollout, "simulate_agent_batch", fake(rm))
+    s = v.score(None)
+    assert s["fast"] == pytest.approx(0.7) and s["score"] == pytest.approx((0.5 * 2 + 0.7) / 3)
+    assert s["axes"]["fast"] == pytest.approx([1.1, 0.5, 0.5])
+    assert s["harmed_axes"] == [0] and not s["admissible"]
+    rm3 = np.full((n, 3), 0.5)
+    rm3[2 * g, 1] = np.inf  # θx of one "fast" curve
+    monkeypatch.setattr(rollout, "simulate_agent_batch", fake(rm3))
+    s = v.score(None)
+    assert s["axes"]["fast"] == [0.5, float("inf"), 0.5] and s["fast"] == float("inf")
+    assert s["harmed_axes"] == [1] and not s["admissible"]
+    g = list(v.groups).index("train")  # the same harm in the unguarded training spread
+    rm2 = np.full((n, 3), 0.5)
+    rm2[2 * g:2 * g + 2, 0] = 1.1
+    monkeypatch.setattr(rollout, "simulate_agent_batch", fake(rm2))
+    s = v.score(None)
+    assert s["harmed_axes"] == [] and s["admissible"]
+
+
 def test_train_writes_the_best_agent_and_resumes(tmp_path: Path,
                                                 monkeypatch: pytest.MonkeyPatch,
                                                 capsys: pytest.CaptureFixture[str]) -> None:
