@@ -254,19 +254,38 @@ def _spawn(args: list[str], **kw) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
+# A worker that has imported everything and waits for one line on stdin before it runs
+# ``ztt`` with its arguments: the two workers of a study then start their trials together.
+_AT_BARRIER = ("import sys; import optuna, baselines, tuning.study, ztt.cli as cli; "
+               "print('ready', flush=True); sys.stdin.readline(); "
+               "sys.exit(cli.main(sys.argv[1:]))")
+
+
 def _two_workers(storage: str, tmp_path: Path, n: int = 40) -> None:
-    # batch 1 and 40 trials: seconds of work each, so the two processes overlap. On an
-    # empty numba cache a worker compiles for longer than that, and whichever finished
-    # compiling first ran every trial (seen once in CI): so one worker of a throwaway
-    # study compiles first, and the two start alike.
+    # 40 trials of 6 curves x 6 plants: about 2 s of work in all, so the two processes
+    # overlap once both have started. Started alike, they still did not always overlap:
+    # on an empty numba cache a worker compiles for longer than that (seen once in CI),
+    # and under load one process's start-up (imports) outlasted the other's 40 trials
+    # of 2 x 2 (seen once in CI). So one worker of a throwaway study compiles first, and
+    # each worker waits, with its imports done, until both are ready.
     warm = _spawn(["tune", "smc_ndo", "--n-trials", "1", "--batch", "1", "--sampler", "random",
                    "--storage", str(tmp_path / "warm.journal"), *TINY, "--seed", "0",
                    "--out", str(tmp_path / "warm")])
     _, err = warm.communicate(timeout=240)
     assert warm.returncode == 0, err[-2000:]
-    procs = [_spawn(["tune", "smc_ndo", "--n-trials", str(n), "--batch", "1", "--sampler",
-                     "random", "--storage", storage, "--study-name", "two", *TINY,
-                     "--seed", "0", "--out", str(tmp_path / f"w{i}")]) for i in range(2)]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    procs = [subprocess.Popen(
+        [PY, "-c", _AT_BARRIER, "tune", "smc_ndo", "--n-trials", str(n), "--batch", "1",
+         "--sampler", "random", "--storage", storage, "--study-name", "two", *TINY,
+         "--references", "6", "--plants", "6", "--seed", "0", "--out", str(tmp_path / f"w{i}")],
+        cwd=ROOT, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True) for i in range(2)]
+    for p in procs:
+        line = p.stdout.readline()
+        assert line.strip() == "ready", (line, p.stderr.read()[-2000:] if p.poll() else "")
+    for p in procs:
+        p.stdin.write("go\n")
+        p.stdin.flush()
     for p in procs:
         _, err = p.communicate(timeout=240)
         assert p.returncode == 0, err[-2000:]
