@@ -291,6 +291,14 @@ def _columns(curves: _Curves, i: int, e: np.ndarray, residual: np.ndarray,
     return cols
 
 
+def _lookahead_inputs(lay: dict[str, Any]) -> list[list[int]]:
+    """Per axis, the env-observation entries of its lookahead samples."""
+    from agents.features import feature_index
+
+    start = int(feature_index(lay, "reference")[0])  # the lookahead's first entry
+    return [[start + 3 * m + k for m in range(int(lay["lookahead"][0]))] for k in range(3)]
+
+
 def observation_inputs(lay: dict[str, Any]) -> list[list[int]]:
     """Per axis, the env-observation entries of the in-loop fit (``features="all"``).
 
@@ -307,12 +315,8 @@ def observation_inputs(lay: dict[str, Any]) -> list[list[int]]:
     -------
     list of 3 lists of int
     """
-    from agents.features import feature_index
-
-    start = int(feature_index(lay, "reference")[0])  # the lookahead's first entry
-    n_la = int(lay["lookahead"][0])
-    return [[k, 3 + k, 6 + k] + ([9 + k] if lay["has_ndo"] else [])
-            + [start + 3 * m + k for m in range(n_la)] for k in range(3)]
+    return [[k, 3 + k, 6 + k] + ([9 + k] if lay["has_ndo"] else []) + la
+            for k, la in enumerate(_lookahead_inputs(lay))]
 
 
 class _LinearPolicies:
@@ -435,12 +439,12 @@ def _fit_in_loop(cfg: AgentConfig, curves: _Curves, s: np.ndarray, squash: str, 
     is_la = np.array([j >= start for k in range(3) for j in loop.inputs[k]])
     rms_p = np.array([rms[j] for k in range(3) for j in loop.inputs[k]])
     live = rms_p > 0.0  # an entry that is always 0 (e.g. base "none") gets no weight
+    idx = np.flatnonzero(live)
     delta = np.where(is_la, 0.3, 0.03) / np.where(live, rms_p, 1.0)
     best = curves.ratio(errs)
     ratios = [best.tolist()]
     peak = np.zeros(3)
     for it in range(iters + 1):
-        idx = np.flatnonzero(live)
         cols_e, _ = loop.errors([theta + delta[j] * np.eye(n_par)[j] for j in idx])
         cols = [[(cols_e[c][i] - errs[i]) / delta[j] for c, j in enumerate(idx)]
                 for i in range(len(errs))]
@@ -611,13 +615,10 @@ def load_feedforward(model: Any, fit: FeedforwardFit, lay: dict[str, Any],
         raise ValueError(f"the fit was made through {fit.squash!r}, but this learner's actor "
                          f"squashes with {want!r}")
     idx = feature_index(lay, features)
-    n_la = int(lay["lookahead"][0])
-    start = int(feature_index(lay, "reference")[0])  # the lookahead's first entry
     if fit.inputs is not None and fit.inputs != observation_inputs(lay):
         raise ValueError(f"the fit weighs observation entries {fit.inputs} of another layout; "
                          f"this env's are {observation_inputs(lay)}")
-    inputs = (fit.inputs if fit.inputs is not None
-              else [[start + 3 * m + k for m in range(n_la)] for k in range(3)])
+    inputs = fit.inputs if fit.inputs is not None else _lookahead_inputs(lay)
     if fit.weights.shape != (3, len(inputs[0])):
         raise ValueError(f"feed-forward weights have shape {fit.weights.shape}; its inputs "
                          f"need (3, {len(inputs[0])})")

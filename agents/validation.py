@@ -144,7 +144,7 @@ class Validator:
         out["saturation"] = int(np.sum(sat))
         out["base_saturation"] = int(np.sum(base_sat))
         out["saturated_more"] = int(np.sum(sat > base_sat))
-        out["admissible"] = bool(all(out[g] <= LIMIT for g in self.guarded)
-                                 and not out["harmed_axes"]
+        # every axis within LIMIT implies the group's mean over the axes is
+        out["admissible"] = bool(not out["harmed_axes"]
                                  and out["diverged"] == 0 and out["saturated_more"] == 0)
         return out

@@ -248,17 +248,19 @@ def test_cli_tune_writes_bench_gains(tmp_path, capsys):
     assert [t.number for t in study.get_trials()] == list(range(9))
 
 
-def _spawn(args: list[str], **kw) -> subprocess.Popen:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen([PY, "-m", "ztt.cli", *args], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
-
-
 # A worker that has imported everything and waits for one line on stdin before it runs
 # ``ztt`` with its arguments: the two workers of a study then start their trials together.
 _AT_BARRIER = ("import sys; import optuna, baselines, tuning.study, ztt.cli as cli; "
                "print('ready', flush=True); sys.stdin.readline(); "
                "sys.exit(cli.main(sys.argv[1:]))")
+
+
+def _spawn(args: list[str], at_barrier: bool = False, **kw) -> subprocess.Popen:
+    """Run ``ztt *args`` in a subprocess; ``at_barrier``: as :data:`_AT_BARRIER` does."""
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    program = [PY, "-c", _AT_BARRIER] if at_barrier else [PY, "-m", "ztt.cli"]
+    return subprocess.Popen([*program, *args], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
 def _two_workers(storage: str, tmp_path: Path, n: int = 40) -> None:
@@ -273,13 +275,11 @@ def _two_workers(storage: str, tmp_path: Path, n: int = 40) -> None:
                    "--out", str(tmp_path / "warm")])
     _, err = warm.communicate(timeout=240)
     assert warm.returncode == 0, err[-2000:]
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    procs = [subprocess.Popen(
-        [PY, "-c", _AT_BARRIER, "tune", "smc_ndo", "--n-trials", str(n), "--batch", "1",
-         "--sampler", "random", "--storage", storage, "--study-name", "two", *TINY,
-         "--references", "6", "--plants", "6", "--seed", "0", "--out", str(tmp_path / f"w{i}")],
-        cwd=ROOT, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True) for i in range(2)]
+    procs = [_spawn(["tune", "smc_ndo", "--n-trials", str(n), "--batch", "1", "--sampler",
+                     "random", "--storage", storage, "--study-name", "two", *TINY,
+                     "--references", "6", "--plants", "6", "--seed", "0",
+                     "--out", str(tmp_path / f"w{i}")], at_barrier=True, stdin=subprocess.PIPE)
+             for i in range(2)]
     for p in procs:
         line = p.stdout.readline()
         assert line.strip() == "ready", (line, p.stderr.read()[-2000:] if p.poll() else "")
