@@ -18,8 +18,8 @@ import numpy as np
 
 from ztt_env.validation import check_int
 
-__all__ = ["ALGOS", "BASES", "FEATURES", "INITS", "CURVES", "AgentConfig", "read_gains_file",
-           "base_controller"]
+__all__ = ["ALGOS", "BASES", "FEATURES", "INITS", "CURVES", "LOOKAHEAD_SAMPLES", "AgentConfig",
+           "default_lookahead", "read_gains_file", "base_controller"]
 
 #: Algorithms by name (SAC is the default).
 ALGOS: tuple[str, ...] = ("sac", "td3", "ppo")
@@ -29,9 +29,21 @@ BASES: tuple[str, ...] = ("smc_ndo", "smc", "pid", "none")
 FEATURES: tuple[str, ...] = ("all", "reference")
 #: Training/validation curve families (see :mod:`agents.validation`).
 CURVES: tuple[str, ...] = ("bands+moves", "bands", "single")
+#: Spacing of the default reference lookahead [plant samples] (10 ms at 10 kHz), whatever
+#: the agent's rate (``control_decimation``).
+LOOKAHEAD_SAMPLES: int = 100
 #: Initialisations of the actor before RL: ``"zero"`` (the base alone) or ``"lstsq"`` (a
 #: linear policy fitted by least squares on training curves, :mod:`agents.feedforward`).
 INITS: tuple[str, ...] = ("lstsq", "zero")
+
+
+def default_lookahead(control_decimation: int) -> tuple[int, int]:
+    """Return the default lookahead ``(5, spacing)`` for an agent step of ``control_decimation``.
+
+    Five samples :data:`LOOKAHEAD_SAMPLES` plant samples apart (10-50 ms
+    ahead), the spacing in agent steps, at least 1.
+    """
+    return 5, max(1, round(LOOKAHEAD_SAMPLES / int(control_decimation)))
 
 
 def _nonneg(name: str, value: Any) -> float:
@@ -159,9 +171,16 @@ class AgentConfig:
     randomize : bool
         Train on domain-randomised plants (docs/model.md §2) as well.
     control_decimation : int
-        Plant samples per agent step.
-    lookahead : tuple of 2 int
-        ``(n, spacing)`` of the reference lookahead in the observation.
+        Plant samples per agent step. Default 1: the residual acts at the
+        plant's 10 kHz, every sample, like the base controller (the env's
+        own default is 10, 1 kHz). A linear feedback residual held over 10
+        samples cannot do what one updated every sample does (docs/agents.md,
+        "Why the agent acts at 10 kHz").
+    lookahead : tuple of 2 int, optional
+        ``(n, spacing)`` of the reference lookahead in the observation, the
+        spacing in agent steps; None (the default): 5 samples every
+        :data:`LOOKAHEAD_SAMPLES` plant samples (10 ms, 10-50 ms ahead),
+        i.e. ``(5, max(1, round(100 / control_decimation)))``.
     hyper : dict
         Learner hyperparameters (see :func:`agents.residual.default_hyper`).
     val_every : int
@@ -190,8 +209,8 @@ class AgentConfig:
     episode_duration: float = 2.0
     reference_options: dict[str, Any] = field(default_factory=dict)
     randomize: bool = True
-    control_decimation: int = 10
-    lookahead: tuple[int, int] = (5, 10)
+    control_decimation: int = 1
+    lookahead: tuple[int, int] | None = None
     hyper: dict[str, Any] = field(default_factory=dict)
     val_every: int = 50_000
     val_curves: int = 4
@@ -237,7 +256,8 @@ class AgentConfig:
         if self.reward_weights is not None:
             object.__setattr__(self, "reward_weights",
                                tuple(float(x) for x in self.reward_weights))
-        object.__setattr__(self, "lookahead", tuple(int(x) for x in self.lookahead))
+        la = default_lookahead(self.control_decimation) if self.lookahead is None else self.lookahead
+        object.__setattr__(self, "lookahead", tuple(int(x) for x in la))
         if not (math.isfinite(self.episode_duration) and self.episode_duration > 0):
             raise ValueError(f"episode_duration={self.episode_duration!r} must be > 0 [s]")
         if self.gains is not None and self.base != "none":
@@ -257,8 +277,15 @@ class AgentConfig:
         return base_controller(self.base, self.gains, dt)
 
     def replace(self, **changes: Any) -> AgentConfig:
-        """Return a copy with ``changes`` applied (validated again)."""
+        """Return a copy with ``changes`` applied (validated again).
+
+        A new ``control_decimation`` without a ``lookahead`` re-derives the
+        lookahead if it was the default one, so that it stays 10-50 ms ahead.
+        """
         d = asdict(self)
+        if ("control_decimation" in changes and "lookahead" not in changes
+                and tuple(self.lookahead) == default_lookahead(self.control_decimation)):
+            d["lookahead"] = None
         d.update(changes)
         return AgentConfig(**d)
 
@@ -284,6 +311,7 @@ class AgentConfig:
         d.setdefault("curves", "single")
         d.setdefault("features", "reference")
         d.setdefault("critic_features", d.get("features", "reference"))
+        d.setdefault("control_decimation", 10)  # the agents' default until it became 1
         for k in ("residual_scale", "reward_weights", "lookahead"):
             if d.get(k) is not None:
                 d[k] = tuple(d[k])

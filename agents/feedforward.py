@@ -58,8 +58,9 @@ __all__ = ["FeedforwardFit", "lookahead_features", "observation_inputs", "fit_fe
 
 #: Default number of training curves (and plants) of the fit.
 INIT_CURVES = 48
-#: Default number of Gauss-Newton steps after the linear fit.
-INIT_ITERS = 6
+#: Default number of Gauss-Newton steps after the linear fit (chosen on validation with the
+#: agent at the plant's rate: 12 steps 0.570, 6 steps 0.631; docs/agents.md).
+INIT_ITERS = 12
 
 
 @dataclass

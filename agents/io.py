@@ -93,11 +93,26 @@ class ResidualAgent:
         numpy.ndarray, shape (n, 3), float64
             Actions in [-1, 1].
         """
+        import torch as th
+
         o = np.asarray(obs, dtype=np.float32)
         if o.ndim != 2 or o.shape[1] != self.layout["obs_dim"]:
             raise ValueError(f"observations have shape {o.shape}; this agent takes (n, "
                              f"{self.layout['obs_dim']})")
-        a, _ = self.model.predict(o[:, self.index], deterministic=True)
+        # SB3's ``policy.predict(obs, deterministic=True)`` step by step, the same arithmetic
+        # (tested bit for bit), without the per-call eval-mode switch and input checks that
+        # cost most of a step with the agent at the plant's 10 kHz
+        pol = self.model.policy
+        if pol.training:
+            pol.set_training_mode(False)
+        with th.no_grad():
+            a = pol._predict(th.as_tensor(np.ascontiguousarray(o[:, self.index]),
+                                          device=pol.device), deterministic=True)
+        a = a.cpu().numpy().reshape((-1, *pol.action_space.shape))
+        if pol.squash_output:
+            a = pol.unscale_action(a)
+        else:
+            a = np.clip(a, pol.action_space.low, pol.action_space.high)
         return np.asarray(a, dtype=np.float64)
 
     def check_env_layout(self, env_layout: dict[str, Any]) -> None:

@@ -186,6 +186,9 @@ def default_hyper(algo: str, n_envs: int, init: str = "zero") -> dict[str, Any]:
     if algo in ("sac", "td3"):
         return {"actor_net": [], "critic_net": [64, 64], "learning_rate": 3e-4,
                 "batch_size": 256, "buffer_size": 300_000, "gamma": 0.95, "tau": 0.005,
+                # learning_starts: env steps summed over the sub-envs, ten 2.7 s episodes at
+                # 1 kHz; not re-tuned for the 10 kHz agent, where each of 16 sub-envs runs 6 %
+                # of one episode before learning starts (docs/agents.md)
                 "utd": 0.125, "learning_starts": 10 * 2700, "critic_warmup": 2000,
                 "init_std": 0.05, "per_axis": True, "init_curves": INIT_CURVES,
                 "init_iters": INIT_ITERS, "actor_learning_rate": 1e-5 if init == "lstsq" else None}

@@ -210,3 +210,23 @@ def test_tiny_training_run(algo: str, tmp_path) -> None:
     for deterministic in (True, False):
         action, _ = model.predict(obs, deterministic=deterministic)
         assert action.shape == (n, 3) and np.all(np.abs(action) <= 1.0)
+
+
+def test_the_default_lookahead_looks_10_to_50_ms_ahead_at_any_agent_rate() -> None:
+    """The agent's lookahead is set in plant time: 5 samples 10 ms apart, whether the
+    agent acts every plant sample (its default) or every 10 (the env's default)."""
+    from agents.config import AgentConfig
+    from agents.envs import make_training_env, resolve_settings
+
+    for decimation, spacing in ((1, 100), (10, 10), (3, 33)):
+        cfg = AgentConfig(control_decimation=decimation, n_envs=1, episode_duration=0.1,
+                          reward_weights=(1.0, 1.0, 1.0))
+        assert cfg.lookahead == (5, spacing)
+        venv = make_training_env(cfg, resolve_settings(cfg)).venv.venv.venv
+        offsets = np.asarray(venv.task.la_offsets) * 1e-4  # [s] at the plant's 10 kHz
+        np.testing.assert_allclose(offsets, spacing * decimation * 1e-4 * np.arange(1, 6))
+        if decimation in (1, 10):
+            np.testing.assert_allclose(offsets, [0.01, 0.02, 0.03, 0.04, 0.05])
+    assert AgentConfig(lookahead=(3, 4)).lookahead == (3, 4)  # given: kept as it is
+    assert AgentConfig().replace(control_decimation=10).lookahead == (5, 10)
+    assert AgentConfig(lookahead=(3, 4)).replace(control_decimation=10).lookahead == (3, 4)

@@ -25,7 +25,8 @@ BENCH = ["bench", "--quick", "--experiments", "tracking", "--references", "star"
 def _untrained_agent(directory: Path) -> Path:
     """Save an untrained SAC agent over SMC-NDO (paper gains); its residual is exactly 0."""
     cfg = AgentConfig(algo="sac", n_envs=2, timesteps=300, episode_duration=0.1, val_curves=1,
-                      val_every=200, reward_weights=(1.0, 1.0, 1.0), hyper=SHORT)
+                      val_every=200, reward_weights=(1.0, 1.0, 1.0), hyper=SHORT,
+                      control_decimation=10)
     settings = resolve_settings(cfg)
     env = make_training_env(cfg, settings)
     lay = env_layout(env.venv.venv.venv)

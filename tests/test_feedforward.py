@@ -34,7 +34,7 @@ SHORT = {"learning_starts": 100, "critic_warmup": 20, "buffer_size": 5000, "batc
 
 def _cfg(algo: str = "sac", **kw) -> AgentConfig:
     base = {"algo": algo, "n_envs": 2, "timesteps": 300, "episode_duration": 0.3,
-            "val_curves": 1, "reward_weights": (1.0, 1.0, 1.0),
+            "val_curves": 1, "reward_weights": (1.0, 1.0, 1.0), "control_decimation": 10,
             "hyper": {"n_steps": 64, "batch_size": 64, "n_epochs": 1} if algo == "ppo"
             else SHORT}
     base.update(kw)
@@ -116,7 +116,8 @@ def test_fit_generalises_to_validation_curves() -> None:
     from baselines import simulate
     from ztt_env.protocol import random_references, reference_seeds
 
-    cfg = AgentConfig(episode_duration=1.0, features="reference", curves="bands")
+    cfg = AgentConfig(episode_duration=1.0, features="reference", curves="bands",
+                      control_decimation=10)
     fit = fit_feedforward(cfg, n_curves=4, iters=1)
     assert np.all(np.asarray(fit.ratio[-1]) < 1.0)  # the training objective went down
     refs = random_references("validation", reference_seeds("validation", 4, seed=1),
@@ -148,7 +149,7 @@ def test_in_loop_runs_on_the_lookahead_equal_the_open_loop_ones() -> None:
     """The in-loop runner (the compiled vector env, a numpy policy per sub-env, the
     residual replayed through ``simulate``) gives, for weights on the lookahead only,
     the errors of the open-loop path (numpy features of the reference + ``simulate``)."""
-    cfg = AgentConfig(episode_duration=0.4)
+    cfg = AgentConfig(episode_duration=0.4, control_decimation=10)
     curves = _Curves(cfg, 3, 0)
     lay = _probe_layout(cfg)
     scale = np.array([0.99, 63.0, 2.55])
@@ -230,7 +231,7 @@ def test_in_loop_fit_feeds_back_and_carries_over_to_validation_curves() -> None:
 def test_default_bound_is_three_times_the_envs() -> None:
     """The documented bound of a fitted SMC-NDO agent: 3 x (0.33, 21, 0.85) effort units,
     the same from the fit, from ``resolve_settings`` and for ``ztt train``."""
-    cfg = AgentConfig(episode_duration=0.5)
+    cfg = AgentConfig(episode_duration=0.5, control_decimation=10)
     fit = fit_feedforward(cfg, n_curves=2, iters=0)
     np.testing.assert_allclose(fit.scale, [0.99, 63.0, 2.55])
     np.testing.assert_allclose(resolve_settings(cfg)["residual_scale"], [0.99, 63.0, 2.55])
@@ -243,7 +244,7 @@ def test_default_bound_is_three_times_the_envs() -> None:
 def test_curves_are_training_curves() -> None:
     from ztt_env.protocol import TRAIN_REFERENCE_SEEDS
 
-    c = _Curves(AgentConfig(episode_duration=0.2), 3, seed=0)
+    c = _Curves(AgentConfig(episode_duration=0.2, control_decimation=10), 3, seed=0)
     assert all(r.info["seed"] in TRAIN_REFERENCE_SEEDS for r in c.refs)
 
 
@@ -302,7 +303,7 @@ def test_relative_reward_is_zero_for_the_zero_residual() -> None:
     """With a zero residual the agent's run is the base's (``baselines.simulate`` of the
     same curve, plant and noise), so the relative reward is 0 up to float32 rounding;
     with a residual it is the plain reward minus the same base reward."""
-    cfg = AgentConfig(n_envs=3, episode_duration=0.2)
+    cfg = AgentConfig(n_envs=3, episode_duration=0.2, control_decimation=10)
     settings = resolve_settings(cfg)
     rel = make_training_env(cfg, settings)
     plain = make_training_env(cfg.replace(relative_reward=False), settings)
@@ -490,6 +491,6 @@ def test_ctrl_c_before_the_first_checkpoint_exits_130(tmp_path, monkeypatch, cap
 
     monkeypatch.setattr(validation.Validator, "score", interrupted)
     code = main(["train", "--init", "zero", "--n-envs", "2", "--timesteps", "200",
-                 "--no-progress", "--out", str(tmp_path / "run")])
+                 "--control-decimation", "10", "--no-progress", "--out", str(tmp_path / "run")])
     assert code == 130
     assert "nothing in" in capsys.readouterr().err

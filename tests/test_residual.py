@@ -18,6 +18,7 @@ from agents.io import ResidualAgent, default_agent_path, load_agent, save_agent 
 from agents.residual import build_for_config, residual_is_zero  # noqa: E402
 from agents.rollout import agent_residuals, simulate_agent  # noqa: E402
 from baselines import simulate  # noqa: E402
+from ztt_env.params import StageParams  # noqa: E402
 from ztt_env.references import make_reference  # noqa: E402
 
 SHORT = {"learning_starts": 100, "critic_warmup": 20, "buffer_size": 5000, "batch_size": 64,
@@ -28,6 +29,7 @@ PPO_SHORT = {"n_steps": 64, "batch_size": 64, "n_epochs": 1}
 def _cfg(algo: str = "sac", **kw) -> AgentConfig:
     base = {"algo": algo, "n_envs": 2, "timesteps": 300, "episode_duration": 0.1,
             "val_curves": 1, "val_every": 200, "reward_weights": (1.0, 1.0, 1.0),
+            "control_decimation": 10,
             "hyper": PPO_SHORT if algo == "ppo" else SHORT}
     base.update(kw)
     return AgentConfig(**base)
@@ -54,6 +56,23 @@ def _perturb(agent: ResidualAgent, scale: float = 5.0) -> None:
 
 
 @pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
+def test_act_is_sb3s_deterministic_predict_bit_for_bit(algo: str) -> None:
+    """``ResidualAgent.act`` skips SB3's per-call checks but gives its actions exactly,
+    inside and at the bound, also after the model was put in training mode."""
+    agent, _ = _agent(algo)
+    _perturb(agent, 0.5)
+    rng = np.random.default_rng(0)
+    obs = rng.normal(0.0, 3.0, (64, agent.layout["obs_dim"])).astype(np.float32)
+    want, _ = agent.model.predict(obs[:, agent.index], deterministic=True)
+    got = agent.act(obs)
+    assert np.array_equal(got, np.asarray(want, dtype=np.float64))
+    assert np.any(np.abs(got) < 0.9) and np.any(np.abs(got) == 1.0)
+    assert got.dtype == np.float64
+    agent.model.policy.set_training_mode(True)
+    assert np.array_equal(agent.act(obs), got)
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
 def test_untrained_agent_is_its_base_bit_for_bit(algo: str) -> None:
     agent, _ = _agent(algo)
     assert residual_is_zero(agent.model)
@@ -65,14 +84,15 @@ def test_untrained_agent_is_its_base_bit_for_bit(algo: str) -> None:
     assert np.array_equal(got.metrics.rmse_true, want.metrics.rmse_true)
 
 
-@pytest.mark.parametrize(("features", "size"), [("reference", 0.3), ("all", 0.01)])
-def test_replay_equals_the_env_run(features: str, size: float) -> None:
+@pytest.mark.parametrize(("features", "size", "decimation"),
+                         [("reference", 0.3, 10), ("all", 0.01, 10), ("all", 0.01, 1)])
+def test_replay_equals_the_env_run(features: str, size: float, decimation: int) -> None:
     """The env's own state after the agent's run equals the replay through simulate,
     with a feed-forward and with weights on the fed-back entries (small enough that the
-    loop neither diverges nor ends early)."""
+    loop neither diverges nor ends early), at 1 kHz and at the plant's 10 kHz."""
     from ztt_env.envs import ZTTStageVectorEnv
 
-    agent, _ = _agent("sac", features=features)
+    agent, _ = _agent("sac", features=features, control_decimation=decimation)
     _perturb(agent, size)
     ref = make_reference("star", duration=0.2)
     ended: list[bool] = []
@@ -415,3 +435,32 @@ def test_eval_md_header_says_what_ran() -> None:
     both = {**nominal, "randomised": {"plant_seeds": list(TEST_PLANT_SEEDS), "noise_seeds": [0]}}
     md = markdown({"agent": "a", "cells": [], "score": {}, "runs": both})
     assert f"the {len(TEST_PLANT_SEEDS)} test plants" in md and seeds in md
+
+
+def test_a_residual_at_the_plant_rate_turns_one_controller_into_another() -> None:
+    """``benchmarks/residual_rate.py``: with the env's agent acting every sample
+    (``control_decimation=1``), the residual ``u_B - u_A`` computed on the live
+    measurements makes the run of A the run of B, as ``baselines.simulate`` of B
+    gives it (same plant and noise); held over 10 samples, it is not."""
+    import importlib.util
+
+    from baselines import make_controller
+    from baselines.smc_ndo import SMCNDOGains
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "residual_rate.py"
+    spec = importlib.util.spec_from_file_location("residual_rate", path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    a = make_controller("smc_ndo")
+    g = SMCNDOGains.paper()
+    b = make_controller("smc_ndo", gains={**vars(g), "l": 400.0, "a1": 1.0})
+    ref = make_reference("star", duration=0.2)
+    plant = StageParams().randomize(np.random.default_rng(5))
+    want = (simulate(ref, b, plant, seed=4).metrics.rmse_true
+            / simulate(ref, a, plant, seed=4).metrics.rmse_true)
+    assert not np.allclose(want, 1.0, rtol=1e-2)  # B is another controller on this run
+    ratio, _ = mod.run([ref], [plant], [4], a, b, 1, np.full(3, np.inf))
+    np.testing.assert_allclose(ratio[0], want, rtol=1e-9)
+    held, _ = mod.run([ref], [plant], [4], a, b, 10, np.full(3, np.inf))
+    assert not np.allclose(held[0], want, rtol=1e-2)

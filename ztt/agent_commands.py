@@ -98,6 +98,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                             ("init", args.init), ("curves", args.curves),
                             ("timesteps", args.timesteps),
                             ("residual_scale", args.residual_scale),
+                            ("control_decimation", args.control_decimation),
                             ("val_every", args.val_every)) if v is not None}
     if args.gains:
         base = args.base
@@ -195,6 +196,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--reference-options", default=None,
                    help="JSON options of the random training curves, e.g. "
                         "'{\"max_freq\": 4.0}' (see ztt_env.references.make_reference)")
+    p.add_argument("--control-decimation", type=_positive_int, default=None,
+                   help="plant samples (0.1 ms each) per agent step (default "
+                        f"{d.control_decimation}: the agent acts every sample, at the plant's "
+                        "10 kHz; 10: at 1 kHz, the env's default); the lookahead stays "
+                        "10-50 ms ahead")
     p.add_argument("--val-every", type=_positive_int, default=None,
                    help=f"env steps between validations (default {d.val_every})")
     p.add_argument("--out", default="results/agent", help="output directory")
