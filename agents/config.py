@@ -256,7 +256,9 @@ class AgentConfig:
         if self.reward_weights is not None:
             object.__setattr__(self, "reward_weights",
                                tuple(float(x) for x in self.reward_weights))
-        la = default_lookahead(self.control_decimation) if self.lookahead is None else self.lookahead
+        la = self.lookahead
+        if la is None:
+            la = default_lookahead(self.control_decimation)
         object.__setattr__(self, "lookahead", tuple(int(x) for x in la))
         if not (math.isfinite(self.episode_duration) and self.episode_duration > 0):
             raise ValueError(f"episode_duration={self.episode_duration!r} must be > 0 [s]")
