@@ -17,7 +17,7 @@ import numpy as np
 
 from agents.envs import env_kwargs, env_layout
 
-__all__ = ["agent_residuals", "simulate_agent", "simulate_agent_batch"]
+__all__ = ["replay_env", "agent_residuals", "simulate_agent", "simulate_agent_batch"]
 
 
 def _check_plants(params: Any, seeds: Any) -> tuple[list[Any], list[int]]:
@@ -37,6 +37,47 @@ def _check_plants(params: Any, seeds: Any) -> tuple[list[Any], list[int]]:
         if isinstance(s, bool) or s < 0:
             raise ValueError(f"seed={s!r} must be an integer >= 0")
     return plist, [int(s) for s in slist]
+
+
+def replay_env(config: Any, env_settings: dict[str, Any], refs: list[Any], plants: list[Any],
+               seeds: list[int]) -> Any:
+    """Return a reset native vector env whose run ``i`` is ``baselines.simulate``'s.
+
+    Sub-env ``i`` runs ``refs[i]`` on ``plants[i]`` with the sensor-noise
+    stream of ``simulate(seed=seeds[i])`` and the closed loop's divergence
+    guard as its error bound, so that residuals applied through it replay
+    exactly through ``simulate(residual=...)``.
+
+    Parameters
+    ----------
+    config : AgentConfig
+        Base controller, ``control_decimation``, lookahead and the other env settings.
+    env_settings : dict
+        ``residual_scale`` (3,) [effort units] and ``reward_weights`` (3,).
+    refs, plants, seeds : list
+        Per run, the reference, the ``StageParams`` and the noise seed (equal lengths).
+
+    Returns
+    -------
+    ztt_env.envs.ZTTStageVectorEnv
+    """
+    from baselines.closed_loop import DEFAULT_GUARD
+    from ztt_env.envs import ZTTStageVectorEnv
+    from ztt_env.plant.rng import seed_states
+
+    n = len(refs)
+    kw = env_kwargs(config, env_settings, reference=refs[0], randomize=None,
+                    error_bound=DEFAULT_GUARD)
+    kw.pop("reference_options", None)
+    kw.pop("episode_duration", None)
+    env = ZTTStageVectorEnv(n, **kw)
+    if n == 1:  # the env takes one value, not a list of one
+        env.reset(seed=0, options={"plant_params": plants[0]})
+    else:
+        env.reset(seed=0, options={"reference": refs, "plant_params": plants})
+    for i in range(n):  # run i with the noise stream of simulate(seed=seeds[i])
+        env.task.batch.reset_one(i, seed_state=seed_states([seeds[i]])[0])
+    return env
 
 
 def agent_residuals(agent: Any, reference: Any, params: Any = None,
@@ -65,10 +106,6 @@ def agent_residuals(agent: Any, reference: Any, params: Any = None,
         Per run, the residual effort per plant sample of its reference
         [effort units] (0 after an early end).
     """
-    from baselines.closed_loop import DEFAULT_GUARD
-    from ztt_env.envs import ZTTStageVectorEnv
-    from ztt_env.plant.rng import seed_states
-
     plist, slist = _check_plants(params, seeds)
     refs = list(reference) if isinstance(reference, (list, tuple)) else [reference]
     if len(plist) == 1 and len(refs) > 1:
@@ -79,19 +116,9 @@ def agent_residuals(agent: Any, reference: Any, params: Any = None,
         raise ValueError(f"got {len(refs)} references for {len(plist)} runs; give one or one "
                          "per run")
     n = len(plist)
-    kw = env_kwargs(agent.config, agent.env_settings, reference=refs[0], randomize=None,
-                    error_bound=DEFAULT_GUARD)
-    kw.pop("reference_options", None)
-    kw.pop("episode_duration", None)
-    env = ZTTStageVectorEnv(n, **kw)
+    env = replay_env(agent.config, agent.env_settings, refs, plist, slist)
     agent.check_env_layout(env_layout(env))
-    if n == 1:
-        env.reset(seed=0, options={"plant_params": plist[0]})
-    else:
-        env.reset(seed=0, options={"reference": refs, "plant_params": plist})
     task = env.task
-    for i in range(n):  # run i with the noise stream of simulate(seed=slist[i])
-        task.batch.reset_one(i, seed_state=seed_states([slist[i]])[0])
     obs = task.observe()
     decim = task.decim
     lengths = np.array([r.n_steps for r in refs])

@@ -34,12 +34,10 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from agents.config import AgentConfig, read_gains_file  # noqa: E402
-from agents.envs import curve_bands, default_bound, env_kwargs  # noqa: E402
+from agents.envs import curve_bands, default_bound  # noqa: E402
+from agents.rollout import replay_env  # noqa: E402
 from baselines import kernels as K  # noqa: E402
 from baselines import make_controller, simulate  # noqa: E402
-from baselines.closed_loop import DEFAULT_GUARD  # noqa: E402
-from ztt_env.envs import ZTTStageVectorEnv  # noqa: E402
-from ztt_env.plant.rng import seed_states  # noqa: E402
 from ztt_env.protocol import band_references, reference_seeds, training_plants  # noqa: E402
 
 OUT = Path("results") / "residual_rate.json"
@@ -89,18 +87,10 @@ def run(refs: list[Any], plants: list[Any], seeds: list[int], paper: Any, other:
     if not np.array_equal(paper.pack(), make_controller("smc_ndo").pack()):
         raise ValueError("paper must be SMC-NDO with the paper's gains (the env's base here)")
     n = len(refs)
-    cfg = AgentConfig(control_decimation=1)
-    kw = env_kwargs(cfg, {"residual_scale": [BIG] * 3, "reward_weights": [1 / 3] * 3},
-                    reference=refs[0], randomize=None, error_bound=DEFAULT_GUARD)
-    kw.pop("reference_options", None)
-    kw.pop("episode_duration", None)
-    env = ZTTStageVectorEnv(n, **kw)
-    one = n == 1  # the env takes one value, not a list of one
-    env.reset(seed=0, options={"reference": refs[0] if one else refs,
-                               "plant_params": plants[0] if one else plants})
+    env = replay_env(AgentConfig(control_decimation=1),
+                     {"residual_scale": [BIG] * 3, "reward_weights": [1 / 3] * 3},
+                     refs, plants, seeds)
     task = env.task
-    for i in range(n):  # run i with the noise stream of simulate(seed=seeds[i])
-        task.batch.reset_one(i, seed_state=seed_states([seeds[i]])[0])
     st = task.batch.st
     cp_p, cp_o = paper.pack(), other.pack()
     cs_p, cs_o = np.zeros((n, K.N_CSTATE)), np.zeros((n, K.N_CSTATE))

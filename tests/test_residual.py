@@ -90,7 +90,7 @@ def test_replay_equals_the_env_run(features: str, size: float, decimation: int) 
     """The env's own state after the agent's run equals the replay through simulate,
     with a feed-forward and with weights on the fed-back entries (small enough that the
     loop neither diverges nor ends early), at 1 kHz and at the plant's 10 kHz."""
-    from ztt_env.envs import ZTTStageVectorEnv
+    from agents.rollout import replay_env
 
     agent, _ = _agent("sac", features=features, control_decimation=decimation)
     _perturb(agent, size)
@@ -100,17 +100,7 @@ def test_replay_equals_the_env_run(features: str, size: float, decimation: int) 
     assert np.abs(res).max() > 0 and ended == [False]
     out = simulate(ref, agent.controller(), seed=3, residual=res[0])
     # run the env again by hand, one step per agent action, and compare the final pose
-    from agents.envs import env_kwargs
-    from baselines.closed_loop import DEFAULT_GUARD
-    from ztt_env.plant.rng import seed_states
-
-    kw = env_kwargs(agent.config, agent.env_settings, reference=ref, randomize=None,
-                    error_bound=DEFAULT_GUARD)
-    kw.pop("reference_options", None)
-    kw.pop("episode_duration", None)
-    env = ZTTStageVectorEnv(1, **kw)
-    env.reset(seed=0)
-    env.task.batch.reset_one(0, seed_state=seed_states([3])[0])
+    env = replay_env(agent.config, agent.env_settings, [ref], [StageParams()], [3])
     obs = env.task.observe()
     decim = env.task.decim
     m = ref.n_steps // decim - 1
