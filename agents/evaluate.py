@@ -26,10 +26,10 @@ import numpy as np
 
 from agents.rollout import agent_residuals, simulate_agent, simulate_agent_batch
 from ztt_env.files import write_text_atomic
+from ztt_env.paper import AXES
 
 __all__ = ["simulate_agent", "simulate_agent_batch", "run_eval", "write_eval", "markdown"]
 
-AXES = ("Z", "theta_x", "theta_y")
 UNITS = ("um", "urad", "urad")
 #: Sensor-noise seed of every run on a randomised test plant.
 RANDOMISED_NOISE_SEED = 0
