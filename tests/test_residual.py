@@ -16,7 +16,7 @@ from agents.config import AgentConfig  # noqa: E402
 from agents.envs import env_layout, make_training_env, resolve_settings  # noqa: E402
 from agents.io import ResidualAgent, default_agent_path, load_agent, save_agent  # noqa: E402
 from agents.residual import build_for_config, residual_is_zero  # noqa: E402
-from agents.rollout import agent_residuals, simulate_agent  # noqa: E402
+from agents.rollout import agent_residuals, simulate_agent, simulate_agent_batch  # noqa: E402
 from baselines import simulate  # noqa: E402
 from ztt_env.params import StageParams  # noqa: E402
 from ztt_env.references import make_reference  # noqa: E402
@@ -55,21 +55,31 @@ def _perturb(agent: ResidualAgent, scale: float = 5.0) -> None:
             lin.bias.copy_(scale * th.randn(lin.bias.shape, generator=g))
 
 
+#: Float32 agreement of two evaluations of one policy net that may sum in another order
+#: (another CPU's kernels, another batch shape): float32's eps is 1.19e-7, and a layer
+#: of width w reorders a sum of w terms, an error of at most about w * eps of the sum of
+#: the terms' magnitudes; with SB3's 256-wide layers and |action| <= 1 behind a tanh or
+#: a clip, 1e-5 (about 84 ulps at 1.0) bounds that and is far below a real difference.
+FLOAT32_POLICY_ATOL = 1e-5
+
+
 @pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
-def test_act_is_sb3s_deterministic_predict_bit_for_bit(algo: str) -> None:
-    """``ResidualAgent.act`` skips SB3's per-call checks but gives its actions exactly,
-    inside and at the bound, also after the model was put in training mode."""
+def test_act_is_sb3s_deterministic_predict(algo: str) -> None:
+    """``ResidualAgent.act`` skips SB3's per-call checks but gives its actions, inside
+    and at the bound, also after the model was put in training mode (equal within
+    float32 rounding: the two may run their matrix products with other kernels)."""
     agent, _ = _agent(algo)
     _perturb(agent, 0.5)
     rng = np.random.default_rng(0)
     obs = rng.normal(0.0, 3.0, (64, agent.layout["obs_dim"])).astype(np.float32)
     want, _ = agent.model.predict(obs[:, agent.index], deterministic=True)
     got = agent.act(obs)
-    assert np.array_equal(got, np.asarray(want, dtype=np.float64))
-    assert np.any(np.abs(got) < 0.9) and np.any(np.abs(got) == 1.0)
+    np.testing.assert_allclose(got, np.asarray(want, dtype=np.float64), rtol=0,
+                               atol=FLOAT32_POLICY_ATOL)
+    assert np.any(np.abs(got) < 0.9) and np.any(np.abs(got) == 1.0)  # the clip is exact
     assert got.dtype == np.float64
     agent.model.policy.set_training_mode(True)
-    assert np.array_equal(agent.act(obs), got)
+    np.testing.assert_allclose(agent.act(obs), got, rtol=0, atol=FLOAT32_POLICY_ATOL)
 
 
 @pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
@@ -104,10 +114,15 @@ def test_replay_equals_the_env_run(features: str, size: float, decimation: int) 
     obs = env.task.observe()
     decim = env.task.decim
     m = ref.n_steps // decim - 1
+    scale = np.asarray(agent.residual_scale)
     for j in range(m):
+        # the agent's action on the env's observation is the replayed one (float32 policy:
+        # within its rounding); the env is then driven by the replayed action itself, so
+        # the float64 loop is compared exactly
+        recorded = res[0][j * decim] / scale
         a = np.clip(agent.act(obs), -1, 1)
-        np.testing.assert_array_equal(a[0] * np.asarray(agent.residual_scale), res[0][j * decim])
-        obs, *_ = env.step(a)
+        np.testing.assert_allclose(a[0], recorded, rtol=0, atol=FLOAT32_POLICY_ATOL)
+        obs, *_ = env.step(recorded[None])
     # as in the env's own test: after m agent steps the pose is simulate's sample m * decim
     assert np.array_equal(env.task.batch.st.x[0], out.q_true[m * decim])
     assert np.array_equal(env.task.batch.st.q_meas[0], out.q_meas[m * decim])
@@ -406,11 +421,20 @@ def _check_reference(check: dict) -> object:
 def test_default_agent_reproduces_its_recorded_rmse(tmp_path: Path) -> None:
     agent = load_agent("default")
     check = agent.record["check"]
-    r = simulate_agent(agent, _check_reference(check), seed=check["noise_seed"])
-    # Same reference, plant and noise seed: the run is deterministic, so the RMSE is the
-    # recorded one up to float32 rounding of the policy on another CPU / torch build
-    # (actions differ in the last bits: relative 1e-6 of the RMSE is far above that).
-    np.testing.assert_allclose(r.metrics.rmse_true * 1e6, check["rmse_true"], rtol=1e-6)
+    ref = _check_reference(check)
+    # The policy runs in float32: on another CPU or torch build its actions differ in the
+    # last bits, and the loop (sensor noise through the ADC) turns that into another run
+    # with the same statistics. So the recorded run is compared with the spread of the
+    # agent's RMSE over other noise seeds of the same reference (16 seeds), at 5 sigma.
+    seeds = list(range(1, 17))
+    spread = simulate_agent_batch(agent, ref, None, seeds).rmse_true
+    sigma = spread.std(axis=0, ddof=1)
+    r = simulate_agent(agent, ref, seed=check["noise_seed"])
+    got = r.metrics.rmse_true * 1e6
+    want = np.asarray(check["rmse_true"])
+    assert np.all(np.abs(got - want) <= 5.0 * sigma * 1e6), (got, want, sigma * 1e6)
+    # and the recorded run is one of that population, not a run of another agent
+    assert np.all(np.abs(want - spread.mean(axis=0) * 1e6) <= 5.0 * sigma * 1e6)
     shutil.rmtree(tmp_path, ignore_errors=True)
 
 
