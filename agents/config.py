@@ -18,8 +18,16 @@ import numpy as np
 
 from ztt_env.validation import check_int
 
-__all__ = ["ALGOS", "BASES", "FEATURES", "INITS", "CURVES", "LOOKAHEAD_SAMPLES", "AgentConfig",
-           "default_lookahead", "read_gains_file", "base_controller"]
+__all__ = ["INIT_CURVES", "INIT_ITERS", "ALGOS", "BASES", "FEATURES", "INITS", "CURVES",
+           "LOOKAHEAD_SAMPLES", "AgentConfig", "default_lookahead", "read_gains_file",
+           "base_controller"]
+
+#: Default number of training curves (and plants) of the fit.
+INIT_CURVES = 48
+#: Default number of Gauss-Newton steps after the linear fit (chosen on validation with the
+#: agent at the plant's rate: 12 steps 0.570, 6 steps 0.631; docs/agents.md).
+INIT_ITERS = 12
+
 
 #: Algorithms by name (SAC is the default).
 ALGOS: tuple[str, ...] = ("sac", "td3", "ppo")

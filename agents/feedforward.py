@@ -51,16 +51,11 @@ from typing import Any
 
 import numpy as np
 
-from agents.config import AgentConfig
+from agents.config import INIT_CURVES, INIT_ITERS, AgentConfig
 
 __all__ = ["FeedforwardFit", "lookahead_features", "observation_inputs", "fit_feedforward",
-           "load_feedforward", "INIT_CURVES", "INIT_ITERS"]
+           "load_feedforward"]
 
-#: Default number of training curves (and plants) of the fit.
-INIT_CURVES = 48
-#: Default number of Gauss-Newton steps after the linear fit (chosen on validation with the
-#: agent at the plant's rate: 12 steps 0.570, 6 steps 0.631; docs/agents.md).
-INIT_ITERS = 12
 
 
 @dataclass

@@ -143,7 +143,7 @@ def save_agent(directory: str | Path, model: Any, config: AgentConfig,
 
 def config_layout(config: AgentConfig) -> dict[str, Any]:
     """Return the observation layout of ``config``'s env (:func:`agents.features.layout`)."""
-    from baselines import kernels as K
+    from ztt_env.loop import kernels as K
 
     has_ndo = config.controller().kind == K.KIND_SMC_NDO
     return layout(has_ndo, config.lookahead, config.control_decimation)

@@ -43,7 +43,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.sac.policies import SACPolicy
 from stable_baselines3.td3.policies import TD3Policy
 
-from agents.feedforward import INIT_CURVES, INIT_ITERS
+from agents.config import INIT_CURVES, INIT_ITERS
 
 __all__ = ["ResidualSAC", "ResidualTD3", "ALGO_CLASSES", "default_hyper", "build_model",
            "zero_init_residual", "residual_is_zero", "set_torch_threads", "mask_cross_axis",

@@ -61,8 +61,8 @@ def replay_env(config: Any, env_settings: dict[str, Any], refs: list[Any], plant
     -------
     ztt_env.envs.ZTTStageVectorEnv
     """
-    from baselines.closed_loop import DEFAULT_GUARD
     from ztt_env.envs import ZTTStageVectorEnv
+    from ztt_env.loop.closed_loop import DEFAULT_GUARD
     from ztt_env.plant.rng import seed_states
 
     n = len(refs)

@@ -419,7 +419,8 @@ def _feedforward(cfg: AgentConfig, settings: dict[str, Any],
     if cfg.hyper.get("actor_net"):
         raise ValueError(f"init 'lstsq' needs a linear actor (actor_net []), not actor_net "
                          f"{list(cfg.hyper['actor_net'])}; use init 'zero' (--init zero)")
-    from agents.feedforward import INIT_CURVES, INIT_ITERS, fit_feedforward
+    from agents.config import INIT_CURVES, INIT_ITERS
+    from agents.feedforward import fit_feedforward
     from ztt_env.validation import check_int
 
     return fit_feedforward(cfg, scale=settings["residual_scale"],

@@ -1,20 +1,27 @@
-"""The paper's baseline controllers (PID, SMC, SMC-NDO) and closed-loop runners."""
+"""The paper's baseline controllers (PID, SMC, SMC-NDO), their gains and factories.
+
+The closed-loop runners (:func:`simulate`, :func:`simulate_batch`,
+:class:`LoopBatch`) live in :mod:`ztt_env.loop`, the layer below; they are
+re-exported here because every use of a baseline runs one.
+"""
 
 from __future__ import annotations
 
 from typing import Any
 
-from baselines.base import Controller, Gains, NoController
-from baselines.closed_loop import (
+from baselines.base import Gains
+from baselines.pid import PID, PIDGains
+from baselines.smc import SMC, SMCGains
+from baselines.smc_ndo import SMCNDO, SMCNDOGains
+from ztt_env.loop.closed_loop import (
     BatchResult,
     ClosedLoopResult,
     LoopBatch,
     simulate,
     simulate_batch,
 )
-from baselines.pid import PID, PIDGains
-from baselines.smc import SMC, SMCGains
-from baselines.smc_ndo import SMCNDO, SMCNDOGains
+from ztt_env.loop.controller import Controller, NoController
+from ztt_env.loop.registry import normalise_name
 from ztt_env.validation import check_choice
 
 #: Controller classes by name.
@@ -43,7 +50,7 @@ def make_controller(name: str, gains: Gains | dict[str, Any] | None = None,
     ValueError
         On an unknown name or invalid gains.
     """
-    key = str(name).lower().replace("-", "_")
+    key = normalise_name(name)
     check_choice("controller", key, CONTROLLERS)
     if key == "none":
         return NoController(None, dt)

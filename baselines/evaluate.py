@@ -2,7 +2,7 @@
 
 The tuner's inner loop: every member of the batch is one (gain set, reference,
 plant, noise seed) run, all advanced together by the closed-loop kernel of
-:mod:`baselines.kernels` (references of one length share a call; plant ``i``
+:mod:`ztt_env.loop.kernels` (references of one length share a call; plant ``i``
 follows reference ``ref_idx[i]``). Nothing is recorded per sample unless the
 chattering is asked for, which records the effort chunk by chunk.
 
@@ -20,10 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from baselines import kernels as K
-from baselines.accumulators import accumulated_metrics
-from baselines.base import Controller
-from baselines.closed_loop import DEFAULT_GUARD, LoopBatch
+from ztt_env.loop import kernels as K
+from ztt_env.loop.accumulators import accumulated_metrics
+from ztt_env.loop.closed_loop import DEFAULT_GUARD, LoopBatch
+from ztt_env.loop.controller import Controller
 from ztt_env.params import StageParams
 from ztt_env.plant.api import resolve_seeds
 from ztt_env.references import Reference

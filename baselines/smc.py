@@ -7,8 +7,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from baselines import kernels as K
-from baselines.base import Controller, Gains
+from baselines.base import Gains
+from ztt_env.loop import kernels as K
+from ztt_env.loop.controller import Controller
 from ztt_env.paper import paper_results
 
 __all__ = ["SMCGains", "SMC"]

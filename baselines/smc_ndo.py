@@ -7,8 +7,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from baselines import kernels as K
 from baselines.smc import SMC, SMCGains
+from ztt_env.loop import kernels as K
 from ztt_env.paper import paper_results
 
 __all__ = ["SMCNDOGains", "SMCNDO"]
@@ -39,7 +39,7 @@ class SMCNDO(SMC):
     ``f = -(c/m) x2 - (k/m) x1``, integrated by forward Euler at ``dt``; ``u``
     is the total effort applied (base plus any residual), passed through
     :meth:`observe`. The law and the observer are the compiled
-    :func:`baselines.kernels.law_core` and :func:`~baselines.kernels.ndo_core`.
+    :func:`ztt_env.loop.kernels.law_core` and :func:`~ztt_env.loop.kernels.ndo_core`.
     """
 
     kind = K.KIND_SMC_NDO

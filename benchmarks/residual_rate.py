@@ -36,8 +36,8 @@ import numpy as np  # noqa: E402
 from agents.config import AgentConfig, read_gains_file  # noqa: E402
 from agents.envs import curve_bands, default_bound  # noqa: E402
 from agents.rollout import replay_env  # noqa: E402
-from baselines import kernels as K  # noqa: E402
 from baselines import make_controller, simulate  # noqa: E402
+from ztt_env.loop import kernels as K  # noqa: E402
 from ztt_env.protocol import band_references, reference_seeds, training_plants  # noqa: E402
 
 OUT = Path("results") / "residual_rate.json"

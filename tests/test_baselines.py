@@ -294,7 +294,7 @@ def test_batch_in_short_chunks_equals_single_runs(name: str) -> None:
     # Short chunks of a batch take the sample-by-sample path of the kernel; every
     # member must still match its single run bit for bit.
     from baselines import LoopBatch
-    from baselines import kernels as K
+    from ztt_env.loop import kernels as K
     from ztt_env.plant.api import resolve_seeds
 
     ref = make_reference("star", duration=0.05)
@@ -325,7 +325,7 @@ def test_phased_path_equals_serial_path_in_every_case() -> None:
     others go on.
     """
     from baselines import LoopBatch
-    from baselines import kernels as K
+    from ztt_env.loop import kernels as K
     from ztt_env.plant.api import resolve_seeds
 
     amp = 0.01 * np.array([12e-6, 370e-6, 220e-6])  # a fast, small star
@@ -371,7 +371,7 @@ def test_switching_tanh_matches_libm_and_the_exact_value() -> None:
     exact value where it uses the series."""
     import math
 
-    from baselines.kernels import TANH_SERIES_MAX, tanh
+    from ztt_env.loop.kernels import TANH_SERIES_MAX, tanh
 
     rng = np.random.default_rng(7)
     xs = np.concatenate([np.geomspace(1e-300, 50.0, 4000), rng.uniform(-0.2, 0.2, 4000),

@@ -23,7 +23,7 @@ _PROBE = textwrap.dedent("""
     import numba
     before = (os.environ.get("NUMBA_CACHE_DIR"), numba.config.CACHE_DIR)
     import ztt_env  # installs the locator
-    from baselines import kernels as K
+    from ztt_env.loop import kernels as K
     import other_mod  # an unrelated numba function with cache=True
     assert other_mod.twice(2.0) == 4.0  # compiles and writes its cache
     after = (os.environ.get("NUMBA_CACHE_DIR"), numba.config.CACHE_DIR)

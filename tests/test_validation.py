@@ -78,8 +78,8 @@ def test_check_vector_and_per_axis() -> None:
 def test_accumulated_metrics_from_sums_written_by_hand() -> None:
     """Fill the accumulator columns from known per-sample errors and check the conversion
     against numpy over the same samples."""
-    from baselines import kernels as K
-    from baselines.accumulators import ACC_FIELDS, accumulated_metrics
+    from ztt_env.loop import kernels as K
+    from ztt_env.loop.accumulators import ACC_FIELDS, accumulated_metrics
 
     rng = np.random.default_rng(0)
     n = 50

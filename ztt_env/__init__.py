@@ -1,9 +1,10 @@
 """ztt_env: a simulated 3-DOF (Z, θx, θy) piezo flexure stage.
 
-The plant, references and metrics know nothing of controllers, tuning or
-agents. The task layer ``ztt_env.envs`` (the Gymnasium envs) sits above
-``baselines``; it is registered here by string entry points and imported only
-when an env is made.
+The plant, references, metrics and the compiled closed loop
+(:mod:`ztt_env.loop`) know nothing of a controller's gains, of tuning or of
+agents. The task layer ``ztt_env.envs`` (the Gymnasium envs) is registered
+here by string entry points and imported only when an env is made; it finds
+named base controllers through :mod:`ztt_env.loop.registry`.
 """
 
 from ztt_env._numba_cache import install_cache_locator

@@ -2,7 +2,7 @@
 
 numba's ``cache=True`` checks only the file that defines a kernel. Our kernels
 inline functions and index constants from other files (``plant/packing.py``,
-``plant/kernel.py``, ``baselines/kernels.py``, ...), so after an edit or a
+``plant/kernel.py``, ``loop/kernels.py``, ...), so after an edit or a
 ``git pull`` that touches only such a file, a cached kernel would run the
 *old* code, silently. The locator here puts the cache of every function
 defined in the ``ztt_env`` and ``baselines`` packages in a directory keyed by

@@ -4,9 +4,9 @@ Each check returns the value converted (a float, an int, a float array or a
 tuple) or raises a one-line :class:`ValueError` that names the argument, shows
 the bad value and states what is allowed. The plant parameters
 (:mod:`ztt_env.params`), the references (:mod:`ztt_env.references`), the
-metrics (:mod:`ztt_env.metrics`) and the controller gains
-(:mod:`baselines.base`) all validate through these, so the same mistake reads
-the same everywhere.
+metrics (:mod:`ztt_env.metrics`), the controllers
+(:mod:`ztt_env.loop.controller`) and their gains (:mod:`baselines.base`) all
+validate through these, so the same mistake reads the same everywhere.
 """
 
 from __future__ import annotations

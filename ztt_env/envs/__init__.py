@@ -1,4 +1,4 @@
-"""The task layer: Gymnasium envs over plant + base controller (sits above ``baselines``)."""
+"""The task layer: Gymnasium envs over the compiled closed loop of :mod:`ztt_env.loop`."""
 
 from ztt_env.envs.stage_env import ZTTStageEnv, ZTTStageVectorEnv
 

@@ -133,7 +133,7 @@ class ZTTStageEnv(gym.Env):
       takes a list of such dicts: member ``i`` draws its curves with item
       ``i mod len(list)`` (e.g. one speed band per member).
     - ``base_controller``: ``"pid"``, ``"smc"``, ``"smc_ndo"`` (default),
-      ``"none"`` or a :class:`baselines.Controller` instance (its ``dt`` must be
+      ``"none"`` or a :class:`ztt_env.loop.Controller` instance (its ``dt`` must be
       the plant's).
     - ``residual_scale``: effort of a full action per axis [effort units];
       default (None) per base controller, from its measured error

@@ -1,7 +1,7 @@
 """The tracking task (observation, reward, termination) over a batch of closed loops.
 
 One :class:`StageTask` drives ``n`` plants with their base controllers through
-:class:`baselines.LoopBatch`; the single env is the task with ``n = 1`` and the
+:class:`ztt_env.loop.LoopBatch`; the single env is the task with ``n = 1`` and the
 vector env the task with ``n = num_envs``, so both step identically.
 
 References live in a *bank* of rows (views ``bank_pos``, ``bank_vel``,
@@ -24,8 +24,6 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from baselines import Controller, LoopBatch, make_controller
-from baselines import kernels as K
 from ztt_env.envs.defaults import default_error_bound, default_residual_scale
 from ztt_env.envs.task_kernel import (
     EFFORT_SCALE,
@@ -35,6 +33,9 @@ from ztt_env.envs.task_kernel import (
     observe_into,
     task_step,
 )
+from ztt_env.loop import LoopBatch
+from ztt_env.loop import kernels as K
+from ztt_env.loop.registry import resolve_controller
 from ztt_env.metrics import DISPLAY_UNITS
 from ztt_env.params import RandomizationSpec, StageParams
 from ztt_env.plant.packing import pack_params
@@ -87,14 +88,7 @@ class TaskConfig:
         if self.plant_params is not None and not isinstance(self.plant_params, StageParams):
             raise ValueError(f"plant_params={self.plant_params!r} must be a StageParams")
         dt = self.params.dt
-        ctrl = self.base_controller
-        if isinstance(ctrl, Controller):
-            if abs(ctrl.dt - dt) > 1e-15:
-                raise ValueError(f"base_controller dt={ctrl.dt!r} s differs from the plant's "
-                                 f"dt={dt!r} s; build it with dt={dt!r}")
-            name = ctrl.name
-        else:
-            name = make_controller(ctrl).name  # raises on an unknown name
+        name = resolve_controller(self.base_controller, dt).name  # raises on a bad one
         object.__setattr__(self, "base_name", name)
         rs = default_residual_scale(name) if self.residual_scale is None else self.residual_scale
         rs = np.asarray(rs, dtype=float)
@@ -270,8 +264,7 @@ class StageTask:
         self._packed: dict[int, tuple[StageParams, np.ndarray]] = {}
         self.dt = p.dt
         self.decim = int(config.control_decimation)
-        ctrl = config.base_controller
-        self.controller = ctrl if isinstance(ctrl, Controller) else make_controller(ctrl, dt=p.dt)
+        self.controller = resolve_controller(config.base_controller, p.dt)
         self.has_ndo = self.controller.kind == K.KIND_SMC_NDO
         self.is_none = self.controller.kind == K.KIND_NONE
         self.batch = LoopBatch([p] * self.n, [self.controller] * self.n,

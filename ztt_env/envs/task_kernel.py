@@ -1,7 +1,7 @@
 """Compiled per-agent-step kernel of :class:`ztt_env.envs.task.StageTask`.
 
 One call advances every member of the batch by the decimation window (the
-closed loop of :func:`baselines.kernels.closed_loop` with the action held as
+closed loop of :func:`ztt_env.loop.kernels.closed_loop` with the action held as
 residual) and writes the reward, the window's RMS errors, the termination and
 truncation flags and the next observation into preallocated arrays, so the
 env does no per-step numpy work of its own. Its arguments are grouped into a
@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from baselines import kernels as K
+from ztt_env.loop import kernels as K
 from ztt_env.plant.state import PlantState
 from ztt_env.references import DEFAULT_AMPLITUDE
 

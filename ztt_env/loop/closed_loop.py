@@ -1,4 +1,4 @@
-"""Closed-loop runs of the baselines on the simulated stage (one compiled call each)."""
+"""Closed-loop runs of controllers on the simulated stage (one compiled call each)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from baselines import kernels as K
-from baselines.accumulators import accumulated_metrics
-from baselines.base import Controller
+from ztt_env.loop import kernels as K
+from ztt_env.loop.accumulators import accumulated_metrics
+from ztt_env.loop.controller import Controller
 from ztt_env.metrics import TrackingMetrics, tracking_metrics
 from ztt_env.params import StageParams
 from ztt_env.plant.api import check_series, resolve_seeds
@@ -35,7 +35,7 @@ class LoopBatch:
 
     This is the low-level object the runners and the Gymnasium env share: it
     owns packed parameters and explicit state and advances them through
-    :func:`baselines.kernels.closed_loop`.
+    :func:`ztt_env.loop.kernels.closed_loop`.
 
     Parameters
     ----------
@@ -175,7 +175,7 @@ def _controllers_for(controller: Controller | Sequence[Controller], n: int) -> l
         raise ValueError(f"got {len(ctrls)} controllers for a batch of {n}")
     for c in ctrls:
         if not isinstance(c, Controller):
-            raise ValueError(f"controller {c!r} is not a baselines Controller")
+            raise ValueError(f"controller {c!r} is not a ztt_env.loop.Controller")
     return ctrls
 
 
@@ -209,7 +209,7 @@ def _metrics_from_acc(a: np.ndarray, n_window: int) -> TrackingMetrics | None:
     Parameters
     ----------
     a : numpy.ndarray, shape (N_ACC,)
-        Accumulators of one run (:mod:`baselines.kernels` ``A_*`` columns).
+        Accumulators of one run (:mod:`ztt_env.loop.kernels` ``A_*`` columns).
     n_window : int
         Samples from the metric start to the end of the reference.
     """

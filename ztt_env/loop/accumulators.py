@@ -1,10 +1,10 @@
 """Running-metric accumulators of the compiled loop → tracking statistics (the one conversion).
 
-The closed-loop kernel (:mod:`baselines.kernels`) sums, per run, the squared
+The closed-loop kernel (:mod:`ztt_env.loop.kernels`) sums, per run, the squared
 measured and true errors, the squared effort, the maxima and the flag counts
 over the metric window, in columns ``A_*`` of an ``(n_runs, N_ACC)`` array.
 :func:`accumulated_metrics` turns those sums into RMSEs, maxima and counts;
-:func:`baselines.simulate`, :func:`baselines.simulate_batch` and the env task
+:func:`ztt_env.loop.simulate`, :func:`ztt_env.loop.simulate_batch` and the env task
 all read their statistics through it.
 """
 
@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines import kernels as K
+from ztt_env.loop import kernels as K
 
 __all__ = ["ACC_FIELDS", "accumulated_metrics"]
 
-#: Keys of :func:`accumulated_metrics`, in the order of :class:`baselines.BatchResult`.
+#: Keys of :func:`accumulated_metrics`, in the order of :class:`ztt_env.loop.BatchResult`.
 ACC_FIELDS: tuple[str, ...] = (
     "rmse_measured", "rmse_true", "max_error_measured", "max_error_true", "effort_rms",
     "effort_max", "saturation_count", "probe_out_count", "diverged", "n_samples",
@@ -34,7 +34,7 @@ def accumulated_metrics(acc: np.ndarray) -> dict[str, np.ndarray]:
     Parameters
     ----------
     acc : numpy.ndarray, shape (n_runs, N_ACC) or (N_ACC,)
-        Accumulators (:mod:`baselines.kernels` ``A_*`` columns).
+        Accumulators (:mod:`ztt_env.loop.kernels` ``A_*`` columns).
 
     Returns
     -------

@@ -1,8 +1,8 @@
 """Compiled control laws and the closed-loop kernel (plant and controller in one loop).
 
 One kernel, :func:`closed_loop`, serves every closed-loop use: a whole
-reference with every sample recorded (:func:`baselines.simulate`), a batch
-with running metrics only (:func:`baselines.simulate_batch`), and a chunk of
+reference with every sample recorded (:func:`ztt_env.loop.simulate`), a batch
+with running metrics only (:func:`ztt_env.loop.simulate_batch`), and a chunk of
 ``n`` steps with a held residual (the Gymnasium env's
 ``control_decimation``). The control laws exist once, here
 (:func:`law_core`, :func:`ndo_core`); the Python controllers call them too.
@@ -92,7 +92,7 @@ def use_phased(n_envs: int, n_steps: int) -> bool:
 
 
 if N_CTRL != 54:  # ctrl_tuple lists every entry of the packed row
-    raise ImportError("baselines.kernels.ctrl_tuple is out of date with N_CTRL")
+    raise ImportError("ztt_env.loop.kernels.ctrl_tuple is out of date with N_CTRL")
 
 
 def finish_pack(cp: np.ndarray) -> np.ndarray:

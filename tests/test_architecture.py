@@ -1,0 +1,168 @@
+"""The package's import graph, read with ``ast``: layers go one way and nothing imports in a loop.
+
+docs/architecture.md draws the layers. Each room (a package, or the env's task
+layer inside ``ztt_env``) may import only the rooms listed for it below; the
+graph of imports between the project's modules has no cycle.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("ztt_env", "baselines", "tuning", "agents", "ztt")
+
+#: What each room may import (besides itself). ``sim`` is ``ztt_env`` without its
+#: task layer ``ztt_env.envs``: the plant, references, metrics and the compiled loop.
+ALLOWED: dict[str, set[str]] = {
+    "sim": set(),
+    "envs": {"sim"},
+    "baselines": {"sim"},
+    "tuning": {"sim", "baselines"},
+    "agents": {"sim", "envs", "baselines"},
+    "ztt": {"sim", "envs", "baselines", "tuning", "agents"},
+}
+
+
+def room(module: str) -> str:
+    """The room of a dotted module name."""
+    if module == "ztt_env.envs" or module.startswith("ztt_env.envs."):
+        return "envs"
+    top = module.split(".")[0]
+    return "sim" if top == "ztt_env" else top
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _modules() -> dict[str, Path]:
+    return {_module_name(p): p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py")}
+
+
+def project_imports(path: Path, module: str) -> list[tuple[str, int, bool]]:
+    """Every import of a project module in one file: (target, line, at module level)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    top = {id(n) for n in tree.body}
+    typing_only = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If)
+                   and "TYPE_CHECKING" in ast.unparse(node.test) for n in ast.walk(node)}
+    is_pkg = path.name == "__init__.py"
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = module.split(".")
+                base = base[:len(base) - node.level + (1 if is_pkg else 0)]
+                targets = [".".join(base + ([node.module] if node.module else []))]
+            else:
+                targets = [node.module or ""]
+            # ``from pkg import submodule`` imports the submodule too
+            targets += [f"{targets[0]}.{a.name}" for a in node.names]
+        else:
+            continue
+        if id(node) in typing_only:  # not imported at run time
+            continue
+        for t in targets:
+            if t.split(".")[0] in PACKAGES:
+                out.append((t, node.lineno, id(node) in top))
+    return out
+
+
+def _graph() -> tuple[dict[str, set[str]], list[str]]:
+    mods = _modules()
+    edges: dict[str, set[str]] = {m: set() for m in mods}
+    upward = []
+    for m, p in mods.items():
+        for target, line, _ in project_imports(p, m):
+            if target not in mods:  # ``from pkg import name``: the name is not a module
+                continue
+            if room(target) != room(m) and room(target) not in ALLOWED[room(m)]:
+                upward.append(f"{p.relative_to(ROOT)}:{line} ({room(m)}) imports {target} "
+                              f"({room(target)})")
+            if target != m:
+                edges[m].add(target)
+    return edges, upward
+
+
+def test_no_import_runs_upward() -> None:
+    _, upward = _graph()
+    assert not upward, "\n".join(upward)
+
+
+def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components of more than one module (Tarjan's algorithm)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    found: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in edges[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                found.append(sorted(comp))
+
+    for v in edges:
+        if v not in index:
+            visit(v)
+    return found
+
+
+def _package_parents(edges: dict[str, set[str]]) -> dict[str, set[str]]:
+    """The graph without the edge from a package's ``__init__`` to its own submodules.
+
+    ``pkg/__init__.py`` re-exporting ``pkg.sub`` while ``pkg.sub`` imports a
+    sibling ``pkg.other`` (which runs ``pkg/__init__`` first) is how Python
+    packages work, not a loop of the code; every other edge counts.
+    """
+    return {m: {t for t in ts if not t.startswith(m + ".")} for m, ts in edges.items()}
+
+
+def test_no_import_loop() -> None:
+    edges, _ = _graph()
+    loops = _cycles(_package_parents(edges))
+    assert not loops, "import loops: " + "; ".join(" <-> ".join(c) for c in loops)
+
+
+def test_the_check_sees_a_loop_and_an_upward_import() -> None:
+    """The checker itself, on a made-up graph: a two-module loop and a sim -> baselines edge."""
+    assert _cycles({"a": {"b"}, "b": {"a"}, "c": {"a"}}) == [["a", "b"]]
+    assert room("ztt_env.envs.task") == "envs" and room("ztt_env.loop.kernels") == "sim"
+    assert "baselines" not in ALLOWED[room("ztt_env.loop")]
+
+
+@pytest.mark.parametrize("module", ["ztt_env", "ztt_env.loop", "ztt_env.envs"])
+def test_the_simulator_imports_nothing_above_it(module: str) -> None:
+    """Importing the simulator (and the env's task layer) loads no package above it."""
+    import subprocess
+    import sys
+
+    code = (f"import sys, {module}; bad = [m for m in sys.modules if m.split('.')[0] in "
+            "('baselines', 'tuning', 'agents', 'ztt')]; print(bad); sys.exit(1 if bad else 0)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                       check=False)
+    assert r.returncode == 0, r.stdout + r.stderr
