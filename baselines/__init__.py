@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from baselines.base import Gains
+from baselines.linear_residual import LinearResidual
 from baselines.pid import PID, PIDGains
 from baselines.smc import SMC, SMCGains
 from baselines.smc_ndo import SMCNDO, SMCNDOGains
@@ -61,6 +62,7 @@ def make_controller(name: str, gains: Gains | dict[str, Any] | None = None,
 
 __all__ = [
     "BatchResult", "CONTROLLERS", "ClosedLoopResult", "Controller", "GAINS", "Gains",
+    "LinearResidual",
     "LoopBatch", "NoController", "PID", "PIDGains", "SMC", "SMCGains", "SMCNDO", "SMCNDOGains",
     "make_controller", "simulate", "simulate_batch",
 ]

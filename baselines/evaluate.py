@@ -189,8 +189,7 @@ class Evaluator:
                 batch = LoopBatch([plist[p] for p in p_of], members, seed_states)
                 self._batches[(n_steps, ng)] = batch
             else:
-                packed = [c.pack() for c in ctrls]
-                batch.cp[:] = np.stack([packed[g] for g in g_of])
+                batch.set_controllers(members)
                 batch.reset_all(seed_states)
             pos, vel, acc = self._refs[n_steps]
             ref_idx = np.array([local[r] for r in r_of], dtype=np.int64)

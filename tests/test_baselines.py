@@ -319,28 +319,34 @@ def test_batch_in_short_chunks_equals_single_runs(name: str) -> None:
 def test_phased_path_equals_serial_path_in_every_case() -> None:
     """Both kernel paths on one batch, chunk by chunk, compared bit for bit.
 
-    Every controller kind (and two plants each), a residual per sample on some
+    Every controller kind (and two plants each), two with a linear residual law,
+    a residual per sample on some
     chunks and held on others, an unknown disturbance per sample, the records,
     and a guard tight enough that some members diverge mid-run while the
     others go on.
     """
-    from baselines import LoopBatch
+    from baselines import LinearResidual, LoopBatch
     from ztt_env.loop import kernels as K
     from ztt_env.plant.api import resolve_seeds
 
     amp = 0.01 * np.array([12e-6, 370e-6, 220e-6])  # a fast, small star
     ref = make_reference("star", duration=0.1, lead_in=0.05, dwell=0.0, amplitude=amp)
     names = ["pid", "smc", "smc_ndo", "none"] * 2
-    n, total = len(names), ref.n_steps
-    params = [StageParams()] * 4 + [StageParams().randomize(i) for i in range(4)]
+    ctrls = [make_controller(c) for c in names]
+    # and two bases with a compiled linear residual law (members 8 and 9)
+    lin_w = np.random.default_rng(3).normal(0.0, 0.05, (2, 3, 7))
+    ctrls += [LinearResidual(make_controller(c), w, (0.3, 20.0, 0.8), (20, 40), squash=sq)
+              for c, w, sq in zip(("smc_ndo", "smc"), lin_w, ("tanh", "clip"), strict=True)]
+    n, total = len(ctrls), ref.n_steps
+    params = ([StageParams()] * 4 + [StageParams().randomize(i) for i in range(4)]
+              + [StageParams().randomize(9)] * 2)
     rng = np.random.default_rng(0)
     residual = rng.normal(0.0, 0.01, (n, total, 3))
     disturbance = rng.normal(0.0, 0.01, (n, total, 3))
     guard = 3e-6  # PID's and no control's errors pass 3.5 µrad here, the SMCs' stay below 2.8
     pos, vel, acc = (np.ascontiguousarray(a[None]) for a in (ref.pos, ref.vel, ref.acc))
     paths = {"serial": K._closed_loop_serial, "phased": K._closed_loop_phased}
-    batches = {key: LoopBatch(params, [make_controller(c) for c in names],
-                              resolve_seeds(np.arange(n), n)) for key in paths}
+    batches = {key: LoopBatch(params, ctrls, resolve_seeds(np.arange(n), n)) for key in paths}
     zeros = np.zeros(n, dtype=np.int64)
     ms = np.full(n, ref.metric_start, dtype=np.int64)
     k, step = 0, 0
@@ -352,7 +358,7 @@ def test_phased_path_equals_serial_path_in_every_case() -> None:
             b = batches[key]
             rec = [np.zeros((n, chunk, 3)) for _ in range(4)]
             flags, dhat = np.zeros((n, chunk), dtype=np.int8), np.zeros((n, chunk, 3))
-            kern(b.pp, b.st, b.cp, b.cs, pos, vel, acc, zeros, np.full(n, k), chunk,
+            kern(b.pp, b.st, b.cp, b.rp, b.cs, pos, vel, acc, zeros, np.full(n, k), chunk,
                  np.ascontiguousarray(res), np.ascontiguousarray(disturbance[:, k:k + chunk]),
                  ms, guard, b.acc, *rec, flags, dhat)
             out[key] = [*rec, flags, dhat, b.acc, b.cs, *b.st]

@@ -32,7 +32,8 @@ smc_ndo    13.9 µrad   0.327, 20.3, 0.843      3e-5         0.33, 21, 0.85
 
 (SMC-NDO's θx true RMSE on these curves: median 1.9 µrad, 95th percentile
 4.5 µrad nominal, 5.4 µrad randomised.) A :class:`ztt_env.loop.Controller`
-instance (e.g. tuned gains) takes the defaults of its kind (``name``); the
+instance (e.g. tuned gains, or a base with a linear residual law) takes the
+defaults of its law (:data:`ztt_env.loop.kernels.KIND_NAMES`); the
 bound stays hard whatever the scale (actions are clipped to [-1, 1]).
 """
 

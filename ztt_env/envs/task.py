@@ -88,8 +88,9 @@ class TaskConfig:
         if self.plant_params is not None and not isinstance(self.plant_params, StageParams):
             raise ValueError(f"plant_params={self.plant_params!r} must be a StageParams")
         dt = self.params.dt
-        name = resolve_controller(self.base_controller, dt).name  # raises on a bad one
-        object.__setattr__(self, "base_name", name)
+        ctrl = resolve_controller(self.base_controller, dt)  # raises on a bad one
+        object.__setattr__(self, "base_name", ctrl.name)
+        name = K.KIND_NAMES[ctrl.kind]  # the defaults are those of the base's law
         rs = default_residual_scale(name) if self.residual_scale is None else self.residual_scale
         rs = np.asarray(rs, dtype=float)
         if rs.ndim == 0:
@@ -534,7 +535,7 @@ class StageTask:
         obs = np.empty((n, self.obs_dim), dtype=np.float32)
         out = np.empty((n, 7))
         flags = np.empty((n, 2), dtype=bool)
-        code = task_step(b.pp, *self._st, b.cp, b.cs, b.acc, self.bank, self.bank_meta,
+        code = task_step(b.pp, *self._st, b.cp, b.rp, b.cs, b.acc, self.bank, self.bank_meta,
                          self.member, action, self._cfg, self._layout, self.residual,
                          self.prev_action, self.ep, obs, out, flags)
         if code >= 0:

@@ -17,23 +17,17 @@ import numpy as np
 from numba import njit
 
 from ztt_env.loop import kernels as K
+from ztt_env.loop.features import EFFORT_SCALE, ERROR_SCALE, LOOKAHEAD_SCALE, VEL_SCALE
 from ztt_env.plant.state import PlantState
-from ztt_env.references import DEFAULT_AMPLITUDE
 
 __all__ = ["ERROR_SCALE", "VEL_SCALE", "EFFORT_SCALE", "TERMINATION_PENALTY", "task_step",
            "observe_into"]
 
-#: Normalisation of tracking errors in observation and reward [m, rad, rad].
-ERROR_SCALE = np.array([1e-7, 1e-6, 1e-6])
-#: Normalisation of velocities [m/s, rad/s].
-VEL_SCALE = np.array([1e-4, 2e-3, 1e-3])
-#: Normalisation of efforts and of the NDO estimate [effort units].
-EFFORT_SCALE = np.array([20.0, 20.0, 20.0])
 #: Reward subtracted on the step an episode terminates.
 TERMINATION_PENALTY = 100.0
 
 _INV_ES2 = 1.0 / ERROR_SCALE**2
-_AMP = np.asarray(DEFAULT_AMPLITUDE, dtype=np.float64).copy()
+_AMP = LOOKAHEAD_SCALE
 _INV_ES = 1.0 / ERROR_SCALE
 _INV_VS = 1.0 / VEL_SCALE
 _INV_EF = 1.0 / EFFORT_SCALE
@@ -101,7 +95,8 @@ def observe_into(obs: np.ndarray, q_meas: np.ndarray, vel: np.ndarray, cs: np.nd
 @njit(cache=True, error_model="numpy")
 def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
               v_lag: np.ndarray, h: np.ndarray, q_meas: np.ndarray, vel: np.ndarray,
-              rng: np.ndarray, cp: np.ndarray, cs: np.ndarray, acc: np.ndarray,
+              rng: np.ndarray, cp: np.ndarray, rp: np.ndarray, cs: np.ndarray,
+              acc: np.ndarray,
               bank: np.ndarray, bank_meta: np.ndarray, member: np.ndarray,
               action: np.ndarray, cfg: np.ndarray, layout: np.ndarray, residual: np.ndarray,
               prev_action: np.ndarray, ep: np.ndarray, obs: np.ndarray, out: np.ndarray,
@@ -115,8 +110,9 @@ def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
     x, xdot, v, v_lag, h, q_meas, vel, rng : numpy.ndarray
         The fields of the batch's :class:`~ztt_env.plant.state.PlantState`,
         one by one (see the module docstring).
-    cp, cs, acc : numpy.ndarray, shape (n, N_CTRL), (n, N_CSTATE), (n, N_ACC)
-        Packed controller parameters, controller state and accumulators.
+    cp, rp, cs, acc : numpy.ndarray, shape (n, N_CTRL), (n, N_RES), (n, N_CSTATE), (n, N_ACC)
+        Packed controller parameters and linear residual laws, controller state
+        and accumulators.
     bank : numpy.ndarray, shape (3, T, n_rows, 3)
         Reference bank (SI): positions, velocities, accelerations, sample-major.
     bank_meta : numpy.ndarray of int64, shape (2, n_rows)
@@ -178,7 +174,7 @@ def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
     acc[:] = 0.0
     pst = PlantState(x, xdot, v, v_lag, h, q_meas, vel, rng)
     empty3 = np.zeros((n, 0, 3))
-    K.closed_loop(pp, pst, cp, cs, bank_pos, bank_vel, bank_acc, ref_idx, k, decim, residual,
+    K.closed_loop(pp, pst, cp, rp, cs, bank_pos, bank_vel, bank_acc, ref_idx, k, decim, residual,
                   empty3, np.zeros(n, dtype=np.int64), cfg[7], acc, empty3, empty3, empty3,
                   empty3, np.zeros((n, 0), dtype=np.int8), empty3)
     weights = cfg[3:6]

@@ -51,17 +51,27 @@ class LoopBatch:
             raise ValueError(f"{len(params)} plants but {len(controllers)} controllers")
         self.n_envs = len(params)
         self.pp = pack_batch(list(params))
-        packed: dict[int, np.ndarray] = {}  # the same controller object is packed once
-        for c in controllers:
-            if id(c) not in packed:
-                packed[id(c)] = c.pack()
-        self.cp = np.stack([packed[id(c)] for c in controllers])
+        self.set_controllers(controllers)
         self.st: PlantState = empty_state(self.n_envs)
         self.cs = np.zeros((self.n_envs, K.N_CSTATE))
         self.acc = np.zeros((self.n_envs, K.N_ACC))
         self._empty3 = np.zeros((self.n_envs, 0, 3))
         self._empty2 = np.zeros((self.n_envs, 0), dtype=np.int8)
         self.reset_all(seeds)
+
+    def set_controllers(self, controllers: Sequence[Controller]) -> None:
+        """Pack one controller per member (its law's parameters and its linear residual).
+
+        The state is not touched: call :meth:`reset_all` before a new run.
+        """
+        if len(controllers) != self.n_envs:
+            raise ValueError(f"{len(controllers)} controllers for a batch of {self.n_envs}")
+        packed: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # each object packed once
+        for c in controllers:
+            if id(c) not in packed:
+                packed[id(c)] = (c.pack(), c.pack_residual())
+        self.cp = np.stack([packed[id(c)][0] for c in controllers])
+        self.rp = np.stack([packed[id(c)][1] for c in controllers])
 
     def reset_all(self, seeds: np.ndarray) -> None:
         """Reset every plant (at rest, zero pose) and controller with new generator states."""
@@ -108,7 +118,7 @@ class LoopBatch:
         # env step); calling the chosen path directly compiles only the path a caller uses
         phased = K.use_phased.py_func(n, int(n_steps))
         kern = K._closed_loop_phased if phased else K._closed_loop_serial
-        kern(self.pp, self.st, self.cp, self.cs, ref_pos, ref_vel, ref_acc, ref_idx,
+        kern(self.pp, self.st, self.cp, self.rp, self.cs, ref_pos, ref_vel, ref_acc, ref_idx,
              k0, int(n_steps), residual, dist, metric_start, float(guard), self.acc,
              recs[0], recs[1], recs[2], recs[3], flags, dhat)
         if not record:

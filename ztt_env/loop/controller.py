@@ -61,6 +61,14 @@ class Controller:
         self._fill(cp)
         return K.finish_pack(cp)
 
+    def pack_residual(self) -> np.ndarray:
+        """Return the packed linear residual law, shape (N_RES,): none (zeros) by default.
+
+        A controller that adds a compiled linear law to its base (see
+        :func:`ztt_env.loop.kernels.residual_core`) returns its row here.
+        """
+        return np.zeros(K.N_RES)
+
     def _fill(self, cp: np.ndarray) -> None:  # noqa: B027 - optional hook
         """Write the gains into ``cp`` (the base controller has none)."""
 

@@ -36,15 +36,18 @@ from ztt_env.plant.kernel import (
 from ztt_env.plant.state import PlantState
 
 __all__ = [
-    "KIND_NONE", "KIND_PID", "KIND_SMC", "KIND_SMC_NDO", "N_CTRL", "N_CSTATE", "N_ACC",
+    "KIND_NONE", "KIND_PID", "KIND_SMC", "KIND_SMC_NDO", "KIND_NAMES", "N_CTRL", "N_CSTATE",
+    "N_ACC",
     "closed_loop", "finish_pack", "ctrl_tuple", "law_core", "ndo_core", "law_step", "ndo_step",
-    "use_phased",
+    "use_phased", "N_RES", "MAX_LOOKAHEAD", "residual_core",
 ]
 
 KIND_NONE = 0
 KIND_PID = 1
 KIND_SMC = 2
 KIND_SMC_NDO = 3
+#: Name of each law, indexed by its code.
+KIND_NAMES: tuple[str, ...] = ("none", "pid", "smc", "smc_ndo")
 
 C_KIND = 0
 C_DT = 1
@@ -75,6 +78,23 @@ A_SAT = 19  # saturated samples
 A_PROBE = 20  # samples with a probe out of range
 A_DIVERGED = 21  # 1 if the true error left the guard (the run stopped there)
 N_ACC = 22
+
+# Packed linear residual law (per plant, ``N_RES``; :func:`residual_core`). Row of a
+# plain controller: all zeros (``R_ON`` 0, the law is skipped).
+R_ON = 0  # 1: the linear residual law runs
+R_SQUASH = 1  # 0: tanh, 1: clip to [-1, 1]
+R_NLA = 2  # lookahead samples used (<= MAX_LOOKAHEAD)
+R_SCALE = 3  # 3: bound per axis [effort units]
+R_OFF = 6  # MAX_LOOKAHEAD: lookahead offsets [plant samples]
+#: Most lookahead samples of the linear residual law.
+MAX_LOOKAHEAD = 8
+R_W = R_OFF + MAX_LOOKAHEAD  # start of the per-axis weight blocks
+# per-axis weights (SI: the normalisation is folded in when packing): measured error,
+# velocity estimate, last base effort, last NDO estimate, bias, then the lookahead
+(F_ERR, F_VEL, F_UBASE, F_DHAT, F_BIAS) = range(5)
+F_LA = 5
+F_STRIDE = F_LA + MAX_LOOKAHEAD
+N_RES = R_W + 3 * F_STRIDE
 
 #: Chunks shorter than this (and batches of more than one) run phase by phase.
 PHASED_MAX_STEPS = 4
@@ -244,6 +264,45 @@ def ndo_core(c: tuple, ax: int, q: float, qd: float, u: float, z: float) -> floa
 
 
 @njit(cache=True, error_model="numpy")
+def residual_core(rp: np.ndarray, i: int, ax: int, q: float, qd: float, ub: float,
+                  dh: float, ref_pos: np.ndarray, ri: int, kr: int) -> float:
+    """Return the linear residual effort of one axis (row ``i`` of the packed law ``rp``).
+
+    ``scale · squash(w · x)`` with ``x`` the measured error ``q - r``, the
+    velocity estimate ``qd``, the base effort ``ub`` and NDO estimate ``dh``
+    of the previous sample, 1, and the reference lookahead
+    ``r(kr + off_m) - r(kr)`` (index clipped to the last sample), all SI; the
+    weights carry the normalisation (:class:`baselines.LinearResidual`).
+
+    Parameters
+    ----------
+    rp : numpy.ndarray, shape (n, N_RES)
+    i, ax : int
+        Plant row and axis.
+    q, qd : float
+        Measured pose [m, rad] and velocity estimate [m/s, rad/s].
+    ub, dh : float
+        Base effort and NDO estimate of the previous sample [effort units].
+    ref_pos : numpy.ndarray, shape (n_refs, T, 3)
+    ri, kr : int
+        Reference row and the current sample of it.
+    """
+    g = R_W + F_STRIDE * ax
+    r0 = ref_pos[ri, kr, ax]
+    z = (rp[i, g + F_ERR] * (q - r0) + rp[i, g + F_VEL] * qd + rp[i, g + F_UBASE] * ub
+         + rp[i, g + F_DHAT] * dh + rp[i, g + F_BIAS])
+    last = ref_pos.shape[1] - 1
+    for m in range(int(rp[i, R_NLA])):
+        kk = min(kr + int(rp[i, R_OFF + m]), last)
+        z += rp[i, g + F_LA + m] * (ref_pos[ri, kk, ax] - r0)
+    if rp[i, R_SQUASH] == 0.0:
+        a = tanh(z)
+    else:
+        a = min(max(z, -1.0), 1.0)
+    return rp[i, R_SCALE + ax] * a
+
+
+@njit(cache=True, error_model="numpy")
 def law_step(cp: np.ndarray, q: np.ndarray, qd: np.ndarray, r: np.ndarray, rd: np.ndarray,
              rdd: np.ndarray, cs: np.ndarray, u: np.ndarray) -> None:
     """One sample of :func:`law_core` on all three axes, for a controller called from Python.
@@ -296,7 +355,8 @@ def _series_at(a: np.ndarray, i: int, k: int, ax: int) -> float:
 
 
 @njit(cache=True, error_model="numpy")
-def _closed_loop_serial(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
+def _closed_loop_serial(pp: np.ndarray, st: PlantState, cp: np.ndarray, rp: np.ndarray,
+                cs: np.ndarray,
                 ref_pos: np.ndarray, ref_vel: np.ndarray, ref_acc: np.ndarray,
                 ref_idx: np.ndarray, k0: np.ndarray, n_steps: int, residual: np.ndarray,
                 disturbance: np.ndarray, metric_start: np.ndarray, guard: float, acc: np.ndarray,
@@ -314,6 +374,8 @@ def _closed_loop_serial(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.n
         c = ctrl_tuple(cp[i])
         kind = int(c[C_KIND])
         ndo = kind == KIND_SMC_NDO
+        lin = rp[i, R_ON] != 0.0
+        lr0 = lr1 = lr2 = 0.0
         sx = load_state(st, i)
         rs = st.rng[i]
         in0 = cs[i, S_INT]
@@ -346,15 +408,19 @@ def _closed_loop_serial(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.n
             v0 = sx[18]
             v1 = sx[19]
             v2 = sx[20]
+            if lin:  # from the previous sample's base effort and NDO estimate
+                lr0 = residual_core(rp, i, 0, q0, v0, ub0, dh0, ref_pos, ri, kr)
+                lr1 = residual_core(rp, i, 1, q1, v1, ub1, dh1, ref_pos, ri, kr)
+                lr2 = residual_core(rp, i, 2, q2, v2, ub2, dh2, ref_pos, ri, kr)
             ub0, in0, dh0 = law_core(c, kind, 0, q0, v0, r0, ref_vel[ri, kr, 0],
                                      ref_acc[ri, kr, 0], in0, sp, z0, dh0)
             ub1, in1, dh1 = law_core(c, kind, 1, q1, v1, r1, ref_vel[ri, kr, 1],
                                      ref_acc[ri, kr, 1], in1, sp, z1, dh1)
             ub2, in2, dh2 = law_core(c, kind, 2, q2, v2, r2, ref_vel[ri, kr, 2],
                                      ref_acc[ri, kr, 2], in2, sp, z2, dh2)
-            u0 = ub0 + _series_at(residual, i, k, 0)
-            u1 = ub1 + _series_at(residual, i, k, 1)
-            u2 = ub2 + _series_at(residual, i, k, 2)
+            u0 = ub0 + lr0 + _series_at(residual, i, k, 0)
+            u1 = ub1 + lr1 + _series_at(residual, i, k, 1)
+            u2 = ub2 + lr2 + _series_at(residual, i, k, 2)
             in_win = kr >= ms
             if in_win:
                 em = q0 - r0
@@ -437,7 +503,8 @@ def _closed_loop_serial(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.n
 
 
 @njit(cache=True, error_model="numpy")
-def _closed_loop_phased(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
+def _closed_loop_phased(pp: np.ndarray, st: PlantState, cp: np.ndarray, rp: np.ndarray,
+                cs: np.ndarray,
                 ref_pos: np.ndarray, ref_vel: np.ndarray, ref_acc: np.ndarray,
                 ref_idx: np.ndarray, k0: np.ndarray, n_steps: int, residual: np.ndarray,
                 disturbance: np.ndarray, metric_start: np.ndarray, guard: float, acc: np.ndarray,
@@ -454,6 +521,7 @@ def _closed_loop_phased(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.n
     rec = rec_q_true.shape[1] > 0
     t_ref = ref_pos.shape[1]
     uu = np.empty((n, 3))
+    lres = np.zeros((n, 3))  # linear residual of each plant (stays 0 where the law is off)
     for k in range(n_steps):
         for i in range(n):  # phase 1: control law, pre-step metrics and records
             if acc[i, A_DIVERGED] != 0.0:
@@ -463,6 +531,11 @@ def _closed_loop_phased(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.n
             kr = min(k0[i] + k, t_ref - 1)
             ri = ref_idx[i]
             sp = cs[i, S_SATPREV]
+            if rp[i, R_ON] != 0.0:  # from the previous sample's base effort and NDO estimate
+                for ax in range(3):
+                    lres[i, ax] = residual_core(rp, i, ax, st.q_meas[i, ax], st.vel[i, ax],
+                                                cs[i, S_UBASE + ax], cs[i, S_DHAT + ax],
+                                                ref_pos, ri, kr)
             # axes written out (constant axis index): the parameter tuple stays unmaterialised
             u, integ, dh = law_core(c, kind, 0, st.q_meas[i, 0], st.vel[i, 0],
                                     ref_pos[ri, kr, 0], ref_vel[ri, kr, 0], ref_acc[ri, kr, 0],
@@ -470,21 +543,21 @@ def _closed_loop_phased(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.n
             cs[i, S_INT] = integ
             cs[i, S_DHAT] = dh
             cs[i, S_UBASE] = u
-            uu[i, 0] = u + _series_at(residual, i, k, 0)
+            uu[i, 0] = u + lres[i, 0] + _series_at(residual, i, k, 0)
             u, integ, dh = law_core(c, kind, 1, st.q_meas[i, 1], st.vel[i, 1],
                                     ref_pos[ri, kr, 1], ref_vel[ri, kr, 1], ref_acc[ri, kr, 1],
                                     cs[i, S_INT + 1], sp, cs[i, S_Z + 1], cs[i, S_DHAT + 1])
             cs[i, S_INT + 1] = integ
             cs[i, S_DHAT + 1] = dh
             cs[i, S_UBASE + 1] = u
-            uu[i, 1] = u + _series_at(residual, i, k, 1)
+            uu[i, 1] = u + lres[i, 1] + _series_at(residual, i, k, 1)
             u, integ, dh = law_core(c, kind, 2, st.q_meas[i, 2], st.vel[i, 2],
                                     ref_pos[ri, kr, 2], ref_vel[ri, kr, 2], ref_acc[ri, kr, 2],
                                     cs[i, S_INT + 2], sp, cs[i, S_Z + 2], cs[i, S_DHAT + 2])
             cs[i, S_INT + 2] = integ
             cs[i, S_DHAT + 2] = dh
             cs[i, S_UBASE + 2] = u
-            uu[i, 2] = u + _series_at(residual, i, k, 2)
+            uu[i, 2] = u + lres[i, 2] + _series_at(residual, i, k, 2)
             if kr >= metric_start[i]:
                 for ax in range(3):
                     r = ref_pos[ri, kr, ax]
@@ -544,7 +617,8 @@ def _closed_loop_phased(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.n
 
 
 @njit(cache=True, error_model="numpy")
-def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
+def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, rp: np.ndarray,
+                cs: np.ndarray,
                 ref_pos: np.ndarray, ref_vel: np.ndarray, ref_acc: np.ndarray,
                 ref_idx: np.ndarray, k0: np.ndarray, n_steps: int, residual: np.ndarray,
                 disturbance: np.ndarray, metric_start: np.ndarray, guard: float, acc: np.ndarray,
@@ -560,6 +634,9 @@ def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
         Plant state, advanced in place.
     cp : numpy.ndarray, shape (n_envs, N_CTRL)
         Packed controller parameters.
+    rp : numpy.ndarray, shape (n_envs, N_RES)
+        Packed linear residual laws (:func:`residual_core`; rows of zeros: none).
+        Its effort is part of the controller's (the NDO sees it).
     cs : numpy.ndarray, shape (n_envs, N_CSTATE)
         Controller state, advanced in place.
     ref_pos, ref_vel, ref_acc : numpy.ndarray, shape (n_refs, T, 3)
@@ -589,10 +666,10 @@ def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, cs: np.ndarray,
     rec_flags : numpy.ndarray of int8, shape (n_envs, n_steps) or (n_envs, 0)
     """
     if not use_phased(pp.shape[0], n_steps):
-        _closed_loop_serial(pp, st, cp, cs, ref_pos, ref_vel, ref_acc, ref_idx, k0, n_steps,
+        _closed_loop_serial(pp, st, cp, rp, cs, ref_pos, ref_vel, ref_acc, ref_idx, k0, n_steps,
                             residual, disturbance, metric_start, guard, acc, rec_q_true,
                             rec_q_meas, rec_u, rec_volts, rec_flags, rec_dhat)
     else:
-        _closed_loop_phased(pp, st, cp, cs, ref_pos, ref_vel, ref_acc, ref_idx, k0, n_steps,
+        _closed_loop_phased(pp, st, cp, rp, cs, ref_pos, ref_vel, ref_acc, ref_idx, k0, n_steps,
                             residual, disturbance, metric_start, guard, acc, rec_q_true,
                             rec_q_meas, rec_u, rec_volts, rec_flags, rec_dhat)
