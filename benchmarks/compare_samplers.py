@@ -62,7 +62,7 @@ def main() -> None:
             with tempfile.TemporaryDirectory() as tmp:
                 h = open_storage(None, tmp)
                 t0 = time.perf_counter()
-                run_worker(cfg, h, "cmp", worker_index=seed, objective=train)
+                run_worker(cfg, h, "cmp", objective=train, sampler_seed=seed)
                 wall = time.perf_counter() - t0
                 study = optuna.load_study(study_name="cmp", storage=h.storage)
                 row = {"sampler": name, "seed": seed, "wall_s": wall}

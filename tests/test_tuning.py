@@ -20,7 +20,14 @@ from baselines.evaluate import aggregate, evaluate, paper_baseline, relative_sco
 from tuning.objective import Band, Objective, reference_set  # noqa: E402
 from tuning.space import default_space, parse_bounds  # noqa: E402
 from tuning.storage import open_storage  # noqa: E402
-from tuning.study import TuneConfig, choose, counted_trials, run_worker  # noqa: E402
+from tuning.study import (  # noqa: E402
+    WORKERS_ATTR,
+    TuneConfig,
+    choose,
+    counted_trials,
+    run_worker,
+    worker_seed,
+)
 from ztt.cli import main  # noqa: E402
 from ztt.experiments.bench import load_gains_file  # noqa: E402
 from ztt_env import StageParams  # noqa: E402
@@ -263,22 +270,28 @@ def _spawn(args: list[str], at_barrier: bool = False, **kw) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
-def _two_workers(storage: str, tmp_path: Path, n: int = 40) -> None:
-    # 40 trials of 6 curves x 6 plants: about 2 s of work in all, so the two processes
-    # overlap once both have started. Started alike, they still did not always overlap:
-    # on an empty numba cache a worker compiles for longer than that (seen once in CI),
-    # and under load one process's start-up (imports) outlasted the other's 40 trials
-    # of 2 x 2 (seen once in CI). So one worker of a throwaway study compiles first, and
-    # each worker waits, with its imports done, until both are ready.
-    warm = _spawn(["tune", "smc_ndo", "--n-trials", "1", "--batch", "1", "--sampler", "random",
-                   "--storage", str(tmp_path / "warm.journal"), *TINY, "--seed", "0",
-                   "--out", str(tmp_path / "warm")])
-    _, err = warm.communicate(timeout=240)
-    assert warm.returncode == 0, err[-2000:]
+def _two_workers(storage: str, tmp_path: Path, n: int = 40, sampler: str = "random",
+                 study: str = "two", warm: bool = True) -> None:
+    """Two ``ztt tune`` processes, the same command and ``--seed 0``, on one study.
+
+    40 trials of 6 curves x 6 plants: about 2 s of work in all, so the two processes
+    overlap once both have started. Started alike, they still did not always overlap:
+    on an empty numba cache a worker compiles for longer than that (seen once in CI),
+    and under load one process's start-up (imports) outlasted the other's 40 trials
+    of 2 x 2 (seen once in CI). So one worker of a throwaway study compiles first
+    (``warm``), and each worker waits, with its imports done, until both are ready.
+    """
+    if warm:
+        w = _spawn(["tune", "smc_ndo", "--n-trials", "1", "--batch", "1", "--sampler",
+                    "random", "--storage", str(tmp_path / "warm.journal"), *TINY,
+                    "--seed", "0", "--out", str(tmp_path / "warm")])
+        _, err = w.communicate(timeout=240)
+        assert w.returncode == 0, err[-2000:]
     procs = [_spawn(["tune", "smc_ndo", "--n-trials", str(n), "--batch", "1", "--sampler",
-                     "random", "--storage", storage, "--study-name", "two", *TINY,
+                     sampler, "--storage", storage, "--study-name", study, *TINY,
                      "--references", "6", "--plants", "6", "--seed", "0",
-                     "--out", str(tmp_path / f"w{i}")], at_barrier=True, stdin=subprocess.PIPE)
+                     "--out", str(tmp_path / f"{study}-w{i}")], at_barrier=True,
+                    stdin=subprocess.PIPE)
              for i in range(2)]
     for p in procs:
         line = p.stdout.readline()
@@ -291,8 +304,8 @@ def _two_workers(storage: str, tmp_path: Path, n: int = 40) -> None:
         assert p.returncode == 0, err[-2000:]
 
 
-def _check_exact(storage: object, n: int) -> None:
-    study = optuna.load_study(study_name="two", storage=storage)
+def _check_exact(storage: object, n: int, study_name: str = "two") -> None:
+    study = optuna.load_study(study_name=study_name, storage=storage)
     trials = study.get_trials()
     numbers = [t.number for t in trials]
     assert sorted(numbers) == list(range(n))  # exactly n, none duplicated, none lost
@@ -302,13 +315,63 @@ def _check_exact(storage: object, n: int) -> None:
     assert len(workers) == 2  # both processes ran trials
 
 
+def _params_key(params: dict) -> tuple:
+    return tuple(sorted(params.items()))
+
+
+def _check_workers_differ(storage: object, study_name: str = "two") -> dict[int, list[dict]]:
+    """Every completed trial's parameter set distinct; each process its own worker number.
+
+    Returns each worker number's non-paper trials' parameters, in trial order.
+    """
+    study = optuna.load_study(study_name=study_name, storage=storage)
+    done = [t for t in study.get_trials() if t.state == optuna.trial.TrialState.COMPLETE]
+    assert len(done) == len(study.get_trials())  # nothing pruned, failed or lost here
+    keys = [_params_key(t.params) for t in done]
+    assert len(set(keys)) == len(keys), f"{len(set(keys))} distinct of {len(keys)}"
+    owners = {(t.user_attrs["worker"]["pid"], t.user_attrs["worker"]["index"]) for t in done}
+    assert sorted(k for _, k in owners) == [0, 1]  # one number per process, 0 and 1
+    assert study.user_attrs[WORKERS_ATTR] == 2  # the parent processes joined no study
+    for t in done:
+        w = t.user_attrs["worker"]
+        assert w["sampler_seed"] == worker_seed(0, w["index"])
+    per_worker: dict[int, list[dict]] = {0: [], 1: []}
+    for t in sorted(done, key=lambda t: t.number):
+        if not t.user_attrs.get("paper"):
+            per_worker[t.user_attrs["worker"]["index"]].append(t.params)
+    return per_worker
+
+
+def _check_reproduces(per_worker: dict[int, list[dict]], tmp_path: Path) -> None:
+    """Worker k's trials are a function of (seed, k): a one-process rerun draws them again.
+
+    A fresh study run by one worker (it joins as worker 0, as every one-worker study
+    does) draws worker 0's trials; a rerun resuming it joins as worker 1 and draws
+    worker 1's. The random sampler ignores the scores, so a smaller objective serves.
+    """
+    h = open_storage(str(tmp_path / "again.journal"), tmp_path)
+    n0, n1 = len(per_worker[0]), len(per_worker[1])
+    total = 1
+    for k, n in ((0, n0), (1, n1)):
+        total += n
+        cfg = _cfg(sampler="random", seed=0, n_trials=total, batch=4)
+        st = run_worker(cfg, h, "again", objective=_tiny_objective(cfg))
+        assert st.worker == k and st.sampler_seed == worker_seed(0, k)
+        study = optuna.load_study(study_name="again", storage=h.storage)
+        mine = [t.params for t in study.get_trials()
+                if t.user_attrs["worker"]["index"] == k and not t.user_attrs.get("paper")]
+        assert mine == per_worker[k], f"worker {k}'s trials differ in a rerun"
+
+
 def test_two_workers_on_one_journal_file(tmp_path):
     path = tmp_path / "shared.journal"
     _two_workers(str(path), tmp_path)
-    _check_exact(open_storage(str(path), tmp_path).storage, 40)
+    storage = open_storage(str(path), tmp_path).storage
+    _check_exact(storage, 40)
+    _check_reproduces(_check_workers_differ(storage), tmp_path)
 
 
-@pytest.mark.slow  # ~25 s: a PostgreSQL server and two worker processes
+@pytest.mark.slow  # ~40 s: a PostgreSQL server and two pairs of worker processes
 def test_two_workers_on_postgresql(tmp_path):
     pgserver = pytest.importorskip("pgserver", reason="pgserver is not installed")
     try:
@@ -318,9 +381,66 @@ def test_two_workers_on_postgresql(tmp_path):
         pytest.skip(f"pgserver could not start a PostgreSQL server here: {exc}")
     try:
         _two_workers(uri, tmp_path)
-        _check_exact(open_storage(uri, tmp_path).storage, 40)
+        storage = open_storage(uri, tmp_path).storage
+        _check_exact(storage, 40)
+        _check_reproduces(_check_workers_differ(storage), tmp_path)
+        # TPE, the default: its first 10 trials are random startup draws from its seed
+        _two_workers(uri, tmp_path, n=15, sampler="tpe", study="tpe", warm=False)
+        _check_exact(storage, 15, "tpe")
+        _check_workers_differ(storage, "tpe")
     finally:
         srv.cleanup()
+
+
+def test_workers_option_runs_workers_of_their_own(tmp_path):
+    """``--workers 2``: each process joins as a worker of its own; no trial repeated."""
+    out = tmp_path / "o"
+    assert main(["tune", "smc_ndo", "--workers", "2", "--n-trials", "12", "--batch", "1",
+                 "--sampler", "random", *TINY, "--out", str(out)]) == 0
+    study = optuna.load_study(study_name="ztt-smc_ndo", storage=open_storage(None, out).storage)
+    trials = study.get_trials()
+    assert counted_trials(study) == 12 and study.user_attrs[WORKERS_ATTR] == 2
+    assert len({_params_key(t.params) for t in trials}) == 12
+    owners = {t.user_attrs["worker"]["pid"]: t.user_attrs["worker"]["index"] for t in trials}
+    assert set(owners.values()) <= {0, 1} and len(set(owners.values())) == len(owners)
+
+
+def test_worker_seed_streams():
+    """Worker 0 samples from the study seed; the others from SeedSequence child streams."""
+    from tuning.study import MAX_SEED
+
+    for seed in (0, 1, 12345, MAX_SEED):
+        assert worker_seed(seed, 0) == seed  # a one-worker study samples as it always did
+        seeds = [worker_seed(seed, k) for k in range(1000)]
+        assert len(set(seeds)) == 1000 and all(0 <= s <= MAX_SEED for s in seeds)
+        assert seeds == [worker_seed(seed, k) for k in range(1000)]  # a function of (seed, k)
+    assert worker_seed(0, 1) != worker_seed(1, 0)  # not seed + k: studies do not share streams
+    assert worker_seed(0, 1) == int(np.random.SeedSequence(0, spawn_key=(1,)).generate_state(1)[0])
+    for args, match in [((-1, 0), "seed=-1 must be an integer in"),
+                        ((MAX_SEED + 1, 0), "seed=4294967296 must be an integer in"),
+                        ((0, -1), "worker=-1 must be an integer >= 0")]:
+        with pytest.raises(ValueError, match=match):
+            worker_seed(*args)
+
+
+def test_a_rerun_joins_as_a_new_worker(tmp_path):
+    """Resuming a study is a new worker: it does not redraw the first run's trials."""
+    h = open_storage(None, tmp_path)
+    cfg = _cfg(sampler="random", n_trials=6)
+    first = run_worker(cfg, h, "s", objective=_tiny_objective(cfg))
+    cfg = _cfg(sampler="random", n_trials=12)
+    second = run_worker(cfg, h, "s", objective=_tiny_objective(cfg))
+    assert (first.worker, second.worker) == (0, 1)
+    assert (first.sampler_seed, second.sampler_seed) == (cfg.seed, worker_seed(cfg.seed, 1))
+    study = optuna.load_study(study_name="s", storage=h.storage)
+    trials = study.get_trials()
+    assert [t.user_attrs["worker"]["index"] for t in trials] == [0] * 6 + [1] * 6
+    assert len({_params_key(t.params) for t in trials}) == 12
+    # a pinned sampler seed (a benchmark varying it on one training set) is still a worker
+    third = run_worker(_cfg(sampler="random", n_trials=13), h, "s",
+                       objective=_tiny_objective(cfg), sampler_seed=7)
+    assert (third.worker, third.sampler_seed) == (2, 7)
+    assert study.get_trials()[-1].user_attrs["worker"]["sampler_seed"] == 7
 
 
 def test_a_trial_whose_worker_died_before_owning_it_is_failed(tmp_path):
@@ -404,7 +524,8 @@ def test_band_options_reach_the_reference():
 @pytest.mark.parametrize("kw, match", [
     ({"cvar_alpha": 2.0}, r"cvar_alpha=2.0 must be a finite number in \(0, 1\]"),
     ({"cvar_alpha": 0.0}, r"cvar_alpha=0.0 must be a finite number in \(0, 1\]"),
-    ({"seed": -1}, "seed=-1 must be an integer >= 0"),
+    ({"seed": -1}, r"seed=-1 must be an integer in \[0, 4294967295\]"),
+    ({"seed": 2**32}, r"seed=4294967296 must be an integer in \[0, 4294967295\]"),
     ({"n_plants": 1.5}, "n_plants=1.5 must be an integer >= 1"),
 ])
 def test_tune_config_checks_every_option(kw, match):
@@ -414,7 +535,8 @@ def test_tune_config_checks_every_option(kw, match):
 
 @pytest.mark.parametrize("argv, match", [
     (["--cvar", "2"], "cvar_alpha=2.0 must be"),
-    (["--seed", "-1"], "seed=-1 must be an integer >= 0"),
+    (["--seed", "-1"], "seed=-1 must be an integer in [0, 4294967295]"),
+    (["--seed", str(2**32)], "seed=4294967296 must be an integer in [0, 4294967295]"),
     (["--workers", "0"], "--workers=0 must be an integer >= 1"),
 ])
 def test_bad_option_leaves_no_study(tmp_path, capsys, argv, match):

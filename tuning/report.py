@@ -15,6 +15,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from tuning.storage import WORKER_ATTR
 from ztt_env.files import write_text_atomic
 from ztt_env.paper import AXES
 
@@ -91,12 +92,14 @@ def _trials_csv(study: Any, path: Path) -> None:
     names = sorted({k for t in trials for k in t.params})
     fh = io.StringIO(newline="")
     w = csv.writer(fh)
-    w.writerow(["number", "state", "values", "feasible", "reason", *names])
+    w.writerow(["number", "state", "values", "feasible", "reason", "worker", *names])
     for t in trials:
+        owner = t.user_attrs.get(WORKER_ATTR)
         w.writerow([t.number, t.state.name,
                     ";".join(f"{v:.6g}" for v in (t.values or [])),
                     all(c <= 0 for c in t.constraints.values()),
                     (t.user_attrs.get("reason") or {}).get("why", ""),
+                    owner.get("index", "") if isinstance(owner, dict) else "",
                     *[t.params.get(n, "") for n in names]])
     write_text_atomic(path, fh.getvalue())
 

@@ -13,7 +13,8 @@ Accepted ``--storage`` values:
 
 Several workers on one study must not ask more trials than requested, so the
 count-and-ask step runs under a lock: a file lock next to a journal or SQLite
-file, a PostgreSQL advisory lock on PostgreSQL. On file storages (no
+file, a PostgreSQL advisory lock on PostgreSQL. A worker joining the study
+takes its worker number under the same lock. On file storages (no
 heartbeat) a RUNNING trial whose worker process on this host is gone is failed
 when a worker starts a batch.
 """
@@ -36,7 +37,9 @@ __all__ = ["StorageHandle", "open_storage", "WORKER_ATTR", "REASON_ATTR", "reap_
            "reap_unowned_trials",
            "MAX_CALL_S"]
 
-#: User attribute naming the worker (host, pid) that runs a trial.
+#: User attribute of a trial naming the worker that runs it: ``{"host", "pid", "index",
+#: "sampler_seed"}``, ``index`` being the worker's number in the study (handed out by
+#: the storage, :func:`tuning.study.join_study`).
 WORKER_ATTR = "worker"
 #: User attribute of a failed or infeasible trial: ``{"infeasible": bool, "why": str}``
 #: (an infeasible failure counts as a finished trial; a lost one does not).
@@ -88,7 +91,7 @@ class StorageHandle:
 
     @contextlib.contextmanager
     def lock(self, study_name: str) -> Iterator[None]:
-        """Hold the study's exclusive lock (count-and-ask of one batch)."""
+        """Hold the study's exclusive lock (count-and-ask of one batch, a worker's joining)."""
         if self.lock_path is not None:
             with open(self.lock_path, "a+") as fh:
                 fcntl.flock(fh.fileno(), fcntl.LOCK_EX)

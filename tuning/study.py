@@ -1,10 +1,11 @@
 """A tuning study: batched ask-and-tell workers on a shared storage, then the choice.
 
-:func:`run_worker` asks a batch of trials under the storage lock (never more
-than the requested total), evaluates them in one compiled call, and tells
-them. Trial 0 is the paper's gains. With a pruner, the batch runs plant by
-plant in a fixed shuffled order and each trial reports its per-plant score;
-pruned trials drop out of the next plants' calls.
+:func:`run_worker` joins the study (the storage hands it the next worker
+number, which seeds its sampler: :func:`worker_seed`), asks a batch of trials
+under the storage lock (never more than the requested total), evaluates them
+in one compiled call, and tells them. Trial 0 is the paper's gains. With a
+pruner, the batch runs plant by plant in a fixed shuffled order and each trial
+reports its per-plant score; pruned trials drop out of the next plants' calls.
 
 :func:`choose` re-scores the best few feasible trials (the Pareto front in
 multi-objective mode) on *validation* references and picks the best there
@@ -45,14 +46,18 @@ from tuning.space import SearchSpace, default_space
 from tuning.storage import MAX_CALL_S, REASON_ATTR, WORKER_ATTR, StorageHandle
 from ztt_env.validation import check_int, check_number
 
-__all__ = ["TuneConfig", "WorkerStats", "Choice", "create_or_load", "run_worker", "choose",
-           "counted_trials", "is_infeasible_failure", "heartbeat_batch", "MULTI_OBJECTIVES",
-           "EVAL_ATTR"]
+__all__ = ["TuneConfig", "WorkerStats", "Choice", "create_or_load", "join_study", "run_worker",
+           "choose", "counted_trials", "is_infeasible_failure", "heartbeat_batch",
+           "worker_seed", "MULTI_OBJECTIVES", "EVAL_ATTR", "WORKERS_ATTR", "MAX_SEED"]
 
 #: Second objectives of the multi-objective mode.
 MULTI_OBJECTIVES: tuple[str, ...] = ("effort", "chattering")
 #: User attribute of a scored trial: per-plant scores, effort, chattering, violations.
 EVAL_ATTR = "eval"
+#: Study user attribute: how many workers have joined the study (the next one's number).
+WORKERS_ATTR = "workers_joined"
+#: Largest study seed: the samplers take an unsigned 32-bit seed.
+MAX_SEED = 2**32 - 1
 _INTERRUPTED = "interrupted"
 
 
@@ -81,7 +86,9 @@ class TuneConfig:
     top_k : int
         Best feasible training trials re-scored on validation.
     seed : int
-        Seed of the sets and of the samplers (worker i uses ``seed + i``).
+        Seed of the sets and of the samplers, in ``[0, 2**32 - 1]``: worker ``k``
+        of the study (numbered by the storage) seeds its sampler with
+        ``worker_seed(seed, k)``.
     batch : int
         Trials asked and evaluated per compiled call.
     pruner : {"none", "wilcoxon", "median"}
@@ -115,7 +122,7 @@ class TuneConfig:
                          ("n_validation", 1), ("n_validation_plants", 1), ("top_k", 1),
                          ("batch", 1)):
             check_int(name, getattr(self, name), lo=lo)
-        check_int("seed", self.seed, lo=0)
+        check_int("seed", self.seed, lo=0, hi=MAX_SEED)
         if self.cvar_alpha is not None:
             check_number("cvar_alpha", self.cvar_alpha, 0.0, 1.0, lo_open=True)
         if self.multi_objective is not None and self.multi_objective not in MULTI_OBJECTIVES:
@@ -159,8 +166,24 @@ class TuneConfig:
 
 @dataclass
 class WorkerStats:
-    """What one worker did."""
+    """What one worker did.
 
+    Attributes
+    ----------
+    worker : int or None
+        The worker's number in the study (handed out by the storage).
+    sampler_seed : int or None
+        The seed its sampler drew from.
+    told, pruned, infeasible, batches : int
+        Trials told (all states), pruned, scored infeasible; batches evaluated.
+    wall_s, eval_s : float
+        Wall time of the worker and of its evaluation calls [s].
+    interrupted : bool
+        Stopped by Ctrl-C.
+    """
+
+    worker: int | None = None
+    sampler_seed: int | None = None
     told: int = 0
     pruned: int = 0
     infeasible: int = 0
@@ -174,9 +197,112 @@ def _directions(cfg: TuneConfig) -> list[str]:
     return ["minimize", "minimize"] if cfg.multi_objective else ["minimize"]
 
 
-def create_or_load(cfg: TuneConfig, handle: StorageHandle, study_name: str,
-                   worker_index: int = 0) -> Any:
+def worker_seed(seed: int, worker: int) -> int:
+    """Return the sampler seed of worker ``worker`` of a study seeded ``seed``.
+
+    Worker 0 uses ``seed`` itself: a study run by one worker samples from the
+    study seed. Worker ``k >= 1`` uses the first word of
+    ``numpy.random.SeedSequence(seed, spawn_key=(k,))``, the ``k``-th child
+    stream of the study seed: independent of every other worker's stream and
+    of the streams of other study seeds, yet a function of ``(seed, k)``
+    alone, so the trials a worker draws are reproducible.
+
+    Parameters
+    ----------
+    seed : int
+        Study seed, in ``[0, 2**32 - 1]``.
+    worker : int
+        Worker number in the study, ``>= 0``.
+
+    Returns
+    -------
+    int
+        In ``[0, 2**32 - 1]`` (what every Optuna sampler accepts).
+    """
+    seed = check_int("seed", seed, lo=0, hi=MAX_SEED)
+    worker = check_int("worker", worker, lo=0)
+    if worker == 0:
+        return seed
+    return int(np.random.SeedSequence(seed, spawn_key=(worker,)).generate_state(1)[0])
+
+
+def _sampler(cfg: TuneConfig, seed: int) -> Any:
+    space = cfg.space()
+    return make_sampler(cfg.sampler, seed, multi_objective=cfg.multi_objective is not None,
+                        x0=space.params_from_gains(space.paper_gains()),
+                        popsize=cfg.batch if cfg.sampler in ("cmaes", "nsga2") else None)
+
+
+def _create_or_load_locked(cfg: TuneConfig, handle: StorageHandle, study_name: str,
+                           sampler: Any) -> Any:
+    """Create or load the study with ``sampler`` (the caller holds the study's lock)."""
+    import optuna
+
+    space = cfg.space()
+    study = optuna.create_study(storage=handle.storage, study_name=study_name,
+                                directions=_directions(cfg), sampler=sampler,
+                                pruner=make_pruner(cfg.pruner), load_if_exists=True)
+    ident = cfg.identity()
+    have = study.user_attrs.get("config")
+    if have is None:
+        study.set_user_attr("config", ident)
+        study.set_user_attr("space", space.to_dict())
+    elif have != ident:
+        diff = sorted(k for k in set(have) | set(ident) if have.get(k) != ident.get(k))
+        raise ValueError(f"study {study_name!r} in this storage was made with other "
+                         f"options ({', '.join(f'{k}={have.get(k)!r}' for k in diff)}); "
+                         "use the same options or another --study-name")
+    if not study.get_trials(deepcopy=False):
+        study.enqueue_trial(space.params_from_gains(space.paper_gains()),
+                            user_attrs={"paper": True})
+    return study
+
+
+def create_or_load(cfg: TuneConfig, handle: StorageHandle, study_name: str) -> Any:
     """Create the study or load it; enqueue the paper's gains as trial 0 in a new one.
+
+    The returned study is for reading and choosing; a worker that asks
+    trials joins with :func:`join_study` instead (its own sampler stream).
+    Its sampler is seeded like worker 0's.
+
+    Raises
+    ------
+    ValueError
+        If an existing study of that name was made with other options.
+    """
+    with handle.lock(study_name):
+        return _create_or_load_locked(cfg, handle, study_name, _sampler(cfg, cfg.seed))
+
+
+def join_study(cfg: TuneConfig, handle: StorageHandle, study_name: str,
+               sampler_seed: int | None = None) -> tuple[Any, int, int]:
+    """Create or load the study and join it as its next worker.
+
+    Under the study's lock (the storage's: a file lock or a PostgreSQL
+    advisory lock, so race-free across processes and machines) the worker
+    reads the study's :data:`WORKERS_ATTR` count, takes it as its number
+    ``k`` and stores ``k + 1``. Its sampler is seeded with
+    ``worker_seed(cfg.seed, k)``: the workers of one study, started with the
+    same command and seed, each draw their own points, and a rerun that
+    resumes the study joins as a new worker (it does not redraw the trials
+    of the first run).
+
+    Parameters
+    ----------
+    cfg : TuneConfig
+    handle : StorageHandle
+    study_name : str
+    sampler_seed : int, optional
+        Seed the sampler with this instead of ``worker_seed(cfg.seed, k)``
+        (a benchmark that varies the sampler's seed on one training set).
+
+    Returns
+    -------
+    study : optuna.Study
+        With this worker's sampler.
+    worker : int
+        Its number ``k`` in the study (0 for the first to join).
+    sampler_seed : int
 
     Raises
     ------
@@ -185,29 +311,14 @@ def create_or_load(cfg: TuneConfig, handle: StorageHandle, study_name: str,
     """
     import optuna
 
-    space = cfg.space()
-    sampler = make_sampler(cfg.sampler, cfg.seed + worker_index,
-                           multi_objective=cfg.multi_objective is not None,
-                           x0=space.params_from_gains(space.paper_gains()),
-                           popsize=cfg.batch if cfg.sampler in ("cmaes", "nsga2") else None)
     with handle.lock(study_name):
-        study = optuna.create_study(storage=handle.storage, study_name=study_name,
-                                    directions=_directions(cfg), sampler=sampler,
-                                    pruner=make_pruner(cfg.pruner), load_if_exists=True)
-        ident = cfg.identity()
-        have = study.user_attrs.get("config")
-        if have is None:
-            study.set_user_attr("config", ident)
-            study.set_user_attr("space", space.to_dict())
-        elif have != ident:
-            diff = sorted(k for k in set(have) | set(ident) if have.get(k) != ident.get(k))
-            raise ValueError(f"study {study_name!r} in this storage was made with other "
-                             f"options ({', '.join(f'{k}={have.get(k)!r}' for k in diff)}); "
-                             "use the same options or another --study-name")
-        if not study.get_trials(deepcopy=False):
-            study.enqueue_trial(space.params_from_gains(space.paper_gains()),
-                                user_attrs={"paper": True})
-    return study
+        study = _create_or_load_locked(cfg, handle, study_name, _sampler(cfg, cfg.seed))
+        worker = int(study.user_attrs.get(WORKERS_ATTR, 0))
+        study.set_user_attr(WORKERS_ATTR, worker + 1)
+    seed = worker_seed(cfg.seed, worker) if sampler_seed is None else int(sampler_seed)
+    study = optuna.load_study(study_name=study_name, storage=handle.storage,
+                              sampler=_sampler(cfg, seed), pruner=make_pruner(cfg.pruner))
+    return study, worker, seed
 
 
 def _counts(trials: Sequence[Any]) -> tuple[int, int]:
@@ -345,22 +456,28 @@ def heartbeat_batch(batch: int, per_trial_s: float | None) -> int:
     return max(1, min(batch, int(MAX_CALL_S / per_trial_s)))
 
 
-def run_worker(cfg: TuneConfig, handle: StorageHandle, study_name: str, worker_index: int = 0,
+def run_worker(cfg: TuneConfig, handle: StorageHandle, study_name: str, *,
                objective: Objective | None = None,
-               on_batch: Callable[[Any, WorkerStats], None] | None = None) -> WorkerStats:
-    """Run batches of trials until the study holds ``cfg.n_trials`` (or the timeout).
+               on_batch: Callable[[Any, WorkerStats], None] | None = None,
+               sampler_seed: int | None = None) -> WorkerStats:
+    """Join the study and run batches of trials until it holds ``cfg.n_trials`` (or the timeout).
+
+    The worker takes the study's next worker number ``k`` from the storage
+    (:func:`join_study`) and samples from ``worker_seed(cfg.seed, k)``; every
+    trial it asks records ``{"host", "pid", "index": k, "sampler_seed"}`` in
+    its :data:`~tuning.storage.WORKER_ATTR` user attribute.
 
     Parameters
     ----------
     cfg : TuneConfig
     handle : StorageHandle
     study_name : str
-    worker_index : int
-        Offsets the sampler seed (each worker samples its own points).
     objective : Objective, optional
         A prepared objective (else built from ``cfg``).
     on_batch : callable, optional
         Called ``(study, stats)`` after every batch (progress).
+    sampler_seed : int, optional
+        Seed the sampler with this instead (see :func:`join_study`).
 
     Returns
     -------
@@ -371,14 +488,17 @@ def run_worker(cfg: TuneConfig, handle: StorageHandle, study_name: str, worker_i
     import optuna
 
     t0 = time.perf_counter()
-    stats = WorkerStats()
-    study = create_or_load(cfg, handle, study_name, worker_index)
+    if sampler_seed is not None:
+        check_int("sampler_seed", sampler_seed, lo=0, hi=MAX_SEED)
+    study, worker, seed = join_study(cfg, handle, study_name, sampler_seed)
+    stats = WorkerStats(worker=worker, sampler_seed=seed)
     obj = objective if objective is not None else Objective(
         cfg.space(), cfg.training_set(), cfg.cvar_alpha,
         chattering=cfg.multi_objective == "chattering")
     dists = cfg.space().distributions()
     plant_order = np.random.default_rng(cfg.seed).permutation(obj.n_plants)
-    me = {"host": socket.gethostname(), "pid": os.getpid(), "index": worker_index}
+    me = {"host": socket.gethostname(), "pid": os.getpid(), "index": worker,
+          "sampler_seed": seed}
     per_trial_s: float | None = None  # measured evaluation time of one trial [s]
     warned = False
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)

@@ -79,9 +79,13 @@ def add_parsers(sub: Any) -> None:
                    help="Optuna storage: a journal file (default DIR/study.journal), "
                         "sqlite:///FILE or postgresql://USER@HOST/DB")
     p.add_argument("--study-name", default=None, help="default ztt-CONTROLLER")
-    p.add_argument("--workers", type=int, default=1, help="worker processes on this machine")
+    p.add_argument("--workers", type=int, default=1,
+                   help="worker processes on this machine (each joins the study as its next "
+                        "worker and samples its own stream)")
     p.add_argument("--seed", type=int, default=d.seed,
-                   help=f"seed of the curves, plants and samplers, >= 0 ({d.seed})")
+                   help="seed of the curves, plants and samplers, in [0, 2**32 - 1]; the "
+                        "same on every worker of a study, whose samplers each draw a stream "
+                        f"of their own from it ({d.seed})")
     p.add_argument("--out", default="results/tune", help="output directory (results/tune)")
     p.add_argument("--force", action="store_true",
                    help="start over: delete the study of that name and DIR's outputs")
@@ -155,14 +159,18 @@ class _Progress:
 
 def _run_one_worker(cfg: Any, storage: str | None, out: str, study_name: str,
                     index: int) -> None:
-    """Run worker ``index`` of a ``--workers`` study (in its own process)."""
+    """Run the ``index``-th process of a ``--workers`` run (in its own process).
+
+    ``index`` only names the process in messages: the worker takes its number in
+    the study, which seeds its sampler, from the storage when it joins.
+    """
     import optuna
 
     from tuning.storage import open_storage
     from tuning.study import run_worker
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    run_worker(cfg, open_storage(storage, out), study_name, index)
+    run_worker(cfg, open_storage(storage, out), study_name)
 
 
 def _worker_entry(body: Any, index: int, *args: Any) -> None:
@@ -274,9 +282,10 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     interrupted = False
     if args.workers == 1:
         try:
-            st = run_worker(cfg, handle, study_name, 0, on_batch=lambda s, _st: bar.update(s))
+            st = run_worker(cfg, handle, study_name, on_batch=lambda s, _st: bar.update(s))
             interrupted = st.interrupted
-            stats = {"workers": 1, "eval_s": st.eval_s, "batches": st.batches}
+            stats = {"workers": 1, "worker": st.worker, "sampler_seed": st.sampler_seed,
+                     "eval_s": st.eval_s, "batches": st.batches}
         except KeyboardInterrupt:  # before the first batch (building the training set)
             interrupted = True
             stats = {"workers": 1}
