@@ -29,8 +29,9 @@ INIT_CURVES = 48
 INIT_ITERS = 12
 
 
-#: Algorithms by name (SAC is the default).
-ALGOS: tuple[str, ...] = ("sac", "td3", "ppo")
+#: Algorithms by name: the SB3 learners and ``"linear"``, the fitted linear residual law
+#: alone (:mod:`agents.linear_agent`, the default of ``ztt train``).
+ALGOS: tuple[str, ...] = ("sac", "td3", "ppo", "linear")
 #: Base controllers by name (``"none"``: the agent is the whole controller).
 BASES: tuple[str, ...] = ("smc_ndo", "smc", "pid", "none")
 #: Observation feature sets the policy sees (see :mod:`agents.features`).
@@ -121,8 +122,8 @@ class AgentConfig:
 
     Parameters
     ----------
-    algo : {"sac", "td3", "ppo"}
-        The learner.
+    algo : {"sac", "td3", "ppo", "linear"}
+        The learner (``"linear"``: the fitted linear residual law, no RL).
     base : {"smc_ndo", "smc", "pid", "none"}
         Base controller; ``gains`` its gains (None: the paper's Table 2).
     gains_file : str or None

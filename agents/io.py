@@ -19,6 +19,7 @@ import numpy as np
 
 from agents.config import AgentConfig
 from agents.features import check_layout, feature_index, layout, model_features
+from agents.linear_agent import LINEAR_FILE, load_linear_agent
 from ztt_env.files import write_text_atomic
 
 __all__ = ["ResidualAgent", "save_agent", "load_agent", "default_agent_path", "config_layout",
@@ -149,8 +150,12 @@ def config_layout(config: AgentConfig) -> dict[str, Any]:
     return layout(has_ndo, config.lookahead, config.control_decimation)
 
 
-def load_agent(path: str | Path) -> ResidualAgent:
-    """Load an agent: a directory with ``agent.json`` and ``model.zip``, or ``"default"``.
+def load_agent(path: str | Path) -> Any:
+    """Load an agent: a directory of ``ztt train``, or ``"default"`` (the shipped one).
+
+    A directory with ``agent.json`` and ``model.zip`` holds an SB3 agent
+    (:class:`ResidualAgent`); one with ``linear.json`` a linear residual law
+    (:class:`agents.linear_agent.LinearAgent`).
 
     Raises
     ------
@@ -166,6 +171,8 @@ def load_agent(path: str | Path) -> ResidualAgent:
     if not d.is_dir():
         raise ValueError(f"agent {str(path)!r} not found (give a directory with {AGENT_FILE} "
                          f"and {MODEL_FILE}, or 'default')")
+    if (d / LINEAR_FILE).is_file():  # a linear residual agent: no SB3 model
+        return load_linear_agent(d)
     for name in (AGENT_FILE, MODEL_FILE):
         if not (d / name).is_file():
             raise ValueError(f"agent {str(path)!r}: missing {name} in {str(d)!r}")

@@ -164,6 +164,8 @@ def simulate_agent(agent: Any, reference: Any, params: Any = None, seed: int = 0
     from ztt_env.params import StageParams
 
     p = StageParams() if params is None else params
+    if not hasattr(agent, "act"):  # a law of the compiled loop (agents.linear_agent)
+        return simulate(reference, agent.controller(p.dt), p, seed=seed)
     res = agent_residuals(agent, reference, p, [seed])[0]
     out = simulate(reference, agent.controller(p.dt), p, seed=seed, residual=res)
     return dataclasses.replace(out, controller=agent.name)
@@ -194,6 +196,8 @@ def simulate_agent_batch(agent: Any, reference: Any, params: Any = None,
     if len(plist) == 1 and len(refs) > 1:
         plist, slist = plist * len(refs), slist * len(refs)
     refs = refs * len(plist) if len(refs) == 1 else refs
+    if not hasattr(agent, "act"):  # a law of the compiled loop: one batch per reference
+        return _compiled_batch(agent, refs, plist, slist)
     res = agent_residuals(agent, refs, plist, slist)
     ms = []
     for i, (p, s) in enumerate(zip(plist, slist, strict=True)):
@@ -211,3 +215,22 @@ def simulate_agent_batch(agent: Any, reference: Any, params: Any = None,
         probe_out_count=np.array([x.probe_out_count for x in m], dtype=np.int64),
         diverged=np.array([x[1] for x in ms]),
     )
+
+
+def _compiled_batch(agent: Any, refs: list[Any], plants: list[Any], seeds: list[int]) -> Any:
+    """:func:`simulate_agent_batch` of an agent whose whole policy is a compiled controller."""
+    from baselines import BatchResult, simulate_batch
+
+    ctrl = agent.controller(plants[0].dt)
+    groups: dict[int, list[int]] = {}  # runs of one reference object share a batch
+    for i, r in enumerate(refs):
+        groups.setdefault(id(r), []).append(i)
+    parts: dict[int, Any] = {}
+    for idx in groups.values():
+        b = simulate_batch(refs[idx[0]], ctrl, [plants[i] for i in idx],
+                           seeds=[seeds[i] for i in idx])
+        for j, i in enumerate(idx):
+            parts[i] = (b, j)
+    fields = [f for f in BatchResult.__dataclass_fields__]
+    return BatchResult(**{f: np.array([getattr(parts[i][0], f)[parts[i][1]]
+                                       for i in range(len(refs))]) for f in fields})

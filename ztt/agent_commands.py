@@ -14,7 +14,10 @@ import shlex
 import sys
 from pathlib import Path
 
-__all__ = ["add_parsers"]
+__all__ = ["add_parsers", "DEFAULT_ALGO"]
+
+#: ``ztt train``'s learner when ``--algo`` is not given.
+DEFAULT_ALGO = "linear"
 
 
 def _log(line: str) -> None:
@@ -122,7 +125,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
             raise ValueError(f"--resume: no run in {args.out!r} (no run.json)")
         cfg = resumed_config(out, kw)
     else:
-        cfg = AgentConfig(**kw)
+        cfg = AgentConfig(**{"algo": DEFAULT_ALGO, **kw})
+    if cfg.algo == "linear":
+        return _train_linear(cfg, args)
     try:
         rec = train(cfg, out, force=args.force, resume=args.resume,
                     progress=not args.no_progress, log=_log,
@@ -136,6 +141,31 @@ def _cmd_train(args: argparse.Namespace) -> int:
           f"{best['score']:.4f} at {best['steps']} steps (1.0 = the base alone); "
           f"agent in {out}/")
     return 130 if rec["interrupted"] else 0
+
+
+def _train_linear(cfg: object, args: argparse.Namespace) -> int:
+    """``ztt train --algo linear``: the fitted linear residual law alone (no RL, no torch)."""
+    from agents.config import INIT_CURVES, INIT_ITERS
+    from agents.linear_agent import LINEAR_FILE, train_linear
+
+    out = Path(args.out)
+    if args.resume:
+        raise ValueError("--resume: a linear agent has no RL stage to continue; run again "
+                         "with --force")
+    if out.is_dir() and any(out.iterdir()) and not args.force:
+        raise ValueError(f"--out {args.out!r} is not empty; pass --force to overwrite")
+    n = cfg.hyper.get("init_curves", INIT_CURVES)  # type: ignore[attr-defined]
+    iters = cfg.hyper.get("init_iters", INIT_ITERS)  # type: ignore[attr-defined]
+    _log(f"ztt train --algo linear: fits a linear residual law over {cfg.base} "  # type: ignore
+         f"on {n} training curves, up to {iters + 1} Gauss-Newton steps (each about 30 "
+         f"compiled runs per curve: roughly {max(1, round(n * (iters + 1) * 0.05))} min on "
+         "one core), then validates it")
+    rec = train_linear(cfg, out, log=_log,  # type: ignore[arg-type]
+                       command="ztt " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    best = rec["best"]
+    print(f"fitted in {rec['wall_s']:.0f} s; validation score {best['score']:.4f} "
+          f"({best['stage']}; 1.0 = the base alone); agent in {out}/{LINEAR_FILE}")
+    return 0
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
@@ -165,7 +195,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("train", help="train a residual RL agent on top of a baseline")
     p.add_argument("--algo", default=None,
-                   help=f"learner: {', '.join(ALGOS)} (default {d.algo})")
+                   help=f"learner: {', '.join(ALGOS)} (default {DEFAULT_ALGO}: the linear "
+                        "residual law fitted in the compiled loop, no RL; the others train "
+                        "an SB3 learner after that fit)")
     p.add_argument("--base", default=None,
                    help=f"base controller: {', '.join(BASES)} (default {d.base})")
     p.add_argument("--gains", default=None, help="JSON gains file (ztt tune / ztt bench "

@@ -1,0 +1,275 @@
+"""The in-loop Gauss-Newton fit of a linear residual law, run in the compiled loop.
+
+The law is :class:`baselines.LinearResidual`: per axis ``k``,
+``u_res,k = s_k · squash(θ_k · x_k)`` over that axis's measured error,
+velocity estimate, base effort, NDO estimate (bases with an NDO) and
+reference lookahead. It feeds the measured error back, so the closed loop's
+response to a weight depends on all the weights, and the fit runs in the
+loop:
+
+1. On training curves (``random`` references of the train split,
+   docs/model.md §7) and training plants, run the base alone; each curve and
+   axis counts by its error relative to the base's (``1 / mean(e_base²)``),
+   as the §7 score counts it.
+2. Each Gauss-Newton step perturbs each weight in turn by
+   :data:`LOOKAHEAD_STEP` (lookahead weights) or :data:`FEEDBACK_STEP` (the
+   fed-back ones, whose loop is far more sensitive) divided by its input's
+   RMS on the base runs, runs every curve with the same sensor noise (common
+   random numbers, so the differences are the law's effect and not the
+   noise's), and solves the Levenberg-Marquardt-damped
+   (:data:`LM_DAMPING`) least-squares problem for the step.
+3. A line search over :data:`LINE_SEARCH` fractions of the step keeps the
+   best one if it lowers the objective; else the fit stops.
+
+Every run is a compiled closed-loop batch (:class:`ztt_env.loop.LoopBatch`,
+one batch per curve with one member per weight set), so the fit needs no
+env, no torch, and its cost is the loop's: about ``(n_weights + 5) ·
+n_curves`` runs per step. Everything here uses training curves and plants
+only; validation curves judge the result.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from baselines.linear_residual import LinearResidual
+from ztt_env.loop import LoopBatch
+from ztt_env.loop import kernels as K
+from ztt_env.loop.controller import Controller
+from ztt_env.loop.features import EFFORT_SCALE, ERROR_SCALE, LOOKAHEAD_SCALE, VEL_SCALE
+from ztt_env.params import StageParams
+from ztt_env.plant.api import resolve_seeds
+from ztt_env.references import Reference
+from ztt_env.validation import check_int
+
+__all__ = ["LinearFit", "fit_linear_residual", "FEEDBACK_STEP", "LOOKAHEAD_STEP",
+           "LM_DAMPING", "LINE_SEARCH"]
+
+#: Finite-difference step of a lookahead weight: a pre-squash change of this RMS.
+LOOKAHEAD_STEP = 0.3
+#: Finite-difference step of a fed-back weight (error, velocity, effort, NDO estimate).
+FEEDBACK_STEP = 0.03
+#: Levenberg-Marquardt damping: this fraction of each normal-matrix diagonal entry.
+LM_DAMPING = 1e-3
+#: Fractions of the Gauss-Newton step the line search tries, largest first.
+LINE_SEARCH = (1.0, 0.5, 0.25, 0.125)
+#: Floor of a divisor that may be 0 (an axis with no error, an input that is always 0).
+TINY = 1e-300
+# input slots of the law's weights (baselines.linear_residual): error, velocity, base
+# effort, NDO estimate, bias, then the lookahead
+_ERR, _VEL, _UB, _DH, _N_FIXED = 0, 1, 2, 3, 5
+
+
+@dataclass
+class LinearFit:
+    """The fitted law and how it was fitted.
+
+    Attributes
+    ----------
+    law : LinearResidual
+    ratio : list of list of float
+        Per step kept (0: the base alone), per axis, the RMS over the
+        training curves of the error relative to the base's.
+    n_curves : int
+    wall_s : float
+        Time the fit took [s].
+    steps : list of str
+        What each kept step was.
+    """
+
+    law: LinearResidual
+    ratio: list[list[float]] = field(default_factory=list)
+    n_curves: int = 0
+    wall_s: float = 0.0
+    steps: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return a JSON-serialisable record (the law and the fit's history)."""
+        return {"law": self.law.to_dict(), "ratio": self.ratio, "n_curves": self.n_curves,
+                "wall_s": self.wall_s, "steps": self.steps}
+
+
+class _Runs:
+    """Training curves, plants and noise seeds, run in the compiled loop with laws of weights."""
+
+    def __init__(self, base: Controller, refs: Sequence[Reference],
+                 plants: Sequence[StageParams], seeds: Sequence[int], scale: np.ndarray,
+                 lookahead: tuple[int, ...], squash: str) -> None:
+        self.base, self.refs, self.plants = base, list(refs), list(plants)
+        self.seeds = [int(s) for s in seeds]
+        self.scale, self.lookahead, self.squash = scale, lookahead, squash
+        self.has_ndo = base.kind == K.KIND_SMC_NDO
+        #: Per axis, the law's input slots the fit weighs.
+        self.slots = [_ERR, _VEL, _UB] + ([_DH] if self.has_ndo else []) + [
+            _N_FIXED + m for m in range(len(lookahead))]
+        self.n_in = len(self.slots)
+
+    def law(self, theta: np.ndarray) -> LinearResidual:
+        """Return the law of the parameter vector ``theta`` (3 · n_in,)."""
+        w = np.zeros((3, _N_FIXED + len(self.lookahead)))
+        w[:, self.slots] = np.asarray(theta).reshape(3, self.n_in)
+        return LinearResidual(self.base, w, self.scale, self.lookahead, self.squash)
+
+    def run(self, i: int, ctrls: Sequence[Controller]) -> list[dict[str, np.ndarray]]:
+        """Run curve ``i`` once per controller (same plant and noise); recorded arrays."""
+        ref, m = self.refs[i], len(ctrls)
+        batch = LoopBatch([self.plants[i]] * m, list(ctrls),
+                          np.repeat(resolve_seeds(self.seeds[i], 1), m))
+        pos, vel, acc = (np.ascontiguousarray(np.asarray(a)[None])
+                         for a in (ref.pos, ref.vel, ref.acc))
+        zeros = np.zeros(m, dtype=np.int64)
+        rec = batch.run(pos, vel, acc, zeros, zeros, ref.n_steps, np.zeros((m, 0, 3)),
+                        np.full(m, ref.metric_start, dtype=np.int64), record=True)
+        if rec is None:
+            raise RuntimeError("LoopBatch.run(record=True) recorded nothing")
+        rec["diverged"] = batch.acc[:, K.A_DIVERGED] != 0.0
+        return [{k: v[j] for k, v in rec.items()} for j in range(m)]
+
+    def error(self, i: int, out: dict[str, np.ndarray]) -> np.ndarray:
+        """Return the true-pose error of a run of curve ``i`` over its metric window.
+
+        Shape (n, 3) [SI]; inf if the run diverged.
+        """
+        ref = self.refs[i]
+        e = (out["q_true"] - ref.pos)[ref.metric_start:]
+        return np.full_like(e, np.inf) if bool(out["diverged"]) else e
+
+    def errors(self, thetas: Sequence[np.ndarray]) -> list[list[np.ndarray]]:
+        """Per parameter set, the error of every curve."""
+        laws = [self.law(t) for t in thetas]
+        per_curve = [[self.error(i, o) for o in self.run(i, laws)]
+                     for i in range(len(self.refs))]
+        return [[per_curve[i][j] for i in range(len(self.refs))] for j in range(len(laws))]
+
+    def input_rms(self, base_runs: list[dict[str, np.ndarray]]) -> np.ndarray:
+        """RMS of each weighed input on the base runs, normalised as the law sees it (3 · n_in,).
+
+        The velocity estimate's RMS is taken as the reference velocity's (the
+        estimate is not recorded; this sets only the size of a finite difference).
+        """
+        sq = np.zeros((3, _N_FIXED + len(self.lookahead)))
+        n = 0
+        for ref, out in zip(self.refs, base_runs, strict=True):
+            w = slice(ref.metric_start, None)
+            sq[:, _ERR] += np.sum(((out["q_meas"] - ref.pos)[w] / ERROR_SCALE) ** 2, axis=0)
+            sq[:, _VEL] += np.sum((ref.vel[w] / VEL_SCALE) ** 2, axis=0)
+            sq[:, _UB] += np.sum((out["effort"][w] / EFFORT_SCALE) ** 2, axis=0)
+            sq[:, _DH] += np.sum((out["d_hat"][w] / EFFORT_SCALE) ** 2, axis=0)
+            last = ref.n_steps - 1
+            ks = np.arange(ref.metric_start, ref.n_steps)
+            for m, t in enumerate(self.lookahead):
+                d = (ref.pos[np.minimum(ks + t, last)] - ref.pos[ks]) / LOOKAHEAD_SCALE
+                sq[:, _N_FIXED + m] += np.sum(d * d, axis=0)
+            n += ref.n_steps - ref.metric_start
+        return np.sqrt(sq[:, self.slots] / max(n, 1)).reshape(-1)
+
+
+def _ratio(errors: list[np.ndarray], weight: list[np.ndarray]) -> np.ndarray:
+    """Per axis, ``sqrt(mean over curves of mean(e²) / mean(e_base²))``, shape (3,)."""
+    return np.sqrt(np.mean([np.sum(e * e * w, axis=0) for e, w in
+                            zip(errors, weight, strict=True)], axis=0))
+
+
+def _step(errors: list[np.ndarray], columns: list[list[np.ndarray]],
+          weight: list[np.ndarray]) -> np.ndarray:
+    """Levenberg-Marquardt step ``x`` minimising ``Σ w |e + Σ_j x_j J_j|²`` over the curves."""
+    n_par = len(columns[0])
+    ata = np.zeros((n_par, n_par))
+    atb = np.zeros(n_par)
+    for e, cols, w in zip(errors, columns, weight, strict=True):
+        if not (np.all(np.isfinite(e)) and all(np.all(np.isfinite(c)) for c in cols)):
+            continue  # a run diverged: no linear information on this curve
+        a = np.stack([c * np.sqrt(w) for c in cols], axis=-1).reshape(-1, n_par)
+        b = (e * np.sqrt(w)).reshape(-1)
+        ata += a.T @ a
+        atb += a.T @ b
+    diag = np.diag(ata).copy()
+    reg = LM_DAMPING * np.diag(diag) + 1e-12 * max(float(diag.max(initial=0.0)), TINY) * np.eye(
+        n_par)
+    return np.linalg.solve(ata + reg, -atb)
+
+
+def fit_linear_residual(base: Controller, refs: Sequence[Reference],
+                        plants: Sequence[StageParams], seeds: Sequence[int], *,
+                        scale: Any, lookahead: Sequence[int], squash: str = "tanh",
+                        iters: int = 12,
+                        log: Callable[[str], None] | None = None) -> LinearFit:
+    """Fit a :class:`baselines.LinearResidual` over ``base`` in the loop (module docstring).
+
+    Parameters
+    ----------
+    base : Controller
+        The base controller (its gains stay as they are).
+    refs, plants, seeds : sequence
+        Per training curve: the reference, the plant and the sensor-noise seed.
+    scale : float or 3 floats
+        Bound of the residual per axis [effort units].
+    lookahead : sequence of int
+        Offsets of the law's lookahead samples [plant samples].
+    squash : {"tanh", "clip"}
+    iters : int
+        Gauss-Newton steps after the first one from zero, >= 0.
+    log : callable, optional
+        Receives one line per step, with the step's number out of the total.
+
+    Returns
+    -------
+    LinearFit
+
+    Raises
+    ------
+    ValueError
+        If the base diverges on a training curve, or the inputs are inconsistent.
+    """
+    iters = check_int("iters", iters, lo=0)
+    if not (len(refs) == len(plants) == len(seeds)) or not refs:
+        raise ValueError(f"got {len(refs)} curves, {len(plants)} plants and {len(seeds)} "
+                         "seeds; give one of each per training curve")
+    say = log or (lambda line: None)
+    t0 = time.perf_counter()
+    runs = _Runs(base, refs, plants, seeds, np.asarray(scale, dtype=float),
+                 tuple(int(x) for x in lookahead), squash)
+    base_runs = [runs.run(i, [base])[0] for i in range(len(refs))]
+    errs = [runs.error(i, o) for i, o in enumerate(base_runs)]
+    for i, e in enumerate(errs):
+        if not np.all(np.isfinite(e)):
+            raise ValueError(f"the base controller diverged on training curve {i}: the linear "
+                             "residual cannot be fitted on it")
+    weight = [1.0 / np.maximum(np.mean(e * e, axis=0), TINY) / len(e) for e in errs]
+    n_par = 3 * runs.n_in
+    rms = runs.input_rms(base_runs)
+    live = rms > 0.0  # an input that is always 0 gets no weight
+    idx = np.flatnonzero(live)
+    is_la = np.tile([s >= _N_FIXED for s in runs.slots], 3)
+    delta = np.where(is_la, LOOKAHEAD_STEP, FEEDBACK_STEP) / np.where(live, rms, 1.0)
+    theta = np.zeros(n_par)
+    best = _ratio(errs, weight)
+    ratios, names = [best.tolist()], ["base"]
+    say(f"linear residual: {len(idx)} weights, {len(refs)} training curves, up to "
+        f"{iters + 1} steps of about {(len(idx) + len(LINE_SEARCH)) * len(refs)} runs each")
+    for it in range(iters + 1):
+        cols_e = runs.errors([theta + delta[j] * np.eye(n_par)[j] for j in idx])
+        cols = [[(cols_e[c][i] - errs[i]) / delta[j] for c, j in enumerate(idx)]
+                for i in range(len(errs))]
+        step = np.zeros(n_par)
+        step[idx] = _step(errs, cols, weight)
+        trials = runs.errors([theta + f * step for f in LINE_SEARCH])
+        scores = [_ratio(t, weight) for t in trials]
+        k = int(np.argmin([np.mean(r * r) for r in scores]))
+        name = "linear fit" if it == 0 else f"Gauss-Newton step {it}"
+        if not np.mean(scores[k] ** 2) < np.mean(best * best):
+            say(f"linear residual: step {it + 1}/{iters + 1} ({name}) does not lower the "
+                "error; stop")
+            break
+        theta, errs, best = theta + LINE_SEARCH[k] * step, trials[k], scores[k]
+        ratios.append(best.tolist())
+        names.append(f"{name} x{LINE_SEARCH[k]}")
+        say(f"linear residual: step {it + 1}/{iters + 1} ({name}, x{LINE_SEARCH[k]}), error "
+            f"{np.round(best, 3).tolist()} of the base ({time.perf_counter() - t0:.0f} s)")
+    return LinearFit(law=runs.law(theta), ratio=ratios, n_curves=len(refs),
+                     wall_s=time.perf_counter() - t0, steps=names)

@@ -1,0 +1,91 @@
+"""The in-loop fit of the linear residual law and the linear agent on disk."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.config import AgentConfig
+from agents.linear_agent import LINEAR_FILE, lookahead_offsets, train_linear
+from agents.linear_fit import fit_linear_residual
+from baselines import LinearResidual, make_controller, simulate
+from ztt_env.params import StageParams
+from ztt_env.protocol import random_references, reference_seeds, training_plants
+
+
+def _curves(split: str, n: int, duration: float = 0.3) -> list:
+    return random_references(split, reference_seeds(split, n, seed=0), duration=duration)
+
+
+def test_fit_lowers_the_training_error_as_simulate_measures_it() -> None:
+    """The ratio the fit reports for its law equals the one recomputed from plain ``simulate``
+    runs of that law (an independent path: one run per call, its own noise stream), and it
+    is below the base's 1.0; every kept step lowered the objective."""
+    refs = _curves("train", 3)
+    plants = list(training_plants(3, seed=0))
+    base = make_controller("smc_ndo")
+    fit = fit_linear_residual(base, refs, plants, [0, 1, 2], scale=(1.0, 63.0, 2.55),
+                              lookahead=(100, 200, 300), iters=2)
+    assert isinstance(fit.law, LinearResidual) and fit.law.base is base
+    ms = []
+    for ref, p, s in zip(refs, plants, (0, 1, 2), strict=True):
+        w = slice(ref.metric_start, None)
+        e = (simulate(ref, fit.law, p, seed=s).q_true - ref.pos)[w]
+        e0 = (simulate(ref, base, p, seed=s).q_true - ref.pos)[w]
+        ms.append(np.mean(e * e, axis=0) / np.mean(e0 * e0, axis=0))
+    np.testing.assert_allclose(np.sqrt(np.mean(ms, axis=0)), fit.ratio[-1], rtol=1e-9)
+    objective = [np.mean(np.square(r)) for r in fit.ratio]
+    assert objective[0] == pytest.approx(1.0) and len(objective) >= 2
+    assert all(b < a for a, b in zip(objective, objective[1:], strict=False))
+
+
+def test_the_fit_generalises_to_validation_curves() -> None:
+    """The law fitted on training curves also lowers the error on curves of the validation
+    split it never saw, with other noise seeds (mean over axes and curves)."""
+    plant = StageParams()
+    base = make_controller("smc_ndo")
+    fit = fit_linear_residual(base, _curves("train", 4, 0.5), [plant] * 4, [0, 1, 2, 3],
+                              scale=(1.0, 63.0, 2.55), lookahead=(100, 200, 300), iters=2)
+    ratios = [simulate(r, fit.law, plant, seed=9).metrics.rmse_true
+              / simulate(r, base, plant, seed=9).metrics.rmse_true
+              for r in _curves("validation", 3, 0.5)]
+    assert np.mean(ratios) < 0.9, ratios
+
+
+def test_train_linear_writes_an_agent_that_reloads_and_runs_compiled(tmp_path: Path) -> None:
+    from agents.io import load_agent
+    from agents.rollout import simulate_agent, simulate_agent_batch
+
+    cfg = AgentConfig(algo="linear", episode_duration=0.3, val_curves=1,
+                      hyper={"init_curves": 2, "init_iters": 1})
+    rec = train_linear(cfg, tmp_path, log=lambda s: None)
+    doc = json.loads((tmp_path / LINEAR_FILE).read_text())
+    assert doc["record"]["best"]["admissible"] and rec["validation"][0]["stage"] == "linear"
+    agent = load_agent(tmp_path)
+    assert agent.law.lookahead == lookahead_offsets(cfg) == (100, 200, 300, 400, 500)
+    np.testing.assert_array_equal(agent.law.weights, doc["law"]["weights"])
+    ref = _curves("validation", 1)[0]
+    want = simulate(ref, agent.law, seed=4)
+    got = simulate_agent(agent, ref, seed=4)
+    assert np.array_equal(got.q_true, want.q_true) and got.controller == "smc_ndo+linear"
+    batch = simulate_agent_batch(agent, [ref, ref], [StageParams()] * 2, [4, 5])
+    np.testing.assert_array_equal(batch.rmse_true[0], want.metrics.rmse_true)
+    assert not np.array_equal(batch.rmse_true[0], batch.rmse_true[1])
+
+
+def test_cli_train_defaults_to_the_linear_agent(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    from ztt.cli import main
+
+    out = tmp_path / "a"
+    argv = ["train", "--out", str(out), "--timesteps", "10"]
+    assert main([*argv, "--resume"]) == 2
+    assert "--resume" in capsys.readouterr().err
+    (out / "x").parent.mkdir(parents=True)
+    (out / "x").write_text("")
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("ztt: error:") and "--force" in err and len(err.splitlines()) == 1
