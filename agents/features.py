@@ -1,8 +1,8 @@
 """The observation layout of the stage env and the features a residual policy sees.
 
-The env's observation (see :class:`ztt_env.envs.ZTTStageEnv`) is, per agent step,
-``[error (3), velocity (3), base effort (3), NDO estimate (3, SMC-NDO only),
-lookahead (3 n), previous action (3)]``, already normalised by physical
+The env's observation (:mod:`ztt_env.envs.layout`) is, per agent step,
+``[error (3), velocity (3), base effort (3), NDO estimate (3, 0 without an
+NDO), lookahead (3 n), previous action (3)]``, already normalised by physical
 scales. A policy sees either all of it (``"all"``) or only the reference
 lookahead and its previous action (``"reference"``): a feed-forward residual
 that depends on the reference alone and so cannot feed sensor noise back.
@@ -17,6 +17,8 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+
+from ztt_env.envs.layout import OBS_LOOKAHEAD, obs_dim
 
 __all__ = ["layout", "feature_index", "model_features", "actor_positions", "check_layout"]
 
@@ -34,7 +36,7 @@ def layout(has_ndo: bool, lookahead: tuple[int, int], control_decimation: int) -
         Plant samples per agent step.
     """
     n_la = int(lookahead[0])
-    return {"obs_dim": 3 * (3 + (1 if has_ndo else 0) + n_la + 1), "has_ndo": bool(has_ndo),
+    return {"obs_dim": obs_dim(n_la), "has_ndo": bool(has_ndo),
             "lookahead": [n_la, int(lookahead[1])],
             "control_decimation": int(control_decimation)}
 
@@ -56,8 +58,7 @@ def feature_index(lay: dict[str, Any], features: str) -> np.ndarray:
     if features == "all":
         return np.arange(dim, dtype=np.int64)
     if features == "reference":
-        start = 12 if lay["has_ndo"] else 9
-        return np.arange(start, dim, dtype=np.int64)  # lookahead and previous action
+        return np.arange(OBS_LOOKAHEAD, dim, dtype=np.int64)  # lookahead and previous action
     raise ValueError(f"features={features!r}; allowed: ['all', 'reference']")
 
 

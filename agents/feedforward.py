@@ -52,6 +52,14 @@ from typing import Any
 import numpy as np
 
 from agents.config import INIT_CURVES, INIT_ITERS, AgentConfig
+from ztt_env.envs.layout import (
+    OBS_DHAT,
+    OBS_ERROR,
+    OBS_LOOKAHEAD,
+    OBS_UBASE,
+    OBS_VEL,
+    lookahead_entry,
+)
 
 __all__ = ["FeedforwardFit", "lookahead_features", "observation_inputs", "fit_feedforward",
            "load_feedforward"]
@@ -289,10 +297,7 @@ def _columns(curves: _Curves, i: int, e: np.ndarray, residual: np.ndarray,
 
 def _lookahead_inputs(lay: dict[str, Any]) -> list[list[int]]:
     """Per axis, the env-observation entries of its lookahead samples."""
-    from agents.features import feature_index
-
-    start = int(feature_index(lay, "reference")[0])  # the lookahead's first entry
-    return [[start + 3 * m + k for m in range(int(lay["lookahead"][0]))] for k in range(3)]
+    return [[lookahead_entry(m, k) for m in range(int(lay["lookahead"][0]))] for k in range(3)]
 
 
 def observation_inputs(lay: dict[str, Any]) -> list[list[int]]:
@@ -311,7 +316,8 @@ def observation_inputs(lay: dict[str, Any]) -> list[list[int]]:
     -------
     list of 3 lists of int
     """
-    return [[k, 3 + k, 6 + k] + ([9 + k] if lay["has_ndo"] else []) + la
+    return [[OBS_ERROR + k, OBS_VEL + k, OBS_UBASE + k] + ([OBS_DHAT + k] if lay["has_ndo"]
+                                                           else []) + la
             for k, la in enumerate(_lookahead_inputs(lay))]
 
 
@@ -417,7 +423,6 @@ def _fit_in_loop(cfg: AgentConfig, curves: _Curves, s: np.ndarray, squash: str, 
     -------
     weights (3, n_in), inputs, peak (3,) [effort units], ratio per step kept
     """
-    from agents.features import feature_index
     from agents.io import config_layout
 
     lay = config_layout(cfg)
@@ -431,7 +436,7 @@ def _fit_in_loop(cfg: AgentConfig, curves: _Curves, s: np.ndarray, squash: str, 
             raise ValueError(f"the env ended the base controller's run on training curve {i} "
                              "early (safety bound or probe out of range): the in-loop fit "
                              "cannot start from it; use init 'zero' (--init zero)")
-    start = int(feature_index(lay, "reference")[0])  # the lookahead's first entry
+    start = OBS_LOOKAHEAD  # the lookahead's first entry
     is_la = np.array([j >= start for k in range(3) for j in loop.inputs[k]])
     rms_p = np.array([rms[j] for k in range(3) for j in loop.inputs[k]])
     live = rms_p > 0.0  # an entry that is always 0 (e.g. base "none") gets no weight

@@ -17,13 +17,29 @@ from ztt_env.envs import ZTTStageEnv, ZTTStageVectorEnv
 from ztt_env.envs.task import TaskConfig
 from ztt_env.references import DEFAULT_AMPLITUDE, make_reference
 
-ENV_ID = "ztt_env:ZTTStage-v0"
+ENV_ID = "ztt_env:ZTTStage-v1"
 
 
 @pytest.mark.parametrize("ctrl", ["pid", "smc", "smc_ndo", "none"])
 def test_gymnasium_check_env(ctrl: str) -> None:
     env = gym.make(ENV_ID, base_controller=ctrl, episode_duration=0.5).unwrapped
     check_env(env, skip_render_check=True)
+
+
+def test_one_observation_layout_for_every_base() -> None:
+    """One env id, one observation space: the NDO slot is 0 for a base without an NDO, and
+    a base with a linear residual law observes as its base does."""
+    from baselines import LinearResidual
+
+    lin = LinearResidual(make_controller("pid"), np.zeros((3, 6)), 1.0, (100,))
+    shapes = {b if isinstance(b, str) else b.name: gym.make(ENV_ID, base_controller=b)
+              .observation_space.shape for b in ["pid", "smc", "smc_ndo", "none", lin]}
+    assert set(shapes.values()) == {(30,)}, shapes
+    env = gym.make(ENV_ID, base_controller="pid", episode_duration=0.2)
+    obs, _ = env.reset(seed=0)
+    for _ in range(20):
+        obs, *_ = env.step(np.zeros(3, np.float32))
+    assert np.all(obs[9:12] == 0.0) and np.any(obs[6:9] != 0.0)
 
 
 def test_zero_action_reproduces_closed_loop_runner() -> None:

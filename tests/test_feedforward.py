@@ -490,7 +490,7 @@ def test_ctrl_c_before_the_first_checkpoint_exits_130(tmp_path, monkeypatch, cap
         raise KeyboardInterrupt
 
     monkeypatch.setattr(validation.Validator, "score", interrupted)
-    code = main(["train", "--init", "zero", "--n-envs", "2", "--timesteps", "200",
+    code = main(["train", "--algo", "sac", "--init", "zero", "--n-envs", "2", "--timesteps", "200",
                  "--control-decimation", "10", "--no-progress", "--out", str(tmp_path / "run")])
     assert code == 130
     assert "nothing in" in capsys.readouterr().err

@@ -95,7 +95,9 @@ def _expected_obs(sim, series: np.ndarray, clipped: np.ndarray, ref, d: int, has
             prev = clipped[t - 1]
         la = [(ref.pos[min(k + j * spacing * d, ref.n_steps - 1)] - ref.pos[k])
               / DEFAULT_AMPLITUDE for j in range(1, n_la + 1)]
-        parts = [e, v, u_base / EFFORT_SCALE] + ([dhat / EFFORT_SCALE] if has_ndo else [])
+        # one layout for every base: the NDO slot holds 0 (simulate's d_hat) without an NDO
+        assert has_ndo or not np.any(dhat)
+        parts = [e, v, u_base / EFFORT_SCALE, dhat / EFFORT_SCALE]
         rows.append(np.concatenate(parts + la + [prev]))
     return np.array(rows)
 
@@ -109,7 +111,7 @@ def test_observation_rows_layout_and_scaling(base: str) -> None:
     assert not any(got["term"]), "the reference is meant to be tracked inside the bound"
     sim, series, clipped = _simulate(env, REF, actions, got["noise_seed"])
     want = _expected_obs(sim, series, clipped, REF, 10, base == "smc_ndo", (3, 4))
-    assert got["obs"].shape == want.shape == (81, 3 * (3 + (base == "smc_ndo") + 3 + 1))
+    assert got["obs"].shape == want.shape == (81, 3 * (4 + 3 + 1))  # the same for every base
     assert got["obs"].dtype == np.float32
     # float32 observations: 6e-8 relative resolution; the tiny atol is for entries that are 0
     np.testing.assert_allclose(got["obs"], want, rtol=1e-6, atol=1e-6)

@@ -85,16 +85,21 @@ class ZTTStageEnv(gym.Env):
     and added to the base effort. With ``base_controller="none"`` the action is
     the whole effort.
 
+    An *effort unit* is the input unit of the paper's identified transfer
+    functions: one unit moves the nominal stage statically by 0.743 µm (Z),
+    0.488 µrad (θx) and 1.080 µrad (θy) (the TFs' DC gains, docs/model.md §2).
+
     ## Observation Space
-    A flat ``float32`` Box (unbounded); with the default ``lookahead=(5, 10)``
-    and SMC-NDO it has 3·(3 + 1 + 5 + 1) = 30 entries:
+    A flat ``float32`` Box (unbounded) of ``3 · (4 + n + 1)`` entries for a
+    lookahead of ``n`` samples, the same for every base controller: 30 with the
+    default ``lookahead=(5, 10)`` (:mod:`ztt_env.envs.layout`):
 
     | Num | Name | Unit | Normalisation |
     |-----|------|------|---------------|
     | 0-2 | measured tracking error q_meas - q_des | m, rad, rad | / (1e-7, 1e-6, 1e-6) |
     | 3-5 | velocity estimate | m/s, rad/s | / (1e-4, 2e-3, 1e-3) |
     | 6-8 | base controller effort | effort units | / 20 |
-    | 9-11 | NDO disturbance estimate (SMC-NDO only) | effort units | / 20 |
+    | 9-11 | NDO disturbance estimate (0 for a base without an NDO) | effort units | / 20 |
     | next 3n | reference j*spacing steps ahead minus now | m, rad | / (12e-6, 370e-6, 220e-6) |
     | last 3 | previous action | - | none |
 
@@ -156,6 +161,10 @@ class ZTTStageEnv(gym.Env):
     ``reset(options=...)`` takes ``"reference"`` and ``"plant_params"``.
 
     ## Version History
+    - v1: one observation layout for every base (the NDO slot is 0 without an
+      NDO: 30 entries by default, where v0 had 27 for PID, SMC and "none");
+      a base with a compiled linear residual law (:class:`baselines.LinearResidual`)
+      takes its law's defaults.
     - v0: first release; per-base defaults of ``residual_scale`` and ``error_bound``,
       a fresh random curve per episode in the vector env, units in the info keys.
     """

@@ -25,6 +25,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from ztt_env.envs.defaults import default_error_bound, default_residual_scale
+from ztt_env.envs.layout import L_DECIM, L_LOOKAHEAD, L_REWARD_TRUE, obs_dim
 from ztt_env.envs.task_kernel import (
     EFFORT_SCALE,
     ERROR_SCALE,
@@ -299,15 +300,17 @@ class StageTask:
             self._set_bank([self._fixed])
         n_la, spacing = config.lookahead
         self.la_offsets = (np.arange(1, n_la + 1) * spacing * self.decim).astype(np.int64)
-        self.obs_dim = 3 * (3 + (1 if self.has_ndo else 0) + n_la + 1)
+        self.obs_dim = obs_dim(n_la)
         self.prev_action = np.zeros((self.n, 3))
         self.noise_seed = np.zeros(self.n, dtype=np.int64)  # ``simulate(seed=...)`` equivalent
         self.residual = np.zeros((self.n, 1, 3))
         # episode accumulators: SSE true (0:3) and measured (3:6), count (6), return (7)
         self.ep = np.zeros((self.n, 8))
         self.ep_terminated = np.zeros(self.n, dtype=bool)
-        self._layout = np.array([self.decim, int(config.reward_pose == "true"),
-                                 int(self.has_ndo), *self.la_offsets], dtype=np.int64)
+        self._layout = np.zeros(L_LOOKAHEAD + n_la, dtype=np.int64)  # the step's settings
+        self._layout[L_DECIM] = self.decim
+        self._layout[L_REWARD_TRUE] = int(config.reward_pose == "true")
+        self._layout[L_LOOKAHEAD:] = self.la_offsets
         self._st = tuple(self.batch.st)  # the plant-state arrays (updated in place)
         self._cfg = np.concatenate([self.scale, self.weights,
                                     [float(config.action_penalty), float(config.error_bound)]])
@@ -552,7 +555,7 @@ class StageTask:
         out = np.empty((self.n, self.obs_dim), dtype=np.float32)
         st = self.batch.st
         observe_into(out, st.q_meas, st.vel, self.batch.cs, self.bank_pos, self.bank_len,
-                     self.ref_idx, self.k, self.la_offsets, self.has_ndo, self.prev_action)
+                     self.ref_idx, self.k, self.la_offsets, self.prev_action)
         return out
 
     def episode_metrics(self, i: int) -> dict[str, Any]:

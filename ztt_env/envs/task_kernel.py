@@ -16,6 +16,16 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ztt_env.envs.layout import (
+    L_DECIM,
+    L_LOOKAHEAD,
+    L_REWARD_TRUE,
+    OBS_DHAT,
+    OBS_ERROR,
+    OBS_LOOKAHEAD,
+    OBS_UBASE,
+    OBS_VEL,
+)
 from ztt_env.loop import kernels as K
 from ztt_env.loop.features import EFFORT_SCALE, ERROR_SCALE, LOOKAHEAD_SCALE, VEL_SCALE
 from ztt_env.plant.state import PlantState
@@ -37,16 +47,16 @@ _INV_AMP = 1.0 / _AMP
 @njit(cache=True, error_model="numpy")
 def observe_into(obs: np.ndarray, q_meas: np.ndarray, vel: np.ndarray, cs: np.ndarray,
                  bank_pos: np.ndarray, bank_len: np.ndarray, ref_idx: np.ndarray,
-                 k: np.ndarray, la_offsets: np.ndarray, has_ndo: bool,
-                 prev_action: np.ndarray) -> None:
+                 k: np.ndarray, la_offsets: np.ndarray, prev_action: np.ndarray) -> None:
     """Write the observation of every member into ``obs``.
 
     Parameters
     ----------
     obs : numpy.ndarray of float32, shape (n, obs_dim)
         Receives ``[(q_meas - r) / ERROR_SCALE, vel / VEL_SCALE,
-        u_base / EFFORT_SCALE, (d_hat / EFFORT_SCALE), lookahead / amplitude,
-        previous action]`` per member (see :class:`ztt_env.envs.ZTTStageEnv`).
+        u_base / EFFORT_SCALE, d_hat / EFFORT_SCALE, lookahead / amplitude,
+        previous action]`` per member (:mod:`ztt_env.envs.layout`; ``d_hat``
+        is 0 for a base without an NDO).
     q_meas, vel : numpy.ndarray, shape (n, 3)
         Measured pose [m, rad] and velocity estimate [m/s, rad/s] of the batch.
     cs : numpy.ndarray, shape (n, N_CSTATE)
@@ -57,8 +67,6 @@ def observe_into(obs: np.ndarray, q_meas: np.ndarray, vel: np.ndarray, cs: np.nd
         Reference lengths, each member's bank row and its current sample.
     la_offsets : numpy.ndarray of int64, shape (n_lookahead,)
         Lookahead offsets [samples].
-    has_ndo : bool
-        Whether the NDO estimate is part of the observation.
     prev_action : numpy.ndarray, shape (n, 3)
         The last (clipped) action.
     """
@@ -71,17 +79,14 @@ def observe_into(obs: np.ndarray, q_meas: np.ndarray, vel: np.ndarray, cs: np.nd
         r0 = bank_pos[ri, kk, 0]
         r1 = bank_pos[ri, kk, 1]
         r2 = bank_pos[ri, kk, 2]
-        obs[i, 0] = (q_meas[i, 0] - r0) * _INV_ES[0]
-        obs[i, 1] = (q_meas[i, 1] - r1) * _INV_ES[1]
-        obs[i, 2] = (q_meas[i, 2] - r2) * _INV_ES[2]
+        obs[i, OBS_ERROR] = (q_meas[i, 0] - r0) * _INV_ES[0]
+        obs[i, OBS_ERROR + 1] = (q_meas[i, 1] - r1) * _INV_ES[1]
+        obs[i, OBS_ERROR + 2] = (q_meas[i, 2] - r2) * _INV_ES[2]
         for j in range(3):
-            obs[i, 3 + j] = vel[i, j] * _INV_VS[j]
-            obs[i, 6 + j] = cs[i, K.S_UBASE + j] * _INV_EF[j]
-        o = 9
-        if has_ndo:
-            for j in range(3):
-                obs[i, 9 + j] = cs[i, K.S_DHAT + j] * _INV_EF[j]
-            o = 12
+            obs[i, OBS_VEL + j] = vel[i, j] * _INV_VS[j]
+            obs[i, OBS_UBASE + j] = cs[i, K.S_UBASE + j] * _INV_EF[j]
+            obs[i, OBS_DHAT + j] = cs[i, K.S_DHAT + j] * _INV_EF[j]  # 0 without an NDO
+        o = OBS_LOOKAHEAD
         for m in range(n_la):
             idx = min(kk + la_offsets[m], last)
             obs[i, o] = (bank_pos[ri, idx, 0] - r0) * _INV_AMP[0]
@@ -160,10 +165,9 @@ def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
             a = -1.0 if a < -1.0 else (1.0 if a > 1.0 else a)
             prev_action[i, j] = a
             residual[i, 0, j] = a * cfg[j]
-    decim = layout[0]
-    reward_true = layout[1] != 0
-    has_ndo = layout[2] != 0
-    la_offsets = layout[3:]
+    decim = layout[L_DECIM]
+    reward_true = layout[L_REWARD_TRUE] != 0
+    la_offsets = layout[L_LOOKAHEAD:]
     bank_pos = bank[0].transpose((1, 0, 2))  # (n_rows, T, 3) views of the sample-major bank
     bank_vel = bank[1].transpose((1, 0, 2))
     bank_acc = bank[2].transpose((1, 0, 2))
@@ -215,6 +219,5 @@ def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
         out[i, 0] = r
         if term or trunc:
             ended = -2
-    observe_into(obs, q_meas, vel, cs, bank_pos, bank_len, ref_idx, k, la_offsets, has_ndo,
-                 prev_action)
+    observe_into(obs, q_meas, vel, cs, bank_pos, bank_len, ref_idx, k, la_offsets, prev_action)
     return ended
