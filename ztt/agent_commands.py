@@ -10,15 +10,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shlex
 import sys
 from pathlib import Path
 
+from ztt_env.calibration import default_calibration
+from ztt_env.console import log_stderr
+
 __all__ = ["add_parsers"]
 
-
-def _log(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
+# The agents package is imported inside the functions below, when a subcommand is
+# built or run: agents pulls torch and stable-baselines3 (the rl extra) as it trains
+# or loads an agent, and `ztt --help` and `ztt bench` on the core install must not
+# depend on what its modules import.
 
 
 def _positive_int(text: str) -> int:
@@ -51,8 +56,6 @@ def _items(flag: str, text: str) -> list[str]:
 
 
 def _eval_references(text: str) -> list[str]:
-    from ztt_env.calibration import default_calibration
-
     names = sorted(default_calibration()["references"])
     refs = _items("--references", text)
     for r in refs:
@@ -62,8 +65,6 @@ def _eval_references(text: str) -> list[str]:
 
 
 def _eval_speeds(text: str) -> list[float]:
-    import math
-
     out = []
     for x in _items("--speed", text):
         try:
@@ -78,7 +79,7 @@ def _eval_speeds(text: str) -> list[float]:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from agents.config import ALGOS, BASES, AgentConfig, read_gains_file
+    from agents.config import ALGOS, BASES, AgentConfig, read_gains_file  # the rl side
     from agents.train import resumed_config, train
 
     if args.timesteps is not None and args.timesteps < 1:
@@ -125,11 +126,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
         cfg = AgentConfig(**kw)
     try:
         rec = train(cfg, out, force=args.force, resume=args.resume,
-                    progress=not args.no_progress, log=_log,
+                    progress=not args.no_progress, log=log_stderr,
                     command="ztt " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     except KeyboardInterrupt:
-        _log(f"ztt train: interrupted before the first checkpoint; nothing in {args.out!r} to "
-             "resume: start again (with --force)")
+        log_stderr(f"ztt train: interrupted before the first checkpoint; nothing in "
+                   f"{args.out!r} to resume: start again (with --force)")
         return 130
     best = rec["best"]
     print(f"trained {rec['steps']} steps in {rec['wall_s']:.0f} s; best validation score "
@@ -139,7 +140,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from agents.evaluate import markdown, run_eval, write_eval
+    from agents.evaluate import markdown, run_eval, write_eval  # the rl side
     from agents.io import load_agent
 
     out = Path(args.out)
@@ -149,7 +150,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     speeds = _eval_speeds(args.speed)
     agent = load_agent(args.agent)
     plant_sets = ("nominal",) if args.nominal_only else ("nominal", "randomised")
-    result = run_eval(agent, references=refs, speeds=speeds, plant_sets=plant_sets, log=_log)
+    result = run_eval(agent, references=refs, speeds=speeds, plant_sets=plant_sets, log=log_stderr)
     files = write_eval(result, out, figures=not args.no_figures)
     print(markdown(result))
     print(f"wrote {', '.join(p.name for p in files)} under {out}/")
@@ -158,7 +159,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Add the ``train`` and ``eval`` subcommands to the ``ztt`` parser's ``sub``."""
-    from agents.config import ALGOS, BASES, CURVES, FEATURES, INITS, AgentConfig
+    from agents.config import ALGOS, BASES, CURVES, FEATURES, INITS, AgentConfig  # the rl side
     from agents.envs import BOUND_FACTOR
 
     d = AgentConfig()

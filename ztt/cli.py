@@ -17,11 +17,30 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from ztt.agent_commands import add_parsers as add_agent_parsers
+from ztt.experiments.agent_rows import check_agent_paths
+from ztt.experiments.bench import (
+    BenchConfig,
+    BenchOutcome,
+    load_gains_file,
+    load_plant_file,
+    parse_controllers,
+    parse_experiments,
+    parse_references,
+    run_bench,
+    write_outputs,
+)
+from ztt.experiments.calibrate import calibrate, write_calibration
+from ztt.experiments.figures import write_figures
+from ztt.experiments.report import text_report
+from ztt.experiments.sysid import run_sysid
+from ztt.summary import plant_summary
+from ztt.tune_command import add_parsers as add_tune_parsers
+from ztt_env import StageParams, __version__
+from ztt_env.console import log_stderr
+from ztt_env.files import write_text_atomic
+
 __all__ = ["main", "build_parser"]
-
-
-def _log(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
 
 
 def _check_out_dir(out: str) -> None:
@@ -31,35 +50,17 @@ def _check_out_dir(out: str) -> None:
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    from ztt.summary import plant_summary
-
     print(plant_summary(seed=args.seed))
     return 0
 
 
-def _params(args: argparse.Namespace):
-    from ztt.experiments.bench import load_plant_file
-    from ztt_env import StageParams
-
+def _params(args: argparse.Namespace) -> StageParams:
     return StageParams() if args.plant is None else load_plant_file(args.plant)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from ztt.experiments.bench import (
-        BenchConfig,
-        load_gains_file,
-        parse_controllers,
-        parse_experiments,
-        parse_references,
-        run_bench,
-        write_outputs,
-    )
-    from ztt.experiments.report import text_report
-
     _check_out_dir(args.out)
     if args.agent:  # one-line errors (missing rl extra, missing path) before any run
-        from ztt.experiments.agent_rows import check_agent_paths
-
         check_agent_paths(args.agent)
     cfg = BenchConfig(
         references=parse_references(args.references),
@@ -69,7 +70,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         plant_file=args.plant, quick=args.quick, calibration=args.calibration,
         experiments=parse_experiments(args.experiments), agents=list(args.agent or []),
     )
-    out = run_bench(cfg, log=_log)
+    out = run_bench(cfg, log=log_stderr)
     files = write_outputs(out, args.out, figures=not args.no_figures)
     print(text_report(out.data))
     n_png = sum(1 for p in files if p.suffix == ".png")
@@ -78,34 +79,24 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_sysid(args: argparse.Namespace) -> int:
-    from ztt.experiments.bench import BenchOutcome
-    from ztt.experiments.files import write_text_atomic
-    from ztt.experiments.report import text_report
-    from ztt.experiments.sysid import run_sysid
-    from ztt_env import __version__
-
     _check_out_dir(args.out)
     res = run_sysid(_params(args), args.seed, sweep_s=args.sweep, amplitude_v=args.amplitude)
     if res.probe_out_count:
-        _log(f"warning: a probe left its range on {res.probe_out_count} samples; lower "
+        log_stderr(f"warning: a probe left its range on {res.probe_out_count} samples; lower "
              f"--amplitude (now {args.amplitude} V) for an FRF of the linear range")
     data = {"sysid": res.to_dict(), "seed": args.seed, "version": __version__}
     out = BenchOutcome(data=data, sysid=res, complete=True)
     write_text_atomic(Path(args.out) / "sysid.json", json.dumps(out.data, indent=2) + "\n")
     if not args.no_figures:
-        from ztt.experiments.figures import write_figures
-
         write_figures(out, args.out)
     print(text_report(out.data))
     return 0
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from ztt.experiments.calibrate import calibrate, write_calibration
-
     _check_out_dir(args.out)
     refs = [r.strip() for r in args.references.split(",") if r.strip()]
-    data = calibrate(_params(args), references=refs, tol=args.tol, log=_log)
+    data = calibrate(_params(args), references=refs, tol=args.tol, log=log_stderr)
     path = write_calibration(data, args.out)
     print(f"{'reference':9s} {'T [s]':>7s} {'Z [um]':>7s} {'θx [urad]':>9s} {'θy [urad]':>9s}"
           "  PID sim/paper (Z, θx, θy)")
@@ -186,9 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="output directory (default results/); the packaged file is "
                             "regenerated with --out ztt_env/data from the repository root")
     p_cal.set_defaults(func=_cmd_calibrate)
-    from ztt.agent_commands import add_parsers
-    add_parsers(sub)
-    from ztt.tune_command import add_parsers as add_tune_parsers
+    add_agent_parsers(sub)
     add_tune_parsers(sub)
     return parser
 
@@ -204,7 +193,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except (ValueError, FileNotFoundError) as exc:
-        print(f"ztt: error: {exc}", file=sys.stderr)
+        log_stderr(f"ztt: error: {exc}")
         return 2
 
 

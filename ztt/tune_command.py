@@ -19,13 +19,25 @@ import time
 from pathlib import Path
 from typing import Any
 
+from tuning.report import write_study_outputs
+from tuning.samplers import PRUNERS
+from tuning.space import CONTROLLER_NAMES, parse_bounds
+from tuning.storage import open_storage
+from tuning.study import (
+    MULTI_OBJECTIVES,
+    TuneConfig,
+    _feasible_complete,
+    choose,
+    counted_trials,
+    create_or_load,
+    run_worker,
+)
+from ztt.experiments.bench import load_gains_file
+from ztt.experiments.heldout import heldout_markdown, run_heldout, write_heldout
+from ztt_env.console import Progress, log_stderr
 from ztt_env.validation import check_int
 
 __all__ = ["add_parsers"]
-
-
-def _log(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
 
 
 def _float_or_none(text: str) -> float | None:
@@ -34,10 +46,6 @@ def _float_or_none(text: str) -> float | None:
 
 def add_parsers(sub: Any) -> None:
     """Add the ``tune`` and ``compare`` subcommands to ``ztt``'s subparsers."""
-    from tuning.samplers import PRUNERS
-    from tuning.space import CONTROLLER_NAMES
-    from tuning.study import MULTI_OBJECTIVES, TuneConfig
-
     # the one place of the defaults, read without building a TuneConfig (whose checks import
     # optuna: `ztt bench` on the core install must not need the tune extra)
     d = argparse.Namespace(**{f.name: f.default for f in dataclasses.fields(TuneConfig)
@@ -103,10 +111,7 @@ def add_parsers(sub: Any) -> None:
     c.set_defaults(func=_cmd_compare)
 
 
-def _config(args: argparse.Namespace) -> Any:
-    from tuning.space import parse_bounds
-    from tuning.study import TuneConfig
-
+def _config(args: argparse.Namespace) -> TuneConfig:
     return TuneConfig(
         controller=str(args.controller).lower().replace("-", "_"), n_trials=args.n_trials,
         sampler=args.sampler, multi_objective=args.multi_objective, shared=args.shared,
@@ -117,49 +122,20 @@ def _config(args: argparse.Namespace) -> Any:
 
 
 def _best(study: Any) -> float | None:
-    from tuning.study import _feasible_complete
-
     vals = [t.values[0] for t in _feasible_complete(study)]
     return min(vals) if vals else None
 
 
-class _Progress:
-    """A tqdm bar over the study's counted trials: best feasible score, trials/s."""
-
-    def __init__(self, total: int, start: int, enabled: bool) -> None:
-        self.bar = None
-        self.t0 = time.perf_counter()
-        self.start = start
-        if enabled:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, initial=start, unit="trial", file=sys.stderr,
-                            dynamic_ncols=True)
-
-    def update(self, study: Any) -> None:
-        from tuning.study import counted_trials
-
-        n = counted_trials(study)
-        best = _best(study)
-        rate = (n - self.start) / max(time.perf_counter() - self.t0, 1e-9)
-        if self.bar is not None:
-            self.bar.n = n
-            self.bar.set_postfix_str(f"best {best:.4f}, {rate:.1f} trials/s"
-                                     if best is not None else f"{rate:.1f} trials/s")
-            self.bar.refresh()
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
+def _show(bar: Progress, study: Any) -> None:
+    """Show the study's counted trials and its best feasible score on ``bar``."""
+    best = _best(study)
+    bar.update(counted_trials(study), f"best {best:.4f}" if best is not None else "")
 
 
 def _run_one_worker(cfg: Any, storage: str | None, out: str, study_name: str,
                     index: int) -> None:
     """Run worker ``index`` of a ``--workers`` study (in its own process)."""
-    import optuna
-
-    from tuning.storage import open_storage
-    from tuning.study import run_worker
+    import optuna  # the tune extra: `ztt --help` and `ztt bench` run without it
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     run_worker(cfg, open_storage(storage, out), study_name, index)
@@ -177,8 +153,7 @@ def _worker_entry(body: Any, index: int, *args: Any) -> None:
     except KeyboardInterrupt:
         pass
     except Exception as exc:  # noqa: BLE001 - reported in one line, the parent fails the run
-        print(f"ztt tune: worker {index}: {type(exc).__name__}: {exc}", file=sys.stderr,
-              flush=True)
+        log_stderr(f"ztt tune: worker {index}: {type(exc).__name__}: {exc}")
         sys.exit(1)
 
 
@@ -196,7 +171,7 @@ def _failed_workers(exit_codes: list[int | None], interrupted: bool) -> str | No
 
 
 def _force(handle: Any, study_name: str, out: Path, default_storage: bool) -> None:
-    import optuna
+    import optuna  # the tune extra: `ztt --help` and `ztt bench` run without it
 
     with contextlib.suppress(KeyError):
         optuna.delete_study(study_name=study_name, storage=handle.storage)
@@ -211,9 +186,7 @@ def _force(handle: Any, study_name: str, out: Path, default_storage: bool) -> No
 
 def _metadata(cfg: Any, study: Any, handle: Any, choice: Any, train_paper: float,
               stats: dict[str, Any]) -> dict[str, Any]:
-    from optuna.trial import TrialState
-
-    from tuning.study import counted_trials
+    from optuna.trial import TrialState  # the tune extra, as in _force
 
     trials = study.get_trials(deepcopy=False)
     space = cfg.space()
@@ -246,11 +219,7 @@ def _metadata(cfg: Any, study: Any, handle: Any, choice: Any, train_paper: float
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
-    import optuna
-
-    from tuning.report import write_study_outputs
-    from tuning.storage import open_storage
-    from tuning.study import choose, counted_trials, create_or_load, run_worker
+    import optuna  # the tune extra: `ztt --help` and `ztt bench` run without it
 
     cfg = _config(args)
     check_int("--workers", args.workers, lo=1)
@@ -267,14 +236,14 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     study = create_or_load(cfg, handle, study_name)
     start = counted_trials(study)
-    _log(f"study {study_name!r} in {handle.url}: {start}/{cfg.n_trials} trials so far; "
+    log_stderr(f"study {study_name!r} in {handle.url}: {start}/{cfg.n_trials} trials so far; "
          f"{cfg.n_references} training curves x {cfg.n_plants} plants, batch {cfg.batch}, "
          f"sampler {cfg.sampler}, {args.workers} worker(s)")
-    bar = _Progress(cfg.n_trials, start, not args.no_progress)
+    bar = Progress(cfg.n_trials, start, unit="trial", enabled=not args.no_progress)
     interrupted = False
     if args.workers == 1:
         try:
-            st = run_worker(cfg, handle, study_name, 0, on_batch=lambda s, _st: bar.update(s))
+            st = run_worker(cfg, handle, study_name, 0, on_batch=lambda s, _st: _show(bar, s))
             interrupted = st.interrupted
             stats = {"workers": 1, "eval_s": st.eval_s, "batches": st.batches}
         except KeyboardInterrupt:  # before the first batch (building the training set)
@@ -291,7 +260,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         try:
             while any(p.is_alive() for p in procs):
                 time.sleep(1.0)
-                bar.update(study)
+                _show(bar, study)
         except KeyboardInterrupt:
             interrupted = True
         for p in procs:
@@ -304,13 +273,14 @@ def _cmd_tune(args: argparse.Namespace) -> int:
                              f"trials are kept in {handle.url}: fix the cause and rerun to "
                              "resume")
         stats = {"workers": args.workers, "exit_codes": codes}
-    bar.update(study)
+    _show(bar, study)
     bar.close()
     wall = time.perf_counter() - t0
     done = counted_trials(study) - start
-    stats.update({"wall_s": wall, "trials_this_run": done,
-                  "trials_per_s": done / wall if wall > 0 else None})
-    _log(f"{done} trials in {wall:.1f} s ({done / max(wall, 1e-9):.1f} trials/s)"
+    rate = done / wall if wall > 0 else None
+    stats.update({"wall_s": wall, "trials_this_run": done, "trials_per_s": rate})
+    log_stderr(f"{done} trials in {wall:.1f} s "
+               f"({'-' if rate is None else f'{rate:.1f}'} trials/s)"
          + (" (interrupted: finished trials are kept; rerun to resume)" if interrupted else ""))
     choice = choose(cfg, study)
     paper_train = next((c["train_score"] for c in choice.candidates if c["paper"]), 1.0)
@@ -325,16 +295,13 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 
 def _heldout(controller: str, gains_path: Path, out: Path, calibration: str | None,
              time_scale: float, figures: bool) -> None:
-    from ztt.experiments.bench import load_gains_file
-    from ztt.experiments.heldout import heldout_markdown, run_heldout, write_heldout
-
     gains = load_gains_file(gains_path)
     key = controller.lower().replace("-", "_")
     if key not in gains:
         raise ValueError(f"gains file {str(gains_path)!r} has no {key!r} gains; it has "
                          f"{sorted(gains)}")
     data = run_heldout(key, gains[key], calibration=calibration, time_scale=time_scale,
-                       log=_log)
+                       log=log_stderr)
     files = write_heldout(data, out, figure=figures)
     print(heldout_markdown(data))
     print(f"wrote {', '.join(p.name for p in files)} under {out}/")

@@ -31,7 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import optimize, signal
+from scipy import optimize
 
 from ztt.experiments.closed_loop_tests import run_efforts
 from ztt_env import StageParams
@@ -217,6 +217,8 @@ def run_sysid(params: StageParams | None = None, seed: int = 0, *, sweep_s: floa
         dv = np.zeros((n, 3))
         dv[:, i] = amplitude_v * c
         efforts[i] = np.linalg.solve(a, dv.T).T
+    from scipy import signal  # about 1 s to import (it loads scipy.stats): only here
+
     kw = {"fs": 1.0 / dt, "nperseg": n, "window": "boxcar", "detrend": False}
     h_qv = np.zeros((3, 3, n // 2 + 1), dtype=complex)  # [actuator, axis, f]
     freq = np.zeros(0)
