@@ -10,7 +10,8 @@ paper-acceptance checks or the per-row paper counts
 rows live in ``tracking_agents``).
 
 ``agents``, stable-baselines3 and torch are imported only here and only when
-an agent is given.
+an agent is given (inside the functions: agents pulls torch, and ``ztt bench``
+without ``--agent`` runs on the core install).
 """
 
 from __future__ import annotations
@@ -21,10 +22,11 @@ from typing import Any
 
 import numpy as np
 
-from ztt.experiments.closed_loop_tests import TrackingRun, decimate, run_tracking_seeds
+from ztt.experiments.closed_loop_tests import TrackingRun, run_tracking_seeds
 from ztt_env import StageParams
 from ztt_env.paper import AXES, CONTROLLER_KEYS
 from ztt_env.references import Reference
+from ztt_env.traces import decimate
 
 __all__ = ["RL_EXTRA", "check_agent_paths", "load_bench_agents", "agent_tracking",
            "base_row_matches", "vs_base"]
@@ -53,7 +55,7 @@ def check_agent_paths(paths: list[str]) -> None:
                          f"installed): pip install 'ztt[{extra}]'")
     for p in paths:
         if str(p) == "default":
-            from agents.io import default_agent_path  # no SB3/torch import at module level
+            from agents.io import default_agent_path  # agents: only when an agent is given
 
             d = default_agent_path()
             if not d.is_dir():
@@ -82,7 +84,7 @@ def load_bench_agents(paths: list[str]) -> list[tuple[str, str, Any]]:
         As :func:`check_agent_paths`, or an agent :func:`agents.io.load_agent` refuses.
     """
     check_agent_paths(paths)
-    from agents.io import load_agent
+    from agents.io import load_agent  # agents: only when an agent is given
 
     out: list[tuple[str, str, Any]] = []
     for p in paths:
@@ -113,7 +115,7 @@ def agent_tracking(agent: Any, reference: Reference, params: StageParams,
     baselines.BatchResult
         Per-seed metrics, arrays ``(len(seeds), 3)`` in SI.
     """
-    from agents.rollout import simulate_agent, simulate_agent_batch
+    from agents.rollout import simulate_agent, simulate_agent_batch  # as load_bench_agents
 
     r = simulate_agent(agent, reference, params, seed=seeds[0])
     sl = decimate(reference.n_steps)

@@ -25,6 +25,13 @@ import numpy as np
 
 from baselines import GAINS, Controller, make_controller
 from ztt.experiments.acceptance import acceptance, row_summary
+from ztt.experiments.agent_rows import (
+    agent_tracking,
+    base_entry_batch,
+    base_row_matches,
+    load_bench_agents,
+    vs_base,
+)
 from ztt.experiments.closed_loop_tests import (
     HysteresisRun,
     OpenLoopHysteresis,
@@ -38,7 +45,8 @@ from ztt.experiments.closed_loop_tests import (
     sine_reference,
     staircase_reference,
 )
-from ztt.experiments.files import write_text_atomic
+from ztt.experiments.figures import write_figures
+from ztt.experiments.report import markdown_report
 from ztt.experiments.sysid import SysidResult, run_sysid
 from ztt_env import StageParams, __version__
 from ztt_env.calibration import (
@@ -47,6 +55,7 @@ from ztt_env.calibration import (
     load_calibration,
     plant_sha256,
 )
+from ztt_env.files import write_text_atomic
 from ztt_env.metrics import DISPLAY_UNITS, NANO_UNITS, to_display
 from ztt_env.paper import AXES, CONTROLLER_KEYS, paper_results
 from ztt_env.references import EVALUATION_NAMES, REFERENCE_NAMES, Reference, load_reference
@@ -412,13 +421,6 @@ def _agent_rows(bench_agents: list[tuple[str, str, Any]], name: str, ref: Refere
                 data: dict[str, Any], out: BenchOutcome,
                 step: Callable[[str, float], None]) -> None:
     """Run each agent on ``ref`` and put its cell, beside its base's, in ``tracking_agents``."""
-    from ztt.experiments.agent_rows import (
-        agent_tracking,
-        base_entry_batch,
-        base_row_matches,
-        vs_base,
-    )
-
     for label, _path, agent in bench_agents:
         t0 = time.perf_counter()
         run, batch = agent_tracking(agent, ref, cfg.params, seeds)
@@ -477,8 +479,6 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
     if cfg.agents:
         if "tracking" not in cfg.experiments:
             raise ValueError("--agent adds tracking rows: include 'tracking' in the experiments")
-        from ztt.experiments.agent_rows import load_bench_agents
-
         bench_agents = load_bench_agents(list(cfg.agents))  # fails before any run
     # build every reference first, so a bad CSV fails before minutes of runs
     refs: dict[str, Reference] = {}
@@ -646,13 +646,9 @@ def write_outputs(out: BenchOutcome, out_dir: str | Path, figures: bool = True) 
     list of Path
         The files written.
     """
-    from ztt.experiments.report import markdown_report
-
     d = Path(out_dir)
     written = [write_text_atomic(d / "benchmark.json", json.dumps(out.data, indent=2) + "\n"),
                write_text_atomic(d / "benchmark.md", markdown_report(out.data) + "\n")]
     if figures:
-        from ztt.experiments.figures import write_figures
-
         written += write_figures(out, d)
     return written

@@ -23,15 +23,13 @@ from ztt_env import StageParams
 from ztt_env.metrics import TrackingMetrics, hysteresis_pct, staircase_resolution_axes
 from ztt_env.plant import allocation_matrix
 from ztt_env.references import Reference, make_reference
+from ztt_env.traces import decimate
 
 __all__ = [
     "TrackingRun", "run_tracking", "ResolutionRun", "run_resolution", "HysteresisRun",
-    "run_hysteresis", "OpenLoopHysteresis", "open_loop_hysteresis", "decimate",
+    "run_hysteresis", "OpenLoopHysteresis", "open_loop_hysteresis",
     "staircase_reference", "sine_reference", "run_efforts", "run_tracking_seeds",
 ]
-
-#: Longest trace kept per run for the figures [samples].
-MAX_TRACE = 4000
 
 
 def run_efforts(efforts: np.ndarray, params: StageParams, seed: int) -> ClosedLoopResult:
@@ -61,11 +59,6 @@ def run_efforts(efforts: np.ndarray, params: StageParams, seed: int) -> ClosedLo
                     metric_start=0)
     return simulate(ref, NoController(None, params.dt), params, seed=seed, residual=e,
                     guard=1.0)
-
-
-def decimate(n: int, max_points: int = MAX_TRACE) -> slice:
-    """Return a slice that keeps at most about ``max_points`` of ``n`` samples."""
-    return slice(0, n, max(1, n // max_points))
 
 
 @dataclass

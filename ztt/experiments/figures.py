@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ztt_env.paper import AXES, paper_results
+from ztt_env.traces import decimate
 
 if TYPE_CHECKING:
     from ztt.experiments.bench import BenchOutcome
@@ -17,10 +18,12 @@ __all__ = ["write_figures"]
 _LABEL = {"Z": "Z [µm]", "theta_x": "θx [µrad]", "theta_y": "θy [µrad]"}
 _COLOR = {"PID": "tab:red", "SMC": "tab:orange", "SMC-NDO": "tab:blue"}
 _DPI = 110
+#: Points of a trace drawn in a 3D plot at the most (they are slow to draw).
+_MAX_3D_POINTS = 1500
 
 
 def _plt():
-    import matplotlib
+    import matplotlib  # matplotlib loads only when a figure is drawn (slow to import)
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -56,7 +59,7 @@ def _trajectories(out: BenchOutcome, path: Path) -> Path | None:
         runs = out.tracking[name]
         key = "SMC-NDO" if "SMC-NDO" in runs else next(iter(runs))
         run = runs[key]
-        thin = slice(None, None, max(1, run.ref.shape[0] // 1500))  # 3D plots are slow
+        thin = decimate(run.ref.shape[0], _MAX_3D_POINTS)
         ref, q = run.ref[thin] * 1e6, run.q_meas[thin] * 1e6
         ax = fig.add_subplot(len(refs), 4, 4 * r + 1, projection="3d")
         ax.plot(ref[:, 1], ref[:, 2], ref[:, 0], "k-", lw=0.8, label="reference")
