@@ -48,7 +48,6 @@ from typing import Any
 import numpy as np
 
 from baselines import make_controller, simulate, simulate_batch
-from ztt.experiments.files import write_text_atomic
 from ztt_env import StageParams, __version__
 from ztt_env.calibration import (
     AMPLITUDE_KEYS,
@@ -56,6 +55,7 @@ from ztt_env.calibration import (
     CALIBRATION_NOISE_SEEDS,
     plant_sha256,
 )
+from ztt_env.files import write_text_atomic
 from ztt_env.metrics import hysteresis_pct
 from ztt_env.paper import AXES, paper_results
 from ztt_env.references import (

@@ -1,8 +1,7 @@
-"""Writing result files so that an interrupted run never leaves a half-written one.
+"""A re-export of :func:`ztt_env.files.write_text_atomic`, the one atomic writer.
 
-The writer itself lives in the low layer, :func:`ztt_env.files.write_text_atomic`
-(one copy for agents, tuning and the experiments); it is re-exported here for the
-experiments' modules.
+Import the writer from :mod:`ztt_env.files`. This module stays only while
+:mod:`ztt.experiments.heldout` imports it from here; it goes with that import.
 """
 
 from __future__ import annotations
