@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from baselines.smc_ndo import SMCNDO, SMCNDOGains
 from ztt_env.loop import kernels as K
 from ztt_env.loop.accumulators import accumulated_metrics
 from ztt_env.loop.closed_loop import DEFAULT_GUARD, LoopBatch
@@ -277,7 +278,8 @@ def _run(batch: LoopBatch, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray,
         steps = min(chunk, n_steps - start)
         rec = batch.run(pos, vel, acc, ref_idx, np.full(n, start, dtype=np.int64), steps,
                         no_residual, mstart, guard, record=True)
-        assert rec is not None
+        if rec is None:
+            raise RuntimeError("LoopBatch.run(record=True) returned no record")
         u = rec["effort"]
         k = start + np.arange(steps)
         # differences u_k - u_{k-1} with both samples in the metric window
@@ -302,8 +304,6 @@ def paper_baseline(references: Sequence[Reference], plants: Sequence[StageParams
     Evaluation
         With ``n_gains == 1``.
     """
-    from baselines.smc_ndo import SMCNDO, SMCNDOGains
-
     step = float(plants[0].dt) if dt is None else float(dt)
     return evaluate([SMCNDO(SMCNDOGains.paper(), step)], references, plants, seeds,
                     chattering=chattering)

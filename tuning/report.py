@@ -102,6 +102,7 @@ def _trials_csv(study: Any, path: Path) -> None:
 
 
 def _figures(study: Any, out: Path, multi: bool) -> list[Path]:
+    # matplotlib (slow to import) and optuna (the tune extra) load only when figures are drawn
     import matplotlib
 
     matplotlib.use("Agg")

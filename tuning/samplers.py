@@ -70,7 +70,7 @@ def make_sampler(name: str, seed: int, *, multi_objective: bool = False,
     ValueError
         On an unknown name or one that does not fit the mode.
     """
-    import optuna
+    import optuna  # the tune extra: this module's names are read without it (ztt --help)
 
     allowed = MULTI_OBJECTIVE_SAMPLERS if multi_objective else SAMPLERS
     if name not in allowed:
@@ -98,7 +98,7 @@ def make_pruner(name: str, n_startup_steps: int = 2) -> Any:
     ValueError
         On an unknown name.
     """
-    import optuna
+    import optuna  # the tune extra, as in make_sampler
 
     if name not in PRUNERS:
         raise ValueError(f"unknown pruner {name!r}; allowed: {', '.join(PRUNERS)}")

@@ -145,7 +145,7 @@ class SearchSpace:
 
     def distributions(self) -> dict[str, Any]:
         """Optuna distributions by parameter name."""
-        from optuna.distributions import FloatDistribution
+        from optuna.distributions import FloatDistribution  # the tune extra: only here
 
         out = {}
         for r in self.ranges:
