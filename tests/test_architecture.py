@@ -2,7 +2,9 @@
 
 docs/architecture.md draws the layers. Each room (a package, or the env's task
 layer inside ``ztt_env``) may import only the rooms listed for it below; the
-graph of imports between the project's modules has no cycle.
+graph of imports between the project's modules has no cycle. An import inside
+a function is kept for what is slow to import or optional (:data:`HEAVY`); every
+other import is at module level, where a reader finds a module's dependencies.
 """
 
 from __future__ import annotations
@@ -163,6 +165,110 @@ def test_the_simulator_imports_nothing_above_it(module: str) -> None:
 
     code = (f"import sys, {module}; bad = [m for m in sys.modules if m.split('.')[0] in "
             "('baselines', 'tuning', 'agents', 'ztt')]; print(bad); sys.exit(1 if bad else 0)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                       check=False)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+#: Packages outside the project that a function may import: optional extras (the core
+#: install runs without them) or slow to import where only a few functions need them.
+HEAVY = (
+    "torch", "stable_baselines3", "tensorboard",  # the rl and tensorboard extras
+    "optuna", "sqlalchemy",  # the tune extra
+    "matplotlib",  # about 0.5 s to import; only the figures need it
+    "scipy.signal",  # about 1 s to import (it loads scipy.stats); only the chirp identification
+)
+#: Project packages that ``ztt`` may import inside a function: ``agents`` pulls torch and
+#: SB3 (the rl extra) as it trains or loads an agent, and ``ztt --help`` and ``ztt bench``
+#: without ``--agent`` load none of it (tests/test_bench_agent.py).
+HEAVY_PROJECT = ("agents",)
+#: The composition root, which may import a subcommand's module when the subcommand runs.
+COMPOSITION_ROOT = "ztt.cli"
+#: Modules not checked yet, being reworked by other hands; each entry goes once its
+#: function-level imports follow the rule.
+PENDING = (
+    "agents",  # being restructured; its lazy project imports move to module level there
+    "tuning.study",  # _merge_plants imports baselines.evaluate inside the function
+    "tuning.storage",  # _journal_storage imports json inside the function
+    "ztt.experiments.heldout",  # write_heldout imports json inside the function
+)
+
+
+def _pending(module: str) -> bool:
+    return any(module == p or module.startswith(p + ".") for p in PENDING)
+
+
+def _function_imports(path: Path) -> list[tuple[str, int]]:
+    """Every import inside a function body of one file: (what it imports, line).
+
+    ``from pkg import name`` gives ``pkg.name`` (a submodule or a name of
+    ``pkg``); a relative import, always of the project, gives ``"."``.
+    """
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    out: list[tuple[str, int]] = []
+    for fn in ast.walk(tree):
+        if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        for node in ast.walk(fn):
+            if isinstance(node, ast.Import):
+                out += [(a.name, node.lineno) for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                out += [("." if node.level else f"{node.module}.{a.name}", node.lineno)
+                        for a in node.names]
+    return sorted(set(out), key=lambda x: (x[1], x[0]))  # nested functions: walked twice
+
+
+def _names(module: str, names: tuple[str, ...]) -> bool:
+    return any(module == n or module.startswith(n + ".") for n in names)
+
+
+def _function_level_imports(project: bool) -> list[str]:
+    """Function-level imports of project modules (``project``) or of others, against the rule."""
+    bad = []
+    for m, p in _modules().items():
+        if _pending(m):
+            continue
+        for target, line in _function_imports(p):
+            is_project = target == "." or target.split(".")[0] in PACKAGES
+            if is_project != project:
+                continue
+            ok = (m == COMPOSITION_ROOT or (room(m) == "ztt" and _names(target, HEAVY_PROJECT))
+                  if project else _names(target, HEAVY))
+            if not ok:
+                bad.append(f"{p.relative_to(ROOT)}:{line} imports {target} inside a function")
+    return bad
+
+
+def test_project_modules_are_imported_at_module_level() -> None:
+    """Only the composition root, and ``ztt`` for ``agents``, import the project in a function."""
+    bad = _function_level_imports(project=True)
+    assert not bad, "\n".join(bad)
+
+
+def test_a_function_imports_only_heavy_optional_packages() -> None:
+    """An import in a function is of a package of :data:`HEAVY`; the rest go to module level."""
+    bad = _function_level_imports(project=False)
+    assert not bad, "\n".join(bad)
+
+
+def test_the_function_import_check_sees_one(tmp_path: Path) -> None:
+    """The checker itself, on a made-up file: the imports inside functions, nested ones once."""
+    f = tmp_path / "m.py"
+    f.write_text("import json\n\ndef f():\n    import optuna\n    from ztt_env import files\n"
+                 "    def g():\n        from . import x\n")
+    assert _function_imports(f) == [("optuna", 4), ("ztt_env.files", 5), (".", 7)]
+    assert _names("matplotlib.pyplot", HEAVY) and not _names("matplotlibx", HEAVY)
+    assert _pending("agents.train") and not _pending("agentsx")
+
+
+def test_the_command_line_parser_loads_no_heavy_package() -> None:
+    """``ztt --help`` builds the whole parser and loads none of :data:`HEAVY` (it stays fast)."""
+    import subprocess
+    import sys
+
+    code = (f"import sys; from ztt import cli; cli.build_parser(); heavy = {HEAVY!r}; "
+            "bad = [m for m in sys.modules if any(m == h or m.startswith(h + '.') "
+            "for h in heavy)]; print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
                        check=False)
     assert r.returncode == 0, r.stdout + r.stderr
