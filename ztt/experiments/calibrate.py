@@ -43,7 +43,7 @@ import hashlib
 import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -65,7 +65,7 @@ from ztt_env.references import (
     check_in_range,
     make_reference,
 )
-from ztt_env.references.shapes import _letters
+from ztt_env.references.shapes import logo_proportion
 
 __all__ = ["calibrate", "calibrate_reference", "calibrate_hysteresis", "write_calibration",
            "spiral_amplitude", "shape_proportion", "PROPORTION_FACTOR", "HYSTERESIS_CYCLES",
@@ -75,6 +75,8 @@ __all__ = ["calibrate", "calibrate_reference", "calibrate_hysteresis", "write_ca
 DURATION_RANGE = (2.0, 400.0)
 #: Frequency bounds of the hysteresis sine [Hz].
 FREQUENCY_RANGE = (1e-3, 1.0)
+#: Where the fit of the hysteresis sine's frequency starts [Hz].
+FIRST_FREQUENCY = 0.01
 #: The in-plane ratio θx:θy may differ from the shape's own by at most this factor.
 PROPORTION_FACTOR = 3.0
 #: Cycles of the hysteresis sine.
@@ -83,6 +85,10 @@ HYSTERESIS_CYCLES = 2
 CALIBRATION_FILE = "calibration.json"
 
 Log = Callable[[str], None]
+#: The free parameters of one fit: a :data:`Shape` or a frequency [Hz].
+P = TypeVar("P")
+#: A reference's free parameters: ``(duration [s], amplitude (3,) [m, rad, rad])``.
+Shape = tuple[float, np.ndarray]
 
 
 def spiral_amplitude() -> np.ndarray:
@@ -98,22 +104,6 @@ def spiral_amplitude() -> np.ndarray:
     pct = p["spiral_error_pct_of_motion"]
     max_err = np.array([err["Z_nm"], err["theta_x_nrad"], err["theta_y_nrad"]]) * 1e-9
     return 0.5 * max_err / (np.array([pct[ax] for ax in AXES]) / 100.0)
-
-
-def _logo_proportion() -> float:
-    """Letter height over the width of the row R M R L, from the logo's own strokes."""
-    u, v = [], []
-    for stroke in _letters():
-        for prim in stroke:
-            if prim[0] == "line":
-                u += [prim[1][0], prim[2][0]]
-                v += [prim[1][1], prim[2][1]]
-            else:  # ("arc", centre, (ru, rv), a0, a1): u = cu + ru cos a, v = cv + rv sin a
-                (cu, cv), (ru, rv), a0, a1 = prim[1:]
-                a = np.linspace(a0, a1, 721)
-                u += list(cu + ru * np.cos(a))
-                v += list(cv + rv * np.sin(a))
-    return float((max(v) - min(v)) / (max(u) - min(u)))
 
 
 def shape_proportion(name: str) -> float | None:
@@ -135,10 +125,72 @@ def shape_proportion(name: str) -> float | None:
     if name == "star":
         return 1.0
     if name == "logo":
-        return _logo_proportion()
+        return logo_proportion()
     if name == "spiral":
         return None
     raise ValueError(f"unknown evaluation reference {name!r}; allowed: {list(EVALUATION_NAMES)}")
+
+
+def _fixed_point(label: str, x: P, run: Callable[[P], np.ndarray], target: np.ndarray,
+                 step: Callable[[P, np.ndarray], tuple[P, float]], tol: float, max_iter: int,
+                 log: Log | None, describe: Callable[[P], str],
+                 what: str) -> tuple[P, np.ndarray, int]:
+    """Iterate the fixed-point step of the module docstring from ``x``.
+
+    Parameters
+    ----------
+    label : str
+        The fit's name in the log lines.
+    x : tuple or float
+        The first iterate (``(duration [s], amplitude (3,) [m, rad, rad])`` or
+        a frequency [Hz]).
+    run : callable
+        ``run(x)``: the PID result the fit matches, shape (3,), in the units of
+        ``target``.
+    target : numpy.ndarray, shape (3,)
+        The paper's values.
+    step : callable
+        ``step(x, m)``: the next iterate and how far it moved (relative).
+    tol : float
+        Stop when a step moves less than this.
+    max_iter : int
+        Runs at the most, >= 1.
+    log : callable, optional
+        Receives one line per run.
+    describe : callable
+        ``describe(x)``: the iterate in a log line.
+    what : str
+        What the ratios of a log line are.
+
+    Returns
+    -------
+    x : tuple or float
+        The iterate with the smallest ``sum(log(m / target)²)`` (the first of equals).
+    m : numpy.ndarray, shape (3,)
+        Its result.
+    iterations : int
+        The runs made.
+
+    Raises
+    ------
+    ValueError
+        If ``max_iter < 1``.
+    """
+    if int(max_iter) < 1:
+        raise ValueError(f"max_iter={max_iter!r} must be >= 1")
+    runs: list[tuple[float, P, np.ndarray]] = []
+    it = 0
+    for it in range(1, int(max_iter) + 1):
+        m = run(x)
+        runs.append((float(np.sum(np.log(m / target) ** 2)), x, m))
+        if log is not None:
+            log(f"  {label:7s} iter {it:2d}: {describe(x)}, {what} = "
+                + " ".join(f"{r:5.3f}" for r in m / target))
+        x, moved = step(x, m)
+        if moved < tol:
+            break
+    _, best, m = min(runs, key=lambda r: r[0])
+    return best, m, it
 
 
 def _pid_rmse(name: str, duration: float, amp: np.ndarray, params: StageParams,
@@ -206,8 +258,6 @@ def calibrate_reference(name: str, params: StageParams | None = None,
         diverges or leaves the probe range.
     """
     proportion = shape_proportion(name)  # validates the name
-    if int(max_iter) < 1:
-        raise ValueError(f"max_iter={max_iter!r} must be >= 1")
     p = StageParams() if params is None else params
     target = np.array([paper_results()["table3_rmse"][name]["PID"][ax] for ax in AXES]) * 1e-6
     if proportion is None:
@@ -217,25 +267,21 @@ def calibrate_reference(name: str, params: StageParams | None = None,
     else:
         a_max = np.asarray(DEFAULT_AMPLITUDE, dtype=float)
         amp = a_max * np.array([1.0, min(1.0, proportion), min(1.0, 1.0 / proportion)])
-    duration = float(DEFAULT_DURATION[name])
-    best: tuple[float, float, np.ndarray, np.ndarray] | None = None
-    it = 0
-    for it in range(1, int(max_iter) + 1):
-        m = _pid_rmse(name, duration, amp, p, seeds)
-        cost = float(np.sum(np.log(m / target) ** 2))
-        if best is None or cost < best[0]:
-            best = (cost, duration, amp.copy(), m)
-        if log is not None:
-            log(f"  {name:7s} iter {it:2d}: T = {duration:7.2f} s, "
-                f"amp = {amp[0] * 1e6:6.2f} um {amp[1] * 1e6:6.1f} {amp[2] * 1e6:6.1f} urad, "
-                "PID/paper = " + " ".join(f"{x:5.3f}" for x in m / target))
+
+    def step(x: Shape, m: np.ndarray) -> tuple[Shape, float]:
+        duration, amp = x
         new_t, new_a = _step(name, duration, amp, m, target, a_max, proportion)
         moved = max(abs(new_t / duration - 1.0), float(np.max(np.abs(new_a / amp - 1.0))))
-        duration, amp = new_t, new_a
-        if moved < tol:
-            break
-    assert best is not None
-    _, duration, amp, m = best
+        return (new_t, new_a), moved
+
+    def describe(x: Shape) -> str:
+        duration, amp = x
+        return (f"T = {duration:7.2f} s, amp = {amp[0] * 1e6:6.2f} um {amp[1] * 1e6:6.1f} "
+                f"{amp[2] * 1e6:6.1f} urad")
+
+    (duration, amp), m, it = _fixed_point(
+        name, (float(DEFAULT_DURATION[name]), amp), lambda x: _pid_rmse(name, *x, p, seeds),
+        target, step, tol, max_iter, log, describe, "PID/paper")
     entry: dict[str, Any] = {
         "duration_s": round(duration, 6),
         "amplitude": {k: float(amp[i] / f) for i, (k, f) in enumerate(AMPLITUDE_KEYS)},
@@ -288,28 +334,16 @@ def calibrate_hysteresis(params: StageParams | None = None,
         ``frequency_hz``, ``n_cycles``, ``pid_pct_sim``, ``pid_pct_paper``,
         ``ratio`` (sim / paper per axis), ``iterations``, ``seed``.
     """
-    if int(max_iter) < 1:
-        raise ValueError(f"max_iter={max_iter!r} must be >= 1")
     p = StageParams() if params is None else params
     target = np.array([paper_results()["hysteresis_max_pct"]["PID"][ax] for ax in AXES])
-    f = 0.01
-    best: tuple[float, float, np.ndarray] | None = None
-    it = 0
-    for it in range(1, int(max_iter) + 1):
-        m = _pid_hysteresis(f, p, seed)
-        cost = float(np.sum(np.log(m / target) ** 2))
-        if best is None or cost < best[0]:
-            best = (cost, f, m)
-        if log is not None:
-            log(f"  sine    iter {it:2d}: f = {f:.5f} Hz, PID hysteresis sim/paper = "
-                + " ".join(f"{x:5.3f}" for x in m / target))
+
+    def step(f: float, m: np.ndarray) -> tuple[float, float]:
         new_f = float(np.clip(f * np.exp(np.mean(np.log(target / m))), *FREQUENCY_RANGE))
-        moved = abs(new_f / f - 1.0)
-        f = new_f
-        if moved < tol:
-            break
-    assert best is not None
-    _, f, m = best
+        return new_f, abs(new_f / f - 1.0)
+
+    f, m, it = _fixed_point("sine", FIRST_FREQUENCY, lambda f: _pid_hysteresis(f, p, seed),
+                            target, step, tol, max_iter, log, lambda f: f"f = {f:.5f} Hz",
+                            "PID hysteresis sim/paper")
     return {
         "frequency_hz": round(f, 8),
         "n_cycles": HYSTERESIS_CYCLES,

@@ -35,7 +35,7 @@ from ztt_env.references.timing import (
 )
 from ztt_env.validation import check_choice, check_int, check_keys, check_number, check_vector, fmt
 
-__all__ = ["make_reference", "chirp_signal"]
+__all__ = ["make_reference", "chirp_signal", "logo_proportion"]
 
 _SINE_AMPLITUDE_FACTOR = 0.8
 _LETTER_WIDTH = 0.6  # logo letters: width and gap in units of the letter height
@@ -102,6 +102,29 @@ def _letters() -> list[list[tuple[str, Any]]]:
 
     pitch = width + gap
     return [*r_letter(0.0), *m_letter(pitch), *r_letter(2 * pitch), *l_letter(3 * pitch)]
+
+
+def logo_proportion() -> float:
+    """Return the logo's letter height over the width of its row R M R L, from its strokes.
+
+    Returns
+    -------
+    float
+        Height over width of the strokes' bounding box (about 0.30), the
+        logo's own θx:θy proportion (half-range over half-range).
+    """
+    u, v = [], []
+    for stroke in _letters():
+        for prim in stroke:
+            if prim[0] == "line":
+                u += [prim[1][0], prim[2][0]]
+                v += [prim[1][1], prim[2][1]]
+            else:  # ("arc", centre, (ru, rv), a0, a1): u = cu + ru cos a, v = cv + rv sin a
+                (cu, cv), (ru, rv), a0, a1 = prim[1:]
+                a = np.linspace(a0, a1, 721)
+                u += list(cu + ru * np.cos(a))
+                v += list(cv + rv * np.sin(a))
+    return float((max(v) - min(v)) / (max(u) - min(u)))
 
 
 def _logo(duration: float, amp: np.ndarray, opt: dict, rng: np.random.Generator) -> _Build:
