@@ -38,6 +38,8 @@ from ztt_env.validation import check_choice, check_int, check_keys, check_number
 __all__ = ["make_reference", "chirp_signal", "logo_proportion"]
 
 _SINE_AMPLITUDE_FACTOR = 0.8
+#: A sine's duration times its frequency may differ from ``n_cycles`` by this fraction.
+_CYCLES_RTOL = 1e-9
 _LETTER_WIDTH = 0.6  # logo letters: width and gap in units of the letter height
 _LETTER_GAP = 0.3
 
@@ -430,7 +432,6 @@ _BUILDERS: dict[str, Callable[[float, np.ndarray, dict, np.random.Generator], _B
 }
 
 
-
 def make_reference(name: str, *, dt: float = 1e-4, duration: float | None = None,
                    amplitude: ArrayLike | None = None, seed: int | None = None,
                    lead_in: float = 0.5, dwell: float = 0.2, **options: Any) -> Reference:
@@ -520,40 +521,12 @@ def make_reference(name: str, *, dt: float = 1e-4, duration: float | None = None
         seed = check_int("seed", seed, 0)
     if seed is None and name == "random":
         seed = int(np.random.SeedSequence().entropy % (2**63))
-
-    if name == "staircase":
-        if duration is not None:
-            raise ValueError(f"duration={duration!r}: the staircase duration is derived from "
-                             "n_steps, hold and transition; do not pass it")
-        duration = _staircase_duration(opt)
-    elif name == "sine":
-        n_cycles = check_int("n_cycles", opt["n_cycles"], 1)
-        if duration is None:
-            duration = n_cycles / check_number("frequency", opt["frequency"], 0.0, lo_open=True)
-        elif "frequency" in options:
-            f = check_number("frequency", options["frequency"], 0.0, lo_open=True)
-            if abs(duration * f - n_cycles) > 1e-9 * n_cycles:
-                raise ValueError(f"duration={duration!r} s contradicts n_cycles/frequency = "
-                                 f"{n_cycles / f!r} s; give one of duration and frequency")
-        opt["frequency"] = n_cycles / duration
-    elif duration is None:
-        duration = DEFAULT_DURATION[name]
-    assert duration is not None
-
-    if name in ("staircase", "chirp"):
-        amp = None
-    elif amplitude is not None:
-        amp = amplitude
-    else:
-        amp = DEFAULT_AMPLITUDE * (_SINE_AMPLITUDE_FACTOR if name == "sine" else 1.0)
+    duration = _path_duration(name, duration, opt, options)
+    amp = _amplitude(name, amplitude)
     build = _BUILDERS[name](duration, np.ones(3) if amp is None else np.asarray(amp), opt,
                             np.random.default_rng(seed))
     pos, vel, acc, bounds = _render(build.pieces, dt)
-    factor = np.array(build.gain, dtype=float)
-    for j in range(3):
-        if build.normalise[j]:
-            peak = float(np.max(np.abs(pos[:, j])))
-            factor[j] /= peak if peak > 0.0 else 1.0
+    factor = _scale(build, pos)
     pos, vel, acc = pos * factor, vel * factor, acc * factor
     info: dict[str, Any] = {
         "name": name, "duration": float(bounds[-1] * dt),
@@ -564,3 +537,82 @@ def make_reference(name: str, *, dt: float = 1e-4, duration: float | None = None
     if build.indexed is not None:
         info.update(build.indexed(bounds + offset, build.pieces))
     return _assemble(name, dt, pos, vel, acc, lead_in, dwell, info)
+
+
+def _path_duration(name: str, duration: float | None, opt: dict[str, Any],
+                   given: dict[str, Any]) -> float:
+    """Return the duration of a shape's path proper [s]; the sine's ``opt["frequency"]`` follows.
+
+    Parameters
+    ----------
+    name : str
+        The shape.
+    duration : float or None
+        The duration asked for [s] (checked > 0), or None for the shape's default.
+    opt : dict
+        The shape's options with their defaults; for the sine, ``frequency``
+        is set to ``n_cycles / duration`` [Hz].
+    given : dict
+        The options the caller gave (the sine's ``frequency`` may be one).
+
+    Raises
+    ------
+    ValueError
+        A duration given for the staircase (it is derived), or a sine given
+        both a duration and a frequency that disagree.
+    """
+    if name == "staircase":
+        if duration is not None:
+            raise ValueError(f"duration={duration!r}: the staircase duration is derived from "
+                             "n_steps, hold and transition; do not pass it")
+        return _staircase_duration(opt)
+    if name == "sine":
+        n_cycles = check_int("n_cycles", opt["n_cycles"], 1)
+        if duration is None:
+            duration = n_cycles / check_number("frequency", opt["frequency"], 0.0, lo_open=True)
+        elif "frequency" in given:
+            f = check_number("frequency", given["frequency"], 0.0, lo_open=True)
+            if abs(duration * f - n_cycles) > _CYCLES_RTOL * n_cycles:
+                raise ValueError(f"duration={duration!r} s contradicts n_cycles/frequency = "
+                                 f"{n_cycles / f!r} s; give one of duration and frequency")
+        opt["frequency"] = n_cycles / duration
+        return duration
+    return DEFAULT_DURATION[name] if duration is None else duration
+
+
+def _amplitude(name: str, amplitude: np.ndarray | None) -> np.ndarray | None:
+    """Return a shape's per-axis amplitude [m, rad, rad], or None for the staircase and chirp.
+
+    Those two set their size by their own options (``step``, ``stroke``);
+    the others take ``amplitude`` (checked) or :data:`DEFAULT_AMPLITUDE` (the
+    sine :data:`_SINE_AMPLITUDE_FACTOR` times that).
+    """
+    if name in ("staircase", "chirp"):
+        return None
+    if amplitude is not None:
+        return amplitude
+    return DEFAULT_AMPLITUDE * (_SINE_AMPLITUDE_FACTOR if name == "sine" else 1.0)
+
+
+def _scale(build: _Build, pos: np.ndarray) -> np.ndarray:
+    """Return the per-axis factor of a rendered shape: its gain, over its peak where normalised.
+
+    Parameters
+    ----------
+    build : _Build
+        The shape's pieces, gain (3,) and which axes are normalised.
+    pos : numpy.ndarray, shape (n, 3)
+        The rendered path before scaling.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3,)
+        ``gain / max|pos|`` on a normalised axis (``gain`` if its peak is 0),
+        ``gain`` on the others.
+    """
+    factor = np.array(build.gain, dtype=float)
+    for j in range(3):
+        if build.normalise[j]:
+            peak = float(np.max(np.abs(pos[:, j])))
+            factor[j] /= peak if peak > 0.0 else 1.0
+    return factor
