@@ -33,7 +33,7 @@ from ztt.experiments.bench import (
 from ztt.experiments.calibrate import calibrate, write_calibration
 from ztt.experiments.figures import write_figures
 from ztt.experiments.report import text_report
-from ztt.experiments.sysid import run_sysid
+from ztt.experiments.sysid import SWEEP_S, run_sysid
 from ztt.summary import plant_summary
 from ztt.tune_command import add_parsers as add_tune_parsers
 from ztt_env import StageParams, __version__
@@ -160,7 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_sys = sub.add_parser("sysid", help="chirp identification: FRF and second-order fits")
     p_sys.add_argument("--plant", default=None, help="JSON file of StageParams fields")
     p_sys.add_argument("--seed", type=int, default=0)
-    p_sys.add_argument("--sweep", type=float, default=10.0, help="sweep per actuator [s]")
+    p_sys.add_argument("--sweep", type=float, default=SWEEP_S, help="sweep per actuator [s]")
     p_sys.add_argument("--amplitude", type=float, default=0.5, help="chirp amplitude [V]")
     p_sys.add_argument("--out", default="results")
     p_sys.add_argument("--no-figures", action="store_true")

@@ -32,6 +32,7 @@ from ztt.experiments.agent_rows import (
     load_bench_agents,
     vs_base,
 )
+from ztt.experiments.calibrate import HYSTERESIS_CYCLES
 from ztt.experiments.closed_loop_tests import (
     HysteresisRun,
     OpenLoopHysteresis,
@@ -47,7 +48,7 @@ from ztt.experiments.closed_loop_tests import (
 )
 from ztt.experiments.figures import write_figures
 from ztt.experiments.report import markdown_report
-from ztt.experiments.sysid import SysidResult, run_sysid
+from ztt.experiments.sysid import QUICK_SWEEP_S, SWEEP_S, SysidResult, run_sysid
 from ztt_env import StageParams, __version__
 from ztt_env.calibration import (
     CALIBRATION_NOISE_SEEDS,
@@ -56,7 +57,7 @@ from ztt_env.calibration import (
     plant_sha256,
 )
 from ztt_env.files import write_text_atomic
-from ztt_env.metrics import DISPLAY_UNITS, NANO_UNITS, to_display
+from ztt_env.metrics import DISPLAY_SCALE, DISPLAY_UNITS, NANO_SCALE, NANO_UNITS, to_display
 from ztt_env.paper import AXES, CONTROLLER_KEYS, paper_results
 from ztt_env.references import EVALUATION_NAMES, REFERENCE_NAMES, Reference, load_reference
 
@@ -385,7 +386,7 @@ def _calibration_applies(cfg: BenchConfig, cal: dict[str, Any]) -> tuple[bool, s
     return True, "fitted for this plant and the Table 2 PID gains"
 
 
-def _spread(values: np.ndarray, scale: float = 1e6) -> dict[str, Any]:
+def _spread(values: np.ndarray, scale: float = DISPLAY_SCALE) -> dict[str, Any]:
     """Mean, sample standard deviation, min and max over seeds per axis (display units)."""
     v = np.asarray(values, dtype=float) * scale  # (n_seeds, 3)
     sd = v.std(axis=0, ddof=1) if v.shape[0] > 1 else np.zeros(3)
@@ -396,12 +397,12 @@ def _spread(values: np.ndarray, scale: float = 1e6) -> dict[str, Any]:
 def _tracking_entry(run: TrackingRun, batch: Any, seeds: list[int],
                     paper: dict[str, float] | None) -> dict[str, Any]:
     """One Table 3 cell: metrics as the mean over ``seeds`` and their spread, paper beside."""
-    rm = _axes(batch.rmse_measured.mean(axis=0), 1e6)
+    rm = _axes(batch.rmse_measured.mean(axis=0), DISPLAY_SCALE)
     return {
         "rmse_measured": rm,
-        "rmse_true": _axes(batch.rmse_true.mean(axis=0), 1e6),
-        "max_error": _axes(batch.max_error_measured.mean(axis=0), 1e6),
-        "max_error_true": _axes(batch.max_error_true.mean(axis=0), 1e6),
+        "rmse_true": _axes(batch.rmse_true.mean(axis=0), DISPLAY_SCALE),
+        "max_error": _axes(batch.max_error_measured.mean(axis=0), DISPLAY_SCALE),
+        "max_error_true": _axes(batch.max_error_true.mean(axis=0), DISPLAY_SCALE),
         "seeds": list(seeds),
         "spread": {"rmse_measured": _spread(batch.rmse_measured),
                    "rmse_true": _spread(batch.rmse_true),
@@ -416,16 +417,48 @@ def _tracking_entry(run: TrackingRun, batch: Any, seeds: list[int],
     }
 
 
-def _agent_rows(bench_agents: list[tuple[str, str, Any]], name: str, ref: Reference,
-                cfg: BenchConfig, ctrls: dict[str, Controller], seeds: list[int],
-                data: dict[str, Any], out: BenchOutcome,
-                step: Callable[[str, float], None]) -> None:
+@dataclass
+class _Run:
+    """What the experiments of one :func:`run_bench` share.
+
+    Attributes
+    ----------
+    cfg : BenchConfig
+    ctrls : dict
+        ``{controller key: Controller}`` of the rows, in row order.
+    seeds : list of int
+        Noise seeds of a tracking cell; ``seeds[0]`` gives the traces.
+    paper : dict
+        :func:`~ztt_env.paper.paper_results`.
+    out : BenchOutcome
+        Filled as the experiments finish (``out.data``: ``benchmark.json``).
+    step : callable
+        ``step(label, t0)``: logs one finished task, begun at ``t0`` [s,
+        :func:`time.perf_counter`].
+    """
+
+    cfg: BenchConfig
+    ctrls: dict[str, Controller]
+    seeds: list[int]
+    paper: dict[str, Any]
+    out: BenchOutcome
+    step: Callable[[str, float], None]
+
+    @property
+    def data(self) -> dict[str, Any]:
+        """The ``benchmark.json`` content so far."""
+        return self.out.data
+
+
+def _agent_rows(run: _Run, bench_agents: list[tuple[str, str, Any]], name: str,
+                ref: Reference) -> None:
     """Run each agent on ``ref`` and put its cell, beside its base's, in ``tracking_agents``."""
+    cfg, seeds, data = run.cfg, run.seeds, run.data
     for label, _path, agent in bench_agents:
         t0 = time.perf_counter()
-        run, batch = agent_tracking(agent, ref, cfg.params, seeds)
-        out.agent_tracking.setdefault(name, {})[label] = run
-        entry = _tracking_entry(run, batch, seeds, None)
+        trun, batch = agent_tracking(agent, ref, cfg.params, seeds)
+        run.out.agent_tracking.setdefault(name, {})[label] = trun
+        entry = _tracking_entry(trun, batch, seeds, None)
         del entry["paper_rmse"], entry["ratio_to_paper"]  # not a Table 3 row
         row = base_row_matches(agent, [c for c in cfg.controllers], cfg.gains)
         if row is not None and row in data["tracking"][name]:
@@ -433,8 +466,8 @@ def _agent_rows(bench_agents: list[tuple[str, str, Any]], name: str, ref: Refere
             entry["base"] = {"row": row, "source": "the bench row"}
         else:  # the base with the agent's own gains is not a bench row: run it alone
             bb = base_entry_batch(agent, ref, cfg.params, seeds)
-            base = {"rmse_true": _axes(bb.rmse_true.mean(axis=0), 1e6),
-                    "rmse_measured": _axes(bb.rmse_measured.mean(axis=0), 1e6),
+            base = {"rmse_true": _axes(bb.rmse_true.mean(axis=0), DISPLAY_SCALE),
+                    "rmse_measured": _axes(bb.rmse_measured.mean(axis=0), DISPLAY_SCALE),
                     "saturation_count": int(bb.saturation_count.sum())}
             entry["base"] = {"row": CONTROLLER_KEYS.get(agent.config.base, agent.config.base),
                              "source": "run alone with the agent's gains",
@@ -443,7 +476,179 @@ def _agent_rows(bench_agents: list[tuple[str, str, Any]], name: str, ref: Refere
                              "saturation_count": base["saturation_count"]}
         entry["vs_base"] = vs_base(entry, base)
         data.setdefault("tracking_agents", {}).setdefault(name, {})[label] = entry
-        step(f"tracking: {name[:14]}, {label}, {len(seeds)} seeds", t0)
+        run.step(f"tracking: {name[:14]}, {label}, {len(seeds)} seeds", t0)
+
+
+def _references(cfg: BenchConfig, cal: dict[str, Any]) -> tuple[dict[str, Reference],
+                                                                 dict[str, Any]]:
+    """Build every tracking reference of ``cfg`` (so a bad CSV fails before minutes of runs).
+
+    Returns
+    -------
+    dict
+        ``{result key: Reference}`` in the order given.
+    dict
+        ``{result key: the reference's record}`` for ``benchmark.json``
+        (source, duration [s], amplitude in display units, ...).
+
+    Raises
+    ------
+    ValueError
+        Two references that would share a result key, or as :func:`_reference_for`.
+    """
+    refs: dict[str, Reference] = {}
+    info: dict[str, Any] = {}
+    for spec in cfg.references:
+        key = _ref_key(spec)
+        if key in refs:
+            same = [x for x in cfg.references if _ref_key(x) == key]
+            raise ValueError(f"references {same} would share the result key {key!r} (a "
+                             "CSV appears under its file stem); rename one")
+        ref = _reference_for(spec, cfg, cal)
+        refs[key] = ref
+        amp = ref.info.get("amplitude")
+        info[key] = {
+            "source": ("calibrated" if spec in cal["references"]
+                       else "shape defaults" if spec in REFERENCE_NAMES else f"csv {spec}"),
+            "paper_reference": spec in EVALUATION_NAMES,
+            "duration_s": float(ref.duration), "metric_start": ref.metric_start,
+            "amplitude": None if amp is None else to_display(np.asarray(amp)),
+        }
+    return refs, info
+
+
+def _header(cfg: BenchConfig, seeds: list[int], ctrls: dict[str, Controller],
+            ref_info: dict[str, Any], bench_agents: list[tuple[str, str, Any]],
+            cal: dict[str, Any]) -> dict[str, Any]:
+    """Return the start of ``benchmark.json``: what was run, on what, with which calibration."""
+    applies, why = _calibration_applies(cfg, cal)
+    return {
+        "version": __version__, "seed": cfg.seed, "seeds": seeds, "speed": float(cfg.speed),
+        "quick": cfg.quick, "time_scale": QUICK_TIME_SCALE if cfg.quick else 1.0,
+        "plant": cfg.plant_file or "default StageParams()",
+        "controllers": list(ctrls),
+        "gains": {CONTROLLER_KEYS[c]: (cfg.gains[c] if c in cfg.gains else "paper Table 2")
+                  for c in cfg.controllers},
+        "units": UNITS,
+        "references": ref_info,
+        **({"agents": {label: {"path": path, "base": a.config.base, "algo": a.config.algo,
+                               "gains": a.config.gains or "paper Table 2",
+                               "residual_scale": list(a.residual_scale)}
+                       for label, path, a in bench_agents}} if bench_agents else {}),
+        "calibration": {
+            "id": cal.get("calibration_id"),
+            "applies": applies,
+            "applies_reason": why,
+            "file": cfg.calibration or "packaged (ztt_env/data/calibration.json)",
+            "fitted": ("reference durations and amplitudes, to the PID row of Table 3 only"
+                       if applies else f"nothing for this run: {why}"),
+            "predicted": ("the SMC and SMC-NDO rows, improvement %, hysteresis, resolution, "
+                          "sysid" if applies else "every number"),
+            "noise_seeds": cal.get("noise_seeds"),
+            "references": cal["references"],
+            "hysteresis": cal["hysteresis"],
+        },
+    }
+
+
+def _n_tasks(cfg: BenchConfig, n_ctrls: int, n_agents: int) -> int:
+    """Return the number of progress lines of a run (one per run of a controller or agent)."""
+    n_track = (len(cfg.references) * (n_ctrls + n_agents)
+               if "tracking" in cfg.experiments else 0)
+    return (("sysid" in cfg.experiments) * 1 + ("resolution" in cfg.experiments) * n_ctrls
+            + n_track + ("hysteresis" in cfg.experiments) * (n_ctrls + 1))
+
+
+def _sysid(run: _Run, log: Callable[[str], None]) -> None:
+    """Run the chirp identification into ``data["sysid"]``."""
+    out = run.out
+    t0 = time.perf_counter()
+    out.sysid = run_sysid(run.cfg.params, run.cfg.seed,
+                          sweep_s=QUICK_SWEEP_S if run.cfg.quick else SWEEP_S)
+    run.data["sysid"] = out.sysid.to_dict()
+    run.step("sysid: chirp, FRF and TF fit", t0)
+    if out.sysid.probe_out_count:
+        log(f"warning: sysid: a probe left its range on {out.sysid.probe_out_count} "
+            "samples; the FRF is not that of the linear range")
+
+
+def _resolution(run: _Run) -> None:
+    """Run the staircase test per controller into ``data["resolution"]`` [nm, nrad]."""
+    cfg, data = run.cfg, run.data
+    stair = staircase_reference(cfg.quick, cfg.params.dt)
+    data["resolution"], data["resolution_true"] = {}, {}
+    test = run.paper["staircase_resolution_test"]
+    best, step_size = test["minimum_resolution_smcndo"], test["step_size"]
+    data["resolution_paper"] = {"Z": best["Z_nm"], "theta_x": best["theta_x_nrad"],
+                                "theta_y": best["theta_y_nrad"]}
+    data["resolution_step"] = {"Z": step_size["Z_nm"],
+                               "theta_x": step_size["theta_nrad"],
+                               "theta_y": step_size["theta_nrad"]}
+    for key, ctrl in run.ctrls.items():
+        t0 = time.perf_counter()
+        res = run_resolution(stair, ctrl, cfg.params, cfg.seed)
+        run.out.resolution[key] = res
+        data["resolution"][key] = _axes(res.resolution_measured, NANO_SCALE)
+        data["resolution_true"][key] = _axes(res.resolution_true, NANO_SCALE)
+        run.step(f"resolution: staircase, {key}", t0)
+
+
+def _tracking(run: _Run, refs: dict[str, Reference],
+              bench_agents: list[tuple[str, str, Any]]) -> None:
+    """Track every reference with every controller (and agent) over the seeds: Table 3."""
+    cfg, data, seeds = run.cfg, run.data, run.seeds
+    data["tracking"], data["improvement_pct"] = {}, {}
+    for name, ref in refs.items():
+        t3 = run.paper["table3_rmse"].get(name) if name in EVALUATION_NAMES else None
+        for key, ctrl in run.ctrls.items():
+            t0 = time.perf_counter()
+            trun = run_tracking(ref, ctrl, cfg.params, seeds[0])
+            batch = run_tracking_seeds(ref, ctrl, cfg.params, seeds)
+            run.out.tracking.setdefault(name, {})[key] = trun
+            entry = _tracking_entry(trun, batch, seeds, dict(t3[key]) if t3 else None)
+            pmax = _paper_max_error(run.paper, name, key)
+            if pmax is not None:
+                entry["paper_max_error"] = pmax
+            data["tracking"].setdefault(name, {})[key] = entry
+            run.step(f"tracking: {name[:14]}, {key}, {len(seeds)} seeds", t0)
+        if bench_agents:
+            _agent_rows(run, bench_agents, name, ref)
+        tr = data["tracking"][name]
+        if "PID" in tr and "SMC-NDO" in tr:
+            data["improvement_pct"][name] = {
+                ax: {"sim": 100.0 * (1.0 - tr["SMC-NDO"]["rmse_measured"][ax]
+                                     / tr["PID"]["rmse_measured"][ax]),
+                     "paper": (t3["improvement_pct_smcndo_vs_pid"][ax] if t3 else None)}
+                for ax in AXES}
+
+
+def _hysteresis(run: _Run, cal: dict[str, Any]) -> None:
+    """Run the sine hysteresis test per controller and the open-loop piezo loop [%]."""
+    cfg, data = run.cfg, run.data
+    hcal = cal["hysteresis"]
+    sine = sine_reference(float(hcal["frequency_hz"]),
+                          int(hcal.get("n_cycles", HYSTERESIS_CYCLES)), cfg.quick, cfg.params.dt)
+    data["hysteresis_pct"], data["hysteresis_pct_true"] = {}, {}
+    data["hysteresis_test"] = {"frequency_hz": sine.info["options"]["frequency"],
+                               "n_cycles": sine.info["options"]["n_cycles"],
+                               "frequency_source": (
+                                   "quick: 0.5 Hz (not the calibrated one)"
+                                   if cfg.quick else "calibrated to the PID row"),
+                               "amplitude": to_display(np.asarray(sine.info["amplitude"]))}
+    for key, ctrl in run.ctrls.items():
+        t0 = time.perf_counter()
+        hrun = run_hysteresis(sine, ctrl, cfg.params, cfg.seed)
+        run.out.hysteresis[key] = hrun
+        pap = run.paper["hysteresis_max_pct"].get(key, {})
+        data["hysteresis_pct"][key] = {
+            ax: {"sim": float(hrun.pct_measured[i]), "paper": pap.get(ax)}
+            for i, ax in enumerate(AXES)}
+        data["hysteresis_pct_true"][key] = _axes(hrun.pct_true)
+        run.step(f"hysteresis: sine, {key}", t0)
+    t0 = time.perf_counter()
+    run.out.open_loop = open_loop_hysteresis(cfg.params, cfg.quick)
+    data["hysteresis_open_loop_pct"] = run.out.open_loop.width_pct
+    run.step("hysteresis: open-loop piezo loop", t0)
 
 
 def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutcome:
@@ -458,9 +663,13 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
     Returns
     -------
     BenchOutcome
+
+    Raises
+    ------
+    ValueError
+        On a bad seed, speed, experiment, reference or agent, before any run.
     """
     t_start = time.perf_counter()
-    paper = paper_results()
     n_seeds = cfg.seeds if cfg.seeds is not None else (1 if cfg.quick else FULL_SEEDS)
     seeds = noise_seeds(cfg.seed, n_seeds)
     if not (1.0 <= float(cfg.speed) <= 100.0):
@@ -471,7 +680,6 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
         CONTROLLER_KEYS[c]: make_controller(c, cfg.gains.get(c), dt=cfg.params.dt)
         for c in cfg.controllers
     }
-    applies, why = _calibration_applies(cfg, cal_data)
     bad = [e for e in cfg.experiments if e not in EXPERIMENTS]
     if bad:
         raise ValueError(f"unknown experiment {bad[0]!r}; allowed: {', '.join(EXPERIMENTS)}")
@@ -480,59 +688,9 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
         if "tracking" not in cfg.experiments:
             raise ValueError("--agent adds tracking rows: include 'tracking' in the experiments")
         bench_agents = load_bench_agents(list(cfg.agents))  # fails before any run
-    # build every reference first, so a bad CSV fails before minutes of runs
-    refs: dict[str, Reference] = {}
-    ref_info: dict[str, Any] = {}
-    if "tracking" in cfg.experiments:
-        for spec in cfg.references:
-            key = _ref_key(spec)
-            if key in refs:
-                same = [x for x in cfg.references if _ref_key(x) == key]
-                raise ValueError(f"references {same} would share the result key {key!r} (a "
-                                 "CSV appears under its file stem); rename one")
-            ref = _reference_for(spec, cfg, cal_data)
-            refs[key] = ref
-            amp = ref.info.get("amplitude")
-            ref_info[key] = {
-                "source": ("calibrated" if spec in cal_data["references"]
-                           else "shape defaults" if spec in REFERENCE_NAMES else f"csv {spec}"),
-                "paper_reference": spec in EVALUATION_NAMES,
-                "duration_s": float(ref.duration), "metric_start": ref.metric_start,
-                "amplitude": None if amp is None else to_display(np.asarray(amp)),
-            }
-    data: dict[str, Any] = {
-        "version": __version__, "seed": cfg.seed, "seeds": seeds, "speed": float(cfg.speed),
-        "quick": cfg.quick, "time_scale": QUICK_TIME_SCALE if cfg.quick else 1.0,
-        "plant": cfg.plant_file or "default StageParams()",
-        "controllers": list(ctrls),
-        "gains": {CONTROLLER_KEYS[c]: (cfg.gains[c] if c in cfg.gains else "paper Table 2")
-                  for c in cfg.controllers},
-        "units": UNITS,
-        "references": ref_info,
-        **({"agents": {label: {"path": path, "base": a.config.base, "algo": a.config.algo,
-                               "gains": a.config.gains or "paper Table 2",
-                               "residual_scale": list(a.residual_scale)}
-                       for label, path, a in bench_agents}} if bench_agents else {}),
-        "calibration": {
-            "id": cal_data.get("calibration_id"),
-            "applies": applies,
-            "applies_reason": why,
-            "file": cfg.calibration or "packaged (ztt_env/data/calibration.json)",
-            "fitted": ("reference durations and amplitudes, to the PID row of Table 3 only"
-                       if applies else f"nothing for this run: {why}"),
-            "predicted": ("the SMC and SMC-NDO rows, improvement %, hysteresis, resolution, "
-                          "sysid" if applies else "every number"),
-            "noise_seeds": cal_data.get("noise_seeds"),
-            "references": cal_data["references"],
-            "hysteresis": cal_data["hysteresis"],
-        },
-    }
-    out = BenchOutcome(data=data)
-    n_track = (len(cfg.references) * (len(ctrls) + len(bench_agents))
-               if "tracking" in cfg.experiments else 0)
-    n_tasks = (("sysid" in cfg.experiments) * 1 + ("resolution" in cfg.experiments) * len(ctrls)
-               + n_track + ("hysteresis" in cfg.experiments) * (len(ctrls) + 1))
-    done = 0
+    refs, ref_info = _references(cfg, cal_data) if "tracking" in cfg.experiments else ({}, {})
+    out = BenchOutcome(data=_header(cfg, seeds, ctrls, ref_info, bench_agents, cal_data))
+    n_tasks, done = _n_tasks(cfg, len(ctrls), len(bench_agents)), 0
 
     def step(label: str, t0: float) -> None:
         nonlocal done
@@ -540,85 +698,20 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
         log(f"[{done:2d}/{n_tasks}] {label:34s} {time.perf_counter() - t0:6.2f} s "
             f"(total {time.perf_counter() - t_start:6.1f} s)")
 
+    run = _Run(cfg, ctrls, seeds, paper_results(), out, step)
     try:
         if "sysid" in cfg.experiments:
-            t0 = time.perf_counter()
-            out.sysid = run_sysid(cfg.params, cfg.seed, sweep_s=2.0 if cfg.quick else 10.0)
-            data["sysid"] = out.sysid.to_dict()
-            step("sysid: chirp, FRF and TF fit", t0)
-            if out.sysid.probe_out_count:
-                log(f"warning: sysid: a probe left its range on {out.sysid.probe_out_count} "
-                    "samples; the FRF is not that of the linear range")
+            _sysid(run, log)
         if "resolution" in cfg.experiments:
-            stair = staircase_reference(cfg.quick, cfg.params.dt)
-            data["resolution"], data["resolution_true"] = {}, {}
-            test = paper["staircase_resolution_test"]
-            best, step_size = test["minimum_resolution_smcndo"], test["step_size"]
-            data["resolution_paper"] = {"Z": best["Z_nm"], "theta_x": best["theta_x_nrad"],
-                                        "theta_y": best["theta_y_nrad"]}
-            data["resolution_step"] = {"Z": step_size["Z_nm"],
-                                       "theta_x": step_size["theta_nrad"],
-                                       "theta_y": step_size["theta_nrad"]}
-            for key, ctrl in ctrls.items():
-                t0 = time.perf_counter()
-                run = run_resolution(stair, ctrl, cfg.params, cfg.seed)
-                out.resolution[key] = run
-                data["resolution"][key] = _axes(run.resolution_measured, 1e9)
-                data["resolution_true"][key] = _axes(run.resolution_true, 1e9)
-                step(f"resolution: staircase, {key}", t0)
+            _resolution(run)
         if "tracking" in cfg.experiments:
-            data["tracking"], data["improvement_pct"] = {}, {}
-            for name, ref in refs.items():
-                t3 = paper["table3_rmse"].get(name) if name in EVALUATION_NAMES else None
-                for key, ctrl in ctrls.items():
-                    t0 = time.perf_counter()
-                    run = run_tracking(ref, ctrl, cfg.params, seeds[0])
-                    batch = run_tracking_seeds(ref, ctrl, cfg.params, seeds)
-                    out.tracking.setdefault(name, {})[key] = run
-                    entry = _tracking_entry(run, batch, seeds, dict(t3[key]) if t3 else None)
-                    pmax = _paper_max_error(paper, name, key)
-                    if pmax is not None:
-                        entry["paper_max_error"] = pmax
-                    data["tracking"].setdefault(name, {})[key] = entry
-                    step(f"tracking: {name[:14]}, {key}, {len(seeds)} seeds", t0)
-                if bench_agents:
-                    _agent_rows(bench_agents, name, ref, cfg, ctrls, seeds, data, out, step)
-                tr = data["tracking"][name]
-                if "PID" in tr and "SMC-NDO" in tr:
-                    data["improvement_pct"][name] = {
-                        ax: {"sim": 100.0 * (1.0 - tr["SMC-NDO"]["rmse_measured"][ax]
-                                             / tr["PID"]["rmse_measured"][ax]),
-                             "paper": (t3["improvement_pct_smcndo_vs_pid"][ax] if t3 else None)}
-                        for ax in AXES}
+            _tracking(run, refs, bench_agents)
         if "hysteresis" in cfg.experiments:
-            hcal = cal_data["hysteresis"]
-            sine = sine_reference(float(hcal["frequency_hz"]), int(hcal.get("n_cycles", 2)),
-                                  cfg.quick, cfg.params.dt)
-            data["hysteresis_pct"], data["hysteresis_pct_true"] = {}, {}
-            data["hysteresis_test"] = {"frequency_hz": sine.info["options"]["frequency"],
-                                       "n_cycles": sine.info["options"]["n_cycles"],
-                                       "frequency_source": (
-                                           "quick: 0.5 Hz (not the calibrated one)"
-                                           if cfg.quick else "calibrated to the PID row"),
-                                       "amplitude": to_display(np.asarray(
-                                           sine.info["amplitude"]))}
-            for key, ctrl in ctrls.items():
-                t0 = time.perf_counter()
-                run = run_hysteresis(sine, ctrl, cfg.params, cfg.seed)
-                out.hysteresis[key] = run
-                pap = paper["hysteresis_max_pct"].get(key, {})
-                data["hysteresis_pct"][key] = {
-                    ax: {"sim": float(run.pct_measured[i]), "paper": pap.get(ax)}
-                    for i, ax in enumerate(AXES)}
-                data["hysteresis_pct_true"][key] = _axes(run.pct_true)
-                step(f"hysteresis: sine, {key}", t0)
-            t0 = time.perf_counter()
-            out.open_loop = open_loop_hysteresis(cfg.params, cfg.quick)
-            data["hysteresis_open_loop_pct"] = out.open_loop.width_pct
-            step("hysteresis: open-loop piezo loop", t0)
+            _hysteresis(run, cal_data)
         out.complete = True
     except KeyboardInterrupt:
         log("interrupted: keeping the runs that finished")
+    data = out.data
     data["complete"] = out.complete
     if "tracking" in data and float(cfg.speed) == 1.0:  # Table 3 is at x1
         data["row_summary"] = row_summary(data)

@@ -19,6 +19,7 @@ from baselines import (
     simulate,
     simulate_batch,
 )
+from ztt.experiments.calibrate import HYSTERESIS_CYCLES
 from ztt_env import StageParams
 from ztt_env.metrics import TrackingMetrics, hysteresis_pct, staircase_resolution_axes
 from ztt_env.plant import allocation_matrix
@@ -209,7 +210,7 @@ class HysteresisRun:
     q_meas: np.ndarray
 
 
-def sine_reference(frequency: float, n_cycles: int = 2, quick: bool = False,
+def sine_reference(frequency: float, n_cycles: int = HYSTERESIS_CYCLES, quick: bool = False,
                    dt: float = 1e-4) -> Reference:
     """Return the hysteresis-test sine (in phase on the three axes, 0.8 × the default amplitude).
 

@@ -39,7 +39,13 @@ from ztt_env.paper import AXES, paper_results
 from ztt_env.plant import FLAG_PROBE, allocation_matrix, small_signal_stroke_per_volt
 from ztt_env.references import chirp_signal
 
-__all__ = ["SysidResult", "run_sysid", "fit_second_order", "large_signal_gain"]
+__all__ = ["SysidResult", "run_sysid", "fit_second_order", "large_signal_gain", "SWEEP_S",
+           "QUICK_SWEEP_S"]
+
+#: Chirp per actuator of an identification [s].
+SWEEP_S = 10.0
+#: Chirp per actuator of a quick ``ztt bench`` [s] (a smoke run).
+QUICK_SWEEP_S = 2.0
 
 
 def fit_second_order(f: np.ndarray, h: np.ndarray) -> tuple[float, float, float]:
@@ -163,7 +169,7 @@ class SysidResult:
         }
 
 
-def run_sysid(params: StageParams | None = None, seed: int = 0, *, sweep_s: float = 10.0,
+def run_sysid(params: StageParams | None = None, seed: int = 0, *, sweep_s: float = SWEEP_S,
               amplitude_v: float = 0.5, f0: float = 1.0, f1: float = 250.0,
               n_large: int = 20000) -> SysidResult:
     """Run the chirp identification and fit a second-order TF per axis.
