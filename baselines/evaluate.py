@@ -25,7 +25,7 @@ from ztt_env.loop import kernels as K
 from ztt_env.loop.accumulators import accumulated_metrics
 from ztt_env.loop.closed_loop import DEFAULT_GUARD, LoopBatch
 from ztt_env.loop.controller import Controller
-from ztt_env.params import StageParams
+from ztt_env.params import DT_TOLERANCE, StageParams
 from ztt_env.plant.api import resolve_seeds
 from ztt_env.references import Reference
 
@@ -112,7 +112,7 @@ def _check_inputs(controllers: Sequence[Controller], references: Sequence[Refere
             raise ValueError(f"controller {c!r} is not a baselines Controller")
     dts = {float(r.dt) for r in references} | {float(p.dt) for p in plants} | {
         float(c.dt) for c in controllers}
-    if max(dts) - min(dts) > 1e-15:
+    if max(dts) - min(dts) > DT_TOLERANCE:
         raise ValueError(f"references, plants and controllers must share one dt; got "
                          f"{sorted(dts)}")
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from tuning.objective import BANDS, DEFAULT_DURATION, DEFAULT_DWELL, DEFAULT_LEAD_IN
 from ztt_env.calibration import calibrated_reference, default_calibration
+from ztt_env.metrics import ZERO_GUARD
 from ztt_env.protocol import TEST_REFERENCES, TEST_SPEEDS, random_references, reference_seeds
 
 UNITS = np.array([1e6, 1e6, 1e6])  # m/s -> µm/s, rad/s -> µrad/s
@@ -26,7 +27,7 @@ def speed_and_band(ref) -> tuple[np.ndarray, np.ndarray]:
     f95 = []
     for ax in range(3):
         p = np.abs(np.fft.rfft(v[:, ax])) ** 2
-        c = np.cumsum(p) / max(p.sum(), 1e-300)
+        c = np.cumsum(p) / max(p.sum(), ZERO_GUARD)
         f95.append(f[min(np.searchsorted(c, 0.95), len(f) - 1)])
     return np.sqrt(np.mean(v**2, axis=0)) * UNITS, np.array(f95)
 

@@ -15,7 +15,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from ztt_env.calibration import default_calibration
+from ztt_env.calibration import SPEED_RANGE, default_calibration
 from ztt_env.console import log_stderr
 
 __all__ = ["add_parsers"]
@@ -71,9 +71,10 @@ def _eval_speeds(text: str) -> list[float]:
             v = float(x)
         except ValueError:
             v = math.nan
-        if not (math.isfinite(v) and 1.0 <= v <= 100.0):
-            raise ValueError(f"--speed: {x!r} must be a number in [1, 100] (x k divides the "
-                             "reference's duration by k)")
+        lo, hi = SPEED_RANGE
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise ValueError(f"--speed: {x!r} must be a number in [{lo:g}, {hi:g}] (x k divides "
+                             "the reference's duration by k)")
         out.append(v)
     return out
 

@@ -30,7 +30,7 @@ from ztt.experiments.bench import (
     run_bench,
     write_outputs,
 )
-from ztt.experiments.calibrate import calibrate, write_calibration
+from ztt.experiments.calibrate import TOL, calibrate, write_calibration
 from ztt.experiments.figures import write_figures
 from ztt.experiments.report import text_report
 from ztt.experiments.sysid import SWEEP_S, run_sysid
@@ -171,7 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
                            "OUT/calibration.json")
     p_cal.add_argument("--references", default="star,logo,spiral")
     p_cal.add_argument("--plant", default=None, help="JSON file of StageParams fields")
-    p_cal.add_argument("--tol", type=float, default=1e-3,
+    p_cal.add_argument("--tol", type=float, default=TOL,
                        help="stop when a fixed-point step moves every parameter less than this")
     p_cal.add_argument("--out", default="results",
                        help="output directory (default results/); the packaged file is "

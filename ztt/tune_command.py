@@ -32,7 +32,7 @@ from tuning.study import (
     create_or_load,
     run_worker,
 )
-from ztt.experiments.bench import load_gains_file
+from ztt.experiments.bench import QUICK_TIME_SCALE, load_gains_file
 from ztt.experiments.heldout import heldout_markdown, run_heldout, write_heldout
 from ztt_env.console import Progress, log_stderr
 from ztt_env.validation import check_int
@@ -312,6 +312,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else gains_path.parent
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {str(out)!r} exists and is not a directory")
-    _heldout(args.controller, gains_path, out, args.calibration, 0.1 if args.quick else 1.0,
+    _heldout(args.controller, gains_path, out, args.calibration,
+             QUICK_TIME_SCALE if args.quick else 1.0,
              not args.no_figures)
     return 0

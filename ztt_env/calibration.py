@@ -57,6 +57,8 @@ __all__ = [
     "calibration_path",
     "plant_sha256",
     "hysteresis_frequency",
+    "SPEED_RANGE",
+    "check_speed",
 ]
 
 #: Version of the calibration file layout this code reads and writes.
@@ -64,6 +66,9 @@ CALIBRATION_FORMAT_VERSION = 2
 #: Sensor-noise seeds of the calibration runs; the benchmark refuses them, so
 #: no reported cell is measured on the noise it was fitted on.
 CALIBRATION_NOISE_SEEDS: tuple[int, ...] = (900_001, 900_002, 900_003)
+#: The speed variants ×k of a calibrated reference (its duration divided by k), lowest
+#: and highest.
+SPEED_RANGE: tuple[float, float] = (1.0, 100.0)
 #: Amplitude keys of a calibration entry, in axis order, with their SI factor.
 AMPLITUDE_KEYS: tuple[tuple[str, float], ...] = (
     ("Z_um", 1e-6), ("theta_x_urad", 1e-6), ("theta_y_urad", 1e-6),
@@ -172,6 +177,26 @@ def hysteresis_frequency(calibration: dict[str, Any] | str | Path | None = None)
     return float(cal["hysteresis"]["frequency_hz"])
 
 
+def check_speed(speed: float) -> float:
+    """Check a speed variant ×k of a calibrated reference; return it as a float.
+
+    Parameters
+    ----------
+    speed : float
+        The factor k the duration is divided by, in :data:`SPEED_RANGE`.
+
+    Raises
+    ------
+    ValueError
+        ``"speed=<value> must be in [1, 100] ..."`` outside that range.
+    """
+    lo, hi = SPEED_RANGE
+    if not (lo <= float(speed) <= hi):
+        raise ValueError(f"speed={speed!r} must be in [{lo:g}, {hi:g}] (×k divides the "
+                         "duration by k)")
+    return float(speed)
+
+
 def calibrated_reference(name: str, calibration: dict[str, Any] | str | Path | None = None,
                          *, time_scale: float = 1.0, speed: float = 1.0,
                          dt: float = 1e-4) -> Reference:
@@ -190,7 +215,7 @@ def calibrated_reference(name: str, calibration: dict[str, Any] | str | Path | N
         trace at the same speed (used by ``ztt bench --quick``). Default 1.
     speed : float, optional
         Speed variant ×k (docs/model.md §4): the same shape and amplitudes
-        with the duration divided by ``speed``, in [1, 100]. Default 1.
+        with the duration divided by ``speed``, in :data:`SPEED_RANGE`. Default 1.
     dt : float, optional
         Sample period [s].
 
@@ -203,7 +228,7 @@ def calibrated_reference(name: str, calibration: dict[str, Any] | str | Path | N
     ------
     ValueError
         On a name the calibration lacks, a ``time_scale`` outside (0, 1] or a
-        ``speed`` outside [1, 100].
+        ``speed`` outside :data:`SPEED_RANGE`.
     """
     cal = (default_calibration() if calibration is None
            else calibration if isinstance(calibration, dict) else load_calibration(calibration))
@@ -213,8 +238,7 @@ def calibrated_reference(name: str, calibration: dict[str, Any] | str | Path | N
                          f"{sorted(refs)} (evaluation shapes: {list(EVALUATION_NAMES)})")
     if not (0.0 < float(time_scale) <= 1.0):
         raise ValueError(f"time_scale={time_scale!r} must be in (0, 1]")
-    if not (1.0 <= float(speed) <= 100.0):
-        raise ValueError(f"speed={speed!r} must be in [1, 100] (×k divides the duration by k)")
+    check_speed(speed)
     entry = refs[name]
     amp = np.array([entry["amplitude"][k] * f for k, f in AMPLITUDE_KEYS]) * time_scale
     ref = make_reference(name, dt=dt,

@@ -43,6 +43,7 @@ from ztt_env.validation import (
 
 __all__ = [
     "DISPLAY_SCALE",
+    "ZERO_GUARD",
     "DISPLAY_UNITS",
     "NANO_SCALE",
     "NANO_UNITS",
@@ -69,6 +70,10 @@ NANO_SCALE: float = 1e9
 #: Display unit of each axis after multiplying by :data:`NANO_SCALE`.
 NANO_UNITS: dict[str, str] = {"Z": "nm", "theta_x": "nrad", "theta_y": "nrad"}
 
+
+#: Floor of a denominator that may be 0 (a power, a mean square, a base's RMSE): far below
+#: any such quantity of the stage, and its inverse is finite.
+ZERO_GUARD = 1e-300
 
 #: Fraction of the reference range cut at each end by :func:`hysteresis_pct`.
 _HYST_EDGE = 0.02

@@ -23,7 +23,7 @@ import numpy as np
 from ztt_env.paper import paper_results
 from ztt_env.validation import check_int, check_keys, check_range
 
-__all__ = ["StageParams", "RandomizationSpec", "NominalModel", "nominal_model"]
+__all__ = ["StageParams", "RandomizationSpec", "NominalModel", "nominal_model", "DT_TOLERANCE"]
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
@@ -113,6 +113,11 @@ def _default_probe_radius() -> float:
     a = math.sqrt(cov[0, 0])
     b = math.sqrt(0.5 * (cov[1, 1] + cov[2, 2]))
     return float(band_z / band_theta * b / a)
+
+
+#: Two sample periods closer than this are the same one [s] (a plant's, a reference's and
+#: a controller's ``dt`` must agree to it).
+DT_TOLERANCE = 1e-15
 
 
 def _default_dt() -> float:

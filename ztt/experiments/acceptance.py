@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ztt.experiments.calibrate import PROPORTION_FACTOR, shape_proportion, spiral_amplitude
+from ztt_env.metrics import DISPLAY_SCALE
 from ztt_env.paper import AXES
 from ztt_env.references import EVALUATION_NAMES
 
@@ -99,7 +100,7 @@ def _reference_checks(data: dict[str, Any]) -> dict[str, Any]:
     scale = 1.0 / float(data.get("time_scale", 1.0))
     if "spiral" in refs:
         amp = np.array([refs["spiral"]["amplitude"][ax] for ax in AXES]) * scale
-        want = spiral_amplitude() * 1e6
+        want = spiral_amplitude() * DISPLAY_SCALE
         dev = float(np.max(np.abs(amp / want - 1.0)))
         acc["spiral_amplitudes_are_the_papers"] = _check(
             dev <= 1e-6, "spiral amplitudes the paper's (" + ", ".join(

@@ -53,6 +53,7 @@ from ztt_env import StageParams, __version__
 from ztt_env.calibration import (
     CALIBRATION_NOISE_SEEDS,
     calibrated_reference,
+    check_speed,
     load_calibration,
     plant_sha256,
 )
@@ -672,9 +673,7 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
     t_start = time.perf_counter()
     n_seeds = cfg.seeds if cfg.seeds is not None else (1 if cfg.quick else FULL_SEEDS)
     seeds = noise_seeds(cfg.seed, n_seeds)
-    if not (1.0 <= float(cfg.speed) <= 100.0):
-        raise ValueError(f"speed={cfg.speed!r} must be in [1, 100] (×k divides the duration "
-                         "by k)")
+    check_speed(cfg.speed)
     cal_data = load_calibration(cfg.calibration)
     ctrls: dict[str, Controller] = {
         CONTROLLER_KEYS[c]: make_controller(c, cfg.gains.get(c), dt=cfg.params.dt)

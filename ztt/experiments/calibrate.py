@@ -56,7 +56,7 @@ from ztt_env.calibration import (
     plant_sha256,
 )
 from ztt_env.files import write_text_atomic
-from ztt_env.metrics import hysteresis_pct
+from ztt_env.metrics import DISPLAY_SCALE, hysteresis_pct
 from ztt_env.paper import AXES, paper_results
 from ztt_env.references import (
     DEFAULT_AMPLITUDE,
@@ -69,7 +69,7 @@ from ztt_env.references.shapes import logo_proportion
 
 __all__ = ["calibrate", "calibrate_reference", "calibrate_hysteresis", "write_calibration",
            "spiral_amplitude", "shape_proportion", "PROPORTION_FACTOR", "HYSTERESIS_CYCLES",
-           "CALIBRATION_FILE"]
+           "CALIBRATION_FILE", "TOL"]
 
 #: Duration bounds of a calibrated reference [s] (keeps ``ztt bench`` fast).
 DURATION_RANGE = (2.0, 400.0)
@@ -79,6 +79,8 @@ FREQUENCY_RANGE = (1e-3, 1.0)
 FIRST_FREQUENCY = 0.01
 #: The in-plane ratio θx:θy may differ from the shape's own by at most this factor.
 PROPORTION_FACTOR = 3.0
+#: A fit stops when a step moves every parameter by less than this (relative).
+TOL = 1e-3
 #: Cycles of the hysteresis sine.
 HYSTERESIS_CYCLES = 2
 #: File name ``ztt calibrate`` writes in its output directory.
@@ -222,7 +224,7 @@ def _step(name: str, duration: float, amp: np.ndarray, m: np.ndarray, target: np
 
 
 def calibrate_reference(name: str, params: StageParams | None = None,
-                        seeds: Sequence[int] = CALIBRATION_NOISE_SEEDS, tol: float = 1e-3,
+                        seeds: Sequence[int] = CALIBRATION_NOISE_SEEDS, tol: float = TOL,
                         max_iter: int = 15, log: Log | None = None) -> dict[str, Any]:
     """Fit one reference's free parameters to the paper's PID RMSEs.
 
@@ -294,8 +296,8 @@ def calibrate_reference(name: str, params: StageParams | None = None,
         "proportion": (None if proportion is None else {
             "theta_x_over_theta_y": float(amp[1] / amp[2]), "shape": proportion,
             "allowed": [proportion / PROPORTION_FACTOR, proportion * PROPORTION_FACTOR]}),
-        "pid_rmse_sim": {ax: float(m[i] * 1e6) for i, ax in enumerate(AXES)},
-        "pid_rmse_paper": {ax: float(target[i] * 1e6) for i, ax in enumerate(AXES)},
+        "pid_rmse_sim": {ax: float(m[i] * DISPLAY_SCALE) for i, ax in enumerate(AXES)},
+        "pid_rmse_paper": {ax: float(target[i] * DISPLAY_SCALE) for i, ax in enumerate(AXES)},
         "ratio": {ax: float(m[i] / target[i]) for i, ax in enumerate(AXES)},
         "iterations": it,
     }
@@ -311,7 +313,7 @@ def _pid_hysteresis(frequency: float, params: StageParams, seed: int) -> np.ndar
 
 
 def calibrate_hysteresis(params: StageParams | None = None,
-                         seed: int = CALIBRATION_NOISE_SEEDS[0], tol: float = 1e-3,
+                         seed: int = CALIBRATION_NOISE_SEEDS[0], tol: float = TOL,
                          max_iter: int = 8, log: Log | None = None) -> dict[str, Any]:
     """Fit the hysteresis sine's one frequency to the paper's PID hysteresis row.
 
@@ -357,7 +359,7 @@ def calibrate_hysteresis(params: StageParams | None = None,
 
 def calibrate(params: StageParams | None = None,
               references: Sequence[str] = EVALUATION_NAMES,
-              seeds: Sequence[int] = CALIBRATION_NOISE_SEEDS, tol: float = 1e-3,
+              seeds: Sequence[int] = CALIBRATION_NOISE_SEEDS, tol: float = TOL,
               max_iter: int = 15, log: Log | None = None) -> dict[str, Any]:
     """Calibrate the evaluation references and the hysteresis sine; return the file's content.
 

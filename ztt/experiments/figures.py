@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ztt_env.metrics import DISPLAY_SCALE, NANO_SCALE
 from ztt_env.paper import AXES, paper_results
 from ztt_env.traces import decimate
 
@@ -60,7 +61,7 @@ def _trajectories(out: BenchOutcome, path: Path) -> Path | None:
         key = "SMC-NDO" if "SMC-NDO" in runs else next(iter(runs))
         run = runs[key]
         thin = decimate(run.ref.shape[0], _MAX_3D_POINTS)
-        ref, q = run.ref[thin] * 1e6, run.q_meas[thin] * 1e6
+        ref, q = run.ref[thin] * DISPLAY_SCALE, run.q_meas[thin] * DISPLAY_SCALE
         ax = fig.add_subplot(len(refs), 4, 4 * r + 1, projection="3d")
         ax.plot(ref[:, 1], ref[:, 2], ref[:, 0], "k-", lw=0.8, label="reference")
         ax.plot(q[:, 1], q[:, 2], q[:, 0], "-", color=_COLOR.get(key, "tab:blue"), lw=0.6,
@@ -85,7 +86,7 @@ def _errors(out: BenchOutcome, name: str, path: Path) -> Path:
     fig, axs = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
     for key, run in out.tracking[name].items():
         for i in range(3):
-            axs[i].plot(run.t, run.err_meas[:, i] * 1e6, lw=0.6, color=_COLOR.get(key),
+            axs[i].plot(run.t, run.err_meas[:, i] * DISPLAY_SCALE, lw=0.6, color=_COLOR.get(key),
                         label=key)
     for i, ax in enumerate(AXES):
         axs[i].set_ylabel("error " + _LABEL[ax])
@@ -104,7 +105,7 @@ def _hysteresis(out: BenchOutcome, path: Path) -> Path | None:
     fig, axs = plt.subplots(1, n_col, figsize=(4 * n_col, 3.6))
     for key, run in out.hysteresis.items():
         for i in range(3):
-            axs[i].plot(run.ref[:, i] * 1e6, run.q_meas[:, i] * 1e6, lw=0.7,
+            axs[i].plot(run.ref[:, i] * DISPLAY_SCALE, run.q_meas[:, i] * DISPLAY_SCALE, lw=0.7,
                         color=_COLOR.get(key), label=f"{key} {run.pct_measured[i]:.3f} %")
     for i, ax in enumerate(AXES):
         axs[i].set_xlabel("reference " + _LABEL[ax])
@@ -114,7 +115,7 @@ def _hysteresis(out: BenchOutcome, path: Path) -> Path | None:
     if out.open_loop:
         for label, (v, d) in out.open_loop.curves.items():
             width = out.open_loop.width_pct[label]
-            axs[3].plot(v, d * 1e6, lw=0.8, label=f"{label}: {width:.1f} %")
+            axs[3].plot(v, d * DISPLAY_SCALE, lw=0.8, label=f"{label}: {width:.1f} %")
         axs[3].set_xlabel("voltage [V]")
         axs[3].set_ylabel("stroke, actuator 1 [µm]")
         axs[3].set_title("open-loop piezo (Bouc–Wen)")
@@ -127,7 +128,7 @@ def _staircase(out: BenchOutcome, path: Path) -> Path | None:
         return None
     plt = _plt()
     fig, axs = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
-    scale = (1e9, 1e9, 1e9)
+    scale = (NANO_SCALE, NANO_SCALE, NANO_SCALE)
     units = ("Z [nm]", "θx [nrad]", "θy [nrad]")
     first = next(iter(out.resolution.values()))
     for key, run in out.resolution.items():
