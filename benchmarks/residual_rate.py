@@ -47,7 +47,8 @@ BIG = 1e4  # the env's residual scale here [effort units]: the bound is applied 
 def _curves() -> tuple[list[Any], list[Any], list[int], list[str]]:
     cfg = AgentConfig()
     bands = curve_bands(cfg)
-    assert bands is not None
+    if bands is None:
+        raise SystemExit(f"curves={cfg.curves!r} draws no speed bands; this benchmark needs them")
     refs0 = band_references("validation", reference_seeds("validation", 2 * len(bands), seed=0),
                             duration=cfg.episode_duration, bands=bands)
     plants0 = training_plants(4, seed=777)
