@@ -17,6 +17,7 @@ from typing import Any
 
 from baselines import GAINS
 from baselines.base import Gains
+from ztt_env.loop.registry import normalise_name
 from ztt_env.paper import AXES
 
 __all__ = ["GainRange", "SearchSpace", "DEFAULT_RANGES", "default_space", "parse_bounds",
@@ -89,7 +90,7 @@ DEFAULT_RANGES = {**DEFAULT_RANGES, "smc_ndo": DEFAULT_RANGES["smc"] + (
 
 
 def _check_controller(controller: str) -> str:
-    key = str(controller).lower().replace("-", "_")
+    key = normalise_name(controller)
     if key not in CONTROLLER_NAMES:
         raise ValueError(f"unknown controller {controller!r}; allowed: "
                          f"{', '.join(CONTROLLER_NAMES)}")

@@ -35,6 +35,7 @@ from tuning.study import (
 from ztt.experiments.bench import QUICK_TIME_SCALE, load_gains_file
 from ztt.experiments.heldout import heldout_markdown, run_heldout, write_heldout
 from ztt_env.console import Progress, log_stderr
+from ztt_env.loop.registry import normalise_name
 from ztt_env.validation import check_int
 
 __all__ = ["add_parsers"]
@@ -113,7 +114,7 @@ def add_parsers(sub: Any) -> None:
 
 def _config(args: argparse.Namespace) -> TuneConfig:
     return TuneConfig(
-        controller=str(args.controller).lower().replace("-", "_"), n_trials=args.n_trials,
+        controller=normalise_name(args.controller), n_trials=args.n_trials,
         sampler=args.sampler, multi_objective=args.multi_objective, shared=args.shared,
         n_plants=args.plants, n_references=args.references, n_validation=args.validation,
         n_validation_plants=args.validation_plants,
@@ -296,7 +297,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 def _heldout(controller: str, gains_path: Path, out: Path, calibration: str | None,
              time_scale: float, figures: bool) -> None:
     gains = load_gains_file(gains_path)
-    key = controller.lower().replace("-", "_")
+    key = normalise_name(controller)
     if key not in gains:
         raise ValueError(f"gains file {str(gains_path)!r} has no {key!r} gains; it has "
                          f"{sorted(gains)}")

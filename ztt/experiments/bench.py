@@ -58,6 +58,7 @@ from ztt_env.calibration import (
     plant_sha256,
 )
 from ztt_env.files import write_text_atomic
+from ztt_env.loop.registry import normalise_name
 from ztt_env.metrics import DISPLAY_SCALE, DISPLAY_UNITS, NANO_SCALE, NANO_UNITS, to_display
 from ztt_env.paper import AXES, CONTROLLER_KEYS, paper_results
 from ztt_env.references import EVALUATION_NAMES, REFERENCE_NAMES, Reference, load_reference
@@ -129,7 +130,7 @@ def parse_controllers(spec: str | Sequence[str]) -> list[str]:
     names = spec.split(",") if isinstance(spec, str) else list(spec)
     out = []
     for raw in names:
-        key = raw.strip().lower().replace("-", "_")
+        key = normalise_name(raw.strip())
         if not key:
             continue
         if key not in CONTROLLER_KEYS:
