@@ -20,11 +20,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from baselines.smc_ndo import SMCNDO, SMCNDOGains
 from ztt_env.loop import kernels as K
 from ztt_env.loop.accumulators import accumulated_metrics
 from ztt_env.loop.closed_loop import DEFAULT_GUARD, LoopBatch
 from ztt_env.loop.controller import Controller
-from ztt_env.params import StageParams
+from ztt_env.params import DT_TOLERANCE, StageParams
 from ztt_env.plant.api import resolve_seeds
 from ztt_env.references import Reference
 
@@ -111,7 +112,7 @@ def _check_inputs(controllers: Sequence[Controller], references: Sequence[Refere
             raise ValueError(f"controller {c!r} is not a baselines Controller")
     dts = {float(r.dt) for r in references} | {float(p.dt) for p in plants} | {
         float(c.dt) for c in controllers}
-    if max(dts) - min(dts) > 1e-15:
+    if max(dts) - min(dts) > DT_TOLERANCE:
         raise ValueError(f"references, plants and controllers must share one dt; got "
                          f"{sorted(dts)}")
 
@@ -276,7 +277,8 @@ def _run(batch: LoopBatch, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray,
         steps = min(chunk, n_steps - start)
         rec = batch.run(pos, vel, acc, ref_idx, np.full(n, start, dtype=np.int64), steps,
                         no_residual, mstart, guard, record=True)
-        assert rec is not None
+        if rec is None:
+            raise RuntimeError("LoopBatch.run(record=True) returned no record")
         u = rec["effort"]
         k = start + np.arange(steps)
         # differences u_k - u_{k-1} with both samples in the metric window
@@ -301,8 +303,6 @@ def paper_baseline(references: Sequence[Reference], plants: Sequence[StageParams
     Evaluation
         With ``n_gains == 1``.
     """
-    from baselines.smc_ndo import SMCNDO, SMCNDOGains
-
     step = float(plants[0].dt) if dt is None else float(dt)
     return evaluate([SMCNDO(SMCNDOGains.paper(), step)], references, plants, seeds,
                     chattering=chattering)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import json
 import os
 import socket
 import threading
@@ -235,8 +236,6 @@ def _journal_backend(path: str) -> Any:
     worker still loses nothing it wrote (the records are in the kernel's page
     cache); only a crash of the machine itself can drop the last records.
     """
-    import json
-
     from optuna.storages.journal import JournalFileBackend, JournalFileOpenLock
 
     class _Backend(JournalFileBackend):

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from baselines.evaluate import Evaluation
 from tuning.objective import (
     Objective,
     Outcome,
@@ -47,7 +48,8 @@ from tuning.storage import MAX_CALL_S, REASON_ATTR, WORKER_ATTR, StorageHandle
 from ztt_env.validation import check_int, check_number
 
 __all__ = ["TuneConfig", "WorkerStats", "Choice", "create_or_load", "join_study", "run_worker",
-           "choose", "counted_trials", "is_infeasible_failure", "heartbeat_batch",
+           "choose", "counted_trials", "feasible_complete", "is_infeasible_failure",
+           "heartbeat_batch",
            "worker_seed", "MULTI_OBJECTIVES", "EVAL_ATTR", "WORKERS_ATTR", "MAX_SEED"]
 
 #: Second objectives of the multi-objective mode.
@@ -415,7 +417,6 @@ def _evaluate_batch(study: Any, trials: list[Any], objective: Objective, cfg: Tu
 
 def _merge_plants(parts: Sequence[tuple[Any, int]]) -> Any:
     """One gain set's Evaluation over all plants from per-plant evaluations."""
-    from baselines.evaluate import Evaluation
 
     def cat(name: str) -> Any:
         arrs = [getattr(ev, name) for ev, _ in parts]
@@ -580,8 +581,9 @@ class Choice:
     pareto: list = field(default_factory=list)
 
 
-def _feasible_complete(study: Any) -> list[Any]:
-    from optuna.trial import TrialState
+def feasible_complete(study: Any) -> list[Any]:
+    """Return the study's complete trials that are feasible (no constraint violated)."""
+    from optuna.trial import TrialState  # the tune extra
 
     out = []
     for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
@@ -624,7 +626,7 @@ def choose(cfg: TuneConfig, study: Any, validation: ReferenceSet | None = None, 
     ValueError
         If the study has no feasible complete trial.
     """
-    feas = [t for t in _feasible_complete(study) if upto is None or t.number < upto]
+    feas = [t for t in feasible_complete(study) if upto is None or t.number < upto]
     if not feas:
         raise ValueError(f"study {study.study_name!r} has no feasible complete trial to "
                          "choose from")

@@ -10,18 +10,26 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shlex
 import sys
 from pathlib import Path
+from typing import Any
+
+from ztt_env.calibration import SPEED_RANGE, default_calibration
+from ztt_env.console import log_stderr
 
 __all__ = ["add_parsers", "DEFAULT_ALGO"]
 
 #: ``ztt train``'s learner when ``--algo`` is not given.
 DEFAULT_ALGO = "linear"
+#: Wall time of the linear fit per second of training curve per step [s / s], one core.
+LINEAR_FIT_S_PER_CURVE_S = 0.5
 
-
-def _log(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
+# The agents package is imported inside the functions below, when a subcommand is
+# built or run: agents pulls torch and stable-baselines3 (the rl extra) as it trains
+# or loads an agent, and `ztt --help` and `ztt bench` on the core install must not
+# depend on what its modules import.
 
 
 def _positive_int(text: str) -> int:
@@ -54,8 +62,6 @@ def _items(flag: str, text: str) -> list[str]:
 
 
 def _eval_references(text: str) -> list[str]:
-    from ztt_env.calibration import default_calibration
-
     names = sorted(default_calibration()["references"])
     refs = _items("--references", text)
     for r in refs:
@@ -65,23 +71,22 @@ def _eval_references(text: str) -> list[str]:
 
 
 def _eval_speeds(text: str) -> list[float]:
-    import math
-
     out = []
     for x in _items("--speed", text):
         try:
             v = float(x)
         except ValueError:
             v = math.nan
-        if not (math.isfinite(v) and 1.0 <= v <= 100.0):
-            raise ValueError(f"--speed: {x!r} must be a number in [1, 100] (x k divides the "
-                             "reference's duration by k)")
+        lo, hi = SPEED_RANGE
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise ValueError(f"--speed: {x!r} must be a number in [{lo:g}, {hi:g}] (x k divides "
+                             "the reference's duration by k)")
         out.append(v)
     return out
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from agents.config import ALGOS, BASES, AgentConfig, read_gains_file
+    from agents.config import ALGOS, BASES, AgentConfig, read_gains_file  # the rl side
     from agents.train import resumed_config, train
 
     if args.timesteps is not None and args.timesteps < 1:
@@ -130,11 +135,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
         return _train_linear(cfg, args)
     try:
         rec = train(cfg, out, force=args.force, resume=args.resume,
-                    progress=not args.no_progress, log=_log,
+                    progress=not args.no_progress, log=log_stderr,
                     command="ztt " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     except KeyboardInterrupt:
-        _log(f"ztt train: interrupted before the first checkpoint; nothing in {args.out!r} to "
-             "resume: start again (with --force)")
+        log_stderr(f"ztt train: interrupted before the first checkpoint; nothing in "
+                   f"{args.out!r} to resume: start again (with --force)")
         return 130
     best = rec["best"]
     print(f"trained {rec['steps']} steps in {rec['wall_s']:.0f} s; best validation score "
@@ -143,9 +148,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 130 if rec["interrupted"] else 0
 
 
-def _train_linear(cfg: object, args: argparse.Namespace) -> int:
+def _train_linear(cfg: Any, args: argparse.Namespace) -> int:
     """``ztt train --algo linear``: the fitted linear residual law alone (no RL, no torch)."""
-    from agents.config import INIT_CURVES, INIT_ITERS
+    from agents.config import INIT_CURVES, INIT_ITERS  # agents: the rl side of the CLI
     from agents.linear_agent import LINEAR_FILE, train_linear
 
     out = Path(args.out)
@@ -154,13 +159,14 @@ def _train_linear(cfg: object, args: argparse.Namespace) -> int:
                          "with --force")
     if out.is_dir() and any(out.iterdir()) and not args.force:
         raise ValueError(f"--out {args.out!r} is not empty; pass --force to overwrite")
-    n = cfg.hyper.get("init_curves", INIT_CURVES)  # type: ignore[attr-defined]
-    iters = cfg.hyper.get("init_iters", INIT_ITERS)  # type: ignore[attr-defined]
-    _log(f"ztt train --algo linear: fits a linear residual law over {cfg.base} "  # type: ignore
-         f"on {n} training curves, up to {iters + 1} Gauss-Newton steps (each about 30 "
-         f"compiled runs per curve: roughly {max(1, round(n * (iters + 1) * 0.05))} min on "
-         "one core), then validates it")
-    rec = train_linear(cfg, out, log=_log,  # type: ignore[arg-type]
+    n = cfg.hyper.get("init_curves", INIT_CURVES)
+    iters = cfg.hyper.get("init_iters", INIT_ITERS)
+    # measured: about 0.5 s of one core per second of curve per Gauss-Newton step
+    minutes = n * (iters + 1) * (cfg.episode_duration + 0.7) * LINEAR_FIT_S_PER_CURVE_S / 60
+    log_stderr(f"ztt train --algo linear: fits a linear residual law over {cfg.base} on {n} "
+               f"training curves in up to {iters + 1} Gauss-Newton steps (about "
+               f"{max(1, round(minutes))} min on one core), then validates it")
+    rec = train_linear(cfg, out, log=log_stderr,
                        command="ztt " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     best = rec["best"]
     print(f"fitted in {rec['wall_s']:.0f} s; validation score {best['score']:.4f} "
@@ -169,7 +175,7 @@ def _train_linear(cfg: object, args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from agents.evaluate import markdown, run_eval, write_eval
+    from agents.evaluate import markdown, run_eval, write_eval  # the rl side
     from agents.io import load_agent
 
     out = Path(args.out)
@@ -179,7 +185,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     speeds = _eval_speeds(args.speed)
     agent = load_agent(args.agent)
     plant_sets = ("nominal",) if args.nominal_only else ("nominal", "randomised")
-    result = run_eval(agent, references=refs, speeds=speeds, plant_sets=plant_sets, log=_log)
+    result = run_eval(agent, references=refs, speeds=speeds, plant_sets=plant_sets, log=log_stderr)
     files = write_eval(result, out, figures=not args.no_figures)
     print(markdown(result))
     print(f"wrote {', '.join(p.name for p in files)} under {out}/")
@@ -188,7 +194,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Add the ``train`` and ``eval`` subcommands to the ``ztt`` parser's ``sub``."""
-    from agents.config import ALGOS, BASES, CURVES, FEATURES, INITS, AgentConfig
+    from agents.config import ALGOS, BASES, CURVES, FEATURES, INITS, AgentConfig  # the rl side
     from agents.envs import BOUND_FACTOR
 
     d = AgentConfig()
