@@ -25,7 +25,8 @@ def _ztt(*args, cwd):
 
 
 def test_cli_parser_and_help_need_no_extra(tmp_path):
-    for cmd in (["--help"], ["bench", "--help"], ["tune", "--help"], ["train", "--help"]):
+    for cmd in (["--help"], ["bench", "--help"], ["tune", "--help"], ["train", "--help"],
+                ["scoreboard", "--help"]):
         r = _ztt(*cmd, cwd=tmp_path)
         assert r.returncode == 0, (cmd, r.stderr[-2000:])
         assert "usage:" in r.stdout
@@ -36,3 +37,12 @@ def test_quick_bench_runs_on_the_core_install(tmp_path):
              "--controllers", "pid", "--no-figures", "--out", str(tmp_path / "out"), cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
     assert (tmp_path / "out" / "benchmark.json").is_file()
+
+
+def test_quick_scoreboard_runs_on_the_core_install(tmp_path):
+    """The default entries: the baselines run; the agent (rl extra) is skipped with a note."""
+    r = _ztt("scoreboard", "--quick", "--references", "logo", "--speeds", "50", "--nominal-only",
+             "--no-figures", "--no-progress", "--out", str(tmp_path / "out"), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "agent: skipped" in r.stderr and "'rl' extra" in r.stderr
+    assert "| smc_ndo |" in r.stdout

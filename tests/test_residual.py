@@ -438,19 +438,6 @@ def test_default_agent_reproduces_its_recorded_rmse(tmp_path: Path) -> None:
     shutil.rmtree(tmp_path, ignore_errors=True)
 
 
-def test_eval_md_header_says_what_ran() -> None:
-    from agents.evaluate import markdown
-    from ztt_env.protocol import TEST_NOISE_SEEDS, TEST_PLANT_SEEDS
-
-    nominal = {"nominal": {"noise_seeds": list(TEST_NOISE_SEEDS)}}
-    md = markdown({"agent": "a", "cells": [], "score": {}, "runs": nominal})
-    seeds = f"noise seeds {TEST_NOISE_SEEDS[0]}–{TEST_NOISE_SEEDS[-1]}"
-    assert seeds in md and "randomised" not in md  # --nominal-only ran no test plant
-    both = {**nominal, "randomised": {"plant_seeds": list(TEST_PLANT_SEEDS), "noise_seeds": [0]}}
-    md = markdown({"agent": "a", "cells": [], "score": {}, "runs": both})
-    assert f"the {len(TEST_PLANT_SEEDS)} test plants" in md and seeds in md
-
-
 def test_a_residual_at_the_plant_rate_turns_one_controller_into_another() -> None:
     """``benchmarks/residual_rate.py``: with the env's agent acting every sample
     (``control_decimation=1``), the residual ``u_B - u_A`` computed on the live

@@ -23,7 +23,6 @@ from tuning.storage import open_storage  # noqa: E402
 from tuning.study import TuneConfig, choose, counted_trials, run_worker  # noqa: E402
 from ztt.cli import main  # noqa: E402
 from ztt.experiments.bench import load_gains_file  # noqa: E402
-from ztt_env import StageParams  # noqa: E402
 from ztt_env.protocol import random_references, training_plants  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -375,23 +374,6 @@ def test_killed_study_resumes(tmp_path):
     assert all("exited" in t.user_attrs["reason"]["why"] for t in lost)  # the killed running one(s)
     assert len(lost) <= 1  # batch 1: at most the running trial is lost
     assert counted_trials(study) == sum(t.state.is_finished() for t in after.values()) - len(lost)
-
-
-# ------------------------------------------------------------- held-out report
-def test_heldout_paper_against_itself_is_zero(tmp_path):
-    """Tuned = paper gains: identical runs, so every reduction is exactly 0."""
-    from ztt.experiments.heldout import heldout_markdown, run_heldout, write_heldout
-
-    paper = SMCNDOGains.paper().to_dict()
-    data = run_heldout("smc_ndo", paper, references=["logo"], speeds=[5.0], noise_seeds=[0],
-                       plants=[StageParams().randomize(1000)], time_scale=0.05,
-                       log=lambda s: None)
-    row = data["rows"]["logo x5"]
-    for red in row["reduction_true"].values():
-        assert all(v == 0.0 for v in red.values())
-    assert not data["acceptance"]["all_met"]  # 0 % is below the 30 % target
-    files = write_heldout(data, tmp_path, figure=False)
-    assert "logo x5" in heldout_markdown(data) and all(f.is_file() for f in files)
 
 
 def test_band_options_reach_the_reference():

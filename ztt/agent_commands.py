@@ -1,9 +1,10 @@
-"""``ztt train`` and ``ztt eval``: residual RL agents from the command line.
+"""``ztt train``: residual RL agents from the command line.
 
 ``ztt train`` learns a bounded residual on top of a baseline (SAC by default)
 on random training curves and keeps the checkpoint that scores best on the
-validation curves (docs/model.md §7); ``ztt eval`` runs an agent and its base
-side by side on the test references. Both need the ``rl`` extra.
+validation curves (docs/model.md §7); it needs the ``rl`` extra. An agent is
+judged on the test references by ``ztt scoreboard --agent DIR`` (or its alias
+``ztt eval --agent DIR``, the agent beside its base controller).
 """
 
 from __future__ import annotations
@@ -40,41 +41,6 @@ def _scale(text: str) -> tuple[float, ...]:
     if len(vals) not in (1, 3):
         raise argparse.ArgumentTypeError(f"{text!r}: give 1 or 3 comma-separated numbers")
     return vals
-
-
-def _items(flag: str, text: str) -> list[str]:
-    """Split a comma-separated option value; one-line ``ValueError`` naming ``flag``."""
-    items = [x.strip() for x in text.split(",")]
-    if not any(items) or not all(items):
-        raise ValueError(f"{flag} {text!r}: give a comma-separated list with no empty item")
-    return items
-
-
-def _eval_references(text: str) -> list[str]:
-    from ztt_env.calibration import default_calibration
-
-    names = sorted(default_calibration()["references"])
-    refs = _items("--references", text)
-    for r in refs:
-        if r not in names:
-            raise ValueError(f"--references: unknown reference {r!r}; allowed: {names}")
-    return refs
-
-
-def _eval_speeds(text: str) -> list[float]:
-    import math
-
-    out = []
-    for x in _items("--speed", text):
-        try:
-            v = float(x)
-        except ValueError:
-            v = math.nan
-        if not (math.isfinite(v) and 1.0 <= v <= 100.0):
-            raise ValueError(f"--speed: {x!r} must be a number in [1, 100] (x k divides the "
-                             "reference's duration by k)")
-        out.append(v)
-    return out
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -138,26 +104,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 130 if rec["interrupted"] else 0
 
 
-def _cmd_eval(args: argparse.Namespace) -> int:
-    from agents.evaluate import markdown, run_eval, write_eval
-    from agents.io import load_agent
-
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {args.out!r} exists and is not a directory")
-    refs = _eval_references(args.references)
-    speeds = _eval_speeds(args.speed)
-    agent = load_agent(args.agent)
-    plant_sets = ("nominal",) if args.nominal_only else ("nominal", "randomised")
-    result = run_eval(agent, references=refs, speeds=speeds, plant_sets=plant_sets, log=_log)
-    files = write_eval(result, out, figures=not args.no_figures)
-    print(markdown(result))
-    print(f"wrote {', '.join(p.name for p in files)} under {out}/")
-    return 0
-
-
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    """Add the ``train`` and ``eval`` subcommands to the ``ztt`` parser's ``sub``."""
+    """Add the ``train`` subcommand to the ``ztt`` parser's ``sub``."""
     from agents.config import ALGOS, BASES, CURVES, FEATURES, INITS, AgentConfig
     from agents.envs import BOUND_FACTOR
 
@@ -211,14 +159,3 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                         "error)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train)
-
-    e = sub.add_parser("eval", help="evaluate an agent beside its base on the test references")
-    e.add_argument("--agent", required=True,
-                   help="agent directory (from ztt train), or 'default' (the shipped one)")
-    e.add_argument("--references", default="star,logo,spiral")
-    e.add_argument("--speed", default="1,5", help="comma-separated speed factors (default 1,5)")
-    e.add_argument("--nominal-only", action="store_true",
-                   help="skip the 20 randomised test plants")
-    e.add_argument("--out", default="results/eval", help="output directory")
-    e.add_argument("--no-figures", action="store_true")
-    e.set_defaults(func=_cmd_eval)

@@ -6,6 +6,8 @@ Subcommands::
     ztt sysid      the chirp identification alone
     ztt calibrate  fit what the paper leaves free (durations, amplitudes, sine frequency)
                    to its PID rows
+    ztt scoreboard every entry (baselines, tuned gains, agents, ILC) on the test protocol
+                   (``ztt compare`` and ``ztt eval`` are its aliases for tuned gains and agents)
     ztt info       the plant summary and a short open-loop run
 """
 
@@ -16,6 +18,7 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 __all__ = ["main", "build_parser"]
 
@@ -121,6 +124,125 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scoreboard_config(args: argparse.Namespace, entries: list, notes: list[str]):
+    from ztt.experiments.scoreboard import ScoreboardConfig
+
+    return ScoreboardConfig(entries=entries, references=args.parsed_references,
+                            speeds=args.parsed_speeds, nominal_only=args.nominal_only,
+                            quick=args.quick, calibration=args.calibration, notes=notes)
+
+
+def _scoreboard_inputs(args: argparse.Namespace, out: str) -> None:
+    """Check the options every scoreboard command shares, before anything is loaded or run."""
+    from ztt.experiments.scoreboard import parse_references, parse_speeds
+    from ztt_env.calibration import load_calibration
+    from ztt_env.protocol import TEST_SPEEDS
+
+    _check_out_dir(out)
+    args.parsed_speeds = (list(TEST_SPEEDS) if args.speeds is None
+                          else parse_speeds(args.speeds))
+    try:
+        cal = load_calibration(args.calibration)
+    except (ValueError, FileNotFoundError) as exc:
+        raise ValueError(f"--calibration: {exc}") from None
+    args.parsed_references = parse_references(args.references, cal)
+
+
+def _run_scoreboard(args: argparse.Namespace, entries: list, notes: list[str], out: str) -> int:
+    from ztt.experiments.scoreboard import run_and_report
+
+    done = run_and_report(_scoreboard_config(args, entries, notes), out,
+                          figure=not args.no_figures, progress=not args.no_progress, log=_log)
+    return 0 if done else 130
+
+
+def _cmd_scoreboard(args: argparse.Namespace) -> int:
+    from ztt.experiments.scoreboard import ILC_TRIALS, SELECTORS, default_entries, parse_entries
+
+    _scoreboard_inputs(args, args.out)
+    explicit = args.entries is not None
+    selectors = parse_entries(args.entries) if explicit else list(SELECTORS)
+    notes: list[str] = []
+    entries = default_entries(selectors, args.gains or [], args.agent or [], explicit=explicit,
+                              ilc_base=args.ilc_base,
+                              ilc_trials=ILC_TRIALS if args.ilc_trials is None else args.ilc_trials,
+                              notes=notes)
+    return _run_scoreboard(args, entries, notes, args.out)
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from ztt.experiments.scoreboard import tuned_comparison
+
+    out = args.out if args.out else str(Path(args.gains[0]).parent)
+    _scoreboard_inputs(args, out)
+    return _run_scoreboard(args, tuned_comparison(args.controller, args.gains), [], out)
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from ztt.experiments.scoreboard import agent_entries, base_entries
+
+    _scoreboard_inputs(args, args.out)
+    agents = agent_entries(args.agent)
+    return _run_scoreboard(args, base_entries(agents) + agents, [], args.out)
+
+
+def _scoreboard_options(p: argparse.ArgumentParser, out: str | None, out_help: str) -> None:
+    """Add the options that ``scoreboard``, ``compare`` and ``eval`` share."""
+    from ztt_env.protocol import TEST_REFERENCES, TEST_SPEEDS
+
+    p.add_argument("--references", default=",".join(TEST_REFERENCES),
+                   help="comma-separated test references and/or CSV files (columns t, Z_um, "
+                        "theta_x_urad, theta_y_urad; run at their own timing, shown at x1); "
+                        f"default {','.join(TEST_REFERENCES)}")
+    p.add_argument("--speeds", "--speed", default=None, metavar="K,...",
+                   help="speed factors in [1, 100] (xK divides the calibrated duration by K); "
+                        f"default {','.join(f'{k:g}' for k in TEST_SPEEDS)}")
+    p.add_argument("--nominal-only", action="store_true", help="skip the randomised test plants")
+    p.add_argument("--quick", action="store_true",
+                   help="shortened references, nominal noise seed 0 and 2 test plants (a smoke "
+                        "run; numbers not comparable)")
+    p.add_argument("--calibration", default=None,
+                   help="calibration file (`ztt calibrate`); default the packaged one")
+    p.add_argument("--out", default=out, help=f"output directory ({out_help})")
+    p.add_argument("--no-figures", action="store_true", help="skip scoreboard.png")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _add_scoreboard_parsers(sub: Any) -> None:
+    p = sub.add_parser("scoreboard", help="every entry (baselines, tuned gains, agents, ILC) on "
+                       "the test protocol: one table, its JSON and a heat map")
+    p.add_argument("--entries", default=None, metavar="LIST",
+                   help="comma-separated: pid, smc, smc_ndo (paper gains), tuned, agent, ilc "
+                        "(default all; a missing shipped file is then skipped with a note)")
+    p.add_argument("--gains", action="append", default=None, metavar="FILE|default",
+                   help="tuned gains (a `ztt tune` gains.json, or 'default': the shipped "
+                        "file); repeat for several")
+    p.add_argument("--agent", action="append", default=None, metavar="DIR|default",
+                   help="a residual agent (a `ztt train` directory, or 'default': the shipped "
+                        "one; needs the rl extra); repeat for several")
+    p.add_argument("--ilc-base", default="smc_ndo",
+                   help="base controller of the ILC entry, paper gains (default smc_ndo)")
+    p.add_argument("--ilc-trials", type=int, default=None, metavar="N",
+                   help="learning trials per run of the ILC entry")
+    _scoreboard_options(p, "results/scoreboard", "default results/scoreboard")
+    p.set_defaults(func=_cmd_scoreboard)
+
+    c = sub.add_parser("compare", help="alias of `ztt scoreboard` with the paper's gains and "
+                       "tuned gains of one controller (and SMC-NDO, the ratios' reference)")
+    c.add_argument("--gains", action="append", required=True, metavar="FILE|default",
+                   help="gains.json written by `ztt tune` (repeat for several)")
+    c.add_argument("--controller", default="smc_ndo", help="controller in the gains file")
+    _scoreboard_options(c, None, "default: the first gains file's directory")
+    c.set_defaults(func=_cmd_compare)
+
+    e = sub.add_parser("eval", help="alias of `ztt scoreboard` with residual agents and their "
+                       "base controllers")
+    e.add_argument("--agent", action="append", required=True, metavar="DIR|default",
+                   help="agent directory (from ztt train), or 'default' (the shipped one)")
+    _scoreboard_options(e, "results/eval", "default results/eval")
+    e.set_defaults(func=_cmd_eval)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of the ``ztt`` command."""
     parser = argparse.ArgumentParser(
@@ -186,6 +308,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="output directory (default results/); the packaged file is "
                             "regenerated with --out ztt_env/data from the repository root")
     p_cal.set_defaults(func=_cmd_calibrate)
+    _add_scoreboard_parsers(sub)
     from ztt.agent_commands import add_parsers
     add_parsers(sub)
     from ztt.tune_command import add_parsers as add_tune_parsers

@@ -1,10 +1,11 @@
-"""The ``ztt tune`` and ``ztt compare`` subcommands.
+"""The ``ztt tune`` subcommand.
 
 ``ztt tune CONTROLLER`` runs (or resumes) an Optuna study of the controller's
 gains on the docs/model.md §7 training set, chooses the best trial on the
 validation set and writes ``gains.json`` (the ``ztt bench --gains`` format),
-``study.md``, ``trials.csv`` and figures. ``ztt compare --gains FILE`` runs
-the paper's and the tuned gains side by side on the held-out test set.
+``study.md``, ``trials.csv`` and figures. The tuned gains are judged on the
+test set by ``ztt scoreboard --gains FILE`` (or its alias ``ztt compare``);
+``ztt tune --heldout`` runs that at the end.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ def _float_or_none(text: str) -> float | None:
 
 
 def add_parsers(sub: Any) -> None:
-    """Add the ``tune`` and ``compare`` subcommands to ``ztt``'s subparsers."""
+    """Add the ``tune`` subcommand to ``ztt``'s subparsers."""
     from tuning.samplers import PRUNERS
     from tuning.space import CONTROLLER_NAMES
     from tuning.study import MULTI_OBJECTIVES, TuneConfig
@@ -90,17 +91,6 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_tune)
-
-    c = sub.add_parser("compare", help="paper gains vs tuned gains on the held-out test set "
-                       "(star, logo, spiral at x1 and x5; nominal and 20 test plants)")
-    c.add_argument("--gains", required=True, help="gains.json written by `ztt tune`")
-    c.add_argument("--controller", default="smc_ndo", help="controller in the gains file")
-    c.add_argument("--calibration", default=None, help="calibration file (default packaged)")
-    c.add_argument("--quick", action="store_true",
-                   help="references at a tenth of their length (smoke run)")
-    c.add_argument("--out", default=None, help="output directory (default: the gains file's)")
-    c.add_argument("--no-figures", action="store_true")
-    c.set_defaults(func=_cmd_compare)
 
 
 def _config(args: argparse.Namespace) -> Any:
@@ -201,8 +191,8 @@ def _force(handle: Any, study_name: str, out: Path, default_storage: bool) -> No
     with contextlib.suppress(KeyError):
         optuna.delete_study(study_name=study_name, storage=handle.storage)
     for name in ("gains.json", "study.md", "trials.csv", "pareto.json", "history.png",
-                 "importances.png", "pareto_front.png", "compare.json", "compare.md",
-                 "compare.png"):
+                 "importances.png", "pareto_front.png", "scoreboard.json",
+                 "scoreboard.md", "scoreboard.png"):
         (out / name).unlink(missing_ok=True)
     if default_storage:
         for p in (out / "study.journal", out / "study.journal.ztt-lock"):
@@ -319,32 +309,13 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     print((out / "study.md").read_text())  # includes the Pareto front in that mode
     print(f"wrote {', '.join(p.name for p in files)} under {out}/")
     if args.heldout and not interrupted:
-        _heldout(cfg.controller, out / "gains.json", out, None, 1.0, not args.no_figures)
+        _heldout(cfg.controller, out / "gains.json", out, not args.no_figures)
     return 130 if interrupted else 0
 
 
-def _heldout(controller: str, gains_path: Path, out: Path, calibration: str | None,
-             time_scale: float, figures: bool) -> None:
-    from ztt.experiments.bench import load_gains_file
-    from ztt.experiments.heldout import heldout_markdown, run_heldout, write_heldout
+def _heldout(controller: str, gains_path: Path, out: Path, figures: bool) -> None:
+    """Run the scoreboard of the paper's and the tuned gains of ``controller`` into ``out``."""
+    from ztt.experiments.scoreboard import ScoreboardConfig, run_and_report, tuned_comparison
 
-    gains = load_gains_file(gains_path)
-    key = controller.lower().replace("-", "_")
-    if key not in gains:
-        raise ValueError(f"gains file {str(gains_path)!r} has no {key!r} gains; it has "
-                         f"{sorted(gains)}")
-    data = run_heldout(key, gains[key], calibration=calibration, time_scale=time_scale,
-                       log=_log)
-    files = write_heldout(data, out, figure=figures)
-    print(heldout_markdown(data))
-    print(f"wrote {', '.join(p.name for p in files)} under {out}/")
-
-
-def _cmd_compare(args: argparse.Namespace) -> int:
-    gains_path = Path(args.gains)
-    out = Path(args.out) if args.out else gains_path.parent
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {str(out)!r} exists and is not a directory")
-    _heldout(args.controller, gains_path, out, args.calibration, 0.1 if args.quick else 1.0,
-             not args.no_figures)
-    return 0
+    cfg = ScoreboardConfig(entries=tuned_comparison(controller, [str(gains_path)]))
+    run_and_report(cfg, out, figure=figures, log=_log)
