@@ -82,7 +82,7 @@ SELECTORS: tuple[str, ...] = BASELINES + ("tuned", "agent", "ilc")
 PLANT_SETS: tuple[str, ...] = ("nominal", "test")
 #: ``--quick`` traces each calibrated reference over this fraction of its duration
 #: and amplitudes (the same speed; lead-in and dwell keep their length).
-QUICK_TIME_SCALE = 0.05
+QUICK_TIME_SCALE = 0.03
 #: ``--quick`` runs the nominal plant with noise seed 0 only and this many test plants.
 QUICK_TEST_PLANTS = 2
 #: Noise-free over noisy true-pose RMSE (mean over axes) below which a cell is at the
@@ -940,10 +940,12 @@ def _plan(cfg: ScoreboardConfig, cases: list[_Case], lay: _Layout, est: float) -
     if "test" in lay.sets:
         a, _ = lay.sets["test"]
         sets.append(f"{a.stop - a.start} test plants")
-    return (f"scoreboard: {len(cfg.entries)} entries ({', '.join(e.name for e in cfg.entries)}) "
-            f"x {len(refs)} references ({', '.join(refs)}) x speeds "
-            f"{', '.join(f'x{k:g}' for k in cfg.speeds)} x {' and '.join(sets)}, each also "
-            f"noise-free: {len(lay.plants)} runs per entry, reference and speed"
+    n_e = len(cfg.entries)
+    return (f"scoreboard: {n_e} entr{'y' if n_e == 1 else 'ies'} "
+            f"({', '.join(e.name for e in cfg.entries)}), {len(refs)} reference"
+            f"{'' if len(refs) == 1 else 's'} ({', '.join(refs)}) at "
+            f"{', '.join(f'x{k:g}' for k in cfg.speeds)}, on {' and '.join(sets)}, each run "
+            f"also noise-free: {len(lay.plants)} runs per entry, reference and speed"
             + (" [quick: numbers not comparable]" if cfg.quick else "")
             + f"\nestimated time: about {_duration_text(est)} (rough: warm numba cache, one "
             "core)")

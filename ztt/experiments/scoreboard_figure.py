@@ -102,7 +102,7 @@ def write_figure(data: dict[str, Any], path: str | Path) -> Path:
         ax.text((js[0] + js[-1]) / 2, -0.55, r, ha="center", va="bottom", fontsize=9)
         if js[0] > 0:
             ax.axvline(js[0] - 0.5, color="k", lw=1.2)
-    ax.set_xlim(-0.5, len(cols) - 0.5)
+    ax.set_xlim(-0.5, max(len(cols), 1) - 0.5)
     ax.set_ylim(len(names) - 0.5, -0.5)
     title = ("true-pose RMSE / SMC-NDO with the paper's gains, mean over the axes\n"
              "(blue: lower; hatched: at the sensor-noise floor; grey: diverged)")
