@@ -1,7 +1,7 @@
 """Tests of ``ztt scoreboard`` (ztt/experiments/scoreboard.py) and its aliases.
 
-Short references (``--quick``: the calibrated shapes at a time scale of 0.05)
-keep every run small.
+Short references (``--quick``: the calibrated shapes shortened by
+``quick_time_scale``) keep every run small.
 """
 
 import importlib.util
@@ -47,7 +47,7 @@ def small_run() -> dict:
 def _direct(ctrl: str, plant: StageParams, seed: int) -> tuple[np.ndarray, int]:
     """``baselines.simulate`` on the scoreboard's reference: (true, measured) RMSE (2, 3) in
     µm / µrad, and the saturated samples."""
-    ref = calibrated_reference("logo", speed=20.0, time_scale=sb.QUICK_TIME_SCALE)
+    ref = calibrated_reference("logo", speed=20.0, time_scale=sb.quick_time_scale(20.0))
     m = simulate(ref, make_controller(ctrl), plant, seed=seed).metrics
     return np.array([m.rmse_true, m.rmse_measured]) * 1e6, m.saturation_count
 
@@ -167,7 +167,7 @@ def test_compare_and_eval_are_scoreboard_aliases(tmp_path: Path,
     from agents.io import load_agent
     from agents.rollout import simulate_agent
 
-    ref = calibrated_reference("logo", speed=50.0, time_scale=sb.QUICK_TIME_SCALE)
+    ref = calibrated_reference("logo", speed=50.0, time_scale=sb.quick_time_scale(50.0))
     r = simulate_agent(load_agent("default"), ref, StageParams(), seed=0)
     c = _cell(data, agent["name"], "nominal")
     assert [c["rmse_true"][a] for a in AXES] == pytest.approx(r.metrics.rmse_true * 1e6,

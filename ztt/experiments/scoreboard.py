@@ -62,7 +62,8 @@ from ztt_env.protocol import (
 from ztt_env.references import Reference, load_reference
 
 __all__ = [
-    "BASELINES", "KINDS", "SELECTORS", "PLANT_SETS", "QUICK_TIME_SCALE", "QUICK_TEST_PLANTS",
+    "BASELINES", "KINDS", "SELECTORS", "PLANT_SETS", "QUICK_TIME_SCALE", "quick_time_scale",
+    "QUICK_TEST_PLANTS",
     "NOISE_FLOOR_RATIO", "ILC_TRIALS", "ILC_TRAINING_SEED_BASE", "TEST_PLANT_NOISE_SEED",
     "Entry", "Runner", "RunMetrics", "ScoreboardConfig", "MissingDefaultError",
     "baseline_entry", "tuned_entries", "agent_entries", "base_entries", "tuned_comparison",
@@ -80,9 +81,11 @@ KINDS: tuple[str, ...] = ("baseline", "tuned", "agent", "ilc")
 SELECTORS: tuple[str, ...] = BASELINES + ("tuned", "agent", "ilc")
 #: Plant sets of a cell.
 PLANT_SETS: tuple[str, ...] = ("nominal", "test")
-#: ``--quick`` traces each calibrated reference over this fraction of its duration
-#: and amplitudes (the same speed; lead-in and dwell keep their length).
-QUICK_TIME_SCALE = 0.03
+#: ``--quick`` traces each calibrated reference at ×1 over this fraction of its duration
+#: and amplitudes (the same speed; lead-in and dwell keep their length); at ×k over
+#: ``min(1, k * QUICK_TIME_SCALE)`` (:func:`quick_time_scale`), so that every speed's path
+#: lasts as long as the ×1 one (the logo's strokes need a few ms each).
+QUICK_TIME_SCALE = 0.015
 #: ``--quick`` runs the nominal plant with noise seed 0 only and this many test plants.
 QUICK_TEST_PLANTS = 2
 #: Noise-free over noisy true-pose RMSE (mean over axes) below which a cell is at the
@@ -709,12 +712,16 @@ def default_entries(selectors: Sequence[str], gains: Sequence[str], agents: Sequ
                 raise
             notes.append(f"tuned: skipped ({exc})")
     if "agent" in selectors:
-        specs = list(agents) or ["default"]
-        if not agents and not explicit and not _rl_installed():
+        if agents or explicit:
+            out += agent_entries(list(agents) or ["default"], [e.name for e in out])
+        elif not _rl_installed():
             notes.append("agent: skipped (the default agent needs the 'rl' extra: "
                          "pip install 'ztt[rl]')")
         else:
-            out += agent_entries(specs, [e.name for e in out])
+            try:
+                out += agent_entries(["default"], [e.name for e in out])
+            except ValueError as exc:
+                notes.append(f"agent: skipped ({exc})")
     if "ilc" in selectors:
         try:
             out.append(ilc_entry(ilc_base, ilc_trials))
@@ -788,10 +795,14 @@ class ScoreboardConfig:
             if not (1.0 <= float(k) <= 100.0):
                 raise ValueError(f"--speeds: {k!r} must be a number in [1, 100]")
 
-    @property
-    def time_scale(self) -> float:
-        """Duration and amplitude factor of the calibrated references."""
-        return QUICK_TIME_SCALE if self.quick else 1.0
+    def time_scale(self, speed: float) -> float:
+        """Return the duration and amplitude factor of the calibrated references at ×``speed``."""
+        return quick_time_scale(speed) if self.quick else 1.0
+
+
+def quick_time_scale(speed: float) -> float:
+    """Return the ``--quick`` time scale at ×``speed``: ``min(1, speed * QUICK_TIME_SCALE)``."""
+    return min(1.0, float(speed) * QUICK_TIME_SCALE)
 
 
 @dataclass
@@ -863,7 +874,7 @@ def _cases(cfg: ScoreboardConfig, cal: dict[str, Any], dt: float) -> list[_Case]
             out.append(_Case(label, 1.0, spec))
         elif str(spec) in cal["references"]:
             out += [_Case(label, float(k), calibrated_reference(
-                str(spec), cal, speed=float(k), time_scale=cfg.time_scale, dt=dt))
+                str(spec), cal, speed=float(k), time_scale=cfg.time_scale(k), dt=dt))
                 for k in cfg.speeds]
         else:
             try:
@@ -1135,7 +1146,7 @@ def run_scoreboard(cfg: ScoreboardConfig, *, log: Callable[[str], None] = _log_s
             "n_test_plants": 0 if tset is None else tset[0].stop - tset[0].start,
             "test_plant_noise_seed": TEST_PLANT_NOISE_SEED,
             "calibration_id": cal.get("calibration_id"),
-            "time_scale": cfg.time_scale, "quick": bool(cfg.quick),
+            "time_scale": cfg.time_scale(1.0), "quick": bool(cfg.quick),
             "comparable": not cfg.quick, "nominal_only": bool(cfg.nominal_only),
             "noise_floor_ratio": NOISE_FLOOR_RATIO,
             "ratio_to": "smc_ndo, paper gains, same plant and noise seed",
@@ -1179,7 +1190,8 @@ def _header(data: dict[str, Any]) -> list[str]:
     lines.append(
         f"Calibration {p['calibration_id']}; references {', '.join(p['references'])} at "
         f"{', '.join(f'×{k:g}' for k in p['speeds'])}"
-        + (f" (time scale {p['time_scale']:g})" if p["time_scale"] != 1.0 else "")
+        + (f" (quick: time scale {p['time_scale']:g} at ×1, k times that at ×k, at most 1)"
+           if p["time_scale"] != 1.0 else "")
         + f"; nominal: the nominal plant, mean over noise seed{'s' if len(nom) > 1 else ''} "
         + ", ".join(map(str, nom))
         + ("" if not p["n_test_plants"] else
