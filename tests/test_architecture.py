@@ -188,7 +188,6 @@ COMPOSITION_ROOT = "ztt.cli"
 #: function-level imports follow the rule.
 PENDING = (
     "agents",  # being restructured; its lazy project imports move to module level there
-    "ztt.experiments.heldout",  # write_heldout imports json inside the function
 )
 
 

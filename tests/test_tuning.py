@@ -30,7 +30,6 @@ from tuning.study import (  # noqa: E402
 )
 from ztt.cli import main  # noqa: E402
 from ztt.experiments.bench import load_gains_file  # noqa: E402
-from ztt_env import StageParams  # noqa: E402
 from ztt_env.protocol import random_references, training_plants  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -497,23 +496,6 @@ def test_killed_study_resumes(tmp_path):
     assert counted_trials(study) == sum(t.state.is_finished() for t in after.values()) - len(lost)
 
 
-# ------------------------------------------------------------- held-out report
-def test_heldout_paper_against_itself_is_zero(tmp_path):
-    """Tuned = paper gains: identical runs, so every reduction is exactly 0."""
-    from ztt.experiments.heldout import heldout_markdown, run_heldout, write_heldout
-
-    paper = SMCNDOGains.paper().to_dict()
-    data = run_heldout("smc_ndo", paper, references=["logo"], speeds=[5.0], noise_seeds=[0],
-                       plants=[StageParams().randomize(1000)], time_scale=0.05,
-                       log=lambda s: None)
-    row = data["rows"]["logo x5"]
-    for red in row["reduction_true"].values():
-        assert all(v == 0.0 for v in red.values())
-    assert not data["acceptance"]["all_met"]  # 0 % is below the 30 % target
-    files = write_heldout(data, tmp_path, figure=False)
-    assert "logo x5" in heldout_markdown(data) and all(f.is_file() for f in files)
-
-
 def test_band_options_reach_the_reference():
     rs = reference_set("train", 1, 1, 0, duration=0.2, bands=(Band(1.0, 2.0, 0.5, 0.5),))
     f = np.array(rs.references[0].info["frequencies_hz"])
@@ -621,10 +603,8 @@ def test_sqlite_worker_beats_and_finishes(tmp_path):
 
 # ------------------------------------------------------------- atomic writer
 def test_atomic_writer_mode_and_cleanup(tmp_path, monkeypatch):
-    import ztt.experiments.files
     from ztt_env import files
 
-    assert ztt.experiments.files.write_text_atomic is files.write_text_atomic  # one copy
     old = os.umask(0o022)
     try:
         p = files.write_text_atomic(tmp_path / "d" / "a.json", "x\n")
