@@ -22,10 +22,10 @@ from ztt_env.metrics import DISPLAY_SCALE
 from ztt_env.paper import AXES
 from ztt_env.references import EVALUATION_NAMES
 
-__all__ = ["acceptance", "row_summary", "ACCEPTANCE_TITLE", "RESIDUAL_BANDS"]
+__all__ = ["acceptance", "row_summary", "ACCEPTANCE_TITLE", "RESIDUAL_BANDS", "CHECK_KINDS"]
 
 #: Title of the acceptance block in the reports.
-ACCEPTANCE_TITLE = "Against the paper (Ghafarian et al.): its claims, checked here"
+ACCEPTANCE_TITLE = "Against the paper (Ghafarian et al.)"
 #: Factors of sim / paper counted by :func:`row_summary`.
 RESIDUAL_BANDS = (1.25, 2.0)
 #: Relative slack for a value that a clip placed exactly on a bound.
@@ -68,8 +68,20 @@ def row_summary(data: dict[str, Any]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def _check(ok: bool, text: str, **measured: Any) -> dict[str, Any]:
-    return {"pass": bool(ok), "text": text, **measured}
+#: The kinds of check, in the order the reports list them.
+CHECK_KINDS: dict[str, str] = {
+    "claim": "the paper's claims, tested by the simulation",
+    "consistency": "consistency of the setup (what model and calibration set)",
+}
+
+
+def _check(ok: bool, text: str, kind: str = "claim", **measured: Any) -> dict[str, Any]:
+    """Return one check (``kind``: :data:`CHECK_KINDS`).
+
+    A ``"claim"`` is one of the paper's that the simulation could fail; a
+    ``"consistency"`` check tests what the code itself sets (a wrong setup fails it).
+    """
+    return {"pass": bool(ok), "text": text, "kind": kind, **measured}
 
 
 def _sysid_checks(s: dict[str, Any]) -> dict[str, Any]:
@@ -86,8 +98,8 @@ def _sysid_checks(s: dict[str, Any]) -> dict[str, Any]:
     num = s["numerator_vs_predicted_pct"]
     worst_num = max(abs(x) for x in num.values())
     acc["tf_numerators_within_2pct_of_predicted"] = _check(
-        worst_num <= 2.0,
-        f"TF numerators within 2 % of paper x (1-alpha)/rho = "
+        worst_num <= 2.0, kind="consistency", text=
+        f"TF numerators within 2 % of paper x (1-alpha)/rho = "  # the model's own ratio
         f"{s['expected_small_signal_gain_ratio']:.3f} (worst {worst_num:.2f} %)",
         error_pct=num)
     return acc
@@ -103,7 +115,7 @@ def _reference_checks(data: dict[str, Any]) -> dict[str, Any]:
         want = spiral_amplitude() * DISPLAY_SCALE
         dev = float(np.max(np.abs(amp / want - 1.0)))
         acc["spiral_amplitudes_are_the_papers"] = _check(
-            dev <= 1e-6, "spiral amplitudes the paper's (" + ", ".join(
+            dev <= 1e-6, kind="consistency", text="spiral amplitudes the paper's (" + ", ".join(
                 f"{x:.4g}" for x in amp) + " um, urad)", max_rel_deviation=dev)
     shaped = [r for r in refs if shape_proportion(r) is not None]
     if shaped:
@@ -115,7 +127,8 @@ def _reference_checks(data: dict[str, Any]) -> dict[str, Any]:
                if not (1 / PROPORTION_FACTOR * (1 - _ROUND) <= x
                        <= PROPORTION_FACTOR * (1 + _ROUND))]
         acc["shapes_keep_their_proportion"] = _check(
-            not bad, f"θx:θy within x{PROPORTION_FACTOR:g} of the shape's own ("
+            not bad, kind="consistency",
+            text=f"θx:θy within x{PROPORTION_FACTOR:g} of the shape's own ("
             + ", ".join(f"{r} x{x:.2f}" for r, x in props.items()) + ")",
             ratio_to_shape=props, failing=bad)
     return acc

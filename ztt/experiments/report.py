@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from ztt.experiments.acceptance import CHECK_KINDS
 from ztt_env.paper import AXES
 
 __all__ = ["text_report", "markdown_report"]
@@ -167,8 +168,13 @@ def _agent_section(d: dict[str, Any]) -> tuple[str, list[str], list[list[str]], 
 
 def _acceptance_lines(d: dict[str, Any]) -> list[str]:
     acc = d.get("acceptance", {})
-    lines = [f"{'PASS' if v['pass'] else 'FAIL'}  {v['text']}"
-             for v in acc.get("checks", {}).values()]
+    checks = list(acc.get("checks", {}).values())
+    lines = []
+    for kind, title in CHECK_KINDS.items():
+        mine = [v for v in checks if v.get("kind", "claim") == kind]
+        if mine:
+            lines.append(f"{title}:")
+            lines += [f"{'PASS' if v['pass'] else 'FAIL'}  {v['text']}" for v in mine]
     lines += [f"info  {x}" for x in acc.get("info", [])]
     lines += [f"note  {x}" for x in acc.get("notes", [])]
     return lines
