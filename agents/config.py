@@ -16,18 +16,12 @@ from typing import Any
 
 import numpy as np
 
+from baselines import GAINS, make_controller
 from ztt_env.validation import check_int
 
-__all__ = ["INIT_CURVES", "INIT_ITERS", "ALGOS", "BASES", "FEATURES", "INITS", "CURVES",
+__all__ = ["ALGOS", "BASES", "FEATURES", "INITS", "CURVES",
            "LOOKAHEAD_SAMPLES", "AgentConfig", "default_lookahead", "read_gains_file",
            "base_controller"]
-
-#: Default number of training curves (and plants) of the fit.
-INIT_CURVES = 48
-#: Default number of Gauss-Newton steps after the linear fit (chosen on validation with the
-#: agent at the plant's rate: 12 steps 0.570, 6 steps 0.631; docs/agents.md).
-INIT_ITERS = 12
-
 
 #: Algorithms by name: the SB3 learners and ``"linear"``, the fitted linear residual law
 #: alone (:mod:`agents.linear_agent`, the default of ``ztt train``).
@@ -86,8 +80,6 @@ def read_gains_file(path: str | Path, base: str) -> dict[str, Any]:
     ValueError
         A missing or unreadable file, or no valid gains for ``base`` in it.
     """
-    from baselines import GAINS
-
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"gains file {str(path)!r} does not exist")
@@ -111,8 +103,6 @@ def read_gains_file(path: str | Path, base: str) -> dict[str, Any]:
 
 def base_controller(base: str, gains: dict[str, Any] | None = None, dt: float = 1e-4) -> Any:
     """Build the base :class:`baselines.Controller` (paper gains unless ``gains``)."""
-    from baselines import make_controller
-
     return make_controller(base, gains if base != "none" else None, dt=dt)
 
 
@@ -191,7 +181,7 @@ class AgentConfig:
         :data:`LOOKAHEAD_SAMPLES` plant samples (10 ms, 10-50 ms ahead),
         i.e. ``(5, max(1, round(100 / control_decimation)))``.
     hyper : dict
-        Learner hyperparameters (see :func:`agents.residual.default_hyper`).
+        Learner hyperparameters (see :func:`agents.hyper.default_hyper`).
     val_every : int
         Env steps between validations.
     val_curves : int
@@ -272,8 +262,6 @@ class AgentConfig:
         if not (math.isfinite(self.episode_duration) and self.episode_duration > 0):
             raise ValueError(f"episode_duration={self.episode_duration!r} must be > 0 [s]")
         if self.gains is not None and self.base != "none":
-            from baselines import GAINS
-
             GAINS[self.base].from_dict(self.gains)
 
     @property

@@ -15,14 +15,20 @@ from typing import Any
 
 import numpy as np
 
-from agents.envs import env_kwargs, env_layout
+from agents.config import AgentConfig
+from agents.env_settings import env_kwargs
+from agents.layout import env_layout
+from baselines import BatchResult, ClosedLoopResult, simulate, simulate_batch
+from ztt_env.envs import ZTTStageVectorEnv
+from ztt_env.loop.closed_loop import DEFAULT_GUARD
+from ztt_env.params import StageParams
+from ztt_env.plant.rng import seed_states
+from ztt_env.references import Reference
 
 __all__ = ["replay_env", "agent_residuals", "simulate_agent", "simulate_agent_batch"]
 
 
 def _check_plants(params: Any, seeds: Any) -> tuple[list[Any], list[int]]:
-    from ztt_env.params import StageParams
-
     if params is None or isinstance(params, StageParams):
         plist = [StageParams() if params is None else params]
     else:
@@ -39,8 +45,8 @@ def _check_plants(params: Any, seeds: Any) -> tuple[list[Any], list[int]]:
     return plist, [int(s) for s in slist]
 
 
-def replay_env(config: Any, env_settings: dict[str, Any], refs: list[Any], plants: list[Any],
-               seeds: list[int]) -> Any:
+def replay_env(config: AgentConfig, env_settings: dict[str, Any], refs: list[Reference],
+               plants: list[StageParams], seeds: list[int]) -> ZTTStageVectorEnv:
     """Return a reset native vector env whose run ``i`` is ``baselines.simulate``'s.
 
     Sub-env ``i`` runs ``refs[i]`` on ``plants[i]`` with the sensor-noise
@@ -61,10 +67,6 @@ def replay_env(config: Any, env_settings: dict[str, Any], refs: list[Any], plant
     -------
     ztt_env.envs.ZTTStageVectorEnv
     """
-    from ztt_env.envs import ZTTStageVectorEnv
-    from ztt_env.loop.closed_loop import DEFAULT_GUARD
-    from ztt_env.plant.rng import seed_states
-
     n = len(refs)
     kw = env_kwargs(config, env_settings, reference=refs[0], randomize=None,
                     error_bound=DEFAULT_GUARD)
@@ -80,14 +82,17 @@ def replay_env(config: Any, env_settings: dict[str, Any], refs: list[Any], plant
     return env
 
 
-def agent_residuals(agent: Any, reference: Any, params: Any = None,
+def agent_residuals(agent: Any, reference: Reference | Sequence[Reference],
+                    params: StageParams | Sequence[StageParams] | None = None,
                     seeds: int | Sequence[int] = 0, *, ended: list[bool] | None = None
                     ) -> list[np.ndarray]:
     """Run the agent on each (reference, plant, noise seed) at once; return its residuals.
 
     Parameters
     ----------
-    agent : agents.io.ResidualAgent
+    agent : agents.rl.agent.ResidualAgent
+        Or any object with its ``act``, ``config``, ``env_settings``,
+        ``residual_scale`` and ``check_env_layout``.
     reference : Reference or sequence of Reference
         One reference for every run, or one per run.
     params : StageParams or sequence of StageParams, optional
@@ -143,12 +148,13 @@ def agent_residuals(agent: Any, reference: Any, params: Any = None,
             for i in range(n)]
 
 
-def simulate_agent(agent: Any, reference: Any, params: Any = None, seed: int = 0) -> Any:
+def simulate_agent(agent: Any, reference: Reference, params: StageParams | None = None,
+                   seed: int = 0) -> ClosedLoopResult:
     """One closed-loop run of the agent over its base controller.
 
     Parameters
     ----------
-    agent : agents.io.ResidualAgent
+    agent : agents.rl.agent.ResidualAgent or agents.linear.agent.LinearAgent
     reference : ztt_env.references.Reference
     params : StageParams, optional
         The plant (default nominal).
@@ -160,24 +166,22 @@ def simulate_agent(agent: Any, reference: Any, params: Any = None, seed: int = 0
     baselines.ClosedLoopResult
         ``controller`` is the agent's name (e.g. ``"smc_ndo+sac"``).
     """
-    from baselines import simulate
-    from ztt_env.params import StageParams
-
     p = StageParams() if params is None else params
-    if not hasattr(agent, "act"):  # a law of the compiled loop (agents.linear_agent)
+    if not hasattr(agent, "act"):  # a law of the compiled loop (agents.linear.agent)
         return simulate(reference, agent.controller(p.dt), p, seed=seed)
     res = agent_residuals(agent, reference, p, [seed])[0]
     out = simulate(reference, agent.controller(p.dt), p, seed=seed, residual=res)
     return dataclasses.replace(out, controller=agent.name)
 
 
-def simulate_agent_batch(agent: Any, reference: Any, params: Any = None,
-                         seeds: int | Sequence[int] = 0) -> Any:
+def simulate_agent_batch(agent: Any, reference: Reference | Sequence[Reference],
+                         params: StageParams | Sequence[StageParams] | None = None,
+                         seeds: int | Sequence[int] = 0) -> BatchResult:
     """Run the agent on many plants (one vector env); return the metrics only.
 
     Parameters
     ----------
-    agent : agents.io.ResidualAgent
+    agent : agents.rl.agent.ResidualAgent or agents.linear.agent.LinearAgent
     reference : Reference or sequence of Reference
         One for every run or one per run.
     params : StageParams or sequence of StageParams, optional
@@ -189,8 +193,6 @@ def simulate_agent_batch(agent: Any, reference: Any, params: Any = None,
     baselines.BatchResult
         As :func:`baselines.simulate_batch` returns for a controller (SI units).
     """
-    from baselines import BatchResult, simulate
-
     plist, slist = _check_plants(params, seeds)
     refs = list(reference) if isinstance(reference, (list, tuple)) else [reference]
     if len(plist) == 1 and len(refs) > 1:
@@ -217,10 +219,9 @@ def simulate_agent_batch(agent: Any, reference: Any, params: Any = None,
     )
 
 
-def _compiled_batch(agent: Any, refs: list[Any], plants: list[Any], seeds: list[int]) -> Any:
+def _compiled_batch(agent: Any, refs: list[Reference], plants: list[StageParams],
+                    seeds: list[int]) -> BatchResult:
     """:func:`simulate_agent_batch` of an agent whose whole policy is a compiled controller."""
-    from baselines import BatchResult, simulate_batch
-
     ctrl = agent.controller(plants[0].dt)
     groups: dict[int, list[int]] = {}  # runs of one reference object share a batch
     for i, r in enumerate(refs):

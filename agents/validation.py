@@ -35,7 +35,12 @@ from typing import Any
 
 import numpy as np
 
+from agents import rollout  # rollout.simulate_agent_batch, looked up per call (tests swap it)
 from agents.config import AgentConfig
+from agents.curves import band_options, curve_bands
+from baselines import simulate_batch
+from ztt_env.protocol import random_references, reference_seeds
+from ztt_env.references import SHAPE_OPTIONS
 
 __all__ = ["SLOW_FACTOR", "FAST_FACTOR", "LIMIT", "GROUPS", "group_options", "Validator"]
 
@@ -53,9 +58,6 @@ NOISE_SEED = 0
 
 def group_options(cfg: AgentConfig) -> dict[str, dict[str, Any]]:
     """Return the ``random``-curve options of each validation group of ``cfg``, by name."""
-    from agents.envs import band_options, curve_bands
-    from ztt_env.references import SHAPE_OPTIONS
-
     if curve_bands(cfg) is not None:
         return band_options(cfg)
     out = {}
@@ -77,9 +79,6 @@ class Validator:
     """
 
     def __init__(self, cfg: AgentConfig) -> None:
-        from baselines import simulate_batch
-        from ztt_env.protocol import random_references, reference_seeds
-
         self.cfg = cfg
         m = cfg.val_curves
         #: The options of each group's curves, by group name.
@@ -102,7 +101,7 @@ class Validator:
                                 for g, bs in runs.items()}
 
     def score(self, agent: Any) -> dict[str, float]:
-        """Scores of ``agent`` (a :class:`~agents.io.ResidualAgent`).
+        """Scores of ``agent`` (an agent of :mod:`agents.linear` or :mod:`agents.rl`).
 
         Returns
         -------
@@ -117,12 +116,10 @@ class Validator:
             (every axis of every guarded group <= :data:`LIMIT`, no run
             diverged, none saturated more than its base).
         """
-        from agents.rollout import simulate_agent_batch
-
         out: dict[str, Any] = {}
         names = list(self.groups)
         refs = [r for g in names for r in self.groups[g]]
-        batch = simulate_agent_batch(agent, refs, None, [NOISE_SEED] * len(refs))
+        batch = rollout.simulate_agent_batch(agent, refs, None, [NOISE_SEED] * len(refs))
         rm = batch.rmse_true
         base_sat = np.concatenate([self.base_saturation[g] for g in names])
         sat = np.asarray(batch.saturation_count, dtype=np.int64)

@@ -20,10 +20,12 @@ import time
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
 from agents.config import AgentConfig
-from agents.envs import env_kwargs, env_layout, make_training_env, resolve_settings
-from agents.features import feature_index, model_features
-from agents.residual import build_for_config, set_torch_threads
-from agents.wrappers import ResidualShaping
+from agents.env_settings import env_kwargs, resolve_settings
+from agents.layout import env_layout
+from agents.rl.features import feature_index, model_features
+from agents.rl.learners import build_for_config, set_torch_threads
+from agents.rl.shaping import ResidualShaping
+from agents.rl.training_env import make_training_env
 from ztt_env.envs import ZTTStageEnv
 
 

@@ -9,7 +9,7 @@ runs that residual in the loop on the validation-split band curves of
 each, on the nominal plant and 3 randomised training plants) and updates it
 every ``D`` plant samples, holding it in between as an agent with
 ``control_decimation = D`` does, clipped to the shipped agent's bound (3x
-the env's default, ``agents.envs.default_bound``) or not. The result is then
+the env's default, ``agents.env_settings.default_bound``) or not. The result is then
 replayed through ``baselines.simulate`` like an agent's (docs/agents.md).
 
 With ``D = 1`` the residual reproduces the other controller's run; the
@@ -34,7 +34,8 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from agents.config import AgentConfig, read_gains_file  # noqa: E402
-from agents.envs import curve_bands, default_bound  # noqa: E402
+from agents.curves import curve_bands  # noqa: E402
+from agents.env_settings import default_bound  # noqa: E402
 from agents.rollout import replay_env  # noqa: E402
 from baselines import make_controller, simulate  # noqa: E402
 from ztt_env.loop import kernels as K  # noqa: E402

@@ -216,13 +216,15 @@ def test_the_default_lookahead_looks_10_to_50_ms_ahead_at_any_agent_rate() -> No
     """The agent's lookahead is set in plant time: 5 samples 10 ms apart, whether the
     agent acts every plant sample (its default) or every 10 (the env's default)."""
     from agents.config import AgentConfig
-    from agents.envs import make_training_env, resolve_settings
+    from agents.env_settings import resolve_settings
+    from agents.rl.training_env import make_training_env
+    from agents.rl.vec_env import native_env
 
     for decimation, spacing in ((1, 100), (10, 10), (3, 33)):
         cfg = AgentConfig(control_decimation=decimation, n_envs=1, episode_duration=0.1,
                           reward_weights=(1.0, 1.0, 1.0))
         assert cfg.lookahead == (5, spacing)
-        venv = make_training_env(cfg, resolve_settings(cfg)).venv.venv.venv
+        venv = native_env(make_training_env(cfg, resolve_settings(cfg)))
         offsets = np.asarray(venv.task.la_offsets) * 1e-4  # [s] at the plant's 10 kHz
         np.testing.assert_allclose(offsets, spacing * decimation * 1e-4 * np.arange(1, 6))
         if decimation in (1, 10):

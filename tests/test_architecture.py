@@ -187,7 +187,7 @@ COMPOSITION_ROOT = "ztt.cli"
 #: Modules not checked yet, being reworked by other hands; each entry goes once its
 #: function-level imports follow the rule.
 PENDING = (
-    "agents",  # being restructured; its lazy project imports move to module level there
+    "agents.evaluate",  # being replaced by `ztt scoreboard`; imports the project in functions
     "ztt.experiments.heldout",  # write_heldout imports json inside the function
 )
 
@@ -256,7 +256,7 @@ def test_the_function_import_check_sees_one(tmp_path: Path) -> None:
                  "    def g():\n        from . import x\n")
     assert _function_imports(f) == [("optuna", 4), ("ztt_env.files", 5), (".", 7)]
     assert _names("matplotlib.pyplot", HEAVY) and not _names("matplotlibx", HEAVY)
-    assert _pending("agents.train") and not _pending("agentsx")
+    assert _pending("ztt.experiments.heldout") and not _pending("ztt.experiments.heldoutx")
 
 
 def test_the_command_line_parser_loads_no_heavy_package() -> None:

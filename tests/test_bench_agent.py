@@ -11,9 +11,12 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from agents.config import AgentConfig  # noqa: E402
-from agents.envs import env_layout, make_training_env, resolve_settings  # noqa: E402
-from agents.io import save_agent  # noqa: E402
-from agents.residual import build_for_config, residual_is_zero  # noqa: E402
+from agents.env_settings import resolve_settings  # noqa: E402
+from agents.layout import env_layout  # noqa: E402
+from agents.rl.agent import save_agent  # noqa: E402
+from agents.rl.learners import build_for_config, residual_is_zero  # noqa: E402
+from agents.rl.training_env import make_training_env  # noqa: E402
+from agents.rl.vec_env import native_env  # noqa: E402
 from ztt.cli import main  # noqa: E402
 from ztt.experiments import agent_rows  # noqa: E402
 
@@ -29,7 +32,7 @@ def _untrained_agent(directory: Path) -> Path:
                       control_decimation=10)
     settings = resolve_settings(cfg)
     env = make_training_env(cfg, settings)
-    lay = env_layout(env.venv.venv.venv)
+    lay = env_layout(native_env(env))
     model = build_for_config(cfg, env, lay)
     assert residual_is_zero(model)
     save_agent(directory, model, cfg, settings, lay)
@@ -106,7 +109,7 @@ def test_bench_without_agent_does_not_import_agents() -> None:
 
     code = ("import sys; from ztt.experiments import bench; from ztt import cli; "
             "cli.build_parser(); "
-            "print(sorted(m for m in ('torch', 'stable_baselines3', 'agents.io') "
-            "if m in sys.modules))")
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('torch', 'stable_baselines3', 'agents')))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout.strip() == "[]"

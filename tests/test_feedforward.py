@@ -11,9 +11,11 @@ pytest.importorskip("stable_baselines3")
 th = pytest.importorskip("torch")
 
 from agents.config import AgentConfig  # noqa: E402
-from agents.envs import env_layout, make_training_env, resolve_settings  # noqa: E402
-from agents.features import feature_index  # noqa: E402
-from agents.feedforward import (  # noqa: E402
+from agents.env_settings import resolve_settings  # noqa: E402
+from agents.layout import env_layout  # noqa: E402
+from agents.rl.agent import ResidualAgent  # noqa: E402
+from agents.rl.features import feature_index  # noqa: E402
+from agents.rl.feedforward import (  # noqa: E402
     FeedforwardFit,
     _Curves,
     _InLoop,
@@ -23,8 +25,10 @@ from agents.feedforward import (  # noqa: E402
     lookahead_features,
     observation_inputs,
 )
-from agents.io import ResidualAgent  # noqa: E402
-from agents.residual import SelectFeatures, build_for_config  # noqa: E402
+from agents.rl.learners import build_for_config  # noqa: E402
+from agents.rl.policies import SelectFeatures  # noqa: E402
+from agents.rl.training_env import make_training_env  # noqa: E402
+from agents.rl.vec_env import native_env  # noqa: E402
 from agents.rollout import agent_residuals  # noqa: E402
 from ztt_env.envs import ZTTStageVectorEnv  # noqa: E402
 from ztt_env.references import make_reference  # noqa: E402
@@ -88,7 +92,7 @@ def test_loaded_feedforward_is_the_agents_residual(algo: str) -> None:
                          squash="clip" if algo == "ppo" else "tanh", peak=np.zeros(3))
     settings = resolve_settings(cfg.replace(residual_scale=tuple(fit.scale)))
     env = make_training_env(cfg, settings)
-    lay = env_layout(env.venv.venv.venv)
+    lay = env_layout(native_env(env))
     model = build_for_config(cfg, env, lay)
     load_feedforward(model, fit, lay, cfg.features)
     agent = ResidualAgent(model, cfg, settings, lay)
@@ -252,7 +256,7 @@ def test_actor_sees_the_reference_only_and_the_critic_everything() -> None:
     cfg = _cfg("sac", features="reference")
     settings = resolve_settings(cfg)
     env = make_training_env(cfg, settings)
-    lay = env_layout(env.venv.venv.venv)
+    lay = env_layout(native_env(env))
     model = build_for_config(cfg, env, lay)
     assert model.observation_space.shape == (lay["obs_dim"],)
     ext = model.actor.features_extractor
@@ -274,7 +278,7 @@ def test_actor_sees_the_reference_only_and_the_critic_everything() -> None:
 
 
 def test_bad_init_and_views_give_one_line_errors(tmp_path) -> None:
-    from agents.train import train
+    from agents.rl.train import train
 
     with pytest.raises(ValueError, match="init='nope'"):
         AgentConfig(init="nope")
@@ -337,7 +341,7 @@ def test_relative_reward_is_zero_for_the_zero_residual() -> None:
 def test_warmup_takes_the_fitted_action_then_the_actor_rate_applies() -> None:
     """After the fit, the warm-up replays the fitted policy's action (not zero, not uniform),
     and once the critic-only updates are over the actor learns at ``actor_learning_rate``."""
-    from agents.residual import default_hyper
+    from agents.hyper import default_hyper
 
     hyper = {**default_hyper("sac", 2, "lstsq"), **SHORT, "critic_warmup": 5}
     cfg = _cfg("sac", hyper=hyper)
@@ -345,7 +349,7 @@ def test_warmup_takes_the_fitted_action_then_the_actor_rate_applies() -> None:
                          squash="tanh", peak=np.zeros(3))
     settings = resolve_settings(cfg)
     env = make_training_env(cfg, settings)
-    lay = env_layout(env.venv.venv.venv)
+    lay = env_layout(native_env(env))
     model = build_for_config(cfg, env, lay)
     load_feedforward(model, fit, lay, cfg.features)
     model.learn(300)
@@ -365,7 +369,7 @@ def test_an_interrupted_fit_is_loaded_again_on_resume(tmp_path, monkeypatch) -> 
     recorded fit into the actor before RL (its validation equals an uninterrupted run's),
     instead of learning from the zero actor."""
     from agents import validation
-    from agents.train import train
+    from agents.rl.train import train
 
     cfg = _cfg("sac", timesteps=200, val_every=200,
                hyper={**SHORT, "init_curves": 2, "init_iters": 0})
@@ -399,8 +403,8 @@ def test_a_fit_refused_on_one_axis_is_validated_with_that_axis_off(tmp_path,
     weights at zero, whose Z residual is exactly 0 while θx's and θy's are not; a
     Ctrl-C before that checkpoint is resumed into it."""
     from agents import validation
+    from agents.rl.train import MASKED_STAGE, train
     from agents.rollout import agent_residuals
-    from agents.train import MASKED_STAGE, train
 
     cfg = _cfg("sac", timesteps=200, val_every=200,
                hyper={**SHORT, "init_curves": 2, "init_iters": 0})
@@ -434,8 +438,8 @@ def test_a_fit_refused_on_one_axis_is_validated_with_that_axis_off(tmp_path,
 
 
 def test_more_bad_input_gives_one_line_errors(tmp_path, monkeypatch) -> None:
-    from agents import feedforward
-    from agents.train import train
+    from agents.rl import feedforward
+    from agents.rl.train import train
 
     with pytest.raises(ValueError, match="init_curves=0 must be an integer >= 1"):
         train(_cfg("sac", hyper={**SHORT, "init_curves": 0}), tmp_path / "a", progress=False,
@@ -446,7 +450,7 @@ def test_more_bad_input_gives_one_line_errors(tmp_path, monkeypatch) -> None:
     cfg = _cfg("ppo")
     settings = resolve_settings(cfg)
     env = make_training_env(cfg, settings)
-    lay = env_layout(env.venv.venv.venv)
+    lay = env_layout(native_env(env))
     fit = FeedforwardFit(weights=np.zeros((3, 5)), scale=np.ones(3), squash="tanh",
                          peak=np.zeros(3))
     with pytest.raises(ValueError, match="made through 'tanh'.*'clip'"):
@@ -463,7 +467,7 @@ def test_a_run_recorded_before_the_new_options_resumes(tmp_path) -> None:
     or the new hyperparameters (the previous format) resumes with their old meaning."""
     import json
 
-    from agents.train import train
+    from agents.rl.train import train
 
     old_hyper = {k: v for k, v in SHORT.items()}
     cfg = _cfg("sac", timesteps=200, val_every=200, init="zero", features="reference",

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from agents.config import AgentConfig
-from agents.linear_agent import LINEAR_FILE, lookahead_offsets, train_linear
-from agents.linear_fit import fit_linear_residual
+from agents.linear.agent import LINEAR_FILE, lookahead_offsets
+from agents.linear.fit import fit_linear_residual
+from agents.linear.train import train_linear
 from baselines import LinearResidual, make_controller, simulate
 from ztt_env.params import StageParams
 from ztt_env.protocol import random_references, reference_seeds, training_plants
@@ -56,8 +57,8 @@ def test_the_fit_generalises_to_validation_curves() -> None:
 
 
 def test_train_linear_writes_an_agent_that_reloads_and_runs_compiled(tmp_path: Path) -> None:
-    from agents.io import load_agent
     from agents.rollout import simulate_agent, simulate_agent_batch
+    from agents.store import load_agent
 
     cfg = AgentConfig(algo="linear", episode_duration=0.3, val_curves=1,
                       hyper={"init_curves": 2, "init_iters": 1})

@@ -13,10 +13,14 @@ pytest.importorskip("stable_baselines3")
 import torch as th  # noqa: E402
 
 from agents.config import AgentConfig  # noqa: E402
-from agents.envs import env_layout, make_training_env, resolve_settings  # noqa: E402
-from agents.io import ResidualAgent, default_agent_path, load_agent, save_agent  # noqa: E402
-from agents.residual import build_for_config, residual_is_zero  # noqa: E402
+from agents.env_settings import resolve_settings  # noqa: E402
+from agents.layout import env_layout  # noqa: E402
+from agents.rl.agent import ResidualAgent, save_agent  # noqa: E402
+from agents.rl.learners import actor_mean_layers, build_for_config, residual_is_zero  # noqa: E402
+from agents.rl.training_env import make_training_env  # noqa: E402
+from agents.rl.vec_env import native_env  # noqa: E402
 from agents.rollout import agent_residuals, simulate_agent, simulate_agent_batch  # noqa: E402
+from agents.store import default_agent_path, load_agent  # noqa: E402
 from baselines import simulate  # noqa: E402
 from ztt_env.params import StageParams  # noqa: E402
 from ztt_env.references import make_reference  # noqa: E402
@@ -39,18 +43,16 @@ def _agent(algo: str = "sac", **kw) -> tuple[ResidualAgent, object]:
     cfg = _cfg(algo, **kw)
     settings = resolve_settings(cfg)
     env = make_training_env(cfg, settings)
-    lay = env_layout(env.venv.venv.venv)
+    lay = env_layout(native_env(env))
     model = build_for_config(cfg, env, lay)
     return ResidualAgent(model, cfg, settings, lay), env
 
 
 def _perturb(agent: ResidualAgent, scale: float = 5.0) -> None:
     """Give the actor's mean output layer large weights (a residual pushed to the bound)."""
-    from agents.residual import _mean_layer
-
     g = th.Generator().manual_seed(0)
     with th.no_grad():
-        for lin in _mean_layer(agent.model):
+        for lin in actor_mean_layers(agent.model):
             lin.weight.copy_(scale * th.randn(lin.weight.shape, generator=g))
             lin.bias.copy_(scale * th.randn(lin.bias.shape, generator=g))
 
@@ -150,9 +152,7 @@ def test_a_few_hundred_steps_train(algo: str) -> None:
     obs = env.reset()
     a, _ = agent.model.predict(obs, deterministic=True)
     assert a.shape == (2, 3) and np.all(np.isfinite(a)) and np.all(np.abs(a) <= 1)
-    from agents.residual import _mean_layer
-
-    for lin in _mean_layer(agent.model):  # the linear actor stays diagonal in the axes
+    for lin in actor_mean_layers(agent.model):  # the linear actor stays diagonal in the axes
         w = lin.weight.detach().numpy()
         i, j = np.indices(w.shape)
         assert np.all(w[i % 3 != j % 3] == 0.0) and np.any(w[i % 3 == j % 3] != 0.0)
@@ -348,7 +348,7 @@ def test_a_checkpoint_that_hurts_one_axis_is_not_admissible(
 def test_train_writes_the_best_agent_and_resumes(tmp_path: Path,
                                                 monkeypatch: pytest.MonkeyPatch,
                                                 capsys: pytest.CaptureFixture[str]) -> None:
-    from agents.train import train
+    from agents.rl.train import train
 
     cfg = _cfg("sac", timesteps=400)
     rec = train(cfg, tmp_path, progress=False, log=lambda s: None)
@@ -366,7 +366,7 @@ def test_train_writes_the_best_agent_and_resumes(tmp_path: Path,
     assert [h["steps"] for h in rec2["validation"]][:len(rec["validation"])] == \
         [h["steps"] for h in rec["validation"]]
     # the resumed env streams are not the run's first ones (cfg.seed), but derived ones
-    from agents.train import resume_seed
+    from agents.rl.train import resume_seed
 
     run = json.loads((tmp_path / "run.json").read_text())
     assert run["resumes"] == [{"steps": rec["steps"], "env_seed": resume_seed(0, rec["steps"])}]
@@ -377,8 +377,8 @@ def _resume_errors_keep_the_history(cfg: AgentConfig, out: Path, rec: dict,
                                     monkeypatch: pytest.MonkeyPatch,
                                     capsys: pytest.CaptureFixture[str]) -> None:
     """A resume that fails (here: the checkpoint cannot load) leaves the run's history."""
-    from agents import residual
-    from agents.train import train
+    from agents.rl import learners
+    from agents.rl.train import train
     from ztt.cli import main
 
     before = json.loads((out / "run.json").read_text())
@@ -389,7 +389,7 @@ def _resume_errors_keep_the_history(cfg: AgentConfig, out: Path, rec: dict,
         def load(*args: object, **kwargs: object) -> None:
             raise KeyboardInterrupt
 
-    monkeypatch.setitem(residual.ALGO_CLASSES, cfg.algo, _Broken)
+    monkeypatch.setitem(learners.ALGO_CLASSES, cfg.algo, _Broken)
     with pytest.raises(KeyboardInterrupt):
         train(cfg.replace(timesteps=600), out, resume=True, progress=False, log=lambda s: None)
     monkeypatch.undo()

@@ -27,9 +27,16 @@ DEFAULT_ALGO = "linear"
 LINEAR_FIT_S_PER_CURVE_S = 0.5
 
 # The agents package is imported inside the functions below, when a subcommand is
-# built or run: agents pulls torch and stable-baselines3 (the rl extra) as it trains
-# or loads an agent, and `ztt --help` and `ztt bench` on the core install must not
+# built or run: agents.rl pulls torch and stable-baselines3 (the rl extra) as it trains
+# or loads an SB3 agent, and `ztt --help` and `ztt bench` on the core install must not
 # depend on what its modules import.
+
+
+def _resumed(out: Path, given: dict[str, Any]) -> Any:
+    """Return the config to resume the SB3 run in ``out`` with (``resumed_config``)."""
+    from agents.rl.train import resumed_config  # a run to resume is an SB3 one: the rl extra
+
+    return resumed_config(out, given)
 
 
 def _positive_int(text: str) -> int:
@@ -86,8 +93,7 @@ def _eval_speeds(text: str) -> list[float]:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from agents.config import ALGOS, BASES, AgentConfig, read_gains_file  # the rl side
-    from agents.train import resumed_config, train
+    from agents.config import ALGOS, BASES, AgentConfig, read_gains_file  # no torch
 
     if args.timesteps is not None and args.timesteps < 1:
         raise ValueError(f"--timesteps {args.timesteps} must be >= 1")
@@ -111,7 +117,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.gains:
         base = args.base
         if base is None:
-            base = (resumed_config(out, {}).base if args.resume and (out / "run.json").is_file()
+            base = (_resumed(out, {}).base if args.resume and (out / "run.json").is_file()
                     else AgentConfig().base)
         kw["gains"] = read_gains_file(args.gains, base)
         kw["gains_file"] = args.gains
@@ -128,11 +134,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.resume:
         if not (out / "run.json").is_file():
             raise ValueError(f"--resume: no run in {args.out!r} (no run.json)")
-        cfg = resumed_config(out, kw)
+        cfg = _resumed(out, kw)
     else:
         cfg = AgentConfig(**{"algo": DEFAULT_ALGO, **kw})
     if cfg.algo == "linear":
         return _train_linear(cfg, args)
+    from agents.rl.train import train  # an SB3 learner: the rl extra (SB3, torch)
+
     try:
         rec = train(cfg, out, force=args.force, resume=args.resume,
                     progress=not args.no_progress, log=log_stderr,
@@ -150,8 +158,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def _train_linear(cfg: Any, args: argparse.Namespace) -> int:
     """``ztt train --algo linear``: the fitted linear residual law alone (no RL, no torch)."""
-    from agents.config import INIT_CURVES, INIT_ITERS  # agents: the rl side of the CLI
-    from agents.linear_agent import LINEAR_FILE, train_linear
+    from agents.hyper import fit_budget  # the linear agent: no torch
+    from agents.linear.agent import LINEAR_FILE
+    from agents.linear.train import train_linear
 
     out = Path(args.out)
     if args.resume:
@@ -159,8 +168,7 @@ def _train_linear(cfg: Any, args: argparse.Namespace) -> int:
                          "with --force")
     if out.is_dir() and any(out.iterdir()) and not args.force:
         raise ValueError(f"--out {args.out!r} is not empty; pass --force to overwrite")
-    n = cfg.hyper.get("init_curves", INIT_CURVES)
-    iters = cfg.hyper.get("init_iters", INIT_ITERS)
+    n, iters = fit_budget(cfg)
     # measured: about 0.5 s of one core per second of curve per Gauss-Newton step
     minutes = n * (iters + 1) * (cfg.episode_duration + 0.7) * LINEAR_FIT_S_PER_CURVE_S / 60
     log_stderr(f"ztt train --algo linear: fits a linear residual law over {cfg.base} on {n} "
@@ -175,8 +183,8 @@ def _train_linear(cfg: Any, args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from agents.evaluate import markdown, run_eval, write_eval  # the rl side
-    from agents.io import load_agent
+    from agents.evaluate import markdown, run_eval, write_eval  # an agent's run
+    from agents.store import load_agent
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -194,8 +202,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Add the ``train`` and ``eval`` subcommands to the ``ztt`` parser's ``sub``."""
-    from agents.config import ALGOS, BASES, CURVES, FEATURES, INITS, AgentConfig  # the rl side
-    from agents.envs import BOUND_FACTOR
+    from agents.config import ALGOS, BASES, CURVES, FEATURES, INITS, AgentConfig  # no torch
+    from agents.env_settings import BOUND_FACTOR
 
     d = AgentConfig()
 

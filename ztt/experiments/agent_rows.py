@@ -55,7 +55,7 @@ def check_agent_paths(paths: list[str]) -> None:
                          f"installed): pip install 'ztt[{extra}]'")
     for p in paths:
         if str(p) == "default":
-            from agents.io import default_agent_path  # agents: only when an agent is given
+            from agents.store import default_agent_path  # agents: only when an agent is given
 
             d = default_agent_path()
             if not d.is_dir():
@@ -81,10 +81,10 @@ def load_bench_agents(paths: list[str]) -> list[tuple[str, str, Any]]:
     Raises
     ------
     ValueError
-        As :func:`check_agent_paths`, or an agent :func:`agents.io.load_agent` refuses.
+        As :func:`check_agent_paths`, or an agent :func:`agents.store.load_agent` refuses.
     """
     check_agent_paths(paths)
-    from agents.io import load_agent  # agents: only when an agent is given
+    from agents.store import load_agent  # agents: only when an agent is given
 
     out: list[tuple[str, str, Any]] = []
     for p in paths:
@@ -102,7 +102,7 @@ def agent_tracking(agent: Any, reference: Reference, params: StageParams,
 
     Parameters
     ----------
-    agent : agents.io.ResidualAgent
+    agent : agents.rl.agent.ResidualAgent
     reference : Reference
     params : StageParams
     seeds : list of int

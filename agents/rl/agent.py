@@ -1,9 +1,9 @@
-"""A trained residual agent on disk: ``model.zip`` (SB3) beside ``agent.json`` (its config).
+"""An SB3 residual agent, and on disk: ``model.zip`` (SB3) beside ``agent.json`` (its config).
 
 ``agent.json`` holds the :class:`~agents.config.AgentConfig`, the resolved env
 settings the policy learned with (residual scale, reward weights), the
 observation layout, and the training record (validation curve, wall time,
-a check RMSE). :func:`load_agent` refuses an agent whose layout does not
+a check RMSE). :func:`load_sb3_agent` refuses an agent whose layout does not
 match the env its config builds (one-line ``ValueError``).
 """
 
@@ -16,22 +16,22 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch as th
 
 from agents.config import AgentConfig
-from agents.features import check_layout, feature_index, layout, model_features
-from agents.linear_agent import LINEAR_FILE, load_linear_agent
+from agents.layout import check_layout, config_layout
+from agents.rl.features import feature_index, model_features
+from agents.rl.learners import load_model, set_torch_threads
+from baselines import Controller
 from ztt_env.files import write_text_atomic
 
-__all__ = ["ResidualAgent", "save_agent", "load_agent", "default_agent_path", "config_layout",
-           "AGENT_FILE", "MODEL_FILE"]
+__all__ = ["ResidualAgent", "save_agent", "load_sb3_agent", "agent_document", "AGENT_FILE",
+           "MODEL_FILE"]
 
+#: The agent's config, env settings, layout and training record.
 AGENT_FILE = "agent.json"
+#: The SB3 learner.
 MODEL_FILE = "model.zip"
-
-
-def default_agent_path() -> Path:
-    """Return the directory of the shipped default agent (``agents/data/default``)."""
-    return Path(__file__).resolve().parent / "data" / "default"
 
 
 @dataclass
@@ -47,7 +47,7 @@ class ResidualAgent:
         ``residual_scale`` (3,) [effort units], ``reward_weights`` (3,) and
         the other env keyword arguments the agent was trained with.
     layout : dict
-        Observation layout (:func:`agents.features.layout`).
+        Observation layout (:func:`agents.layout.layout`).
     record : dict
         Training record (validation history, wall time, check RMSE, ...).
     """
@@ -77,7 +77,7 @@ class ResidualAgent:
         """Effort of a full action per axis [effort units]."""
         return tuple(float(x) for x in self.env_settings["residual_scale"])  # type: ignore
 
-    def controller(self, dt: float = 1e-4) -> Any:
+    def controller(self, dt: float = 1e-4) -> Controller:
         """Return the base :class:`baselines.Controller`."""
         return self.config.controller(dt)
 
@@ -94,8 +94,6 @@ class ResidualAgent:
         numpy.ndarray, shape (n, 3), float64
             Actions in [-1, 1].
         """
-        import torch as th
-
         o = np.asarray(obs, dtype=np.float32)
         if o.ndim != 2 or o.shape[1] != self.layout["obs_dim"]:
             raise ValueError(f"observations have shape {o.shape}; this agent takes (n, "
@@ -142,47 +140,38 @@ def save_agent(directory: str | Path, model: Any, config: AgentConfig,
     return d
 
 
-def config_layout(config: AgentConfig) -> dict[str, Any]:
-    """Return the observation layout of ``config``'s env (:func:`agents.features.layout`)."""
-    from ztt_env.loop import kernels as K
+def load_sb3_agent(directory: Path, label: str | None = None) -> ResidualAgent:
+    """Load the SB3 agent in ``directory`` (``agent.json`` and ``model.zip``).
 
-    has_ndo = config.controller().kind == K.KIND_SMC_NDO
-    return layout(has_ndo, config.lookahead, config.control_decimation)
+    Parameters
+    ----------
+    directory : Path
+        The agent's directory.
+    label : str, optional
+        How the user named it, for messages (default ``directory``).
 
-
-def load_agent(path: str | Path) -> Any:
-    """Load an agent: a directory of ``ztt train``, or ``"default"`` (the shipped one).
-
-    A directory with ``agent.json`` and ``model.zip`` holds an SB3 agent
-    (:class:`ResidualAgent`); one with ``linear.json`` a linear residual law
-    (:class:`agents.linear_agent.LinearAgent`).
+    Returns
+    -------
+    ResidualAgent
 
     Raises
     ------
     ValueError
-        A missing directory or file, an unreadable ``agent.json``, or an
-        observation layout that does not match the one its config builds.
+        A missing file, an unreadable ``agent.json``, or an observation layout
+        that does not match the one its config builds.
     """
-    from agents.residual import ALGO_CLASSES, set_torch_threads
-
-    d = default_agent_path() if str(path) == "default" else Path(path)
-    if d.is_file() and d.name in (AGENT_FILE, MODEL_FILE):
-        d = d.parent
-    if not d.is_dir():
-        raise ValueError(f"agent {str(path)!r} not found (give a directory with {AGENT_FILE} "
-                         f"and {MODEL_FILE}, or 'default')")
-    if (d / LINEAR_FILE).is_file():  # a linear residual agent: no SB3 model
-        return load_linear_agent(d)
-    for name in (AGENT_FILE, MODEL_FILE):
-        if not (d / name).is_file():
-            raise ValueError(f"agent {str(path)!r}: missing {name} in {str(d)!r}")
+    d = Path(directory)
+    name = str(d) if label is None else label
+    for file in (AGENT_FILE, MODEL_FILE):
+        if not (d / file).is_file():
+            raise ValueError(f"agent {name!r}: missing {file} in {str(d)!r}")
     try:
         doc = json.loads((d / AGENT_FILE).read_text())
         config = AgentConfig.from_dict(doc["config"])
         env_settings, lay, record = doc["env_settings"], doc["layout"], doc.get("record", {})
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
-        raise ValueError(f"agent {str(path)!r}: unreadable {AGENT_FILE} ({exc!r})") from None
+        raise ValueError(f"agent {name!r}: unreadable {AGENT_FILE} ({exc!r})") from None
     check_layout(lay, config_layout(config))
     set_torch_threads()
-    model = ALGO_CLASSES[config.algo].load(d / MODEL_FILE, device="cpu")
-    return ResidualAgent(model, config, env_settings, lay, record)
+    return ResidualAgent(load_model(config, lay, d / MODEL_FILE), config, env_settings, lay,
+                         record)

@@ -50,8 +50,18 @@ from functools import cached_property
 from typing import Any
 
 import numpy as np
+import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
 
-from agents.config import INIT_CURVES, INIT_ITERS, AgentConfig
+from agents.config import AgentConfig
+from agents.curves import training_curves
+from agents.env_settings import default_bound
+from agents.hyper import INIT_CURVES, INIT_ITERS
+from agents.layout import check_layout, config_layout
+from agents.rl.features import feature_index
+from agents.rl.learners import ACTOR_SQUASH, actor_mean_layers, algo_name
+from agents.rollout import agent_residuals
+from baselines import simulate
 from ztt_env.envs.layout import (
     OBS_DHAT,
     OBS_ERROR,
@@ -60,6 +70,11 @@ from ztt_env.envs.layout import (
     OBS_VEL,
     lookahead_entry,
 )
+from ztt_env.loop.features import LOOKAHEAD_SCALE
+from ztt_env.params import StageParams
+from ztt_env.protocol import reference_seeds, training_plants
+from ztt_env.references import Reference
+from ztt_env.validation import check_choice, check_int, check_per_axis
 
 __all__ = ["FeedforwardFit", "lookahead_features", "observation_inputs", "fit_feedforward",
            "load_feedforward"]
@@ -155,7 +170,7 @@ class FeedforwardFit:
                            if data.get("inputs") is not None else None))
 
 
-def lookahead_features(reference: Any, lookahead: tuple[int, int],
+def lookahead_features(reference: Reference, lookahead: tuple[int, int],
                        control_decimation: int) -> np.ndarray:
     """Return the lookahead features the env observes, held over each agent step.
 
@@ -176,8 +191,6 @@ def lookahead_features(reference: Any, lookahead: tuple[int, int],
         ``t``'s agent step, the index clipped to the last sample and ``A`` the
         env's amplitude scale (float32-rounded, as the observation is).
     """
-    from ztt_env.envs.task_kernel import _AMP
-
     n_la, spacing = (int(x) for x in lookahead)
     dec = int(control_decimation)
     pos = np.asarray(reference.pos, dtype=np.float64)
@@ -186,7 +199,7 @@ def lookahead_features(reference: Any, lookahead: tuple[int, int],
     feats = np.empty((len(ks), 3, n_la))
     for m in range(1, n_la + 1):
         idx = np.minimum(ks + m * spacing * dec, n - 1)
-        feats[:, :, m - 1] = (pos[idx] - pos[ks]) / _AMP
+        feats[:, :, m - 1] = (pos[idx] - pos[ks]) / LOOKAHEAD_SCALE
     feats = feats.astype(np.float32).astype(np.float64)
     return np.repeat(feats, dec, axis=0)[:n]
 
@@ -204,10 +217,6 @@ class _Curves:
     """The training curves, plants and noise seeds of a fit, with the base runs."""
 
     def __init__(self, cfg: AgentConfig, n_curves: int, seed: int) -> None:
-        from agents.envs import training_curves
-        from ztt_env.params import StageParams
-        from ztt_env.protocol import reference_seeds, training_plants
-
         seeds = reference_seeds("train", n_curves, seed=seed)
         self.refs = training_curves(cfg, seeds)
         self.plants = (training_plants(n_curves, seed=seed) if cfg.randomize
@@ -237,8 +246,6 @@ class _Curves:
         inf if the run diverged, or with ``ended`` (the env ended the run that
         gave ``residual`` early, so its replay would run on with the base alone).
         """
-        from baselines import simulate
-
         ref = self.refs[i]
         if ended:
             return np.full_like(ref.pos[ref.metric_start:], np.inf)
@@ -348,8 +355,6 @@ class _LinearPolicies:
         return _squash(np.einsum("nkj,nj->nk", self.weights, o), self.squash)[0]
 
     def check_env_layout(self, env_layout: dict[str, Any]) -> None:
-        from agents.features import check_layout
-
         check_layout(self.layout, env_layout)
 
 
@@ -382,8 +387,6 @@ class _InLoop:
         :attr:`peaks` keeps, per parameter set, the largest residual per axis
         [effort units].
         """
-        from agents.rollout import agent_residuals
-
         c = self.curves
         n = len(c.refs)
         out: list[list[np.ndarray]] = []
@@ -423,8 +426,6 @@ def _fit_in_loop(cfg: AgentConfig, curves: _Curves, s: np.ndarray, squash: str, 
     -------
     weights (3, n_in), inputs, peak (3,) [effort units], ratio per step kept
     """
-    from agents.io import config_layout
-
     lay = config_layout(cfg)
     loop = _InLoop(cfg, curves, s, squash, lay)
     n_par = 3 * loop.n_in
@@ -505,8 +506,6 @@ def fit_feedforward(cfg: AgentConfig, *, scale: Any = None, squash: str = "tanh"
     -------
     FeedforwardFit
     """
-    from ztt_env.validation import check_choice, check_int
-
     check_choice("squash", squash, ("tanh", "clip"))
     n_curves = check_int("n_curves", n_curves, lo=1)
     iters = check_int("iters", iters, lo=0)
@@ -517,15 +516,11 @@ def fit_feedforward(cfg: AgentConfig, *, scale: Any = None, squash: str = "tanh"
         raise ValueError(f"lookahead={tuple(cfg.lookahead)!r}: the least-squares fit needs at "
                          "least 1 lookahead sample; use init 'zero' (--init zero)")
     if scale is not None:
-        from ztt_env.validation import check_per_axis
-
         s = np.asarray(check_per_axis("scale", scale))  # [effort units]
     t0 = time.perf_counter()
     seed = cfg.seed if seed is None else int(seed)
     curves = _Curves(cfg, n_curves, seed)
     say = log or (lambda line: None)
-    from agents.envs import default_bound
-
     if cfg.features == "all":
         if scale is None:
             s = np.asarray(default_bound(cfg.replace(init="lstsq")), dtype=float)
@@ -584,7 +579,7 @@ def fit_feedforward(cfg: AgentConfig, *, scale: Any = None, squash: str = "tanh"
                           n_curves=n_curves, seed=seed, wall_s=time.perf_counter() - t0)
 
 
-def load_feedforward(model: Any, fit: FeedforwardFit, lay: dict[str, Any],
+def load_feedforward(model: BaseAlgorithm, fit: FeedforwardFit, lay: dict[str, Any],
                      features: str) -> None:
     """Set the actor mean's output layer of ``model`` to the feed-forward ``fit``.
 
@@ -605,13 +600,7 @@ def load_feedforward(model: Any, fit: FeedforwardFit, lay: dict[str, Any],
         another squash or for another layout, or it weighs entries the actor
         does not see.
     """
-    import torch as th
-    from stable_baselines3 import PPO
-
-    from agents.features import feature_index
-    from agents.residual import _mean_layer as mean_layer
-
-    want = "clip" if isinstance(model, PPO) else "tanh"
+    want = ACTOR_SQUASH[algo_name(model)]
     if fit.squash != want:
         raise ValueError(f"the fit was made through {fit.squash!r}, but this learner's actor "
                          f"squashes with {want!r}")
@@ -632,7 +621,7 @@ def load_feedforward(model: Any, fit: FeedforwardFit, lay: dict[str, Any],
     for k in range(3):
         for m, j in enumerate(inputs[k]):
             weight[k, pos[int(j)]] = fit.weights[k, m]
-    for lin in mean_layer(model):
+    for lin in actor_mean_layers(model):
         if tuple(lin.weight.shape) != weight.shape:
             raise ValueError(f"the actor's output layer takes {lin.weight.shape[1]} inputs, "
                              f"not the {len(idx)} features: the least-squares initialisation "

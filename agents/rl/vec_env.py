@@ -49,7 +49,7 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 
 from ztt_env.envs import ZTTStageVectorEnv
 
-__all__ = ["ZTTStageSB3VecEnv", "make_sb3_vec_env"]
+__all__ = ["ZTTStageSB3VecEnv", "make_sb3_vec_env", "native_env"]
 
 
 class ZTTStageSB3VecEnv(VecEnv):
@@ -261,3 +261,29 @@ def make_sb3_vec_env(num_envs: int = 8, *, seed: int | None = None, monitor: boo
     if monitor:
         venv = VecMonitor(venv)
     return venv
+
+
+def native_env(venv: VecEnv) -> ZTTStageVectorEnv:
+    """Return the native vector env under SB3 wrappers and the adapter.
+
+    Parameters
+    ----------
+    venv : VecEnv
+        :class:`ZTTStageSB3VecEnv`, or a stack of ``VecEnvWrapper`` over one
+        (``VecMonitor``, :class:`agents.rl.shaping.ResidualShaping`, ...).
+
+    Returns
+    -------
+    ZTTStageVectorEnv
+
+    Raises
+    ------
+    TypeError
+        If no :class:`ZTTStageSB3VecEnv` sits under ``venv``.
+    """
+    env: Any = venv
+    while not isinstance(env, ZTTStageSB3VecEnv):
+        if not hasattr(env, "venv"):
+            raise TypeError(f"no ZTTStageSB3VecEnv under {type(venv).__name__}")
+        env = env.venv
+    return env.venv

@@ -12,42 +12,41 @@ learns a correction on top of a working controller. What that takes here:
   uniformly random actions, i.e. a residual at the full bound: here those
   first steps take the initial policy's deterministic action instead (zero,
   i.e. base transitions, or the least-squares feed-forward of
-  :mod:`agents.feedforward` that :func:`agents.train.train` loads first), and then the
+  :mod:`agents.rl.feedforward` that :func:`agents.rl.train.train` loads first), and then the
   critic alone is trained for ``critic_warmup`` gradient steps (the actor's and
   the entropy coefficient's learning rates are held at 0) before the actor moves.
 - **Exploration at the scale of the need.** The initial policy std is small
   (``init_std``, a fraction of the bound), and SAC's entropy target is set
   from it, so that exploring does not cost more than the residual can gain.
 - ``gradient_steps`` tied to the number of envs (``utd`` updates per env step).
-- **An asymmetric actor-critic** (Pinto et al. 2018, "Asymmetric Actor Critic
-  for Image-Based Robot Learning") for SAC and TD3 with ``features="reference"``:
-  the actor sees the reference features only, the critic the whole
-  observation, tracking error included, without which the value of a
-  residual is a guess (with the default ``"all"`` both see everything).
+- **An asymmetric actor-critic** for SAC and TD3 with ``features="reference"``
+  (:mod:`agents.rl.policies`; with the default ``"all"`` both see everything).
 """
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch as th
-from gymnasium import spaces
 from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.noise import NormalActionNoise
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.utils import update_learning_rate
 from stable_baselines3.common.vec_env import VecEnv
-from stable_baselines3.sac.policies import SACPolicy
-from stable_baselines3.td3.policies import TD3Policy
 
-from agents.config import INIT_CURVES, INIT_ITERS
+from agents.config import AgentConfig
+from agents.hyper import default_hyper
+from agents.rl.features import actor_positions
+from agents.rl.policies import AsymmetricSACPolicy, AsymmetricTD3Policy
 
-__all__ = ["ResidualSAC", "ResidualTD3", "ALGO_CLASSES", "default_hyper", "build_model",
-           "zero_init_residual", "residual_is_zero", "set_torch_threads", "mask_cross_axis",
-           "SelectFeatures", "AsymmetricSACPolicy", "AsymmetricTD3Policy", "build_for_config"]
+__all__ = ["ResidualSAC", "ResidualTD3", "ALGO_CLASSES", "SB3_CLASSES", "ACTOR_SQUASH",
+           "algo_name", "policy_class", "build_model", "build_for_config", "load_model",
+           "actor_mean_layers", "zero_init_residual", "residual_is_zero", "set_torch_threads",
+           "mask_cross_axis"]
 
 
 def set_torch_threads(n: int | None = None) -> int:
@@ -65,52 +64,6 @@ def set_torch_threads(n: int | None = None) -> int:
         raise ValueError(f"torch threads n={n!r} must be >= 1")
     th.set_num_threads(k)
     return k
-
-
-class SelectFeatures(BaseFeaturesExtractor):
-    """Features extractor that takes the observation entries ``index`` (the actor's view).
-
-    Parameters
-    ----------
-    observation_space : gymnasium.spaces.Box
-        The model's observation space, shape (obs_dim,).
-    index : sequence of int
-        Entries of the observation the actor sees.
-    """
-
-    def __init__(self, observation_space: spaces.Box, index: Any) -> None:
-        idx = [int(i) for i in index]
-        super().__init__(observation_space, features_dim=len(idx))
-        self._index = th.as_tensor(idx, dtype=th.long)
-
-    def forward(self, observations: th.Tensor) -> th.Tensor:
-        """Return ``observations[:, index]`` (n, n_features)."""
-        return observations.flatten(1)[:, self._index]
-
-
-class _ActorView:
-    """Policy mix-in: the actor (and its target) sees ``actor_index``; the critic everything."""
-
-    def __init__(self, *args: Any, actor_index: Any, **kwargs: Any) -> None:
-        self.actor_index = [int(i) for i in actor_index]
-        super().__init__(*args, **kwargs)
-
-    def make_actor(self, features_extractor: Any = None) -> Any:
-        view = SelectFeatures(self.observation_space, self.actor_index)  # type: ignore[attr-defined]
-        return super().make_actor(view)  # type: ignore[misc]
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()  # type: ignore[misc]
-        data["actor_index"] = self.actor_index
-        return data
-
-
-class AsymmetricSACPolicy(_ActorView, SACPolicy):
-    """SAC policy whose actor sees ``actor_index`` and whose critics see the observation."""
-
-
-class AsymmetricTD3Policy(_ActorView, TD3Policy):
-    """TD3 policy whose actor sees ``actor_index`` and whose critics see the observation."""
 
 
 class _ZeroWarmup:
@@ -165,40 +118,40 @@ class ResidualTD3(_ZeroWarmup, TD3):
 #: Learner classes by algorithm name.
 ALGO_CLASSES: dict[str, type[BaseAlgorithm]] = {"sac": ResidualSAC, "td3": ResidualTD3,
                                                 "ppo": PPO}
+#: The SB3 algorithm each learner is, by name (its policies and its actor's squash).
+SB3_CLASSES: dict[str, type[BaseAlgorithm]] = {"sac": SAC, "td3": TD3, "ppo": PPO}
+#: The squashing function of each learner's actor: its residual is ``scale · squash(mean)``.
+ACTOR_SQUASH: dict[str, str] = {"sac": "tanh", "td3": "tanh", "ppo": "clip"}
 
 
-def default_hyper(algo: str, n_envs: int, init: str = "zero") -> dict[str, Any]:
-    """Default hyperparameters of ``algo`` for ``n_envs`` plants (JSON-serialisable).
+def algo_name(model: BaseAlgorithm) -> str:
+    """Return the name (a key of :data:`ALGO_CLASSES`) of the algorithm ``model`` is."""
+    for name, cls in SB3_CLASSES.items():
+        if isinstance(model, cls):
+            return name
+    raise ValueError(f"unsupported model {type(model).__name__}; allowed: SAC, TD3, PPO")
 
-    ``actor_net`` and ``critic_net`` are the hidden layer sizes (an empty actor:
-    the residual is a linear function of the features, through the tanh bound,
-    i.e. a learned filter of the lookahead, and of the fed-back entries with
-    ``features="all"``); ``init_std`` the
-    initial exploration std in action units (the bound is 1); ``utd``
-    gradient steps per env step (off-policy: ``gradient_steps = utd · n_envs``);
-    ``init_curves`` and ``init_iters`` the training curves and Gauss-Newton
-    steps of the least-squares initialisation (``AgentConfig.init``,
-    :func:`agents.feedforward.fit_feedforward`); ``actor_learning_rate`` (SAC,
-    TD3; None: ``learning_rate``) is 1e-5 after that initialisation (``init``
-    ``"lstsq"``): at the critic's 3e-4 the actor drifted away from the fitted
-    feed-forward within 50 000 steps (docs/agents.md).
+
+def policy_class(algo: str, asymmetric: bool) -> type[BasePolicy]:
+    """Return the policy class of ``algo``'s learner.
+
+    Parameters
+    ----------
+    algo : {"sac", "td3", "ppo"}
+    asymmetric : bool
+        The actor sees part of the observation, the critic all of it
+        (:mod:`agents.rl.policies`; SAC and TD3 only).
+
+    Returns
+    -------
+    type
+        SB3's ``MlpPolicy`` of ``algo``, or the asymmetric policy.
     """
-    if algo in ("sac", "td3"):
-        return {"actor_net": [], "critic_net": [64, 64], "learning_rate": 3e-4,
-                "batch_size": 256, "buffer_size": 300_000, "gamma": 0.95, "tau": 0.005,
-                # learning_starts: env steps summed over the sub-envs, ten 2.7 s episodes at
-                # 1 kHz; not re-tuned for the 10 kHz agent, where each of 16 sub-envs runs 6 %
-                # of one episode before learning starts (docs/agents.md)
-                "utd": 0.125, "learning_starts": 10 * 2700, "critic_warmup": 2000,
-                "init_std": 0.05, "per_axis": True, "init_curves": INIT_CURVES,
-                "init_iters": INIT_ITERS, "actor_learning_rate": 1e-5 if init == "lstsq" else None}
+    if not asymmetric:
+        return SB3_CLASSES[algo].policy_aliases["MlpPolicy"]
     if algo == "ppo":
-        return {"actor_net": [], "critic_net": [64, 64], "learning_rate": 1e-4,
-                "n_steps": 256, "batch_size": 1024,
-                "n_epochs": 5, "gamma": 0.95, "gae_lambda": 0.9, "init_std": 0.05,
-                "clip_range": 0.1, "per_axis": True, "init_curves": INIT_CURVES,
-                "init_iters": INIT_ITERS}
-    raise ValueError(f"unknown algorithm {algo!r}; allowed: {sorted(ALGO_CLASSES)}")
+        raise ValueError("PPO's actor and critic share one view: actor_index must be None")
+    return AsymmetricSACPolicy if algo == "sac" else AsymmetricTD3Policy
 
 
 def build_model(algo: str, env: VecEnv, *, seed: int, hyper: dict[str, Any] | None = None,
@@ -214,12 +167,12 @@ def build_model(algo: str, env: VecEnv, *, seed: int, hyper: dict[str, Any] | No
     seed : int
         Seed of the learner (and, through SB3, of the env).
     hyper : dict, optional
-        Overrides of :func:`default_hyper`.
+        Overrides of :func:`agents.hyper.default_hyper`.
     tensorboard_log : str, optional
         TensorBoard log directory (needs tensorboard).
     actor_index : sequence of int, optional
         SAC and TD3: the observation entries the actor sees, the critic seeing
-        all (:func:`agents.features.actor_positions`); None: both see all.
+        all (:func:`agents.rl.features.actor_positions`); None: both see all.
 
     Returns
     -------
@@ -242,10 +195,9 @@ def build_model(algo: str, env: VecEnv, *, seed: int, hyper: dict[str, Any] | No
                "critic_warmup": int(h["critic_warmup"]),
                "actor_learning_rate": h.get("actor_learning_rate")}
         kwargs: dict[str, Any] = {"net_arch": {"pi": pi, "qf": qf}}
-        policy: Any = "MlpPolicy"
+        policy = policy_class(algo, actor_index is not None)
         if actor_index is not None:
             kwargs["actor_index"] = [int(i) for i in actor_index]
-            policy = AsymmetricSACPolicy if algo == "sac" else AsymmetricTD3Policy
         if algo == "sac":
             # entropy target of a tanh-Gaussian of std init_std per axis (about)
             target = 3 * (math.log(std) + 0.5 * math.log(2 * math.pi * math.e))
@@ -256,10 +208,9 @@ def build_model(algo: str, env: VecEnv, *, seed: int, hyper: dict[str, Any] | No
             model = ResidualTD3(policy, env, policy_kwargs=kwargs,
                                 action_noise=noise, **off, **common)
     else:
-        if actor_index is not None:
-            raise ValueError("PPO's actor and critic share one view: actor_index must be None")
-        model = PPO("MlpPolicy", env, policy_kwargs={"net_arch": {"pi": pi, "vf": qf},
-                                                     "log_std_init": math.log(std)},
+        model = PPO(policy_class(algo, actor_index is not None), env,
+                    policy_kwargs={"net_arch": {"pi": pi, "vf": qf},
+                                   "log_std_init": math.log(std)},
                     n_steps=int(h["n_steps"]), batch_size=int(h["batch_size"]),
                     n_epochs=int(h["n_epochs"]), gae_lambda=float(h["gae_lambda"]),
                     clip_range=float(h["clip_range"]), **common)
@@ -269,18 +220,44 @@ def build_model(algo: str, env: VecEnv, *, seed: int, hyper: dict[str, Any] | No
     return model
 
 
-def build_for_config(cfg: Any, env: VecEnv, lay: dict[str, Any],
+def build_for_config(cfg: AgentConfig, env: VecEnv, lay: dict[str, Any],
                      tensorboard_log: str | None = None) -> BaseAlgorithm:
     """Build the learner of an :class:`agents.config.AgentConfig` on its training env.
 
     The actor sees ``cfg.features``, the critic ``cfg.critic_view``
-    (:func:`agents.features.actor_positions`); the residual is exactly zero.
+    (:func:`agents.rl.features.actor_positions`); the residual is exactly zero.
     """
-    from agents.features import actor_positions
-
     return build_model(cfg.algo, env, seed=cfg.seed, hyper=cfg.hyper,
                        tensorboard_log=tensorboard_log,
                        actor_index=actor_positions(lay, cfg.features, cfg.critic_view))
+
+
+def load_model(cfg: AgentConfig, lay: dict[str, Any], path: Path, **kwargs: Any
+               ) -> BaseAlgorithm:
+    """Load the learner of ``cfg`` that SB3 saved in ``path`` (on the CPU).
+
+    The policy class is the one ``cfg`` builds (:func:`policy_class`), given
+    to SB3 rather than read back from the file, where it is pickled by its
+    module path.
+
+    Parameters
+    ----------
+    cfg : AgentConfig
+    lay : dict
+        The observation layout the learner was built for (:func:`agents.layout.layout`).
+    path : Path
+        The ``.zip`` file.
+    **kwargs
+        Passed to SB3's ``load`` (``env=``, ``tensorboard_log=``).
+
+    Returns
+    -------
+    stable_baselines3.common.base_class.BaseAlgorithm
+    """
+    asymmetric = actor_positions(lay, cfg.features, cfg.critic_view) is not None
+    return ALGO_CLASSES[cfg.algo].load(
+        path, device="cpu", custom_objects={"policy_class": policy_class(cfg.algo, asymmetric)},
+        **kwargs)
 
 
 def mask_cross_axis(model: BaseAlgorithm) -> None:
@@ -294,7 +271,7 @@ def mask_cross_axis(model: BaseAlgorithm) -> None:
     log-std's) gradient; starting from zero weights, those entries stay exactly
     zero under Adam. Hooks are not saved: call again after loading to train on.
     """
-    layers = _mean_layer(model)
+    layers = actor_mean_layers(model)
     if isinstance(model, SAC):
         layers = [*layers, model.actor.log_std]
     for lin in layers:
@@ -306,7 +283,7 @@ def mask_cross_axis(model: BaseAlgorithm) -> None:
         lin.weight.register_hook(lambda g, m=mask: g * m)
 
 
-def _mean_layer(model: BaseAlgorithm) -> list[th.nn.Linear]:
+def actor_mean_layers(model: BaseAlgorithm) -> list[th.nn.Linear]:
     """Return the output layers of the actor mean (for TD3 also of its target)."""
     if isinstance(model, SAC):
         return [model.actor.mu]
@@ -315,13 +292,13 @@ def _mean_layer(model: BaseAlgorithm) -> list[th.nn.Linear]:
                 next(m for m in reversed(model.actor_target.mu) if isinstance(m, th.nn.Linear))]
     if isinstance(model, PPO):
         return [model.policy.action_net]
-    raise ValueError(f"unsupported model {type(model).__name__}")
+    raise ValueError(f"unsupported model {type(model).__name__}; allowed: SAC, TD3, PPO")
 
 
 def zero_init_residual(model: BaseAlgorithm, init_std: float) -> None:
     """Zero the actor mean's output layer and set the initial std to ``init_std``."""
     with th.no_grad():
-        for lin in _mean_layer(model):
+        for lin in actor_mean_layers(model):
             lin.weight.zero_()
             lin.bias.zero_()
         if isinstance(model, SAC):  # state-dependent log std: constant log(init_std) at start
@@ -331,4 +308,4 @@ def zero_init_residual(model: BaseAlgorithm, init_std: float) -> None:
 
 def residual_is_zero(model: BaseAlgorithm) -> bool:
     """Whether the actor mean's output layer is still all zeros (untrained)."""
-    return all(not lin.weight.any() and not lin.bias.any() for lin in _mean_layer(model))
+    return all(not lin.weight.any() and not lin.bias.any() for lin in actor_mean_layers(model))

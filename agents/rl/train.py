@@ -7,7 +7,7 @@ Layout of the output directory ``out``:
   ``init="lstsq"`` the least-squares feed-forward it starts RL from, and, if
   validation refused the fit on some axes only, the fit with those axes'
   residuals off (stage ``"feedforward-masked"``)), loadable by
-  :func:`agents.io.load_agent` and ``ztt eval --agent out``;
+  :func:`agents.store.load_agent` and ``ztt eval --agent out``;
 - ``checkpoint/``: the latest learner state (model, replay buffer, step count)
   for ``--resume``; written every validation and on Ctrl-C;
 - ``validation.json``, ``validation.png``: the validation curve;
@@ -19,16 +19,33 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
 
 from agents.config import AgentConfig
-from agents.io import AGENT_FILE, MODEL_FILE, save_agent
+from agents.env_settings import resolve_settings
+from agents.hyper import default_hyper, fit_budget
+from agents.layout import env_layout
+from agents.rl.agent import AGENT_FILE, MODEL_FILE, ResidualAgent, agent_document, save_agent
+from agents.rl.feedforward import FeedforwardFit, fit_feedforward, load_feedforward
+from agents.rl.learners import (
+    ACTOR_SQUASH,
+    build_for_config,
+    load_model,
+    mask_cross_axis,
+    set_torch_threads,
+)
+from agents.rl.training_env import make_training_env
+from agents.rl.vec_env import native_env
+from agents.rollout import simulate_agent
+from agents.store import load_agent
+from agents.validation import Validator
+from ztt_env.console import Progress, log_stderr
 from ztt_env.files import write_text_atomic
 
 __all__ = ["train", "TrainResult", "resumed_config", "resume_seed"]
@@ -38,10 +55,6 @@ RUN_FILE = "run.json"
 #: Stage name of the fit validated with the axes it hurt switched off.
 MASKED_STAGE = "feedforward-masked"
 AXIS_NAMES = ("Z", "θx", "θy")
-
-
-def _log_stderr(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
 
 
 class TrainResult(dict):
@@ -132,49 +145,15 @@ def resume_seed(seed: int, steps: int) -> int:
 
 def _tensorboard_dir(out: Path) -> str | None:
     try:
-        import tensorboard  # noqa: F401
+        import tensorboard  # noqa: F401  # the optional tensorboard extra: is it installed?
     except ImportError:
         return None
     return str(out / "tb")
 
 
-class _Progress:
-    """tqdm bar (or a periodic line) of steps, steps/s and the latest validation score."""
-
-    def __init__(self, total: int, start: int, enabled: bool, log: Callable[[str], None]):
-        self.total, self.n, self.log = total, start, log
-        self.t0, self.n0, self.last_line = time.perf_counter(), start, time.perf_counter()
-        self.val = "-"
-        self.bar = None
-        if enabled:
-            try:
-                from tqdm import tqdm
-
-                self.bar = tqdm(total=total, initial=start, unit="step", dynamic_ncols=True,
-                                file=sys.stderr)
-            except ImportError:
-                self.bar = None
-
-    def update(self, n: int) -> None:
-        if self.bar is not None:
-            self.bar.update(n - self.n)
-        self.n = n
-        now = time.perf_counter()
-        rate = (n - self.n0) / max(now - self.t0, 1e-9)
-        if self.bar is not None:
-            self.bar.set_postfix_str(f"{rate:.0f} steps/s, val {self.val}", refresh=False)
-        elif now - self.last_line > 10.0:
-            self.last_line = now
-            self.log(f"step {n}/{self.total}  {rate:.0f} steps/s  validation {self.val}")
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-
 def _plot(history: list[dict[str, Any]], groups: list[str], path: Path) -> None:
     try:
-        import matplotlib
+        import matplotlib  # HEAVY: about 0.5 s to import; only this figure needs it
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
@@ -199,7 +178,7 @@ def _plot(history: list[dict[str, Any]], groups: list[str], path: Path) -> None:
 
 
 def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resume: bool = False,
-          progress: bool = True, log: Callable[[str], None] = _log_stderr,
+          progress: bool = True, log: Callable[[str], None] = log_stderr,
           command: str | None = None) -> TrainResult:
     """Train the residual agent of ``cfg`` into ``out``.
 
@@ -228,18 +207,6 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
     TrainResult
         The record written into ``agent.json``; ``interrupted`` is True after Ctrl-C.
     """
-    from agents.envs import env_layout, make_training_env, resolve_settings
-    from agents.feedforward import FeedforwardFit, load_feedforward
-    from agents.io import ResidualAgent
-    from agents.residual import (
-        ALGO_CLASSES,
-        build_for_config,
-        default_hyper,
-        mask_cross_axis,
-        set_torch_threads,
-    )
-    from agents.validation import Validator
-
     out = Path(out)
     _check_out(out, force, resume)
     threads = set_torch_threads()
@@ -268,7 +235,7 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
         fit = _feedforward(cfg, settings, log)
     out.mkdir(parents=True, exist_ok=True)
     env = make_training_env(cfg, settings)
-    lay = env_layout(env.venv.venv.venv)
+    lay = env_layout(native_env(env))
     run_doc = {"config": cfg.to_dict(), "env_settings": settings, "layout": lay,
                "command": command or prior.get("command"),
                "resumes": list(prior.get("resumes", [])),
@@ -277,8 +244,8 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
     write_text_atomic(out / RUN_FILE, json.dumps({**prior, **run_doc}, indent=2) + "\n")
     tb = _tensorboard_dir(out)
     if resume:
-        model = ALGO_CLASSES[cfg.algo].load(out / CHECKPOINT / MODEL_FILE, env=env, device="cpu",
-                                            tensorboard_log=tb)
+        model = load_model(cfg, lay, out / CHECKPOINT / MODEL_FILE, env=env,
+                           tensorboard_log=tb)
         if cfg.hyper.get("per_axis") and not cfg.hyper.get("actor_net"):
             mask_cross_axis(model)
         buf = out / CHECKPOINT / "replay_buffer.pkl"
@@ -295,7 +262,7 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
         history, wall0 = [], fit.wall_s if fit is not None else 0.0  # the fit is part of the run
     validator = Validator(cfg)
     t_start = time.perf_counter()
-    state: dict[str, Any] = {"best": prior.get("best")}
+    state: dict[str, Any] = {"best": prior.get("best"), "note": "val -"}
 
     def record(interrupted: bool) -> TrainResult:
         return TrainResult(validation=history, best=state["best"],
@@ -330,15 +297,13 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
                                                             or s["score"] < best["score"]):
             state["best"] = entry
             save_agent(out, model, cfg, settings, lay, record(False))
-        bar.val = f"{s['score']:.3f} (best {state['best']['score']:.3f})" \
-            if state["best"] else f"{s['score']:.3f}"
+        state["note"] = (f"val {s['score']:.3f} (best {state['best']['score']:.3f})"
+                         if state["best"] else f"val {s['score']:.3f}")
         groups = ", ".join(f"{g} {s[g]:.4f}" for g in validator.groups)
         hurt = "".join(f", {AXIS_NAMES[a]} hurt" for a in s["harmed_axes"])
         log(f"validation at {entry['steps']} steps ({stage}): score {s['score']:.4f} ({groups}"
             f"{'' if s['admissible'] else ', rejected' + hurt})")
         checkpoint()
-
-    from stable_baselines3.common.callbacks import BaseCallback
 
     class _Loop(BaseCallback):
         def __init__(self) -> None:
@@ -347,13 +312,14 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
             self.next_val = done + cfg.val_every if done >= 0 else 0
 
         def _on_step(self) -> bool:
-            bar.update(self.num_timesteps)
+            bar.update(self.num_timesteps, state["note"])
             if self.num_timesteps >= self.next_val:
                 validate()
                 self.next_val = self.num_timesteps + cfg.val_every
             return True
 
-    bar = _Progress(cfg.timesteps, int(model.num_timesteps), progress, log)
+    bar = Progress(cfg.timesteps, int(model.num_timesteps), unit="step", enabled=progress,
+                   log=log)
     interrupted = False
     try:
         if not history:
@@ -419,25 +385,14 @@ def _feedforward(cfg: AgentConfig, settings: dict[str, Any],
     if cfg.hyper.get("actor_net"):
         raise ValueError(f"init 'lstsq' needs a linear actor (actor_net []), not actor_net "
                          f"{list(cfg.hyper['actor_net'])}; use init 'zero' (--init zero)")
-    from agents.config import INIT_CURVES, INIT_ITERS
-    from agents.feedforward import fit_feedforward
-    from ztt_env.validation import check_int
-
-    return fit_feedforward(cfg, scale=settings["residual_scale"],
-                           squash="clip" if cfg.algo == "ppo" else "tanh",
-                           n_curves=check_int("init_curves",
-                                              cfg.hyper.get("init_curves", INIT_CURVES), lo=1),
-                           iters=check_int("init_iters",
-                                           cfg.hyper.get("init_iters", INIT_ITERS), lo=0),
-                           log=log)
+    n_curves, iters = fit_budget(cfg)
+    return fit_feedforward(cfg, scale=settings["residual_scale"], squash=ACTOR_SQUASH[cfg.algo],
+                           n_curves=n_curves, iters=iters, log=log)
 
 
 def _finalise(out: Path, cfg: AgentConfig, settings: dict[str, Any], lay: dict[str, Any],
               rec: TrainResult, validator: Any) -> None:
     """Record, in the best agent's ``agent.json``, the run and a check RMSE to reproduce."""
-    from agents.io import agent_document, load_agent
-    from agents.rollout import simulate_agent
-
     agent = load_agent(out)
     group = next(iter(validator.groups))
     ref = validator.groups[group][0]

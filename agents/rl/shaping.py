@@ -1,6 +1,6 @@
 """SB3 ``VecEnvWrapper`` that shapes the stage task for a residual policy.
 
-It selects the observation features the model sees (:mod:`agents.features`),
+It selects the observation features the model sees (:mod:`agents.rl.features`),
 optionally pays the reward *relative to the base controller* (the env's reward
 minus the reward the base alone earns on the same curve, plant and sensor
 noise), and subtracts a penalty on the rate of the residual, ``rate_penalty ·
@@ -21,17 +21,19 @@ env's step with a zero residual), computed once per episode.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
+from baselines import simulate
+from ztt_env.envs import ZTTStageVectorEnv
+from ztt_env.loop.features import ERROR_SCALE
+
 __all__ = ["ResidualShaping", "base_step_rewards"]
 
 
-def base_step_rewards(native: Any, i: int) -> np.ndarray:
+def base_step_rewards(native: ZTTStageVectorEnv, i: int) -> np.ndarray:
     """Return the reward per agent step the base alone earns in member ``i``'s episode.
 
     Parameters
@@ -49,9 +51,6 @@ def base_step_rewards(native: Any, i: int) -> np.ndarray:
         ``reward_pose="measured"``): the env's reward without the action
         penalty; 0 after the base's run diverged.
     """
-    from baselines import simulate
-    from ztt_env.envs.task import ERROR_SCALE
-
     task = native.task
     ref = task.reference(i)
     res = simulate(ref, task.controller, task.member_params[i], seed=int(task.noise_seed[i]))
@@ -73,7 +72,7 @@ class ResidualShaping(VecEnvWrapper):
     Parameters
     ----------
     venv : VecEnv
-        The stage batch (e.g. from :func:`agents.make_sb3_vec_env`).
+        The stage batch (e.g. from :func:`agents.rl.vec_env.make_sb3_vec_env`).
     index : numpy.ndarray of int, shape (n_features,)
         Observation entries the model sees.
     rate_penalty : float
@@ -84,7 +83,7 @@ class ResidualShaping(VecEnvWrapper):
     """
 
     def __init__(self, venv: VecEnv, index: np.ndarray, rate_penalty: float = 0.0,
-                 native: Any = None) -> None:
+                 native: ZTTStageVectorEnv | None = None) -> None:
         self.index = np.asarray(index, dtype=np.int64)
         self.rate_penalty = float(rate_penalty)
         space = spaces.Box(-np.inf, np.inf, (len(self.index),), np.float32)

@@ -1,4 +1,4 @@
-"""The observation layout of the stage env and the features a residual policy sees.
+"""The features a residual policy sees: which entries of the env's observation, by view.
 
 The env's observation (:mod:`ztt_env.envs.layout`) is, per agent step,
 ``[error (3), velocity (3), base effort (3), NDO estimate (3, 0 without an
@@ -18,27 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from ztt_env.envs.layout import OBS_LOOKAHEAD, obs_dim
+from agents.config import FEATURES
+from ztt_env.envs.layout import OBS_LOOKAHEAD
 
-__all__ = ["layout", "feature_index", "model_features", "actor_positions", "check_layout"]
-
-
-def layout(has_ndo: bool, lookahead: tuple[int, int], control_decimation: int) -> dict[str, Any]:
-    """Return the observation layout signature (a JSON-serialisable dict).
-
-    Parameters
-    ----------
-    has_ndo : bool
-        The base controller has an NDO (its estimate is observed).
-    lookahead : (int, int)
-        ``(n samples, spacing in agent steps)``.
-    control_decimation : int
-        Plant samples per agent step.
-    """
-    n_la = int(lookahead[0])
-    return {"obs_dim": obs_dim(n_la), "has_ndo": bool(has_ndo),
-            "lookahead": [n_la, int(lookahead[1])],
-            "control_decimation": int(control_decimation)}
+__all__ = ["feature_index", "model_features", "actor_positions"]
 
 
 def feature_index(lay: dict[str, Any], features: str) -> np.ndarray:
@@ -47,7 +30,7 @@ def feature_index(lay: dict[str, Any], features: str) -> np.ndarray:
     Parameters
     ----------
     lay : dict
-        From :func:`layout`.
+        The env's observation layout (:func:`agents.layout.layout`).
     features : {"all", "reference"}
 
     Returns
@@ -59,14 +42,14 @@ def feature_index(lay: dict[str, Any], features: str) -> np.ndarray:
         return np.arange(dim, dtype=np.int64)
     if features == "reference":
         return np.arange(OBS_LOOKAHEAD, dim, dtype=np.int64)  # lookahead and previous action
-    raise ValueError(f"features={features!r}; allowed: ['all', 'reference']")
+    raise ValueError(f"features={features!r}; allowed: {list(FEATURES)}")
 
 
 def model_features(features: str, critic_features: str) -> str:
     """Return what the SB3 model takes: the union of the actor's and the critic's views."""
     for name, v in (("features", features), ("critic_features", critic_features)):
-        if v not in ("all", "reference"):
-            raise ValueError(f"{name}={v!r}; allowed: ['all', 'reference']")
+        if v not in FEATURES:
+            raise ValueError(f"{name}={v!r}; allowed: {list(FEATURES)}")
     return "all" if "all" in (features, critic_features) else "reference"
 
 
@@ -82,12 +65,3 @@ def actor_positions(lay: dict[str, Any], features: str,
     if model_features(features, critic_features) == features:
         return None
     return feature_index(lay, features)  # the model takes the full observation
-
-
-def check_layout(expected: dict[str, Any], actual: dict[str, Any]) -> None:
-    """Raise a one-line ``ValueError`` if an agent's layout differs from an env's."""
-    diff = {k: (expected.get(k), actual.get(k)) for k in set(expected) | set(actual)
-            if expected.get(k) != actual.get(k)}
-    if diff:
-        parts = ", ".join(f"{k} {a!r} (agent) vs {b!r} (env)" for k, (a, b) in sorted(diff.items()))
-        raise ValueError(f"the agent was trained with another observation layout: {parts}")

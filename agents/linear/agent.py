@@ -1,0 +1,87 @@
+"""A linear residual agent: a base controller with a fitted linear law, and its file.
+
+The agent is one JSON file, ``linear.json``: the config, the law
+(:class:`baselines.LinearResidual`: base name and gains, weights, bound,
+lookahead) and the record of its fit and validation
+(:func:`agents.linear.train.train_linear` writes it). The law is a
+controller of the compiled loop (no torch), so running the agent costs what
+its base costs.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from agents.config import AgentConfig
+from baselines.linear_residual import LinearResidual
+
+__all__ = ["LinearAgent", "LINEAR_FILE", "FORMAT", "load_linear_agent", "law_from_dict",
+           "lookahead_offsets"]
+
+#: The file of a linear agent.
+LINEAR_FILE = "linear.json"
+#: Its format tag.
+FORMAT = "ztt-linear-agent/1"
+
+
+@dataclass
+class LinearAgent:
+    """A base controller with a fitted linear residual law.
+
+    Attributes
+    ----------
+    law : LinearResidual
+    config : AgentConfig
+    record : dict
+        The fit's and validation's record.
+    """
+
+    law: LinearResidual
+    config: AgentConfig
+    record: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        """A short label, e.g. ``"smc_ndo+linear"``."""
+        return self.law.name
+
+    def controller(self, dt: float = 1e-4) -> LinearResidual:
+        """Return the law (a controller of the compiled loop)."""
+        if abs(dt - self.law.dt) > 1e-15:
+            raise ValueError(f"the agent runs at dt={self.law.dt!r} s, not {dt!r} s")
+        return self.law
+
+
+def law_from_dict(data: dict[str, Any], config: AgentConfig) -> LinearResidual:
+    """Rebuild a law from :meth:`baselines.LinearResidual.to_dict` over ``config``'s base."""
+    return LinearResidual(config.controller(), data["weights"], data["scale"],
+                          data["lookahead"], data["squash"])
+
+
+def load_linear_agent(directory: Path) -> LinearAgent:
+    """Load ``directory/linear.json``.
+
+    Raises
+    ------
+    ValueError
+        An unreadable file or one of another format.
+    """
+    path = directory / LINEAR_FILE
+    try:
+        doc = json.loads(path.read_text())
+        if doc.get("format") != FORMAT:
+            raise ValueError(f"format {doc.get('format')!r}, not {FORMAT!r}")
+        config = AgentConfig.from_dict(doc["config"])
+        law = law_from_dict(doc["law"], config)
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"agent {str(directory)!r}: unreadable {LINEAR_FILE} ({exc})") from None
+    return LinearAgent(law, config, doc.get("record", {}))
+
+
+def lookahead_offsets(cfg: AgentConfig) -> tuple[int, ...]:
+    """Return the config's lookahead as the law's offsets [plant samples]."""
+    n_la, spacing = cfg.lookahead
+    return tuple(int(m * spacing * cfg.control_decimation) for m in range(1, n_la + 1))
