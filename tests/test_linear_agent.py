@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -90,3 +92,35 @@ def test_cli_train_defaults_to_the_linear_agent(tmp_path: Path,
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("ztt: error:") and "--force" in err and len(err.splitlines()) == 1
+
+
+#: Loads and runs a linear agent written to ``argv[1]``; prints the torch and SB3 modules
+#: it loaded.
+NO_TORCH = """
+import sys
+from pathlib import Path
+import numpy as np
+import agents, agents.config, agents.linear.agent, agents.linear.fit, agents.linear.train
+from agents.config import AgentConfig
+from agents.linear.agent import LinearAgent, lookahead_offsets, save_linear_agent
+from baselines import LinearResidual
+from ztt_env.references import make_reference
+cfg = AgentConfig(algo="linear")
+w = np.zeros((3, 5 + cfg.lookahead[0]))
+w[:, 5] = 0.1
+law = LinearResidual(cfg.controller(), w, 1.0, lookahead_offsets(cfg), "tanh")
+save_linear_agent(Path(sys.argv[1]), LinearAgent(law, cfg))
+agent = agents.load_agent(sys.argv[1])
+assert isinstance(agent, LinearAgent), type(agent)
+agents.simulate_agent(agent, make_reference("star", duration=0.05), seed=0)
+print(sorted(m for m in sys.modules if m.split(".")[0] in ("torch", "stable_baselines3")))
+"""
+
+
+def test_a_linear_agent_loads_and_runs_without_torch(tmp_path: Path) -> None:
+    """``import agents``, the linear room and ``agents.load_agent`` of a linear agent, then a
+    run of it, load neither torch nor stable-baselines3 (a fresh interpreter checks)."""
+    r = subprocess.run([sys.executable, "-c", NO_TORCH, str(tmp_path)], capture_output=True,
+                       text=True, check=False, cwd=Path(__file__).resolve().parents[1])
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip() == "[]"

@@ -16,10 +16,11 @@ from pathlib import Path
 from typing import Any
 
 from agents.config import AgentConfig
+from agents.json_files import write_json
 from baselines.linear_residual import LinearResidual
 
-__all__ = ["LinearAgent", "LINEAR_FILE", "FORMAT", "load_linear_agent", "law_from_dict",
-           "lookahead_offsets"]
+__all__ = ["LinearAgent", "LINEAR_FILE", "FORMAT", "save_linear_agent", "load_linear_agent",
+           "law_from_dict", "lookahead_offsets"]
 
 #: The file of a linear agent.
 LINEAR_FILE = "linear.json"
@@ -59,6 +60,16 @@ def law_from_dict(data: dict[str, Any], config: AgentConfig) -> LinearResidual:
     """Rebuild a law from :meth:`baselines.LinearResidual.to_dict` over ``config``'s base."""
     return LinearResidual(config.controller(), data["weights"], data["scale"],
                           data["lookahead"], data["squash"])
+
+
+def save_linear_agent(directory: str | Path, agent: LinearAgent) -> Path:
+    """Write ``agent`` as ``directory/linear.json`` (the directory created); return the file."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    doc = {"format": FORMAT, "config": agent.config.to_dict(), "law": agent.law.to_dict(),
+           "record": agent.record}
+    write_json(d / LINEAR_FILE, doc)
+    return d / LINEAR_FILE
 
 
 def load_linear_agent(directory: Path) -> LinearAgent:

@@ -10,23 +10,19 @@ switched off, and writes the agent (:mod:`agents.linear.agent`).
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from agents.config import AgentConfig
 from agents.curves import training_curves
 from agents.env_settings import resolve_settings
 from agents.hyper import fit_budget
-from agents.linear.agent import FORMAT, LINEAR_FILE, LinearAgent, lookahead_offsets
+from agents.linear.agent import LinearAgent, lookahead_offsets, save_linear_agent
 from agents.linear.fit import fit_linear_residual
 from agents.validation import Validator
 from baselines.linear_residual import LinearResidual
-from ztt_env.files import write_text_atomic
 from ztt_env.params import StageParams
 from ztt_env.protocol import reference_seeds, training_plants
 
@@ -105,16 +101,5 @@ def train_linear(cfg: AgentConfig, out: str | Path, *, log: Callable[[str], None
     record = {"validation": history, "best": entry, "fit": fit.to_dict(),
               "settings": settings, "wall_s": time.perf_counter() - t0, "command": command,
               "curves": {"n": n, "split": "train", "seed": cfg.seed}}
-    d = Path(out)
-    d.mkdir(parents=True, exist_ok=True)
-    doc = {"format": FORMAT, "config": cfg.to_dict(), "law": chosen.to_dict(), "record": record}
-    write_text_atomic(d / LINEAR_FILE, json.dumps(doc, indent=2, default=_jsonable) + "\n")
+    save_linear_agent(out, LinearAgent(chosen, cfg, record))
     return record
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    raise TypeError(f"{type(x).__name__} is not JSON-serialisable")

@@ -19,11 +19,11 @@ import numpy as np
 import torch as th
 
 from agents.config import AgentConfig
+from agents.json_files import write_json
 from agents.layout import check_layout, config_layout
 from agents.rl.features import feature_index, model_features
 from agents.rl.learners import load_model, set_torch_threads
 from baselines import Controller
-from ztt_env.files import write_text_atomic
 
 __all__ = ["ResidualAgent", "save_agent", "load_sb3_agent", "agent_document", "AGENT_FILE",
            "MODEL_FILE"]
@@ -136,7 +136,7 @@ def save_agent(directory: str | Path, model: Any, config: AgentConfig,
     model.save(tmp)
     os.replace(tmp, d / MODEL_FILE)
     doc = agent_document(config, env_settings, lay, record or {})
-    write_text_atomic(d / AGENT_FILE, json.dumps(doc, indent=2) + "\n")
+    write_json(d / AGENT_FILE, doc)
     return d
 
 

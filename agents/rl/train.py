@@ -30,8 +30,16 @@ from stable_baselines3.common.callbacks import BaseCallback
 from agents.config import AgentConfig
 from agents.env_settings import resolve_settings
 from agents.hyper import default_hyper, fit_budget
+from agents.json_files import as_json, write_json
 from agents.layout import env_layout
-from agents.rl.agent import AGENT_FILE, MODEL_FILE, ResidualAgent, agent_document, save_agent
+from agents.rl.agent import (
+    AGENT_FILE,
+    MODEL_FILE,
+    ResidualAgent,
+    agent_document,
+    load_sb3_agent,
+    save_agent,
+)
 from agents.rl.feedforward import FeedforwardFit, fit_feedforward, load_feedforward
 from agents.rl.learners import (
     ACTOR_SQUASH,
@@ -43,10 +51,8 @@ from agents.rl.learners import (
 from agents.rl.training_env import make_training_env
 from agents.rl.vec_env import native_env
 from agents.rollout import simulate_agent
-from agents.store import load_agent
 from agents.validation import Validator
 from ztt_env.console import Progress, log_stderr
-from ztt_env.files import write_text_atomic
 
 __all__ = ["train", "TrainResult", "resumed_config", "resume_seed"]
 
@@ -89,7 +95,7 @@ def _saved_config(out: Path) -> tuple[AgentConfig, dict[str, Any]]:
 
 def _as_json(cfg: AgentConfig) -> dict[str, Any]:
     """``cfg`` as it reads back from JSON (tuples as lists), for comparisons."""
-    return json.loads(json.dumps(cfg.to_dict(), default=_jsonable))
+    return as_json(cfg.to_dict())
 
 
 def resumed_config(out: str | Path, given: dict[str, Any]) -> AgentConfig:
@@ -241,7 +247,7 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
                "resumes": list(prior.get("resumes", [])),
                "feedforward": fit.to_dict() if fit is not None else prior.get("feedforward")}
     # keep the prior history (validation, best, wall time) until the next checkpoint
-    write_text_atomic(out / RUN_FILE, json.dumps({**prior, **run_doc}, indent=2) + "\n")
+    write_json(out / RUN_FILE, {**prior, **run_doc})
     tb = _tensorboard_dir(out)
     if resume:
         model = load_model(cfg, lay, out / CHECKPOINT / MODEL_FILE, env=env,
@@ -279,8 +285,8 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
         if hasattr(model, "save_replay_buffer"):
             model.save_replay_buffer(ck / "replay_buffer.pkl")
         rec = record(interrupted)
-        write_text_atomic(out / RUN_FILE, json.dumps({**run_doc, **rec}, indent=2) + "\n")
-        write_text_atomic(out / "validation.json", json.dumps(history, indent=2) + "\n")
+        write_json(out / RUN_FILE, {**run_doc, **rec})
+        write_json(out / "validation.json", history)
         _plot(history, list(validator.groups), out / "validation.png")
 
     def validate(stage: str = "rl", **extra: Any) -> None:
@@ -393,7 +399,7 @@ def _feedforward(cfg: AgentConfig, settings: dict[str, Any],
 def _finalise(out: Path, cfg: AgentConfig, settings: dict[str, Any], lay: dict[str, Any],
               rec: TrainResult, validator: Any) -> None:
     """Record, in the best agent's ``agent.json``, the run and a check RMSE to reproduce."""
-    agent = load_agent(out)
+    agent = load_sb3_agent(out)
     group = next(iter(validator.groups))
     ref = validator.groups[group][0]
     r = simulate_agent(agent, ref, seed=0)
@@ -406,12 +412,4 @@ def _finalise(out: Path, cfg: AgentConfig, settings: dict[str, Any], lay: dict[s
                     "units": ["um", "urad", "urad"]}
     rec["best_record"] = agent.record.get("best")
     doc = agent_document(agent.config, agent.env_settings, agent.layout, dict(rec))
-    write_text_atomic(out / AGENT_FILE, json.dumps(doc, indent=2, default=_jsonable) + "\n")
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    raise TypeError(f"not JSON-serialisable: {type(x).__name__}")
+    write_json(out / AGENT_FILE, doc)
