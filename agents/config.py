@@ -14,10 +14,8 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from baselines import GAINS, make_controller
-from ztt_env.validation import check_int
+from ztt_env.validation import check_int, check_per_axis
 
 __all__ = ["ALGOS", "BASES", "FEATURES", "INITS", "CURVES",
            "LOOKAHEAD_SAMPLES", "AgentConfig", "default_lookahead", "read_gains_file",
@@ -124,10 +122,11 @@ class AgentConfig:
         Plants stepped together in the native vector env.
     seed : int
         Seed of the learner and of the env streams.
-    residual_scale : tuple of 3 float or None
-        Effort of a full action per axis [effort units]; None:
-        :func:`agents.envs.default_bound` (the env's default for the base
-        controller, times :data:`agents.envs.BOUND_FACTOR` with ``init="lstsq"``).
+    residual_scale : float or tuple of 3 float or None
+        Effort of a full action per axis [effort units], >= 0 as the env
+        takes it (0: that axis has no residual); None:
+        :func:`agents.env_settings.default_bound` (the env's default for the base
+        controller, times :data:`agents.env_settings.BOUND_FACTOR` with ``init="lstsq"``).
     features : {"all", "reference"}
         What the policy sees: the whole observation (the default; with
         ``init="lstsq"`` the fit is then run in the loop and weighs each axis's
@@ -244,14 +243,9 @@ class AgentConfig:
         check_int("control_decimation", self.control_decimation, lo=1)
         _nonneg("rate_penalty", self.rate_penalty)
         _nonneg("action_penalty", self.action_penalty)
-        if self.residual_scale is not None:
-            rs = np.asarray(self.residual_scale, dtype=float)
-            if rs.ndim == 0:
-                rs = np.repeat(rs, 3)
-            if rs.shape != (3,) or not np.all(np.isfinite(rs)) or np.any(rs <= 0):
-                raise ValueError(f"residual_scale={self.residual_scale!r} must be 1 or 3 "
-                                 "finite values > 0 [effort units]")
-            object.__setattr__(self, "residual_scale", tuple(float(x) for x in rs))
+        if self.residual_scale is not None:  # the env's rule: 1 or 3 finite values >= 0
+            object.__setattr__(self, "residual_scale", check_per_axis(
+                "residual_scale", self.residual_scale, strictly_positive=False))
         if self.reward_weights is not None:
             object.__setattr__(self, "reward_weights",
                                tuple(float(x) for x in self.reward_weights))

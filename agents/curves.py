@@ -12,16 +12,19 @@ from __future__ import annotations
 from typing import Any
 
 from agents.config import AgentConfig
+from ztt_env.params import StageParams
 from ztt_env.protocol import (
     BANDS_WITH_MOVES,
     SPEED_BANDS,
     Band,
     band_references,
     random_references,
+    reference_seeds,
+    training_plants,
 )
 from ztt_env.references import Reference
 
-__all__ = ["curve_bands", "band_options", "training_curves"]
+__all__ = ["curve_bands", "band_options", "training_curves", "training_set"]
 
 
 def curve_bands(cfg: AgentConfig) -> tuple[Band, ...] | None:
@@ -55,3 +58,32 @@ def training_curves(cfg: AgentConfig, seeds: Any) -> list[Reference]:
                                **cfg.reference_options)
     return random_references("train", seeds, duration=cfg.episode_duration,
                              **cfg.reference_options)
+
+
+def training_set(cfg: AgentConfig, n: int, seed: int | None = None
+                 ) -> tuple[list[Reference], list[StageParams], list[int]]:
+    """Return the curves, plants and sensor-noise seeds a fit of ``cfg`` trains on.
+
+    Parameters
+    ----------
+    cfg : AgentConfig
+        Its curves (:func:`training_curves`) and ``randomize``.
+    n : int
+        Curves, >= 1.
+    seed : int, optional
+        Seed of the curves' and plants' draw (default ``cfg.seed``).
+
+    Returns
+    -------
+    refs : list of Reference
+        ``n`` train-split curves.
+    plants : list of StageParams
+        Training plants (:func:`ztt_env.protocol.training_plants`) with
+        ``randomize``, else the nominal plant ``n`` times.
+    noise_seeds : list of int
+        ``0 .. n-1``.
+    """
+    seed = cfg.seed if seed is None else int(seed)
+    refs = training_curves(cfg, reference_seeds("train", n, seed=seed))
+    plants = list(training_plants(n, seed=seed)) if cfg.randomize else [StageParams()] * n
+    return refs, plants, list(range(n))

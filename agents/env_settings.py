@@ -19,6 +19,7 @@ from agents.curves import band_options, curve_bands, training_curves
 from baselines import simulate_batch
 from ztt_env.envs.defaults import default_residual_scale
 from ztt_env.loop.features import ERROR_SCALE
+from ztt_env.metrics import ZERO_GUARD
 from ztt_env.params import RandomizationSpec
 from ztt_env.protocol import reference_seeds
 
@@ -53,7 +54,7 @@ def _base_reward_weights(cfg: AgentConfig) -> tuple[float, float, float]:
     for r in refs:
         ms += np.mean(simulate_batch(r, ctrl, seeds=0).rmse_true ** 2, axis=0)
     # the env's reward divides each axis by ERROR_SCALE² before weighting
-    w = 1.0 / np.maximum(ms / len(refs) / ERROR_SCALE**2, 1e-30)
+    w = 1.0 / np.maximum(ms / len(refs) / ERROR_SCALE**2, ZERO_GUARD)
     w = w / w.sum()
     return tuple(float(x) for x in w)  # type: ignore[return-value]
 

@@ -39,10 +39,12 @@ from agents import rollout  # rollout.simulate_agent_batch, looked up per call (
 from agents.config import AgentConfig
 from agents.curves import band_options, curve_bands
 from baselines import simulate_batch
+from ztt_env.metrics import ZERO_GUARD
 from ztt_env.protocol import random_references, reference_seeds
 from ztt_env.references import SHAPE_OPTIONS
 
-__all__ = ["SLOW_FACTOR", "FAST_FACTOR", "LIMIT", "GROUPS", "group_options", "Validator"]
+__all__ = ["SLOW_FACTOR", "FAST_FACTOR", "LIMIT", "GROUPS", "AXIS_NAMES", "group_options",
+           "axes_to_switch_off", "Validator"]
 
 #: The slow group's frequencies are the training spread's divided by this (``single``).
 SLOW_FACTOR = 10.0
@@ -54,6 +56,8 @@ LIMIT = 1.02
 GROUPS = ("train", "slow", "fast")
 #: Sensor-noise seed of the validation runs.
 NOISE_SEED = 0
+#: The axes' names in the validation lines.
+AXIS_NAMES = ("Z", "θx", "θy")
 
 
 def group_options(cfg: AgentConfig) -> dict[str, dict[str, Any]]:
@@ -67,6 +71,27 @@ def group_options(cfg: AgentConfig) -> dict[str, dict[str, Any]]:
         opt["max_freq"] = float(opt["max_freq"]) * f
         out[g] = opt
     return out
+
+
+def axes_to_switch_off(scores: dict[str, Any]) -> list[int]:
+    """Return the axes whose residual to switch off after a refused fit ([]: none).
+
+    A fit refused only on some axes (:meth:`Validator.score`'s ``harmed_axes``,
+    one or two of the three) is validated again with those axes' residuals at
+    zero: the other axes may gain without them.
+
+    Parameters
+    ----------
+    scores : dict
+        A result of :meth:`Validator.score`.
+
+    Returns
+    -------
+    list of int
+        The harmed axes, or [] if the fit was admissible or hurt every axis.
+    """
+    off = [int(a) for a in scores.get("harmed_axes", [])]
+    return off if not scores["admissible"] and 0 < len(off) < 3 else []
 
 
 class Validator:
@@ -127,7 +152,7 @@ class Validator:
         axes: dict[str, list[float]] = {}
         for g in names:
             m = len(self.groups[g])
-            ratio = rm[k:k + m] / np.maximum(self.base[g], 1e-30)  # (m, 3)
+            ratio = rm[k:k + m] / np.maximum(self.base[g], ZERO_GUARD)  # (m, 3)
             k += m
             out[g] = float(np.mean(ratio)) if np.all(np.isfinite(ratio)) else float("inf")
             # an axis with a non-finite ratio on any curve (a diverged run) scores inf
@@ -145,3 +170,21 @@ class Validator:
         out["admissible"] = bool(not out["harmed_axes"]
                                  and out["diverged"] == 0 and out["saturated_more"] == 0)
         return out
+
+    def describe(self, scores: dict[str, Any]) -> str:
+        """Return a result of :meth:`score` as one line (the score, each group's, a refusal).
+
+        Parameters
+        ----------
+        scores : dict
+            A result of :meth:`score`.
+
+        Returns
+        -------
+        str
+            E.g. ``"score 0.8123 (slow 0.7011, fast 0.9235, rejected, Z hurt)"``.
+        """
+        groups = ", ".join(f"{g} {scores[g]:.4f}" for g in self.groups)
+        hurt = "".join(f", {AXIS_NAMES[a]} hurt" for a in scores["harmed_axes"])
+        refused = "" if scores["admissible"] else ", rejected" + hurt
+        return f"score {scores['score']:.4f} ({groups}{refused})"

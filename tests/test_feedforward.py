@@ -19,7 +19,6 @@ from agents.rl.feedforward import (  # noqa: E402
     FeedforwardFit,
     _Curves,
     _InLoop,
-    _solve,
     fit_feedforward,
     load_feedforward,
     lookahead_features,
@@ -59,26 +58,6 @@ def test_lookahead_features_are_the_env_observation() -> None:
         obs, *_ = env.step(np.zeros((1, 3), dtype=np.float32))
     # held over each agent step
     assert np.array_equal(feats[10 * 7], feats[10 * 7 + 9])
-
-
-def test_solve_is_the_least_squares_solution() -> None:
-    """``_solve`` against numpy's lstsq on the stacked, weighted system."""
-    rng = np.random.default_rng(0)
-    curves = type("C", (), {})()
-    errors, columns, weights = [], [], []
-    for _ in range(3):
-        n = 50
-        errors.append(rng.normal(size=(n, 3)))
-        columns.append([rng.normal(size=(n, 3)) for _ in range(4)])
-        weights.append(rng.uniform(0.5, 2.0, 3))
-    curves.weight = weights
-    x = _solve(curves, errors, columns, ridge=0.0)
-    a = np.concatenate([np.stack([c * np.sqrt(w) for c in cols], -1).reshape(-1, 4)
-                        for cols, w in zip(columns, weights, strict=True)])
-    b = np.concatenate([(e * np.sqrt(w)).reshape(-1) for e, w in
-                        zip(errors, weights, strict=True)])
-    want, *_ = np.linalg.lstsq(a, -b, rcond=None)
-    np.testing.assert_allclose(x, want, rtol=1e-10, atol=1e-12)
 
 
 @pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
@@ -288,7 +267,7 @@ def test_bad_init_and_views_give_one_line_errors(tmp_path) -> None:
         AgentConfig(features="all", critic_features="reference")
     with pytest.raises(ValueError, match="at least 1 lookahead sample"):
         fit_feedforward(AgentConfig(lookahead=(0, 10)), n_curves=1)
-    with pytest.raises(ValueError, match=r"scale=\(1.0, -2.0, 3.0\) must be finite and > 0"):
+    with pytest.raises(ValueError, match=r"scale=\(1.0, -2.0, 3.0\) must be finite and >= 0"):
         fit_feedforward(AgentConfig(), scale=(1.0, -2.0, 3.0), n_curves=1)
     with pytest.raises(ValueError, match="needs a linear actor"):
         train(_cfg("sac", hyper={**SHORT, "actor_net": [8]}), tmp_path, progress=False,

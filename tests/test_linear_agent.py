@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from agents.config import AgentConfig
+from agents.least_squares import damped_step
 from agents.linear.agent import LINEAR_FILE, lookahead_offsets
 from agents.linear.fit import fit_linear_residual
 from agents.linear.train import train_linear
@@ -21,6 +22,25 @@ from ztt_env.protocol import random_references, reference_seeds, training_plants
 
 def _curves(split: str, n: int, duration: float = 0.3) -> list:
     return random_references(split, reference_seeds(split, n, seed=0), duration=duration)
+
+
+def test_damped_step_is_the_least_squares_solution() -> None:
+    """The fits' step without ridge or damping against numpy's lstsq on the stacked,
+    weighted system."""
+    rng = np.random.default_rng(0)
+    errors, columns, weights = [], [], []
+    for _ in range(3):
+        n = 50
+        errors.append(rng.normal(size=(n, 3)))
+        columns.append([rng.normal(size=(n, 3)) for _ in range(4)])
+        weights.append(rng.uniform(0.5, 2.0, 3))
+    x = damped_step(errors, columns, weights)
+    a = np.concatenate([np.stack([c * np.sqrt(w) for c in cols], -1).reshape(-1, 4)
+                        for cols, w in zip(columns, weights, strict=True)])
+    b = np.concatenate([(e * np.sqrt(w)).reshape(-1) for e, w in
+                        zip(errors, weights, strict=True)])
+    want, *_ = np.linalg.lstsq(a, -b, rcond=None)
+    np.testing.assert_allclose(x, want, rtol=1e-10, atol=1e-12)
 
 
 def test_fit_lowers_the_training_error_as_simulate_measures_it() -> None:
@@ -102,6 +122,7 @@ from pathlib import Path
 import numpy as np
 import agents, agents.config, agents.linear.agent, agents.linear.fit, agents.linear.train
 from agents.config import AgentConfig
+from agents.least_squares import damped_step
 from agents.linear.agent import LinearAgent, lookahead_offsets, save_linear_agent
 from baselines import LinearResidual
 from ztt_env.references import make_reference
@@ -124,3 +145,18 @@ def test_a_linear_agent_loads_and_runs_without_torch(tmp_path: Path) -> None:
                        text=True, check=False, cwd=Path(__file__).resolve().parents[1])
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.strip() == "[]"
+
+
+def test_residual_scale_follows_the_envs_rule() -> None:
+    """The config takes the bound the env takes: 1 or 3 finite values >= 0 (0: that axis
+    has no residual), and refuses what the env refuses."""
+    from ztt_env.envs import ZTTStageEnv
+
+    assert AgentConfig(residual_scale=0.5).residual_scale == (0.5, 0.5, 0.5)
+    assert AgentConfig(residual_scale=(0.0, 1.0, 2.0)).residual_scale == (0.0, 1.0, 2.0)
+    assert ZTTStageEnv(residual_scale=(0.0, 1.0, 2.0)).config.residual_scale == (0.0, 1.0, 2.0)
+    for bad in ((1.0, -1.0, 1.0), (1.0, 2.0), float("nan")):
+        with pytest.raises(ValueError, match="residual_scale="):
+            AgentConfig(residual_scale=bad)
+        with pytest.raises(ValueError, match="residual_scale="):
+            ZTTStageEnv(residual_scale=bad)

@@ -12,14 +12,15 @@ loop:
    axis counts by its error relative to the base's (``1 / mean(e_base²)``),
    as the §7 score counts it.
 2. Each Gauss-Newton step perturbs each weight in turn by
-   :data:`LOOKAHEAD_STEP` (lookahead weights) or :data:`FEEDBACK_STEP` (the
-   fed-back ones, whose loop is far more sensitive) divided by its input's
-   RMS on the base runs, runs every curve with the same sensor noise (common
-   random numbers, so the differences are the law's effect and not the
-   noise's), and solves the Levenberg-Marquardt-damped
-   (:data:`LM_DAMPING`) least-squares problem for the step.
-3. A line search over :data:`LINE_SEARCH` fractions of the step keeps the
-   best one if it lowers the objective; else the fit stops.
+   :data:`agents.least_squares.LOOKAHEAD_STEP` (lookahead weights) or
+   :data:`agents.least_squares.FEEDBACK_STEP` (the fed-back ones, whose loop
+   is far more sensitive) divided by its input's RMS on the base runs, runs
+   every curve with the same sensor noise (common random numbers, so the
+   differences are the law's effect and not the noise's), and solves the
+   Levenberg-Marquardt-damped (:data:`agents.least_squares.LM_DAMPING`)
+   least-squares problem for the step.
+3. A line search over :data:`agents.least_squares.LINE_SEARCH` fractions of
+   the step keeps the best one if it lowers the objective; else the fit stops.
 
 Every run is a compiled closed-loop batch (:class:`ztt_env.loop.LoopBatch`,
 one batch per curve with one member per weight set), so the fit needs no
@@ -37,6 +38,15 @@ from typing import Any
 
 import numpy as np
 
+from agents.hyper import INIT_ITERS
+from agents.least_squares import (
+    FEEDBACK_STEP,
+    LINE_SEARCH,
+    LOOKAHEAD_STEP,
+    error_ratio,
+    gauss_newton_step,
+    relative_weights,
+)
 from baselines.linear_residual import LinearResidual
 from ztt_env.loop import LoopBatch
 from ztt_env.loop import kernels as K
@@ -47,19 +57,8 @@ from ztt_env.plant.api import resolve_seeds
 from ztt_env.references import Reference
 from ztt_env.validation import check_int
 
-__all__ = ["LinearFit", "fit_linear_residual", "FEEDBACK_STEP", "LOOKAHEAD_STEP",
-           "LM_DAMPING", "LINE_SEARCH"]
+__all__ = ["LinearFit", "fit_linear_residual"]
 
-#: Finite-difference step of a lookahead weight: a pre-squash change of this RMS.
-LOOKAHEAD_STEP = 0.3
-#: Finite-difference step of a fed-back weight (error, velocity, effort, NDO estimate).
-FEEDBACK_STEP = 0.03
-#: Levenberg-Marquardt damping: this fraction of each normal-matrix diagonal entry.
-LM_DAMPING = 1e-3
-#: Fractions of the Gauss-Newton step the line search tries, largest first.
-LINE_SEARCH = (1.0, 0.5, 0.25, 0.125)
-#: Floor of a divisor that may be 0 (an axis with no error, an input that is always 0).
-TINY = 1e-300
 # input slots of the law's weights (baselines.linear_residual): error, velocity, base
 # effort, NDO estimate, bias, then the lookahead
 _ERR, _VEL, _UB, _DH, _N_FIXED = 0, 1, 2, 3, 5
@@ -169,35 +168,10 @@ class _Runs:
         return np.sqrt(sq[:, self.slots] / max(n, 1)).reshape(-1)
 
 
-def _ratio(errors: list[np.ndarray], weight: list[np.ndarray]) -> np.ndarray:
-    """Per axis, ``sqrt(mean over curves of mean(e²) / mean(e_base²))``, shape (3,)."""
-    return np.sqrt(np.mean([np.sum(e * e * w, axis=0) for e, w in
-                            zip(errors, weight, strict=True)], axis=0))
-
-
-def _step(errors: list[np.ndarray], columns: list[list[np.ndarray]],
-          weight: list[np.ndarray]) -> np.ndarray:
-    """Levenberg-Marquardt step ``x`` minimising ``Σ w |e + Σ_j x_j J_j|²`` over the curves."""
-    n_par = len(columns[0])
-    ata = np.zeros((n_par, n_par))
-    atb = np.zeros(n_par)
-    for e, cols, w in zip(errors, columns, weight, strict=True):
-        if not (np.all(np.isfinite(e)) and all(np.all(np.isfinite(c)) for c in cols)):
-            continue  # a run diverged: no linear information on this curve
-        a = np.stack([c * np.sqrt(w) for c in cols], axis=-1).reshape(-1, n_par)
-        b = (e * np.sqrt(w)).reshape(-1)
-        ata += a.T @ a
-        atb += a.T @ b
-    diag = np.diag(ata).copy()
-    reg = LM_DAMPING * np.diag(diag) + 1e-12 * max(float(diag.max(initial=0.0)), TINY) * np.eye(
-        n_par)
-    return np.linalg.solve(ata + reg, -atb)
-
-
 def fit_linear_residual(base: Controller, refs: Sequence[Reference],
                         plants: Sequence[StageParams], seeds: Sequence[int], *,
                         scale: Any, lookahead: Sequence[int], squash: str = "tanh",
-                        iters: int = 12,
+                        iters: int = INIT_ITERS,
                         log: Callable[[str], None] | None = None) -> LinearFit:
     """Fit a :class:`baselines.LinearResidual` over ``base`` in the loop (module docstring).
 
@@ -240,7 +214,7 @@ def fit_linear_residual(base: Controller, refs: Sequence[Reference],
         if not np.all(np.isfinite(e)):
             raise ValueError(f"the base controller diverged on training curve {i}: the linear "
                              "residual cannot be fitted on it")
-    weight = [1.0 / np.maximum(np.mean(e * e, axis=0), TINY) / len(e) for e in errs]
+    weight = relative_weights(errs)
     n_par = 3 * runs.n_in
     rms = runs.input_rms(base_runs)
     live = rms > 0.0  # an input that is always 0 gets no weight
@@ -248,28 +222,21 @@ def fit_linear_residual(base: Controller, refs: Sequence[Reference],
     is_la = np.tile([s >= _N_FIXED for s in runs.slots], 3)
     delta = np.where(is_la, LOOKAHEAD_STEP, FEEDBACK_STEP) / np.where(live, rms, 1.0)
     theta = np.zeros(n_par)
-    best = _ratio(errs, weight)
+    best = error_ratio(errs, weight)
     ratios, names = [best.tolist()], ["base"]
     say(f"linear residual: {len(idx)} weights, {len(refs)} training curves, up to "
         f"{iters + 1} steps of about {(len(idx) + len(LINE_SEARCH)) * len(refs)} runs each")
     for it in range(iters + 1):
-        cols_e = runs.errors([theta + delta[j] * np.eye(n_par)[j] for j in idx])
-        cols = [[(cols_e[c][i] - errs[i]) / delta[j] for c, j in enumerate(idx)]
-                for i in range(len(errs))]
-        step = np.zeros(n_par)
-        step[idx] = _step(errs, cols, weight)
-        trials = runs.errors([theta + f * step for f in LINE_SEARCH])
-        scores = [_ratio(t, weight) for t in trials]
-        k = int(np.argmin([np.mean(r * r) for r in scores]))
+        trial = gauss_newton_step(runs.errors, theta, delta, idx, errs, weight)
         name = "linear fit" if it == 0 else f"Gauss-Newton step {it}"
-        if not np.mean(scores[k] ** 2) < np.mean(best * best):
+        if not np.mean(trial.ratio ** 2) < np.mean(best * best):
             say(f"linear residual: step {it + 1}/{iters + 1} ({name}) does not lower the "
                 "error; stop")
             break
-        theta, errs, best = theta + LINE_SEARCH[k] * step, trials[k], scores[k]
+        theta, errs, best = trial.theta, trial.errors, trial.ratio
         ratios.append(best.tolist())
-        names.append(f"{name} x{LINE_SEARCH[k]}")
-        say(f"linear residual: step {it + 1}/{iters + 1} ({name}, x{LINE_SEARCH[k]}), error "
+        names.append(f"{name} x{trial.fraction}")
+        say(f"linear residual: step {it + 1}/{iters + 1} ({name}, x{trial.fraction}), error "
             f"{np.round(best, 3).tolist()} of the base ({time.perf_counter() - t0:.0f} s)")
     return LinearFit(law=runs.law(theta), ratio=ratios, n_curves=len(refs),
                      wall_s=time.perf_counter() - t0, steps=names)

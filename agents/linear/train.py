@@ -16,27 +16,15 @@ from pathlib import Path
 from typing import Any
 
 from agents.config import AgentConfig
-from agents.curves import training_curves
+from agents.curves import training_set
 from agents.env_settings import resolve_settings
 from agents.hyper import fit_budget
 from agents.linear.agent import LinearAgent, lookahead_offsets, save_linear_agent
 from agents.linear.fit import fit_linear_residual
-from agents.validation import Validator
+from agents.validation import Validator, axes_to_switch_off
 from baselines.linear_residual import LinearResidual
-from ztt_env.params import StageParams
-from ztt_env.protocol import reference_seeds, training_plants
 
 __all__ = ["train_linear"]
-
-AXIS_NAMES = ("Z", "θx", "θy")
-
-
-def _curves(cfg: AgentConfig, n: int) -> tuple[list[Any], list[StageParams], list[int]]:
-    seeds = reference_seeds("train", n, seed=cfg.seed)
-    refs = training_curves(cfg, seeds)
-    plants = training_plants(n, seed=cfg.seed) if cfg.randomize else [StageParams()] * n
-    return refs, list(plants), list(range(n))
-
 
 def _masked(law: LinearResidual, axes: list[int]) -> LinearResidual:
     w = law.weights.copy()
@@ -71,7 +59,7 @@ def train_linear(cfg: AgentConfig, out: str | Path, *, log: Callable[[str], None
     n, iters = fit_budget(cfg)
     settings = resolve_settings(cfg.replace(reward_weights=(1.0, 1.0, 1.0)))
     base = cfg.controller()
-    refs, plants, seeds = _curves(cfg, n)
+    refs, plants, seeds = training_set(cfg, n)
     fit = fit_linear_residual(base, refs, plants, seeds, scale=settings["residual_scale"],
                               lookahead=lookahead_offsets(cfg), squash="tanh", iters=iters,
                               log=log)
@@ -83,16 +71,13 @@ def train_linear(cfg: AgentConfig, out: str | Path, *, log: Callable[[str], None
         s = validator.score(LinearAgent(law, cfg))
         entry = {"stage": stage, **extra, **s, "wall_s": time.perf_counter() - t0}
         history.append(entry)
-        groups = ", ".join(f"{g} {s[g]:.4f}" for g in validator.groups)
-        hurt = "".join(f", {AXIS_NAMES[a]} hurt" for a in s["harmed_axes"])
-        log(f"validation ({stage}): score {s['score']:.4f} ({groups}"
-            f"{'' if s['admissible'] else ', rejected' + hurt})")
+        log(f"validation ({stage}): {validator.describe(s)}")
         return entry
 
     chosen = fit.law
     entry = validate(fit.law, "linear")
-    off = [int(a) for a in entry["harmed_axes"]]
-    if not entry["admissible"] and 0 < len(off) < 3:
+    off = axes_to_switch_off(entry)
+    if off:
         chosen = _masked(fit.law, off)
         entry = validate(chosen, "linear-masked", masked_axes=off)
     if not entry["admissible"]:

@@ -54,10 +54,18 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from agents.config import AgentConfig
-from agents.curves import training_curves
+from agents.curves import training_set
 from agents.env_settings import default_bound
 from agents.hyper import INIT_CURVES, INIT_ITERS
 from agents.layout import check_layout, config_layout
+from agents.least_squares import (
+    FEEDBACK_STEP,
+    LOOKAHEAD_STEP,
+    damped_step,
+    error_ratio,
+    gauss_newton_step,
+    relative_weights,
+)
 from agents.rl.features import feature_index
 from agents.rl.learners import ACTOR_SQUASH, actor_mean_layers, algo_name
 from agents.rollout import agent_residuals
@@ -71,14 +79,15 @@ from ztt_env.envs.layout import (
     lookahead_entry,
 )
 from ztt_env.loop.features import LOOKAHEAD_SCALE
-from ztt_env.params import StageParams
-from ztt_env.protocol import reference_seeds, training_plants
 from ztt_env.references import Reference
 from ztt_env.validation import check_choice, check_int, check_per_axis
 
 __all__ = ["FeedforwardFit", "lookahead_features", "observation_inputs", "fit_feedforward",
-           "load_feedforward"]
+           "load_feedforward", "OPEN_LOOP_LINE_SEARCH"]
 
+#: Fractions of a Gauss-Newton step of the feed-forward fit (``features="reference"``)
+#: tried in turn; the first that lowers the objective is kept.
+OPEN_LOOP_LINE_SEARCH = (1.0, 0.5, 0.25)
 
 
 @dataclass
@@ -217,22 +226,17 @@ class _Curves:
     """The training curves, plants and noise seeds of a fit, with the base runs."""
 
     def __init__(self, cfg: AgentConfig, n_curves: int, seed: int) -> None:
-        seeds = reference_seeds("train", n_curves, seed=seed)
-        self.refs = training_curves(cfg, seeds)
-        self.plants = (training_plants(n_curves, seed=seed) if cfg.randomize
-                       else [StageParams()] * n_curves)
-        self.noise = list(range(n_curves))
+        self.refs, self.plants, self.noise = training_set(cfg, n_curves, seed)
         self.ctrl = cfg.controller()
         self.cfg = cfg
         self.base = [self.error(i, None) for i in range(n_curves)]
         for i, e in enumerate(self.base):
             if not np.all(np.isfinite(e)):
                 raise ValueError(f"the base controller diverged on training curve {i} (reference "
-                                 f"seed {int(seeds[i])}): a feed-forward cannot be fitted on "
-                                 "it; use init 'zero' (--init zero)")
+                                 f"seed {self.refs[i].info['seed']}): a feed-forward cannot be "
+                                 "fitted on it; use init 'zero' (--init zero)")
         # each curve and axis counts by its error relative to the base's
-        self.weight = [1.0 / np.maximum(np.mean(e * e, axis=0), 1e-300) / len(e)
-                       for e in self.base]
+        self.weight = relative_weights(self.base)
 
     @cached_property
     def feats(self) -> list[np.ndarray]:
@@ -255,38 +259,7 @@ class _Curves:
 
     def ratio(self, errors: list[np.ndarray]) -> np.ndarray:
         """Per axis, ``sqrt(mean over curves of mean(e²) / mean(e_base²))``, shape (3,)."""
-        return np.sqrt(np.mean([np.sum(e * e * w, axis=0) for e, w in
-                                zip(errors, self.weight, strict=True)], axis=0))
-
-
-def _solve(curves: _Curves, errors: list[np.ndarray], columns: list[list[np.ndarray]],
-           ridge: float, damping: float = 0.0) -> np.ndarray:
-    """Ridge least squares: the step ``x`` minimising ``Σ w |e + Σ_j x_j Δe_j|²``.
-
-    ``ridge`` adds that fraction of the normal matrix's mean diagonal to every
-    diagonal entry; ``damping`` that fraction of each entry's own diagonal
-    (Levenberg-Marquardt, for columns of very different sizes).
-    """
-    n_par = len(columns[0])
-    ata = np.zeros((n_par, n_par))
-    atb = np.zeros(n_par)
-    used = 0
-    for e, cols, w in zip(errors, columns, curves.weight, strict=True):
-        if not (np.all(np.isfinite(e)) and all(np.all(np.isfinite(c)) for c in cols)):
-            continue  # a run diverged: no linear information on this curve
-        used += 1
-        a = np.stack([c * np.sqrt(w) for c in cols], axis=-1).reshape(-1, n_par)
-        b = (e * np.sqrt(w)).reshape(-1)
-        ata += a.T @ a
-        atb += a.T @ b
-    if used == 0:
-        return np.zeros(n_par)
-    lam = ridge * max(float(np.trace(ata)) / n_par, 1e-300)
-    reg = lam * np.eye(n_par)
-    if damping > 0.0:
-        diag = np.diag(ata).copy()
-        reg += damping * np.diag(diag) + 1e-12 * max(float(diag.max()), 1e-300) * np.eye(n_par)
-    return np.linalg.solve(ata + reg, -atb)
+        return error_ratio(errors, self.weight)
 
 
 def _columns(curves: _Curves, i: int, e: np.ndarray, residual: np.ndarray,
@@ -415,12 +388,12 @@ def _fit_in_loop(cfg: AgentConfig, curves: _Curves, s: np.ndarray, squash: str, 
 
     The policy feeds the measured error back, so the closed loop's response to
     a weight is not a fixed regressor: each step perturbs each weight in turn
-    (by 0.3 / its input's RMS on the lookahead, 0.03 / RMS on the feedback
-    entries, whose loop is far more sensitive: a pre-squash change of RMS 0.3
-    or 0.03), runs every curve in
-    the loop, and solves the Levenberg-Marquardt-damped least-squares problem;
-    a line search over 1, 1/2, 1/4, 1/8 of the step keeps the best fraction
-    if it lowers the objective. The first step, from zero, is the "linear fit".
+    (by :data:`agents.least_squares.LOOKAHEAD_STEP` / its input's RMS on the
+    lookahead, :data:`agents.least_squares.FEEDBACK_STEP` / RMS on the feedback
+    entries, whose loop is far more sensitive), runs every curve in the loop,
+    and solves the Levenberg-Marquardt-damped least-squares problem; a line
+    search over :data:`agents.least_squares.LINE_SEARCH` fractions of the step
+    keeps the best one if it lowers the objective. The first step, from zero, is the "linear fit".
 
     Returns
     -------
@@ -442,28 +415,21 @@ def _fit_in_loop(cfg: AgentConfig, curves: _Curves, s: np.ndarray, squash: str, 
     rms_p = np.array([rms[j] for k in range(3) for j in loop.inputs[k]])
     live = rms_p > 0.0  # an entry that is always 0 (e.g. base "none") gets no weight
     idx = np.flatnonzero(live)
-    delta = np.where(is_la, 0.3, 0.03) / np.where(live, rms_p, 1.0)
+    delta = np.where(is_la, LOOKAHEAD_STEP, FEEDBACK_STEP) / np.where(live, rms_p, 1.0)
     best = curves.ratio(errs)
     ratios = [best.tolist()]
     peak = np.zeros(3)
     for it in range(iters + 1):
-        cols_e, _ = loop.errors([theta + delta[j] * np.eye(n_par)[j] for j in idx])
-        cols = [[(cols_e[c][i] - errs[i]) / delta[j] for c, j in enumerate(idx)]
-                for i in range(len(errs))]
-        step = np.zeros(n_par)
-        step[idx] = _solve(curves, errs, cols, 0.0, damping=1e-3)
-        fracs = (1.0, 0.5, 0.25, 0.125)
-        trials, _ = loop.errors([theta + f * step for f in fracs])  # sets loop.peaks
-        scores = [curves.ratio(t) for t in trials]
-        k = int(np.argmin([np.mean(r * r) for r in scores]))
+        trial = gauss_newton_step(lambda thetas: loop.errors(thetas)[0], theta, delta, idx, errs,
+                                  curves.weight)
         name = "linear fit" if it == 0 else f"Gauss-Newton step {it}"
-        if not np.mean(scores[k] ** 2) < np.mean(best * best):
+        if not np.mean(trial.ratio ** 2) < np.mean(best * best):
             say(f"feed-forward: {name} does not lower the error; stop")
             break
-        theta, errs, best = theta + fracs[k] * step, trials[k], scores[k]
-        peak = loop.peaks[k]
+        theta, errs, best = trial.theta, trial.errors, trial.ratio
+        peak = loop.peaks[trial.index]  # the line search's runs were the last ones
         ratios.append(best.tolist())
-        say(f"feed-forward: {name} (x{fracs[k]}, in the loop), error "
+        say(f"feed-forward: {name} (x{trial.fraction}, in the loop), error "
             f"{np.round(best, 3).tolist()} of the base on {len(errs)} training curves")
     return theta.reshape(3, loop.n_in), loop.inputs, peak, ratios
 
@@ -484,7 +450,7 @@ def fit_feedforward(cfg: AgentConfig, *, scale: Any = None, squash: str = "tanh"
         Base controller, curves (``episode_duration``, ``reference_options``,
         ``randomize``), ``lookahead`` and ``control_decimation``.
     scale : array_like of 3 float, optional
-        The bound [effort units], finite and > 0; None:
+        The bound [effort units], finite and >= 0 (0: that axis has no residual); None:
         :func:`agents.envs.default_bound`.
     squash : {"tanh", "clip"}
         The actor's squashing function (SAC, TD3: tanh; PPO: clip).
@@ -516,7 +482,7 @@ def fit_feedforward(cfg: AgentConfig, *, scale: Any = None, squash: str = "tanh"
         raise ValueError(f"lookahead={tuple(cfg.lookahead)!r}: the least-squares fit needs at "
                          "least 1 lookahead sample; use init 'zero' (--init zero)")
     if scale is not None:
-        s = np.asarray(check_per_axis("scale", scale))  # [effort units]
+        s = np.asarray(check_per_axis("scale", scale, strictly_positive=False))  # [effort units]
     t0 = time.perf_counter()
     seed = cfg.seed if seed is None else int(seed)
     curves = _Curves(cfg, n_curves, seed)
@@ -539,10 +505,11 @@ def fit_feedforward(cfg: AgentConfig, *, scale: Any = None, squash: str = "tanh"
     zero = [np.zeros_like(f[:, :, 0]) for f in curves.feats]
     cols = [_columns(curves, i, curves.base[i], zero[i], np.broadcast_to(s0, zero[i].shape))
             for i in range(n_curves)]
-    w_eff = s0[:, None] * _solve(curves, curves.base, cols, ridge).reshape(3, n_la)
+    w_eff = s0[:, None] * damped_step(curves.base, cols, curves.weight,
+                                      ridge=ridge).reshape(3, n_la)
     if scale is None:
         s = np.asarray(default_bound(cfg.replace(init="lstsq")), dtype=float)
-    w = w_eff / s[:, None]
+    w = np.divide(w_eff, s[:, None], out=np.zeros_like(w_eff), where=s[:, None] > 0.0)
 
     def run(weights: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
         errs, resid, gains = [], [], []
@@ -561,8 +528,8 @@ def fit_feedforward(cfg: AgentConfig, *, scale: Any = None, squash: str = "tanh"
     # 2. Gauss-Newton steps through the squash and the plant's nonlinearities
     for it in range(iters):
         cols = [_columns(curves, i, errs[i], resid[i], gains[i]) for i in range(n_curves)]
-        step = _solve(curves, errs, cols, ridge).reshape(3, n_la)
-        for frac in (1.0, 0.5, 0.25):
+        step = damped_step(errs, cols, curves.weight, ridge=ridge).reshape(3, n_la)
+        for frac in OPEN_LOOP_LINE_SEARCH:
             trial = run(w + frac * step)
             r = curves.ratio(trial[0])
             if np.mean(r * r) < np.mean(best * best):

@@ -51,7 +51,7 @@ from agents.rl.learners import (
 from agents.rl.training_env import make_training_env
 from agents.rl.vec_env import native_env
 from agents.rollout import simulate_agent
-from agents.validation import Validator
+from agents.validation import AXIS_NAMES, Validator, axes_to_switch_off
 from ztt_env.console import Progress, log_stderr
 
 __all__ = ["train", "TrainResult", "resumed_config", "resume_seed"]
@@ -60,7 +60,6 @@ CHECKPOINT = "checkpoint"
 RUN_FILE = "run.json"
 #: Stage name of the fit validated with the axes it hurt switched off.
 MASKED_STAGE = "feedforward-masked"
-AXIS_NAMES = ("Z", "θx", "θy")
 
 
 class TrainResult(dict):
@@ -305,10 +304,7 @@ def train(cfg: AgentConfig | None, out: str | Path, *, force: bool = False, resu
             save_agent(out, model, cfg, settings, lay, record(False))
         state["note"] = (f"val {s['score']:.3f} (best {state['best']['score']:.3f})"
                          if state["best"] else f"val {s['score']:.3f}")
-        groups = ", ".join(f"{g} {s[g]:.4f}" for g in validator.groups)
-        hurt = "".join(f", {AXIS_NAMES[a]} hurt" for a in s["harmed_axes"])
-        log(f"validation at {entry['steps']} steps ({stage}): score {s['score']:.4f} ({groups}"
-            f"{'' if s['admissible'] else ', rejected' + hurt})")
+        log(f"validation at {entry['steps']} steps ({stage}): {validator.describe(s)}")
         checkpoint()
 
     class _Loop(BaseCallback):
@@ -371,16 +367,13 @@ def _axes_to_mask(history: list[dict[str, Any]]) -> list[int]:
     """Return the axes whose fitted residual to switch off ([]: none, or done already).
 
     When the fit's checkpoint is the latest and was refused only on some axes
-    (:class:`agents.validation.Validator`'s ``harmed_axes``, one or two of the
-    three), the fit is validated again with those axes' weights at zero: a
-    second checkpoint, admissible if the other axes gain without them. RL
-    then starts from it.
+    (:func:`agents.validation.axes_to_switch_off`), the fit is validated again
+    with those axes' weights at zero: a second checkpoint, admissible if the
+    other axes gain without them. RL then starts from it.
     """
     if not history or history[-1].get("stage") != "feedforward":
         return []
-    last = history[-1]
-    off = [int(a) for a in last.get("harmed_axes", [])]
-    return off if not last["admissible"] and 0 < len(off) < 3 else []
+    return axes_to_switch_off(history[-1])
 
 
 def _feedforward(cfg: AgentConfig, settings: dict[str, Any],
