@@ -366,7 +366,7 @@ def test_train_writes_the_best_agent_and_resumes(tmp_path: Path,
     assert [h["steps"] for h in rec2["validation"]][:len(rec["validation"])] == \
         [h["steps"] for h in rec["validation"]]
     # the resumed env streams are not the run's first ones (cfg.seed), but derived ones
-    from agents.rl.train import resume_seed
+    from agents.rl.runs import resume_seed
 
     run = json.loads((tmp_path / "run.json").read_text())
     assert run["resumes"] == [{"steps": rec["steps"], "env_seed": resume_seed(0, rec["steps"])}]

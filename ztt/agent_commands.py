@@ -34,7 +34,7 @@ LINEAR_FIT_S_PER_CURVE_S = 0.5
 
 def _resumed(out: Path, given: dict[str, Any]) -> Any:
     """Return the config to resume the SB3 run in ``out`` with (``resumed_config``)."""
-    from agents.rl.train import resumed_config  # a run to resume is an SB3 one: the rl extra
+    from agents.rl.runs import resumed_config  # a run to resume is an SB3 one: the rl extra
 
     return resumed_config(out, given)
 

@@ -9,6 +9,8 @@
 - :mod:`agents.rl.learners`: SAC, TD3 and PPO whose residual is zero as built;
 - :mod:`agents.rl.feedforward`: the least-squares fit the actor starts from;
 - :mod:`agents.rl.agent`: a trained SB3 agent and its files;
+- :mod:`agents.rl.runs`: a training run's directory (its files, resuming);
+- :mod:`agents.rl.figures`: the validation curve's figure;
 - :mod:`agents.rl.train`: the training loop (validation, checkpoints, best agent).
 
 These modules import SB3 and torch; ``import agents.rl`` alone does not.
