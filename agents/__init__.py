@@ -3,12 +3,14 @@
 The package is split by job:
 
 - shared by every agent (no torch): :mod:`agents.config` (what defines a
-  run), :mod:`agents.hyper` (the learners' defaults), :mod:`agents.curves`
-  (training curves), :mod:`agents.env_settings` (the env an agent trains
-  on), :mod:`agents.layout` (the observation layout signature),
-  :mod:`agents.rollout` (an agent's closed-loop runs),
-  :mod:`agents.validation` (scores on the validation curves) and
-  :mod:`agents.store` (loading either kind of agent);
+  run), :mod:`agents.hyper` (the learners' defaults and the fit's budget),
+  :mod:`agents.curves` (training curves), :mod:`agents.env_settings` (the
+  env an agent trains on), :mod:`agents.layout` (the observation layout
+  signature), :mod:`agents.least_squares` (the fits' damped least-squares
+  step), :mod:`agents.rollout` (an agent's closed-loop runs),
+  :mod:`agents.validation` (scores on the validation curves),
+  :mod:`agents.json_files` (the JSON records) and :mod:`agents.store`
+  (loading either kind of agent);
 - :mod:`agents.linear`: the linear residual law fitted in the compiled loop
   (``ztt train``'s default; no torch);
 - :mod:`agents.rl`: the SB3 learners, their env adapter and training loop

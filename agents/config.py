@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from baselines import GAINS, make_controller
+from baselines import GAINS, Controller, make_controller
 from ztt_env.validation import check_int, check_per_axis
 
 __all__ = ["ALGOS", "BASES", "FEATURES", "INITS", "CURVES",
@@ -22,11 +22,11 @@ __all__ = ["ALGOS", "BASES", "FEATURES", "INITS", "CURVES",
            "base_controller"]
 
 #: Algorithms by name: the SB3 learners and ``"linear"``, the fitted linear residual law
-#: alone (:mod:`agents.linear_agent`, the default of ``ztt train``).
+#: alone (:mod:`agents.linear.train`, the default of ``ztt train``).
 ALGOS: tuple[str, ...] = ("sac", "td3", "ppo", "linear")
 #: Base controllers by name (``"none"``: the agent is the whole controller).
 BASES: tuple[str, ...] = ("smc_ndo", "smc", "pid", "none")
-#: Observation feature sets the policy sees (see :mod:`agents.features`).
+#: Observation feature sets the policy sees (see :mod:`agents.rl.features`).
 FEATURES: tuple[str, ...] = ("all", "reference")
 #: Training/validation curve families (see :mod:`agents.validation`).
 CURVES: tuple[str, ...] = ("bands+moves", "bands", "single")
@@ -34,7 +34,7 @@ CURVES: tuple[str, ...] = ("bands+moves", "bands", "single")
 #: the agent's rate (``control_decimation``).
 LOOKAHEAD_SAMPLES: int = 100
 #: Initialisations of the actor before RL: ``"zero"`` (the base alone) or ``"lstsq"`` (a
-#: linear policy fitted by least squares on training curves, :mod:`agents.feedforward`).
+#: linear policy fitted by least squares on training curves, :mod:`agents.rl.feedforward`).
 INITS: tuple[str, ...] = ("lstsq", "zero")
 
 
@@ -99,7 +99,8 @@ def read_gains_file(path: str | Path, base: str) -> dict[str, Any]:
     return gains
 
 
-def base_controller(base: str, gains: dict[str, Any] | None = None, dt: float = 1e-4) -> Any:
+def base_controller(base: str, gains: dict[str, Any] | None = None,
+                    dt: float = 1e-4) -> Controller:
     """Build the base :class:`baselines.Controller` (paper gains unless ``gains``)."""
     return make_controller(base, gains if base != "none" else None, dt=dt)
 
@@ -139,11 +140,11 @@ class AgentConfig:
         see), ``features`` for PPO (whose shared extractor takes one view).
     init : {"lstsq", "zero"}
         The actor before RL: a linear policy fitted by least squares on
-        training curves (:mod:`agents.feedforward`: in the loop with
+        training curves (:mod:`agents.rl.feedforward`: in the loop with
         ``features="all"``, a feed-forward of the lookahead with
         ``"reference"``; needs a linear actor), or zero
         (the base alone). Either way the agent as built is exactly zero; the
-        fit is the first stage of :func:`agents.train.train`.
+        fit is the first stage of :func:`agents.rl.train.train`.
     curves : {"bands+moves", "bands", "single"}
         Curves of the least-squares fit, the reward weights, the RL stage's
         episodes and validation: ``"bands"``, a curve in each speed band of
@@ -154,7 +155,7 @@ class AgentConfig:
         ``"single"``, all drawn with ``reference_options``.
     relative_reward : bool
         Pay the reward relative to the base controller's on the same curve,
-        plant and sensor noise (:class:`agents.wrappers.ResidualShaping`): the
+        plant and sensor noise (:class:`agents.rl.shaping.ResidualShaping`): the
         error no action changes is taken out of the critic's targets.
     rate_penalty, action_penalty : float
         Reward penalties on ``|a_t - a_{t-1}|²`` and ``|a_t|²`` (actions in [-1, 1]).
@@ -265,7 +266,7 @@ class AgentConfig:
             return self.critic_features
         return self.features if self.algo == "ppo" else "all"
 
-    def controller(self, dt: float = 1e-4) -> Any:
+    def controller(self, dt: float = 1e-4) -> Controller:
         """Return the base :class:`baselines.Controller`."""
         return base_controller(self.base, self.gains, dt)
 

@@ -11,10 +11,13 @@ module, which imports both, is reached through the package's lazy names
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import agents
-from agents.linear.agent import LINEAR_FILE, load_linear_agent
+from agents.linear.agent import LINEAR_FILE, LinearAgent, load_linear_agent
+
+if TYPE_CHECKING:  # the annotation only: agents.rl.agent imports torch
+    from agents.rl.agent import ResidualAgent
 
 __all__ = ["default_agent_path", "load_agent"]
 
@@ -24,7 +27,7 @@ def default_agent_path() -> Path:
     return Path(__file__).resolve().parent / "data" / "default"
 
 
-def load_agent(path: str | Path) -> Any:
+def load_agent(path: str | Path) -> LinearAgent | ResidualAgent:
     """Load an agent: a directory of ``ztt train``, or ``"default"`` (the shipped one).
 
     A directory with ``linear.json`` holds a linear residual law

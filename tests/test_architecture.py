@@ -270,3 +270,51 @@ def test_the_command_line_parser_loads_no_heavy_package() -> None:
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
                        check=False)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+#: The rooms of ``agents`` (docs/architecture.md): the packages ``agents.linear`` and
+#: ``agents.rl``, and the shared modules beside them.
+AGENTS_ROOMS = ("agents.linear", "agents.rl")
+#: What each room of ``agents`` may import of the others (besides itself and the shared
+#: modules), and the shared module that may import a room.
+AGENTS_ALLOWED: dict[str, set[str]] = {"shared": set(), "agents.linear": set(),
+                                       "agents.rl": set()}
+AGENTS_SHARED_ABOVE = {"agents.store": {"agents.linear"}}
+#: The packages only ``agents.rl`` imports (a linear agent runs without them).
+RL_ONLY = ("torch", "stable_baselines3")
+
+
+def _agents_room(module: str) -> str:
+    return next((r for r in AGENTS_ROOMS if module == r or module.startswith(r + ".")), "shared")
+
+
+def _module_level_imports(path: Path) -> list[tuple[str, int]]:
+    """The imports at the top level of one file (any package): (what it imports, line)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    out = []
+    for node in tree.body:
+        if isinstance(node, ast.Import):
+            out += [(a.name, node.lineno) for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level:
+            out.append((node.module or "", node.lineno))
+    return out
+
+
+def test_the_rooms_of_agents_import_as_documented() -> None:
+    """``agents.linear`` and ``agents.rl`` do not import each other, the shared modules
+    neither (but ``agents.store``: ``agents.linear``), and only ``agents.rl`` imports torch
+    or stable-baselines3 at module level."""
+    bad = []
+    for m, p in _modules().items():
+        if room(m) != "agents" or _pending(m):
+            continue
+        own = _agents_room(m)
+        allowed = AGENTS_ALLOWED[own] | AGENTS_SHARED_ABOVE.get(m, set())
+        for target, line, _ in project_imports(p, m):
+            other = _agents_room(target) if room(target) == "agents" else "shared"
+            if other not in ("shared", own) and other not in allowed:
+                bad.append(f"{p.relative_to(ROOT)}:{line} ({own}) imports {target} ({other})")
+        if own != "agents.rl":
+            bad += [f"{p.relative_to(ROOT)}:{line} imports {t} outside agents.rl"
+                    for t, line in _module_level_imports(p) if _names(t, RL_ONLY)]
+    assert not bad, "\n".join(bad)

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
 
 from agents.config import AgentConfig
 from agents.json_files import write_json
@@ -52,7 +53,7 @@ class ResidualAgent:
         Training record (validation history, wall time, check RMSE, ...).
     """
 
-    model: Any
+    model: BaseAlgorithm
     config: AgentConfig
     env_settings: dict[str, Any]
     layout: dict[str, Any]
@@ -126,7 +127,7 @@ def agent_document(config: AgentConfig, env_settings: dict[str, Any], lay: dict[
             "env_settings": env_settings, "layout": lay, "record": record}
 
 
-def save_agent(directory: str | Path, model: Any, config: AgentConfig,
+def save_agent(directory: str | Path, model: BaseAlgorithm, config: AgentConfig,
                env_settings: dict[str, Any], lay: dict[str, Any],
                record: dict[str, Any] | None = None) -> Path:
     """Write ``model.zip`` and ``agent.json`` into ``directory``; return it."""

@@ -10,7 +10,7 @@ on a set of training curves a least-squares problem, solved here directly
 instead of by a critic's gradient:
 
 1. On ``n_curves`` ``random`` curves of the train split (docs/model.md §7;
-   with bands, :func:`agents.envs.curve_bands`, a curve in each band in
+   with bands, :func:`agents.curves.curve_bands`, a curve in each band in
    turn), on training plants and with sensor noise, run the base alone, then
    once per feature column with that column as the residual
    (``baselines.simulate``, ``residual=``); the differences are the regressors.
@@ -18,8 +18,8 @@ instead of by a critic's gradient:
    unit feature] that minimise the true-pose error, each curve and axis
    weighted by ``1 / e_base²`` (its error relative to the base, as the §7
    score counts it).
-3. The bound: unless given, :func:`agents.envs.default_bound`
-   (:data:`agents.envs.BOUND_FACTOR` times the env's per-base default; the
+3. The bound: unless given, :func:`agents.env_settings.default_bound`
+   (:data:`agents.env_settings.BOUND_FACTOR` times the env's per-base default; the
    largest residual the fit asks for on the training curves is recorded as
    ``peak``).
 4. Gauss-Newton steps through the squashing function (``tanh`` for SAC and
@@ -290,7 +290,7 @@ def observation_inputs(lay: dict[str, Any]) -> list[list[int]]:
     Parameters
     ----------
     lay : dict
-        The env's observation layout (:func:`agents.features.layout`).
+        The env's observation layout (:func:`agents.layout.layout`).
 
     Returns
     -------
@@ -451,7 +451,7 @@ def fit_feedforward(cfg: AgentConfig, *, scale: Any = None, squash: str = "tanh"
         ``randomize``), ``lookahead`` and ``control_decimation``.
     scale : array_like of 3 float, optional
         The bound [effort units], finite and >= 0 (0: that axis has no residual); None:
-        :func:`agents.envs.default_bound`.
+        :func:`agents.env_settings.default_bound`.
     squash : {"tanh", "clip"}
         The actor's squashing function (SAC, TD3: tanh; PPO: clip).
     n_curves : int
@@ -556,7 +556,7 @@ def load_feedforward(model: BaseAlgorithm, fit: FeedforwardFit, lay: dict[str, A
         A learner with a linear actor (``actor_net: []``) over ``features``.
     fit : FeedforwardFit
     lay : dict
-        The env's observation layout (:func:`agents.features.layout`).
+        The env's observation layout (:func:`agents.layout.layout`).
     features : {"all", "reference"}
         The observation entries the policy sees.
 
