@@ -103,13 +103,15 @@ def test_missing_rl_extra_errors_in_one_line(tmp_path: Path, monkeypatch: pytest
 
 
 def test_bench_without_agent_does_not_import_agents() -> None:
-    """``agents``, SB3 and torch load only for ``--agent`` (a fresh interpreter checks)."""
+    """An agent's modules, SB3 and torch load only for ``--agent`` (a fresh interpreter
+    checks; the parser reads the choices of ``agents.config``)."""
     import subprocess
     import sys
 
     code = ("import sys; from ztt.experiments import bench; from ztt import cli; "
             "cli.build_parser(); "
             "print(sorted(m for m in sys.modules if m.split('.')[0] in "
-            "('torch', 'stable_baselines3', 'agents')))")
+            "('torch', 'stable_baselines3') or m in ('agents.store', 'agents.rollout') "
+            "or m.startswith('agents.rl')))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout.strip() == "[]"
