@@ -14,27 +14,19 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from baselines import GAINS, Controller, make_controller
+from ztt_env.validation import check_int, check_per_axis
 
-from ztt_env.validation import check_int
-
-__all__ = ["INIT_CURVES", "INIT_ITERS", "ALGOS", "BASES", "FEATURES", "INITS", "CURVES",
+__all__ = ["ALGOS", "BASES", "FEATURES", "INITS", "CURVES",
            "LOOKAHEAD_SAMPLES", "AgentConfig", "default_lookahead", "read_gains_file",
            "base_controller"]
 
-#: Default number of training curves (and plants) of the fit.
-INIT_CURVES = 48
-#: Default number of Gauss-Newton steps after the linear fit (chosen on validation with the
-#: agent at the plant's rate: 12 steps 0.570, 6 steps 0.631; docs/agents.md).
-INIT_ITERS = 12
-
-
 #: Algorithms by name: the SB3 learners and ``"linear"``, the fitted linear residual law
-#: alone (:mod:`agents.linear_agent`, the default of ``ztt train``).
+#: alone (:mod:`agents.linear.train`, the default of ``ztt train``).
 ALGOS: tuple[str, ...] = ("sac", "td3", "ppo", "linear")
 #: Base controllers by name (``"none"``: the agent is the whole controller).
 BASES: tuple[str, ...] = ("smc_ndo", "smc", "pid", "none")
-#: Observation feature sets the policy sees (see :mod:`agents.features`).
+#: Observation feature sets the policy sees (see :mod:`agents.rl.features`).
 FEATURES: tuple[str, ...] = ("all", "reference")
 #: Training/validation curve families (see :mod:`agents.validation`).
 CURVES: tuple[str, ...] = ("bands+moves", "bands", "single")
@@ -42,7 +34,7 @@ CURVES: tuple[str, ...] = ("bands+moves", "bands", "single")
 #: the agent's rate (``control_decimation``).
 LOOKAHEAD_SAMPLES: int = 100
 #: Initialisations of the actor before RL: ``"zero"`` (the base alone) or ``"lstsq"`` (a
-#: linear policy fitted by least squares on training curves, :mod:`agents.feedforward`).
+#: linear policy fitted by least squares on training curves, :mod:`agents.rl.feedforward`).
 INITS: tuple[str, ...] = ("lstsq", "zero")
 
 
@@ -86,8 +78,6 @@ def read_gains_file(path: str | Path, base: str) -> dict[str, Any]:
     ValueError
         A missing or unreadable file, or no valid gains for ``base`` in it.
     """
-    from baselines import GAINS
-
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"gains file {str(path)!r} does not exist")
@@ -109,10 +99,9 @@ def read_gains_file(path: str | Path, base: str) -> dict[str, Any]:
     return gains
 
 
-def base_controller(base: str, gains: dict[str, Any] | None = None, dt: float = 1e-4) -> Any:
+def base_controller(base: str, gains: dict[str, Any] | None = None,
+                    dt: float = 1e-4) -> Controller:
     """Build the base :class:`baselines.Controller` (paper gains unless ``gains``)."""
-    from baselines import make_controller
-
     return make_controller(base, gains if base != "none" else None, dt=dt)
 
 
@@ -134,10 +123,11 @@ class AgentConfig:
         Plants stepped together in the native vector env.
     seed : int
         Seed of the learner and of the env streams.
-    residual_scale : tuple of 3 float or None
-        Effort of a full action per axis [effort units]; None:
-        :func:`agents.envs.default_bound` (the env's default for the base
-        controller, times :data:`agents.envs.BOUND_FACTOR` with ``init="lstsq"``).
+    residual_scale : float or tuple of 3 float or None
+        Effort of a full action per axis [effort units], >= 0 as the env
+        takes it (0: that axis has no residual); None:
+        :func:`agents.env_settings.default_bound` (the env's default for the base
+        controller, times :data:`agents.env_settings.BOUND_FACTOR` with ``init="lstsq"``).
     features : {"all", "reference"}
         What the policy sees: the whole observation (the default; with
         ``init="lstsq"`` the fit is then run in the loop and weighs each axis's
@@ -150,11 +140,11 @@ class AgentConfig:
         see), ``features`` for PPO (whose shared extractor takes one view).
     init : {"lstsq", "zero"}
         The actor before RL: a linear policy fitted by least squares on
-        training curves (:mod:`agents.feedforward`: in the loop with
+        training curves (:mod:`agents.rl.feedforward`: in the loop with
         ``features="all"``, a feed-forward of the lookahead with
         ``"reference"``; needs a linear actor), or zero
         (the base alone). Either way the agent as built is exactly zero; the
-        fit is the first stage of :func:`agents.train.train`.
+        fit is the first stage of :func:`agents.rl.train.train`.
     curves : {"bands+moves", "bands", "single"}
         Curves of the least-squares fit, the reward weights, the RL stage's
         episodes and validation: ``"bands"``, a curve in each speed band of
@@ -165,7 +155,7 @@ class AgentConfig:
         ``"single"``, all drawn with ``reference_options``.
     relative_reward : bool
         Pay the reward relative to the base controller's on the same curve,
-        plant and sensor noise (:class:`agents.wrappers.ResidualShaping`): the
+        plant and sensor noise (:class:`agents.rl.shaping.ResidualShaping`): the
         error no action changes is taken out of the critic's targets.
     rate_penalty, action_penalty : float
         Reward penalties on ``|a_t - a_{t-1}|²`` and ``|a_t|²`` (actions in [-1, 1]).
@@ -191,7 +181,7 @@ class AgentConfig:
         :data:`LOOKAHEAD_SAMPLES` plant samples (10 ms, 10-50 ms ahead),
         i.e. ``(5, max(1, round(100 / control_decimation)))``.
     hyper : dict
-        Learner hyperparameters (see :func:`agents.residual.default_hyper`).
+        Learner hyperparameters (see :func:`agents.hyper.default_hyper`).
     val_every : int
         Env steps between validations.
     val_curves : int
@@ -254,14 +244,9 @@ class AgentConfig:
         check_int("control_decimation", self.control_decimation, lo=1)
         _nonneg("rate_penalty", self.rate_penalty)
         _nonneg("action_penalty", self.action_penalty)
-        if self.residual_scale is not None:
-            rs = np.asarray(self.residual_scale, dtype=float)
-            if rs.ndim == 0:
-                rs = np.repeat(rs, 3)
-            if rs.shape != (3,) or not np.all(np.isfinite(rs)) or np.any(rs <= 0):
-                raise ValueError(f"residual_scale={self.residual_scale!r} must be 1 or 3 "
-                                 "finite values > 0 [effort units]")
-            object.__setattr__(self, "residual_scale", tuple(float(x) for x in rs))
+        if self.residual_scale is not None:  # the env's rule: 1 or 3 finite values >= 0
+            object.__setattr__(self, "residual_scale", check_per_axis(
+                "residual_scale", self.residual_scale, strictly_positive=False))
         if self.reward_weights is not None:
             object.__setattr__(self, "reward_weights",
                                tuple(float(x) for x in self.reward_weights))
@@ -272,8 +257,6 @@ class AgentConfig:
         if not (math.isfinite(self.episode_duration) and self.episode_duration > 0):
             raise ValueError(f"episode_duration={self.episode_duration!r} must be > 0 [s]")
         if self.gains is not None and self.base != "none":
-            from baselines import GAINS
-
             GAINS[self.base].from_dict(self.gains)
 
     @property
@@ -283,7 +266,7 @@ class AgentConfig:
             return self.critic_features
         return self.features if self.algo == "ppo" else "all"
 
-    def controller(self, dt: float = 1e-4) -> Any:
+    def controller(self, dt: float = 1e-4) -> Controller:
         """Return the base :class:`baselines.Controller`."""
         return base_controller(self.base, self.gains, dt)
 

@@ -35,9 +35,16 @@ from typing import Any
 
 import numpy as np
 
+from agents import rollout  # rollout.simulate_agent_batch, looked up per call (tests swap it)
 from agents.config import AgentConfig
+from agents.curves import band_options, curve_bands
+from baselines import simulate_batch
+from ztt_env.metrics import ZERO_GUARD
+from ztt_env.protocol import random_references, reference_seeds
+from ztt_env.references import SHAPE_OPTIONS
 
-__all__ = ["SLOW_FACTOR", "FAST_FACTOR", "LIMIT", "GROUPS", "group_options", "Validator"]
+__all__ = ["SLOW_FACTOR", "FAST_FACTOR", "LIMIT", "GROUPS", "AXIS_NAMES", "group_options",
+           "axes_to_switch_off", "Validator"]
 
 #: The slow group's frequencies are the training spread's divided by this (``single``).
 SLOW_FACTOR = 10.0
@@ -49,13 +56,12 @@ LIMIT = 1.02
 GROUPS = ("train", "slow", "fast")
 #: Sensor-noise seed of the validation runs.
 NOISE_SEED = 0
+#: The axes' names in the validation lines.
+AXIS_NAMES = ("Z", "θx", "θy")
 
 
 def group_options(cfg: AgentConfig) -> dict[str, dict[str, Any]]:
     """Return the ``random``-curve options of each validation group of ``cfg``, by name."""
-    from agents.envs import band_options, curve_bands
-    from ztt_env.references import SHAPE_OPTIONS
-
     if curve_bands(cfg) is not None:
         return band_options(cfg)
     out = {}
@@ -65,6 +71,27 @@ def group_options(cfg: AgentConfig) -> dict[str, dict[str, Any]]:
         opt["max_freq"] = float(opt["max_freq"]) * f
         out[g] = opt
     return out
+
+
+def axes_to_switch_off(scores: dict[str, Any]) -> list[int]:
+    """Return the axes whose residual to switch off after a refused fit ([]: none).
+
+    A fit refused only on some axes (:meth:`Validator.score`'s ``harmed_axes``,
+    one or two of the three) is validated again with those axes' residuals at
+    zero: the other axes may gain without them.
+
+    Parameters
+    ----------
+    scores : dict
+        A result of :meth:`Validator.score`.
+
+    Returns
+    -------
+    list of int
+        The harmed axes, or [] if the fit was admissible or hurt every axis.
+    """
+    off = [int(a) for a in scores.get("harmed_axes", [])]
+    return off if not scores["admissible"] and 0 < len(off) < 3 else []
 
 
 class Validator:
@@ -77,9 +104,6 @@ class Validator:
     """
 
     def __init__(self, cfg: AgentConfig) -> None:
-        from baselines import simulate_batch
-        from ztt_env.protocol import random_references, reference_seeds
-
         self.cfg = cfg
         m = cfg.val_curves
         #: The options of each group's curves, by group name.
@@ -102,7 +126,7 @@ class Validator:
                                 for g, bs in runs.items()}
 
     def score(self, agent: Any) -> dict[str, float]:
-        """Scores of ``agent`` (a :class:`~agents.io.ResidualAgent`).
+        """Scores of ``agent`` (an agent of :mod:`agents.linear` or :mod:`agents.rl`).
 
         Returns
         -------
@@ -117,12 +141,10 @@ class Validator:
             (every axis of every guarded group <= :data:`LIMIT`, no run
             diverged, none saturated more than its base).
         """
-        from agents.rollout import simulate_agent_batch
-
         out: dict[str, Any] = {}
         names = list(self.groups)
         refs = [r for g in names for r in self.groups[g]]
-        batch = simulate_agent_batch(agent, refs, None, [NOISE_SEED] * len(refs))
+        batch = rollout.simulate_agent_batch(agent, refs, None, [NOISE_SEED] * len(refs))
         rm = batch.rmse_true
         base_sat = np.concatenate([self.base_saturation[g] for g in names])
         sat = np.asarray(batch.saturation_count, dtype=np.int64)
@@ -130,7 +152,7 @@ class Validator:
         axes: dict[str, list[float]] = {}
         for g in names:
             m = len(self.groups[g])
-            ratio = rm[k:k + m] / np.maximum(self.base[g], 1e-30)  # (m, 3)
+            ratio = rm[k:k + m] / np.maximum(self.base[g], ZERO_GUARD)  # (m, 3)
             k += m
             out[g] = float(np.mean(ratio)) if np.all(np.isfinite(ratio)) else float("inf")
             # an axis with a non-finite ratio on any curve (a diverged run) scores inf
@@ -148,3 +170,21 @@ class Validator:
         out["admissible"] = bool(not out["harmed_axes"]
                                  and out["diverged"] == 0 and out["saturated_more"] == 0)
         return out
+
+    def describe(self, scores: dict[str, Any]) -> str:
+        """Return a result of :meth:`score` as one line (the score, each group's, a refusal).
+
+        Parameters
+        ----------
+        scores : dict
+            A result of :meth:`score`.
+
+        Returns
+        -------
+        str
+            E.g. ``"score 0.8123 (slow 0.7011, fast 0.9235, rejected, Z hurt)"``.
+        """
+        groups = ", ".join(f"{g} {scores[g]:.4f}" for g in self.groups)
+        hurt = "".join(f", {AXIS_NAMES[a]} hurt" for a in scores["harmed_axes"])
+        refused = "" if scores["admissible"] else ", rejected" + hurt
+        return f"score {scores['score']:.4f} ({groups}{refused})"

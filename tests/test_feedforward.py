@@ -11,20 +11,23 @@ pytest.importorskip("stable_baselines3")
 th = pytest.importorskip("torch")
 
 from agents.config import AgentConfig  # noqa: E402
-from agents.envs import env_layout, make_training_env, resolve_settings  # noqa: E402
-from agents.features import feature_index  # noqa: E402
-from agents.feedforward import (  # noqa: E402
+from agents.env_settings import resolve_settings  # noqa: E402
+from agents.layout import env_layout  # noqa: E402
+from agents.rl.agent import ResidualAgent  # noqa: E402
+from agents.rl.features import feature_index  # noqa: E402
+from agents.rl.feedforward import (  # noqa: E402
     FeedforwardFit,
     _Curves,
     _InLoop,
-    _solve,
     fit_feedforward,
     load_feedforward,
     lookahead_features,
     observation_inputs,
 )
-from agents.io import ResidualAgent  # noqa: E402
-from agents.residual import SelectFeatures, build_for_config  # noqa: E402
+from agents.rl.learners import build_for_config  # noqa: E402
+from agents.rl.policies import SelectFeatures  # noqa: E402
+from agents.rl.training_env import make_training_env  # noqa: E402
+from agents.rl.vec_env import native_env  # noqa: E402
 from agents.rollout import agent_residuals  # noqa: E402
 from ztt_env.envs import ZTTStageVectorEnv  # noqa: E402
 from ztt_env.references import make_reference  # noqa: E402
@@ -57,26 +60,6 @@ def test_lookahead_features_are_the_env_observation() -> None:
     assert np.array_equal(feats[10 * 7], feats[10 * 7 + 9])
 
 
-def test_solve_is_the_least_squares_solution() -> None:
-    """``_solve`` against numpy's lstsq on the stacked, weighted system."""
-    rng = np.random.default_rng(0)
-    curves = type("C", (), {})()
-    errors, columns, weights = [], [], []
-    for _ in range(3):
-        n = 50
-        errors.append(rng.normal(size=(n, 3)))
-        columns.append([rng.normal(size=(n, 3)) for _ in range(4)])
-        weights.append(rng.uniform(0.5, 2.0, 3))
-    curves.weight = weights
-    x = _solve(curves, errors, columns, ridge=0.0)
-    a = np.concatenate([np.stack([c * np.sqrt(w) for c in cols], -1).reshape(-1, 4)
-                        for cols, w in zip(columns, weights, strict=True)])
-    b = np.concatenate([(e * np.sqrt(w)).reshape(-1) for e, w in
-                        zip(errors, weights, strict=True)])
-    want, *_ = np.linalg.lstsq(a, -b, rcond=None)
-    np.testing.assert_allclose(x, want, rtol=1e-10, atol=1e-12)
-
-
 @pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
 def test_loaded_feedforward_is_the_agents_residual(algo: str) -> None:
     """After loading, the agent applies ``scale · squash(F · W)`` per axis, nothing else."""
@@ -88,7 +71,7 @@ def test_loaded_feedforward_is_the_agents_residual(algo: str) -> None:
                          squash="clip" if algo == "ppo" else "tanh", peak=np.zeros(3))
     settings = resolve_settings(cfg.replace(residual_scale=tuple(fit.scale)))
     env = make_training_env(cfg, settings)
-    lay = env_layout(env.venv.venv.venv)
+    lay = env_layout(native_env(env))
     model = build_for_config(cfg, env, lay)
     load_feedforward(model, fit, lay, cfg.features)
     agent = ResidualAgent(model, cfg, settings, lay)
@@ -252,7 +235,7 @@ def test_actor_sees_the_reference_only_and_the_critic_everything() -> None:
     cfg = _cfg("sac", features="reference")
     settings = resolve_settings(cfg)
     env = make_training_env(cfg, settings)
-    lay = env_layout(env.venv.venv.venv)
+    lay = env_layout(native_env(env))
     model = build_for_config(cfg, env, lay)
     assert model.observation_space.shape == (lay["obs_dim"],)
     ext = model.actor.features_extractor
@@ -274,7 +257,7 @@ def test_actor_sees_the_reference_only_and_the_critic_everything() -> None:
 
 
 def test_bad_init_and_views_give_one_line_errors(tmp_path) -> None:
-    from agents.train import train
+    from agents.rl.train import train
 
     with pytest.raises(ValueError, match="init='nope'"):
         AgentConfig(init="nope")
@@ -284,7 +267,7 @@ def test_bad_init_and_views_give_one_line_errors(tmp_path) -> None:
         AgentConfig(features="all", critic_features="reference")
     with pytest.raises(ValueError, match="at least 1 lookahead sample"):
         fit_feedforward(AgentConfig(lookahead=(0, 10)), n_curves=1)
-    with pytest.raises(ValueError, match=r"scale=\(1.0, -2.0, 3.0\) must be finite and > 0"):
+    with pytest.raises(ValueError, match=r"scale=\(1.0, -2.0, 3.0\) must be finite and >= 0"):
         fit_feedforward(AgentConfig(), scale=(1.0, -2.0, 3.0), n_curves=1)
     with pytest.raises(ValueError, match="needs a linear actor"):
         train(_cfg("sac", hyper={**SHORT, "actor_net": [8]}), tmp_path, progress=False,
@@ -337,7 +320,7 @@ def test_relative_reward_is_zero_for_the_zero_residual() -> None:
 def test_warmup_takes_the_fitted_action_then_the_actor_rate_applies() -> None:
     """After the fit, the warm-up replays the fitted policy's action (not zero, not uniform),
     and once the critic-only updates are over the actor learns at ``actor_learning_rate``."""
-    from agents.residual import default_hyper
+    from agents.hyper import default_hyper
 
     hyper = {**default_hyper("sac", 2, "lstsq"), **SHORT, "critic_warmup": 5}
     cfg = _cfg("sac", hyper=hyper)
@@ -345,7 +328,7 @@ def test_warmup_takes_the_fitted_action_then_the_actor_rate_applies() -> None:
                          squash="tanh", peak=np.zeros(3))
     settings = resolve_settings(cfg)
     env = make_training_env(cfg, settings)
-    lay = env_layout(env.venv.venv.venv)
+    lay = env_layout(native_env(env))
     model = build_for_config(cfg, env, lay)
     load_feedforward(model, fit, lay, cfg.features)
     model.learn(300)
@@ -365,7 +348,7 @@ def test_an_interrupted_fit_is_loaded_again_on_resume(tmp_path, monkeypatch) -> 
     recorded fit into the actor before RL (its validation equals an uninterrupted run's),
     instead of learning from the zero actor."""
     from agents import validation
-    from agents.train import train
+    from agents.rl.train import train
 
     cfg = _cfg("sac", timesteps=200, val_every=200,
                hyper={**SHORT, "init_curves": 2, "init_iters": 0})
@@ -399,8 +382,8 @@ def test_a_fit_refused_on_one_axis_is_validated_with_that_axis_off(tmp_path,
     weights at zero, whose Z residual is exactly 0 while θx's and θy's are not; a
     Ctrl-C before that checkpoint is resumed into it."""
     from agents import validation
+    from agents.rl.train import MASKED_STAGE, train
     from agents.rollout import agent_residuals
-    from agents.train import MASKED_STAGE, train
 
     cfg = _cfg("sac", timesteps=200, val_every=200,
                hyper={**SHORT, "init_curves": 2, "init_iters": 0})
@@ -434,8 +417,8 @@ def test_a_fit_refused_on_one_axis_is_validated_with_that_axis_off(tmp_path,
 
 
 def test_more_bad_input_gives_one_line_errors(tmp_path, monkeypatch) -> None:
-    from agents import feedforward
-    from agents.train import train
+    from agents.rl import feedforward
+    from agents.rl.train import train
 
     with pytest.raises(ValueError, match="init_curves=0 must be an integer >= 1"):
         train(_cfg("sac", hyper={**SHORT, "init_curves": 0}), tmp_path / "a", progress=False,
@@ -446,7 +429,7 @@ def test_more_bad_input_gives_one_line_errors(tmp_path, monkeypatch) -> None:
     cfg = _cfg("ppo")
     settings = resolve_settings(cfg)
     env = make_training_env(cfg, settings)
-    lay = env_layout(env.venv.venv.venv)
+    lay = env_layout(native_env(env))
     fit = FeedforwardFit(weights=np.zeros((3, 5)), scale=np.ones(3), squash="tanh",
                          peak=np.zeros(3))
     with pytest.raises(ValueError, match="made through 'tanh'.*'clip'"):
@@ -463,7 +446,7 @@ def test_a_run_recorded_before_the_new_options_resumes(tmp_path) -> None:
     or the new hyperparameters (the previous format) resumes with their old meaning."""
     import json
 
-    from agents.train import train
+    from agents.rl.train import train
 
     old_hyper = {k: v for k, v in SHORT.items()}
     cfg = _cfg("sac", timesteps=200, val_every=200, init="zero", features="reference",

@@ -164,8 +164,8 @@ def test_compare_and_eval_are_scoreboard_aliases(tmp_path: Path,
     assert agent["agent_dir"] == "default" and agent["controller"] in entries  # and its base
     # the agent's nominal run is agents.rollout.simulate_agent's, on the same noise (within the
     # float32 policy's rounding, which differs with the batch size; the loop carries it on)
-    from agents.io import load_agent
     from agents.rollout import simulate_agent
+    from agents.store import load_agent
 
     ref = calibrated_reference("logo", speed=50.0, time_scale=sb.quick_time_scale(50.0))
     r = simulate_agent(load_agent("default"), ref, StageParams(), seed=0)

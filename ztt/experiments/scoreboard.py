@@ -417,7 +417,7 @@ def agent_entries(specs: Sequence[str], taken: Sequence[str] = ()) -> list[Entry
         agent cannot be loaded (the message names ``--agent``).
     """
     check_agent_paths(list(specs))
-    from agents.io import load_agent
+    from agents.store import load_agent
 
     out: list[Entry] = []
     names = list(taken)
