@@ -125,7 +125,7 @@ def test_vector_env_next_step_autoreset() -> None:
         ({"base_controller": "lqr"}, r"unknown controller 'lqr'"),
         ({"residual_scale": -1.0}, r"residual_scale=-1\.0"),
         ({"control_decimation": 0}, r"control_decimation=0"),
-        ({"reward_pose": "both"}, r"reward_pose='both'"),
+        ({"reward_pose": "both"}, r"unknown reward_pose 'both'; allowed: true, measured"),
     ],
 )
 def test_bad_arguments(kwargs: dict, match: str) -> None:

@@ -487,7 +487,7 @@ def test_load_reference_by_name() -> None:
     ref = load_reference("spiral", duration=1.0, n_turns=1)
     assert ref.name == "spiral"
     assert ref.info["options"]["n_turns"] == 1
-    with pytest.raises(ValueError, match=r"unknown reference 'circle': not one of star, logo"):
+    with pytest.raises(ValueError, match=r"unknown reference 'circle'; allowed: star, logo"):
         load_reference("circle")
     with pytest.raises(FileNotFoundError, match="nothere.csv"):
         load_reference("nothere.csv")

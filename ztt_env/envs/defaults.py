@@ -41,6 +41,8 @@ from __future__ import annotations
 
 from types import MappingProxyType
 
+from ztt_env.validation import check_choice
+
 __all__ = ["ERROR_BOUND", "RESIDUAL_SCALE", "default_error_bound", "default_residual_scale"]
 
 #: Default safety bound on the true error [m or rad], per base controller.
@@ -55,10 +57,7 @@ RESIDUAL_SCALE = MappingProxyType({
 
 
 def _check(name: str) -> str:
-    if name not in ERROR_BOUND:
-        raise ValueError(f"no env defaults for base controller {name!r}; allowed: "
-                         f"{sorted(ERROR_BOUND)}")
-    return name
+    return check_choice("base controller", name, sorted(ERROR_BOUND))
 
 
 def default_error_bound(name: str) -> float:

@@ -12,6 +12,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from ztt_env.envs.task import RESET_OPTIONS, StageTask, TaskConfig, resolve_reference
 from ztt_env.params import RandomizationSpec, StageParams
 from ztt_env.references import Reference
+from ztt_env.validation import check_choice
 
 __all__ = ["ZTTStageEnv", "ZTTStageVectorEnv"]
 
@@ -188,9 +189,7 @@ class ZTTStageEnv(gym.Env):
                  error_bound: float | None = None,
                  **unknown: Any) -> None:
         _reject_unknown(type(self).__name__, unknown)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode={render_mode!r}; allowed: "
-                             f"{self.metadata['render_modes']} or None")
+        check_choice("render_mode", render_mode, [None, *self.metadata["render_modes"]])
         self.render_mode = render_mode
         if isinstance(reference_options, (list, tuple)) and len(reference_options) > 1:
             raise ValueError(f"reference_options: a list of {len(reference_options)} option "

@@ -48,6 +48,7 @@ from ztt_env.references import (
     from_array,
     load_reference,
 )
+from ztt_env.validation import check_choice, fmt
 
 __all__ = ["TaskConfig", "StageTask", "StepOutput", "RESET_OPTIONS", "ERROR_SCALE",
            "VEL_SCALE", "EFFORT_SCALE", "TERMINATION_PENALTY"]
@@ -119,17 +120,14 @@ class TaskConfig:
         object.__setattr__(self, "reward_weights", tuple(float(x) for x in w))
         if not (np.isfinite(self.action_penalty) and self.action_penalty >= 0):
             raise ValueError(f"action_penalty={self.action_penalty!r} must be >= 0")
-        if self.reward_pose not in ("true", "measured"):
-            raise ValueError(f"reward_pose={self.reward_pose!r} must be 'true' or 'measured'")
+        check_choice("reward_pose", self.reward_pose, ("true", "measured"))
         eb = default_error_bound(name) if self.error_bound is None else self.error_bound
         if not (isinstance(eb, (int, float, np.floating)) and np.isfinite(eb) and eb > 0):
             raise ValueError(f"error_bound={self.error_bound!r} must be > 0 [m or rad], or None")
         object.__setattr__(self, "error_bound", float(eb))
         if self.randomize is not None and not isinstance(self.randomize, RandomizationSpec):
             raise ValueError(f"randomize={self.randomize!r} must be a RandomizationSpec")
-        if self.reference_split not in SPLITS:
-            raise ValueError(f"reference_split={self.reference_split!r}; allowed: "
-                             f"{sorted(SPLITS)}")
+        check_choice("reference_split", self.reference_split, SPLITS)
         opts = {} if self.reference_options is None else self.reference_options
         sets = [opts] if isinstance(opts, dict) else list(opts) if isinstance(
             opts, (list, tuple)) else None
@@ -152,8 +150,8 @@ class TaskConfig:
                                  f"dt={dt!r} s")
         elif isinstance(ref, (str, Path)):
             if ref not in REFERENCE_NAMES and not str(ref).lower().endswith(".csv"):
-                raise ValueError(f"unknown reference {ref!r}; allowed: 'random', "
-                                 f"{sorted(REFERENCE_NAMES)}, or a path to a .csv file")
+                raise ValueError(f"unknown reference {fmt(ref)}; allowed: "
+                                 f"{', '.join(REFERENCE_NAMES)} or a path to a .csv file")
         elif not isinstance(ref, np.ndarray):
             raise ValueError(f"reference={ref!r} must be 'random', a name, a Reference, an "
                              "(n, 3) SI array or a CSV path")
@@ -220,6 +218,10 @@ def resolve_reference(ref: Any, dt: float) -> Reference:
                          "name, a Reference, an (n, 3) array or a CSV path")
     if isinstance(ref, str) and ref in REFERENCE_NAMES:
         return load_reference(ref, dt=dt)
+    if isinstance(ref, (str, Path)) and not str(ref).lower().endswith(".csv"):
+        fixed = [n for n in REFERENCE_NAMES if n != "random"]
+        raise ValueError(f"unknown reference {fmt(ref)}; allowed here: {', '.join(fixed)} "
+                         "or a path to a .csv file")
     if isinstance(ref, (str, Path)):
         return load_reference(ref, dt_out=dt)
     raise ValueError(f"reference={ref!r} must be a name, a Reference, an (n, 3) SI array or "

@@ -89,6 +89,6 @@ def resolve_controller(ctrl: Any, dt: float) -> Controller:
                              f"dt={dt!r} s; build it with dt={dt!r}")
         return ctrl
     if not isinstance(ctrl, str):
-        raise ValueError(f"base_controller={ctrl!r} must be a controller name "
-                         f"{controller_names()} or a Controller")
+        raise ValueError(f"base_controller={ctrl!r} must be a Controller or one of the names "
+                         f"{', '.join(controller_names())}")
     return controller_by_name(ctrl, dt)

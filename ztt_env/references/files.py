@@ -225,8 +225,8 @@ def load_reference(spec: str | Path, **kwargs: Any) -> Reference:
         return make_reference(spec, **kwargs)
     path = Path(spec)
     if path.suffix.lower() != ".csv":
-        raise ValueError(f"unknown reference {str(spec)!r}: not one of "
-                         f"{', '.join(REFERENCE_NAMES)} and not a path to a .csv file")
+        raise ValueError(f"unknown reference {str(spec)!r}; allowed: "
+                         f"{', '.join(REFERENCE_NAMES)} or a path to a .csv file")
     allowed = {"dt_out", "lead_in", "dwell"}
     check_keys(kwargs, allowed, "argument(s)", " for a CSV reference")
     return from_csv(path, **kwargs)
