@@ -220,7 +220,7 @@ def resolve_reference(ref: Any, dt: float) -> Reference:
         return load_reference(ref, dt=dt)
     if isinstance(ref, (str, Path)) and not str(ref).lower().endswith(".csv"):
         fixed = [n for n in REFERENCE_NAMES if n != "random"]
-        raise ValueError(f"unknown reference {fmt(ref)}; allowed here: {', '.join(fixed)} "
+        raise ValueError(f"unknown reference {fmt(ref)}; allowed: {', '.join(fixed)} "
                          "or a path to a .csv file")
     if isinstance(ref, (str, Path)):
         return load_reference(ref, dt_out=dt)
