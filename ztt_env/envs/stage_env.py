@@ -133,9 +133,10 @@ class ZTTStageEnv(gym.Env):
     - ``reference_split``: ``"train"`` (default) or ``"validation"``: the
       seed range of the random curves (:mod:`ztt_env.protocol`).
     - ``reference_options``: options of the random curves, passed to
-      ``make_reference("random", ...)`` (``max_freq``, ``min_freq``,
-      ``min_scale``, ``n_components``, ``ramp``, ``amplitude``, ``lead_in``,
-      ``dwell``); their length is ``episode_duration``. The vector env also
+      ``make_reference("random", ...)`` (``kind``: ``"sines"`` or
+      ``"moves"``; ``max_freq``, ``min_freq``, ``min_scale``,
+      ``n_components``, ``ramp``, ``amplitude``, ``lead_in``, ``dwell``);
+      their length is ``episode_duration``. The vector env also
       takes a list of such dicts: member ``i`` draws its curves with item
       ``i mod len(list)`` (e.g. one speed band per member).
     - ``base_controller``: ``"pid"``, ``"smc"``, ``"smc_ndo"`` (default),

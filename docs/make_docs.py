@@ -1,0 +1,149 @@
+"""Write the generated parts of the user docs: ``docs/cli.md`` and the env part of ``docs/env.md``.
+
+``docs/cli.md`` is written whole from the ``ztt`` argument parser
+(:func:`ztt.cli.build_parser`): every subcommand, its usage and every flag.
+``docs/env.md`` keeps its hand-written text; the part between the two
+``<!-- generated -->`` markers is rewritten from the docstrings of
+:class:`ztt_env.envs.ZTTStageEnv` and :class:`ztt_env.envs.ZTTStageVectorEnv`.
+``tests/test_docs.py`` checks both against the code, so after a change of a
+flag or of the env docstring run, from the repository root::
+
+    python docs/make_docs.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import os
+import re
+from pathlib import Path
+
+from ztt.cli import build_parser
+from ztt_env.envs import ZTTStageEnv, ZTTStageVectorEnv
+
+DOCS = Path(__file__).resolve().parent
+BEGIN = ("<!-- generated from the env docstrings by `python docs/make_docs.py`: "
+         "edit the docstrings -->")
+END = "<!-- end of the generated part -->"
+
+#: Words for the flags whose ``help`` is empty in the parser, by (command, flag).
+FALLBACK_HELP = {
+    ("info", "--seed"): "seed of the short open-loop run's sensor noise",
+    ("sysid", "--seed"): "sensor-noise seed",
+    ("sysid", "--out"): "output directory (default results/)",
+    ("sysid", "--no-figures"): "skip the PNG figures",
+    ("calibrate", "--references"): "comma-separated references to calibrate",
+    ("eval", "--references"): "comma-separated test references",
+    ("eval", "--no-figures"): "skip the PNG figures",
+    ("tune", "--no-figures"): "skip the PNG figures",
+    ("compare", "--no-figures"): "skip the PNG figures",
+}
+
+
+def subcommands(parser: argparse.ArgumentParser) -> dict[str, tuple[str, argparse.ArgumentParser]]:
+    """Return ``{name: (one-line help, subparser)}`` of the ``ztt`` parser, in its order."""
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    helps = {a.dest: a.help or "" for a in sub._choices_actions}
+    return {name: (helps.get(name, ""), p) for name, p in sub.choices.items()}
+
+
+def flags(parser: argparse.ArgumentParser) -> list[argparse.Action]:
+    """Return the actions of a subparser but ``--help`` (positionals first, as argparse)."""
+    return [a for a in parser._actions if not isinstance(a, argparse._HelpAction)]
+
+
+def _cell(text: str) -> str:
+    return " ".join(str(text).split()).replace("|", "\\|")
+
+
+def _value(action: argparse.Action) -> str:
+    if not action.option_strings:
+        return "positional"
+    if action.nargs == 0:
+        return ""
+    if action.choices:
+        return "{" + ",".join(str(c) for c in action.choices) + "}"
+    return action.metavar or action.dest.upper()
+
+
+def _default(action: argparse.Action) -> str:
+    d = action.default
+    if action.required or d is None or d is False or d == argparse.SUPPRESS:
+        return ""
+    return f"`{d}`"
+
+
+def cli_markdown() -> str:
+    """Return the text of ``docs/cli.md``."""
+    os.environ["COLUMNS"] = "88"  # argparse wraps the usage lines at the terminal width
+    parser = build_parser()
+    cmds = subcommands(parser)
+    out = ["# The `ztt` command line", "",
+           "Every subcommand and flag of `ztt`, written from its argument parser by "
+           "`python docs/make_docs.py` (`tests/test_docs.py` checks that this page "
+           "lists every one, and that every `ztt` command and flag named in the "
+           "README and in docs/ exists). `ztt <command> --help` prints the same. "
+           "`ztt train`, `ztt eval` and `ztt tune` need the `rl` and `tune` "
+           "extras (`make test` installs them). Bad input prints one "
+           "`ztt: error: ...` line and exits with status 2; an interrupted run "
+           "exits with 130.", "",
+           "| command | what it does |", "|---|---|"]
+    out += [f"| [`ztt {n}`](#ztt-{n}) | {_cell(h)} |" for n, (h, _) in cmds.items()]
+    for name, (help_text, sp) in cmds.items():
+        out += ["", f"## `ztt {name}`", "", _cell(help_text[:1].upper() + help_text[1:]) + ".",
+                "", "```text", sp.format_usage().strip(), "```", "",
+                "| flag | value | default | meaning |", "|---|---|---|---|"]
+        for a in flags(sp):
+            flag = ", ".join(a.option_strings) or a.dest
+            text = a.help or FALLBACK_HELP.get((name, flag), "")
+            if a.required and a.option_strings:
+                text = "required; " + text
+            out.append(f"| `{flag}` | {_cell(_value(a))} | {_default(a)} | {_cell(text)} |")
+    return "\n".join(out) + "\n"
+
+
+def _markdown_of_docstring(doc: str) -> str:
+    """Turn a numpydoc/RST docstring body into Markdown (code spans and cross-references)."""
+    text = inspect.cleandoc(doc)
+    text = re.sub(r":[a-z]+:`~[\w.]*?\.(\w+)`", r"`\1`", text)  # :class:`~a.b.C` -> `C`
+    text = re.sub(r":[a-z]+:`([^`]+)`", r"`\1`", text)  # :mod:`a.b` -> `a.b`
+    return text.replace("``", "`")
+
+
+def env_sections() -> list[str]:
+    """Return the Markdown blocks made from the env docstrings, in page order.
+
+    The first block is the single env's summary line, then one block per
+    ``## Section`` of its docstring, then the vector env's description (its
+    docstring up to ``Parameters``) under ``## The vector env``.
+    """
+    single = _markdown_of_docstring(ZTTStageEnv.__doc__ or "")
+    summary, _, rest = single.partition("\n")
+    blocks = [summary.strip()]
+    for part in re.split(r"^## ", rest, flags=re.M)[1:]:
+        title, _, body = part.partition("\n")
+        blocks.append(f"## {title.strip()}\n\n{body.strip()}")
+    vector = _markdown_of_docstring(ZTTStageVectorEnv.__doc__ or "")
+    blocks.append("## The vector env\n\n" + vector.split("\nParameters\n")[0].strip())
+    return blocks
+
+
+def env_generated() -> str:
+    """Return the generated part of ``docs/env.md``, markers included."""
+    return "\n".join([BEGIN, "", "\n\n".join(env_sections()), "", END])
+
+
+def write_env_md(path: Path) -> None:
+    """Replace the generated part of ``path`` (between the markers) with :func:`env_generated`."""
+    text = path.read_text(encoding="utf-8")
+    head, sep, tail = text.partition(BEGIN)
+    if not sep or END not in tail:
+        raise SystemExit(f"{path}: no generated part (the markers {BEGIN!r} ... {END!r})")
+    path.write_text(head + env_generated() + tail.split(END, 1)[1], encoding="utf-8")
+
+
+if __name__ == "__main__":
+    (DOCS / "cli.md").write_text(cli_markdown(), encoding="utf-8")
+    write_env_md(DOCS / "env.md")
+    print(f"wrote {DOCS / 'cli.md'} and the generated part of {DOCS / 'env.md'}")

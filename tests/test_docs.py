@@ -1,0 +1,260 @@
+"""The user docs against the code: commands and flags, the env docstring, shapes, snippets.
+
+The examples themselves run in CI (``.ci/run``, each with ``--quick``); here
+only their form is checked.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib.util
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ztt_env.calibration import default_calibration
+from ztt_env.protocol import MOVES_BAND, SPEED_BANDS
+from ztt_env.references import REFERENCE_NAMES, SHAPE_OPTIONS, load_reference
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
+USER_DOCS = [ROOT / "README.md", *sorted(DOCS.glob("*.md"))]
+#: Programs other than ``ztt`` whose flags the docs name (not checked).
+OTHER_PROGRAMS = ("python", "make", "pip", "pytest", ".venv/", "benchmarks/", "createdb",
+                  "ruff", "git", ".ci/")
+FLAG = re.compile(r"(?<![\w-])--[a-z][a-z0-9-]*")
+SPAN = re.compile(r"`([^`]+)`")
+FENCE = re.compile(r"^```(\w*)[^\n]*\n(.*?)^```[ \t]*$", re.M | re.S)
+
+
+def _make_docs():
+    spec = importlib.util.spec_from_file_location("make_docs", DOCS / "make_docs.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+MAKE_DOCS = _make_docs()
+
+
+def _parser_flags() -> dict[str, set[str]]:
+    """Return ``{subcommand: its flags}`` of the ``ztt`` parser (``--help`` included)."""
+    from ztt.cli import build_parser  # the composition root: imported by this test only
+
+    return {name: {"--help", "-h", *(s for a in MAKE_DOCS.flags(sp) for s in a.option_strings)}
+            for name, (_, sp) in MAKE_DOCS.subcommands(build_parser()).items()}
+
+
+FLAGS = _parser_flags()
+
+
+def _check_command(snippet: str, where: str, problems: list[str]) -> str | None:
+    """Check a ``ztt ...`` snippet; return its subcommand (None: ``ztt --help``, a placeholder)."""
+    words = snippet.split()
+    sub = words[1] if len(words) > 1 and not words[1].startswith(("-", "<")) else None
+    if sub is not None and sub not in FLAGS:
+        problems.append(f"{where}: `{snippet}`: no subcommand {sub!r}")
+        return None
+    for flag in FLAG.findall(snippet):
+        if flag != "--help" and (sub is None or flag not in FLAGS[sub]):
+            problems.append(f"{where}: `{snippet}`: ztt {sub or ''} has no flag {flag}")
+    return sub
+
+
+def _paragraphs(text: str) -> list[tuple[int, str]]:
+    """Split Markdown prose (fences blanked out) into paragraphs, list items and table rows."""
+    out, start, buf = [], 1, []
+    for i, line in enumerate(text.split("\n"), 1):
+        new_item = re.match(r"\s*(?:[-*]|\d+\.)\s|\|", line) is not None  # or a table row
+        if not line.strip() or new_item or line.startswith("#"):
+            if buf:
+                out.append((start, " ".join(buf)))
+            buf, start = ([line] if line.strip() else []), i
+        else:
+            buf.append(line)
+    if buf:
+        out.append((start, " ".join(buf)))
+    return out
+
+
+def doc_problems(path: Path) -> list[str]:
+    """Every ``ztt`` command or ``--flag`` of one Markdown file that the parser lacks."""
+    text = path.read_text(encoding="utf-8")
+    problems: list[str] = []
+    for m in FENCE.finditer(text):
+        line0 = text[:m.start()].count("\n") + 2
+        for k, line in enumerate(m.group(2).replace("\\\n", " ").split("\n")):
+            line = re.sub(r"\s#.*$", "", line.strip().removeprefix("$ "))
+            line = re.sub(r"^python -m ztt\.cli\b", "ztt", line)
+            if line.startswith("ztt "):
+                _check_command(line, f"{path.name}:{line0 + k}", problems)
+    prose = FENCE.sub(lambda m: "\n" * m.group(0).count("\n"), text)
+    heading: set[str] = set()
+    other = False
+    for line, para in _paragraphs(prose):
+        where = f"{path.name}:{line}"
+        # a bare --flag belongs to a ztt command named before it in the paragraph (else
+        # in the section's heading, else to any), unless the program named last in the
+        # section is another one
+        named: set[str] = set()
+        for span in (s.strip() for s in SPAN.findall(para)):
+            span = re.sub(r"^python -m ztt\.cli\b", "ztt", span)
+            if span == "ztt" or span.startswith("ztt "):
+                sub = _check_command(span, where, problems)
+                named |= {sub} if sub else set()
+                other = False
+            elif span.startswith(OTHER_PROGRAMS):
+                other = True
+            elif span.startswith("--") and not other:
+                allowed = named or heading or set(FLAGS)
+                for flag in FLAG.findall(span):
+                    if not any(flag in FLAGS[c] for c in allowed):
+                        problems.append(f"{where}: `{span}`: no flag {flag} in "
+                                        f"{', '.join('ztt ' + c for c in sorted(allowed))}")
+        if para.startswith("#"):
+            heading = {w.split()[1] for w in SPAN.findall(para)
+                       if w.startswith("ztt ") and w.split()[1] in FLAGS}
+            other = False
+    return problems
+
+
+@pytest.mark.parametrize("path", USER_DOCS, ids=lambda p: p.name)
+def test_every_ztt_command_and_flag_in_the_docs_exists(path: Path) -> None:
+    problems = doc_problems(path)
+    assert not problems, "\n".join(problems)
+
+
+def test_the_doc_check_finds_a_wrong_flag(tmp_path: Path) -> None:
+    doc = tmp_path / "x.md"
+    doc.write_text("Run `ztt tune smc_ndo --trials 5`, then `--gains` and `ztt bnch`.\n\n"
+                   "`python benchmarks/x.py --anything` is not ztt's.\n\n"
+                   "```bash\nztt bench --quick \\\n    --speeed 5\n```\n")
+    problems = doc_problems(doc)
+    assert len(problems) == 4, problems
+    assert "--trials" in problems[1] and "--speeed" in problems[0] and "bnch" in problems[3]
+
+
+def test_cli_md_lists_every_command_and_flag() -> None:
+    text = (DOCS / "cli.md").read_text(encoding="utf-8")
+    sections = re.split(r"^## ", text, flags=re.M)[1:]
+    by_name = {s.split("`")[1].split()[1]: s for s in sections}
+    assert sorted(by_name) == sorted(FLAGS), "run python docs/make_docs.py"
+    for name, flags in FLAGS.items():
+        missing = [f for f in flags - {"-h", "--help"} if f"`{f}`" not in by_name[name]]
+        assert not missing, f"docs/cli.md, ztt {name}: {missing} (run python docs/make_docs.py)"
+
+
+def test_env_md_holds_the_env_docstrings_verbatim() -> None:
+    text = (DOCS / "env.md").read_text(encoding="utf-8")
+    for block in MAKE_DOCS.env_sections():
+        assert block in text, f"docs/env.md lacks (run python docs/make_docs.py):\n{block}"
+    assert MAKE_DOCS.env_generated() in text
+    titles = [b.split("\n")[0] for b in MAKE_DOCS.env_sections()[1:]]
+    for title in ("Action Space", "Observation Space", "Rewards", "Starting State",
+                  "Episode End", "Arguments", "Version History"):
+        assert f"## {title}" in titles
+
+
+def _sections(text: str) -> dict[str, str]:
+    return {s.split("`")[1]: s for s in re.split(r"^## ", text, flags=re.M)[1:]
+            if s.startswith("`")}
+
+
+def test_references_md_has_every_shape_its_options_and_a_figure() -> None:
+    text = (DOCS / "references.md").read_text(encoding="utf-8")
+    sections = _sections(text)
+    assert sorted(sections) == sorted(REFERENCE_NAMES)
+    for name in REFERENCE_NAMES:
+        for option in SHAPE_OPTIONS[name]:
+            assert f"`{option}`" in sections[name], (name, option)
+        figures = re.findall(r"\]\((figures/reference_\w+\.png)\)", sections[name])
+        assert figures, name
+        for fig in figures:
+            assert (DOCS / fig).is_file(), \
+                f"{fig}: run python docs/figures/make_reference_figures.py"
+
+
+def test_references_md_numbers_are_those_of_the_code() -> None:
+    text = (DOCS / "references.md").read_text(encoding="utf-8")
+    for name, entry in default_calibration()["references"].items():
+        row = next(line for line in text.split("\n") if line.startswith(f"| {name} |"))
+        assert f"{entry['duration_s']:.2f}" in row and f"{entry['duration_s'] / 5:.2f}" in row
+    for band in (*SPEED_BANDS, MOVES_BAND):
+        row = next(line for line in text.split("\n") if line.startswith(f"| `{band.name}` |"))
+        assert f"{band.min_freq:g}–{band.max_freq:g}" in row and f"{band.min_scale:g}" in row
+
+
+def test_extending_md_snippets_run() -> None:
+    text = (DOCS / "extending.md").read_text(encoding="utf-8")
+    blocks = [m.group(2) for m in FENCE.finditer(text) if m.group(1) == "python"]
+    assert len(blocks) >= 6
+    if any("stable_baselines3" in b for b in blocks):
+        pytest.importorskip("stable_baselines3")
+    namespace: dict = {"__name__": "extending_md"}
+    for block in blocks:
+        exec(compile(block, "docs/extending.md", "exec"), namespace)  # noqa: S102
+    assert namespace["ctrl"].name == "stiff_pid"
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.name)
+def test_example_has_a_docstring_and_quick_and_out_flags(path: Path) -> None:
+    source = path.read_text(encoding="utf-8")
+    tree = ast.parse(source)
+    doc = ast.get_docstring(tree)
+    assert doc and "What it shows" in doc and "--quick" in doc, path.name
+    flags = {a.value for node in ast.walk(tree) if isinstance(node, ast.Call)
+             and getattr(node.func, "attr", "") == "add_argument"
+             for a in node.args if isinstance(a, ast.Constant)}
+    assert {"--quick", "--out"} <= flags, path.name
+    assert len(source.splitlines()) <= 90, f"{path.name}: keep an example short"
+
+
+def test_there_are_examples() -> None:
+    assert len(EXAMPLES) >= 6
+
+
+def _allowed(message: str) -> list[str]:
+    tail = message.split("allowed: ", 1)[1]
+    return [x.strip() for x in re.split(r",| or ", tail.split(";")[0]) if x.strip()]
+
+
+@pytest.mark.parametrize(("kwargs", "field"), [
+    ({"reference": "circle"}, "reference"),
+    ({"reference_split": "test"}, "reference_split"),
+    ({"reward_pose": "both"}, "reward_pose"),
+    ({"render_mode": "human"}, "render_mode"),
+    ({"base_controller": "lqr"}, "controller"),
+    ({"reference_options": {"kind": "steps"}}, "kind"),
+])
+def test_env_errors_list_each_allowed_value_once_in_one_format(kwargs: dict, field: str) -> None:
+    from ztt_env.envs import ZTTStageEnv
+
+    with pytest.raises(ValueError) as err:
+        ZTTStageEnv(**kwargs)
+    message = str(err.value)
+    value = next(iter(kwargs.values()))
+    value = value["kind"] if isinstance(value, dict) else value
+    assert message.startswith(f"unknown {field} {value!r}; allowed: "), message
+    items = _allowed(message)
+    assert "[" not in message and len(items) == len(set(items)), message
+
+
+def test_reference_errors_list_each_name_once() -> None:
+    with pytest.raises(ValueError) as err:
+        load_reference("circle")
+    items = _allowed(str(err.value))
+    assert items[:len(REFERENCE_NAMES)] == list(REFERENCE_NAMES)
+    assert len(items) == len(set(items)), str(err.value)
+
+
+def test_random_is_not_offered_as_a_fixed_reference() -> None:
+    from ztt_env.envs import ZTTStageEnv
+
+    env = ZTTStageEnv(episode_duration=0.05, control_decimation=100)
+    with pytest.raises(ValueError) as err:
+        env.reset(options={"reference": "circle"})
+    assert "random" not in _allowed(str(err.value))
+    assert np.isfinite(env.reset(seed=0)[0]).all()
