@@ -4,16 +4,17 @@ What it shows
 -------------
 :func:`agents.make_sb3_vec_env` wraps the native batched env as a
 stable-baselines3 ``VecEnv``; any SB3 algorithm trains on it. The script
-trains PPO on random training curves, its output layer zeroed (the residual
-starts as the base alone), a small learning rate and exploration noise (with
-SB3's defaults a few thousand steps drive the stage out of ``error_bound``).
-It then runs the deterministic policy and the zero residual on the same
-validation curves, plants and noise seeds and prints the true-pose RMSE per
-sub-env and the ratio agent / base per axis (below 1: the agent helps). A few
-thousand steps leave the ratio near 1. ``ztt train`` (docs/agents.md) is the
-full pipeline: a fitted linear start, checkpoints chosen on validation, and
-``ztt eval --agent DIR`` on the test references. The model is saved as
-``ppo_residual.zip`` in ``--out``.
+trains PPO on random training curves with its output layer zeroed (the
+residual starts as the base alone), a small learning rate and little
+exploration noise (SB3's defaults, 3e-4 and unit noise, soon drive the stage
+past ``error_bound``). It then runs the deterministic policy and the zero
+residual on the same validation curves, plants and noise seeds and prints
+the true-pose RMSE per sub-env and the ratio agent / base per axis (below 1:
+the agent helps). Plain PPO does not beat the base here: near 1 after 4096
+steps, θx about 8 % worse after the default 50 000 (this script's output).
+``ztt train`` (docs/agents.md) is the full pipeline: a fitted linear start,
+checkpoints chosen on validation, and ``ztt eval --agent DIR`` on the test
+references. The model is saved as ``ppo_residual.zip`` in ``--out``.
 
 Run it::
 
