@@ -14,7 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ztt.cli import build_parser
 from ztt_env.calibration import default_calibration
+from ztt_env.envs import ZTTStageEnv
 from ztt_env.protocol import MOVES_BAND, SPEED_BANDS
 from ztt_env.references import REFERENCE_NAMES, SHAPE_OPTIONS, load_reference
 
@@ -42,8 +44,6 @@ MAKE_DOCS = _make_docs()
 
 def _parser_flags() -> dict[str, set[str]]:
     """Return ``{subcommand: its flags}`` of the ``ztt`` parser (``--help`` included)."""
-    from ztt.cli import build_parser  # the composition root: imported by this test only
-
     return {name: {"--help", "-h", *(s for a in MAKE_DOCS.flags(sp) for s in a.option_strings)}
             for name, (_, sp) in MAKE_DOCS.subcommands(build_parser()).items()}
 
@@ -230,8 +230,6 @@ def _allowed(message: str) -> list[str]:
     ({"reference_options": {"kind": "steps"}}, "kind"),
 ])
 def test_env_errors_list_each_allowed_value_once_in_one_format(kwargs: dict, field: str) -> None:
-    from ztt_env.envs import ZTTStageEnv
-
     with pytest.raises(ValueError) as err:
         ZTTStageEnv(**kwargs)
     message = str(err.value)
@@ -251,8 +249,6 @@ def test_reference_errors_list_each_name_once() -> None:
 
 
 def test_random_is_not_offered_as_a_fixed_reference() -> None:
-    from ztt_env.envs import ZTTStageEnv
-
     env = ZTTStageEnv(episode_duration=0.05, control_decimation=100)
     with pytest.raises(ValueError) as err:
         env.reset(options={"reference": "circle"})
