@@ -12,6 +12,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from ztt_env.envs.task import RESET_OPTIONS, StageTask, TaskConfig, resolve_reference
 from ztt_env.params import RandomizationSpec, StageParams
 from ztt_env.references import Reference
+from ztt_env.validation import check_choice
 
 __all__ = ["ZTTStageEnv", "ZTTStageVectorEnv"]
 
@@ -132,9 +133,10 @@ class ZTTStageEnv(gym.Env):
     - ``reference_split``: ``"train"`` (default) or ``"validation"``: the
       seed range of the random curves (:mod:`ztt_env.protocol`).
     - ``reference_options``: options of the random curves, passed to
-      ``make_reference("random", ...)`` (``max_freq``, ``min_freq``,
-      ``min_scale``, ``n_components``, ``ramp``, ``amplitude``, ``lead_in``,
-      ``dwell``); their length is ``episode_duration``. The vector env also
+      ``make_reference("random", ...)`` (``kind``: ``"sines"`` or
+      ``"moves"``; ``max_freq``, ``min_freq``, ``min_scale``,
+      ``n_components``, ``ramp``, ``amplitude``, ``lead_in``, ``dwell``);
+      their length is ``episode_duration``. The vector env also
       takes a list of such dicts: member ``i`` draws its curves with item
       ``i mod len(list)`` (e.g. one speed band per member).
     - ``base_controller``: ``"pid"``, ``"smc"``, ``"smc_ndo"`` (default),
@@ -188,9 +190,7 @@ class ZTTStageEnv(gym.Env):
                  error_bound: float | None = None,
                  **unknown: Any) -> None:
         _reject_unknown(type(self).__name__, unknown)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode={render_mode!r}; allowed: "
-                             f"{self.metadata['render_modes']} or None")
+        check_choice("render_mode", render_mode, [None, *self.metadata["render_modes"]])
         self.render_mode = render_mode
         if isinstance(reference_options, (list, tuple)) and len(reference_options) > 1:
             raise ValueError(f"reference_options: a list of {len(reference_options)} option "
