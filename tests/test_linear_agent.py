@@ -160,3 +160,18 @@ def test_residual_scale_follows_the_envs_rule() -> None:
             AgentConfig(residual_scale=bad)
         with pytest.raises(ValueError, match="residual_scale="):
             ZTTStageEnv(residual_scale=bad)
+
+
+def test_the_shipped_agent_reproduces_its_validation_score() -> None:
+    """The shipped default agent is a linear law of the compiled loop (float64, no torch):
+    its validation score, run again here, is the one its file records (1e-9: the same
+    arithmetic on any CPU), and it does not hurt its base on any axis of any band."""
+    from agents.store import load_agent
+    from agents.validation import LIMIT, Validator
+
+    agent = load_agent("default")
+    assert agent.name.endswith("+linear")
+    best = agent.record["best"]
+    s = Validator(agent.config).score(agent)
+    np.testing.assert_allclose(s["score"], best["score"], rtol=1e-9)
+    assert s["admissible"] and all(a <= LIMIT for axes in s["axes"].values() for a in axes)
