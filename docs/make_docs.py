@@ -99,7 +99,8 @@ def cli_markdown() -> str:
             text = a.help or FALLBACK_HELP.get((name, flag), "")
             if a.required and a.option_strings:
                 text = "required; " + text
-            out.append(f"| `{flag}` | {_cell(_value(a))} | {_default(a)} | {_cell(text)} |")
+            names = ", ".join(f"`{o}`" for o in a.option_strings) or f"`{a.dest}`"
+            out.append(f"| {names} | {_cell(_value(a))} | {_default(a)} | {_cell(text)} |")
     return "\n".join(out) + "\n"
 
 
