@@ -1,4 +1,4 @@
-"""The four env defects a first training run found (issue 11), each pinned by a test.
+"""Four env defects a first training run found, each pinned by a test.
 
 1. the native vector env reused a bank of 16 curves forever (no fresh curve
    per episode, curve seeds outside the training split);

@@ -1,4 +1,4 @@
-"""The keyed numba cache is scoped to this project's kernels (issue 13, point 10).
+"""The keyed numba cache is scoped to this project's kernels.
 
 Each case runs in a fresh interpreter: numba reads its configuration and picks
 a function's cache locator once, at import and decoration time.
