@@ -38,11 +38,12 @@ def default_bound(cfg: AgentConfig) -> tuple[float, float, float]:
     """Return the bound of ``cfg`` when ``residual_scale`` is not given [effort units], (3,).
 
     The env's default for the base controller, times :data:`BOUND_FACTOR` with
-    ``init="lstsq"`` (a fitted feed-forward asks for more than the base's own error).
+    ``init="lstsq"`` or the linear agent (a fitted law asks for more than the
+    base's own error).
     """
     # the env's own default for this base (TaskConfig takes it from the same table)
     s = np.asarray(default_residual_scale(cfg.controller().name), dtype=float)
-    if cfg.init == "lstsq":
+    if cfg.init == "lstsq" or cfg.algo == "linear":  # a fitted law asks for more
         s = BOUND_FACTOR * s
     return tuple(float(x) for x in s)  # type: ignore[return-value]
 

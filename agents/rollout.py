@@ -198,6 +198,9 @@ def simulate_agent_batch(agent: Any, reference: Reference | Sequence[Reference],
     if len(plist) == 1 and len(refs) > 1:
         plist, slist = plist * len(refs), slist * len(refs)
     refs = refs * len(plist) if len(refs) == 1 else refs
+    if len(refs) != len(plist):
+        raise ValueError(f"got {len(refs)} references for {len(plist)} runs; give one or one "
+                         "per run")
     if not hasattr(agent, "act"):  # a law of the compiled loop: one batch per reference
         return _compiled_batch(agent, refs, plist, slist)
     res = agent_residuals(agent, refs, plist, slist)

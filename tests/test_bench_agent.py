@@ -97,7 +97,11 @@ def test_missing_rl_extra_errors_in_one_line(tmp_path: Path, monkeypatch: pytest
     real = importlib.util.find_spec
     monkeypatch.setattr(agent_rows.importlib.util, "find_spec",
                         lambda name, *a: None if name == "torch" else real(name, *a))
-    assert main([*BENCH, "--agent", "default", "--out", str(tmp_path / "o")]) == 2
+    sb3 = tmp_path / "sb3"  # an SB3 agent's files (the shipped default is linear: no torch)
+    sb3.mkdir()
+    for name in ("agent.json", "model.zip"):
+        (sb3 / name).write_text("")
+    assert main([*BENCH, "--agent", str(sb3), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "'rl' extra" in err and "torch" in err
 

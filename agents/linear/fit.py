@@ -24,7 +24,7 @@ loop:
 
 Every run is a compiled closed-loop batch (:class:`ztt_env.loop.LoopBatch`,
 one batch per curve with one member per weight set), so the fit needs no
-env, no torch, and its cost is the loop's: about ``(n_weights + 5) ·
+env, no torch, and its cost is the loop's: about ``(n_weights + 4) ·
 n_curves`` runs per step. Everything here uses training curves and plants
 only; validation curves judge the result.
 """

@@ -50,9 +50,6 @@ def check_agent_paths(paths: list[str]) -> None:
     """
     extra, modules = RL_EXTRA
     missing = [m for m in modules if importlib.util.find_spec(m) is None]
-    if missing:
-        raise ValueError(f"--agent needs the '{extra}' extra ({', '.join(missing)} not "
-                         f"installed): pip install 'ztt[{extra}]'")
     for p in paths:
         if str(p) == "default":
             from agents.store import default_agent_path  # agents: only when an agent is given
@@ -60,16 +57,23 @@ def check_agent_paths(paths: list[str]) -> None:
             d = default_agent_path()
             if not d.is_dir():
                 raise ValueError(f"--agent default: no shipped agent in {str(d)!r}")
-            continue
-        d = Path(p)
-        if d.is_file() and d.name in ("agent.json", "model.zip"):
-            d = d.parent
-        if not d.is_dir():
-            raise ValueError(f"--agent {str(p)!r} not found (give a directory saved by "
-                             "`ztt train`, with agent.json and model.zip, or 'default')")
+        else:
+            d = Path(p)
+            if d.is_file() and d.name in ("agent.json", "model.zip", "linear.json"):
+                d = d.parent
+            if not d.is_dir():
+                raise ValueError(f"--agent {str(p)!r} not found (give a directory saved by "
+                                 "`ztt train`, or 'default')")
+        if (d / "linear.json").is_file():
+            continue  # a linear residual agent runs compiled, without the rl extra
         for name in ("agent.json", "model.zip"):
             if not (d / name).is_file():
-                raise ValueError(f"--agent {str(p)!r}: missing {name} in {str(d)!r}")
+                raise ValueError(f"--agent {str(p)!r}: missing {name} (or linear.json) in "
+                                 f"{str(d)!r}")
+        if missing:
+            raise ValueError(f"--agent {str(p)!r} is an SB3 agent and needs the '{extra}' "
+                             f"extra ({', '.join(missing)} not installed): "
+                             f"pip install 'ztt[{extra}]'")
 
 
 def load_bench_agents(paths: list[str]) -> list[tuple[str, str, Any]]:

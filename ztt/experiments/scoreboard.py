@@ -714,9 +714,6 @@ def default_entries(selectors: Sequence[str], gains: Sequence[str], agents: Sequ
     if "agent" in selectors:
         if agents or explicit:
             out += agent_entries(list(agents) or ["default"], [e.name for e in out])
-        elif not _rl_installed():
-            notes.append("agent: skipped (the default agent needs the 'rl' extra: "
-                         "pip install 'ztt[rl]')")
         else:
             try:
                 out += agent_entries(["default"], [e.name for e in out])
@@ -731,14 +728,6 @@ def default_entries(selectors: Sequence[str], gains: Sequence[str], agents: Sequ
         raise ValueError("--entries: nothing to run" + (f" ({'; '.join(notes)})" if notes
                                                         else ""))
     return out
-
-
-def _rl_installed() -> bool:
-    try:
-        return all(importlib.util.find_spec(m) is not None for m in ("stable_baselines3",
-                                                                     "torch"))
-    except (ImportError, ValueError):
-        return False
 
 
 # --------------------------------------------------------------------------- the run
