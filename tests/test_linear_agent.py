@@ -175,3 +175,15 @@ def test_the_shipped_agent_reproduces_its_validation_score() -> None:
     s = Validator(agent.config).score(agent)
     np.testing.assert_allclose(s["score"], best["score"], rtol=1e-9)
     assert s["admissible"] and all(a <= LIMIT for axes in s["axes"].values() for a in axes)
+
+
+def test_bench_runs_the_shipped_linear_agent(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    """``ztt bench --agent default`` takes the linear agent: its rows beside the base's."""
+    from ztt.cli import main
+
+    assert main(["bench", "--quick", "--experiments", "tracking", "--references", "star",
+                 "--controllers", "smc_ndo", "--agent", "default", "--no-figures",
+                 "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "smc_ndo+linear" in out and "Residual agents beside their base controller" in out

@@ -49,6 +49,11 @@ class LinearAgent:
         """A short label, e.g. ``"smc_ndo+linear"``."""
         return self.law.name
 
+    @property
+    def residual_scale(self) -> tuple[float, float, float]:
+        """Bound of the law's residual per axis [effort units]."""
+        return tuple(float(x) for x in self.law.scale)  # type: ignore[return-value]
+
     def controller(self, dt: float = 1e-4) -> LinearResidual:
         """Return the law (a controller of the compiled loop)."""
         if abs(dt - self.law.dt) > 1e-15:
