@@ -44,5 +44,6 @@ def test_quick_scoreboard_runs_on_the_core_install(tmp_path):
     r = _ztt("scoreboard", "--quick", "--references", "logo", "--speeds", "50", "--nominal-only",
              "--no-figures", "--no-progress", "--out", str(tmp_path / "out"), cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert "agent: skipped" in r.stderr and "'rl' extra" in r.stderr
-    assert "| smc_ndo |" in r.stdout
+    # the shipped agent is a linear law of the compiled loop: it runs without torch
+    assert "agent: skipped" not in r.stderr and "smc_ndo+linear" in r.stderr
+    assert "| smc_ndo |" in r.stdout and "| smc_ndo+linear |" in r.stdout

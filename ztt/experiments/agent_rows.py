@@ -49,7 +49,6 @@ def check_agent_paths(paths: list[str]) -> None:
         The ``rl`` extra is not installed, or a path is not an agent directory.
     """
     extra, modules = RL_EXTRA
-    missing = [m for m in modules if importlib.util.find_spec(m) is None]
     for p in paths:
         if str(p) == "default":
             from agents.store import default_agent_path  # agents: only when an agent is given
@@ -70,6 +69,7 @@ def check_agent_paths(paths: list[str]) -> None:
             if not (d / name).is_file():
                 raise ValueError(f"--agent {str(p)!r}: missing {name} (or linear.json) in "
                                  f"{str(d)!r}")
+        missing = [m for m in modules if importlib.util.find_spec(m) is None]
         if missing:
             raise ValueError(f"--agent {str(p)!r} is an SB3 agent and needs the '{extra}' "
                              f"extra ({', '.join(missing)} not installed): "
