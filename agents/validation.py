@@ -5,10 +5,11 @@ The curves are ``random`` curves of the validation split (seeds 10 000 to
 
 - ``curves="bands"``: one group per speed band of
   :data:`ztt_env.protocol.SPEED_BANDS` (``very_slow``, ``slow``, ``medium``,
-  ``fast``), the bands that span the test shapes' definitions, from the
-  sensor-floor regime of the ×1 test shapes to the logo's strokes at ×5;
+  ``fast``, ``fast20``, ``fast50``), the bands that span the test shapes'
+  definitions, from the sensor-floor regime of the ×1 test shapes to the
+  logo's strokes at ×50;
 - ``curves="bands+moves"`` (the default): those and ``moves``, the
-  rest-to-rest moves of :data:`ztt_env.protocol.MOVES_BAND` (5 ms to 0.5 s);
+  rest-to-rest moves of :data:`ztt_env.protocol.MOVES_BAND` (3.3 ms to 0.5 s);
 - ``curves="single"``: ``"train"`` curves of the training spread
   (``reference_options``), ``"slow"`` curves (frequencies divided by
   :data:`SLOW_FACTOR`) and ``"fast"`` curves (frequencies times

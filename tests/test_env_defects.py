@@ -191,7 +191,7 @@ def test_vector_env_takes_one_curve_option_set_per_member() -> None:
     for _ in range(2):  # the first episode, then one after a reset of every member
         for i in range(6):
             got = env.task.reference(i).info["options"]
-            band = SPEED_BANDS[i % 4]
+            band = SPEED_BANDS[i % len(SPEED_BANDS)]
             assert (got["min_freq"], got["max_freq"]) == (band.min_freq, band.max_freq)
         env.reset_members(np.ones(6, dtype=bool))
     one = ZTTStageVectorEnv(2, reference_options=dict(opts[1]), episode_duration=0.2)

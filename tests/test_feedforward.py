@@ -159,21 +159,21 @@ def test_in_loop_runs_on_the_lookahead_equal_the_open_loop_ones() -> None:
 
 
 def test_in_loop_fit_feeds_back_and_carries_over_to_validation_curves() -> None:
-    """``features="all"``: fitted in the loop on 5 training curves (one per band, the
-    moves included), the linear policy weighs the feedback entries, lowers its
-    training objective, and loaded into SAC's actor lowers SMC-NDO's error on 5
-    unseen validation curves. The runs are deterministic (fixed seeds), so the
-    bound is not a statistical tolerance: over three sets of validation seeds
-    this fit gave mean ratios of 0.81, 0.89 and 0.84 (seed 1, used here: axes
-    0.81, 0.80, 0.82); 0.95 fails a fit that removes less than a twentieth.
-    With its fed-back weights zeroed the same fit gave 0.97, 1.06 and 0.94.
+    """``features="all"``: fitted in the loop on one training curve per band (the
+    moves included, 7 curves), the linear policy weighs the feedback entries,
+    lowers its training objective, and loaded into SAC's actor lowers SMC-NDO's
+    error on 7 unseen validation curves, one per band. The runs are deterministic
+    (fixed seeds), so the bound is not a statistical tolerance: with validation
+    seed 1 (used here) the mean ratio is 0.82 (axes 0.79, 0.80, 0.86); 0.95 fails
+    a fit that removes less than a twentieth.
     """
     from agents.rollout import simulate_agent
     from baselines import simulate
     from ztt_env.protocol import BANDS_WITH_MOVES, band_references, reference_seeds
 
     cfg = _cfg(episode_duration=1.0, features="all")
-    fit = fit_feedforward(cfg, n_curves=5, iters=1)
+    n = len(BANDS_WITH_MOVES)  # one curve per band
+    fit = fit_feedforward(cfg, n_curves=n, iters=1)
     lay = _probe_layout(cfg)
     assert fit.inputs == observation_inputs(lay)
     assert np.mean(np.asarray(fit.ratio[-1]) ** 2) < 1.0
@@ -189,7 +189,7 @@ def test_in_loop_fit_feeds_back_and_carries_over_to_validation_curves() -> None:
     for k in range(3):
         w[k, fit.inputs[k]] = fit.weights[k]
     np.testing.assert_allclose(agent.act(obs), np.tanh(obs.astype(float) @ w.T), atol=2e-6)
-    refs = band_references("validation", reference_seeds("validation", 5, seed=1),
+    refs = band_references("validation", reference_seeds("validation", n, seed=1),
                            duration=1.0, bands=BANDS_WITH_MOVES)
     ctrl = cfg.controller()
     base = [simulate(r, ctrl, seed=3).metrics.rmse_true for r in refs]

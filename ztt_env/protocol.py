@@ -13,6 +13,12 @@ compared on the same work and none of them is chosen on what it is judged on:
   :data:`TEST_NOISE_SEEDS`) and on the randomised plants of
   :func:`test_plants` (plant seeds :data:`TEST_PLANT_SEEDS`).
 
+The training and validation curves are drawn in the speed bands
+:data:`SPEED_BANDS` (and, for residual agents, :data:`MOVES_BAND`), which
+cover the test shapes' content at every test speed, computed from their
+definitions: :func:`band_content`, :func:`band_covers` and
+:func:`band_coverage` (``benchmarks/band_coverage.py`` prints the table).
+
 This module knows references and plants only (no controller): the scoring of
 a controller on a set lives with the controllers and the tuner.
 """
@@ -26,7 +32,13 @@ from typing import Any
 import numpy as np
 
 from ztt_env.params import RandomizationSpec, StageParams
-from ztt_env.references import DEFAULT_AMPLITUDE, Reference, make_reference
+from ztt_env.references import (
+    DEFAULT_AMPLITUDE,
+    Content,
+    Reference,
+    make_reference,
+    reference_content,
+)
 from ztt_env.validation import check_int
 
 __all__ = [
@@ -44,6 +56,11 @@ __all__ = [
     "SPEED_BANDS",
     "MOVES_BAND",
     "BANDS_WITH_MOVES",
+    "CONTENT_CURVE",
+    "BandContent",
+    "band_content",
+    "band_covers",
+    "band_coverage",
     "band_references",
     "training_plants",
     "test_plants",
@@ -59,7 +76,7 @@ SPLITS: dict[str, range] = {"train": TRAIN_REFERENCE_SEEDS,
 #: The paper's references, reported only (never trained or chosen on).
 TEST_REFERENCES: tuple[str, ...] = ("star", "logo", "spiral")
 #: Speed factors of the test references: ×k divides the calibrated duration by k.
-TEST_SPEEDS: tuple[float, ...] = (1.0, 5.0)
+TEST_SPEEDS: tuple[float, ...] = (1.0, 5.0, 20.0, 50.0)
 #: Sensor-noise seeds of the nominal-plant test runs.
 TEST_NOISE_SEEDS: range = range(0, 5)
 #: Seeds of the randomised test plants (``StageParams().randomize(seed)``).
@@ -151,58 +168,196 @@ class Band:
     min_freq, max_freq : float
         Range of the sinusoids' frequencies [Hz]; with ``kind="moves"``, of
         the inverse move durations.
-    amplitude : float
+    amplitude : float or tuple of 3 float
         Peak per axis as a fraction of the default amplitude (Z 12 µm,
-        θx 370 µrad, θy 220 µrad).
+        θx 370 µrad, θy 220 µrad): one fraction for the three axes, or one
+        per axis (Z, θx, θy).
     min_scale : float
         Lowest peak drawn per curve, as a fraction of ``amplitude``.
     name : str
         A label (e.g. for validation groups).
     kind : {"sines", "moves"}
         The ``random`` shape's ``kind``: sums of sinusoids or rest-to-rest moves.
+    spacing : {"linear", "log"}
+        How the sinusoids' frequencies are drawn in ``[min_freq, max_freq]``:
+        uniform or log-uniform (``kind="sines"`` only; moves are always
+        log-uniform).
     """
 
     min_freq: float
     max_freq: float
-    amplitude: float
+    amplitude: float | tuple[float, float, float]
     min_scale: float
     name: str = ""
     kind: str = "sines"
+    spacing: str = "linear"
+
+    def __post_init__(self) -> None:
+        a = np.asarray(self.amplitude, dtype=float)
+        if a.shape not in ((), (3,)) or not np.all(np.isfinite(a)) or not np.all(a > 0):
+            raise ValueError(f"amplitude={self.amplitude!r} must be a fraction > 0 or three "
+                             "of them (Z, theta_x, theta_y)")
+        if not 0.0 < self.min_freq <= self.max_freq:
+            raise ValueError(f"frequencies [{self.min_freq!r}, {self.max_freq!r}] Hz must "
+                             "satisfy 0 < min_freq <= max_freq")
+
+    def peak(self) -> np.ndarray:
+        """Largest peak of a curve of this band per axis, shape (3,) [m, rad, rad]."""
+        return DEFAULT_AMPLITUDE * np.asarray(self.amplitude, dtype=float)
 
     def options(self) -> dict[str, Any]:
         """Options of :func:`random_references` for this band."""
-        opts = {"min_freq": self.min_freq, "max_freq": self.max_freq,
-                "min_scale": self.min_scale,
-                "amplitude": DEFAULT_AMPLITUDE * self.amplitude}
+        opts: dict[str, Any] = {"min_freq": self.min_freq, "max_freq": self.max_freq,
+                                "min_scale": self.min_scale, "amplitude": self.peak()}
         if self.kind != "sines":
             opts["kind"] = self.kind
+        if self.spacing != "linear":
+            opts["spacing"] = self.spacing
         return opts
 
 
 #: Speed bands of the training and validation curves of tuned and learned
 #: controllers, a curve in each in turn. They span the test shapes'
-#: *definitions* (never their results; docs/tuning.md gives the reasoning):
-#: per-axis RMS speeds at ×1 and ×5 from 0.9 µm/s and 6 µrad/s up to 6 µm/s
-#: and 880 µrad/s, with content up to ~30 Hz in the logo's strokes: very slow
-#: (0.02–0.2 Hz at 30 % amplitude: star and spiral at ×1), slow (0.1–1 Hz: star
-#: and spiral at ×5), medium (0.5–4 Hz: the logo at ×1) and fast at a quarter
-#: of the amplitude (3–15 Hz: the logo's rest-to-rest strokes at ×5).
+#: *definitions* at ×1, ×5, ×20 and ×50 (never their results): for every
+#: test shape, speed and axis, the median frequency of the reference
+#: velocity's energy lies in a band's frequency range, and that band's curves
+#: reach the axis's peak velocity and acceleration (:func:`band_covers`;
+#: ``python benchmarks/band_coverage.py`` prints the table, docs/model.md §7
+#: and docs/tuning.md give the reasoning). Very slow (0.02–0.2 Hz at 30 %
+#: amplitude: star and spiral at ×1), slow (0.1–1 Hz: star and spiral at ×5),
+#: medium (0.5–4 Hz: star and spiral at ×20 and ×50), fast at a quarter of the
+#: amplitude (3–15 Hz: the logo's θy strokes at ×5), fast20 at a quarter
+#: (5–70 Hz: the logo's θ strokes at ×20) and fast50, log-spaced, at a tenth
+#: (θ) and a twentieth (Z) (15–400 Hz: the logo's θy strokes at ×50 and its Z
+#: pen lifts at ×20 and ×50). Above 400 Hz, or with more Z, the paper's
+#: SMC-NDO (the score's denominator) diverges on some curves.
 SPEED_BANDS: tuple[Band, ...] = (
     Band(0.02, 0.2, 0.3, 0.1, "very_slow"),
     Band(0.1, 1.0, 1.0, 0.05, "slow"),
     Band(0.5, 4.0, 1.0, 0.02, "medium"),
     Band(3.0, 15.0, 0.25, 0.05, "fast"),
+    Band(5.0, 70.0, 0.25, 0.05, "fast20"),
+    Band(15.0, 400.0, (0.05, 0.1, 0.1), 0.05, "fast50", spacing="log"),
 )
 
-#: Rest-to-rest moves of every duration from 5 ms (the staircase's default
-#: transition, the fastest move of the package's shapes) to 0.5 s, to random
-#: levels of every size up to 30 % of the amplitude, each followed by a rest.
-#: Sums of sinusoids never rest; a feed-forward fitted on them alone can be
-#: wrong on fast moves from rest (docs/agents.md measures it).
-MOVES_BAND: Band = Band(2.0, 200.0, 0.3, 0.02, "moves", kind="moves")
+#: Rest-to-rest moves of every duration from 3.3 ms (the logo's pen-up moves
+#: at ×50 last 3.6 ms, the fastest move of the test shapes) to 0.5 s, to
+#: random levels of every size up to 30 % of the amplitude, each followed by
+#: a rest. Sums of sinusoids never rest; a feed-forward fitted on them alone
+#: can be wrong on fast moves from rest (docs/agents.md measures it).
+MOVES_BAND: Band = Band(2.0, 300.0, 0.3, 0.02, "moves", kind="moves")
 
 #: The speed bands and the moves band: the curves of residual agents.
 BANDS_WITH_MOVES: tuple[Band, ...] = SPEED_BANDS + (MOVES_BAND,)
+
+#: Layout of the curves :func:`band_content` draws by default: the tuner's
+#: (1 s path proper after a 0.3 s lead-in and a 0.1 s dwell) [s].
+CONTENT_CURVE: dict[str, float] = {"duration": 1.0, "lead_in": 0.3, "dwell": 0.1}
+
+
+@dataclass(frozen=True)
+class BandContent:
+    """The spread of the motion content of a band's curves, per axis.
+
+    Attributes
+    ----------
+    band : Band
+    n_curves : int
+        Curves drawn (training seeds).
+    peak_velocity, peak_acceleration : numpy.ndarray, shape (2, 3)
+        5th and 95th percentile over the curves of the per-axis peak
+        |velocity| [m/s, rad/s] and |acceleration| [m/s², rad/s²].
+    f50 : numpy.ndarray, shape (2, 3)
+        5th and 95th percentile of the median frequency of the velocity's
+        energy [Hz].
+    """
+
+    band: Band
+    n_curves: int
+    peak_velocity: np.ndarray
+    peak_acceleration: np.ndarray
+    f50: np.ndarray
+
+
+def band_content(band: Band, n_curves: int = 200, seed: int = 0, *,
+                 duration: float = CONTENT_CURVE["duration"],
+                 lead_in: float = CONTENT_CURVE["lead_in"],
+                 dwell: float = CONTENT_CURVE["dwell"], dt: float = 1e-4) -> BandContent:
+    """Draw ``n_curves`` training curves of ``band`` and measure the spread of their content.
+
+    Parameters
+    ----------
+    band : Band
+    n_curves : int
+        Curves, >= 2 (seeds from :func:`reference_seeds` ("train", n, seed)).
+    seed : int
+        Seed of the seed draw.
+    duration, lead_in, dwell : float
+        Layout of each curve [s] (default the tuner's, :data:`CONTENT_CURVE`).
+    dt : float
+        Sample period [s].
+
+    Returns
+    -------
+    BandContent
+    """
+    n_curves = check_int("n_curves", n_curves, 2)
+    refs = band_references("train", reference_seeds("train", n_curves, seed),
+                           duration=duration, bands=[band], lead_in=lead_in, dwell=dwell,
+                           dt=dt)
+    cs = [reference_content(r) for r in refs]
+
+    def spread(name: str) -> np.ndarray:
+        return np.percentile(np.array([getattr(c, name) for c in cs]), [5.0, 95.0], axis=0)
+
+    return BandContent(band, n_curves, spread("peak_velocity"), spread("peak_acceleration"),
+                       spread("f50"))
+
+
+def band_covers(bc: BandContent, content: Content) -> np.ndarray:
+    """Per axis, whether a band covers a reference's content.
+
+    A band covers an axis if the median frequency of the axis's velocity
+    energy lies in the band's frequency range ``[min_freq, max_freq]`` (an
+    axis with a median of 0, a constant-speed ramp or no motion, is in every
+    range) and the band's curves reach the axis's peak velocity and peak
+    acceleration (their 95th percentiles are at least the axis's).
+
+    Parameters
+    ----------
+    bc : BandContent
+        The band's spread (:func:`band_content`).
+    content : Content
+        The reference's content (:func:`ztt_env.references.reference_content`).
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (3,)
+    """
+    b = bc.band
+    f = content.f50
+    in_range = (f == 0.0) | ((f >= b.min_freq) & (f <= b.max_freq))
+    return (in_range & (content.peak_velocity <= bc.peak_velocity[1])
+            & (content.peak_acceleration <= bc.peak_acceleration[1]))
+
+
+def band_coverage(contents: Sequence[BandContent], content: Content) -> list[list[str]]:
+    """Names of the bands that cover each axis of a reference's content.
+
+    Parameters
+    ----------
+    contents : sequence of BandContent
+        One per band (:func:`band_content`).
+    content : Content
+
+    Returns
+    -------
+    list of 3 lists of str
+        Per axis (Z, θx, θy), the names of the covering bands, in the order given.
+    """
+    cover = [band_covers(bc, content) for bc in contents]
+    return [[bc.band.name for bc, c in zip(contents, cover, strict=True) if c[ax]]
+            for ax in range(3)]
 
 
 def band_references(split: str, seeds: Sequence[int] | np.ndarray, *,

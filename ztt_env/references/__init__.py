@@ -41,7 +41,12 @@ Shapes (:data:`REFERENCE_NAMES`):
     Linear 1 → 250 Hz sweep of one actuator at a time (system
     identification), mapped to the pose by the nominal kinematics.
 ``random``
-    Seeded sums of random sinusoids for training; never an evaluation shape.
+    Seeded sums of random sinusoids (or rest-to-rest moves) for training;
+    never an evaluation shape.
+
+:func:`reference_content` gives the motion content of any reference (the
+frequencies of its velocity's energy, its peak velocity and acceleration per
+axis), from the trajectory alone.
 
 User trajectories enter through :func:`from_array` and :func:`from_csv`;
 :func:`load_reference` accepts either a name or a CSV path.
@@ -57,6 +62,7 @@ from ztt_env.references.container import (
     SHAPE_OPTIONS,
     Reference,
 )
+from ztt_env.references.content import Content, reference_content, velocity_frequency
 from ztt_env.references.files import from_array, from_csv, load_reference
 from ztt_env.references.ranges import check_in_range, probe_margin
 from ztt_env.references.shapes import chirp_signal, make_reference
@@ -75,4 +81,7 @@ __all__ = [
     "chirp_signal",
     "probe_margin",
     "check_in_range",
+    "Content",
+    "reference_content",
+    "velocity_frequency",
 ]

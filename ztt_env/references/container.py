@@ -46,7 +46,7 @@ _OPTIONS: dict[str, dict[str, Any]] = {
     "chirp": {"f0": 1.0, "f1": 250.0, "actuator": None, "stroke": 1e-6, "rest": 0.5,
               "taper": 0.2},
     "random": {"kind": "sines", "n_components": 3, "min_freq": 0.05, "max_freq": 2.0,
-               "min_scale": 0.3, "ramp": 0.1},
+               "spacing": "linear", "min_scale": 0.3, "ramp": 0.1},
 }
 #: Shape-specific options of :func:`make_reference` and their defaults (read-only).
 SHAPE_OPTIONS: Mapping[str, Mapping[str, Any]] = MappingProxyType(

@@ -406,11 +406,15 @@ def _random(duration: float, amp: np.ndarray, opt: dict, rng: np.random.Generato
     n_comp = check_int("n_components", opt["n_components"], 1)
     f_lo = check_number("min_freq", opt["min_freq"], 0.0, lo_open=True)
     f_hi = check_number("max_freq", opt["max_freq"], f_lo, math.inf)
+    spacing = check_choice("spacing", opt["spacing"], ("linear", "log"))
     min_scale = check_number("min_scale", opt["min_scale"], 0.0, 1.0, lo_open=True)
     ramp = check_number("ramp", opt["ramp"], 0.0, 0.5, lo_open=True)
     if kind == "moves":
         return _random_moves(duration, amp, f_lo, f_hi, min_scale, rng)
-    freq = rng.uniform(f_lo, f_hi, size=(n_comp, 3))
+    if spacing == "log":  # the same draws as "linear", mapped to log-uniform frequencies
+        freq = np.exp(rng.uniform(math.log(f_lo), math.log(f_hi), size=(n_comp, 3)))
+    else:
+        freq = rng.uniform(f_lo, f_hi, size=(n_comp, 3))
     phase = rng.uniform(0.0, 2.0 * np.pi, size=(n_comp, 3))
     weight = rng.uniform(0.2, 1.0, size=(n_comp, 3))
     scale = rng.uniform(min_scale, 1.0, size=3)
@@ -482,13 +486,15 @@ def make_reference(name: str, *, dt: float = 1e-4, duration: float | None = None
           ``rest`` between segments [s] (0.5), ``taper`` smooth amplitude
           ramp at each segment end [s] (0.2).
         - random: ``kind`` ``"sines"`` (a sum of ``n_components`` sinusoids
-          per axis, 3, of frequencies uniform in [``min_freq``, ``max_freq``])
+          per axis, 3, of frequencies in [``min_freq``, ``max_freq``], uniform
+          with ``spacing="linear"`` or log-uniform with ``spacing="log"``)
           or ``"moves"`` (rest-to-rest quintic moves to random levels, each
           lasting ``1/f`` with ``f`` log-uniform in [``min_freq``,
           ``max_freq``] and followed by a rest of up to twice that;
-          ``n_components`` and ``ramp`` unused) ("sines"), ``min_freq``, ``max_freq`` [Hz]
-          (0.05, 2), ``min_scale`` lowest peak as a fraction of the amplitude
-          (0.3), ``ramp`` (0.1).
+          ``n_components``, ``spacing`` and ``ramp`` unused) ("sines"),
+          ``min_freq``, ``max_freq`` [Hz] (0.05, 2), ``spacing`` ("linear"),
+          ``min_scale`` lowest peak as a fraction of the amplitude (0.3),
+          ``ramp`` (0.1).
 
     Returns
     -------
