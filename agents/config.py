@@ -18,8 +18,7 @@ from baselines import GAINS, Controller, make_controller
 from ztt_env.validation import check_int, check_per_axis
 
 __all__ = ["ALGOS", "BASES", "FEATURES", "INITS", "CURVES",
-           "LOOKAHEAD_SAMPLES", "AgentConfig", "default_lookahead", "read_gains_file",
-           "base_controller"]
+           "LOOKAHEAD_SAMPLES", "AgentConfig", "default_lookahead", "base_controller"]
 
 #: Algorithms by name: the SB3 learners and ``"linear"``, the fitted linear residual law
 #: alone (:mod:`agents.linear.train`, the default of ``ztt train``).
@@ -52,51 +51,6 @@ def _nonneg(name: str, value: Any) -> float:
     if not (math.isfinite(v) and v >= 0):
         raise ValueError(f"{name}={value!r} must be a finite number >= 0")
     return v
-
-
-def read_gains_file(path: str | Path, base: str) -> dict[str, Any]:
-    """Read the gains of ``base`` from a ``ztt bench --gains`` / ``ztt tune`` JSON file.
-
-    The file holds ``{"pid": {...}, "smc": {...}, "smc_ndo": {...}}`` (keys
-    may be spelled as in the paper, ``"SMC-NDO"``), optionally under a
-    top-level ``"gains"`` object.
-
-    Parameters
-    ----------
-    path : str or Path
-        The JSON file.
-    base : str
-        The controller whose gains are wanted (one of :data:`BASES` but ``"none"``).
-
-    Returns
-    -------
-    dict
-        The gains, validated by the controller's gain class.
-
-    Raises
-    ------
-    ValueError
-        A missing or unreadable file, or no valid gains for ``base`` in it.
-    """
-    p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"gains file {str(path)!r} does not exist")
-    try:
-        data = json.loads(p.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"gains file {str(path)!r} is not valid JSON: {exc}") from None
-    if isinstance(data, dict) and isinstance(data.get("gains"), dict):
-        data = data["gains"]
-    if not isinstance(data, dict):
-        raise ValueError(f"gains file {str(path)!r} must hold a JSON object keyed by "
-                         f"controller ({sorted(GAINS)})")
-    found = {str(k).lower().replace("-", "_"): v for k, v in data.items()}
-    if base not in found or not isinstance(found[base], dict):
-        raise ValueError(f"gains file {str(path)!r} has no gains for base {base!r}; it has "
-                         f"{sorted(found)}")
-    gains = dict(found[base])
-    GAINS[base].from_dict(gains)  # raises ValueError naming the bad gain
-    return gains
 
 
 def base_controller(base: str, gains: dict[str, Any] | None = None,

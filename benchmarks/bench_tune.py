@@ -3,7 +3,7 @@
 Prints (and writes ``--out``, default ``results/bench_tune.json``):
 
 1. SMC-NDO objective evaluations per second on the default training set
-   (``ztt tune`` defaults: 4 random curves × 8 plants), batched (8 gain sets
+   (``ztt tune`` defaults: 12 random curves, two per band, × 8 plants), batched (8 gain sets
    in one compiled call) and one by one;
 2. Optuna's own cost per trial (ask + tell, no simulation) per sampler, over
    200 trials in memory, and for TPE also on the journal file ``ztt tune``
@@ -18,6 +18,7 @@ The machine is shared, so each timing is the best of a few repeats.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import tempfile
@@ -122,7 +123,7 @@ def main() -> None:
     print(f"  one by one:              {ev['one_by_one_eval_per_s']:.1f} evaluations/s")
     print("Optuna overhead per trial [ms] (ask + tell, 200 trials, batches of 8)", flush=True)
     res["optuna_overhead"] = optuna_overhead(cfg, args.samplers.split(","))
-    e2e = end_to_end(cfg)
+    e2e = end_to_end(dataclasses.replace(cfg, n_trials=200))
     res["end_to_end_tpe"] = e2e
     print(f"end to end, TPE, {e2e['trials']} trials: {e2e['trials_per_s']:.1f} trials/s "
           f"({e2e['wall_s']:.1f} s, {100 * e2e['evaluation_share']:.0f} % in evaluation)")

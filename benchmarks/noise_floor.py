@@ -31,7 +31,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from agents.config import read_gains_file  # noqa: E402
+from baselines.gains_file import read_gains_file  # noqa: E402
 from baselines import make_controller, simulate  # noqa: E402
 from ztt_env.calibration import calibrated_reference  # noqa: E402
 from ztt_env.params import StageParams  # noqa: E402
@@ -56,7 +56,7 @@ def measure(gains_file: str | None) -> list[dict[str, Any]]:
         over the noise seeds) and ``rmse_true_noise_free``, each 3 floats
         [µm, µrad, µrad], and ``noise_share`` (3 floats, 1 − their squared ratio).
     """
-    gains = None if gains_file is None else read_gains_file(gains_file, "smc_ndo")
+    gains = None if gains_file is None else read_gains_file(gains_file, "smc_ndo")[1]
     ctrl = make_controller("smc_ndo", gains=gains)
     plant = StageParams()
     clean = dataclasses.replace(plant, sensor_noise=False, quantization=False)

@@ -33,11 +33,12 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from agents.config import AgentConfig, read_gains_file  # noqa: E402
+from agents.config import AgentConfig  # noqa: E402
 from agents.curves import curve_bands  # noqa: E402
 from agents.env_settings import default_bound  # noqa: E402
 from agents.rollout import replay_env  # noqa: E402
 from baselines import make_controller, simulate  # noqa: E402
+from baselines.gains_file import read_gains_file  # noqa: E402
 from ztt_env.loop import kernels as K  # noqa: E402
 from ztt_env.protocol import band_references, reference_seeds, training_plants  # noqa: E402
 

@@ -29,7 +29,6 @@ from tuning.study import (  # noqa: E402
     worker_seed,
 )
 from ztt.cli import main  # noqa: E402
-from ztt.experiments.bench import load_gains_file  # noqa: E402
 from ztt_env.protocol import random_references, training_plants  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -213,6 +212,31 @@ def test_multi_objective_pareto_front(tmp_path):
     assert paper.values[1] == pytest.approx(1.0, abs=1e-12)  # effort relative to the paper's
 
 
+def test_band_limit_keeps_the_choice_nowhere_worse_than_the_paper(tmp_path):
+    """With ``band_limit`` a candidate whose mean ratio on one validation band and axis
+    exceeds the limit is not chosen; the paper's trial (1.0 everywhere) passes a limit of 1."""
+    import dataclasses
+
+    cfg = _cfg(n_trials=12, top_k=11, band_limit=None)
+    h = open_storage(None, tmp_path)
+    run_worker(cfg, h, "s", objective=_tiny_objective(cfg))
+    study = optuna.load_study(study_name="s", storage=h.storage)
+    val = _tiny_set("validation")
+    free = choose(cfg, study, val)
+    assert all(c["within_band_limit"] for c in free.candidates)
+    limited = choose(dataclasses.replace(cfg, band_limit=1.0), study, val)
+    rows = {c["number"]: c for c in limited.candidates}
+    assert rows[limited.trial_number]["worst_band_axis"] <= 1.0
+    paper = next(c for c in limited.candidates if c["paper"])
+    assert paper["worst_band_axis"] == 1.0 and paper["within_band_limit"]
+    assert all(not c["within_band_limit"] for c in limited.candidates
+               if c["validation_feasible"] and c["validation_score"] < limited.validation_score)
+    with pytest.raises(ValueError, match="within --band-limit 0.001"):
+        choose(dataclasses.replace(cfg, band_limit=1e-3), study, val)
+    with pytest.raises(ValueError, match="band_limit"):
+        _cfg(band_limit=0.0)
+
+
 def test_study_with_other_options_is_refused(tmp_path):
     h = open_storage(None, tmp_path)
     cfg = _cfg(n_trials=1)
@@ -242,7 +266,7 @@ def test_cli_tune_writes_bench_gains(tmp_path, capsys):
     assert main(["tune", "smc_ndo", "--n-trials", "6", "--batch", "3", *TINY,
                  "--out", str(out)]) == 0
     meta = json.loads((out / "gains.json").read_text())["study"]
-    gains = load_gains_file(out / "gains.json")["smc_ndo"]
+    gains = read_gains_file(out / "gains.json", "smc_ndo")[1].to_dict()
     assert gains == meta["gains"] and SMCNDOGains(**gains)  # the ztt bench --gains format
     assert meta["scores"]["paper_train"] == pytest.approx(1.0, abs=1e-12)
     assert meta["n_trials_counted"] == 6 and (out / "study.md").is_file()

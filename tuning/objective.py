@@ -76,6 +76,15 @@ class ReferenceSet:
     noise_seeds: np.ndarray
     info: dict = field(default_factory=dict)
 
+    def band_names(self) -> list[str]:
+        """Names of the bands the curves are drawn in (one group if the set has none)."""
+        bands = self.info.get("bands") or [{"name": "all"}]
+        return [str(b.get("name") or f"band {i}") for i, b in enumerate(bands)]
+
+    def band_of_curve(self) -> np.ndarray:
+        """Band index of each curve (curve ``i`` in band ``i mod n_bands``), shape (n_refs,)."""
+        return np.arange(len(self.references)) % len(self.band_names())
+
 
 def reference_set(split: str, n_references: int, n_plants: int, seed: int = 0, *,
                   duration: float = DEFAULT_DURATION, bands: Sequence[Band] = BANDS,
@@ -165,6 +174,11 @@ class Outcome:
         RMS effort over the paper's, averaged over runs and axes.
     chattering : float or None
         RMS effort change over the paper's, averaged over runs and axes.
+    band_axis : numpy.ndarray or None, shape (n_bands, 3)
+        Per band of the set (:meth:`ReferenceSet.band_names`) and axis, the
+        mean over the band's curves and the plants of the true-pose RMSE over
+        the paper's (capped at :data:`DIVERGED_RATIO`; NaN for a band without
+        curves in the set).
     """
 
     score: float
@@ -174,6 +188,7 @@ class Outcome:
     constraints: list[float]
     effort: float
     chattering: float | None
+    band_axis: np.ndarray | None = None
 
 
 class Objective:
@@ -254,10 +269,17 @@ class Objective:
         if ev.chattering is not None and self.baseline.chattering is not None:
             chat = np.mean(np.minimum(ev.chattering / self.baseline.chattering[0][:, cols][None],
                                       DIVERGED_RATIO), axis=(1, 2, 3))
+        ratio = np.minimum(ev.rmse_true / self.baseline.rmse_true[0][:, cols][None],
+                           DIVERGED_RATIO)  # (g, r, p, 3)
+        band = self.refset.band_of_curve()
+        band_axis = np.full((ratio.shape[0], len(self.refset.band_names()), 3), np.nan)
+        for b in range(band_axis.shape[1]):  # a band without curves stays NaN
+            if np.any(band == b):
+                band_axis[:, b] = ratio[:, band == b].mean(axis=(1, 2))
         feas = ev.feasible
         return [Outcome(float(agg[g]), per_plant[g].copy(), bool(feas[g]),
                         ev.infeasible_reason(g), ev.constraints(g), float(eff[g]),
-                        None if chat is None else float(chat[g]))
+                        None if chat is None else float(chat[g]), band_axis[g])
                 for g in range(len(agg))]
 
     def __call__(self, params_list: Sequence[Mapping[str, float]]) -> list[Outcome]:

@@ -66,13 +66,21 @@ def summary_table(meta: dict[str, Any]) -> str:
         t = tuned[name] if isinstance(tuned[name], list) else [tuned[name]] * 3
         lines.append(f"| {name} | " + " | ".join(_fmt(x) for x in p) + " | "
                      + " | ".join(_fmt(x) for x in t) + " |")
-    lines += ["", "Re-scored candidates:", "",
-              "| trial | training | validation | feasible on validation |", "|---:|---:|---:|---|"]
+    limit = meta.get("band_limit")
+    lines += ["", "Re-scored candidates (worst band and axis: the largest mean ratio to the "
+              "paper's over one validation band's curves on one axis"
+              + (f"; admissible up to {limit:g}" if limit is not None else "") + "):", "",
+              "| trial | training | validation | feasible on validation | worst band and axis |",
+              "|---:|---:|---:|---|---|"]
     for c in meta["candidates"]:
         tag = " (paper)" if c["paper"] else ""
+        worst = c.get("worst_band_axis")
+        where = ("" if worst is None else f"{worst:.3f} ({c['worst_band_axis_at']})"
+                 + ("" if c.get("within_band_limit", True) else ", above the limit"))
         lines.append(f"| {c['number']}{tag} | {c['train_score']:.4f} | "
                      f"{c['validation_score']:.4f} | "
-                     f"{'yes' if c['validation_feasible'] else c['validation_reason']} |")
+                     f"{'yes' if c['validation_feasible'] else c['validation_reason']} | "
+                     f"{where} |")
     if meta.get("pareto"):
         lines += ["", pareto_table(meta["pareto"], meta.get("multi_objective") or "")]
     return "\n".join(lines) + "\n"

@@ -27,6 +27,7 @@ import numpy as np
 
 from baselines.evaluate import Evaluation
 from tuning.objective import (
+    BANDS,
     Objective,
     Outcome,
     ReferenceSet,
@@ -45,6 +46,7 @@ from tuning.samplers import (
 )
 from tuning.space import SearchSpace, default_space
 from tuning.storage import MAX_CALL_S, REASON_ATTR, WORKER_ATTR, StorageHandle
+from ztt_env.paper import AXES
 from ztt_env.validation import check_int, check_number
 
 __all__ = ["TuneConfig", "WorkerStats", "Choice", "create_or_load", "join_study", "run_worker",
@@ -80,13 +82,19 @@ class TuneConfig:
     n_plants : int
         Training plants K (nominal + K-1 randomised).
     n_references : int
-        Training curves.
+        Training curves, curve ``i`` in band ``i mod len(BANDS)``
+        (:data:`tuning.objective.BANDS`; default two per band).
     n_validation : int
-        Validation curves (re-scoring of the best trials).
+        Validation curves (re-scoring of the best trials; default three per band).
     n_validation_plants : int
         Validation plants (nominal + randomised ones that training never saw).
     top_k : int
         Best feasible training trials re-scored on validation.
+    band_limit : float or None
+        A re-scored trial is admissible only if, on every band of the
+        validation set and every axis, its mean true-pose RMSE over the
+        paper's is at most this (1.0: nowhere worse than the paper's gains);
+        None: no such limit.
     seed : int
         Seed of the sets and of the samplers, in ``[0, 2**32 - 1]``: worker ``k``
         of the study (numbered by the storage) seeds its sampler with
@@ -103,15 +111,16 @@ class TuneConfig:
     """
 
     controller: str = "smc_ndo"
-    n_trials: int = 200
+    n_trials: int = 1000
     sampler: str = "tpe"
     multi_objective: str | None = None
     shared: bool = False
     n_plants: int = 8
-    n_references: int = 4
-    n_validation: int = 8
-    n_validation_plants: int = 16
-    top_k: int = 10
+    n_references: int = 2 * len(BANDS)
+    n_validation: int = 3 * len(BANDS)
+    n_validation_plants: int = 64
+    top_k: int = 50
+    band_limit: float | None = 1.0
     seed: int = 0
     batch: int = 8
     pruner: str = "none"
@@ -127,6 +136,8 @@ class TuneConfig:
         check_int("seed", self.seed, lo=0, hi=MAX_SEED)
         if self.cvar_alpha is not None:
             check_number("cvar_alpha", self.cvar_alpha, 0.0, 1.0, lo_open=True)
+        if self.band_limit is not None:
+            check_number("band_limit", self.band_limit, 0.0, lo_open=True)
         if self.multi_objective is not None and self.multi_objective not in MULTI_OBJECTIVES:
             raise ValueError(f"unknown multi-objective {self.multi_objective!r}; allowed: "
                              f"{', '.join(MULTI_OBJECTIVES)}")
@@ -151,7 +162,7 @@ class TuneConfig:
         """Return what every worker of one study must share (stored in the study)."""
         d = asdict(self)
         for k in ("n_trials", "timeout", "batch", "top_k", "n_validation",
-                  "n_validation_plants"):
+                  "n_validation_plants", "band_limit"):
             d.pop(k)
         d["bounds"] = {k: list(v) for k, v in sorted(self.bounds.items())}
         return d
@@ -608,7 +619,10 @@ def choose(cfg: TuneConfig, study: Any, validation: ReferenceSet | None = None, 
 
     Single objective: the ``top_k`` best training scores (and the paper's
     trial). Multi-objective: the feasible Pareto front (and the paper's).
-    A candidate infeasible on validation cannot be chosen.
+    A candidate infeasible on validation cannot be chosen, nor one whose mean
+    ratio to the paper's on some band and axis of the validation set exceeds
+    ``cfg.band_limit`` (the paper's trial, 1.0 everywhere, always passes a
+    limit of at least 1).
 
     Parameters
     ----------
@@ -649,13 +663,24 @@ def choose(cfg: TuneConfig, study: Any, validation: ReferenceSet | None = None, 
     outs = vobj([t.params for t in cands])
     paper_val = vobj.score_gains([space.paper_gains()])[0].score
     rows = []
+    names = vobj.refset.band_names()
     for t, o in zip(cands, outs, strict=True):
+        ba = o.band_axis if o.band_axis is not None else np.full((1, 3), np.nan)
+        b, ax = np.unravel_index(int(np.nanargmax(ba)), ba.shape)
+        worst = float(ba[b, ax])
+        within = cfg.band_limit is None or worst <= cfg.band_limit
         rows.append({"number": t.number, "train_score": float(t.values[0]),
                      "validation_score": o.score, "validation_feasible": o.feasible,
-                     "validation_reason": o.reason, "paper": bool(t.user_attrs.get("paper"))})
-    ok = [(r, t) for r, t in zip(rows, cands, strict=True) if r["validation_feasible"]]
+                     "validation_reason": o.reason, "paper": bool(t.user_attrs.get("paper")),
+                     "worst_band_axis": worst,
+                     "worst_band_axis_at": f"{names[b]} {AXES[ax]}",
+                     "within_band_limit": bool(within)})
+    ok = [(r, t) for r, t in zip(rows, cands, strict=True)
+          if r["validation_feasible"] and r["within_band_limit"]]
     if not ok:
-        raise ValueError("no re-scored trial is feasible on the validation set")
+        raise ValueError("no re-scored trial is feasible on the validation set"
+                         + ("" if cfg.band_limit is None else
+                            f" and within --band-limit {cfg.band_limit:g}"))
     best_row, best = min(ok, key=lambda rt: rt[0]["validation_score"])
     return Choice(best.number, dict(best.params), space.gains_from_params(best.params),
                   float(best.values[0]), float(best_row["validation_score"]), float(paper_val),

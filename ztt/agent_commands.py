@@ -60,7 +60,8 @@ def _scale(text: str) -> tuple[float, ...]:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from agents.config import ALGOS, BASES, AgentConfig, read_gains_file  # no torch
+    from agents.config import ALGOS, BASES, AgentConfig  # no torch
+    from baselines.gains_file import read_gains_file
 
     if args.timesteps is not None and args.timesteps < 1:
         raise ValueError(f"--timesteps {args.timesteps} must be >= 1")
@@ -86,7 +87,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if base is None:
             base = (_resumed(out, {}).base if args.resume and (out / "run.json").is_file()
                     else AgentConfig().base)
-        kw["gains"] = read_gains_file(args.gains, base)
+        kw["gains"] = read_gains_file(args.gains, base)[1].to_dict()
         kw["gains_file"] = args.gains
     if args.reference_options:
         try:

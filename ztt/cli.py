@@ -20,12 +20,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from baselines.gains_file import read_gains
 from ztt.agent_commands import add_parsers as add_agent_parsers
 from ztt.experiments.agent_rows import check_agent_paths
 from ztt.experiments.bench import (
     BenchConfig,
     BenchOutcome,
-    load_gains_file,
     load_plant_file,
     parse_controllers,
     parse_experiments,
@@ -83,7 +83,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     cfg = BenchConfig(
         references=parse_references(args.references),
         controllers=parse_controllers(args.controllers),
-        gains=load_gains_file(args.gains) if args.gains else {},
+        gains=({k: g.to_dict() for k, g in read_gains(args.gains).items()} if args.gains
+               else {}),
         seed=args.seed, seeds=args.seeds, speed=args.speed, params=_params(args),
         plant_file=args.plant, quick=args.quick, calibration=args.calibration,
         experiments=parse_experiments(args.experiments), agents=list(args.agent or []),
@@ -257,7 +258,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_bench.add_argument("--controllers", default="pid,smc,smc_ndo",
                          help="comma-separated: pid, smc, smc_ndo")
     p_bench.add_argument("--gains", default=None, help="JSON file of gains per controller "
-                         "(e.g. from the tuner); default the paper's Table 2")
+                         "(e.g. from the tuner), or 'default' for the shipped tuned SMC-NDO "
+                         "gains; default the paper's Table 2")
     p_bench.add_argument("--plant", default=None, help="JSON file of StageParams fields")
     p_bench.add_argument("--calibration", default=None,
                          help="calibration file written by `ztt calibrate` "
@@ -317,6 +319,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # recorded by `ztt tune`
     try:
         return int(args.func(args))
     except (ValueError, FileNotFoundError) as exc:

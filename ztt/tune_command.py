@@ -17,6 +17,7 @@ import multiprocessing as mp
 import signal
 import sys
 import time
+import shlex
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +35,7 @@ from tuning.study import (
     run_worker,
 )
 from ztt.experiments.scoreboard import ScoreboardConfig, run_and_report, tuned_comparison
+from ztt_env._version import __version__
 from ztt_env.console import Progress, log_stderr
 from ztt_env.loop.registry import normalise_name
 from ztt_env.validation import check_int
@@ -67,14 +69,20 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--plants", type=int, default=d.n_plants, help="training plants K (nominal "
                    f"+ K-1 randomised; {d.n_plants})")
     p.add_argument("--references", type=int, default=d.n_references,
-                   help=f"training curves, one per speed band in turn ({d.n_references})")
+                   help=f"training curves, in the speed bands in turn ({d.n_references}: "
+                        "two per band)")
     p.add_argument("--validation", type=int, default=d.n_validation,
-                   help=f"validation curves ({d.n_validation})")
+                   help=f"validation curves, in the bands in turn ({d.n_validation}: three "
+                        "per band)")
     p.add_argument("--validation-plants", type=int, default=d.n_validation_plants,
                    help="validation plants (nominal + randomised ones training never saw; "
                         f"{d.n_validation_plants})")
     p.add_argument("--top-k", type=int, default=d.top_k,
                    help=f"best training trials re-scored on validation ({d.top_k})")
+    p.add_argument("--band-limit", type=_float_or_none, default=d.band_limit, metavar="RATIO",
+                   help="choose only a trial whose mean true-pose RMSE over the paper's is at "
+                        "most RATIO on every band and axis of the validation set "
+                        f"({d.band_limit:g}: nowhere worse than the paper's; none: no limit)")
     p.add_argument("--batch", type=int, default=d.batch,
                    help=f"trials per compiled call ({d.batch})")
     p.add_argument("--pruner", choices=PRUNERS, default=d.pruner,
@@ -111,7 +119,8 @@ def _config(args: argparse.Namespace) -> TuneConfig:
         sampler=args.sampler, multi_objective=args.multi_objective, shared=args.shared,
         n_plants=args.plants, n_references=args.references, n_validation=args.validation,
         n_validation_plants=args.validation_plants,
-        top_k=args.top_k, seed=args.seed, batch=args.batch, pruner=args.pruner,
+        top_k=args.top_k, band_limit=args.band_limit, seed=args.seed, batch=args.batch,
+        pruner=args.pruner,
         cvar_alpha=args.cvar, bounds=parse_bounds(args.bounds), timeout=args.timeout)
 
 
@@ -195,7 +204,7 @@ def _metadata(cfg: Any, study: Any, handle: Any, choice: Any, train_paper: float
         "controller": cfg.controller, "study_name": study.study_name,
         "storage": handle.url, "sampler": cfg.sampler, "seed": cfg.seed,
         "multi_objective": cfg.multi_objective, "shared": cfg.shared, "pruner": cfg.pruner,
-        "cvar_alpha": cfg.cvar_alpha, "space": space.to_dict(),
+        "cvar_alpha": cfg.cvar_alpha, "band_limit": cfg.band_limit, "space": space.to_dict(),
         "n_trials_requested": cfg.n_trials, "n_trials_counted": counted_trials(study),
         "n_complete": sum(t.state == TrialState.COMPLETE for t in trials),
         "n_pruned": sum(t.state == TrialState.PRUNED for t in trials),
@@ -284,6 +293,9 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     choice = choose(cfg, study)
     paper_train = next((c["train_score"] for c in choice.candidates if c["paper"]), 1.0)
     meta = _metadata(cfg, study, handle, choice, paper_train, stats)
+    meta["argv"] = ["ztt", *getattr(args, "argv", [])]
+    meta["command"] = shlex.join(meta["argv"])
+    meta["ztt_version"] = __version__
     files = write_study_outputs(out, study, meta, figures=not args.no_figures)
     print((out / "study.md").read_text())  # includes the Pareto front in that mode
     print(f"wrote {', '.join(p.name for p in files)} under {out}/")

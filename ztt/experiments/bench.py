@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines import GAINS, Controller, make_controller
+from baselines import Controller, make_controller
 from ztt.experiments.acceptance import acceptance, row_summary
 from ztt.experiments.agent_rows import (
     agent_tracking,
@@ -63,8 +63,8 @@ from ztt_env.metrics import DISPLAY_SCALE, DISPLAY_UNITS, NANO_SCALE, NANO_UNITS
 from ztt_env.paper import AXES, CONTROLLER_KEYS, paper_results
 from ztt_env.references import EVALUATION_NAMES, REFERENCE_NAMES, Reference, load_reference
 
-__all__ = ["BenchConfig", "BenchOutcome", "run_bench", "write_outputs", "load_gains_file",
-           "load_plant_file", "parse_references", "parse_controllers", "QUICK_TIME_SCALE",
+__all__ = ["BenchConfig", "BenchOutcome", "run_bench", "write_outputs", "load_plant_file",
+           "parse_references", "parse_controllers", "QUICK_TIME_SCALE",
            "FULL_SEEDS", "noise_seeds", "EXPERIMENTS", "parse_experiments"]
 
 #: Quick mode traces each calibrated reference over this fraction of its
@@ -205,43 +205,6 @@ def _read_json(path: str | Path, what: str) -> Any:
         return json.loads(p.read_text())
     except json.JSONDecodeError as exc:
         raise ValueError(f"{what} file {str(p)!r} is not valid JSON: {exc}") from None
-
-
-def load_gains_file(path: str | Path) -> dict[str, dict[str, float]]:
-    """Read controller gains: ``{"pid": {"kp": ..}, "smc": {..}, "smc_ndo": {..}}``.
-
-    Keys may also be spelled as in the paper (``"SMC-NDO"``). A file written by
-    the tuner with a top-level ``"gains"`` object is accepted too. Each gain
-    set is validated by its gain class.
-
-    Raises
-    ------
-    FileNotFoundError, ValueError
-        A missing file, bad JSON, an unknown controller or an invalid gain.
-    """
-    data = _read_json(path, "gains")
-    if isinstance(data, dict) and isinstance(data.get("gains"), dict):
-        data = data["gains"]
-    if not isinstance(data, dict):
-        raise ValueError(f"gains file {str(path)!r} must hold a JSON object keyed by "
-                         f"controller ({sorted(GAINS)})")
-    out = {}
-    for raw, gains in data.items():
-        key = str(raw).lower().replace("-", "_")
-        if key not in GAINS:
-            raise ValueError(f"gains file {str(path)!r}: unknown controller {raw!r}; "
-                             f"allowed: {sorted(GAINS)}")
-        if not isinstance(gains, dict):
-            raise ValueError(f"gains file {str(path)!r}: {raw!r} must map to an object of "
-                             f"gains, got {gains!r}")
-        for g, v in gains.items():
-            vals = v if isinstance(v, list) and len(v) == 3 else [v]  # per axis: 3 numbers
-            if any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in vals):
-                raise ValueError(f"gains file {str(path)!r}: {raw}.{g}={v!r} must be a number "
-                                 "or a list of 3 numbers (Z, θx, θy)")
-        GAINS[key].from_dict(gains)  # validates; raises ValueError naming the gain
-        out[key] = dict(gains)
-    return out
 
 
 def load_plant_file(path: str | Path) -> StageParams:

@@ -45,8 +45,8 @@ import numpy as np
 
 from baselines import Controller, make_controller
 from baselines.evaluate import evaluate
+from baselines.gains_file import read_gains as read_gains_any
 from ztt.experiments.agent_rows import check_agent_paths
-from ztt.experiments.bench import load_gains_file
 from ztt.experiments.scoreboard_figure import write_figure
 from ztt_env import StageParams, __version__
 from ztt_env.calibration import calibrated_reference, load_calibration
@@ -272,14 +272,13 @@ def baseline_entry(name: str) -> Entry:
 
 
 def read_gains(spec: str | Path) -> dict[str, dict[str, Any]]:
-    """Read a gains file; ``"default"`` is the shipped tuned-gains file.
-
-    The one place the scoreboard reads gains files.
+    """Read a gains file (:func:`baselines.gains_file.read_gains`); ``"default"`` is the shipped one.
 
     Parameters
     ----------
     spec : str or Path
-        A ``ztt tune`` / ``ztt bench --gains`` JSON file, or ``"default"``.
+        A ``ztt tune`` / ``ztt bench --gains`` JSON file, or ``"default"``
+        (the shipped tuned SMC-NDO gains).
 
     Returns
     -------
@@ -288,15 +287,10 @@ def read_gains(spec: str | Path) -> dict[str, dict[str, Any]]:
 
     Raises
     ------
-    MissingDefaultError
-        For ``"default"``: no tuned-gains file is shipped with this version.
-    FileNotFoundError, ValueError
+    ValueError
         A missing file, bad JSON, an unknown controller or an invalid gain.
     """
-    if str(spec) == "default":
-        raise MissingDefaultError("--gains default: no tuned-gains file is shipped with this "
-                                  "version; give --gains FILE (a gains.json of `ztt tune`)")
-    return load_gains_file(spec)
+    return {k: g.to_dict() for k, g in read_gains_any(spec).items()}
 
 
 def tuned_entries(specs: Sequence[str], taken: Sequence[str] = ()) -> list[Entry]:
@@ -324,9 +318,7 @@ def tuned_entries(specs: Sequence[str], taken: Sequence[str] = ()) -> list[Entry
     for spec in specs:
         try:
             found = read_gains(spec)
-        except MissingDefaultError:
-            raise
-        except (ValueError, FileNotFoundError) as exc:
+        except ValueError as exc:
             raise ValueError(f"--gains: {exc}") from None
         if not found:
             raise ValueError(f"--gains {str(spec)!r}: the file holds no gains")
