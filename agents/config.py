@@ -8,10 +8,8 @@ validation use ``random`` curves only.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import asdict, dataclass, field, fields
-from pathlib import Path
 from typing import Any
 
 from baselines import GAINS, Controller, make_controller

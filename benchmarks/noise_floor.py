@@ -31,8 +31,8 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from baselines.gains_file import read_gains_file  # noqa: E402
 from baselines import make_controller, simulate  # noqa: E402
+from baselines.gains_file import read_gains_file  # noqa: E402
 from ztt_env.calibration import calibrated_reference  # noqa: E402
 from ztt_env.params import StageParams  # noqa: E402
 from ztt_env.protocol import TEST_NOISE_SEEDS, TEST_REFERENCES, TEST_SPEEDS  # noqa: E402

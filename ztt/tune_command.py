@@ -14,10 +14,10 @@ import argparse
 import contextlib
 import dataclasses
 import multiprocessing as mp
+import shlex
 import signal
 import sys
 import time
-import shlex
 from pathlib import Path
 from typing import Any
 

@@ -272,7 +272,7 @@ def baseline_entry(name: str) -> Entry:
 
 
 def read_gains(spec: str | Path) -> dict[str, dict[str, Any]]:
-    """Read a gains file (:func:`baselines.gains_file.read_gains`); ``"default"`` is the shipped one.
+    """Read a gains file (:func:`baselines.gains_file.read_gains`); ``"default"``: the shipped one.
 
     Parameters
     ----------
