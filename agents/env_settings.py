@@ -17,7 +17,7 @@ import numpy as np
 from agents.config import AgentConfig
 from agents.curves import band_options, curve_bands, training_curves
 from baselines import simulate_batch
-from ztt_env.envs.defaults import default_residual_scale
+from ztt_env.envs.defaults import default_cancel_effort, default_residual_scale
 from ztt_env.loop.features import ERROR_SCALE
 from ztt_env.metrics import ZERO_GUARD
 from ztt_env.params import RandomizationSpec
@@ -27,9 +27,9 @@ __all__ = ["resolve_settings", "env_kwargs", "default_bound", "BOUND_FACTOR", "N
 
 #: Training curves on which the reward weights are measured.
 N_WEIGHT_CURVES = 8
-#: With ``init="lstsq"`` the default bound is this many times the env's per-base
-#: default ``residual_scale``. Chosen on validation curves (docs/agents.md): with
-#: it the fitted feed-forward lowered the error in every speed band, where twice
+#: With ``init="lstsq"`` (and for the linear agent) the default bound is this many times
+#: the base's cancelling effort (:data:`ztt_env.envs.defaults.CANCEL_EFFORT`). Chosen on
+#: validation curves (docs/agents.md): with it the fitted feed-forward lowered the error in every speed band, where twice
 #: the linear fit's peak left θy at the env's default and the fit at 0.88 of the base.
 BOUND_FACTOR = 3.0
 
@@ -37,14 +37,15 @@ BOUND_FACTOR = 3.0
 def default_bound(cfg: AgentConfig) -> tuple[float, float, float]:
     """Return the bound of ``cfg`` when ``residual_scale`` is not given [effort units], (3,).
 
-    The env's default for the base controller, times :data:`BOUND_FACTOR` with
-    ``init="lstsq"`` or the linear agent (a fitted law asks for more than the
-    base's own error).
+    The env's default for the base controller (exploration-safe); with
+    ``init="lstsq"`` or the linear agent :data:`BOUND_FACTOR` times the base's
+    cancelling effort (a fitted law asks for more than the base's own error).
     """
-    # the env's own default for this base (TaskConfig takes it from the same table)
-    s = np.asarray(default_residual_scale(cfg.controller().name), dtype=float)
+    name = cfg.controller().name
     if cfg.init == "lstsq" or cfg.algo == "linear":  # a fitted law asks for more
-        s = BOUND_FACTOR * s
+        s = BOUND_FACTOR * np.asarray(default_cancel_effort(name), dtype=float)
+    else:  # the env's own default for this base (TaskConfig takes it from the same table)
+        s = np.asarray(default_residual_scale(name), dtype=float)
     return tuple(float(x) for x in s)  # type: ignore[return-value]
 
 

@@ -13,6 +13,13 @@ residual, it measures per curve and axis:
   model, ``m ë + c ė + k e`` [effort units]: what ``residual_scale`` must
   reach.
 
+Then, for each base and a residual scale of 1, 0.3 and 0.1 times the
+cancelling effort, 16 members of the vector env (randomised plants, the
+env's other defaults) take random actions as an RL learner starts with them
+(``clip(N(0, 1), -1, 1)`` per step and axis) for one episode each; it counts
+the episodes that end early (``error_bound``): what
+``EXPLORATION_FRACTION`` is chosen from.
+
 Prints a table of quantiles over the curves and writes every per-curve
 number to ``results/env_defaults.json``. Run:
 ``python benchmarks/env_defaults.py [N]`` (default 100 curves; about a minute).
@@ -113,6 +120,39 @@ def recommend(out: dict) -> dict:
     return rec
 
 
+def exploration(n_members: int = 16, fractions: tuple[float, ...] = (1.0, 0.3, 0.1),
+                seed: int = 0) -> dict:
+    """Count episodes ended early under random full-range actions, per base and scale.
+
+    Returns ``{base: {fraction: n_ended_early}}`` out of ``n_members`` episodes.
+    """
+    from ztt_env import RandomizationSpec
+    from ztt_env.envs import ZTTStageVectorEnv
+    from ztt_env.envs.defaults import default_cancel_effort
+
+    out: dict = {}
+    for base in BASES:
+        out[base] = {}
+        for f in fractions:
+            scale = tuple(f * x for x in default_cancel_effort(base))
+            env = ZTTStageVectorEnv(n_members, base_controller=base, residual_scale=scale,
+                                    randomize=RandomizationSpec())
+            env.reset(seed=seed)
+            rng = np.random.default_rng(seed)
+            done = np.zeros(n_members, dtype=bool)
+            early = np.zeros(n_members, dtype=bool)
+            while not done.all():
+                a = np.clip(rng.normal(0.0, 1.0, (n_members, 3)), -1.0, 1.0)
+                _, _, term, trunc, _ = env.step(a)
+                early |= term & ~done
+                done |= term | trunc
+            env.close()
+            out[base][f] = int(early.sum())
+            print(f"  exploration {base:8s} scale {f:g} x cancelling effort: "
+                  f"{int(early.sum())}/{n_members} episodes ended early", flush=True)
+    return out
+
+
 def main() -> None:
     """Measure, print the table, write the JSON."""
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 100
@@ -124,6 +164,7 @@ def main() -> None:
         print(f"{base:8s} error_bound {r['error_bound']:.0e}  residual_scale "
               f"{r['residual_scale']}  (peak error {r['peak_error']:.3g}, p95 peak effort "
               f"{np.round(r['corr_peak_p95'], 3).tolist()})")
+    out["exploration"] = exploration()
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(out) + "\n")
     print(f"wrote {OUT}")

@@ -14,7 +14,9 @@ import numpy as np
 import pytest
 
 from baselines import make_controller, simulate
+from ztt_env import RandomizationSpec
 from ztt_env.envs import ZTTStageEnv, ZTTStageVectorEnv
+from ztt_env.envs.defaults import EXPLORATION_FRACTION, default_cancel_effort
 from ztt_env.metrics import DISPLAY_UNITS
 from ztt_env.params import nominal_model
 from ztt_env.protocol import (
@@ -136,8 +138,8 @@ def test_default_bound_lets_every_base_reach_the_path(base: str) -> None:
 
 
 @pytest.mark.parametrize("base", BASES)
-def test_default_residual_scale_matches_the_bases_own_error(base: str) -> None:
-    """A full action can cancel the base's error on most held-out curves, and is not oversized.
+def test_cancelling_effort_matches_the_bases_own_error(base: str) -> None:
+    """The cancelling effort covers the base's error on most held-out curves, not oversized.
 
     The cancelling effort ``m ë + c ė + k e`` of the base's true error (nominal
     model, docs/env.md) is computed here from ``simulate()`` runs on 20
@@ -147,8 +149,9 @@ def test_default_residual_scale_matches_the_bases_own_error(base: str) -> None:
     does not cover the base's error; a median peak below a quarter of the
     scale means it is far larger than the error it is meant to cancel.
     """
-    env = ZTTStageEnv(base_controller=base)
-    scale = np.asarray(env.config.residual_scale)
+    scale = np.asarray(default_cancel_effort(base))
+    np.testing.assert_allclose(ZTTStageEnv(base_controller=base).config.residual_scale,
+                               EXPLORATION_FRACTION * scale, rtol=0.05)  # 2 digits
     model = nominal_model()
     m, c, k = (np.asarray(x) for x in (model.m, model.c, model.k))
     peaks = []
@@ -160,6 +163,23 @@ def test_default_residual_scale_matches_the_bases_own_error(base: str) -> None:
     peaks = np.array(peaks)
     assert np.all(np.sum(peaks > scale, axis=0) <= 6), (base, scale, peaks.max(0))
     assert np.all(np.median(peaks, axis=0) >= scale / 4), (base, scale, np.median(peaks, 0))
+
+
+@pytest.mark.parametrize("base", BASES)
+def test_initial_exploration_ends_no_episode_early(base: str) -> None:
+    """Random full-range actions, as an SB3 learner starts (``clip(N(0, 1), -1, 1)`` per
+    step and axis), on 16 randomised plants for one default episode: the env's default
+    ``residual_scale`` and ``error_bound`` let every member reach the end of its curve."""
+    env = ZTTStageVectorEnv(16, base_controller=base, randomize=RandomizationSpec())
+    env.reset(seed=1)
+    rng = np.random.default_rng(1)
+    ended = np.zeros(16, dtype=bool)
+    while not ended.all():
+        a = np.clip(rng.normal(0.0, 1.0, (16, 3)), -1.0, 1.0)
+        _, _, term, trunc, _ = env.step(a)
+        assert not np.any(term & ~ended), (base, np.flatnonzero(term & ~ended))
+        ended |= trunc
+    env.close()
 
 
 def test_units_are_named_in_the_keys() -> None:

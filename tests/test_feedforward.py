@@ -211,15 +211,16 @@ def test_in_loop_fit_feeds_back_and_carries_over_to_validation_curves() -> None:
             [j + 1 for j in ins] for ins in fit.inputs]}), lay, "all")
 
 
-def test_default_bound_is_three_times_the_envs() -> None:
-    """The documented bound of a fitted SMC-NDO agent: 3 x (0.33, 21, 0.85) effort units,
-    the same from the fit, from ``resolve_settings`` and for ``ztt train``."""
+def test_default_bound_is_three_times_the_cancelling_effort() -> None:
+    """The documented bound of a fitted SMC-NDO agent: 3 x (0.33, 21, 0.85) effort units
+    (the cancelling effort), the same from the fit, from ``resolve_settings`` and for
+    ``ztt train``; from a zero residual, the env's exploration-safe default, a tenth of it."""
     cfg = AgentConfig(episode_duration=0.5, control_decimation=10)
     fit = fit_feedforward(cfg, n_curves=2, iters=0)
     np.testing.assert_allclose(fit.scale, [0.99, 63.0, 2.55])
     np.testing.assert_allclose(resolve_settings(cfg)["residual_scale"], [0.99, 63.0, 2.55])
     np.testing.assert_allclose(resolve_settings(cfg.replace(init="zero"))["residual_scale"],
-                               [0.33, 21.0, 0.85])
+                               [0.033, 2.1, 0.085])
     given = fit_feedforward(cfg, scale=(1.0, 2.0, 3.0), n_curves=2, iters=0)
     np.testing.assert_array_equal(given.scale, [1.0, 2.0, 3.0])
 

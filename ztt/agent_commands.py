@@ -1,8 +1,10 @@
 """``ztt train``: residual RL agents from the command line.
 
-``ztt train`` learns a bounded residual on top of a baseline (SAC by default)
-on random training curves and keeps the checkpoint that scores best on the
-validation curves (docs/model.md §7); it needs the ``rl`` extra. An agent is
+``ztt train`` fits a bounded residual law on top of a baseline (by default
+the linear residual law over SMC-NDO with the shipped tuned gains, in the
+compiled loop, no torch) on random training curves, and with ``--algo
+sac|td3|ppo`` goes on with an SB3 learner (the ``rl`` extra), keeping the
+checkpoint that scores best on the validation curves (docs/model.md §7). An agent is
 judged on the test references by ``ztt scoreboard --agent DIR`` (or its alias
 ``ztt eval --agent DIR``, the agent beside its base controller).
 """
@@ -17,11 +19,14 @@ from pathlib import Path
 from typing import Any
 
 from ztt_env.console import log_stderr
+from ztt_env.loop.kernels import MAX_LOOKAHEAD
 
 __all__ = ["add_parsers", "DEFAULT_ALGO"]
 
 #: ``ztt train``'s learner when ``--algo`` is not given.
 DEFAULT_ALGO = "linear"
+#: ``--gains`` value for the paper's Table 2 gains.
+PAPER = "paper"
 #: Wall time of the linear fit per second of training curve per step [s / s], one core.
 LINEAR_FIT_S_PER_CURVE_S = 0.5
 
@@ -48,6 +53,20 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def _lookahead(text: str) -> tuple[int, int]:
+    """Parse ``--lookahead N,SPACING``: N in 1..MAX_LOOKAHEAD samples, SPACING >= 1 steps."""
+    parts = text.split(",")
+    try:
+        n, spacing = (int(x) for x in parts)
+    except ValueError:
+        n = spacing = 0
+    if len(parts) != 2 or not (1 <= n <= MAX_LOOKAHEAD) or spacing < 1:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: give N,SPACING with N in 1..{MAX_LOOKAHEAD} and SPACING >= 1 "
+            "(agent steps)")
+    return n, spacing
+
+
 def _scale(text: str) -> tuple[float, ...]:
     try:
         vals = tuple(float(x) for x in text.split(","))
@@ -61,7 +80,7 @@ def _scale(text: str) -> tuple[float, ...]:
 
 def _cmd_train(args: argparse.Namespace) -> int:
     from agents.config import ALGOS, BASES, AgentConfig  # no torch
-    from baselines.gains_file import read_gains_file
+    from baselines.gains_file import DEFAULT_GAINS, read_gains_file
 
     if args.timesteps is not None and args.timesteps < 1:
         raise ValueError(f"--timesteps {args.timesteps} must be >= 1")
@@ -82,13 +101,21 @@ def _cmd_train(args: argparse.Namespace) -> int:
                             ("residual_scale", args.residual_scale),
                             ("control_decimation", args.control_decimation),
                             ("val_every", args.val_every)) if v is not None}
-    if args.gains:
+    if args.lookahead is not None:
+        kw["lookahead"] = args.lookahead
+    gains_spec = args.gains
+    if gains_spec is None and not args.resume:  # the shipped tuned gains over SMC-NDO
+        gains_spec = DEFAULT_GAINS if (args.base or AgentConfig().base) == "smc_ndo" else PAPER
+    if gains_spec and gains_spec != PAPER:
         base = args.base
         if base is None:
             base = (_resumed(out, {}).base if args.resume and (out / "run.json").is_file()
                     else AgentConfig().base)
-        kw["gains"] = read_gains_file(args.gains, base)[1].to_dict()
-        kw["gains_file"] = args.gains
+        try:
+            kw["gains"] = read_gains_file(gains_spec, base)[1].to_dict()
+        except ValueError as exc:
+            raise ValueError(f"--gains: {exc}") from None
+        kw["gains_file"] = gains_spec
     if args.reference_options:
         try:
             opts = json.loads(args.reference_options)
@@ -164,10 +191,16 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                         "an SB3 learner after that fit)")
     p.add_argument("--base", default=None,
                    help=f"base controller: {', '.join(BASES)} (default {d.base})")
-    p.add_argument("--gains", default=None, help="JSON gains file (ztt tune / ztt bench "
-                   "--gains format); default the paper's Table 2")
+    p.add_argument("--gains", default=None, metavar="FILE|default|paper",
+                   help="the base's gains: a JSON gains file (ztt tune / ztt bench --gains "
+                        "format), 'default' (the shipped tuned SMC-NDO gains) or 'paper' (the "
+                        "paper's Table 2); default: 'default' over smc_ndo, 'paper' otherwise")
     p.add_argument("--timesteps", type=int, default=None,
                    help=f"env steps to train, summed over the envs (default {d.timesteps})")
+    p.add_argument("--lookahead", type=_lookahead, default=None, metavar="N,SPACING",
+                   help=f"reference lookahead in the observation: N samples (1-{MAX_LOOKAHEAD}) "
+                        f"SPACING agent steps apart (default {d.lookahead[0]},"
+                        f"{d.lookahead[1]}: 10-50 ms ahead at 10 kHz)")
     p.add_argument("--n-envs", type=_positive_int, default=None,
                    help=f"plants stepped together (default {d.n_envs})")
     p.add_argument("--seed", type=int, default=None, help=f"seed (default {d.seed})")

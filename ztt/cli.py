@@ -80,11 +80,15 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     _check_out_dir(args.out)
     if args.agent:  # one-line errors (missing rl extra, missing path) before any run
         check_agent_paths(args.agent)
+    try:
+        gains = ({k: g.to_dict() for k, g in read_gains(args.gains).items()} if args.gains
+                 else {})
+    except ValueError as exc:
+        raise ValueError(f"--gains: {exc}") from None
     cfg = BenchConfig(
         references=parse_references(args.references),
         controllers=parse_controllers(args.controllers),
-        gains=({k: g.to_dict() for k, g in read_gains(args.gains).items()} if args.gains
-               else {}),
+        gains=gains,
         seed=args.seed, seeds=args.seeds, speed=args.speed, params=_params(args),
         plant_file=args.plant, quick=args.quick, calibration=args.calibration,
         experiments=parse_experiments(args.experiments), agents=list(args.agent or []),

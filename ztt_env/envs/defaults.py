@@ -1,6 +1,6 @@
 """Per-base-controller defaults of the env: safety bound and residual scale.
 
-Both are chosen from the base controller's own error on the env's default
+Both come from the base controller's own error on the env's default
 training curves (``random``, 2 s path proper, training split) with zero
 residual, measured by ``python benchmarks/env_defaults.py 200`` (200 curves,
 on the nominal plant and on 200 randomised training plants; docs/env.md has
@@ -10,25 +10,35 @@ the full table). The rules:
   all those runs (lead-in and dwell included), rounded up to one significant
   digit: every base reaches and finishes the path with the default bound,
   with room for a residual of the default scale.
-- ``residual_scale`` (per axis) = the 95th percentile over curves of the
-  per-curve peak of the effort that would cancel the base's own true error
-  through the nominal model, ``m ë + c ė + k e`` [effort units] (the larger
-  of the nominal and the randomised plants), rounded up to two significant
-  digits: a full action can cancel the base's whole error at every instant
-  on 95 % of the training curves. With ``"none"`` the error is the reference
-  itself, so its scale is the effort that tracks the curves alone.
+- the *cancelling effort* :data:`CANCEL_EFFORT` (per axis) = the 95th
+  percentile over curves of the per-curve peak of the effort that would
+  cancel the base's own true error through the nominal model, ``m ë + c ė +
+  k e`` [effort units] (the larger of the nominal and the randomised
+  plants), rounded up to two significant digits: an effort that large can
+  cancel the base's whole error at every instant on 95 % of the training
+  curves. With ``"none"`` the error is the reference itself, so it is the
+  effort that tracks the curves alone.
+- ``residual_scale`` = :data:`EXPLORATION_FRACTION` (0.1) of the cancelling
+  effort: the largest of 1, 0.3 and 0.1 at which random actions as an RL
+  learner starts with them (``clip(N(0, 1), -1, 1)``, independent per agent
+  step and axis, SB3's initial Gaussian exploration) end no episode early on
+  any base (16 episodes per base, randomised plants, the env's defaults
+  otherwise; at 0.3, 1–26 of them hit ``error_bound``;
+  ``benchmarks/env_defaults.py`` measures it). A learned law that needs more
+  authority says so: the fitted linear residual takes three times the
+  cancelling effort (``agents.env_settings.BOUND_FACTOR``).
 
 Measured (peak true error over 200 + 200 runs [µm or µrad, the largest
 axis, θx for all]; 95th-percentile peak cancelling effort Z, θx, θy):
 
-=========  ==========  ======================  ===========  ================
-base       peak error  p95 peak effort         error_bound  residual_scale
-=========  ==========  ======================  ===========  ================
-none       369.2 µrad  15.9, 733.5, 193.5      8e-4         16, 740, 200
-pid        329.4 µrad  9.18, 537.3, 90.9       7e-4         9.2, 540, 91
-smc        68.9 µrad   1.20, 103.1, 12.4       2e-4         1.2, 110, 13
-smc_ndo    13.9 µrad   0.327, 20.3, 0.843      3e-5         0.33, 21, 0.85
-=========  ==========  ======================  ===========  ================
+=========  ==========  ======================  ===========  ================  ====================
+base       peak error  p95 peak effort         error_bound  cancelling effort residual_scale
+=========  ==========  ======================  ===========  ================  ====================
+none       369.2 µrad  15.9, 733.5, 193.5      8e-4         16, 740, 200      1.6, 74, 20
+pid        329.4 µrad  9.18, 537.3, 90.9       7e-4         9.2, 540, 91      0.92, 54, 9.1
+smc        68.9 µrad   1.20, 103.1, 12.4       2e-4         1.2, 110, 13      0.12, 11, 1.3
+smc_ndo    13.9 µrad   0.327, 20.3, 0.843      3e-5         0.33, 21, 0.85    0.033, 2.1, 0.085
+=========  ==========  ======================  ===========  ================  ====================
 
 (SMC-NDO's θx true RMSE on these curves: median 1.9 µrad, 95th percentile
 4.5 µrad nominal, 5.4 µrad randomised.) A :class:`ztt_env.loop.Controller`
@@ -43,17 +53,26 @@ from types import MappingProxyType
 
 from ztt_env.validation import check_choice
 
-__all__ = ["ERROR_BOUND", "RESIDUAL_SCALE", "default_error_bound", "default_residual_scale"]
+__all__ = ["ERROR_BOUND", "CANCEL_EFFORT", "EXPLORATION_FRACTION", "RESIDUAL_SCALE",
+           "default_error_bound", "default_cancel_effort", "default_residual_scale"]
 
 #: Default safety bound on the true error [m or rad], per base controller.
 ERROR_BOUND = MappingProxyType({"none": 8e-4, "pid": 7e-4, "smc": 2e-4, "smc_ndo": 3e-5})
-#: Default effort of a full action per axis (Z, θx, θy) [effort units], per base controller.
-RESIDUAL_SCALE = MappingProxyType({
+#: Effort that cancels the base's own error on 95 % of the training curves, per axis
+#: (Z, θx, θy) [effort units], per base controller.
+CANCEL_EFFORT = MappingProxyType({
     "none": (16.0, 740.0, 200.0),
     "pid": (9.2, 540.0, 91.0),
     "smc": (1.2, 110.0, 13.0),
     "smc_ndo": (0.33, 21.0, 0.85),
 })
+#: The env's default ``residual_scale`` as a fraction of :data:`CANCEL_EFFORT`: random
+#: full-range exploration ends no episode early at it (the module docstring).
+EXPLORATION_FRACTION = 0.1
+#: Default effort of a full action per axis (Z, θx, θy) [effort units], per base controller.
+RESIDUAL_SCALE = MappingProxyType({
+    name: tuple(float(f"{EXPLORATION_FRACTION * x:.2g}") for x in effort)
+    for name, effort in CANCEL_EFFORT.items()})
 
 
 def _check(name: str) -> str:
@@ -63,6 +82,11 @@ def _check(name: str) -> str:
 def default_error_bound(name: str) -> float:
     """Default ``error_bound`` [m or rad] for the base controller ``name``."""
     return ERROR_BOUND[_check(name)]
+
+
+def default_cancel_effort(name: str) -> tuple[float, float, float]:
+    """Effort (3,) [effort units] that cancels the base ``name``'s error on 95 % of curves."""
+    return CANCEL_EFFORT[_check(name)]  # type: ignore[return-value]
 
 
 def default_residual_scale(name: str) -> tuple[float, float, float]:

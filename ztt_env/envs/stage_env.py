@@ -143,8 +143,10 @@ class ZTTStageEnv(gym.Env):
       ``"none"`` or a :class:`ztt_env.loop.Controller` instance (its ``dt`` must be
       the plant's).
     - ``residual_scale``: effort of a full action per axis [effort units];
-      default (None) per base controller, from its measured error
-      (:mod:`ztt_env.envs.defaults`: SMC-NDO 0.33, 21, 0.85).
+      default (None) per base controller: a tenth of the effort that cancels
+      its measured error, so that random full-range actions (an RL
+      learner's initial exploration) end no episode early
+      (:mod:`ztt_env.envs.defaults`: SMC-NDO 0.033, 2.1, 0.085).
     - ``control_decimation``: plant samples per agent step, default 10.
     - ``episode_duration``: length of the path proper of random references
       [s], default 2; an episode also covers the 0.5 s lead-in and 0.2 s
@@ -166,7 +168,8 @@ class ZTTStageEnv(gym.Env):
     - v1: one observation layout for every base (the NDO slot is 0 without an
       NDO: 30 entries by default, where v0 had 27 for PID, SMC and "none");
       a base with a compiled linear residual law (:class:`baselines.LinearResidual`)
-      takes its law's defaults.
+      takes its law's defaults; the default ``residual_scale`` is a tenth of v0's
+      (v0's full action ended most episodes at an RL learner's initial exploration).
     - v0: first release; per-base defaults of ``residual_scale`` and ``error_bound``,
       a fresh random curve per episode in the vector env, units in the info keys.
     """
