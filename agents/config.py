@@ -16,7 +16,8 @@ from baselines import GAINS, Controller, make_controller
 from ztt_env.validation import check_int, check_per_axis
 
 __all__ = ["ALGOS", "BASES", "FEATURES", "INITS", "CURVES",
-           "LOOKAHEAD_SAMPLES", "AgentConfig", "default_lookahead", "base_controller"]
+           "LOOKAHEAD_SAMPLES", "LINEAR_LOOKAHEAD", "AgentConfig", "default_lookahead",
+           "base_controller"]
 
 #: Algorithms by name: the SB3 learners and ``"linear"``, the fitted linear residual law
 #: alone (:mod:`agents.linear.train`, the default of ``ztt train``).
@@ -30,18 +31,25 @@ CURVES: tuple[str, ...] = ("bands+moves", "bands", "single")
 #: Spacing of the default reference lookahead [plant samples] (10 ms at 10 kHz), whatever
 #: the agent's rate (``control_decimation``).
 LOOKAHEAD_SAMPLES: int = 100
+#: The linear agent's default lookahead ``(n, spacing in plant samples)``: 8 samples 1 ms
+#: apart (1-8 ms ahead). Chosen on validation curves over the shipped tuned SMC-NDO
+#: gains: the fit with it scored 0.819 before the axis guard, with (5, 100) 0.929
+#: (docs/agents.md).
+LINEAR_LOOKAHEAD: tuple[int, int] = (8, 10)
 #: Initialisations of the actor before RL: ``"zero"`` (the base alone) or ``"lstsq"`` (a
 #: linear policy fitted by least squares on training curves, :mod:`agents.rl.feedforward`).
 INITS: tuple[str, ...] = ("lstsq", "zero")
 
 
-def default_lookahead(control_decimation: int) -> tuple[int, int]:
-    """Return the default lookahead ``(5, spacing)`` for an agent step of ``control_decimation``.
+def default_lookahead(control_decimation: int, algo: str = "sac") -> tuple[int, int]:
+    """Return the default lookahead ``(n, spacing)`` for an agent step of ``control_decimation``.
 
-    Five samples :data:`LOOKAHEAD_SAMPLES` plant samples apart (10-50 ms
-    ahead), the spacing in agent steps, at least 1.
+    For an SB3 learner five samples :data:`LOOKAHEAD_SAMPLES` plant samples
+    apart (10-50 ms ahead); for the linear agent :data:`LINEAR_LOOKAHEAD`
+    (1-8 ms ahead). The spacing is in agent steps, at least 1.
     """
-    return 5, max(1, round(LOOKAHEAD_SAMPLES / int(control_decimation)))
+    n, samples = LINEAR_LOOKAHEAD if algo == "linear" else (5, LOOKAHEAD_SAMPLES)
+    return n, max(1, round(samples / int(control_decimation)))
 
 
 def _nonneg(name: str, value: Any) -> float:
@@ -129,9 +137,9 @@ class AgentConfig:
         "Why the agent acts at 10 kHz").
     lookahead : tuple of 2 int, optional
         ``(n, spacing)`` of the reference lookahead in the observation, the
-        spacing in agent steps; None (the default): 5 samples every
-        :data:`LOOKAHEAD_SAMPLES` plant samples (10 ms, 10-50 ms ahead),
-        i.e. ``(5, max(1, round(100 / control_decimation)))``.
+        spacing in agent steps; None (the default): :func:`default_lookahead`
+        (an SB3 learner: 5 samples 10 ms apart, 10-50 ms ahead; the linear
+        agent: 8 samples 1 ms apart).
     hyper : dict
         Learner hyperparameters (see :func:`agents.hyper.default_hyper`).
     val_every : int
@@ -204,7 +212,7 @@ class AgentConfig:
                                tuple(float(x) for x in self.reward_weights))
         la = self.lookahead
         if la is None:
-            la = default_lookahead(self.control_decimation)
+            la = default_lookahead(self.control_decimation, self.algo)
         object.__setattr__(self, "lookahead", tuple(int(x) for x in la))
         if not (math.isfinite(self.episode_duration) and self.episode_duration > 0):
             raise ValueError(f"episode_duration={self.episode_duration!r} must be > 0 [s]")
@@ -225,12 +233,14 @@ class AgentConfig:
     def replace(self, **changes: Any) -> AgentConfig:
         """Return a copy with ``changes`` applied (validated again).
 
-        A new ``control_decimation`` without a ``lookahead`` re-derives the
-        lookahead if it was the default one, so that it stays 10-50 ms ahead.
+        A new ``control_decimation`` or ``algo`` without a ``lookahead``
+        re-derives the lookahead if it was the default one, so that it stays
+        as far ahead in plant time.
         """
         d = asdict(self)
-        if ("control_decimation" in changes and "lookahead" not in changes
-                and tuple(self.lookahead) == default_lookahead(self.control_decimation)):
+        if (({"control_decimation", "algo"} & set(changes)) and "lookahead" not in changes
+                and tuple(self.lookahead) == default_lookahead(self.control_decimation,
+                                                               self.algo)):
             d["lookahead"] = None
         d.update(changes)
         return AgentConfig(**d)

@@ -29,8 +29,9 @@ __all__ = ["resolve_settings", "env_kwargs", "default_bound", "BOUND_FACTOR", "N
 N_WEIGHT_CURVES = 8
 #: With ``init="lstsq"`` (and for the linear agent) the default bound is this many times
 #: the base's cancelling effort (:data:`ztt_env.envs.defaults.CANCEL_EFFORT`). Chosen on
-#: validation curves (docs/agents.md): with it the fitted feed-forward lowered the error in every speed band, where twice
-#: the linear fit's peak left θy at the env's default and the fit at 0.88 of the base.
+#: validation curves (docs/agents.md): with it the fitted feed-forward lowered the error in
+#: every speed band, where twice the linear fit's peak left θy at the env's default and
+#: the fit at 0.88 of the base.
 BOUND_FACTOR = 3.0
 
 

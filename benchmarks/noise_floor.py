@@ -1,8 +1,8 @@
 """How much of a base controller's error on the test shapes is the sensor's (docs/agents.md).
 
 For SMC-NDO with the paper's gains (or the gains of ``--gains FILE``), on star,
-logo and spiral as calibrated at the test speeds (``TEST_SPEEDS``), on the nominal plant, it measures
-the true-pose RMSE per axis twice:
+logo and spiral as calibrated at the test speeds (``TEST_SPEEDS``), on the
+nominal plant, it measures the true-pose RMSE per axis twice:
 
 - with the plant as specified: sensor noise (noise seeds 0–4, the test
   protocol's) and 16-bit ADC quantisation;

@@ -17,7 +17,7 @@ import pytest
 from ztt.cli import build_parser
 from ztt_env.calibration import default_calibration
 from ztt_env.envs import ZTTStageEnv
-from ztt_env.protocol import MOVES_BAND, SPEED_BANDS
+from ztt_env.protocol import MOVES_BAND, SPEED_BANDS, TEST_SPEEDS
 from ztt_env.references import REFERENCE_NAMES, SHAPE_OPTIONS, load_reference
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -181,7 +181,8 @@ def test_references_md_numbers_are_those_of_the_code() -> None:
     text = (DOCS / "references.md").read_text(encoding="utf-8")
     for name, entry in default_calibration()["references"].items():
         row = next(line for line in text.split("\n") if line.startswith(f"| {name} |"))
-        assert f"{entry['duration_s']:.2f}" in row and f"{entry['duration_s'] / 5:.2f}" in row
+        for k in TEST_SPEEDS:  # the path at each test speed: the duration divided by k
+            assert f"{entry['duration_s'] / k:.2f}" in row, (name, k, row)
     for band in (*SPEED_BANDS, MOVES_BAND):
         row = next(line for line in text.split("\n") if line.startswith(f"| `{band.name}` |"))
         assert f"{band.min_freq:g}–{band.max_freq:g}" in row and f"{band.min_scale:g}" in row

@@ -89,7 +89,7 @@ def test_vector_env_on_random_curves_equals_single_envs_across_resets() -> None:
     rng = np.random.default_rng(0)
     pending = np.zeros(n, dtype=bool)
     n_resets = 0
-    for _ in range(40):
+    for _ in range(120):  # three 38-step episodes or more per sub-env
         a = rng.uniform(-1, 1, (n, 3))
         ov, rv, tv, uv, _ = venv.step(a)
         rows = []

@@ -199,8 +199,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help=f"env steps to train, summed over the envs (default {d.timesteps})")
     p.add_argument("--lookahead", type=_lookahead, default=None, metavar="N,SPACING",
                    help=f"reference lookahead in the observation: N samples (1-{MAX_LOOKAHEAD}) "
-                        f"SPACING agent steps apart (default {d.lookahead[0]},"
-                        f"{d.lookahead[1]}: 10-50 ms ahead at 10 kHz)")
+                        "SPACING agent steps apart (default: 8,10 for the linear agent, 1-8 "
+                        "ms ahead at 10 kHz; 5,100 for an SB3 learner, 10-50 ms ahead)")
     p.add_argument("--n-envs", type=_positive_int, default=None,
                    help=f"plants stepped together (default {d.n_envs})")
     p.add_argument("--seed", type=int, default=None, help=f"seed (default {d.seed})")

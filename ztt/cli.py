@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from baselines.gains_file import read_gains
+from baselines.gains_file import DEFAULT_GAINS, read_gains
 from ztt.agent_commands import add_parsers as add_agent_parsers
 from ztt.experiments.agent_rows import check_agent_paths
 from ztt.experiments.bench import (
@@ -175,8 +175,9 @@ def _cmd_scoreboard(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-
-    out = args.out if args.out else str(Path(args.gains[0]).parent)
+    first = args.gains[0]
+    # beside the gains file; the shipped file ('default') is not the user's: results/compare
+    out = args.out or ("results/compare" if first == DEFAULT_GAINS else str(Path(first).parent))
     _scoreboard_inputs(args, out)
     return _run_scoreboard(args, tuned_comparison(args.controller, args.gains), [], out)
 
@@ -230,9 +231,11 @@ def _add_scoreboard_parsers(sub: Any) -> None:
     c = sub.add_parser("compare", help="alias of `ztt scoreboard` with the paper's gains and "
                        "tuned gains of one controller (and SMC-NDO, the ratios' reference)")
     c.add_argument("--gains", action="append", required=True, metavar="FILE|default",
-                   help="gains.json written by `ztt tune` (repeat for several)")
+                   help="gains.json written by `ztt tune`, or 'default' (the shipped tuned "
+                        "SMC-NDO gains); repeat for several")
     c.add_argument("--controller", default="smc_ndo", help="controller in the gains file")
-    _scoreboard_options(c, None, "default: the first gains file's directory")
+    _scoreboard_options(c, None, "default: the first gains file's directory "
+                                 "(results/compare for --gains default)")
     c.set_defaults(func=_cmd_compare)
 
     e = sub.add_parser("eval", help="alias of `ztt scoreboard` with residual agents and their "

@@ -4,8 +4,11 @@
 :class:`baselines.LinearResidual` over its base on training curves
 (:func:`agents.linear.fit.fit_linear_residual`), scores it on the validation
 curves (:class:`agents.validation.Validator`: every axis of every band within
-:data:`agents.validation.LIMIT` of the base), retries with the axes it hurts
-switched off, and writes the agent (:mod:`agents.linear.agent`).
+:data:`agents.validation.LIMIT` of the base), and if that fails, validates the
+fit with some axes' weights switched off (:func:`mask_order`: first the axes
+it hurt, then every other mask), keeping the admissible one that scores
+lowest; with none admissible the agent is the base alone. It writes the
+agent (:mod:`agents.linear.agent`) with every stage's validation.
 """
 
 from __future__ import annotations
@@ -30,6 +33,29 @@ def _masked(law: LinearResidual, axes: list[int]) -> LinearResidual:
     w = law.weights.copy()
     w[axes] = 0.0
     return LinearResidual(law.base, w, law.scale, law.lookahead, law.squash)
+
+
+def mask_order(harmed: list[int]) -> list[list[int]]:
+    """Return the masks (axes switched off) to validate after a refused fit, in order.
+
+    Parameters
+    ----------
+    harmed : list of int
+        The axes the full fit hurt (:func:`agents.validation.axes_to_switch_off`).
+
+    Returns
+    -------
+    list of list of int
+        Every non-empty proper subset of the axes (0, 1, 2) once: ``harmed``
+        first (if it is one), then by number of axes off, then in axis order.
+    """
+    masks = [[a for a in range(3) if bits >> a & 1] for bits in range(1, 7)]
+    masks.sort(key=lambda m: (len(m), m))
+    first = sorted(int(a) for a in harmed)
+    if first in masks:
+        masks.remove(first)
+        masks.insert(0, first)
+    return masks
 
 
 def train_linear(cfg: AgentConfig, out: str | Path, *, log: Callable[[str], None],
@@ -76,13 +102,18 @@ def train_linear(cfg: AgentConfig, out: str | Path, *, log: Callable[[str], None
 
     chosen = fit.law
     entry = validate(fit.law, "linear")
-    off = axes_to_switch_off(entry)
-    if off:
-        chosen = _masked(fit.law, off)
-        entry = validate(chosen, "linear-masked", masked_axes=off)
     if not entry["admissible"]:
-        chosen = _masked(fit.law, [0, 1, 2])  # the base alone: nothing admissible was found
-        entry = validate(chosen, "base", masked_axes=[0, 1, 2])
+        best: tuple[dict[str, Any], LinearResidual] | None = None
+        for off in mask_order(axes_to_switch_off(entry)):
+            law = _masked(fit.law, off)
+            e = validate(law, "linear-masked", masked_axes=off)
+            if e["admissible"] and (best is None or e["score"] < best[0]["score"]):
+                best = (e, law)
+        if best is not None:
+            entry, chosen = best
+        else:
+            chosen = _masked(fit.law, [0, 1, 2])  # the base alone: nothing admissible
+            entry = validate(chosen, "base", masked_axes=[0, 1, 2])
     record = {"validation": history, "best": entry, "fit": fit.to_dict(),
               "settings": settings, "wall_s": time.perf_counter() - t0, "command": command,
               "curves": {"n": n, "split": "train", "seed": cfg.seed}}
