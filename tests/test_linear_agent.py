@@ -88,7 +88,7 @@ def test_train_linear_writes_an_agent_that_reloads_and_runs_compiled(tmp_path: P
     doc = json.loads((tmp_path / LINEAR_FILE).read_text())
     assert doc["record"]["best"]["admissible"] and rec["validation"][0]["stage"] == "linear"
     agent = load_agent(tmp_path)
-    assert agent.law.lookahead == lookahead_offsets(cfg) == (100, 200, 300, 400, 500)
+    assert agent.law.lookahead == lookahead_offsets(cfg) == tuple(range(10, 90, 10))  # 1-8 ms
     np.testing.assert_array_equal(agent.law.weights, doc["law"]["weights"])
     ref = _curves("validation", 1)[0]
     want = simulate(ref, agent.law, seed=4)
