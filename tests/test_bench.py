@@ -213,11 +213,14 @@ def test_bench_interrupt_keeps_finished_runs(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("args", "match"),
     [
-        (["--references", "hexagon"], "unknown reference 'hexagon'"),
-        (["--references", "missing.csv"], "reference file 'missing.csv' does not exist"),
-        (["--controllers", "pid,lqr"], "unknown controller 'lqr'"),
-        (["--gains", "no_such_gains.json"], "gains file 'no_such_gains.json' does not exist"),
-        (["--plant", "no_such_plant.json"], "plant file 'no_such_plant.json' does not exist"),
+        (["--references", "hexagon"], "--references: 'hexagon' is not allowed"),
+        (["--references", "missing.csv"],
+         "--references: reference file 'missing.csv' does not exist"),
+        (["--controllers", "pid,lqr"], "--controllers: 'lqr' is not allowed"),
+        (["--gains", "no_such_gains.json"],
+         "--gains: gains file 'no_such_gains.json' does not exist"),
+        (["--plant", "no_such_plant.json"],
+         "--plant: plant file 'no_such_plant.json' does not exist"),
     ],
 )
 def test_bench_bad_input_exits_2_with_a_clear_message(args: list[str], match: str,
@@ -240,9 +243,10 @@ def test_bench_rejects_malformed_gains_and_outputs(tmp_path: Path,
     assert main(["bench", "--quick", "--out", str(afile)]) == 2
     assert "exists and is not a directory" in capsys.readouterr().err
     assert main(["calibrate", "--references", "", "--out", str(tmp_path / "c.json")]) == 2
-    assert "must be a non-empty list" in capsys.readouterr().err
+    assert "--references: no references given" in capsys.readouterr().err
     assert main(["sysid", "--sweep", "0.1", "--out", str(tmp_path)]) == 2
-    assert "sweep_s=0.1 must be in [1, 600] s" in capsys.readouterr().err
+    assert "--sweep: '0.1' is not allowed; allowed: a finite number in [1, 600] [s]" in (
+        capsys.readouterr().err)
 
 
 def test_bench_rejects_non_positive_gains(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
@@ -295,9 +299,10 @@ def test_bench_seeds_give_the_mean_and_spread_of_independent_runs() -> None:
 @pytest.mark.parametrize(
     ("args", "match"),
     [
-        (["--seeds", "0"], "seeds=0 must be an integer >= 1"),
+        (["--seeds", "0"], "--seeds: 0 is not allowed; allowed: an integer >= 1"),
         (["--seed", "900000", "--seeds", "2"], "were used by the calibration fit"),
-        (["--speed", "0.5"], r"speed=0.5 must be in \[1, 100\]"),
+        (["--speed", "0.5"], r"--speed: '0.5' is not allowed; allowed: a finite number in "
+                             r"\[1, 100\]"),
         (["--speed", "5", "--references", "sine"], "--speed 5 applies to the calibrated"),
     ],
 )

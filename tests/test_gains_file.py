@@ -86,7 +86,7 @@ def test_bench_accepts_gains_default(tmp_path, capsys):
     capsys.readouterr()
     assert main(["bench", "--quick", "--gains", str(tmp_path / "none.json")]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith("ztt: error: gains file") and "\n" not in err
+    assert err.startswith("ztt: error: --gains: gains file") and "\n" not in err
 
 
 def test_train_and_compare_take_gains_default_and_refuse_a_bad_file(tmp_path, capsys):
@@ -95,7 +95,7 @@ def test_train_and_compare_take_gains_default_and_refuse_a_bad_file(tmp_path, ca
                  ["compare", "--gains", str(bad), "--out", str(tmp_path / "c")]):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip()
-        assert err.startswith("ztt: error: gains file") and "lambda_p='x'" in err
+        assert err.startswith("ztt: error: --gains: gains file") and "lambda_p='x'" in err
         assert "\n" not in err
     assert main(["compare", "--gains", "default", "--controller", "pid",
                  "--out", str(tmp_path / "c")]) == 2

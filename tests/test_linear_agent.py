@@ -104,7 +104,7 @@ def test_cli_train_defaults_to_the_linear_agent(tmp_path: Path,
     from ztt.cli import main
 
     out = tmp_path / "a"
-    argv = ["train", "--out", str(out), "--timesteps", "10"]
+    argv = ["train", "--out", str(out), "--seed", "3"]
     assert main([*argv, "--resume"]) == 2
     assert "--resume" in capsys.readouterr().err
     (out / "x").parent.mkdir(parents=True)

@@ -232,9 +232,9 @@ def test_cli_bad_arguments(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     from ztt.cli import main
 
     for argv, msg in ((["train", "--algo", "a2c", "--out", str(tmp_path / "o")],
-                       "unknown algorithm 'a2c'"),
+                       "--algo: 'a2c' is not allowed"),
                       (["train", "--timesteps", "0", "--out", str(tmp_path / "o")],
-                       "--timesteps 0 must be >= 1"),
+                       "--timesteps: 0 is not allowed"),
                       (["eval", "--agent", str(tmp_path / "missing")], "not found")):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip()
@@ -400,7 +400,7 @@ def _resume_errors_keep_the_history(cfg: AgentConfig, out: Path, rec: dict,
     # an option that differs from the run's is an error, not silently ignored
     with pytest.raises(ValueError, match="n_envs=3 differs"):
         train(cfg.replace(n_envs=3), out, resume=True, progress=False, log=lambda s: None)
-    for argv, flag in ((["--seed", "5"], "seed=5 differs"), (["--n-envs", "4"], "n_envs=4"),
+    for argv, flag in ((["--seed", "5"], "--seed 5 differs"), (["--n-envs", "4"], "--n-envs 4"),
                        (["--force"], "--resume and --force")):
         assert main(["train", "--resume", "--out", str(out), *argv]) == 2
         err = capsys.readouterr().err.strip()

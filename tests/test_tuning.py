@@ -249,8 +249,8 @@ def test_study_with_other_options_is_refused(tmp_path):
 # ----------------------------------------------------------------- the CLI
 @pytest.mark.parametrize("argv, match", [
     (["tune", "smc_ndo", "--bounds", "l=100:10"], "bounds of l"),
-    (["tune", "lqr"], "unknown controller 'lqr'"),
-    (["tune", "smc_ndo", "--sampler", "annealing"], "unknown single-objective sampler"),
+    (["tune", "lqr"], "CONTROLLER: 'lqr' is not allowed"),
+    (["tune", "smc_ndo", "--sampler", "annealing"], "--sampler: 'annealing' is not allowed"),
     (["tune", "smc_ndo", "--storage", "mysql+nothing"], "malformed storage URL"),
     (["tune", "smc_ndo", "--storage", "sqlite://nofile"], "malformed storage URL"),
     (["tune", "smc_ndo", "--storage", "postgresql://ztt@127.0.0.1:1/ztt"],
@@ -541,10 +541,12 @@ def test_tune_config_checks_every_option(kw, match):
 
 
 @pytest.mark.parametrize("argv, match", [
-    (["--cvar", "2"], "cvar_alpha=2.0 must be"),
-    (["--seed", "-1"], "seed=-1 must be an integer in [0, 4294967295]"),
-    (["--seed", str(2**32)], "seed=4294967296 must be an integer in [0, 4294967295]"),
-    (["--workers", "0"], "--workers=0 must be an integer >= 1"),
+    (["--cvar", "2"], "--cvar: '2' is not allowed; allowed: a finite number in (0, 1]"),
+    (["--seed", "-1"], "--seed: -1 is not allowed; allowed: an integer in [0, 4294967295]"),
+    (["--seed", str(2**32)],
+     "--seed: 4294967296 is not allowed; allowed: an integer in [0, 4294967295]"),
+    (["--workers", "0"], "--workers: 0 is not allowed; allowed: an integer >= 1"),
+    (["--plants", "0"], "--plants: 0 is not allowed; allowed: an integer >= 1"),
 ])
 def test_bad_option_leaves_no_study(tmp_path, capsys, argv, match):
     """A bad option is refused before the study exists: a corrected rerun is not blocked."""

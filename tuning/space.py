@@ -243,7 +243,7 @@ def default_space(controller: str, shared: bool = False,
     ranges = {r.name: r for r in DEFAULT_RANGES[key]}
     for name, (lo, hi) in (bounds or {}).items():
         if name not in ranges:
-            raise ValueError(f"unknown {key} gain {name!r} in bounds; allowed: "
-                             f"{sorted(ranges)}")
+            raise ValueError(f"unknown {key} gain {name!r}; allowed: "
+                             f"{', '.join(sorted(ranges))}")
         ranges[name] = replace(ranges[name], low=lo, high=hi)
     return SearchSpace(key, tuple(ranges.values()), bool(shared))

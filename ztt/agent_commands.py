@@ -11,19 +11,46 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shlex
 import sys
 from pathlib import Path
 from typing import Any
 
+from baselines.gains_file import read_gains_file
+from ztt.args import UsageError, choice_arg, in_flag, in_flags, int_arg, not_allowed
 from ztt_env.console import log_stderr
+from ztt_env.references import SHAPE_OPTIONS, make_reference
 
-__all__ = ["add_parsers", "DEFAULT_ALGO"]
+__all__ = ["add_parsers", "DEFAULT_ALGO", "FLAGS", "RL_ONLY", "REFERENCE_OPTION_KEYS"]
 
 #: ``ztt train``'s learner when ``--algo`` is not given.
 DEFAULT_ALGO = "linear"
 #: Wall time of the linear fit per second of training curve per step [s / s], one core.
 LINEAR_FIT_S_PER_CURVE_S = 0.5
+#: ``AgentConfig`` field -> the flag of ``ztt train`` that sets it (the words of its errors).
+FLAGS: dict[str, str] = {
+    "algo": "--algo", "base": "--base", "gains": "--gains", "gains_file": "--gains",
+    "timesteps": "--timesteps", "n_envs": "--n-envs", "seed": "--seed",
+    "residual_scale": "--residual-scale", "features": "--features", "init": "--init",
+    "curves": "--curves", "reference_options": "--reference-options",
+    "control_decimation": "--control-decimation", "val_every": "--val-every",
+}
+#: The words of a config's ``"unknown <what> 'x'; allowed: ..."`` -> the flag.
+_WHAT = {"algorithm": "--algo", "base controller": "--base"}
+#: Flags only the SB3 learners read (their ``args`` attribute -> the flag): the linear
+#: fit has no RL stage (``timesteps``, ``val_every``, ``--resume``), steps no batch of
+#: envs (``n_envs``), fits every observation entry (``features``) and starts from no
+#: actor (``init``), and prints no progress bar.
+RL_ONLY: dict[str, str] = {
+    "timesteps": "--timesteps", "n_envs": "--n-envs", "features": "--features",
+    "init": "--init", "val_every": "--val-every", "resume": "--resume",
+    "no_progress": "--no-progress",
+}
+#: Keys ``--reference-options`` takes: the ``random`` shape's options and its amplitude.
+#: ``seed``, ``dt`` and ``duration`` are the protocol's (the split's seeds, the plant's
+#: sample period, the episode's duration).
+REFERENCE_OPTION_KEYS: tuple[str, ...] = ("amplitude", *sorted(SHAPE_OPTIONS["random"]))
 
 # The agents package is imported inside the functions below, when a subcommand is
 # built or run: agents.rl pulls torch and stable-baselines3 (the rl extra) as it trains
@@ -38,42 +65,55 @@ def _resumed(out: Path, given: dict[str, Any]) -> Any:
     return resumed_config(out, given)
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{v} must be >= 1")
-    return v
-
-
 def _scale(text: str) -> tuple[float, ...]:
+    rule = "1 or 3 comma-separated finite numbers >= 0 [effort units]"
     try:
         vals = tuple(float(x) for x in text.split(","))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: give 1 or 3 comma-separated numbers "
-                                         "[effort units]") from None
-    if len(vals) not in (1, 3):
-        raise argparse.ArgumentTypeError(f"{text!r}: give 1 or 3 comma-separated numbers")
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; allowed: {rule}") from None
+    if len(vals) not in (1, 3) or not all(math.isfinite(v) and v >= 0 for v in vals):
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; allowed: {rule}")
     return vals
 
 
-def _cmd_train(args: argparse.Namespace) -> int:
-    from agents.config import ALGOS, BASES, AgentConfig  # no torch
-    from baselines.gains_file import read_gains_file
+def _reference_options(text: str) -> dict[str, Any]:
+    """Parse and check ``--reference-options`` (a JSON object of ``random``-curve options)."""
+    flag, keys = "--reference-options", ", ".join(REFERENCE_OPTION_KEYS)
+    try:
+        opts = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"{flag}: {text!r} is not JSON ({exc}); allowed: a JSON object of "
+                         f"{keys}, e.g. '{{\"max_freq\": 4.0}}'") from None
+    if not isinstance(opts, dict):
+        raise UsageError(not_allowed(flag, text, f"a JSON object of {keys}, e.g. "
+                                     "'{\"max_freq\": 4.0}'"))
+    bad = [k for k in opts if k not in REFERENCE_OPTION_KEYS]
+    if bad:
+        raise UsageError(f"{flag}: key {bad[0]!r} is not allowed; allowed keys: {keys}")
+    with in_flag(flag, keep_what=True):  # the values, as make_reference checks them
+        make_reference("random", seed=0, duration=0.1, **opts)
+    return opts
 
-    if args.timesteps is not None and args.timesteps < 1:
-        raise ValueError(f"--timesteps {args.timesteps} must be >= 1")
+
+def _check_rl_only(args: argparse.Namespace) -> None:
+    """Refuse the flags only an SB3 learner reads (:data:`RL_ONLY`) for the linear fit."""
+    given = [flag for attr, flag in RL_ONLY.items() if getattr(args, attr) not in (None, False)]
+    if given:
+        algo = "--algo linear" if args.algo is not None else f"--algo {DEFAULT_ALGO} (the default)"
+        raise UsageError(f"{given[0]} applies to --algo sac|td3|ppo, not to {algo}: the "
+                         "linear fit has no RL stage; drop it or choose an SB3 learner")
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from agents.config import AgentConfig  # no torch
+
     out = Path(args.out)
     if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {args.out!r} exists and is not a directory")
+        raise UsageError(f"--out: {args.out!r} exists and is not a directory")
     if args.resume and args.force:
-        raise ValueError("--resume and --force conflict: --force starts a new run in --out")
-    if args.algo is not None and args.algo not in ALGOS:
-        raise ValueError(f"unknown algorithm {args.algo!r}; allowed: {list(ALGOS)}")
-    if args.base is not None and args.base not in BASES:
-        raise ValueError(f"unknown base controller {args.base!r}; allowed: {list(BASES)}")
+        raise UsageError("--resume and --force conflict: --force starts a new run in --out")
+    if (args.algo or DEFAULT_ALGO) == "linear" and not (args.algo is None and args.resume):
+        _check_rl_only(args)
     # the options given explicitly (None: not given)
     kw = {k: v for k, v in (("algo", args.algo), ("base", args.base), ("n_envs", args.n_envs),
                             ("seed", args.seed), ("features", args.features),
@@ -87,24 +127,19 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if base is None:
             base = (_resumed(out, {}).base if args.resume and (out / "run.json").is_file()
                     else AgentConfig().base)
-        kw["gains"] = read_gains_file(args.gains, base)[1].to_dict()
+        with in_flag("--gains"):
+            kw["gains"] = read_gains_file(args.gains, base)[1].to_dict()
         kw["gains_file"] = args.gains
     if args.reference_options:
-        try:
-            opts = json.loads(args.reference_options)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"--reference-options {args.reference_options!r} is not JSON: "
-                             f"{exc}") from None
-        if not isinstance(opts, dict):
-            raise ValueError(f"--reference-options {args.reference_options!r} must be a JSON "
-                             "object, e.g. '{\"max_freq\": 4.0}'")
-        kw["reference_options"] = opts
+        kw["reference_options"] = _reference_options(args.reference_options)
     if args.resume:
         if not (out / "run.json").is_file():
-            raise ValueError(f"--resume: no run in {args.out!r} (no run.json)")
-        cfg = _resumed(out, kw)
+            raise UsageError(f"--resume: no run in {args.out!r} (no run.json)")
+        with in_flags(FLAGS, _WHAT):
+            cfg = _resumed(out, kw)
     else:
-        cfg = AgentConfig(**{"algo": DEFAULT_ALGO, **kw})
+        with in_flags(FLAGS, _WHAT):
+            cfg = AgentConfig(**{"algo": DEFAULT_ALGO, **kw})
     if cfg.algo == "linear":
         return _train_linear(cfg, args)
     from agents.rl.train import train  # an SB3 learner: the rl extra (SB3, torch)
@@ -132,10 +167,10 @@ def _train_linear(cfg: Any, args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     if args.resume:
-        raise ValueError("--resume: a linear agent has no RL stage to continue; run again "
-                         "with --force")
+        raise UsageError("--resume applies to --algo sac|td3|ppo: a linear agent has no RL "
+                         "stage to continue; run again with --force")
     if out.is_dir() and any(out.iterdir()) and not args.force:
-        raise ValueError(f"--out {args.out!r} is not empty; pass --force to overwrite")
+        raise UsageError(f"--out: {args.out!r} is not empty; pass --force to overwrite")
     n, iters = fit_budget(cfg)
     # measured: about 0.5 s of one core per second of curve per Gauss-Newton step
     minutes = n * (iters + 1) * (cfg.episode_duration + 0.7) * LINEAR_FIT_S_PER_CURVE_S / 60
@@ -158,32 +193,33 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     d = AgentConfig()
 
     p = sub.add_parser("train", help="train a residual RL agent on top of a baseline")
-    p.add_argument("--algo", default=None,
+    p.add_argument("--algo", type=choice_arg(ALGOS), default=None,
                    help=f"learner: {', '.join(ALGOS)} (default {DEFAULT_ALGO}: the linear "
                         "residual law fitted in the compiled loop, no RL; the others train "
                         "an SB3 learner after that fit)")
-    p.add_argument("--base", default=None,
+    p.add_argument("--base", type=choice_arg(BASES), default=None,
                    help=f"base controller: {', '.join(BASES)} (default {d.base})")
     p.add_argument("--gains", default=None, help="JSON gains file (ztt tune / ztt bench "
                    "--gains format); default the paper's Table 2")
-    p.add_argument("--timesteps", type=int, default=None,
-                   help=f"env steps to train, summed over the envs (default {d.timesteps})")
-    p.add_argument("--n-envs", type=_positive_int, default=None,
-                   help=f"plants stepped together (default {d.n_envs})")
-    p.add_argument("--seed", type=int, default=None, help=f"seed (default {d.seed})")
+    p.add_argument("--timesteps", type=int_arg(lo=1), default=None,
+                   help=f"env steps to train, summed over the envs (default {d.timesteps}; "
+                        "SB3 learners only)")
+    p.add_argument("--n-envs", type=int_arg(lo=1), default=None,
+                   help=f"plants stepped together (default {d.n_envs}; SB3 learners only)")
+    p.add_argument("--seed", type=int_arg(lo=0), default=None, help=f"seed (default {d.seed})")
     p.add_argument("--residual-scale", type=_scale, default=None,
                    help="effort of a full action, 1 or 3 values [effort units]; default: "
                         f"the env's default for the base, times {BOUND_FACTOR:g} with --init "
                         "lstsq")
-    p.add_argument("--features", default=None,
+    p.add_argument("--features", type=choice_arg(FEATURES), default=None,
                    help=f"what the policy sees: {', '.join(FEATURES)} (default {d.features}: "
                         "the whole observation; reference: the reference lookahead and the "
-                        "previous action only)")
-    p.add_argument("--init", default=None,
+                        "previous action only; SB3 learners only)")
+    p.add_argument("--init", type=choice_arg(INITS), default=None,
                    help=f"the actor before RL: {', '.join(INITS)} (default {d.init}: a "
                         "linear policy fitted by least squares on training curves, in the "
-                        "loop with --features all; zero: the base alone)")
-    p.add_argument("--curves", default=None,
+                        "loop with --features all; zero: the base alone; SB3 learners only)")
+    p.add_argument("--curves", type=choice_arg(CURVES), default=None,
                    help=f"curves of the least-squares fit, the RL episodes and validation: "
                         f"{', '.join(CURVES)} (default {d.curves}: a curve in each speed band "
                         "of ztt_env.protocol.SPEED_BANDS and in the rest-to-rest moves of "
@@ -191,19 +227,22 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                         "with --reference-options)")
     p.add_argument("--reference-options", default=None,
                    help="JSON options of the random training curves, e.g. "
-                        "'{\"max_freq\": 4.0}' (see ztt_env.references.make_reference)")
-    p.add_argument("--control-decimation", type=_positive_int, default=None,
+                        "'{\"max_freq\": 4.0}'; keys: " + ", ".join(REFERENCE_OPTION_KEYS)
+                        + " (see ztt_env.references.make_reference)")
+    p.add_argument("--control-decimation", type=int_arg(lo=1), default=None,
                    help="plant samples (0.1 ms each) per agent step (default "
                         f"{d.control_decimation}: the agent acts every sample, at the plant's "
                         "10 kHz; 10: at 1 kHz, the env's default); the lookahead stays "
                         "10-50 ms ahead")
-    p.add_argument("--val-every", type=_positive_int, default=None,
-                   help=f"env steps between validations (default {d.val_every})")
+    p.add_argument("--val-every", type=int_arg(lo=1), default=None,
+                   help=f"env steps between validations (default {d.val_every}; SB3 learners "
+                        "only)")
     p.add_argument("--out", default="results/agent", help="output directory")
     p.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
     p.add_argument("--resume", action="store_true",
                    help="continue from --out's checkpoint with its run's options (only a "
                         "larger --timesteps may be given; another option that differs is an "
-                        "error)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+                        "error; SB3 learners only)")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bar (SB3 learners only: the linear fit prints lines)")
     p.set_defaults(func=_cmd_train)

@@ -22,6 +22,7 @@ from typing import Any
 
 from baselines.gains_file import read_gains
 from ztt.agent_commands import add_parsers as add_agent_parsers
+from ztt.args import ArgumentParser, UsageError, float_arg, in_flag, int_arg
 from ztt.experiments.agent_rows import check_agent_paths
 from ztt.experiments.bench import (
     BenchConfig,
@@ -33,7 +34,12 @@ from ztt.experiments.bench import (
     run_bench,
     write_outputs,
 )
-from ztt.experiments.calibrate import TOL, calibrate, write_calibration
+from ztt.experiments.calibrate import (
+    TOL,
+    calibrate,
+    check_calibration_references,
+    write_calibration,
+)
 from ztt.experiments.figures import write_figures
 from ztt.experiments.report import text_report
 from ztt.experiments.scoreboard import (
@@ -49,11 +55,11 @@ from ztt.experiments.scoreboard import (
     tuned_comparison,
 )
 from ztt.experiments.scoreboard import parse_references as parse_scoreboard_references
-from ztt.experiments.sysid import SWEEP_S, run_sysid
+from ztt.experiments.sysid import SWEEP_RANGE_S, SWEEP_S, run_sysid
 from ztt.summary import plant_summary
 from ztt.tune_command import add_parsers as add_tune_parsers
 from ztt_env import StageParams, __version__
-from ztt_env.calibration import load_calibration
+from ztt_env.calibration import SPEED_RANGE, load_calibration
 from ztt_env.console import log_stderr
 from ztt_env.files import write_text_atomic
 from ztt_env.protocol import TEST_REFERENCES, TEST_SPEEDS
@@ -64,7 +70,7 @@ __all__ = ["main", "build_parser"]
 def _check_out_dir(out: str) -> None:
     """Fail before any run if ``--out`` names an existing file."""
     if Path(out).exists() and not Path(out).is_dir():
-        raise ValueError(f"--out {out!r} exists and is not a directory")
+        raise UsageError(f"--out: {out!r} exists and is not a directory")
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -73,21 +79,35 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _params(args: argparse.Namespace) -> StageParams:
-    return StageParams() if args.plant is None else load_plant_file(args.plant)
+    if args.plant is None:
+        return StageParams()
+    with in_flag("--plant"):
+        return load_plant_file(args.plant)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     _check_out_dir(args.out)
     if args.agent:  # one-line errors (missing rl extra, missing path) before any run
-        check_agent_paths(args.agent)
+        with in_flag("--agent"):
+            check_agent_paths(args.agent)
+    with in_flag("--references"):
+        references = parse_references(args.references)
+    with in_flag("--controllers"):
+        controllers = parse_controllers(args.controllers)
+    with in_flag("--experiments"):
+        experiments = parse_experiments(args.experiments)
+    gains = {}
+    if args.gains is not None:
+        with in_flag("--gains"):
+            gains = {k: g.to_dict() for k, g in read_gains(args.gains).items()}
+    if args.calibration is not None:
+        with in_flag("--calibration"):
+            load_calibration(args.calibration)
     cfg = BenchConfig(
-        references=parse_references(args.references),
-        controllers=parse_controllers(args.controllers),
-        gains=({k: g.to_dict() for k, g in read_gains(args.gains).items()} if args.gains
-               else {}),
+        references=references, controllers=controllers, gains=gains,
         seed=args.seed, seeds=args.seeds, speed=args.speed, params=_params(args),
         plant_file=args.plant, quick=args.quick, calibration=args.calibration,
-        experiments=parse_experiments(args.experiments), agents=list(args.agent or []),
+        experiments=experiments, agents=list(args.agent or []),
     )
     out = run_bench(cfg, log=log_stderr)
     files = write_outputs(out, args.out, figures=not args.no_figures)
@@ -115,6 +135,8 @@ def _cmd_sysid(args: argparse.Namespace) -> int:
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     _check_out_dir(args.out)
     refs = [r.strip() for r in args.references.split(",") if r.strip()]
+    with in_flag("--references"):
+        check_calibration_references(refs)
     data = calibrate(_params(args), references=refs, tol=args.tol, log=log_stderr)
     path = write_calibration(data, args.out)
     print(f"{'reference':9s} {'T [s]':>7s} {'Z [um]':>7s} {'θx [urad]':>9s} {'θy [urad]':>9s}"
@@ -141,13 +163,13 @@ def _scoreboard_config(args: argparse.Namespace, entries: list, notes: list[str]
 def _scoreboard_inputs(args: argparse.Namespace, out: str) -> None:
     """Check the options every scoreboard command shares, before anything is loaded or run."""
     _check_out_dir(out)
-    args.parsed_speeds = (list(TEST_SPEEDS) if args.speeds is None
-                          else parse_speeds(args.speeds))
-    try:
+    with in_flag("--speeds"):
+        args.parsed_speeds = (list(TEST_SPEEDS) if args.speeds is None
+                              else parse_speeds(args.speeds))
+    with in_flag("--calibration"):
         cal = load_calibration(args.calibration)
-    except (ValueError, FileNotFoundError) as exc:
-        raise ValueError(f"--calibration: {exc}") from None
-    args.parsed_references = parse_scoreboard_references(args.references, cal)
+    with in_flag("--references"):
+        args.parsed_references = parse_scoreboard_references(args.references, cal)
 
 
 def _run_scoreboard(args: argparse.Namespace, entries: list, notes: list[str], out: str) -> int:
@@ -161,12 +183,14 @@ def _cmd_scoreboard(args: argparse.Namespace) -> int:
 
     _scoreboard_inputs(args, args.out)
     explicit = args.entries is not None
-    selectors = parse_entries(args.entries) if explicit else list(SELECTORS)
+    with in_flag("--entries"):
+        selectors = parse_entries(args.entries) if explicit else list(SELECTORS)
     notes: list[str] = []
-    entries = default_entries(selectors, args.gains or [], args.agent or [], explicit=explicit,
-                              ilc_base=args.ilc_base,
-                              ilc_trials=ILC_TRIALS if args.ilc_trials is None else args.ilc_trials,
-                              notes=notes)
+    with in_flag("--entries"):  # the library's messages name --gains, --agent and --ilc-*
+        entries = default_entries(selectors, args.gains or [], args.agent or [],
+                                  explicit=explicit, ilc_base=args.ilc_base,
+                                  ilc_trials=(ILC_TRIALS if args.ilc_trials is None
+                                              else args.ilc_trials), notes=notes)
     return _run_scoreboard(args, entries, notes, args.out)
 
 
@@ -174,13 +198,16 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
     out = args.out if args.out else str(Path(args.gains[0]).parent)
     _scoreboard_inputs(args, out)
-    return _run_scoreboard(args, tuned_comparison(args.controller, args.gains), [], out)
+    with in_flag("--gains"):  # the library's messages name --controller
+        entries = tuned_comparison(args.controller, args.gains)
+    return _run_scoreboard(args, entries, [], out)
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
 
     _scoreboard_inputs(args, args.out)
-    agents = agent_entries(args.agent)
+    with in_flag("--agent"):
+        agents = agent_entries(args.agent)
     return _run_scoreboard(args, base_entries(agents) + agents, [], args.out)
 
 
@@ -218,7 +245,7 @@ def _add_scoreboard_parsers(sub: Any) -> None:
                         "one; needs the rl extra); repeat for several")
     p.add_argument("--ilc-base", default="smc_ndo",
                    help="base controller of the ILC entry, paper gains (default smc_ndo)")
-    p.add_argument("--ilc-trials", type=int, default=None, metavar="N",
+    p.add_argument("--ilc-trials", type=int_arg(lo=1), default=None, metavar="N",
                    help="learning trials per run of the ILC entry")
     _scoreboard_options(p, "results/scoreboard", "default results/scoreboard")
     p.set_defaults(func=_cmd_scoreboard)
@@ -241,13 +268,14 @@ def _add_scoreboard_parsers(sub: Any) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of the ``ztt`` command."""
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="ztt", description="ztt: the simulated ZΘxΘy piezo stage of the paper. "
         "`ztt bench` reproduces the paper's experiments beside its numbers.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p_info = sub.add_parser("info", help="print the plant summary and a short open-loop run")
-    p_info.add_argument("--seed", type=int, default=0)
+    p_info.add_argument("--seed", type=int_arg(lo=0), default=0,
+                        help="sensor-noise seed of the open-loop run (default 0)")
     p_info.set_defaults(func=_cmd_info)
 
     p_bench = sub.add_parser("bench", help="run the paper benchmark (sysid, resolution, "
@@ -264,12 +292,12 @@ def build_parser() -> argparse.ArgumentParser:
     p_bench.add_argument("--calibration", default=None,
                          help="calibration file written by `ztt calibrate` "
                               "(OUT/calibration.json); default the packaged one")
-    p_bench.add_argument("--seed", type=int, default=0,
+    p_bench.add_argument("--seed", type=int_arg(lo=0), default=0,
                          help="first sensor-noise seed (the figures use it)")
-    p_bench.add_argument("--seeds", type=int, default=None,
+    p_bench.add_argument("--seeds", type=int_arg(lo=1), default=None,
                          help="noise seeds per tracking cell, seed..seed+N-1 (default 5; "
                               "--quick: 1)")
-    p_bench.add_argument("--speed", type=float, default=1.0,
+    p_bench.add_argument("--speed", type=float_arg(*SPEED_RANGE), default=1.0,
                          help="track the calibrated references at xK (duration / K), "
                               "K in [1, 100]; the paper's values are at x1")
     p_bench.add_argument("--quick", action="store_true",
@@ -287,9 +315,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p_sys = sub.add_parser("sysid", help="chirp identification: FRF and second-order fits")
     p_sys.add_argument("--plant", default=None, help="JSON file of StageParams fields")
-    p_sys.add_argument("--seed", type=int, default=0)
-    p_sys.add_argument("--sweep", type=float, default=SWEEP_S, help="sweep per actuator [s]")
-    p_sys.add_argument("--amplitude", type=float, default=0.5, help="chirp amplitude [V]")
+    p_sys.add_argument("--seed", type=int_arg(lo=0), default=0, help="sensor-noise seed")
+    p_sys.add_argument("--sweep", type=float_arg(*SWEEP_RANGE_S, unit="[s]"), default=SWEEP_S,
+                       help=f"sweep per actuator [s], in [{SWEEP_RANGE_S[0]:g}, "
+                            f"{SWEEP_RANGE_S[1]:g}] (default {SWEEP_S:g})")
+    p_sys.add_argument("--amplitude", type=float_arg(0.0, lo_open=True, unit="[V]"),
+                       default=0.5, help="chirp amplitude [V] (default 0.5)")
     p_sys.add_argument("--out", default="results")
     p_sys.add_argument("--no-figures", action="store_true")
     p_sys.set_defaults(func=_cmd_sysid)
@@ -299,7 +330,7 @@ def build_parser() -> argparse.ArgumentParser:
                            "OUT/calibration.json")
     p_cal.add_argument("--references", default="star,logo,spiral")
     p_cal.add_argument("--plant", default=None, help="JSON file of StageParams fields")
-    p_cal.add_argument("--tol", type=float, default=TOL,
+    p_cal.add_argument("--tol", type=float_arg(0.0, lo_open=True), default=TOL,
                        help="stop when a fixed-point step moves every parameter less than this")
     p_cal.add_argument("--out", default="results",
                        help="output directory (default results/); the packaged file is "
@@ -314,15 +345,16 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``ztt`` command line; return the exit code.
 
-    Bad input (unknown reference or controller, missing file, invalid gains)
-    prints one ``ztt: error: ...`` line and returns 2.
+    Bad input (a flag's bad value, an unknown reference or controller, a
+    missing file, invalid gains) prints one ``ztt: error: ...`` line that
+    names the flag (:mod:`ztt.args`) and returns 2.
     """
     parser = build_parser()
-    args = parser.parse_args(argv)
-    args.argv = list(sys.argv[1:] if argv is None else argv)  # recorded by `ztt tune`
     try:
+        args = parser.parse_args(argv)
+        args.argv = list(sys.argv[1:] if argv is None else argv)  # recorded by `ztt tune`
         return int(args.func(args))
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError) as exc:  # a UsageError of the parser too
         log_stderr(f"ztt: error: {exc}")
         return 2
 

@@ -23,9 +23,10 @@ from typing import Any
 
 from tuning.report import write_study_outputs
 from tuning.samplers import PRUNERS
-from tuning.space import CONTROLLER_NAMES, parse_bounds
+from tuning.space import CONTROLLER_NAMES, default_space, parse_bounds
 from tuning.storage import open_storage
 from tuning.study import (
+    MAX_SEED,
     MULTI_OBJECTIVES,
     TuneConfig,
     choose,
@@ -34,17 +35,27 @@ from tuning.study import (
     feasible_complete,
     run_worker,
 )
+from ztt.args import UsageError, choice_arg, float_arg, in_flag, in_flags, int_arg
 from ztt.experiments.scoreboard import ScoreboardConfig, run_and_report, tuned_comparison
 from ztt_env._version import __version__
 from ztt_env.console import Progress, log_stderr
 from ztt_env.loop.registry import normalise_name
-from ztt_env.validation import check_int
 
-__all__ = ["add_parsers"]
+__all__ = ["add_parsers", "FLAGS"]
 
-
-def _float_or_none(text: str) -> float | None:
-    return None if text.lower() in ("none", "") else float(text)
+#: ``TuneConfig`` field -> the flag of ``ztt tune`` that sets it (the words of its errors).
+FLAGS: dict[str, str] = {
+    "controller": "CONTROLLER", "n_trials": "--n-trials", "sampler": "--sampler",
+    "multi_objective": "--multi-objective", "shared": "--shared", "n_plants": "--plants",
+    "n_references": "--references", "n_validation": "--validation",
+    "n_validation_plants": "--validation-plants", "top_k": "--top-k",
+    "band_limit": "--band-limit", "seed": "--seed", "batch": "--batch", "pruner": "--pruner",
+    "cvar_alpha": "--cvar", "bounds": "--bounds", "timeout": "--timeout",
+}
+#: The words of a config's ``"unknown <what> 'x'; allowed: ..."`` -> the flag.
+_WHAT = {"single-objective sampler": "--sampler", "multi-objective sampler": "--sampler",
+         "multi-objective": "--multi-objective", "pruner": "--pruner",
+         "controller": "CONTROLLER"}
 
 
 def add_parsers(sub: Any) -> None:
@@ -55,10 +66,11 @@ def add_parsers(sub: Any) -> None:
                               if f.default is not dataclasses.MISSING})
     p = sub.add_parser("tune", help="tune a controller's gains with Optuna (train on random "
                        "curves, choose on validation curves)")
-    p.add_argument("controller", help=f"one of {', '.join(CONTROLLER_NAMES)}")
-    p.add_argument("--n-trials", type=int, default=d.n_trials,
+    p.add_argument("controller", type=choice_arg(CONTROLLER_NAMES, normalise_name),
+                   metavar="CONTROLLER", help=f"one of {', '.join(CONTROLLER_NAMES)}")
+    p.add_argument("--n-trials", type=int_arg(lo=1), default=d.n_trials,
                    help=f"total trials of the study, over all workers and reruns ({d.n_trials})")
-    p.add_argument("--timeout", type=float, default=d.timeout,
+    p.add_argument("--timeout", type=float_arg(0.0, lo_open=True, unit="[s]"), default=d.timeout,
                    help="stop asking after this [s]")
     p.add_argument("--sampler", default=d.sampler,
                    help=f"tpe, gp, cmaes, random; multi-objective: nsga2, gp, tpe, random "
@@ -66,28 +78,30 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--multi-objective", choices=MULTI_OBJECTIVES, default=d.multi_objective,
                    help="second objective: RMS effort or chattering (relative to the paper)")
     p.add_argument("--shared", action="store_true", help="one gain set for all three axes")
-    p.add_argument("--plants", type=int, default=d.n_plants, help="training plants K (nominal "
-                   f"+ K-1 randomised; {d.n_plants})")
-    p.add_argument("--references", type=int, default=d.n_references,
+    p.add_argument("--plants", type=int_arg(lo=1), default=d.n_plants,
+                   help=f"training plants K (nominal + K-1 randomised; {d.n_plants})")
+    p.add_argument("--references", type=int_arg(lo=1), default=d.n_references,
                    help=f"training curves, in the speed bands in turn ({d.n_references}: "
                         "two per band)")
-    p.add_argument("--validation", type=int, default=d.n_validation,
+    p.add_argument("--validation", type=int_arg(lo=1), default=d.n_validation,
                    help=f"validation curves, in the bands in turn ({d.n_validation}: three "
                         "per band)")
-    p.add_argument("--validation-plants", type=int, default=d.n_validation_plants,
+    p.add_argument("--validation-plants", type=int_arg(lo=1), default=d.n_validation_plants,
                    help="validation plants (nominal + randomised ones training never saw; "
                         f"{d.n_validation_plants})")
-    p.add_argument("--top-k", type=int, default=d.top_k,
+    p.add_argument("--top-k", type=int_arg(lo=1), default=d.top_k,
                    help=f"best training trials re-scored on validation ({d.top_k})")
-    p.add_argument("--band-limit", type=_float_or_none, default=d.band_limit, metavar="RATIO",
+    p.add_argument("--band-limit", type=float_arg(0.0, lo_open=True, none=True),
+                   default=d.band_limit, metavar="RATIO",
                    help="choose only a trial whose mean true-pose RMSE over the paper's is at "
                         "most RATIO on every band and axis of the validation set "
                         f"({d.band_limit:g}: nowhere worse than the paper's; none: no limit)")
-    p.add_argument("--batch", type=int, default=d.batch,
+    p.add_argument("--batch", type=int_arg(lo=1), default=d.batch,
                    help=f"trials per compiled call ({d.batch})")
     p.add_argument("--pruner", choices=PRUNERS, default=d.pruner,
                    help=f"prune over plants: wilcoxon, median or none ({d.pruner})")
-    p.add_argument("--cvar", type=_float_or_none, default=d.cvar_alpha, metavar="ALPHA",
+    p.add_argument("--cvar", type=float_arg(0.0, 1.0, lo_open=True, none=True),
+                   default=d.cvar_alpha, metavar="ALPHA",
                    help="aggregate plants by the mean of the worst ALPHA fraction (CVaR), "
                         "ALPHA in (0, 1]; default the mean")
     p.add_argument("--bounds", default=None, metavar="NAME=LOW:HIGH,...",
@@ -96,10 +110,10 @@ def add_parsers(sub: Any) -> None:
                    help="Optuna storage: a journal file (default DIR/study.journal), "
                         "sqlite:///FILE or postgresql://USER@HOST/DB")
     p.add_argument("--study-name", default=None, help="default ztt-CONTROLLER")
-    p.add_argument("--workers", type=int, default=1,
+    p.add_argument("--workers", type=int_arg(lo=1), default=1,
                    help="worker processes on this machine (each joins the study as its next "
                         "worker and samples its own stream)")
-    p.add_argument("--seed", type=int, default=d.seed,
+    p.add_argument("--seed", type=int_arg(0, MAX_SEED), default=d.seed,
                    help="seed of the curves, plants and samplers, in [0, 2**32 - 1]; the "
                         "same on every worker of a study, whose samplers each draw a stream "
                         f"of their own from it ({d.seed})")
@@ -114,14 +128,20 @@ def add_parsers(sub: Any) -> None:
 
 
 def _config(args: argparse.Namespace) -> TuneConfig:
-    return TuneConfig(
-        controller=normalise_name(args.controller), n_trials=args.n_trials,
-        sampler=args.sampler, multi_objective=args.multi_objective, shared=args.shared,
-        n_plants=args.plants, n_references=args.references, n_validation=args.validation,
-        n_validation_plants=args.validation_plants,
-        top_k=args.top_k, band_limit=args.band_limit, seed=args.seed, batch=args.batch,
-        pruner=args.pruner,
-        cvar_alpha=args.cvar, bounds=parse_bounds(args.bounds), timeout=args.timeout)
+    """Build the study's config; a bad option is one line naming its flag (:data:`FLAGS`)."""
+    with in_flag("--bounds"):
+        bounds = parse_bounds(args.bounds)
+    if bounds:
+        with in_flag("--bounds", keep_what=True):
+            default_space(normalise_name(args.controller), args.shared, bounds)
+    with in_flags(FLAGS, _WHAT):
+        return TuneConfig(
+            controller=normalise_name(args.controller), n_trials=args.n_trials,
+            sampler=args.sampler, multi_objective=args.multi_objective, shared=args.shared,
+            n_plants=args.plants, n_references=args.references, n_validation=args.validation,
+            n_validation_plants=args.validation_plants,
+            top_k=args.top_k, band_limit=args.band_limit, seed=args.seed, batch=args.batch,
+            pruner=args.pruner, cvar_alpha=args.cvar, bounds=bounds, timeout=args.timeout)
 
 
 def _best(study: Any) -> float | None:
@@ -229,14 +249,14 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     import optuna  # the tune extra: `ztt --help` and `ztt bench` run without it
 
     cfg = _config(args)
-    check_int("--workers", args.workers, lo=1)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {args.out!r} exists and is not a directory")
+        raise UsageError(f"--out: {args.out!r} exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study_name = args.study_name or f"ztt-{cfg.controller}"
-    handle = open_storage(args.storage, out)
+    with in_flag("--storage"):
+        handle = open_storage(args.storage, out)
     if args.force:
         _force(handle, study_name, out, args.storage is None)
         handle = open_storage(args.storage, out)

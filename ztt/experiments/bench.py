@@ -189,8 +189,8 @@ def parse_references(spec: str | Sequence[str]) -> list[str]:
                 raise FileNotFoundError(f"reference file {item!r} does not exist")
             out.append(item)
         else:
-            raise ValueError(f"unknown reference {item!r}: not one of "
-                             f"{', '.join(REFERENCE_NAMES)} and not a path to a .csv file")
+            raise ValueError(f"unknown reference {item!r}; allowed: "
+                             f"{', '.join(REFERENCE_NAMES)} or a path to a .csv file")
     if not out:
         raise ValueError("no references given; allowed: names "
                          f"({', '.join(REFERENCE_NAMES)}) and/or .csv paths")

@@ -67,7 +67,8 @@ from ztt_env.references import (
 )
 from ztt_env.references.shapes import logo_proportion
 
-__all__ = ["calibrate", "calibrate_reference", "calibrate_hysteresis", "write_calibration",
+__all__ = ["check_calibration_references", "calibrate", "calibrate_reference",
+           "calibrate_hysteresis", "write_calibration",
            "spiral_amplitude", "shape_proportion", "PROPORTION_FACTOR", "HYSTERESIS_CYCLES",
            "CALIBRATION_FILE", "TOL"]
 
@@ -357,6 +358,27 @@ def calibrate_hysteresis(params: StageParams | None = None,
     }
 
 
+def check_calibration_references(references: Sequence[str]) -> list[str]:
+    """Check the references of a calibration: evaluation names, at least one, no repeat.
+
+    Raises
+    ------
+    ValueError
+        ``"unknown reference 'x'; allowed: star, logo, spiral"``, or an empty
+        or repeating list.
+    """
+    names = list(references)
+    allowed = ", ".join(EVALUATION_NAMES)
+    for name in names:
+        if name not in EVALUATION_NAMES:
+            raise ValueError(f"unknown reference {name!r}; allowed: {allowed}")
+    if not names:
+        raise ValueError(f"no references given; allowed: {allowed}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"references {names} repeat; give each of {allowed} at most once")
+    return names
+
+
 def calibrate(params: StageParams | None = None,
               references: Sequence[str] = EVALUATION_NAMES,
               seeds: Sequence[int] = CALIBRATION_NOISE_SEEDS, tol: float = TOL,
@@ -383,10 +405,7 @@ def calibrate(params: StageParams | None = None,
         ``calibration_id``, ``references``, ``hysteresis``, provenance).
     """
     p = StageParams() if params is None else params
-    names = list(references)
-    if not names or len(set(names)) != len(names):
-        raise ValueError(f"references={names!r} must be a non-empty list without repeats, "
-                         f"from {list(EVALUATION_NAMES)}")
+    names = check_calibration_references(references)
     seed_list = [int(s) for s in seeds]
     if not seed_list:
         raise ValueError("seeds must hold at least one noise seed")

@@ -360,8 +360,8 @@ def tuned_comparison(controller: str, specs: Sequence[str]) -> list[Entry]:
         found = [e for e in tuned_entries([spec], [e.name for e in out])]
         mine = [e for e in found if e.controller == ctrl]
         if not mine:
-            raise ValueError(f"--gains {str(spec)!r} has no {ctrl!r} gains; it has "
-                             f"{sorted(e.controller for e in found)}")
+            raise ValueError(f"--gains {str(spec)!r} has no gains for {ctrl!r}; it has "
+                             f"{', '.join(sorted(e.controller for e in found))}")
         out += mine
     return out
 
@@ -575,7 +575,8 @@ def _items(flag: str, text: str) -> list[str]:
     """Split a comma-separated option value; a one-line ``ValueError`` naming ``flag``."""
     items = [x.strip() for x in str(text).split(",")]
     if not any(items) or not all(items):
-        raise ValueError(f"{flag} {text!r}: give a comma-separated list with no empty item")
+        raise ValueError(f"{flag}: {text!r} is not allowed; allowed: a comma-separated list "
+                         "with no empty item")
     return items
 
 

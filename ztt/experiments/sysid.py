@@ -40,10 +40,12 @@ from ztt_env.plant import FLAG_PROBE, allocation_matrix, small_signal_stroke_per
 from ztt_env.references import chirp_signal
 
 __all__ = ["SysidResult", "run_sysid", "fit_second_order", "large_signal_gain", "SWEEP_S",
-           "QUICK_SWEEP_S"]
+           "SWEEP_RANGE_S", "QUICK_SWEEP_S"]
 
 #: Chirp per actuator of an identification [s].
 SWEEP_S = 10.0
+#: Allowed length of one actuator's sweep [s] (each is tapered over 0.2 s at both ends).
+SWEEP_RANGE_S: tuple[float, float] = (1.0, 600.0)
 #: Chirp per actuator of a quick ``ztt bench`` [s] (a smoke run).
 QUICK_SWEEP_S = 2.0
 
@@ -201,7 +203,7 @@ def run_sysid(params: StageParams | None = None, seed: int = 0, *, sweep_s: floa
         On a non-positive amplitude or duration, or an empty band.
     """
     p = StageParams() if params is None else params
-    if not (np.isfinite(sweep_s) and 1.0 <= sweep_s <= 600.0):
+    if not (np.isfinite(sweep_s) and SWEEP_RANGE_S[0] <= sweep_s <= SWEEP_RANGE_S[1]):
         raise ValueError(f"sweep_s={sweep_s!r} must be in [1, 600] s (each sweep is tapered "
                          "over 0.2 s at both ends)")
     if not (amplitude_v > 0 and np.isfinite(amplitude_v)):

@@ -1,0 +1,172 @@
+"""Every error a ``ztt`` user can trigger is one line in the words of the command line.
+
+The line is ``ztt: error: <flag>: ...`` (exit code 2): it names the flag as typed
+(``--plants``, not the config field ``n_plants``), a bad value reads ``'x' is
+not allowed; allowed: ...``, and a list of allowed values holds each once.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from ztt.args import user_message
+from ztt.cli import main
+
+#: Config fields a message must not name (the CLI's flags stand for them).
+FIELDS = ("n_plants", "n_trials", "n_references", "n_validation", "top_k", "cvar_alpha",
+          "band_limit", "n_envs", "val_every", "control_decimation", "residual_scale",
+          "reference_options", "sweep_s", "amplitude_v", "seed=", "seeds=", "features=",
+          "init=", "curves=", "speed=", "timesteps=", "Traceback")
+
+CASES = [
+    # (argv, the line after "ztt: error: ")
+    (["tune", "smc_ndo", "--plants", "0"], "--plants: 0 is not allowed; allowed: an integer >= 1"),
+    (["tune", "smc_ndo", "--n-trials", "0"],
+     "--n-trials: 0 is not allowed; allowed: an integer >= 1"),
+    (["tune", "smc_ndo", "--n-trials", "x"],
+     "--n-trials: 'x' is not allowed; allowed: an integer >= 1"),
+    (["tune", "smc_ndo", "--seed", "-1"],
+     "--seed: -1 is not allowed; allowed: an integer in [0, 4294967295]"),
+    (["tune", "smc_ndo", "--cvar", "2"],
+     "--cvar: '2' is not allowed; allowed: a finite number in (0, 1], or none"),
+    (["tune", "smc_ndo", "--band-limit", "0"],
+     "--band-limit: '0' is not allowed; allowed: a finite number > 0, or none"),
+    (["tune", "smc_ndo", "--timeout", "-1"],
+     "--timeout: '-1' is not allowed; allowed: a finite number > 0 [s]"),
+    (["tune", "smc_ndo", "--workers", "0"],
+     "--workers: 0 is not allowed; allowed: an integer >= 1"),
+    (["tune", "smc_ndo", "--top-k", "0"], "--top-k: 0 is not allowed; allowed: an integer >= 1"),
+    (["tune", "smc_ndo", "--sampler", "annealing"],
+     "--sampler: 'annealing' is not allowed; allowed: tpe, gp, cmaes, random"),
+    (["tune", "smc_ndo", "--pruner", "x"],
+     "--pruner: 'x' is not allowed; allowed: none, wilcoxon, median"),
+    (["tune", "lqr"], "CONTROLLER: 'lqr' is not allowed; allowed: pid, smc, smc_ndo"),
+    (["train", "--seed", "-1"], "--seed: -1 is not allowed; allowed: an integer >= 0"),
+    (["train", "--features", "bogus"],
+     "--features: 'bogus' is not allowed; allowed: all, reference"),
+    (["train", "--algo", "a2c"], "--algo: 'a2c' is not allowed; allowed: sac, td3, ppo, linear"),
+    (["train", "--base", "lqr"], "--base: 'lqr' is not allowed; allowed: smc_ndo, smc, pid, none"),
+    (["train", "--curves", "x"],
+     "--curves: 'x' is not allowed; allowed: bands+moves, bands, single"),
+    (["train", "--init", "x"], "--init: 'x' is not allowed; allowed: lstsq, zero"),
+    (["train", "--timesteps", "0"], "--timesteps: 0 is not allowed; allowed: an integer >= 1"),
+    (["train", "--n-envs", "0"], "--n-envs: 0 is not allowed; allowed: an integer >= 1"),
+    (["train", "--residual-scale", "-1"],
+     "--residual-scale: '-1' is not allowed; allowed: 1 or 3 comma-separated finite numbers "
+     ">= 0 [effort units]"),
+    (["info", "--seed", "-1"], "--seed: -1 is not allowed; allowed: an integer >= 0"),
+    (["bench", "--seed", "x"], "--seed: 'x' is not allowed; allowed: an integer >= 0"),
+    (["bench", "--seeds", "0"], "--seeds: 0 is not allowed; allowed: an integer >= 1"),
+    (["bench", "--speed", "0"],
+     "--speed: '0' is not allowed; allowed: a finite number in [1, 100]"),
+    (["bench", "--controllers", "lqr"],
+     "--controllers: 'lqr' is not allowed; allowed: pid, smc, smc_ndo"),
+    (["bench", "--experiments", "x"],
+     "--experiments: 'x' is not allowed; allowed: sysid, resolution, tracking, hysteresis"),
+    (["bench", "--references", "x"],
+     "--references: 'x' is not allowed; allowed: star, logo, spiral, staircase, sine, "
+     "chirp, random or a path to a .csv file"),
+    (["sysid", "--sweep", "0"],
+     "--sweep: '0' is not allowed; allowed: a finite number in [1, 600] [s]"),
+    (["sysid", "--amplitude", "0"],
+     "--amplitude: '0' is not allowed; allowed: a finite number > 0 [V]"),
+    (["calibrate", "--references", "x"],
+     "--references: 'x' is not allowed; allowed: star, logo, spiral"),
+    (["calibrate", "--tol", "0"], "--tol: '0' is not allowed; allowed: a finite number > 0"),
+    (["scoreboard", "--entries", "x"],
+     "--entries: 'x' is not allowed; allowed: pid, smc, smc_ndo, tuned, agent, ilc"),
+    (["scoreboard", "--speeds", "0"],
+     "--speeds: '0' must be a number in [1, 100] (×k divides the calibrated reference's "
+     "duration by k)"),
+    (["scoreboard", "--ilc-base", "x"],
+     "--ilc-base: 'x' is not allowed; allowed: pid, smc, smc_ndo"),
+    (["scoreboard", "--ilc-trials", "0"],
+     "--ilc-trials: 0 is not allowed; allowed: an integer >= 1"),
+    (["scoreboard", "--references", "x"],
+     "--references: 'x' is not allowed; allowed: logo, spiral, star or a .csv file (columns "
+     "t, Z_um, theta_x_urad, theta_y_urad)"),
+    (["compare", "--gains", "default", "--controller", "lqr"],
+     "--controller: 'lqr' is not allowed; allowed: pid, smc, smc_ndo"),
+]
+
+
+def _error_line(capsys: pytest.CaptureFixture[str]) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert err[0].startswith("ztt: error: "), err
+    return err[0].removeprefix("ztt: error: ")
+
+
+def _check_words(line: str) -> None:
+    for f in FIELDS:
+        assert f not in line, (f, line)
+    m = re.search(r"allowed: (.*)$", line)
+    if m and "," in m[1]:
+        items = [x.strip() for x in re.split(r",| or ", m[1].split(" (")[0])]
+        assert len(items) == len(set(items)), line
+
+
+@pytest.mark.parametrize("argv, want", CASES, ids=[" ".join(c[0]) for c in CASES])
+def test_bad_value_is_one_line_naming_the_flag(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                              argv: list[str], want: str) -> None:
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+    line = _error_line(capsys)
+    assert line == want
+    _check_words(line)
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("text, key", [
+    ('{"seed": 1}', "'seed'"), ('{"duration": 1}', "'duration'"), ('{"bogus": 1}', "'bogus'"),
+])
+def test_reference_options_unknown_key(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                       text: str, key: str) -> None:
+    assert main(["train", "--reference-options", text, "--out", str(tmp_path / "o")]) == 2
+    line = _error_line(capsys)
+    assert line == (f"--reference-options: key {key} is not allowed; allowed keys: amplitude, "
+                    "kind, max_freq, min_freq, min_scale, n_components, ramp, spacing")
+
+
+@pytest.mark.parametrize("text, part", [
+    ("notjson", "--reference-options: 'notjson' is not JSON"),
+    ("[1]", "--reference-options: '[1]' is not allowed; allowed: a JSON object of amplitude"),
+    ('{"max_freq": -1}', "--reference-options: max_freq=-1 must be a finite number >= 0.05"),
+    ('{"kind": "x"}', "--reference-options: kind 'x' is not allowed; allowed: sines, moves"),
+])
+def test_reference_options_bad_value(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                     text: str, part: str) -> None:
+    assert main(["train", "--reference-options", text, "--out", str(tmp_path / "o")]) == 2
+    assert _error_line(capsys).startswith(part)
+
+
+@pytest.mark.parametrize("argv, flag", [
+    (["--timesteps", "1000"], "--timesteps"), (["--n-envs", "4"], "--n-envs"),
+    (["--features", "reference"], "--features"), (["--init", "zero"], "--init"),
+    (["--val-every", "10"], "--val-every"), (["--resume"], "--resume"),
+    (["--no-progress"], "--no-progress"),
+])
+@pytest.mark.parametrize("algo", [[], ["--algo", "linear"]])
+def test_linear_refuses_rl_only_flags(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                      argv: list[str], flag: str, algo: list[str]) -> None:
+    out = tmp_path / "o"
+    assert main(["train", *algo, *argv, "--out", str(out)]) == 2
+    line = _error_line(capsys)
+    if flag == "--resume" and not algo:  # the default learner: no SB3 run in --out to resume
+        assert line.startswith("--resume: no run in")
+        return
+    assert line.startswith(f"{flag} applies to --algo sac|td3|ppo, not to --algo linear"), line
+    assert not out.exists()
+
+
+def test_user_message_maps_fields_to_flags() -> None:
+    table = {"n_plants": "--plants", "seed": "--seed"}
+    assert user_message("n_plants=0 must be an integer >= 1", table) == (
+        "--plants: 0 is not allowed; allowed: an integer >= 1")
+    assert user_message("features='x'; allowed: ['all', 'reference', 'all']",
+                        {"features": "--features"}) == (
+        "--features: 'x' is not allowed; allowed: all, reference")
+    assert user_message("--resume: seed=5 differs from the run (seed=0)", table) == (
+        "--resume: --seed 5 differs from the run (--seed 0)")
