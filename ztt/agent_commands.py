@@ -164,6 +164,7 @@ def _train_linear(cfg: Any, args: argparse.Namespace) -> int:
     from agents.hyper import fit_budget  # the linear agent: no torch
     from agents.linear.agent import LINEAR_FILE
     from agents.linear.train import train_linear
+    from agents.train_dir import clear_train_outputs
 
     out = Path(args.out)
     if args.resume:
@@ -171,6 +172,9 @@ def _train_linear(cfg: Any, args: argparse.Namespace) -> int:
                          "stage to continue; run again with --force")
     if out.is_dir() and any(out.iterdir()) and not args.force:
         raise UsageError(f"--out: {args.out!r} is not empty; pass --force to overwrite")
+    if args.force:  # no file of an earlier agent (an SB3 one's model.zip, ...) stays
+        for p in clear_train_outputs(out):
+            log_stderr(f"--force: removed {p}")
     n, iters = fit_budget(cfg)
     # measured: about 0.5 s of one core per second of curve per Gauss-Newton step
     minutes = n * (iters + 1) * (cfg.episode_duration + 0.7) * LINEAR_FIT_S_PER_CURVE_S / 60
@@ -238,7 +242,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help=f"env steps between validations (default {d.val_every}; SB3 learners "
                         "only)")
     p.add_argument("--out", default="results/agent", help="output directory")
-    p.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
+    p.add_argument("--force", action="store_true",
+                   help="train into a non-empty --out: first remove the files ztt train wrote "
+                        "there (an earlier agent of either kind; other files are kept)")
     p.add_argument("--resume", action="store_true",
                    help="continue from --out's checkpoint with its run's options (only a "
                         "larger --timesteps may be given; another option that differs is an "

@@ -14,7 +14,6 @@ Layout of a run's directory ``out`` (:func:`agents.rl.train.train` writes it):
 from __future__ import annotations
 
 import json
-import shutil
 from collections.abc import Mapping
 from dataclasses import fields
 from pathlib import Path
@@ -25,7 +24,8 @@ import numpy as np
 from agents.config import AgentConfig
 from agents.hyper import with_default_hyper
 from agents.json_files import as_json
-from agents.rl.agent import AGENT_FILE, MODEL_FILE
+from agents.rl.agent import MODEL_FILE
+from agents.train_dir import clear_train_outputs
 
 __all__ = ["CHECKPOINT", "RUN_FILE", "REPLAY_BUFFER", "VALIDATION_FILE", "VALIDATION_FIGURE",
            "TENSORBOARD_DIR", "prepare_out", "saved_run", "config_fields", "resume_config",
@@ -62,10 +62,7 @@ def prepare_out(out: Path, force: bool, resume: bool) -> None:
         if not force:
             raise ValueError(f"--out {str(out)!r} is not empty; pass --force to overwrite or "
                              "--resume to continue")
-        for name in (AGENT_FILE, MODEL_FILE, RUN_FILE, VALIDATION_FILE, VALIDATION_FIGURE):
-            (out / name).unlink(missing_ok=True)
-        for name in (CHECKPOINT, TENSORBOARD_DIR):
-            shutil.rmtree(out / name, ignore_errors=True)
+        clear_train_outputs(out)  # an earlier agent of either kind, linear.json too
 
 
 def saved_run(out: Path) -> tuple[AgentConfig, dict[str, Any]]:
