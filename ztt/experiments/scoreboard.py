@@ -69,6 +69,7 @@ __all__ = [
     "NOISE_FLOOR_RATIO", "ILC_TRIALS", "ILC_TRAINING_SEED_BASE", "TEST_PLANT_NOISE_SEED",
     "Entry", "Runner", "RunMetrics", "ScoreboardConfig", "MissingDefaultError",
     "baseline_entry", "tuned_entries", "agent_entries", "base_entries", "tuned_comparison",
+    "policy_entry",
     "ilc_entry", "ilc_training_seeds",
     "read_gains", "parse_entries", "parse_speeds", "parse_references", "default_entries",
     "estimate_seconds", "plan_text", "run_scoreboard", "scoreboard_markdown", "summary_text",
@@ -217,6 +218,10 @@ class Entry:
     batch_runs : bool
         The runner gains from many runs per call (an agent: one vector env),
         so several references and speeds are given to it at once.
+    policy : dict, optional
+        An agent entry of a policy given in Python (:func:`policy_entry`):
+        what it is (``source``, ``type``) and the env settings it runs with;
+        recorded in ``scoreboard.json``.
     """
 
     name: str
@@ -229,6 +234,7 @@ class Entry:
     trials: int | None = None
     runner: Runner | None = field(default=None, compare=False, repr=False)
     batch_runs: bool = False
+    policy: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -258,6 +264,8 @@ class Entry:
             d["gains_file"] = self.gains_file
         if self.kind == "agent":
             d["agent_dir"] = self.agent_dir
+        if self.policy is not None:
+            d["policy"] = dict(self.policy)
         if self.kind == "ilc":
             d["ilc_base"] = self.ilc_base
             d["trials"] = self.trials
@@ -426,6 +434,101 @@ def agent_entries(specs: Sequence[str], taken: Sequence[str] = ()) -> list[Entry
         names.append(e.name)
         out.append(e)
     return out
+
+
+class _PolicyRunner:
+    """Run a policy ``obs -> action`` over its base (``agents.rollout.simulate_policy_batch``)."""
+
+    def __init__(self, act: Callable[[np.ndarray], Any], base: Controller,
+                 env_kwargs: dict[str, Any]) -> None:
+        self.act, self.base, self.env_kwargs = act, base, env_kwargs
+
+    def __call__(self, references: Sequence[Reference], plants: Sequence[StageParams],
+                 seeds: Sequence[int]) -> Any:
+        from agents.rollout import simulate_policy_batch  # agents: in a function, as below
+
+        return simulate_policy_batch(self.act, self.base, list(references), list(plants),
+                                     [int(s) for s in seeds], env_kwargs=self.env_kwargs)
+
+
+def _json_value(v: Any) -> Any:
+    """``v`` as JSON holds it (tuples and arrays as lists, numbers as floats)."""
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return [_json_value(x) for x in v]
+    if isinstance(v, (np.integer, np.floating)):
+        return v.item()
+    return v
+
+
+def policy_entry(policy: Any, *, name: str, base_controller: str = "smc_ndo",
+                 gains: Mapping[str, Any] | None = None,
+                 env_kwargs: Mapping[str, Any] | None = None) -> Entry:
+    """Return a scoreboard entry of your own policy over its base controller.
+
+    The policy acts on ``ZTTStage-v1``'s observation and its action (times
+    ``residual_scale``) is added to the base's effort, as in training. Each
+    runner call steps every run of the cells it is given in one native vector
+    env, with one policy call per agent step for all of them; the residuals
+    it applied are replayed through :func:`baselines.simulate`, as an agent's
+    are, so its cells are comparable with every other entry's.
+
+    Parameters
+    ----------
+    policy : callable or SB3 model
+        ``obs`` (n_envs, obs_dim) float32 -> actions (n_envs, 3) in [-1, 1]
+        (clipped); or an object with SB3's ``predict(obs, deterministic=True)``
+        (a trained SAC, TD3 or PPO model), whose deterministic action is used.
+    name : str
+        The entry's label (unique within a run).
+    base_controller : {"pid", "smc", "smc_ndo"}
+        The base the policy was trained over.
+    gains : mapping, optional
+        The base's gains (None: the paper's Table 2).
+    env_kwargs : mapping, optional
+        The keyword arguments of ``gym.make("ztt_env:ZTTStage-v1", ...)`` the
+        policy was trained with: ``residual_scale``, ``control_decimation``
+        and ``lookahead`` are used (absent: the env's defaults); the training
+        curves, plants and reward (``reference_options``, ``randomize``,
+        ``reward_weights``, ...) are accepted and not used.
+
+    Returns
+    -------
+    Entry
+        Kind ``"agent"``; its ``scoreboard.json`` record holds ``policy``:
+        ``source`` (``"callable"`` or ``"sb3"``), ``type`` (the function's or
+        the object's class's qualified name) and ``env_kwargs``.
+        :func:`base_entries` gives its base as an entry of its own.
+
+    Raises
+    ------
+    ValueError
+        A policy that is neither callable nor has ``predict``, an unknown base,
+        bad gains or an unknown env keyword argument.
+    """
+    from agents.rollout import policy_env_kwargs  # ztt imports agents in its functions
+
+    if base_controller not in BASELINES:
+        raise ValueError(f"unknown base controller {base_controller!r}; allowed: "
+                         f"{', '.join(BASELINES)}")
+    if hasattr(policy, "predict"):  # an SB3 model: its deterministic action
+        source = "sb3"
+
+        def act(obs: np.ndarray) -> Any:
+            return policy.predict(obs, deterministic=True)[0]
+    elif callable(policy):
+        source, act = "callable", policy
+    else:
+        raise ValueError(f"policy {type(policy).__name__!r} is neither callable (obs -> "
+                         "action) nor an SB3 model (predict)")
+    base = make_controller(base_controller, dict(gains) if gains else None)
+    kw = policy_env_kwargs(base, dict(env_kwargs or {}))
+    kw.pop("base_controller")
+    t = policy if hasattr(policy, "__qualname__") else type(policy)  # a function, or a class's
+    record = {"source": source, "type": f"{t.__module__}.{t.__qualname__}",
+              "env_kwargs": {k: _json_value(v) for k, v in kw.items()}}
+    return Entry(name=name, kind="agent", controller=base_controller,
+                 gains=None if gains is None else dict(gains),
+                 runner=_PolicyRunner(act, base, kw), batch_runs=True, policy=record)
 
 
 def base_entries(entries: Sequence[Entry], taken: Sequence[str] = ()) -> list[Entry]:
