@@ -15,6 +15,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from tuning.samplers import is_feasible
 from tuning.storage import WORKER_ATTR
 from ztt_env.files import write_text_atomic
 from ztt_env.paper import AXES
@@ -112,6 +113,66 @@ def _trials_csv(study: Any, path: Path) -> None:
     write_text_atomic(path, fh.getvalue())
 
 
+#: Feasible scores above this quantile of them are off the history figure's scale
+#: (above its top): the scale shows where the best ones are.
+HISTORY_TOP_QUANTILE = 0.9
+
+
+def _history(study: Any, plt: Any) -> Any:
+    """Draw the optimisation history on a log scale set by the feasible trials.
+
+    Feasible complete trials are dots, the best so far a line; infeasible
+    trials (scored ~1000, a diverged run) and feasible ones above the
+    :data:`HISTORY_TOP_QUANTILE` of the feasible scores are marked at the top
+    edge, so that they do not set the range and the best value is visible.
+    """
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter  # as in _figures
+    from optuna.trial import TrialState  # the tune extra, as in _figures
+
+    done = [t for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+            if t.values]
+    good = [t for t in done if is_feasible(t)]
+    if not good:
+        raise ValueError("no feasible trial to draw")
+    n = [t.number for t in good]
+    v = [t.values[0] for t in good]
+    lo = min(x for x in v if x > 0) if any(x > 0 for x in v) else 1e-3
+    top = float(sorted(v)[int(HISTORY_TOP_QUANTILE * (len(v) - 1))])
+    hi = max(top, lo * 10) * 1.5
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    ax.scatter(n, v, s=12, color="tab:blue", label="feasible trial", zorder=3)
+    order = sorted(range(len(n)), key=n.__getitem__)
+    best, runs = [], float("inf")
+    for i in order:
+        runs = min(runs, v[i])
+        best.append(runs)
+    ax.step([n[i] for i in order], best, where="post", color="tab:red", lw=1.2,
+            label=f"best so far ({min(v):.4g}, trial {n[v.index(min(v))]})")
+    off = [t.number for t in done if not is_feasible(t)]
+    above = [x for x, y in zip(n, v, strict=True) if y > hi]
+    edge = ax.get_xaxis_transform()  # x in data, y in axes units: the top edge
+    if off:
+        ax.scatter(off, [0.985] * len(off), marker="x", s=14, color="0.5", transform=edge,
+                   clip_on=False, label=f"infeasible ({len(off)}, off the scale)")
+    if above:
+        ax.scatter(above, [0.985] * len(above), marker="^", s=14, color="tab:blue",
+                   transform=edge, clip_on=False, label=f"above the scale ({len(above)})")
+    ax.set_yscale("log")
+    ax.set_ylim(lo / 1.5, hi)
+    ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda y, _: f"{y:g}"))  # 0.5, not 5×10⁻¹
+    ax.yaxis.set_minor_formatter(NullFormatter())
+    ax.set_xlabel("trial")
+    ax.set_ylabel("training score (log scale; lower is better)")
+    ax.set_title(f"optimisation history: {len(done)} complete trials, {len(good)} feasible",
+                 fontsize=10)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3,
+              frameon=False)  # below the axes, clear of the trials
+    ax.figure.subplots_adjust(bottom=0.22)
+    return ax
+
+
 def _figures(study: Any, out: Path, multi: bool) -> list[Path]:
     # matplotlib (slow to import) and optuna (the tune extra) load only when figures are drawn
     import matplotlib
@@ -127,10 +188,9 @@ def _figures(study: Any, out: Path, multi: bool) -> list[Path]:
     if multi:
         plots.append(("pareto_front.png", lambda: ovm.plot_pareto_front(
             study, target_names=["score", "second objective"])))
-        plots.append(("history.png", lambda: ovm.plot_optimization_history(
-            study, target=lambda t: t.values[0], target_name="score")))
+        plots.append(("history.png", lambda: _history(study, plt)))
     else:
-        plots.append(("history.png", lambda: ovm.plot_optimization_history(study)))
+        plots.append(("history.png", lambda: _history(study, plt)))
         plots.append(("importances.png", lambda: ovm.plot_param_importances(study)))
     for name, fn in plots:
         try:

@@ -125,7 +125,8 @@ def agent_tracking(agent: Any, reference: Reference, params: StageParams,
     sl = decimate(reference.n_steps)
     run = TrackingRun(metrics=r.metrics, diverged=bool(r.diverged), t=r.t[sl].copy(),
                       ref=reference.pos[sl].copy(), q_meas=r.q_meas[sl].copy(),
-                      err_meas=r.error_measured[sl].copy())
+                      err_meas=r.error_measured[sl].copy(),
+                      t_scored=float(r.t[reference.metric_start]))
     return run, simulate_agent_batch(agent, reference, params, seeds=list(seeds))
 
 

@@ -75,6 +75,9 @@ class TrackingRun:
     t, ref, q_meas, err_meas : numpy.ndarray
         Decimated time [s] (n,), reference and measured pose (n, 3) and
         measured error (n, 3) [m, rad] for the figures.
+    t_scored : float
+        Start of the scored window, the reference proper [s] (the lead-in before
+        it is not in the metrics).
     """
 
     metrics: TrackingMetrics
@@ -83,6 +86,7 @@ class TrackingRun:
     ref: np.ndarray
     q_meas: np.ndarray
     err_meas: np.ndarray
+    t_scored: float = 0.0
 
 
 def run_tracking(reference: Reference, controller: Controller, params: StageParams,
@@ -105,7 +109,8 @@ def run_tracking(reference: Reference, controller: Controller, params: StagePara
     sl = decimate(reference.n_steps)
     return TrackingRun(metrics=r.metrics, diverged=bool(r.diverged), t=r.t[sl].copy(),
                        ref=reference.pos[sl].copy(), q_meas=r.q_meas[sl].copy(),
-                       err_meas=r.error_measured[sl].copy())
+                       err_meas=r.error_measured[sl].copy(),
+                       t_scored=float(r.t[reference.metric_start]))
 
 
 def run_tracking_seeds(reference: Reference, controller: Controller, params: StageParams,

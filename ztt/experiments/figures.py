@@ -17,6 +17,8 @@ if TYPE_CHECKING:
 __all__ = ["write_figures"]
 
 _LABEL = {"Z": "Z [µm]", "theta_x": "θx [µrad]", "theta_y": "θy [µrad]"}
+#: The axes as figures name them.
+_NAME = {"Z": "Z", "theta_x": "θx", "theta_y": "θy"}
 _COLOR = {"PID": "tab:red", "SMC": "tab:orange", "SMC-NDO": "tab:blue"}
 _DPI = 110
 #: Points of a trace drawn in a 3D plot at the most (they are slow to draw).
@@ -52,48 +54,78 @@ def _save(fig, path: Path) -> Path:
 
 def _trajectories(out: BenchOutcome, path: Path) -> Path | None:
     plt = _plt()
+    from matplotlib.ticker import MaxNLocator  # matplotlib: slow to import, as in _plt
     refs = [name for name, runs in out.tracking.items() if runs]
     if not refs:
         return None
-    fig = plt.figure(figsize=(13, 3.2 * len(refs)))
+    fig = plt.figure(figsize=(14, 3.4 * len(refs)))
+    grid = fig.add_gridspec(len(refs), 4, width_ratios=[1.25, 1, 1, 1], wspace=0.42,
+                            hspace=0.38, left=0.02, right=0.98, bottom=0.09, top=0.95)
     for r, name in enumerate(refs):
         runs = out.tracking[name]
         key = "SMC-NDO" if "SMC-NDO" in runs else next(iter(runs))
         run = runs[key]
         thin = decimate(run.ref.shape[0], _MAX_3D_POINTS)
         ref, q = run.ref[thin] * DISPLAY_SCALE, run.q_meas[thin] * DISPLAY_SCALE
-        ax = fig.add_subplot(len(refs), 4, 4 * r + 1, projection="3d")
+        ax = fig.add_subplot(grid[r, 0], projection="3d")
         ax.plot(ref[:, 1], ref[:, 2], ref[:, 0], "k-", lw=0.8, label="reference")
         ax.plot(q[:, 1], q[:, 2], q[:, 0], "-", color=_COLOR.get(key, "tab:blue"), lw=0.6,
                 label=key)
-        ax.set_xlabel("θx [µrad]")
-        ax.set_ylabel("θy [µrad]")
-        ax.set_zlabel("Z [µm]")
+        ax.tick_params(labelsize=6, pad=0)
+        for axis in (ax.xaxis, ax.yaxis, ax.zaxis):  # few ticks: their labels do not touch
+            axis.set_major_locator(MaxNLocator(4))
+        # labels clear of the tick labels, and the panel clear of the next one
+        ax.set_xlabel("θx [µrad]", fontsize=8, labelpad=-2)
+        ax.set_ylabel("θy [µrad]", fontsize=8, labelpad=-2)
+        ax.set_zlabel("Z [µm]", fontsize=8, labelpad=-3)
+        ax.set_box_aspect(None, zoom=0.88)
         ax.set_title(name)
         for c, (i, j) in enumerate([(1, 2), (1, 0), (2, 0)]):
-            a = fig.add_subplot(len(refs), 4, 4 * r + 2 + c)
+            a = fig.add_subplot(grid[r, 1 + c])
             a.plot(ref[:, i], ref[:, j], "k-", lw=0.8)
             a.plot(q[:, i], q[:, j], "-", color=_COLOR.get(key, "tab:blue"), lw=0.6)
             a.set_xlabel(_LABEL[AXES[i]])
             a.set_ylabel(_LABEL[AXES[j]])
         if r == 0:
             ax.legend(loc="upper left", fontsize=7)
-    return _save(fig, path)
+    fig.savefig(path, dpi=_DPI)  # the grid sets the margins
+    plt.close(fig)
+    return path
+
+
+def _scored_range(runs: list, i: int) -> tuple[float, float]:
+    """Return the y-range of axis ``i``'s error over the scored window of ``runs``, padded."""
+    vals = np.concatenate([r.err_meas[r.t >= r.t_scored, i] for r in runs]) * DISPLAY_SCALE
+    vals = vals[np.isfinite(vals)]
+    if vals.size == 0:
+        return -1.0, 1.0
+    lo, hi = float(vals.min()), float(vals.max())
+    pad = 0.08 * (hi - lo) if hi > lo else max(abs(hi), 1e-9)
+    return lo - pad, hi + pad
 
 
 def _errors(out: BenchOutcome, name: str, path: Path) -> Path:
+    """Per-axis measured-pose error; the y-range is the scored window's (not the lead-in's)."""
     plt = _plt()
     fig, axs = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
-    for key, run in out.tracking[name].items():
+    runs = out.tracking[name]
+    for key, run in runs.items():
         for i in range(3):
             axs[i].plot(run.t, run.err_meas[:, i] * DISPLAY_SCALE, lw=0.6, color=_COLOR.get(key),
                         label=key)
+    t0 = next(iter(runs.values())).t_scored
     for i, ax in enumerate(AXES):
+        axs[i].set_ylim(*_scored_range(list(runs.values()), i))
+        if t0 > 0:  # the lead-in: not scored, its transient may leave the range
+            axs[i].axvspan(0.0, t0, color="0.92", zorder=0,
+                           label="lead-in (not scored)" if i == 0 else None)
         axs[i].set_ylabel("error " + _LABEL[ax])
         axs[i].grid(alpha=0.3)
-    axs[0].legend(fontsize=8, ncol=3)
-    axs[0].set_title(f"{name}: measured-pose tracking error")
-    axs[-1].set_xlabel("time [s]")
+    axs[0].legend(fontsize=8, ncol=4, loc="lower right", bbox_to_anchor=(1.0, 1.0),
+                  frameon=False)  # above the panel, clear of the traces
+    axs[0].set_title(f"{name}: measured-pose error (range: the scored window)", loc="left",
+                     fontsize=10)
+    axs[-1].set_xlabel("t [s]")
     return _save(fig, path)
 
 
@@ -101,26 +133,44 @@ def _hysteresis(out: BenchOutcome, path: Path) -> Path | None:
     if not out.hysteresis:
         return None
     plt = _plt()
+    runs = out.hysteresis
     n_col = 4 if out.open_loop else 3
-    fig, axs = plt.subplots(1, n_col, figsize=(4 * n_col, 3.6))
-    for key, run in out.hysteresis.items():
-        for i in range(3):
-            axs[i].plot(run.ref[:, i] * DISPLAY_SCALE, run.q_meas[:, i] * DISPLAY_SCALE, lw=0.7,
-                        color=_COLOR.get(key), label=f"{key} {run.pct_measured[i]:.3f} %")
-    for i, ax in enumerate(AXES):
-        axs[i].set_xlabel("reference " + _LABEL[ax])
-        axs[i].set_ylabel("measured " + _LABEL[ax])
-        axs[i].legend(fontsize=7)
-        axs[i].set_title(f"closed loop, {ax}")
+    # one row per controller: the loop of measured - reference against the reference, each
+    # on its own scale (on measured against reference, a loop of 0.1 % is a line)
+    fig, axs = plt.subplots(len(runs), n_col, figsize=(4 * n_col, 2.9 * len(runs)),
+                            squeeze=False)
+    for r, (key, run) in enumerate(runs.items()):
+        for i, ax in enumerate(AXES):
+            a = axs[r, i]
+            ref = run.ref[:, i] * DISPLAY_SCALE
+            a.plot(ref, (run.q_meas[:, i] - run.ref[:, i]) * DISPLAY_SCALE, lw=0.7,
+                   color=_COLOR.get(key))
+            a.axhline(0.0, color="0.6", lw=0.6)
+            a.set_title(f"{key}, {_NAME[ax]}: hysteresis {run.pct_measured[i]:.3g} %",
+                        fontsize=9)
+            a.set_ylabel(f"measured − ref. {_LABEL[ax]}", fontsize=8)
+            a.tick_params(labelsize=7)
+            if r == len(runs) - 1:
+                a.set_xlabel("reference " + _LABEL[ax], fontsize=8)
     if out.open_loop:
+        a = axs[0, 3]
         for label, (v, d) in out.open_loop.curves.items():
             width = out.open_loop.width_pct[label]
-            axs[3].plot(v, d * DISPLAY_SCALE, lw=0.8, label=f"{label}: {width:.1f} %")
-        axs[3].set_xlabel("voltage [V]")
-        axs[3].set_ylabel("stroke, actuator 1 [µm]")
-        axs[3].set_title("open-loop piezo (Bouc–Wen)")
-        axs[3].legend(fontsize=7)
-    return _save(fig, path)
+            a.plot(v, d * DISPLAY_SCALE, lw=0.8, label=f"{label}: {width:.1f} %")
+        a.set_xlabel("voltage [V]", fontsize=8)
+        a.set_ylabel("stroke, actuator 1 [µm]", fontsize=8)
+        a.set_title("open-loop piezo (Bouc–Wen)", fontsize=9)
+        a.tick_params(labelsize=7)
+        a.legend(fontsize=7)
+        for r in range(1, len(runs)):
+            axs[r, 3].axis("off")
+    fig.suptitle("closed-loop hysteresis of the sine test (loop width over the output range)",
+                 fontsize=10)
+    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.08, top=0.9, wspace=0.42,
+                        hspace=0.55)
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
+    return path
 
 
 def _staircase(out: BenchOutcome, path: Path) -> Path | None:
@@ -140,7 +190,7 @@ def _staircase(out: BenchOutcome, path: Path) -> Path | None:
         axs[i].set_ylabel(units[i])
         axs[i].legend(fontsize=7, ncol=4)
     axs[0].set_title("staircase (resolution = 2 x 3σ of the measured pose)")
-    axs[-1].set_xlabel("time [s]")
+    axs[-1].set_xlabel("t [s]")
     return _save(fig, path)
 
 
@@ -165,7 +215,7 @@ def _sysid(out: BenchOutcome, path: Path) -> Path | None:
         axs[1, i].semilogx(f, np.degrees(np.unwrap(np.angle(h))), ".", ms=1.5, color="0.5")
         axs[1, i].semilogx(f, np.degrees(np.angle(fit)), "-", color="tab:blue", lw=1.2)
         axs[1, i].semilogx(f, np.degrees(np.angle(hp)), "--", color="tab:red", lw=1.0)
-        axs[0, i].set_title(f"{ax}: f_n {s.resonance_hz[i]:.1f} Hz")
+        axs[0, i].set_title(f"{_NAME[ax]}: f_n {s.resonance_hz[i]:.1f} Hz")
         axs[0, i].set_ylabel("|H| [" + ("µm" if i == 0 else "µrad") + " / effort unit]")
         axs[1, i].set_ylabel("phase [deg]")
         axs[1, i].set_xlabel("frequency [Hz]")
@@ -177,8 +227,9 @@ def write_figures(out: BenchOutcome, out_dir: str | Path) -> list[Path]:
     """Write the benchmark figures under ``out_dir`` and return their paths.
 
     Files: ``trajectories.png`` (3D and projections, reference vs SMC-NDO),
-    ``errors_<ref>.png`` (per-axis error of each controller),
-    ``hysteresis.png`` (closed-loop loops and the open-loop piezo loop),
+    ``errors_<ref>.png`` (per-axis error of each controller, scaled to the
+    scored window), ``hysteresis.png`` (per controller and axis, measured
+    minus reference against the reference; and the open-loop piezo loop),
     ``staircase.png`` and ``sysid.png`` (FRF, fit and the paper's TF).
     """
     d = Path(out_dir)

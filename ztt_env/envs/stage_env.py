@@ -264,7 +264,7 @@ class ZTTStageEnv(gym.Env):
         fig, axs = plt.subplots(3, 1, figsize=(6, 5), sharex=True)
         h = np.array(self._history) if self._history else np.zeros((1, 6))
         t = np.arange(len(h)) * self.task.dt * self.task.decim
-        for ax, name in enumerate(("Z [um]", "theta_x [urad]", "theta_y [urad]")):
+        for ax, name in enumerate(("Z [µm]", "θx [µrad]", "θy [µrad]")):
             axs[ax].plot(t, h[:, ax] * 1e6, "k--", lw=1, label="reference")
             axs[ax].plot(t, h[:, 3 + ax] * 1e6, lw=1, label="measured")
             axs[ax].set_ylabel(name)
