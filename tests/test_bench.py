@@ -303,7 +303,7 @@ def test_bench_seeds_give_the_mean_and_spread_of_independent_runs() -> None:
         (["--seed", "900000", "--seeds", "2"], "were used by the calibration fit"),
         (["--speed", "0.5"], r"--speed: '0.5' is not allowed; allowed: a finite number in "
                              r"\[1, 100\]"),
-        (["--speed", "5", "--references", "sine"], "--speed 5 applies to the calibrated"),
+        (["--speed", "5", "--references", "sine"], "--speed: 5 applies to the calibrated"),
     ],
 )
 def test_bench_rejects_bad_seeds_and_speed(args: list[str], match: str,

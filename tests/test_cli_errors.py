@@ -79,8 +79,8 @@ CASES = [
     (["scoreboard", "--entries", "x"],
      "--entries: 'x' is not allowed; allowed: pid, smc, smc_ndo, tuned, agent, ilc"),
     (["scoreboard", "--speeds", "0"],
-     "--speeds: '0' must be a number in [1, 100] (×k divides the calibrated reference's "
-     "duration by k)"),
+     "--speeds: '0' is not allowed; allowed: numbers in [1, 100] (×k divides the "
+     "calibrated reference's duration by k)"),
     (["scoreboard", "--ilc-base", "x"],
      "--ilc-base: 'x' is not allowed; allowed: pid, smc, smc_ndo"),
     (["scoreboard", "--ilc-trials", "0"],
@@ -170,3 +170,23 @@ def test_user_message_maps_fields_to_flags() -> None:
         "--features: 'x' is not allowed; allowed: all, reference")
     assert user_message("--resume: seed=5 differs from the run (seed=0)", table) == (
         "--resume: --seed 5 differs from the run (--seed 0)")
+
+
+@pytest.mark.parametrize("argv, want", [
+    (["tune", "smc_ndo", "--storage", "bogus://x"], "--storage: malformed storage URL"),
+    (["tune", "smc_ndo", "--multi-objective", "effort", "--pruner", "median"],
+     "--pruner: 'median' cannot prune a multi-objective study"),
+    (["bench", "--speed", "5", "--references", "sine"], "--speed: 5 applies to"),
+    (["bench", "--references", "star,star"], "--references: ['star', 'star'] would share"),
+    (["calibrate", "--references", "star,star"], "--references: references ['star', 'star'] "
+                                                 "repeat"),
+    (["compare", "--gains", "default", "--controller", "pid"],
+     "--gains: 'default' has no gains for 'pid'; it has smc_ndo"),
+    (["train", "--resume", "--force"], "--resume and --force conflict"),
+])
+def test_relational_errors_name_the_flag(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                         argv: list[str], want: str) -> None:
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+    line = _error_line(capsys)  # one line: no warning of a library before it
+    assert line.startswith(want), line
+    _check_words(line)

@@ -28,6 +28,7 @@ import os
 import socket
 import threading
 import time
+import warnings
 import zlib
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -296,7 +297,9 @@ def open_storage(url: str | None, out_dir: str | Path) -> StorageHandle:
     import optuna
     import sqlalchemy.exc
 
-    retry = optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=3)
+    with warnings.catch_warnings():  # experimental in optuna; a warning is no news to a user
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        retry = optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=3)
     if scheme == "sqlite":
         path = url[len("sqlite:///"):] if url.startswith("sqlite:///") else ""
         if not path:

@@ -147,7 +147,7 @@ class TuneConfig:
             raise ValueError(f"unknown {mode} sampler {self.sampler!r}; allowed: "
                              f"{', '.join(allowed)}")
         if self.multi_objective and self.pruner != "none":
-            raise ValueError(f"pruner {self.pruner!r} cannot prune a multi-objective study; "
+            raise ValueError(f"--pruner: {self.pruner!r} cannot prune a multi-objective study; "
                              "use --pruner none")
         if self.timeout is not None and not (self.timeout > 0):
             raise ValueError(f"timeout={self.timeout!r} must be > 0 s")

@@ -311,8 +311,8 @@ def _reference_for(spec: str, cfg: BenchConfig, cal: dict[str, Any]) -> Referenc
         return calibrated_reference(spec, cal, time_scale=scale, speed=cfg.speed,
                                     dt=cfg.params.dt)
     if cfg.speed != 1.0:
-        raise ValueError(f"--speed {cfg.speed:g} applies to the calibrated references "
-                         f"({sorted(cal['references'])}); {spec!r} is not one")
+        raise ValueError(f"--speed: {cfg.speed:g} applies to the calibrated references "
+                         f"({', '.join(sorted(cal['references']))}); {spec!r} is not one")
     if spec == "random":  # a held-out curve, reproducible under --seed
         return load_reference(spec, dt=cfg.params.dt, seed=cfg.seed)
     if spec in REFERENCE_NAMES:
@@ -467,7 +467,7 @@ def _references(cfg: BenchConfig, cal: dict[str, Any]) -> tuple[dict[str, Refere
         key = _ref_key(spec)
         if key in refs:
             same = [x for x in cfg.references if _ref_key(x) == key]
-            raise ValueError(f"references {same} would share the result key {key!r} (a "
+            raise ValueError(f"--references: {same} would share the result key {key!r} (a "
                              "CSV appears under its file stem); rename one")
         ref = _reference_for(spec, cfg, cal)
         refs[key] = ref

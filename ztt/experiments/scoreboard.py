@@ -714,8 +714,8 @@ def parse_speeds(text: str, flag: str = "--speeds") -> list[float]:
         except ValueError:
             v = math.nan
         if not (math.isfinite(v) and 1.0 <= v <= 100.0):
-            raise ValueError(f"{flag}: {x!r} must be a number in [1, 100] (×k divides the "
-                             "calibrated reference's duration by k)")
+            raise ValueError(f"{flag}: {x!r} is not allowed; allowed: numbers in [1, 100] (×k "
+                             "divides the calibrated reference's duration by k)")
         if v not in out:
             out.append(v)
     return out
