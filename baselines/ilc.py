@@ -1,0 +1,1003 @@
+"""Iterative learning control (ILC) over any base controller (docs/ilc.md).
+
+ILC learns a feed-forward for one reference on one plant from repeated trials
+of that reference (Arimoto et al. 1984; the survey of Bristow, Tharayil and
+Alleyne 2006). Here it is built around a base controller of this package and
+sees the stage only through the measured pose, as an experimenter would:
+
+1. **Identification** (:func:`identify_closed_loop`). The closed loop of the
+   base is perturbed on the reference itself, one input channel at a time:
+   a *reference offset* per axis (serial ILC: the base tracks ``r + f``) and
+   an *effort* per axis (parallel ILC: ``u`` added at the plant input, known
+   to the base). Each channel is excited twice with independent band-limited
+   noise; the difference of the two runs cancels the response to the
+   reference and, to first order, the excitation's systematic effect on the
+   hysteresis, and a least-squares FIR fit gives the 3 × 6 response ``G`` from
+   the inputs to the measured pose, in several independent repeats. With
+   integral action in the base, the fit is constrained to the static gain
+   ``[I, 0]`` of the loop.
+2. **Learning filter** (:func:`learning_filter`). Per frequency, the
+   regularised minimum-norm right inverse ``L = Gᴴ (G Gᴴ + δ I)⁻¹`` of the
+   mean model (axes scaled by the reference amplitudes), so that the
+   learning uses whichever path acts at that frequency: the reference near
+   DC, where the base's integral action makes the process sensitivity small,
+   and the effort near the zeros of the complementary sensitivity. Per
+   frequency it inverts the set of paths (both, or one alone) whose model the
+   repeats agree on best, weighted down where even that one is not trusted,
+   and, per axis, where the base's error is the sensor's (the non-repeating
+   part, measured from the repeats' unperturbed runs); a zero-phase
+   Butterworth Q-filter cuts it at high frequency.
+3. **Trials** (:func:`learn_ilc`): ``x_{j+1} = Q (x_j + α L W e_j)`` with
+   ``e_j = r − y_meas,j``, each trial with its own noise seed, never the test
+   seeds 0–4 (those only evaluate the learned feed-forward,
+   :func:`evaluate_ilc`).
+
+Monotone convergence (Norrlöf and Gunnarsson 2002, Bristow et al. 2006):
+the linearised trial-to-trial error map ``e_{j+1} − e_∞ = Q (I − α G L W)
+(e_j − e_∞)`` is a contraction in the ℓ2 norm when ``sup_ω σ̄(Q (I − α G L
+W)) < 1``; :attr:`LearningFilter.bound` evaluates it on the mean model and
+:attr:`LearningFilter.bound_crossval` on each repeat against the filter
+designed from the others. Where the weights are zero the map is the identity
+(no learning: bound 1), elsewhere it contracts.
+
+Conventions: SI inside (m, rad, effort units), series ``(n_steps, 3)``, axis
+order ``(Z, theta_x, theta_y)``; the ``n_in = 3 · len(paths)`` input channels
+are ordered path by path, each ``(Z, theta_x, theta_y)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from scipy import fft as sfft
+from scipy import signal
+from scipy.linalg import solve_toeplitz
+
+from baselines import simulate, simulate_batch
+from ztt_env import StageParams
+from ztt_env.references import DEFAULT_AMPLITUDE, Reference
+from ztt_env.validation import check_choice, check_int, check_number, check_vector
+
+if TYPE_CHECKING:
+    from baselines import Controller
+
+__all__ = [
+    "PATHS",
+    "TEST_SEEDS",
+    "TRIAL_SEED_BASE",
+    "IDENTIFICATION_SEED_BASE",
+    "ILCDesign",
+    "ClosedLoopModel",
+    "LearningFilter",
+    "ILCResult",
+    "ILCEvaluation",
+    "offset_reference",
+    "q_response",
+    "q_filter",
+    "identification_runs",
+    "identify_closed_loop",
+    "learning_filter",
+    "learn_ilc",
+    "evaluate_ilc",
+]
+
+#: Input paths of the learned feed-forward: a reference offset (serial ILC) and an
+#: effort at the plant input (parallel ILC).
+PATHS: tuple[str, ...] = ("reference", "effort")
+#: Noise seeds of the test runs (docs/model.md §7): never used to learn.
+TEST_SEEDS: range = range(0, 5)
+#: Noise seed of trial ``j`` by default: ``TRIAL_SEED_BASE + j``.
+TRIAL_SEED_BASE = 70_000
+#: Noise seeds of the identification runs by default start here.
+IDENTIFICATION_SEED_BASE = 80_000
+
+_AXES_SI = "(Z [m], theta_x [rad], theta_y [rad])"
+_EXCITATION_SALT = 0x11C
+
+
+@dataclass(frozen=True)
+class ILCDesign:
+    """Design of the learning: trials, filters and identification experiment.
+
+    The defaults were chosen on ``random`` validation curves (seeds 10 000–19 999,
+    docs/ilc.md "How the design was chosen"), never on a test cell.
+
+    Parameters
+    ----------
+    trials : int
+        Learning trials after the base trial (trial 0 runs the base alone), >= 1.
+        Default 10.
+    gain : float
+        Learning gain ``α`` in (0, 1]: the fraction of the error each trial removes
+        where the model is exact and trusted. Default 0.5.
+    q_bandwidth_hz : float
+        Cut-off of the Butterworth filter whose squared magnitude is the zero-phase
+        Q-filter [Hz], below Nyquist. Default 1000.
+    q_order : int
+        Order of that Butterworth filter (the zero-phase Q has twice the order).
+        Default 2.
+    paths : tuple of str
+        Input paths learned, a non-empty subset of :data:`PATHS` in that order:
+        ``("reference",)`` is serial ILC, ``("effort",)`` parallel ILC.
+        Default both.
+    mimo : bool
+        Invert the full 3 × n_in model (True) or only its per-axis diagonal
+        blocks (False, no coupling). Default True.
+    regularization : float
+        Tikhonov term ``δ`` of the inverse, on the scaled model, >= 0. Default 1e-3.
+    effort_weight : float
+        Relative cost of the effort path in the minimum-norm inverse, > 0. Default 1.
+    excitation_rms : tuple of 3 float
+        RMS of the identification excitation per axis, as a pose (Z [m],
+        theta_x [rad], theta_y [rad]); an effort channel gets the effort of that
+        static pose. Default (20 nm, 1.2 µrad, 1.2 µrad): about 17 times the
+        pose-noise floor.
+    excitation_band_hz : float
+        Band edge of the excitation (4th-order Butterworth on white noise) [Hz].
+        Default 2000.
+    identification_repeats : int
+        Independent repeats of the identification experiment, >= 2 (their spread
+        measures the model's uncertainty, their unperturbed runs the sensor's
+        share of the error). Default 4.
+    fir_length : int
+        Causal lags of the identified FIR [samples], >= 16. Default 2048 (0.2 s).
+    fir_noncausal : int
+        Non-causal lags of the FIR [samples], >= 0 (the base uses the reference's
+        derivatives, taken by central differences). Default 32.
+    fir_ridge : float
+        Ridge on the FIR normal equations, relative to their diagonal, >= 0.
+        Default 1e-3.
+    integral_action : bool
+        Constrain the FIR to the static gain of a loop with integral action
+        (reference → pose ``I``, effort → pose 0). Default True.
+    paired : bool
+        Difference two excited runs per channel (True) or one excited run and
+        the mean unperturbed run (False). Default True.
+    trust_full, trust_sigma : float
+        Model trust weight: with ``u(ω)`` = ``trust_sigma`` standard errors of the
+        mean model through the inverse (the relative model error), the learning
+        is full for ``u <= trust_full`` and falls linearly to 0 at ``u = 1``.
+        ``trust_sigma = 0`` switches the weight off. Defaults 0.5 and 3.
+    snr_weight : bool
+        Weight each axis's error per band by ``D / (D + snr_margin · N)``, ``D``
+        and ``N`` the repeating and non-repeating power of the base's error.
+        Default True.
+    snr_margin : float
+        See ``snr_weight``, > 0. Default 1.
+    band_ratio : float
+        Width of the frequency bands (upper over lower edge, > 1) over which the
+        weights are averaged. Default 1.1.
+    scale : tuple of 3 float
+        Axis scale of the model and the inverse (Z [m], theta_x [rad], theta_y
+        [rad]). Default
+        :data:`ztt_env.references.DEFAULT_AMPLITUDE`.
+    """
+
+    trials: int = 10
+    gain: float = 0.5
+    q_bandwidth_hz: float = 1000.0
+    q_order: int = 2
+    paths: tuple[str, ...] = PATHS
+    mimo: bool = True
+    regularization: float = 1e-3
+    effort_weight: float = 1.0
+    excitation_rms: tuple[float, float, float] = (20e-9, 1.2e-6, 1.2e-6)
+    excitation_band_hz: float = 2000.0
+    identification_repeats: int = 4
+    fir_length: int = 2048
+    fir_noncausal: int = 32
+    fir_ridge: float = 1e-3
+    integral_action: bool = True
+    paired: bool = True
+    trust_full: float = 0.5
+    trust_sigma: float = 3.0
+    snr_weight: bool = True
+    snr_margin: float = 1.0
+    band_ratio: float = 1.1
+    scale: tuple[float, float, float] = tuple(float(x) for x in DEFAULT_AMPLITUDE)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        s(self, "trials", check_int("trials", self.trials, 1))
+        s(self, "gain", check_number("gain", self.gain, 0.0, 1.0, lo_open=True))
+        s(self, "q_bandwidth_hz", check_number("q_bandwidth_hz", self.q_bandwidth_hz, 0.0,
+                                               lo_open=True, unit="Hz"))
+        s(self, "q_order", check_int("q_order", self.q_order, 1, 8))
+        paths = tuple(self.paths) if not isinstance(self.paths, str) else (self.paths,)
+        for p in paths:
+            check_choice("path", p, PATHS)
+        if not paths or len(set(paths)) != len(paths) or list(paths) != sorted(
+                paths, key=PATHS.index):
+            raise ValueError(f"paths={self.paths!r} must be a non-empty subset of {PATHS} in "
+                             "that order")
+        s(self, "paths", paths)
+        for name in ("mimo", "integral_action", "paired", "snr_weight"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name}={getattr(self, name)!r} must be a bool")
+            s(self, name, bool(getattr(self, name)))
+        s(self, "regularization", check_number("regularization", self.regularization, 0.0))
+        s(self, "effort_weight", check_number("effort_weight", self.effort_weight, 0.0,
+                                              lo_open=True))
+        s(self, "excitation_rms", tuple(float(x) for x in check_vector(
+            "excitation_rms", self.excitation_rms, positive=True, what=_AXES_SI)))
+        s(self, "excitation_band_hz", check_number("excitation_band_hz",
+                                                   self.excitation_band_hz, 0.0,
+                                                   lo_open=True, unit="Hz"))
+        s(self, "identification_repeats", check_int("identification_repeats",
+                                                    self.identification_repeats, 2))
+        s(self, "fir_length", check_int("fir_length", self.fir_length, 16))
+        s(self, "fir_noncausal", check_int("fir_noncausal", self.fir_noncausal, 0))
+        s(self, "fir_ridge", check_number("fir_ridge", self.fir_ridge, 0.0))
+        s(self, "trust_full", check_number("trust_full", self.trust_full, 0.0, 1.0,
+                                           hi_open=True))
+        s(self, "trust_sigma", check_number("trust_sigma", self.trust_sigma, 0.0))
+        s(self, "snr_margin", check_number("snr_margin", self.snr_margin, 0.0, lo_open=True))
+        s(self, "band_ratio", check_number("band_ratio", self.band_ratio, 1.0, lo_open=True))
+        s(self, "scale", tuple(float(x) for x in check_vector(
+            "scale", self.scale, positive=True, what=_AXES_SI)))
+
+    @property
+    def n_inputs(self) -> int:
+        """Number of input channels, ``3 · len(paths)``."""
+        return 3 * len(self.paths)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the design as a JSON-serialisable dictionary."""
+        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v)
+                for f in fields(self)}
+
+    def replace(self, **changes: Any) -> ILCDesign:
+        """Return a copy with some fields changed (validated)."""
+        return ILCDesign(**{**{f.name: getattr(self, f.name) for f in fields(self)}, **changes})
+
+
+# ---------------------------------------------------------------------------------------
+# signals
+
+
+def _derivatives(f: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Central-difference velocity and acceleration of ``f`` (zero outside the series)."""
+    z = np.zeros((1, f.shape[1]))
+    fp = np.vstack([z, f, z])
+    return (fp[2:] - fp[:-2]) / (2.0 * dt), (fp[2:] - 2.0 * fp[1:-1] + fp[:-2]) / (dt * dt)
+
+
+def offset_reference(reference: Reference, offset: np.ndarray) -> Reference:
+    """Return the reference ``r + f`` that serial ILC makes the base track.
+
+    Parameters
+    ----------
+    reference : Reference
+        The reference ``r``.
+    offset : numpy.ndarray, shape (n_steps, 3)
+        The offset ``f`` [m, rad]; its velocity and acceleration are central
+        differences (zero before the first and after the last sample), so that
+        the map from ``f`` to the pose is time-invariant.
+
+    Returns
+    -------
+    Reference
+        Same name with ``"+ilc"``, metric window and ``info``.
+    """
+    f = np.asarray(offset, dtype=float)
+    if f.shape != reference.pos.shape:
+        raise ValueError(f"offset must have shape {reference.pos.shape}, got {f.shape}")
+    vel, acc = _derivatives(f, reference.dt)
+    return Reference(reference.name + "+ilc", reference.dt, reference.pos + f,
+                     reference.vel + vel, reference.acc + acc, reference.metric_start,
+                     dict(reference.info))
+
+
+def q_response(freqs_hz: np.ndarray, dt: float, bandwidth_hz: float,
+               order: int = 2) -> np.ndarray:
+    """Return the zero-phase Q-filter's response ``|B(e^{jωdt})|²`` at ``freqs_hz``.
+
+    ``B`` is the digital Butterworth low-pass of ``order`` and cut-off
+    ``bandwidth_hz`` (``scipy.signal.butter``); applying it forward and backward
+    (``scipy.signal.sosfiltfilt``) has this real, non-negative response.
+
+    Parameters
+    ----------
+    freqs_hz : numpy.ndarray
+        Frequencies [Hz].
+    dt : float
+        Sample period [s].
+    bandwidth_hz : float
+        Cut-off [Hz], below Nyquist.
+    order : int
+        Butterworth order.
+
+    Returns
+    -------
+    numpy.ndarray
+        Same shape as ``freqs_hz``, in [0, 1].
+    """
+    fs = 1.0 / dt
+    check_number("bandwidth_hz", bandwidth_hz, 0.0, fs / 2.0, lo_open=True, hi_open=True,
+                 unit="Hz")
+    sos = signal.butter(int(order), float(bandwidth_hz), fs=fs, output="sos")
+    _, h = signal.sosfreqz(sos, worN=np.asarray(freqs_hz, dtype=float).ravel(), fs=fs)
+    return (np.abs(h) ** 2).reshape(np.shape(freqs_hz))
+
+
+def _q_pad(dt: float, bandwidth_hz: float) -> int:
+    return max(64, int(np.ceil(10.0 / (bandwidth_hz * dt))))
+
+
+def q_filter(x: np.ndarray, dt: float, bandwidth_hz: float, order: int = 2) -> np.ndarray:
+    """Apply the zero-phase Q-filter along axis 0 (zero-padded, no phase shift).
+
+    Parameters
+    ----------
+    x : numpy.ndarray, shape (n_steps, ...)
+        Series.
+    dt, bandwidth_hz, order
+        As in :func:`q_response`.
+
+    Returns
+    -------
+    numpy.ndarray
+        The filtered series, same shape: the forward-backward Butterworth of
+        ``scipy.signal.sosfiltfilt`` with zero initial and final conditions.
+    """
+    x = np.asarray(x, dtype=float)
+    n = x.shape[0]
+    m = sfft.next_fast_len(n + 2 * _q_pad(dt, bandwidth_hz), real=True)
+    q = q_response(sfft.rfftfreq(m, dt), dt, bandwidth_hz, order)
+    shape = (-1,) + (1,) * (x.ndim - 1)
+    return sfft.irfft(sfft.rfft(x, n=m, axis=0) * q.reshape(shape), n=m, axis=0)[:n]
+
+
+def _excitation(n: int, dt: float, band_hz: float, seed: int) -> np.ndarray:
+    """Unit-RMS band-limited noise, tapered to rest at both ends, shape (n,)."""
+    rng = np.random.default_rng([int(seed), _EXCITATION_SALT])
+    x = rng.standard_normal(n)
+    band = min(float(band_hz), 0.45 / dt)
+    x = signal.sosfiltfilt(signal.butter(4, band, fs=1.0 / dt, output="sos"), x)
+    m = max(1, min(n // 10, 2000))
+    w = np.ones(n)
+    w[:m] = 0.5 - 0.5 * np.cos(np.pi * np.arange(m) / m)
+    w[n - m:] = np.minimum(w[n - m:], w[:m][::-1])
+    x = x * w
+    return x / np.sqrt(np.mean(x ** 2))
+
+
+def _xcorr(a: np.ndarray, b: np.ndarray, neg: int, pos: int) -> np.ndarray:
+    """``c[τ] = Σ_t b[t] a[t − τ]`` for ``τ = −neg … pos``; ``a`` (n,), ``b`` (n, k)."""
+    m = sfft.next_fast_len(a.shape[0] + max(neg, pos) + 1, real=True)
+    c = sfft.irfft(np.conj(sfft.rfft(a, n=m))[:, None] * sfft.rfft(b, n=m, axis=0), n=m,
+                   axis=0)
+    return np.concatenate([c[m - neg:], c[:pos + 1]]) if neg else c[:pos + 1]
+
+
+def _band_mean(x: np.ndarray, freqs: np.ndarray, ratio: float) -> np.ndarray:
+    """Average ``x`` (nf, k) over log-spaced bands (upper/lower edge ``ratio``, >= 3 bins)."""
+    nf = len(freqs)
+    df = freqs[1] - freqs[0]
+    idx = np.empty(nf, dtype=np.int64)
+    lo = b = 0
+    while lo < nf:
+        hi = min(nf, max(lo + 3, int(np.ceil(max(freqs[lo], df) * ratio / df))))
+        idx[lo:hi] = b
+        lo = hi
+        b += 1
+    cnt = np.bincount(idx, minlength=b)
+    out = np.empty_like(x)
+    for k in range(x.shape[1]):
+        out[:, k] = (np.bincount(idx, weights=x[:, k], minlength=b) / cnt)[idx]
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# runs
+
+
+def _check_seeds(name: str, seeds: Sequence[int], n: int) -> tuple[int, ...]:
+    out = tuple(int(check_int(f"{name}[{i}]", s, 0)) for i, s in enumerate(seeds))
+    if len(out) < n:
+        raise ValueError(f"{name} needs {n} seeds, got {len(out)}")
+    bad = sorted(set(out) & set(TEST_SEEDS))
+    if bad:
+        raise ValueError(f"{name} contains the test noise seeds {bad}; ILC never learns on "
+                         f"seeds {TEST_SEEDS.start}–{TEST_SEEDS.stop - 1} (docs/model.md §7)")
+    return out[:n]
+
+
+def _split(x: np.ndarray, paths: tuple[str, ...]) -> tuple[np.ndarray | None, np.ndarray | None]:
+    off = eff = None
+    for k, p in enumerate(paths):
+        block = np.ascontiguousarray(x[:, 3 * k:3 * k + 3])
+        if p == "reference":
+            off = block
+        else:
+            eff = block
+    return off, eff
+
+
+def _run(reference: Reference, x: np.ndarray, paths: tuple[str, ...], controller: Controller,
+         params: StageParams, seed: int) -> Any:
+    off, eff = _split(x, paths)
+    ref = reference if off is None else offset_reference(reference, off)
+    return simulate(ref, controller, params, seed=seed, residual=eff)
+
+
+def _rmse(err: np.ndarray, start: int) -> np.ndarray:
+    return np.sqrt(np.mean(err[start:] ** 2, axis=0))
+
+
+# ---------------------------------------------------------------------------------------
+# identification
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedLoopModel:
+    """Identified response of a closed loop to the ILC's inputs, around one reference.
+
+    Attributes
+    ----------
+    fir : numpy.ndarray, shape (repeats, n_lags, 3, n_in)
+        Per repeat, the FIR from each input channel (in pose-equivalent units:
+        a reference offset [m, rad], or the effort whose static pose is 1 m or
+        1 rad) to the measured pose [m, rad]; lag ``k - lag0`` at index ``k``.
+    lag0 : int
+        Index of lag 0 (the number of non-causal lags).
+    paths : tuple of str
+        Input paths, see :class:`ILCDesign`.
+    input_scale : numpy.ndarray, shape (n_in,)
+        SI input per pose-equivalent unit: 1 for a reference offset,
+        ``1 / dc_gain`` [effort units per m or rad] for an effort.
+    base_errors : numpy.ndarray, shape (repeats, n_steps, 3)
+        Measured-pose error ``r − y_meas`` of each repeat's unperturbed run [m, rad].
+    dt : float
+        Sample period [s].
+    seeds : tuple of int
+        Noise seeds of the runs, in the order they were used.
+    """
+
+    fir: np.ndarray
+    lag0: int
+    paths: tuple[str, ...]
+    input_scale: np.ndarray
+    base_errors: np.ndarray
+    dt: float
+    seeds: tuple[int, ...]
+
+    @property
+    def n_steps(self) -> int:
+        """Trial length [samples]."""
+        return int(self.base_errors.shape[1])
+
+    def frequency_response(self, m: int) -> np.ndarray:
+        """Return each repeat's response on the ``rfft`` grid of ``m`` samples.
+
+        Returns
+        -------
+        numpy.ndarray of complex, shape (repeats, m // 2 + 1, 3, n_in)
+            At ``scipy.fft.rfftfreq(m, dt)`` [Hz].
+        """
+        r, k, _, ni = self.fir.shape
+        if m < k:
+            raise ValueError(f"grid of {m} samples is shorter than the FIR ({k} lags)")
+        h = np.zeros((r, m, 3, ni))
+        h[:, :k - self.lag0] = self.fir[:, self.lag0:]
+        if self.lag0:
+            h[:, m - self.lag0:] = self.fir[:, :self.lag0]
+        return sfft.rfft(h, axis=1)
+
+
+def identification_runs(design: ILCDesign) -> int:
+    """Return the number of closed-loop runs (and noise seeds) of :func:`identify_closed_loop`."""
+    per = 2 if design.paired else 1
+    return design.identification_repeats * (1 + per * design.n_inputs)
+
+
+def identify_closed_loop(reference: Reference, controller: Controller,
+                         params: StageParams | None = None, *,
+                         design: ILCDesign | None = None,
+                         seeds: Sequence[int] | None = None) -> ClosedLoopModel:
+    """Identify the closed loop's response to the ILC's inputs around ``reference``.
+
+    Per repeat: one unperturbed run, then per input channel two runs with
+    independent excitations ``p_a``, ``p_b`` (:attr:`ILCDesign.excitation_rms`,
+    band-limited to :attr:`ILCDesign.excitation_band_hz`); the FIR is the least-squares
+    fit of ``y_a − y_b`` on ``p_a − p_b`` (Toeplitz normal equations, ridge
+    :attr:`ILCDesign.fir_ridge`), constrained to the static gain of a loop with
+    integral action when :attr:`ILCDesign.integral_action` is set.
+
+    Parameters
+    ----------
+    reference : Reference
+        The reference the ILC will learn.
+    controller : Controller
+        The base.
+    params : StageParams, optional
+        Plant (default ``StageParams()``).
+    design : ILCDesign, optional
+        Default ``ILCDesign()``.
+    seeds : sequence of int, optional
+        Noise seeds, :func:`identification_runs` of them, none in
+        :data:`TEST_SEEDS`; default ``IDENTIFICATION_SEED_BASE + k``.
+
+    Returns
+    -------
+    ClosedLoopModel
+    """
+    design = ILCDesign() if design is None else design
+    params = StageParams() if params is None else params
+    n_runs = identification_runs(design)
+    seeds = _check_seeds("seeds", range(IDENTIFICATION_SEED_BASE,
+                                        IDENTIFICATION_SEED_BASE + n_runs)
+                         if seeds is None else seeds, n_runs)
+    n, dt = reference.n_steps, reference.dt
+    ni = design.n_inputs
+    rep = design.identification_repeats
+    k1, k2 = design.fir_noncausal, design.fir_length
+    nlag = k1 + k2 + 1
+    if n < 2 * nlag:
+        raise ValueError(f"the reference has {n} samples; identifying a {nlag}-lag FIR needs "
+                         f"at least {2 * nlag} (shorten ILCDesign.fir_length)")
+    g0 = np.asarray(params.dc_gain, dtype=float)
+    scale_in = np.concatenate([np.ones(3) if p == "reference" else 1.0 / g0
+                               for p in design.paths])
+    amp = np.tile(np.asarray(design.excitation_rms), len(design.paths))
+    zero = np.zeros((n, ni))
+    it = iter(seeds)
+    base_meas = []
+    fir = np.zeros((rep, nlag, 3, ni))
+    for _ in range(rep):
+        base_meas.append(_run(reference, zero, design.paths, controller, params,
+                              next(it)).q_meas)
+    y0 = np.mean(base_meas, axis=0)
+    for r in range(rep):
+        for i in range(ni):
+            x = zero.copy()
+            sa = next(it)
+            pa = _excitation(n, dt, design.excitation_band_hz, sa) * amp[i]
+            x[:, i] = pa * scale_in[i]
+            ya = _run(reference, x, design.paths, controller, params, sa).q_meas
+            if design.paired:
+                sb = next(it)
+                pb = _excitation(n, dt, design.excitation_band_hz, sb) * amp[i]
+                x[:, i] = pb * scale_in[i]
+                dy = ya - _run(reference, x, design.paths, controller, params, sb).q_meas
+                p = pa - pb
+            else:
+                dy, p = ya - y0, pa
+            ac = _xcorr(p, p[:, None], 0, nlag - 1)[:, 0]
+            ac[0] *= 1.0 + design.fir_ridge
+            sol = solve_toeplitz(ac, np.column_stack([_xcorr(p, dy, k1, k2), np.ones(nlag)]))
+            h, one = sol[:, :3], sol[:, 3]
+            if design.integral_action:  # Σ h = target: the least-squares fit under that constraint
+                target = (np.eye(3)[:, i % 3] if design.paths[i // 3] == "reference"
+                          else np.zeros(3))
+                h = h + np.outer(one, (target - h.sum(axis=0)) / one.sum())
+            fir[r, :, :, i] = h
+    base_errors = np.stack([reference.pos - y for y in base_meas])
+    return ClosedLoopModel(fir, k1, design.paths, scale_in, base_errors, dt, tuple(seeds))
+
+
+# ---------------------------------------------------------------------------------------
+# learning filter
+
+
+def _channel_weights(design: ILCDesign) -> np.ndarray:
+    """Cost of each input channel in the minimum-norm inverse, shape (n_in,)."""
+    return np.concatenate([np.full(3, design.effort_weight if p == "effort" else 1.0)
+                           for p in design.paths])
+
+
+def _inverse(g: np.ndarray, cols: np.ndarray, design: ILCDesign) -> np.ndarray:
+    """Regularised weighted minimum-norm right inverse of the model's columns ``cols``.
+
+    ``g`` (nf, 3, n_in) is the scaled model; the result (nf, n_in, 3) is zero in
+    the rows of the channels not in ``cols``.
+    """
+    gs = g[:, :, cols]
+    if not design.mimo:
+        gs = gs * (np.arange(3)[:, None] == cols[None, :] % 3)[None]
+    w = _channel_weights(design)[cols]
+    gw = gs / w[None, None, :]
+    a = np.einsum("fik,fjk->fij", gw, np.conj(gs)) + design.regularization * np.eye(3)[None]
+    # L = W⁻¹ Gᴴ A⁻¹, solved as Aᵀ Lᵀ = (W⁻¹ Gᴴ)ᵀ = conj(G) / w
+    lt = np.linalg.solve(np.transpose(a, (0, 2, 1)), np.conj(gw))
+    out = np.zeros((g.shape[0], g.shape[2], 3), dtype=complex)
+    out[:, cols] = np.transpose(lt, (0, 2, 1))
+    return out
+
+
+def _path_sets(design: ILCDesign) -> list[np.ndarray]:
+    """Channel sets the filter may use at a frequency: all paths first, then each alone."""
+    n = len(design.paths)
+    sets = [np.arange(3 * n)]
+    if n > 1:
+        sets += [np.arange(3 * k, 3 * k + 3) for k in range(n)]
+    return sets
+
+
+def _sigma_max(m: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(m, 2, axis=(1, 2))
+
+
+@dataclass(frozen=True, eq=False)
+class LearningFilter:
+    """The learning operator of one reference, and its convergence bound.
+
+    Built by :func:`learning_filter`. On the design grid (``freqs``) it holds
+    the model and its inverse in scaled coordinates (every axis divided by
+    :attr:`ILCDesign.scale`, the effort in pose-equivalent units); on the trial's
+    own grid it holds the Q-filter and the per-axis weights used by
+    :meth:`update`.
+
+    Attributes
+    ----------
+    design : ILCDesign
+    freqs : numpy.ndarray, shape (nf,)
+        Design grid [Hz].
+    response : numpy.ndarray of complex, shape (nf, 3, n_in)
+        Mean identified model, scaled.
+    inverse : numpy.ndarray of complex, shape (nf, n_in, 3)
+        Learning filter ``L`` times the trust weight, scaled (without ``α``).
+    trust : numpy.ndarray, shape (nf,)
+        Model trust weight in [0, 1].
+    uncertainty : numpy.ndarray, shape (nf,)
+        Relative model error ``u(ω)`` the trust weight comes from.
+    paths_used : numpy.ndarray of int, shape (nf,)
+        Bit ``k`` set where path ``design.paths[k]`` is used: per frequency the
+        filter inverts the set of paths whose model is most trusted (all of
+        them where they tie).
+    snr : numpy.ndarray, shape (nf, 3)
+        Per-axis sensor-share weight in [0, 1], on the design grid.
+    q : numpy.ndarray, shape (nf,)
+        Q-filter response.
+    bound : float
+        ``sup_ω σ̄(Q (I − α G L W))`` on the mean model (``W`` the weights).
+    bound_crossval : float
+        The same, worst over the repeats, for each repeat's model against the
+        filter designed from the other repeats.
+    rate : float
+        ``sup σ̄(Q (I − α G L))`` without the sensor-share weights over the band
+        where ``Q · trust >= 0.5``: the slowest contraction per trial of a
+        repeating error the filter learns (``1 − α`` for an exact, trusted model
+        with ``Q = 1``).
+    """
+
+    design: ILCDesign
+    freqs: np.ndarray
+    response: np.ndarray
+    inverse: np.ndarray
+    trust: np.ndarray
+    uncertainty: np.ndarray
+    paths_used: np.ndarray
+    snr: np.ndarray
+    q: np.ndarray
+    bound: float
+    bound_crossval: float
+    rate: float
+    _fir: np.ndarray = field(repr=False)
+    _lag0: int = field(repr=False)
+    _m: int = field(repr=False)
+    _q_trial: np.ndarray = field(repr=False)
+    _snr_trial: np.ndarray = field(repr=False)
+    _n: int = field(repr=False)
+
+    def contraction(self) -> np.ndarray:
+        """Return ``σ̄(Q (I − α G L W))`` per design frequency, shape (nf,)."""
+        return _contraction(self.q, self.design.gain, self.response, self.inverse, self.snr)
+
+    def update(self, x: np.ndarray, error: np.ndarray) -> np.ndarray:
+        """Return the next trial's inputs ``Q (x + α L W e)``.
+
+        Parameters
+        ----------
+        x : numpy.ndarray, shape (n_steps, n_in)
+            This trial's inputs (SI: [m, rad] offsets, effort units).
+        error : numpy.ndarray, shape (n_steps, 3)
+            This trial's measured error ``r − y_meas`` [m, rad].
+
+        Returns
+        -------
+        numpy.ndarray, shape (n_steps, n_in)
+        """
+        n, m = self._n, self._m
+        ew = sfft.irfft(sfft.rfft(error, n=m, axis=0) * self._snr_trial, n=m, axis=0)[:n]
+        dx = np.zeros_like(x)
+        for i in range(x.shape[1]):
+            for k in range(3):
+                full = signal.oaconvolve(ew[:, k], self._fir[:, i, k])
+                dx[:, i] += full[self._lag0:self._lag0 + n]
+        xq = sfft.rfft(x + self.design.gain * dx, n=m, axis=0) * self._q_trial[:, None]
+        return sfft.irfft(xq, n=m, axis=0)[:n]
+
+
+def _contraction(q: np.ndarray, gain: float, g: np.ndarray, inv: np.ndarray,
+                 w: np.ndarray) -> np.ndarray:
+    gl = np.einsum("fik,fkj->fij", g, inv) * w[:, None, :]
+    return q * _sigma_max(np.eye(3)[None] - gain * gl)
+
+
+def _design_grid(nlag: int) -> int:
+    return sfft.next_fast_len(max(16384, 8 * nlag), real=True)
+
+
+def learning_filter(model: ClosedLoopModel, design: ILCDesign | None = None) -> LearningFilter:
+    """Design the learning filter from an identified model (see the module docstring).
+
+    Parameters
+    ----------
+    model : ClosedLoopModel
+        From :func:`identify_closed_loop` with the same paths.
+    design : ILCDesign, optional
+        Default ``ILCDesign()``.
+
+    Returns
+    -------
+    LearningFilter
+    """
+    design = ILCDesign() if design is None else design
+    if tuple(model.paths) != design.paths:
+        raise ValueError(f"the model has paths {model.paths}, the design {design.paths}")
+    dt, n = model.dt, model.n_steps
+    fs = 1.0 / dt
+    check_number("q_bandwidth_hz", design.q_bandwidth_hz, 0.0, fs / 2.0, lo_open=True,
+                 hi_open=True, unit="Hz")
+    rep, nlag, _, ni = model.fir.shape
+    d = np.asarray(design.scale)
+    din = np.tile(d, ni // 3)
+    md = _design_grid(nlag)
+    freqs = sfft.rfftfreq(md, dt)
+    gr = model.frequency_response(md) * din[None, None, None, :] / d[None, None, :, None]
+    g = gr.mean(axis=0)
+    # per path set: the inverse and its trust; per frequency the most trusted set
+    # (all paths where they tie): a path whose model the repeats disagree on is dropped
+    sets = _path_sets(design)
+    invs = [_inverse(g, cols, design) for cols in sets]
+    if design.trust_sigma > 0.0:
+        se = np.sqrt(np.sum(np.abs(gr - g[None]) ** 2, axis=0) / (rep * (rep - 1)))
+        uncs = np.stack([_band_mean((design.trust_sigma * _sigma_max(se[:, :, cols])
+                                     * _sigma_max(inv))[:, None], freqs, design.band_ratio)[:, 0]
+                         for cols, inv in zip(sets, invs, strict=True)])
+        trusts = np.clip((1.0 - uncs) / (1.0 - design.trust_full), 0.0, 1.0)
+    else:
+        uncs = np.zeros((len(sets), len(freqs)))
+        trusts = np.ones((len(sets), len(freqs)))
+    pick = np.argmax(trusts, axis=0)
+    rows = np.arange(len(freqs))
+    trust, unc = trusts[pick, rows], uncs[pick, rows]
+    linv = np.stack(invs)[pick, rows] * trust[:, None, None]
+    used = np.zeros(len(freqs), dtype=np.int64)
+    for k, cols in enumerate(sets):
+        used[pick == k] = sum(1 << int(c // 3) for c in cols[::3])
+    # the trial grid: Q and the per-axis sensor-share weights
+    pad = max(md // 2, _q_pad(dt, design.q_bandwidth_hz), n // 8)
+    m = sfft.next_fast_len(n + 2 * pad, real=True)
+    ft = sfft.rfftfreq(m, dt)
+    q_trial = q_response(ft, dt, design.q_bandwidth_hz, design.q_order)
+    if design.snr_weight:
+        spec = sfft.rfft(model.base_errors, n=m, axis=1)
+        mean = spec.mean(axis=0)
+        noise = np.sum(np.abs(spec - mean[None]) ** 2, axis=0) / (rep - 1)
+        del spec
+        pm = _band_mean(np.abs(mean) ** 2, ft, design.band_ratio)
+        pn = _band_mean(noise, ft, design.band_ratio)
+        det = np.maximum(pm - pn / rep, 0.0)
+        den = det + design.snr_margin * pn
+        snr_trial = np.divide(det, den, out=np.zeros_like(det), where=den > 0)
+    else:
+        snr_trial = np.ones((len(ft), 3))
+    snr = np.stack([np.interp(freqs, ft, snr_trial[:, k]) for k in range(3)], axis=1)
+    q = q_response(freqs, dt, design.q_bandwidth_hz, design.q_order)
+    bound = float(_contraction(q, design.gain, g, linv, snr).max())
+    worst = 0.0
+    for r in range(rep):
+        g_loo = (rep * g - gr[r]) / (rep - 1)
+        l_loo = np.stack([_inverse(g_loo, cols, design) for cols in sets])[pick, rows]
+        worst = max(worst, float(_contraction(q, design.gain, gr[r],
+                                              l_loo * trust[:, None, None], snr).max()))
+    band = q * trust >= 0.5
+    rate = (float(_contraction(q[band], design.gain, g[band], linv[band],
+                               np.ones((int(band.sum()), 3))).max()) if band.any() else 1.0)
+    # SI learning filter as a lag-centred FIR of md taps
+    l_si = linv * (model.input_scale * din)[None, :, None] / d[None, None, :]
+    fir = np.fft.fftshift(sfft.irfft(l_si, n=md, axis=0), axes=0)
+    return LearningFilter(design, freqs, g, linv, trust, unc, used, snr, q, bound, worst, rate,
+                          _fir=fir, _lag0=md // 2, _m=m, _q_trial=q_trial,
+                          _snr_trial=snr_trial, _n=n)
+
+
+# ---------------------------------------------------------------------------------------
+# learning and evaluation
+
+
+@dataclass(frozen=True, eq=False)
+class ILCResult:
+    """What :func:`learn_ilc` learned, and how each trial went.
+
+    Attributes
+    ----------
+    reference : Reference
+        The reference learned.
+    controller : str
+        Name of the base.
+    design : ILCDesign
+    inputs : numpy.ndarray, shape (n_steps, n_in)
+        The learned feed-forward: the inputs of the last trial run (trial
+        ``trials``, or the last one before a divergence), path by path:
+        reference offset [m, rad], effort [effort units].
+    rmse_measured, rmse_true : numpy.ndarray, shape (trials + 1, 3)
+        Measured- and true-pose RMSE of every trial over the reference proper
+        [m, rad]; row 0 is the base alone.
+    saturation_count : numpy.ndarray of int, shape (trials + 1,)
+    diverged : numpy.ndarray of bool, shape (trials + 1,)
+        Trials whose run left the divergence guard (learning stops at the first).
+    seeds : tuple of int
+        Noise seed of every trial.
+    model : ClosedLoopModel
+    filter : LearningFilter
+    """
+
+    reference: Reference
+    controller: str
+    design: ILCDesign
+    inputs: np.ndarray
+    rmse_measured: np.ndarray
+    rmse_true: np.ndarray
+    saturation_count: np.ndarray
+    diverged: np.ndarray
+    seeds: tuple[int, ...]
+    model: ClosedLoopModel
+    filter: LearningFilter
+
+    @property
+    def offset(self) -> np.ndarray | None:
+        """Learned reference offset (n_steps, 3) [m, rad], or None without that path."""
+        return _split(self.inputs, self.design.paths)[0]
+
+    @property
+    def effort(self) -> np.ndarray | None:
+        """Learned effort (n_steps, 3) [effort units], or None without that path."""
+        return _split(self.inputs, self.design.paths)[1]
+
+    def shaped_reference(self) -> Reference:
+        """Return the reference the base tracks with the learned offset (``r`` without one)."""
+        off = self.offset
+        return self.reference if off is None else offset_reference(self.reference, off)
+
+    def step_ratios(self) -> np.ndarray:
+        """Return each trial's measured RMSE over the previous one's, shape (trials, 3)."""
+        return self.rmse_measured[1:] / self.rmse_measured[:-1]
+
+
+def learn_ilc(reference: Reference, controller: Controller,
+              params: StageParams | None = None, *, design: ILCDesign | None = None,
+              seeds: Sequence[int] | None = None,
+              identification_seeds: Sequence[int] | None = None,
+              model: ClosedLoopModel | None = None) -> ILCResult:
+    """Learn a feed-forward for ``reference`` over ``design.trials`` trials.
+
+    Parameters
+    ----------
+    reference : Reference
+    controller : Controller
+        The base (any :mod:`baselines` controller).
+    params : StageParams, optional
+        Plant (default ``StageParams()``).
+    design : ILCDesign, optional
+        Default ``ILCDesign()``.
+    seeds : sequence of int, optional
+        Noise seed of each trial, ``trials + 1`` of them, none in :data:`TEST_SEEDS`;
+        default ``TRIAL_SEED_BASE + j``.
+    identification_seeds : sequence of int, optional
+        For :func:`identify_closed_loop` (when ``model`` is not given).
+    model : ClosedLoopModel, optional
+        An identification of this reference, base and plant to reuse.
+
+    Returns
+    -------
+    ILCResult
+    """
+    design = ILCDesign() if design is None else design
+    params = StageParams() if params is None else params
+    seeds = _check_seeds("seeds", range(TRIAL_SEED_BASE, TRIAL_SEED_BASE + design.trials + 1)
+                         if seeds is None else seeds, design.trials + 1)
+    if model is None:
+        model = identify_closed_loop(reference, controller, params, design=design,
+                                     seeds=identification_seeds)
+    elif model.n_steps != reference.n_steps:
+        raise ValueError(f"the model was identified on {model.n_steps} samples, the reference "
+                         f"has {reference.n_steps}")
+    filt = learning_filter(model, design)
+    n, ms = reference.n_steps, reference.metric_start
+    x = np.zeros((n, design.n_inputs))
+    nt = design.trials + 1
+    rm, rt = np.full((nt, 3), np.nan), np.full((nt, 3), np.nan)
+    sat = np.zeros(nt, dtype=np.int64)
+    div = np.zeros(nt, dtype=bool)
+    learned = x
+    for j in range(nt):
+        res = _run(reference, x, design.paths, controller, params, seeds[j])
+        e = reference.pos - res.q_meas
+        rm[j] = _rmse(e, ms)
+        rt[j] = _rmse(reference.pos - res.q_true, ms)
+        sat[j] = res.metrics.saturation_count
+        div[j] = res.diverged
+        if res.diverged:
+            break
+        learned = x
+        if j < nt - 1:
+            x = filt.update(x, e)
+    return ILCResult(reference, controller.name, design, learned, rm, rt, sat, div, seeds,
+                     model, filt)
+
+
+@dataclass(frozen=True)
+class ILCEvaluation:
+    """The learned feed-forward and its base on the same noise seeds (SI, per seed and axis).
+
+    Attributes
+    ----------
+    seeds : tuple of int
+    rmse_measured, rmse_true : numpy.ndarray, shape (n_seeds, 3)
+        With the learned feed-forward, against the original reference [m, rad].
+    base_rmse_measured, base_rmse_true : numpy.ndarray, shape (n_seeds, 3)
+        The base alone.
+    saturation_count, base_saturation_count : numpy.ndarray of int, shape (n_seeds,)
+    diverged, base_diverged : numpy.ndarray of bool, shape (n_seeds,)
+    """
+
+    seeds: tuple[int, ...]
+    rmse_measured: np.ndarray
+    rmse_true: np.ndarray
+    base_rmse_measured: np.ndarray
+    base_rmse_true: np.ndarray
+    saturation_count: np.ndarray
+    base_saturation_count: np.ndarray
+    diverged: np.ndarray
+    base_diverged: np.ndarray
+
+    @property
+    def ratio_true(self) -> np.ndarray:
+        """Mean true RMSE over the seeds, ILC over base, per axis (3,)."""
+        return self.rmse_true.mean(axis=0) / self.base_rmse_true.mean(axis=0)
+
+    @property
+    def ratio_measured(self) -> np.ndarray:
+        """Mean measured RMSE over the seeds, ILC over base, per axis (3,)."""
+        return self.rmse_measured.mean(axis=0) / self.base_rmse_measured.mean(axis=0)
+
+
+def evaluate_ilc(result: ILCResult, controller: Controller, params: StageParams | None = None,
+                 seeds: Sequence[int] = TEST_SEEDS) -> ILCEvaluation:
+    """Run the learned feed-forward and the base alone on ``seeds`` (default the test seeds).
+
+    Parameters
+    ----------
+    result : ILCResult
+    controller : Controller
+        The base it was learned over.
+    params : StageParams, optional
+        Plant (default ``StageParams()``).
+    seeds : sequence of int
+        Noise seeds (default :data:`TEST_SEEDS`, 0–4).
+
+    Returns
+    -------
+    ILCEvaluation
+        The base runs are one :func:`baselines.simulate_batch` call.
+    """
+    params = StageParams() if params is None else params
+    seeds = tuple(int(s) for s in seeds)
+    ref, ms = result.reference, result.reference.metric_start
+    rm, rt, sat, div = [], [], [], []
+    for s in seeds:
+        res = _run(ref, result.inputs, result.design.paths, controller, params, s)
+        rm.append(_rmse(ref.pos - res.q_meas, ms))
+        rt.append(_rmse(ref.pos - res.q_true, ms))
+        sat.append(res.metrics.saturation_count)
+        div.append(res.diverged)
+    base = simulate_batch(ref, controller, params, seeds=list(seeds))
+    return ILCEvaluation(seeds, np.array(rm), np.array(rt), base.rmse_measured,
+                         base.rmse_true, np.array(sat), np.asarray(base.saturation_count),
+                         np.array(div), np.asarray(base.diverged))
