@@ -38,7 +38,12 @@ the linearised trial-to-trial error map ``e_{j+1} − e_∞ = Q (I − α G L W)
 W)) < 1``; :attr:`LearningFilter.bound` evaluates it on the mean model and
 :attr:`LearningFilter.bound_crossval` on each repeat against the filter
 designed from the others. Where the weights are zero the map is the identity
-(no learning: bound 1), elsewhere it contracts.
+(no learning: bound 1), elsewhere it contracts. Below
+:attr:`ILCDesign.prior_band_hz`, where the repeats disagree (the base's loop
+is then far from linear for the excitation), the identity on the reference
+path replaces the model (P-type ILC, which an integrating loop's ``T → I``
+at low frequency makes converge); the model cannot certify those
+frequencies, so the bounds leave them out and the trials show them.
 
 Conventions: SI inside (m, rad, effort units), series ``(n_steps, 3)``, axis
 order ``(Z, theta_x, theta_y)``; the ``n_in = 3 · len(paths)`` input channels
@@ -161,6 +166,12 @@ class ILCDesign:
         mean model through the inverse (the relative model error), the learning
         is full for ``u <= trust_full`` and falls linearly to 0 at ``u = 1``.
         ``trust_sigma = 0`` switches the weight off. Defaults 0.5 and 3.
+    prior_band_hz : float
+        Below this frequency [Hz], where the model is not trusted, the learning
+        falls back on the identity on the reference path (P-type ILC, ``L = I``:
+        an integrating loop's complementary sensitivity tends to ``I`` at low
+        frequency, and ``|1 − α T| < 1`` needs only ``Re T > α |T|² / 2``), in
+        proportion to the missing trust; 0 switches it off. Default 10.
     snr_weight : bool
         Weight each axis's error per band by ``D / (D + snr_margin · N)``, ``D``
         and ``N`` the repeating and non-repeating power of the base's error.
@@ -194,6 +205,7 @@ class ILCDesign:
     paired: bool = True
     trust_full: float = 0.5
     trust_sigma: float = 3.0
+    prior_band_hz: float = 10.0
     snr_weight: bool = True
     snr_margin: float = 1.0
     band_ratio: float = 1.1
@@ -234,6 +246,8 @@ class ILCDesign:
         s(self, "trust_full", check_number("trust_full", self.trust_full, 0.0, 1.0,
                                            hi_open=True))
         s(self, "trust_sigma", check_number("trust_sigma", self.trust_sigma, 0.0))
+        s(self, "prior_band_hz", check_number("prior_band_hz", self.prior_band_hz, 0.0,
+                                              unit="Hz"))
         s(self, "snr_margin", check_number("snr_margin", self.snr_margin, 0.0, lo_open=True))
         s(self, "band_ratio", check_number("band_ratio", self.band_ratio, 1.0, lo_open=True))
         s(self, "scale", tuple(float(x) for x in check_vector(
@@ -648,12 +662,17 @@ class LearningFilter:
         Bit ``k`` set where path ``design.paths[k]`` is used: per frequency the
         filter inverts the set of paths whose model is most trusted (all of
         them where they tie).
+    prior : numpy.ndarray, shape (nf,)
+        Weight of the identity prior (``ILCDesign.prior_band_hz``) per frequency.
     snr : numpy.ndarray, shape (nf, 3)
         Per-axis sensor-share weight in [0, 1], on the design grid.
     q : numpy.ndarray, shape (nf,)
         Q-filter response.
     bound : float
-        ``sup_ω σ̄(Q (I − α G L W))`` on the mean model (``W`` the weights).
+        ``sup_ω σ̄(Q (I − α G L W))`` on the mean model (``W`` the weights), over
+        the frequencies the model carries (``prior == 0``; where the identity
+        prior acts the model is not trusted, and only the trials can show the
+        learning monotone).
     bound_crossval : float
         The same, worst over the repeats, for each repeat's model against the
         filter designed from the other repeats.
@@ -671,6 +690,7 @@ class LearningFilter:
     trust: np.ndarray
     uncertainty: np.ndarray
     paths_used: np.ndarray
+    prior: np.ndarray
     snr: np.ndarray
     q: np.ndarray
     bound: float
@@ -766,7 +786,19 @@ def learning_filter(model: ClosedLoopModel, design: ILCDesign | None = None) -> 
     pick = np.argmax(trusts, axis=0)
     rows = np.arange(len(freqs))
     trust, unc = trusts[pick, rows], uncs[pick, rows]
-    linv = np.stack(invs)[pick, rows] * trust[:, None, None]
+    # below prior_band_hz, where the model is not trusted, the identity on the
+    # reference path takes its place (an integrating loop's T -> I as ω -> 0)
+    prior = np.zeros((len(freqs), ni, 3))
+    if design.prior_band_hz > 0.0 and "reference" in design.paths:
+        k = 3 * design.paths.index("reference")
+        wp = (1.0 - trust) * (freqs < design.prior_band_hz)
+        for ax in range(3):
+            prior[:, k + ax, ax] = wp
+
+    def assemble(inverses: list[np.ndarray]) -> np.ndarray:
+        return np.stack(inverses)[pick, rows] * trust[:, None, None] + prior
+
+    linv = assemble(invs)
     used = np.zeros(len(freqs), dtype=np.int64)
     for k, cols in enumerate(sets):
         used[pick == k] = sum(1 << int(c // 3) for c in cols[::3])
@@ -789,20 +821,25 @@ def learning_filter(model: ClosedLoopModel, design: ILCDesign | None = None) -> 
         snr_trial = np.ones((len(ft), 3))
     snr = np.stack([np.interp(freqs, ft, snr_trial[:, k]) for k in range(3)], axis=1)
     q = q_response(freqs, dt, design.q_bandwidth_hz, design.q_order)
-    bound = float(_contraction(q, design.gain, g, linv, snr).max())
+    # the bounds certify the bins the model carries; where the identity prior acts the
+    # model is not trusted by definition, and the trials' monotonicity is the check
+    wprior = prior.max(axis=(1, 2))
+    cert = wprior == 0.0
+    bound = float(_contraction(q[cert], design.gain, g[cert], linv[cert], snr[cert]).max())
     worst = 0.0
     for r in range(rep):
         g_loo = (rep * g - gr[r]) / (rep - 1)
-        l_loo = np.stack([_inverse(g_loo, cols, design) for cols in sets])[pick, rows]
-        worst = max(worst, float(_contraction(q, design.gain, gr[r],
-                                              l_loo * trust[:, None, None], snr).max()))
+        l_loo = assemble([_inverse(g_loo, cols, design) for cols in sets])
+        worst = max(worst, float(_contraction(q[cert], design.gain, gr[r][cert], l_loo[cert],
+                                              snr[cert]).max()))
     band = q * trust >= 0.5
     rate = (float(_contraction(q[band], design.gain, g[band], linv[band],
                                np.ones((int(band.sum()), 3))).max()) if band.any() else 1.0)
     # SI learning filter as a lag-centred FIR of md taps
     l_si = linv * (model.input_scale * din)[None, :, None] / d[None, None, :]
     fir = np.fft.fftshift(sfft.irfft(l_si, n=md, axis=0), axes=0)
-    return LearningFilter(design, freqs, g, linv, trust, unc, used, snr, q, bound, worst, rate,
+    return LearningFilter(design, freqs, g, linv, trust, unc, used, wprior, snr, q, bound, worst,
+                          rate,
                           _fir=fir, _lag0=md // 2, _m=m, _q_trial=q_trial,
                           _snr_trial=snr_trial, _n=n)
 

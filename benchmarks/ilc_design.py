@@ -1,8 +1,8 @@
 """How the ILC defaults were chosen: a sweep on validation curves only (docs/ilc.md).
 
 Every candidate design learns, over SMC-NDO with the gains of ``--gains FILE``
-(default the paper's), on ``random`` curves of the validation split (reference
-seeds 10 000–19 999, docs/model.md §7), one group per band of
+and/or the paper's (``--paper``; each is a *base*), on ``random`` curves of the
+validation split (reference seeds 10 000–19 999, docs/model.md §7), one group per band of
 :data:`ztt_env.protocol.BANDS_WITH_MOVES`, 2 s each:
 
 - on the default plant: learn over the design's trials (noise seeds from
@@ -16,16 +16,17 @@ seeds 10 000–19 999, docs/model.md §7), one group per band of
   numerical floor, as the logo's at ×20): the true-pose RMSE of the last
   trial over the base's, worst axis (the algorithm against its own theory).
 
-The rule, applied here and nowhere else: a design is *feasible* when its worst
-trial-to-trial step is at most 1.05, no axis of any curve is more than 1 %
-worse than its base, and the ideal-plant ratio is below 0.01 on every axis of
-those curves; among the feasible candidates the one with the lowest mean ratio
-is chosen, but it replaces the starting design (the first row) only if it
-lowers the mean ratio by more than 0.005. Ablations (serial or parallel only,
+The rule, applied here and nowhere else: a design is *feasible* on a base when
+its worst trial-to-trial step is at most 1.05, no axis of any curve is more
+than 1 % worse than its base, and the ideal-plant ratio is below 0.01 on every
+axis of those curves; its score is its mean ratio averaged over the bases.
+Among the designs feasible on every base the one with the lowest score is
+chosen, but it replaces the starting design (the first row) only if it lowers
+the score by more than 0.005. Ablations (serial or parallel only,
 diagonal, no weights, unpaired identification) are rows of the same table.
 
-Run: ``python benchmarks/ilc_design.py [--gains FILE] [--jobs 2] [--out
-results/ilc_design.json]`` (about 5 min per design on one core).
+Run: ``python benchmarks/ilc_design.py [--gains FILE] [--paper] [--jobs 2] [--out
+results/ilc_design.json]`` (3–4 min per design and base on one core).
 """
 
 from __future__ import annotations
@@ -69,6 +70,10 @@ CANDIDATES: list[tuple[str, dict[str, Any]]] = [
     ("excitation x0.5", {"excitation_rms": (10e-9, 0.6e-6, 0.6e-6)}),
     ("excitation x2", {"excitation_rms": (40e-9, 2.4e-6, 2.4e-6)}),
     ("8 identification repeats", {"identification_repeats": 8}),
+    ("prior off", {"prior_band_hz": 0.0}),
+    ("prior 5 Hz", {"prior_band_hz": 5.0}),
+    ("prior 20 Hz", {"prior_band_hz": 20.0}),
+    ("prior 50 Hz", {"prior_band_hz": 50.0}),
     ("ablation: serial only", {"paths": ("reference",)}),
     ("ablation: parallel only", {"paths": ("effort",)}),
     ("ablation: diagonal", {"mimo": False}),
@@ -127,52 +132,72 @@ def run_design(label: str, changes: dict[str, Any], gains: dict[str, Any] | None
 
 
 def choose(results: list[dict]) -> dict:
-    """Apply the rule of the module docstring; return the chosen row."""
+    """Apply the rule of the module docstring to the per-design summaries; return one."""
     start = results[0]
     feasible = [r for r in results if r["feasible"]]
     if not feasible:
         return start
-    best = min(feasible, key=lambda r: r["mean_ratio"])
-    if start["feasible"] and best["mean_ratio"] > start["mean_ratio"] - MIN_GAIN:
+    best = min(feasible, key=lambda r: r["score"])
+    if start["feasible"] and best["score"] > start["score"] - MIN_GAIN:
         return start
     return best
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--gains", help="gains.json of `ztt tune` (default: the paper's gains)")
+    ap.add_argument("--gains", help="gains.json of `ztt tune`: the 'tuned' base")
+    ap.add_argument("--paper", action="store_true",
+                    help="the paper's gains as a base too (always, without --gains)")
     ap.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     ap.add_argument("--only", nargs="*", help="labels to run (default all)")
     ap.add_argument("--out", default="results/ilc_design.json")
     args = ap.parse_args(argv)
-    gains = None
+    bases: list[tuple[str, dict[str, Any] | None]] = []
     if args.gains:
         from agents.config import read_gains_file
 
-        gains = read_gains_file(args.gains, "smc_ndo")
+        bases.append(("tuned", read_gains_file(args.gains, "smc_ndo")))
+    if args.paper or not args.gains:
+        bases.append(("paper", None))
     cands = [c for c in CANDIDATES if not args.only or c[0] in args.only]
-    results: list[dict] = []
+    jobs = [(label, ch, base, gains) for label, ch in cands for base, gains in bases]
+    runs: dict[tuple[str, str], dict] = {}
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-        futs = [pool.submit(run_design, label, ch, gains) for label, ch in cands]
-        for (label, _), fut in zip(cands, futs, strict=True):
+        futs = [pool.submit(run_design, label, ch, gains) for label, ch, _, gains in jobs]
+        for (label, _, base, _), fut in zip(jobs, futs, strict=True):
             r = fut.result()
-            results.append(r)
-            print(f"{label:36s} mean {r['mean_ratio']:.4f} worst axis {r['worst_axis_ratio']:.3f} "
-                  f"worst step {r['worst_step']:.3f} ideal {r['worst_ideal_ratio']:.4f} "
-                  f"{'feasible' if r['feasible'] else 'infeasible'} ({r['time_s']:.0f} s) "
+            r["base"] = base
+            runs[(label, base)] = r
+            print(f"{label:36s} {base:6s} mean {r['mean_ratio']:.4f} worst axis "
+                  f"{r['worst_axis_ratio']:.3f} worst step {r['worst_step']:.3f} ideal "
+                  f"{r['worst_ideal_ratio']:.4f} {'feasible' if r['feasible'] else 'infeasible'}"
+                  f" ({r['time_s']:.0f} s) "
                   + " ".join(f"{k} {v:.3f}" for k, v in r["per_band"].items()), flush=True)
-    chosen = choose(results)
+    summary = []
+    for label, _ in cands:
+        per = [runs[(label, b)] for b, _ in bases]
+        summary.append({"label": label, "changes": per[0]["changes"],
+                        "score": float(np.mean([r["mean_ratio"] for r in per])),
+                        "feasible": all(r["feasible"] for r in per),
+                        "per_base": {r["base"]: {k: r[k] for k in (
+                            "mean_ratio", "worst_axis_ratio", "worst_step", "worst_ideal_ratio",
+                            "feasible", "per_band")} for r in per}})
+    chosen = choose(summary)
+    for row in summary:
+        print(f"{row['label']:36s} score {row['score']:.4f} "
+              f"{'feasible' if row['feasible'] else 'infeasible'}")
     print(f"chosen: {chosen['label']} {chosen['changes']}")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({
-        "gains": args.gains or "paper", "base": "smc_ndo", "duration_s": DURATION_S,
-        "bands": [b.name for b in BANDS_WITH_MOVES], "seeds_per_band": SEEDS_PER_BAND,
-        "validation_noise_seeds": list(VALIDATION_NOISE_SEEDS), "ideal_bands": list(IDEAL_BANDS),
+        "gains": args.gains, "bases": [b for b, _ in bases], "controller": "smc_ndo",
+        "duration_s": DURATION_S, "bands": [b.name for b in BANDS_WITH_MOVES],
+        "seeds_per_band": SEEDS_PER_BAND, "ideal_bands": list(IDEAL_BANDS),
+        "validation_noise_seeds": list(VALIDATION_NOISE_SEEDS),
         "rule": {"max_step": MAX_STEP, "max_axis_ratio": MAX_AXIS_RATIO,
                  "max_ideal_ratio": MAX_IDEAL_RATIO, "min_gain": MIN_GAIN},
         "default_design": ILCDesign().to_dict(), "chosen": chosen["label"],
-        "results": results}, indent=1))
+        "summary": summary, "runs": list(runs.values())}, indent=1))
     print(f"wrote {out}")
     return 0
 
