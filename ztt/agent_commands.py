@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from baselines.gains_file import read_gains_file
 from ztt_env.console import log_stderr
 
 __all__ = ["add_parsers", "DEFAULT_ALGO"]
@@ -61,7 +62,6 @@ def _scale(text: str) -> tuple[float, ...]:
 
 def _cmd_train(args: argparse.Namespace) -> int:
     from agents.config import ALGOS, BASES, AgentConfig  # no torch
-    from baselines.gains_file import read_gains_file
 
     if args.timesteps is not None and args.timesteps < 1:
         raise ValueError(f"--timesteps {args.timesteps} must be >= 1")
