@@ -23,7 +23,8 @@ sees the stage only through the measured pose, as an experimenter would:
    DC, where the base's integral action makes the process sensitivity small,
    and the effort near the zeros of the complementary sensitivity. Per
    frequency it inverts the set of paths (both, or one alone) whose model the
-   repeats agree on best, weighted down where even that one is not trusted,
+   repeats agree on best among those that can move every axis, weighted down
+   where even that one is not trusted,
    and, per axis, where the base's error is the sensor's (the non-repeating
    part, measured from the repeats' unperturbed runs); a zero-phase
    Butterworth Q-filter cuts it at high frequency.
@@ -101,6 +102,9 @@ IDENTIFICATION_SEED_BASE = 80_000
 
 _AXES_SI = "(Z [m], theta_x [rad], theta_y [rad])"
 _EXCITATION_SALT = 0x11C
+#: Reach (smallest singular value of ``G L``) from which a path set counts as covering
+#: every axis (the regularised inverse gives 0.999 where the model is well conditioned).
+_FULL_REACH = 0.9
 
 
 @dataclass(frozen=True)
@@ -167,11 +171,13 @@ class ILCDesign:
         is full for ``u <= trust_full`` and falls linearly to 0 at ``u = 1``.
         ``trust_sigma = 0`` switches the weight off. Defaults 0.5 and 3.
     prior_band_hz : float
-        Below this frequency [Hz], where the model is not trusted, the learning
-        falls back on the identity on the reference path (P-type ILC, ``L = I``:
-        an integrating loop's complementary sensitivity tends to ``I`` at low
-        frequency, and ``|1 − α T| < 1`` needs only ``Re T > α |T|² / 2``), in
-        proportion to the missing trust; 0 switches it off. Default 10.
+        Below this frequency [Hz], where the model is not trusted or the chosen
+        path set cannot move every axis, the learning falls back on the identity
+        on the reference path (P-type ILC, ``L = I``: an integrating loop's
+        complementary sensitivity tends to ``I`` at low frequency, and
+        ``|1 − α T| < 1`` needs only ``Re T > α |T|² / 2``), with the weight
+        ``1 − trust · min(1, reach / 0.9)`` (:attr:`LearningFilter.prior`);
+        0 switches it off. Default 10.
     snr_weight : bool
         Weight each axis's error per band by ``D / (D + snr_margin · N)``, ``D``
         and ``N`` the repeating and non-repeating power of the base's error.
@@ -660,8 +666,9 @@ class LearningFilter:
         Relative model error ``u(ω)`` the trust weight comes from.
     paths_used : numpy.ndarray of int, shape (nf,)
         Bit ``k`` set where path ``design.paths[k]`` is used: per frequency the
-        filter inverts the set of paths whose model is most trusted (all of
-        them where they tie).
+        filter inverts the set of paths with the largest product of trust and
+        reach (the smallest singular value of ``G L``), all of them where they
+        tie.
     prior : numpy.ndarray, shape (nf,)
         Weight of the identity prior (``ILCDesign.prior_band_hz``) per frequency.
     snr : numpy.ndarray, shape (nf, 3)
@@ -678,7 +685,8 @@ class LearningFilter:
         filter designed from the other repeats.
     rate : float
         ``sup σ̄(Q (I − α G L))`` without the sensor-share weights over the band
-        where ``Q · trust >= 0.5``: the slowest contraction per trial of a
+        where ``Q · trust >= 0.5`` and the prior does not act: the slowest
+        contraction per trial of a
         repeating error the filter learns (``1 − α`` for an exact, trusted model
         with ``Q = 1``).
     """
@@ -770,8 +778,10 @@ def learning_filter(model: ClosedLoopModel, design: ILCDesign | None = None) -> 
     freqs = sfft.rfftfreq(md, dt)
     gr = model.frequency_response(md) * din[None, None, None, :] / d[None, None, :, None]
     g = gr.mean(axis=0)
-    # per path set: the inverse and its trust; per frequency the most trusted set
-    # (all paths where they tie): a path whose model the repeats disagree on is dropped
+    # per path set: the inverse, its trust and its reach (the smallest singular value
+    # of G L, 0 where the set cannot move some axis); per frequency the set with the
+    # largest trust x reach (all paths where they tie): a path whose model the repeats
+    # disagree on is dropped, a path that cannot act is not chosen for its trust
     sets = _path_sets(design)
     invs = [_inverse(g, cols, design) for cols in sets]
     if design.trust_sigma > 0.0:
@@ -783,15 +793,19 @@ def learning_filter(model: ClosedLoopModel, design: ILCDesign | None = None) -> 
     else:
         uncs = np.zeros((len(sets), len(freqs)))
         trusts = np.ones((len(sets), len(freqs)))
-    pick = np.argmax(trusts, axis=0)
+    reach = np.stack([np.linalg.svd(np.einsum("fik,fkj->fij", g, inv), compute_uv=False)[:, -1]
+                      for inv in invs])
+    pick = np.argmax(trusts * reach, axis=0)
     rows = np.arange(len(freqs))
     trust, unc = trusts[pick, rows], uncs[pick, rows]
-    # below prior_band_hz, where the model is not trusted, the identity on the
-    # reference path takes its place (an integrating loop's T -> I as ω -> 0)
+    # below prior_band_hz, where the model is not trusted or the chosen set cannot act,
+    # the identity on the reference path takes its place (an integrating loop's T -> I
+    # as ω -> 0), in proportion to what the model does not cover
     prior = np.zeros((len(freqs), ni, 3))
     if design.prior_band_hz > 0.0 and "reference" in design.paths:
         k = 3 * design.paths.index("reference")
-        wp = (1.0 - trust) * (freqs < design.prior_band_hz)
+        cover = trust * np.clip(reach[pick, rows] / _FULL_REACH, 0.0, 1.0)
+        wp = (1.0 - cover) * (freqs < design.prior_band_hz)
         for ax in range(3):
             prior[:, k + ax, ax] = wp
 
@@ -832,7 +846,7 @@ def learning_filter(model: ClosedLoopModel, design: ILCDesign | None = None) -> 
         l_loo = assemble([_inverse(g_loo, cols, design) for cols in sets])
         worst = max(worst, float(_contraction(q[cert], design.gain, gr[r][cert], l_loo[cert],
                                               snr[cert]).max()))
-    band = q * trust >= 0.5
+    band = (q * trust >= 0.5) & cert
     rate = (float(_contraction(q[band], design.gain, g[band], linv[band],
                                np.ones((int(band.sum()), 3))).max()) if band.any() else 1.0)
     # SI learning filter as a lag-centred FIR of md taps

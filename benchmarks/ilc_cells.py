@@ -41,6 +41,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from baselines import make_controller, simulate  # noqa: E402
+from baselines.gains_file import read_gains_file  # noqa: E402
 from baselines.ilc import TEST_SEEDS, ILCDesign, evaluate_ilc, learn_ilc  # noqa: E402
 from ztt_env import StageParams  # noqa: E402
 from ztt_env.calibration import calibrated_reference  # noqa: E402
@@ -202,8 +203,6 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     bases: list[tuple[str, Any]] = []
     if args.gains:
-        from agents.config import read_gains_file
-
         bases.append(("tuned", make_controller("smc_ndo",
                                                gains=read_gains_file(args.gains, "smc_ndo"))))
     if args.paper or not args.gains:

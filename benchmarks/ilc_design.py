@@ -45,6 +45,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from baselines import make_controller  # noqa: E402
+from baselines.gains_file import read_gains_file  # noqa: E402
 from baselines.ilc import ILCDesign, evaluate_ilc, learn_ilc  # noqa: E402
 from ztt_env import StageParams  # noqa: E402
 from ztt_env.protocol import BANDS_WITH_MOVES, random_references  # noqa: E402
@@ -154,8 +155,6 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     bases: list[tuple[str, dict[str, Any] | None]] = []
     if args.gains:
-        from agents.config import read_gains_file
-
         bases.append(("tuned", read_gains_file(args.gains, "smc_ndo")))
     if args.paper or not args.gains:
         bases.append(("paper", None))

@@ -117,6 +117,8 @@ def test_monotone_convergence_on_a_known_linear_plant() -> None:
     filt = learning_filter(model, design)
     assert filt.bound < 1.0 and filt.bound_crossval < 1.0
     assert filt.rate == pytest.approx(1.0 - design.gain, abs=0.02)
+    assert filt.paths_used[0] & 1  # at DC only the reference path can act (effort: gain 0)
+    assert np.all(filt.prior == 0.0)  # an exact, trusted model needs no prior
     e0 = model.base_errors[0]
     # the pose-equivalent inputs of the model are SI inputs over input_scale
     x = np.zeros((n, 6))
