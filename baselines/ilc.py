@@ -53,7 +53,7 @@ are ordered path by path, each ``(Z, theta_x, theta_y)``.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any
 
@@ -62,8 +62,11 @@ from scipy import fft as sfft
 from scipy import signal
 from scipy.linalg import solve_toeplitz
 
-from baselines import simulate, simulate_batch
+from baselines import LoopBatch, simulate, simulate_batch
 from ztt_env import StageParams
+from ztt_env.loop.accumulators import accumulated_metrics
+from ztt_env.loop.closed_loop import DEFAULT_GUARD
+from ztt_env.plant.api import resolve_seeds
 from ztt_env.references import DEFAULT_AMPLITUDE, Reference
 from ztt_env.validation import check_choice, check_int, check_number, check_vector
 
@@ -80,6 +83,7 @@ __all__ = [
     "LearningFilter",
     "ILCResult",
     "ILCEvaluation",
+    "ILCBatchResult",
     "offset_reference",
     "q_response",
     "q_filter",
@@ -88,6 +92,8 @@ __all__ = [
     "learning_filter",
     "learn_ilc",
     "evaluate_ilc",
+    "learning_runs",
+    "learn_and_evaluate",
 ]
 
 #: Input paths of the learned feed-forward: a reference offset (serial ILC) and an
@@ -448,6 +454,115 @@ def _rmse(err: np.ndarray, start: int) -> np.ndarray:
     return np.sqrt(np.mean(err[start:] ** 2, axis=0))
 
 
+#: An ILC's inputs on samples ``lo:hi`` of a batch of runs: ``get(lo, hi)`` returns
+#: (n_runs, hi - lo, n_in), path by path (see :func:`_run_batch`).
+_Inputs = Callable[[int, int], np.ndarray]
+#: Samples x axes of each array recorded per chunk of a batch (about 100 MB).
+_CHUNK_VALUES = 1 << 22
+
+
+@dataclass(frozen=True)
+class _Runs:
+    """Metrics of a batch of runs against the reference ``r`` itself (not ``r + f``), SI."""
+
+    rmse_measured: np.ndarray     # (n_runs, 3)
+    rmse_true: np.ndarray         # (n_runs, 3)
+    saturation_count: np.ndarray  # (n_runs,)
+    probe_out_count: np.ndarray   # (n_runs,)
+    diverged: np.ndarray          # (n_runs,)
+    error: np.ndarray | None      # (n_runs, n_steps, 3): r - y_meas, when asked for
+
+
+def _chunk_inputs(get: _Inputs, n: int, a: int, b: int, paths: tuple[str, ...],
+                  dt: float) -> tuple[np.ndarray | None, ...]:
+    """Offset, its velocity and acceleration, and effort on samples ``a:b``.
+
+    The offset's derivatives are the central differences of
+    :func:`offset_reference` (zero outside ``[0, n)``), so a chunked batch runs
+    exactly what :func:`_run` runs.
+    """
+    lo, hi = max(a - 1, 0), min(b + 1, n)
+    x = get(lo, hi)
+    off = vel = acc = eff = None
+    for k, p in enumerate(paths):
+        cols = slice(3 * k, 3 * k + 3)
+        if p == "effort":
+            eff = np.ascontiguousarray(x[:, a - lo:a - lo + b - a, cols])
+            continue
+        f = np.zeros((x.shape[0], b - a + 2, 3))
+        f[:, lo - a + 1:hi - a + 1] = x[:, :, cols]
+        off = f[:, 1:-1]
+        vel = (f[:, 2:] - f[:, :-2]) / (2.0 * dt)
+        acc = (f[:, 2:] - 2.0 * off + f[:, :-2]) / (dt * dt)
+    return off, vel, acc, eff
+
+
+def _run_batch(reference: Reference, controller: Controller, plants: Sequence[StageParams],
+               seeds: Sequence[int] | np.ndarray, inputs: _Inputs | None,
+               paths: tuple[str, ...], *, errors: bool = False) -> _Runs:
+    """Run ``len(plants)`` runs of ``reference`` in one compiled batch, chunked in time.
+
+    Run ``i`` is what ``_run(reference, x_i, paths, controller, plants[i], seeds[i])``
+    runs (the compiled loop and noise stream of :func:`baselines.simulate`), with
+    ``x_i`` its rows of ``inputs``; the RMSEs are against ``reference`` itself, as
+    :func:`learn_ilc` measures a trial. Pass the same plant object for runs
+    that share a plant: it is packed once.
+
+    Parameters
+    ----------
+    inputs : callable or None
+        ``inputs(lo, hi)``: the ILC's inputs of samples ``lo:hi``, shape
+        (n_runs, hi - lo, n_in); None: the base alone.
+    errors : bool
+        Also return every run's measured error ``r − y_meas`` (n_runs, n_steps, 3) [m, rad].
+    """
+    n_runs, n, ms, dt = len(plants), reference.n_steps, reference.metric_start, reference.dt
+    batch = LoopBatch(list(plants), [controller] * n_runs,
+                      resolve_seeds(np.asarray(seeds, dtype=np.int64), n_runs))
+    chunk = max(1024, min(n, _CHUNK_VALUES // n_runs))
+    zeros = np.zeros(n_runs, dtype=np.int64)
+    per_run = np.arange(n_runs, dtype=np.int64)
+    sse_m, sse_t = np.zeros((n_runs, 3)), np.zeros((n_runs, 3))
+    err = np.empty((n_runs, n, 3)) if errors else None
+    no_res = np.zeros((n_runs, 0, 3))
+    for a in range(0, n, chunk):
+        b = min(n, a + chunk)
+        r = reference.pos[a:b]
+        off = vel = acc = eff = None
+        if inputs is not None:
+            off, vel, acc, eff = _chunk_inputs(inputs, n, a, b, paths, dt)
+        if off is None or vel is None or acc is None:
+            pos, rv, ra, idx = (r[None], reference.vel[a:b][None], reference.acc[a:b][None],
+                                zeros)
+        else:
+            pos, rv, ra, idx = (r[None] + off, reference.vel[a:b][None] + vel,
+                                reference.acc[a:b][None] + acc, per_run)
+        out = batch.run(np.ascontiguousarray(pos), np.ascontiguousarray(rv),
+                        np.ascontiguousarray(ra), idx, zeros, b - a,
+                        no_res if eff is None else eff, np.full(n_runs, ms - a, dtype=np.int64),
+                        DEFAULT_GUARD, record=True)
+        if out is None:
+            raise RuntimeError("the compiled loop returned no recorded arrays")
+        em = r[None] - out["q_meas"]
+        w = max(ms - a, 0)
+        sse_m += np.sum(em[:, w:] ** 2, axis=1)
+        sse_t += np.sum((r[None, w:] - out["q_true"][:, w:]) ** 2, axis=1)
+        if err is not None:
+            err[:, a:b] = em
+        del out, em
+    m = accumulated_metrics(batch.acc)
+    n_win = max(n - ms, 1)
+    return _Runs(np.sqrt(sse_m / n_win), np.sqrt(sse_t / n_win),
+                 np.asarray(m["saturation_count"], dtype=np.int64).reshape(n_runs),
+                 np.asarray(m["probe_out_count"], dtype=np.int64).reshape(n_runs),
+                 np.asarray(m["diverged"], dtype=bool).reshape(n_runs), err)
+
+
+def _rows(x: np.ndarray, rows: np.ndarray) -> _Inputs:
+    """Return the inputs ``x[rows[i]]`` of run ``i`` chunk by chunk (``x``: plant, sample, in)."""
+    return lambda lo, hi: x[rows, lo:hi]
+
+
 # ---------------------------------------------------------------------------------------
 # identification
 
@@ -563,29 +678,35 @@ def identify_closed_loop(reference: Reference, controller: Controller,
     scale_in = np.concatenate([np.ones(3) if p == "reference" else 1.0 / g0
                                for p in design.paths])
     amp = np.tile(np.asarray(design.excitation_rms), len(design.paths))
-    zero = np.zeros((n, ni))
-    it = iter(seeds)
-    base_meas = []
+    # one batch of the unperturbed runs, then one batch per repeat of its excited runs
+    # (channel by channel: p_a, then p_b when paired), seeds in that order
+    base_errors = _run_batch(reference, controller, [params] * rep, seeds[:rep], None,
+                             design.paths, errors=True).error
+    if base_errors is None:
+        raise RuntimeError("the batch returned no errors")
+    e0 = base_errors.mean(axis=0)
+    per = 2 if design.paired else 1
     fir = np.zeros((rep, nlag, 3, ni))
-    for _ in range(rep):
-        base_meas.append(_run(reference, zero, design.paths, controller, params,
-                              next(it)).q_meas)
-    y0 = np.mean(base_meas, axis=0)
     for r in range(rep):
+        sd = seeds[rep + r * per * ni:rep + (r + 1) * per * ni]
+        chan = np.repeat(np.arange(ni), per)
+        exc = np.stack([_excitation(n, dt, design.excitation_band_hz, s) * amp[c]
+                        for s, c in zip(sd, chan, strict=True)])
+
+        def get(lo: int, hi: int, exc: np.ndarray = exc, chan: np.ndarray = chan) -> np.ndarray:
+            x = np.zeros((len(chan), hi - lo, ni))
+            x[np.arange(len(chan)), :, chan] = exc[:, lo:hi] * scale_in[chan][:, None]
+            return x
+
+        err = _run_batch(reference, controller, [params] * len(sd), sd, get, design.paths,
+                         errors=True).error
+        if err is None:
+            raise RuntimeError("the batch returned no errors")
         for i in range(ni):
-            x = zero.copy()
-            sa = next(it)
-            pa = _excitation(n, dt, design.excitation_band_hz, sa) * amp[i]
-            x[:, i] = pa * scale_in[i]
-            ya = _run(reference, x, design.paths, controller, params, sa).q_meas
-            if design.paired:
-                sb = next(it)
-                pb = _excitation(n, dt, design.excitation_band_hz, sb) * amp[i]
-                x[:, i] = pb * scale_in[i]
-                dy = ya - _run(reference, x, design.paths, controller, params, sb).q_meas
-                p = pa - pb
+            if design.paired:  # y_a - y_b = (r - y_b) - (r - y_a)
+                dy, p = err[2 * i + 1] - err[2 * i], exc[2 * i] - exc[2 * i + 1]
             else:
-                dy, p = ya - y0, pa
+                dy, p = e0 - err[i], exc[i]
             ac = _xcorr(p, p[:, None], 0, nlag - 1)[:, 0]
             ac[0] *= 1.0 + design.fir_ridge
             sol = solve_toeplitz(ac, np.column_stack([_xcorr(p, dy, k1, k2), np.ones(nlag)]))
@@ -595,7 +716,7 @@ def identify_closed_loop(reference: Reference, controller: Controller,
                           else np.zeros(3))
                 h = h + np.outer(one, (target - h.sum(axis=0)) / one.sum())
             fir[r, :, :, i] = h
-    base_errors = np.stack([reference.pos - y for y in base_meas])
+        del err
     return ClosedLoopModel(fir, k1, design.paths, scale_in, base_errors, dt, tuple(seeds))
 
 
@@ -704,8 +825,7 @@ class LearningFilter:
     bound: float
     bound_crossval: float
     rate: float
-    _fir: np.ndarray = field(repr=False)
-    _lag0: int = field(repr=False)
+    _l_trial: np.ndarray = field(repr=False)
     _m: int = field(repr=False)
     _q_trial: np.ndarray = field(repr=False)
     _snr_trial: np.ndarray = field(repr=False)
@@ -731,11 +851,10 @@ class LearningFilter:
         """
         n, m = self._n, self._m
         ew = sfft.irfft(sfft.rfft(error, n=m, axis=0) * self._snr_trial, n=m, axis=0)[:n]
-        dx = np.zeros_like(x)
-        for i in range(x.shape[1]):
-            for k in range(3):
-                full = signal.oaconvolve(ew[:, k], self._fir[:, i, k])
-                dx[:, i] += full[self._lag0:self._lag0 + n]
+        # L applied as the circular convolution on the trial grid (m >= n + the FIR's
+        # length: equal to the linear convolution with the lag-centred FIR on [0, n))
+        lw = np.einsum("fik,fk->fi", self._l_trial, sfft.rfft(ew, n=m, axis=0))
+        dx = sfft.irfft(lw, n=m, axis=0)[:n]
         xq = sfft.rfft(x + self.design.gain * dx, n=m, axis=0) * self._q_trial[:, None]
         return sfft.irfft(xq, n=m, axis=0)[:n]
 
@@ -852,9 +971,16 @@ def learning_filter(model: ClosedLoopModel, design: ILCDesign | None = None) -> 
     # SI learning filter as a lag-centred FIR of md taps
     l_si = linv * (model.input_scale * din)[None, :, None] / d[None, None, :]
     fir = np.fft.fftshift(sfft.irfft(l_si, n=md, axis=0), axes=0)
+    # on the trial grid, lag k - md // 2 of that FIR at index (k - md // 2) mod m
+    lag0 = md // 2
+    h = np.zeros((m,) + fir.shape[1:])
+    h[:md - lag0] = fir[lag0:]
+    h[m - lag0:] = fir[:lag0]
+    l_trial = sfft.rfft(h, axis=0)
+    del h
     return LearningFilter(design, freqs, g, linv, trust, unc, used, wprior, snr, q, bound, worst,
                           rate,
-                          _fir=fir, _lag0=md // 2, _m=m, _q_trial=q_trial,
+                          _l_trial=l_trial, _m=m, _q_trial=q_trial,
                           _snr_trial=snr_trial, _n=n)
 
 
@@ -1052,3 +1178,215 @@ def evaluate_ilc(result: ILCResult, controller: Controller, params: StageParams 
     return ILCEvaluation(seeds, np.array(rm), np.array(rt), base.rmse_measured,
                          base.rmse_true, np.array(sat), np.asarray(base.saturation_count),
                          np.array(div), np.asarray(base.diverged))
+
+
+
+# ---------------------------------------------------------------------------------------
+# many plants
+
+
+@dataclass(frozen=True, eq=False)
+class ILCBatchResult:
+    """What :func:`learn_and_evaluate` measured: the evaluation runs and the trials behind them.
+
+    The first five attributes are those of :class:`baselines.BatchResult`: the
+    metrics of the evaluation runs, against the original reference.
+
+    Attributes
+    ----------
+    rmse_true, rmse_measured : numpy.ndarray, shape (n_runs, 3)
+        True- and measured-pose RMSE of each evaluation run [m, rad].
+    saturation_count, probe_out_count : numpy.ndarray of int, shape (n_runs,)
+        Samples with an amplifier clipped / a probe out of range, in the evaluation run.
+    diverged : numpy.ndarray of bool, shape (n_runs,)
+    trial_rmse_measured, trial_rmse_true : numpy.ndarray, shape (n_runs, trials + 1, 3)
+        The trials of the plant a run learned on [m, rad]; row 0 is the base
+        alone; NaN for trials not run (that plant stopped learning). Nothing
+        is chosen on the true RMSE; it is recorded for the reports.
+    trials_run : numpy.ndarray of int, shape (n_runs,)
+        Learning trials that plant passed (``trials`` unless it stopped).
+    kept_trial : numpy.ndarray of int, shape (n_runs,)
+        The trial whose inputs the evaluation run plays (0: the base alone).
+    learned_on : numpy.ndarray of int, shape (n_runs,)
+        The run whose plant the feed-forward was learned on.
+    filter : LearningFilter
+        The learning filter, designed once on the design plant.
+    simulated_runs : int
+        Closed-loop runs simulated: identification, trials and evaluation.
+    """
+
+    rmse_true: np.ndarray
+    rmse_measured: np.ndarray
+    saturation_count: np.ndarray
+    probe_out_count: np.ndarray
+    diverged: np.ndarray
+    trial_rmse_measured: np.ndarray
+    trial_rmse_true: np.ndarray
+    trials_run: np.ndarray
+    kept_trial: np.ndarray
+    learned_on: np.ndarray
+    filter: LearningFilter
+    simulated_runs: int
+
+    def step_ratios(self) -> np.ndarray:
+        """Return each trial's measured RMSE over the previous one's, shape (n_runs, trials, 3)."""
+        return self.trial_rmse_measured[:, 1:] / self.trial_rmse_measured[:, :-1]
+
+
+def learning_runs(plants: Sequence[StageParams]) -> np.ndarray:
+    """Return, per run, the index of the run whose plant it learns on.
+
+    Runs that share a plant learn once, on the first run of that plant. A
+    plant without sensor noise and ADC that is another run's plant with them
+    switched off plays that plant's feed-forward: it is the same stage run
+    without the sensor (the scoreboard's noise-free runs). Any other plant
+    learns on its own.
+
+    Parameters
+    ----------
+    plants : sequence of StageParams
+
+    Returns
+    -------
+    numpy.ndarray of int64, shape (len(plants),)
+    """
+    first: dict[StageParams, int] = {}
+    for i, p in enumerate(plants):
+        first.setdefault(p, i)
+    quiet = {p.replace(sensor_noise=False, quantization=False): i for p, i in first.items()
+             if p.sensor_noise or p.quantization}
+    return np.array([quiet[p] if not (p.sensor_noise or p.quantization) and p in quiet
+                     else first[p] for p in plants], dtype=np.int64)
+
+
+def learn_and_evaluate(reference: Reference, controller: Controller,
+                       plants: Sequence[StageParams], seeds: Sequence[int], *,
+                       trials: int = 10,
+                       training_seeds: np.ndarray | Sequence[Sequence[int]],
+                       design: ILCDesign | None = None,
+                       identification_seeds: Sequence[int] | None = None,
+                       design_plant: StageParams | None = None,
+                       step_limit: float = 1.05) -> ILCBatchResult:
+    """Learn a feed-forward on every plant over ``controller``, then run it once per run.
+
+    What a practitioner does with several stages of one design: the closed
+    loop is identified and the learning filter designed once, on the design
+    plant (:func:`identify_closed_loop`, :func:`learning_filter`: 52 runs with
+    the default design); then every distinct plant runs its own trials with
+    that filter, all plants in one compiled batch per trial. On each plant,
+    learning stops at the first trial whose measured score (the mean over the
+    axes of its measured RMSE over the base trial's) exceeds ``step_limit``
+    times the previous trial's, or that diverges; that plant then keeps its
+    trial with the lowest measured score so far. A plant that passes every
+    trial keeps the last, as :func:`learn_ilc` does. Finally run ``i`` plays
+    its plant's feed-forward once with the noise seed ``seeds[i]`` (one batch).
+
+    Parameters
+    ----------
+    reference : Reference
+        The trajectory to learn.
+    controller : Controller
+        The base (any :mod:`baselines` controller, any gains).
+    plants : sequence of StageParams, length n_runs
+        Plant of each evaluation run; which runs learn together:
+        :func:`learning_runs`.
+    seeds : sequence of int, length n_runs
+        Noise seed of each evaluation run.
+    trials : int
+        Learning trials after the base trial, >= 1 (replaces ``design.trials``).
+    training_seeds : array_like of int, shape (n_runs, trials + 1)
+        Noise seeds of trials 0 … ``trials``; a plant uses the row of the run
+        it learns on. None may be in :data:`TEST_SEEDS` or in ``seeds``.
+    design : ILCDesign, optional
+        Default ``ILCDesign()``.
+    identification_seeds : sequence of int, optional
+        For :func:`identify_closed_loop` (default ``IDENTIFICATION_SEED_BASE + k``).
+    design_plant : StageParams, optional
+        Where the loop is identified and the filter designed (default the
+        plant of the first run).
+    step_limit : float
+        Largest measured score of a trial over the previous trial's before a
+        plant stops learning, >= 1. Default 1.05.
+
+    Returns
+    -------
+    ILCBatchResult
+
+    Raises
+    ------
+    ValueError
+        In one line naming the argument: lengths that differ, training seeds
+        of the wrong shape or among the test or evaluation seeds, ``trials <
+        1``, ``step_limit < 1``.
+    """
+    plants = list(plants)
+    n_runs = len(plants)
+    if n_runs < 1:
+        raise ValueError("plants must not be empty")
+    if len(seeds) != n_runs:
+        raise ValueError(f"seeds has {len(seeds)} entries for {n_runs} plants")
+    seeds = [check_int(f"seeds[{i}]", s, 0) for i, s in enumerate(seeds)]
+    trials = check_int("trials", trials, 1)
+    step_limit = check_number("step_limit", step_limit, 1.0)
+    design = (ILCDesign() if design is None else design).replace(trials=trials)
+    ts = np.asarray(training_seeds)
+    if ts.shape != (n_runs, trials + 1) or not np.issubdtype(ts.dtype, np.integer):
+        raise ValueError(f"training_seeds must be integers of shape ({n_runs}, {trials + 1}) "
+                         f"(runs x trials 0..{trials}), got shape {ts.shape}")
+    clash = sorted(set(ts.ravel().tolist()) & (set(seeds) | set(TEST_SEEDS)))
+    if clash:
+        raise ValueError(f"training_seeds contains evaluation or test noise seeds {clash[:5]}; "
+                         "ILC never learns on the seeds it is evaluated on")
+    learned_on = learning_runs(plants)
+    learners = np.unique(learned_on)
+    n_learn, n, nt = len(learners), reference.n_steps, trials + 1
+    model = identify_closed_loop(reference, controller,
+                                 plants[int(learners[0])] if design_plant is None
+                                 else design_plant, design=design, seeds=identification_seeds)
+    filt = learning_filter(model, design)
+    runs = identification_runs(design)
+    lplants = [plants[int(i)] for i in learners]
+    x = np.zeros((n_learn, n, design.n_inputs))  # the inputs of the next trial, then the kept
+    best_x = np.zeros_like(x)
+    rm, rt = np.full((n_learn, nt, 3), np.nan), np.full((n_learn, nt, 3), np.nan)
+    score = np.full((n_learn, nt), np.nan)
+    best = np.zeros(n_learn, dtype=np.int64)
+    kept = np.zeros(n_learn, dtype=np.int64)
+    passed = np.zeros(n_learn, dtype=np.int64)
+    active = np.arange(n_learn)
+    for j in range(nt):
+        res = _run_batch(reference, controller, [lplants[k] for k in active],
+                         ts[learners[active], j], _rows(x, active), design.paths,
+                         errors=j < nt - 1)
+        runs += len(active)
+        rm[active, j], rt[active, j] = res.rmse_measured, res.rmse_true
+        score[active, j] = np.mean(res.rmse_measured
+                                   / np.maximum(rm[active, 0], np.finfo(float).tiny), axis=1)
+        going = []
+        for a, k in enumerate(active):
+            if res.diverged[a] or (j > 0 and not score[k, j] <= step_limit * score[k, j - 1]):
+                kept[k] = best[k]  # stopped: the best trial so far by measured score
+                x[k] = best_x[k]
+                continue
+            passed[k] = j
+            kept[k] = j
+            if j == nt - 1:
+                continue
+            if score[k, j] < score[k, best[k]]:
+                best[k] = j
+                best_x[k] = x[k]
+            if res.error is None:
+                raise RuntimeError("the batch returned no errors")
+            x[k] = filt.update(x[k], res.error[a])
+            going.append(k)
+        del res
+        active = np.asarray(going, dtype=np.int64)
+        if not len(active):
+            break
+    del best_x
+    plant_of = np.searchsorted(learners, learned_on)
+    ev = _run_batch(reference, controller, plants, seeds, _rows(x, plant_of), design.paths)
+    runs += n_runs
+    return ILCBatchResult(ev.rmse_true, ev.rmse_measured, ev.saturation_count,
+                          ev.probe_out_count, ev.diverged, rm[plant_of], rt[plant_of],
+                          passed[plant_of], kept[plant_of], learned_on, filt, runs)

@@ -16,15 +16,17 @@ from baselines.ilc import (
     ILCDesign,
     evaluate_ilc,
     identify_closed_loop,
+    learn_and_evaluate,
     learn_ilc,
     learning_filter,
+    learning_runs,
     offset_reference,
     q_filter,
     q_response,
 )
 from ztt_env import StageParams
 from ztt_env.calibration import calibrated_reference
-from ztt_env.protocol import MOVES_BAND, random_references
+from ztt_env.protocol import BANDS_WITH_MOVES, MOVES_BAND, random_references, test_plants
 from ztt_env.references import Reference, make_reference
 
 DT = 1e-4
@@ -197,3 +199,78 @@ def test_design_round_trips_through_a_dict() -> None:
     d = ILCDesign(gain=0.3, paths=("reference",))
     assert ILCDesign(**d.to_dict()) == d
     assert d.replace(gain=0.5).gain == 0.5 and d.n_inputs == 3
+
+
+_SMALL = ILCDesign(identification_repeats=2, fir_length=256, fir_noncausal=16)
+
+
+def test_learn_and_evaluate_on_one_plant_is_learn_ilc_then_evaluate_ilc(paper_smc_ndo) -> None:
+    """The batched path runs what the one-plant path runs: same trials, same evaluation."""
+    ref = random_references("validation", [10_510], duration=0.6, **MOVES_BAND.options())[0]
+    nominal = StageParams()
+    quiet = nominal.replace(sensor_noise=False, quantization=False)
+    design = _SMALL.replace(trials=3)
+    seeds = np.tile(np.arange(70_000, 70_004), (4, 1))
+    got = learn_and_evaluate(ref, paper_smc_ndo, [nominal, nominal, nominal, quiet], [0, 1, 2, 0],
+                             trials=3, training_seeds=seeds, design=design)
+    one = learn_ilc(ref, paper_smc_ndo, nominal, design=design, seeds=range(70_000, 70_004))
+    ev = evaluate_ilc(one, paper_smc_ndo, nominal, seeds=(0, 1, 2))
+    np.testing.assert_array_equal(got.learned_on, [0, 0, 0, 0])  # one learning, 4 runs
+    np.testing.assert_array_equal(got.kept_trial, [3, 3, 3, 3])
+    for k in range(4):  # chunked batch vs one run: the same loop, summed in another order
+        np.testing.assert_allclose(got.trial_rmse_measured[k], one.rmse_measured, rtol=1e-9)
+    np.testing.assert_allclose(got.rmse_true[:3], ev.rmse_true, rtol=1e-9)
+    np.testing.assert_allclose(got.rmse_measured[:3], ev.rmse_measured, rtol=1e-9)
+    quiet_run = evaluate_ilc(one, paper_smc_ndo, quiet, seeds=(0,))
+    np.testing.assert_allclose(got.rmse_true[3], quiet_run.rmse_true[0], rtol=1e-9)
+    assert got.simulated_runs == 26 + 4 + 4 and not got.diverged.any()
+
+
+def test_each_test_plant_learns_and_stops_on_its_own_measured_error(paper_smc_ndo) -> None:
+    """Per plant: learning stops at the first measured step above the limit, keeping the best
+    trial by measured score; a plant that never stops keeps its last trial."""
+    # the very slow band: the measured error is mostly the sensor's, so with a limit of 1.0
+    # a plant stops at its first measured step up (with these seeds: three of the four)
+    ref = random_references("validation", [10_511], duration=0.6,
+                            **BANDS_WITH_MOVES[0].options())[0]
+    plants = [StageParams(), *test_plants(seeds=[1000, 1001, 1002])]
+    trials, limit = 4, 1.0
+    seeds = 7_000_000 + np.arange(len(plants) * (trials + 1)).reshape(len(plants), trials + 1)
+    res = learn_and_evaluate(ref, paper_smc_ndo, plants, [0] * len(plants), trials=trials,
+                             training_seeds=seeds, design=_SMALL, step_limit=limit)
+    np.testing.assert_array_equal(res.learned_on, np.arange(len(plants)))
+    tr = res.trial_rmse_measured
+    for k in range(len(plants)):
+        score = np.mean(tr[k] / tr[k, 0], axis=1)
+        run = res.trials_run[k]
+        if run == trials:
+            assert res.kept_trial[k] == trials and np.all(score[1:] <= limit * score[:-1])
+        else:  # stopped at trial run + 1: kept the best by measured score up to trial run
+            assert score[run + 1] > limit * score[run]
+            assert res.kept_trial[k] == int(np.argmin(score[:run + 1]))
+            assert np.all(np.isnan(tr[k, run + 2:]))
+    assert np.any(res.trials_run < trials)
+    assert np.all(res.rmse_true < 2.0 * tr[:, 0])  # sanity: nothing blew up
+
+
+def test_learning_runs_pair_noise_free_copies_with_their_plant() -> None:
+    a, b = test_plants(seeds=[1000, 1001])
+    q = StageParams.ideal()
+    plants = [a, a, b, b.replace(sensor_noise=False, quantization=False), q,
+              a.replace(sensor_noise=False, quantization=False)]
+    np.testing.assert_array_equal(learning_runs(plants), [0, 0, 2, 2, 4, 0])
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    ({"training_seeds": np.zeros((2, 3), dtype=np.int64) + 100}, "training_seeds"),
+    ({"training_seeds": np.array([[100, 101, 2], [103, 104, 105]])}, "training_seeds"),
+    ({"training_seeds": np.array([[100, 101], [7, 103]])}, "training_seeds"),
+    ({"training_seeds": np.array([[100, 101], [102, 103]]), "step_limit": 0.9}, "step_limit"),
+    ({"training_seeds": np.array([[100, 101], [102, 103]]), "trials": 0}, "trials"),
+])
+def test_learn_and_evaluate_rejects_bad_input_in_one_line(paper_smc_ndo, kwargs, name) -> None:
+    ref = make_reference("random", seed=10_503, duration=0.3)
+    kw = {"trials": 1, **kwargs}
+    with pytest.raises(ValueError, match=name) as exc:
+        learn_and_evaluate(ref, paper_smc_ndo, [StageParams()] * 2, [0, 7], design=_SMALL, **kw)
+    assert "\n" not in str(exc.value)

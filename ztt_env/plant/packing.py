@@ -134,14 +134,23 @@ def allocation_matrix(p: StageParams) -> np.ndarray:
     return (1.0 / float(p.stroke_per_volt)) * np.asarray(p.jinv) @ np.diag(p.dc_gain)
 
 
+@lru_cache(maxsize=1024)
 def _zoh_axis(omega: float, zeta: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Return the ZOH discretisation ``(Φ, Γ)`` of one axis's mode (read-only arrays).
+
+    Cached: the matrix exponential is most of the cost of packing a plant, and
+    batches pack the same plants again.
+    """
     a = np.array([[0.0, 1.0], [-omega * omega, -2.0 * zeta * omega]])
     b = np.array([[0.0], [omega * omega]])
     big = np.zeros((3, 3))
     big[:2, :2] = a * dt
     big[:2, 2:] = b * dt
     e = scipy.linalg.expm(big)
-    return e[:2, :2], e[:2, 2]
+    phi, gam = e[:2, :2].copy(), e[:2, 2].copy()
+    phi.flags.writeable = False
+    gam.flags.writeable = False
+    return phi, gam
 
 
 def pack_params(p: StageParams) -> np.ndarray:
