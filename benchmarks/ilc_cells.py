@@ -204,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
     bases: list[tuple[str, Any]] = []
     if args.gains:
         bases.append(("tuned", make_controller("smc_ndo",
-                                               gains=read_gains_file(args.gains, "smc_ndo"))))
+                                               gains=read_gains_file(args.gains, "smc_ndo")[1])))
     if args.paper or not args.gains:
         bases.append(("paper", make_controller("smc_ndo")))
     design = ILCDesign()

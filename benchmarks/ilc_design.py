@@ -153,9 +153,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", nargs="*", help="labels to run (default all)")
     ap.add_argument("--out", default="results/ilc_design.json")
     args = ap.parse_args(argv)
-    bases: list[tuple[str, dict[str, Any] | None]] = []
+    bases: list[tuple[str, Any]] = []
     if args.gains:
-        bases.append(("tuned", read_gains_file(args.gains, "smc_ndo")))
+        bases.append(("tuned", read_gains_file(args.gains, "smc_ndo")[1]))
     if args.paper or not args.gains:
         bases.append(("paper", None))
     cands = [c for c in CANDIDATES if not args.only or c[0] in args.only]

@@ -180,7 +180,6 @@ def test_compare_and_eval_are_scoreboard_aliases(tmp_path: Path,
         (["--entries", "pid,lqr"], "--entries"),
         (["--entries", "pid,,smc"], "--entries"),
         (["--gains", "no_such_gains.json"], "--gains"),
-        (["--gains", "default"], "--gains"),
         (["--entries", "pid", "--gains", "x.json"], "--gains"),
         (["--agent", "no_such_agent_dir"], "--agent"),
         (["--speeds", "fast"], "--speeds"),
@@ -242,23 +241,84 @@ def test_ilc_is_skipped_with_a_note_without_its_module(monkeypatch: pytest.Monke
 
 
 def test_ilc_training_seeds_are_never_evaluation_seeds() -> None:
-    seeds = sb.ilc_training_seeds(46, 10)
-    assert seeds.shape == (46, 10) and len(np.unique(seeds)) == seeds.size
+    seeds = sb.ilc_training_seeds(46, 10)  # trials 0 (the base alone) to 10
+    assert seeds.shape == (46, 11) and len(np.unique(seeds)) == seeds.size
     assert seeds.min() >= sb.ILC_TRAINING_SEED_BASE > max(TEST_PLANT_SEEDS)
 
 
-@pytest.mark.skipif(importlib.util.find_spec("baselines.ilc") is None,
-                    reason="baselines.ilc is not in this version")
-def test_the_ilc_entry_runs_on_the_protocol() -> None:
-    entry = sb.ilc_entry("smc_ndo", trials=2)
-    cfg = sb.ScoreboardConfig(entries=[sb.baseline_entry("smc_ndo"), entry],
+@pytest.fixture(scope="module")
+def ilc_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
+    """The default ILC entry (over the shipped tuned gains), --quick, on logo x50: its base
+    is on the board, it runs in the second process, and the run is written with its
+    figures."""
+    entry = sb.ilc_entry(quick=True)
+    cfg = sb.ScoreboardConfig(entries=[*sb.tuned_entries(["default"]), entry],
                               references=["logo"], speeds=[50.0], quick=True)
     data = sb.run_scoreboard(cfg, log=_quiet, progress=False)
+    out = tmp_path_factory.mktemp("ilc")
+    sb.write_scoreboard(data, out, figure=True)
+    return data, out
+
+
+def test_the_ilc_entry_records_its_base_gains_and_trials(ilc_run: tuple[dict, Path]) -> None:
+    data, out = ilc_run
     rec = next(e for e in data["entries"] if e["kind"] == "ilc")
-    assert rec["ilc_base"] == "smc_ndo" and rec["trials"] == 2
-    for plants in ("nominal", "test"):
-        c = _cell(data, entry.name, plants)
-        assert c["diverged"] == 0 and all(v is not None for v in c["ratio"].values())
+    assert rec["name"] == "ilc-tuned-smc_ndo" and rec["ilc_base"] == "tuned"
+    assert rec["controller"] == "smc_ndo" and rec["gains_file"] == "default"
+    assert rec["gains"] == sb.read_gains("default")["smc_ndo"]
+    assert rec["trials"] == sb.ILC_QUICK_TRIALS and rec["design"] == "quick"
+    assert (out / "ilc_logo.png").stat().st_size > 0
+    assert "ilc-tuned-smc_ndo" in data["ilc_timings_by_speed"]
+    assert set(data["ilc_timings_by_speed"]["ilc-tuned-smc_ndo"]) == {"50"}
+
+
+@pytest.mark.parametrize("plants", ["nominal", "test"])
+def test_an_ilc_cell_carries_its_trials_and_its_ratio_to_the_base(ilc_run: tuple[dict, Path],
+                                                                  plants: str) -> None:
+    data, _ = ilc_run
+    c, base = _cell(data, "ilc-tuned-smc_ndo", plants), _cell(data, "tuned-smc_ndo", plants)
+    ilc = c["ilc"]
+    assert c["diverged"] == 0 and ilc["base"] == "tuned-smc_ndo"
+    for a in AXES:
+        trials = ilc["trial_rmse_measured"][a]
+        assert len(trials) == sb.ILC_QUICK_TRIALS + 1 and all(v > 0 for v in trials)
+        # the ratio to the base is the mean over the cell's runs of the per-run ratio; with
+        # one run (nominal, --quick) it is the cells' RMSE ratio, and over the paper's
+        # SMC-NDO the ILC's ratio over the base's ratio
+        if plants == "nominal":
+            assert c["n_runs"] == 1
+            assert ilc["ratio_to_base"][a] == pytest.approx(
+                c["rmse_true"][a] / base["rmse_true"][a], rel=1e-9)
+            assert ilc["ratio_to_base"][a] == pytest.approx(c["ratio"][a] / base["ratio"][a],
+                                                            rel=1e-9)
+        assert 0 < ilc["ratio_to_base"][a] < 1.0  # logo x50: the error repeats, ILC learns it
+    assert ilc["ratio_to_base_mean"] == pytest.approx(
+        np.mean([ilc["ratio_to_base"][a] for a in AXES]))
+    assert ilc["stopped"] in range(c["n_runs"] + 1) and ilc["worst_step"] > 0
+
+
+def test_the_ilc_base_runs_when_its_row_is_not_asked_for() -> None:
+    entry = sb.ilc_entry("smc", quick=True)
+    cfg = sb.ScoreboardConfig(entries=[entry], references=["logo"], speeds=[50.0], quick=True,
+                              nominal_only=True, ilc_process=False)  # in this process
+    data = sb.run_scoreboard(cfg, log=_quiet, progress=False)
+    assert [e["name"] for e in data["entries"]] == ["ilc-smc"]
+    c = _cell(data, "ilc-smc", "nominal")
+    assert c["ilc"]["base"] == "smc (paper gains)"
+    ref = calibrated_reference("logo", speed=50.0, time_scale=sb.quick_time_scale(50.0))
+    base = simulate(ref, make_controller("smc"), StageParams(), seed=0).metrics.rmse_true * 1e6
+    for j, a in enumerate(AXES):
+        assert c["ilc"]["ratio_to_base"][a] == pytest.approx(c["rmse_true"][a] / base[j],
+                                                             rel=1e-9)
+
+
+@pytest.mark.parametrize("base", ["lqr", "Tuned", ""])
+def test_a_bad_ilc_base_is_one_error_line_and_exit_2(base: str,
+                                                     capsys: pytest.CaptureFixture) -> None:
+    assert main(["scoreboard", "--quick", "--ilc-base", base]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("ztt: error: --ilc-base"), err
+    assert all(b in err for b in sb.ILC_BASES)
 
 
 def test_parse_speeds_keeps_order_and_drops_repeats() -> None:

@@ -37,6 +37,8 @@ from ztt.experiments.calibrate import TOL, calibrate, write_calibration
 from ztt.experiments.figures import write_figures
 from ztt.experiments.report import text_report
 from ztt.experiments.scoreboard import (
+    DEFAULT_ILC_BASE,
+    ILC_BASES,
     ILC_TRIALS,
     SELECTORS,
     ScoreboardConfig,
@@ -166,6 +168,7 @@ def _cmd_scoreboard(args: argparse.Namespace) -> int:
     entries = default_entries(selectors, args.gains or [], args.agent or [], explicit=explicit,
                               ilc_base=args.ilc_base,
                               ilc_trials=ILC_TRIALS if args.ilc_trials is None else args.ilc_trials,
+                              quick=args.quick,
                               notes=notes)
     return _run_scoreboard(args, entries, notes, args.out)
 
@@ -216,10 +219,12 @@ def _add_scoreboard_parsers(sub: Any) -> None:
     p.add_argument("--agent", action="append", default=None, metavar="DIR|default",
                    help="a residual agent (a `ztt train` directory, or 'default': the shipped "
                         "one; needs the rl extra); repeat for several")
-    p.add_argument("--ilc-base", default="smc_ndo",
-                   help="base controller of the ILC entry, paper gains (default smc_ndo)")
+    p.add_argument("--ilc-base", default=DEFAULT_ILC_BASE, metavar="BASE",
+                   help=f"base of the ILC entry: {', '.join(ILC_BASES)} (tuned: SMC-NDO with "
+                        "the shipped tuned gains; the others with the paper's gains; "
+                        f"default {DEFAULT_ILC_BASE})")
     p.add_argument("--ilc-trials", type=int, default=None, metavar="N",
-                   help="learning trials per run of the ILC entry")
+                   help=f"learning trials per plant of the ILC entry (default {ILC_TRIALS})")
     _scoreboard_options(p, "results/scoreboard", "default results/scoreboard")
     p.set_defaults(func=_cmd_scoreboard)
 

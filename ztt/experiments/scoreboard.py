@@ -35,8 +35,11 @@ import importlib
 import importlib.util
 import json
 import math
+import multiprocessing
+import os
 import time
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -45,8 +48,10 @@ import numpy as np
 
 from baselines import Controller, make_controller
 from baselines.evaluate import evaluate
+from baselines.gains_file import DEFAULT_GAINS, default_gains_path
 from baselines.gains_file import read_gains as read_gains_any
 from ztt.experiments.agent_rows import check_agent_paths
+from ztt.experiments.ilc_figure import write_ilc_figures
 from ztt.experiments.scoreboard_figure import write_figure
 from ztt_env import StageParams, __version__
 from ztt_env.calibration import calibrated_reference, load_calibration
@@ -66,12 +71,14 @@ from ztt_env.references import Reference, load_reference
 __all__ = [
     "BASELINES", "KINDS", "SELECTORS", "PLANT_SETS", "QUICK_TIME_SCALE", "quick_time_scale",
     "QUICK_TEST_PLANTS",
-    "NOISE_FLOOR_RATIO", "ILC_TRIALS", "ILC_TRAINING_SEED_BASE", "TEST_PLANT_NOISE_SEED",
+    "NOISE_FLOOR_RATIO", "ILC_TRIALS", "ILC_BASES", "DEFAULT_ILC_BASE", "ILC_TRAINING_SEED_BASE",
+    "ILC_QUICK_TRIALS", "ILC_QUICK_DESIGN", "TEST_PLANT_NOISE_SEED",
     "Entry", "Runner", "RunMetrics", "ScoreboardConfig", "MissingDefaultError",
     "baseline_entry", "tuned_entries", "agent_entries", "base_entries", "tuned_comparison",
     "ilc_entry", "ilc_training_seeds",
     "read_gains", "parse_entries", "parse_speeds", "parse_references", "default_entries",
     "estimate_seconds", "plan_text", "run_scoreboard", "scoreboard_markdown", "summary_text",
+    "timing_text",
     "write_scoreboard", "run_and_report",
 ]
 
@@ -95,8 +102,19 @@ QUICK_TEST_PLANTS = 2
 NOISE_FLOOR_RATIO = 0.5
 #: Sensor-noise seed of every run on a randomised test plant.
 TEST_PLANT_NOISE_SEED = 0
-#: Default learning trials of an ILC entry.
+#: Default learning trials of an ILC entry (after its base trial).
 ILC_TRIALS = 10
+#: What ``--ilc-base`` takes: a baseline with the paper's gains, or ``tuned``: SMC-NDO
+#: with the shipped tuned gains (``--gains default``).
+ILC_BASES: tuple[str, ...] = BASELINES + ("tuned",)
+#: The ILC entry's base when ``--ilc-base`` is not given.
+DEFAULT_ILC_BASE = "tuned"
+#: ``--quick``: at most this many learning trials, and a smaller identification
+#: (:data:`ILC_QUICK_DESIGN`): a smoke run of the ILC entry, like the rest of ``--quick``.
+ILC_QUICK_TRIALS = 3
+#: ``--quick``: the fields of ``baselines.ilc.ILCDesign`` changed from its defaults.
+ILC_QUICK_DESIGN: dict[str, int] = {"identification_repeats": 2, "fir_length": 256,
+                                    "fir_noncausal": 16}
 #: First training noise seed of ILC learning; no evaluation or calibration seed is as large.
 ILC_TRAINING_SEED_BASE = 7_000_000
 #: Name of the function of :mod:`baselines.ilc` that an ILC entry calls (see :func:`ilc_entry`).
@@ -110,6 +128,12 @@ AGENT_BATCH_BYTES = 1.2e9
 _CONTROLLER_STEPS_PER_S = 8e6   # batched closed-loop plant-steps per second
 _AGENT_STEP_S = 4e-4            # one step of the vector env and the policy, any batch size
 _AGENT_LOAD_S = 6.0             # import torch and SB3, load an agent
+_ILC_IDENT_RUNS = 52            # identification runs of the default ILC design
+_ILC_QUICK_IDENT_RUNS = 26      # ... of ILC_QUICK_DESIGN
+_ILC_CASE_S = 1.0               # fit and learning filter of one reference
+_ILC_STEP_S = 1.6e-7            # one recorded closed-loop step
+_ILC_UPDATE_S = 1.5e-6          # one learning update, per sample of the trial
+_SPAWN_S = 4.0                  # start the second process, import, load the cached kernels
 
 
 class MissingDefaultError(ValueError):
@@ -131,6 +155,11 @@ class RunMetrics:
         Samples with an amplifier clipped / a probe out of its range.
     diverged : numpy.ndarray of bool, shape (n,)
         The run left the divergence guard; its RMSE is set to ``inf``.
+    trial_rmse_measured : numpy.ndarray, shape (n, trials + 1, 3), optional
+        ILC: per run, the measured-pose RMSE of each learning trial of the
+        plant it learned on [m, rad] (row 0: the base alone; NaN: not run).
+    trials_run, kept_trial : numpy.ndarray of int, shape (n,), optional
+        ILC: learning trials that plant passed, and the trial it plays.
     """
 
     rmse_true: np.ndarray
@@ -138,6 +167,9 @@ class RunMetrics:
     saturation_count: np.ndarray
     probe_out_count: np.ndarray
     diverged: np.ndarray
+    trial_rmse_measured: np.ndarray | None = None
+    trials_run: np.ndarray | None = None
+    kept_trial: np.ndarray | None = None
 
     @classmethod
     def of(cls, result: Any, n: int) -> RunMetrics:
@@ -167,13 +199,28 @@ class RunMetrics:
                              f"and ({n},)")
         rt[div] = np.inf
         rm[div] = np.inf
-        return cls(rt, rm, sat, probe, div)
+        trial = getattr(result, "trial_rmse_measured", None)
+        extra: dict[str, np.ndarray | None] = {}
+        if trial is not None:
+            trial = np.array(trial, dtype=float)
+            if trial.ndim != 3 or trial.shape[0] != n or trial.shape[2] != 3:
+                raise ValueError(f"a runner returned trial_rmse_measured of shape {trial.shape}; "
+                                 f"expected ({n}, trials + 1, 3)")
+            extra = {"trial_rmse_measured": trial}
+            for k in ("trials_run", "kept_trial"):
+                v = getattr(result, k, None)
+                extra[k] = None if v is None else np.asarray(v, dtype=np.int64).reshape(n)
+        return cls(rt, rm, sat, probe, div, **extra)
 
     def take(self, idx: slice | np.ndarray) -> RunMetrics:
         """Return the runs ``idx``."""
+        def part(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else a[idx]
+
         return RunMetrics(self.rmse_true[idx], self.rmse_measured[idx],
                           self.saturation_count[idx], self.probe_out_count[idx],
-                          self.diverged[idx])
+                          self.diverged[idx], part(self.trial_rmse_measured),
+                          part(self.trials_run), part(self.kept_trial))
 
 
 class Runner(Protocol):
@@ -210,7 +257,9 @@ class Entry:
     ilc_base : str, optional
         ILC: the base controller the feed-forward is learned over.
     trials : int, optional
-        ILC: learning trials per run.
+        ILC: learning trials per plant.
+    ilc_design : str, optional
+        ILC: ``"default"`` (``baselines.ilc.ILCDesign()``) or ``"quick"``.
     runner : Runner, optional
         How an agent or ILC entry runs; None for a gain set (run by
         :func:`baselines.evaluate.evaluate`).
@@ -227,6 +276,7 @@ class Entry:
     agent_dir: str | None = None
     ilc_base: str | None = None
     trials: int | None = None
+    ilc_design: str | None = None
     runner: Runner | None = field(default=None, compare=False, repr=False)
     batch_runs: bool = False
 
@@ -261,6 +311,7 @@ class Entry:
         if self.kind == "ilc":
             d["ilc_base"] = self.ilc_base
             d["trials"] = self.trials
+            d["design"] = self.ilc_design
         return d
 
 
@@ -465,91 +516,118 @@ def base_entries(entries: Sequence[Entry], taken: Sequence[str] = ()) -> list[En
 
 
 def ilc_training_seeds(n_runs: int, trials: int) -> np.ndarray:
-    """Training noise seeds of ILC learning: run ``i``, trial ``j``.
+    """Training noise seeds of ILC learning: run ``i``, trial ``j`` (0 = the base alone).
 
     Parameters
     ----------
     n_runs, trials : int
+        Runs, and learning trials after the base trial.
 
     Returns
     -------
-    numpy.ndarray of int64, shape (n_runs, trials)
-        ``ILC_TRAINING_SEED_BASE + i * trials + j``: distinct, and none is an
-        evaluation seed (:data:`~ztt_env.protocol.TEST_NOISE_SEEDS`, 0) or a
+    numpy.ndarray of int64, shape (n_runs, trials + 1)
+        ``ILC_TRAINING_SEED_BASE + i * (trials + 1) + j``: distinct, and none is
+        an evaluation seed (:data:`~ztt_env.protocol.TEST_NOISE_SEEDS`, 0) or a
         calibration seed.
     """
+    per = int(trials) + 1
     return (ILC_TRAINING_SEED_BASE
-            + np.arange(n_runs, dtype=np.int64)[:, None] * int(trials)
-            + np.arange(int(trials), dtype=np.int64)[None, :])
+            + np.arange(n_runs, dtype=np.int64)[:, None] * per
+            + np.arange(per, dtype=np.int64)[None, :])
 
 
 class _ILCRunner:
     """Run ILC over a base controller through ``baselines.ilc.learn_and_evaluate``."""
 
-    def __init__(self, fn: Callable[..., Any], base: Controller, trials: int) -> None:
-        self.fn, self.base, self.trials = fn, base, int(trials)
+    def __init__(self, fn: Callable[..., Any], base: Controller, trials: int,
+                 design: Any = None) -> None:
+        self.fn, self.base, self.trials, self.design = fn, base, int(trials), design
 
     def __call__(self, references: Sequence[Reference], plants: Sequence[StageParams],
-                 seeds: Sequence[int]) -> Any:
+                 seeds: Sequence[int]) -> RunMetrics:
         n = len(plants)
-        out = {k: np.zeros((n, 3)) for k in ("rmse_true", "rmse_measured")}
-        sat, probe = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
-        div = np.zeros(n, dtype=bool)
         train = ilc_training_seeds(n, self.trials)
         by_ref: dict[int, list[int]] = {}
         for i, r in enumerate(references):
             by_ref.setdefault(id(r), []).append(i)
+        parts: list[tuple[list[int], RunMetrics]] = []
         for idx in by_ref.values():
-            res = RunMetrics.of(self.fn(references[idx[0]], self.base, [plants[i] for i in idx],
-                                        [int(seeds[i]) for i in idx], trials=self.trials,
-                                        training_seeds=train[idx]), len(idx))
-            out["rmse_true"][idx] = res.rmse_true
-            out["rmse_measured"][idx] = res.rmse_measured
-            sat[idx], probe[idx], div[idx] = (res.saturation_count, res.probe_out_count,
-                                              res.diverged)
-        return RunMetrics(out["rmse_true"], out["rmse_measured"], sat, probe, div)
+            parts.append((idx, RunMetrics.of(
+                self.fn(references[idx[0]], self.base, [plants[i] for i in idx],
+                        [int(seeds[i]) for i in idx], trials=self.trials,
+                        training_seeds=train[idx],
+                        **({} if self.design is None else {"design": self.design})),
+                len(idx))))
+        if len(parts) == 1 and parts[0][0] == list(range(n)):
+            return parts[0][1]
+        out = {k: np.zeros((n, 3)) for k in ("rmse_true", "rmse_measured")}
+        trial = np.full((n, self.trials + 1, 3), np.nan)
+        ints = {k: np.zeros(n, dtype=np.int64) for k in ("sat", "probe", "run", "kept")}
+        div = np.zeros(n, dtype=bool)
+        for idx, res in parts:
+            out["rmse_true"][idx], out["rmse_measured"][idx] = res.rmse_true, res.rmse_measured
+            ints["sat"][idx], ints["probe"][idx] = res.saturation_count, res.probe_out_count
+            div[idx] = res.diverged
+            if res.trial_rmse_measured is not None:
+                trial[idx] = res.trial_rmse_measured
+            if res.trials_run is not None and res.kept_trial is not None:
+                ints["run"][idx], ints["kept"][idx] = res.trials_run, res.kept_trial
+        return RunMetrics(out["rmse_true"], out["rmse_measured"], ints["sat"], ints["probe"],
+                          div, trial, ints["run"], ints["kept"])
 
 
 def _check_ilc_args(base: str, trials: int) -> None:
-    if base not in BASELINES:
-        raise ValueError(f"--ilc-base: unknown controller {base!r}; allowed: {list(BASELINES)}")
+    if base not in ILC_BASES:
+        raise ValueError(f"--ilc-base: unknown base {base!r}; allowed: {', '.join(ILC_BASES)}")
     if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)) or trials < 1:
         raise ValueError(f"--ilc-trials: {trials!r} must be an integer >= 1")
 
 
-def ilc_entry(base: str = "smc_ndo", trials: int = ILC_TRIALS, dt: float = 1e-4) -> Entry:
-    """Return the ILC entry over ``base`` (paper gains), if :mod:`baselines.ilc` is there.
+def ilc_entry(base: str = DEFAULT_ILC_BASE, trials: int = ILC_TRIALS,
+              dt: float = 1e-4, *, quick: bool = False) -> Entry:
+    """Return the ILC entry over ``base``, if :mod:`baselines.ilc` is there.
 
     The ILC module provides::
 
         learn_and_evaluate(reference, controller, plants, seeds, *, trials,
-                           training_seeds) -> BatchResult
+                           training_seeds) -> ILCBatchResult
 
     which, for one reference and each run ``i`` (``plants[i]``, evaluation
     noise seed ``seeds[i]``), learns a feed-forward over ``controller`` in
-    ``trials`` trials on ``plants[i]`` with the noise seeds
-    ``training_seeds[i]`` (shape (n_runs, trials), from
+    ``trials`` trials after a base trial on ``plants[i]`` with the noise seeds
+    ``training_seeds[i]`` (shape (n_runs, trials + 1), from
     :func:`ilc_training_seeds`; never an evaluation seed), then runs the
     learned feed-forward once with noise seed ``seeds[i]`` and returns the
-    metrics of those runs (arrays of ``n_runs``).
+    metrics of those runs (arrays of ``n_runs``) and, per run, the measured
+    RMSE of every trial (``trial_rmse_measured``, (n_runs, trials + 1, 3)).
+    Runs that share a plant learn once (docs/ilc.md, "On many plants").
 
     Parameters
     ----------
-    base : {"pid", "smc", "smc_ndo"}
+    base : {"tuned", "pid", "smc", "smc_ndo"}
+        ``tuned``: SMC-NDO with the shipped tuned gains
+        (:func:`baselines.gains_file.default_gains_path`); a baseline name:
+        that controller with the paper's gains.
     trials : int
-        Learning trials per run, >= 1.
+        Learning trials per plant, >= 1.
     dt : float
         Sample period [s].
+    quick : bool
+        For ``--quick``: at most :data:`ILC_QUICK_TRIALS` trials and the
+        smaller identification of :data:`ILC_QUICK_DESIGN` (passed as
+        ``design=``).
 
     Returns
     -------
     Entry
-        Kind ``"ilc"``, named ``ilc-<base>``.
+        Kind ``"ilc"``, named ``ilc-<base>`` (``ilc-tuned-smc_ndo`` over the
+        tuned gains).
 
     Raises
     ------
     MissingDefaultError
-        :mod:`baselines.ilc` is not importable or lacks ``learn_and_evaluate``.
+        :mod:`baselines.ilc` is not importable or lacks ``learn_and_evaluate``,
+        or ``base`` is ``tuned`` and no tuned-gains file is shipped.
     ValueError
         An unknown base or ``trials < 1``.
     """
@@ -566,8 +644,20 @@ def ilc_entry(base: str = "smc_ndo", trials: int = ILC_TRIALS, dt: float = 1e-4)
     if not callable(fn):
         raise MissingDefaultError(f"ilc: baselines.ilc has no {ILC_FUNCTION}(); the ILC entry "
                                   "is skipped")
-    return Entry(name=f"ilc-{base}", kind="ilc", controller=base, ilc_base=base,
-                 trials=int(trials), runner=_ILCRunner(fn, make_controller(base, dt=dt), trials))
+    ctrl, gains, gains_file, name = base, None, None, f"ilc-{base}"
+    if base == "tuned":
+        if not default_gains_path().is_file():
+            raise MissingDefaultError("ilc: no tuned gains are shipped; the ILC entry over "
+                                      "them is skipped")
+        ctrl, gains_file, name = "smc_ndo", DEFAULT_GAINS, "ilc-tuned-smc_ndo"
+        gains = read_gains(DEFAULT_GAINS)["smc_ndo"]
+    design = None
+    if quick:
+        trials = min(int(trials), ILC_QUICK_TRIALS)
+        design = mod.ILCDesign(**ILC_QUICK_DESIGN)
+    return Entry(name=name, kind="ilc", controller=ctrl, gains=gains, gains_file=gains_file,
+                 ilc_base=base, trials=int(trials), ilc_design="quick" if quick else "default",
+                 runner=_ILCRunner(fn, make_controller(ctrl, gains, dt=dt), trials, design))
 
 
 # --------------------------------------------------------------------------- parsing
@@ -657,7 +747,8 @@ def parse_references(text: str, calibration: dict[str, Any] | None = None) -> li
 
 
 def default_entries(selectors: Sequence[str], gains: Sequence[str], agents: Sequence[str], *,
-                    explicit: bool, ilc_base: str = "smc_ndo", ilc_trials: int = ILC_TRIALS,
+                    explicit: bool, ilc_base: str = DEFAULT_ILC_BASE,
+                    ilc_trials: int = ILC_TRIALS, quick: bool = False,
                     notes: list[str] | None = None) -> list[Entry]:
     """Build the entries of a run.
 
@@ -672,8 +763,8 @@ def default_entries(selectors: Sequence[str], gains: Sequence[str], agents: Sequ
         (no shipped gains file, no ``rl`` extra, no ILC module) is an error,
         except ILC, which is skipped with a note; otherwise each is skipped
         with a note.
-    ilc_base, ilc_trials :
-        See :func:`ilc_entry`.
+    ilc_base, ilc_trials, quick :
+        See :func:`ilc_entry` (``quick``: the run is ``--quick``).
     notes : list, optional
         Receives one line per skipped entry.
 
@@ -713,7 +804,7 @@ def default_entries(selectors: Sequence[str], gains: Sequence[str], agents: Sequ
                 notes.append(f"agent: skipped ({exc})")
     if "ilc" in selectors:
         try:
-            out.append(ilc_entry(ilc_base, ilc_trials))
+            out.append(ilc_entry(ilc_base, ilc_trials, quick=quick))
         except MissingDefaultError as exc:
             notes.append(str(exc))
     if not out:
@@ -750,6 +841,9 @@ class ScoreboardConfig:
         Calibration file (default the packaged one).
     notes : sequence of str
         Lines recorded in the output (e.g. skipped entries).
+    ilc_process : bool
+        Run the ILC entries in a second process, beside the other entries,
+        when the machine has two cores or more (default True).
     """
 
     entries: Sequence[Entry]
@@ -761,6 +855,7 @@ class ScoreboardConfig:
     plants: Sequence[StageParams] | None = None
     calibration: str | Path | None = None
     notes: Sequence[str] = ()
+    ilc_process: bool = True
 
     def __post_init__(self) -> None:
         names = [e.name for e in self.entries]
@@ -880,7 +975,13 @@ def _agent_groups(cases: list[_Case], n_runs: int) -> list[list[int]]:
     return groups
 
 
-def _work(cfg: ScoreboardConfig, cases: list[_Case], n_runs: int) -> list[tuple[str, Any, float]]:
+def _learning_plants(plants: Sequence[StageParams]) -> int:
+    """Distinct plants an ILC entry learns on (the noise-free copies play those)."""
+    return len({p for p in plants if p.sensor_noise or p.quantization}) or len(set(plants))
+
+
+def _work(cfg: ScoreboardConfig, cases: list[_Case], n_runs: int,
+          n_learn: int | None = None) -> list[tuple[str, Any, float]]:
     """Return the units of work in order, with rough seconds: ``(kind, key, seconds)``."""
     ctrl = [e for e in cfg.entries if e.runner is None]
     n_ctrl = len(ctrl) + (0 if any(e.is_paper_smc_ndo for e in ctrl) else 1)
@@ -897,11 +998,15 @@ def _work(cfg: ScoreboardConfig, cases: list[_Case], n_runs: int) -> list[tuple[
                 replay = sum(cases[i].reference.n_steps for i in g) * n_runs
                 work.append((e.name, g, steps * _AGENT_STEP_S
                              + replay / _CONTROLLER_STEPS_PER_S))
-        else:
-            trials = (e.trials or 1) + 1
+        else:  # ILC: identification, trials per learning plant, evaluation
+            trials = e.trials or 1
+            nl = n_runs if n_learn is None else n_learn
+            ident = _ILC_QUICK_IDENT_RUNS if e.ilc_design == "quick" else _ILC_IDENT_RUNS
             for i, c in enumerate(cases):
-                work.append((e.name, [i], trials * n_runs * c.reference.n_steps
-                             / _CONTROLLER_STEPS_PER_S))
+                ns = c.reference.n_steps
+                runs = ident + nl * (trials + 1) + n_runs
+                work.append((e.name, [i], _ILC_CASE_S + runs * ns * _ILC_STEP_S
+                             + nl * trials * ns * _ILC_UPDATE_S))
     return work
 
 
@@ -910,9 +1015,19 @@ def _prepare(cfg: ScoreboardConfig) -> tuple[dict[str, Any], list[_Case], _Layou
     return cal, _cases(cfg, cal, float(StageParams().dt)), _layout(cfg)
 
 
+def _parallel(cfg: ScoreboardConfig) -> bool:
+    """Whether the ILC entries run in a second process (:func:`_start_remote`)."""
+    return bool(cfg.ilc_process and (os.cpu_count() or 1) >= 2
+                and any(e.kind == "ilc" for e in cfg.entries))
+
+
 def _estimate(cfg: ScoreboardConfig, cases: list[_Case], lay: _Layout) -> float:
     load = _AGENT_LOAD_S if any(e.kind == "agent" for e in cfg.entries) else 0.0
-    return load + sum(w[2] for w in _work(cfg, cases, len(lay.plants)))
+    work = _work(cfg, cases, len(lay.plants), _learning_plants(lay.plants))
+    ilc = {e.name for e in cfg.entries if e.kind == "ilc"}
+    mine = sum(w[2] for w in work if w[0] in ilc)
+    rest = load + sum(w[2] for w in work if w[0] not in ilc)
+    return max(rest, mine + _SPAWN_S) if _parallel(cfg) else rest + mine
 
 
 def estimate_seconds(cfg: ScoreboardConfig) -> float:
@@ -939,8 +1054,8 @@ def _plan(cfg: ScoreboardConfig, cases: list[_Case], lay: _Layout, est: float) -
             f"{', '.join(f'x{k:g}' for k in cfg.speeds)}, on {' and '.join(sets)}, each run "
             f"also noise-free: {len(lay.plants)} runs per entry, reference and speed"
             + (" [quick: numbers not comparable]" if cfg.quick else "")
-            + f"\nestimated time: about {_duration_text(est)} (rough: warm numba cache, one "
-            "core)")
+            + f"\nestimated time: about {_duration_text(est)} (rough: warm numba cache, "
+            + ("ILC in a second process)" if _parallel(cfg) else "one core)"))
 
 
 def plan_text(cfg: ScoreboardConfig) -> str:
@@ -957,8 +1072,41 @@ def _finite(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def _finite_mean(x: np.ndarray) -> np.ndarray:
+    """Mean over axis 0 of the finite entries (NaN where there is none)."""
+    ok = np.isfinite(x)
+    cnt = ok.sum(axis=0)
+    tot = np.where(ok, x, 0.0).sum(axis=0)
+    return np.divide(tot, cnt, out=np.full(tot.shape, np.nan), where=cnt > 0)
+
+
+def _ilc_fields(m: RunMetrics, base: RunMetrics | None, base_name: str, noisy: slice,
+                trials: int) -> dict[str, Any]:
+    """Return the ``"ilc"`` record of an ILC cell: its base, the ratio to it, the trials."""
+    out: dict[str, Any] = {"base": base_name, "ratio_to_base": None, "ratio_to_base_mean": None}
+    if base is not None:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = np.mean(m.rmse_true[noisy] / base.rmse_true[noisy], axis=0)
+        out["ratio_to_base"] = {a: _finite(float(x)) for a, x in zip(AXES, r, strict=True)}
+        out["ratio_to_base_mean"] = _finite(float(np.mean(r)))
+    if m.trial_rmse_measured is not None:
+        t = m.trial_rmse_measured[noisy]
+        mean = _finite_mean(t)
+        out["trial_rmse_measured"] = {a: [_finite(float(v) * _UNIT) for v in mean[:, k]]
+                                      for k, a in enumerate(AXES)}
+        with np.errstate(divide="ignore", invalid="ignore"):
+            steps = t[:, 1:] / t[:, :-1]
+        steps = steps[np.isfinite(steps)]
+        out["worst_step"] = float(steps.max()) if steps.size else None
+    if m.trials_run is not None and m.kept_trial is not None:
+        out["stopped"] = int(np.count_nonzero(m.trials_run[noisy] < trials))
+        out["kept_trial_min"] = int(np.min(m.kept_trial[noisy]))
+    return out
+
+
 def _cell(entry: Entry, case: _Case, plant_set: str, runs: tuple[slice, slice], m: RunMetrics,
-          denom: RunMetrics) -> dict[str, Any]:
+          denom: RunMetrics, base: RunMetrics | None = None,
+          base_name: str = "") -> dict[str, Any]:
     noisy, nf = runs
     rt, rm = m.rmse_true[noisy], m.rmse_measured[noisy]
     d = denom.rmse_true[noisy]
@@ -982,7 +1130,8 @@ def _cell(entry: Entry, case: _Case, plant_set: str, runs: tuple[slice, slice], 
         "probe_out": int(m.probe_out_count[noisy].sum()),
         "diverged": int(np.count_nonzero(m.diverged[noisy])),
         "diverged_noise_free": int(np.count_nonzero(m.diverged[nf])),
-    }
+    } | ({"ilc": _ilc_fields(m, base, base_name, noisy, int(entry.trials or 0))}
+         if entry.kind == "ilc" else {})
 
 
 def _scores(cells: list[dict[str, Any]], entries: Sequence[Entry],
@@ -1000,6 +1149,37 @@ def _scores(cells: list[dict[str, Any]], entries: Sequence[Entry],
                 out.append({"entry": e.name, "speed": k, "plants": ps, "score": score,
                             "references": [c["reference"] for c in cs]})
     return out
+
+
+def _run_entry(runner: Runner, references: list[Reference], plants: list[StageParams],
+               seeds: list[int]) -> tuple[RunMetrics, float]:
+    """Run every plant and seed of ``references`` through ``runner``; metrics and seconds."""
+    t0 = time.perf_counter()
+    n, k = len(plants), len(references)
+    refs = [r for r in references for _ in range(n)]
+    res = RunMetrics.of(runner(refs, plants * k, seeds * k), n * k)
+    return res, time.perf_counter() - t0
+
+
+def _start_remote(cfg: ScoreboardConfig, work: list[tuple[str, Any, float]],
+                  cases: list[_Case], lay: _Layout
+                  ) -> tuple[ProcessPoolExecutor | None, dict[tuple[str, tuple[int, ...]], Any]]:
+    """Start the ILC entries' work in a second process, beside the rest (see ``ilc_process``).
+
+    Returns the pool (None when nothing runs there) and a future per ``(entry, cases)``
+    whose result is that of :func:`_run_entry`.
+    """
+    ilc = {e.name: e for e in cfg.entries if e.kind == "ilc"}
+    mine = [(k, key) for k, key, _ in work if k in ilc]
+    others = [k for k, _, _ in work if k not in ilc]
+    if not (_parallel(cfg) and mine and others):
+        return None, {}
+    # spawn, not fork: the parent may hold threads (the progress bar) and numba's state
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+    futs = {(k, tuple(key)): pool.submit(_run_entry, ilc[k].runner,
+                                         [cases[i].reference for i in key], lay.plants,
+                                         lay.seeds) for k, key in mine}
+    return pool, futs
 
 
 def run_scoreboard(cfg: ScoreboardConfig, *, log: Callable[[str], None] = log_stderr,
@@ -1035,7 +1215,26 @@ def run_scoreboard(cfg: ScoreboardConfig, *, log: Callable[[str], None] = log_st
     if denom_i is None:  # the denominator runs even when its row is not asked for
         denom_i = len(ctrls)
         ctrls.append(make_controller("smc_ndo", dt=dt))
-    work = _work(cfg, cases, n)
+    # the base of each ILC entry runs in the same call (for its ratio to the base): the
+    # entry with that gain set if there is one, else a row of its own that is not shown
+    ilc_base: dict[str, tuple[int, str]] = {}
+    for e in cfg.entries:
+        if e.kind != "ilc":
+            continue
+        g = next((i for i, x in enumerate(ctrl_entries) if x.controller == e.controller
+                  and (dict(x.gains) if x.gains else None) == (dict(e.gains) if e.gains
+                                                                else None)), None)
+        if g is None and e.controller == "smc_ndo" and not e.gains:
+            g = denom_i
+        if g is None:
+            g = len(ctrls)
+            ctrls.append(e.make_controller(dt))
+        label = (ctrl_entries[g].name if g < len(ctrl_entries) else "smc_ndo" if g == denom_i
+                 else f"{e.controller} ({(e.gains_file or 'given') if e.gains else 'paper'} "
+                 "gains)")
+        ilc_base[e.name] = (g, label)
+    by_ctrl: dict[tuple[int, int], RunMetrics] = {}
+    work = _work(cfg, cases, n, _learning_plants(lay.plants))
     # the bar counts estimated seconds of work (run sets differ in cost by 100x)
     bar = Progress(round(sum(w[2] for w in work)), unit="s of work",
                    enabled=progress and bool(work))
@@ -1043,7 +1242,9 @@ def run_scoreboard(cfg: ScoreboardConfig, *, log: Callable[[str], None] = log_st
     denoms: dict[int, RunMetrics] = {}
     results: dict[tuple[str, int], RunMetrics] = {}
     timings: dict[str, float] = {"controllers_s": 0.0}
+    by_speed: dict[str, dict[str, float]] = {}
     complete = True
+    pool, remote = _start_remote(cfg, work, cases, lay)
     try:
         for kind, key, secs in work:
             t0 = time.perf_counter()
@@ -1056,19 +1257,27 @@ def run_scoreboard(cfg: ScoreboardConfig, *, log: Callable[[str], None] = log_st
                                    ev.diverged[g, 0])
                     if g == denom_i:
                         denoms[key] = m
+                    by_ctrl[(g, key)] = m
                     if e is not None:
                         results[(e.name, key)] = m
                 timings["controllers_s"] += time.perf_counter() - t0
                 what = f"{c.label} x{c.speed:g}"
             else:
                 e = next(x for x in cfg.entries if x.name == kind)
-                refs = [cases[i].reference for i in key for _ in range(n)]
-                res = RunMetrics.of(e.runner(refs, lay.plants * len(key), lay.seeds * len(key)),
-                                    n * len(key))
+                fut = remote.get((kind, tuple(key)))
+                if fut is not None:  # ran in the second process: its own time
+                    res, dt_s = fut.result()
+                else:
+                    res, dt_s = _run_entry(e.runner, [cases[i].reference for i in key],
+                                           lay.plants, lay.seeds)
                 for j, i in enumerate(key):
                     results[(e.name, i)] = res.take(slice(j * n, (j + 1) * n))
-                timings[f"{e.name}_s"] = timings.get(f"{e.name}_s", 0.0) + (
-                    time.perf_counter() - t0)
+                timings[f"{e.name}_s"] = timings.get(f"{e.name}_s", 0.0) + dt_s
+                if e.kind == "ilc":
+                    sp = by_speed.setdefault(e.name, {})
+                    for i in key:
+                        k = f"{cases[i].speed:g}"
+                        sp[k] = sp.get(k, 0.0) + dt_s / len(key)
                 what = f"{e.name} " + ", ".join(f"{cases[i].label} x{cases[i].speed:g}"
                                                  for i in key)
             done_s += secs
@@ -1077,6 +1286,8 @@ def run_scoreboard(cfg: ScoreboardConfig, *, log: Callable[[str], None] = log_st
         complete = False
     finally:
         bar.close()
+        if pool is not None:
+            pool.shutdown(wait=complete, cancel_futures=True)
     if not complete:
         log("interrupted: writing the cells that finished")
     cells = []
@@ -1085,8 +1296,9 @@ def run_scoreboard(cfg: ScoreboardConfig, *, log: Callable[[str], None] = log_st
             m = results.get((e.name, i))
             if m is None or i not in denoms:
                 continue
+            g, label = ilc_base.get(e.name, (-1, ""))
             for ps, runs in lay.sets.items():
-                cells.append(_cell(e, c, ps, runs, m, denoms[i]))
+                cells.append(_cell(e, c, ps, runs, m, denoms[i], by_ctrl.get((g, i)), label))
     speeds = sorted({c.speed for c in cases})
     timings["total_s"] = time.perf_counter() - t_start
     timings["estimate_s"] = est
@@ -1112,6 +1324,7 @@ def run_scoreboard(cfg: ScoreboardConfig, *, log: Callable[[str], None] = log_st
         "scores": _scores(cells, cfg.entries, speeds),
         "notes": list(cfg.notes),
         "timings": timings,
+        "ilc_timings_by_speed": by_speed,
     }
 
 
@@ -1210,7 +1423,9 @@ def scoreboard_markdown(data: dict[str, Any]) -> str:
     for e in data["entries"]:
         src = e.get("agent_dir") or e.get("gains_file") or ""
         if e["kind"] == "ilc":
-            src = f"{e['trials']} trials over {e['ilc_base']}"
+            src = (f"{e['trials']} trials over {e['ilc_base']}"
+                   + (f" (gains {e['gains_file']})" if e.get("gains_file") else "")
+                   + (f", {e['design']} design" if e.get("design") == "quick" else ""))
         lines.append(f"| {e['name']} | {e['kind']} | {e['controller']} | "
                      f"{'paper' if e['gains'] is None else 'tuned'} | {src} |")
     if data["notes"]:
@@ -1229,17 +1444,32 @@ def scoreboard_markdown(data: dict[str, Any]) -> str:
                      f"{_ax3(c['rmse_measured'])} | {_ax3(c['rmse_true_noise_free'])} | "
                      f"{_ax3(c['ratio'], _r)} | {c['saturated']} | {c['probe_out']} | "
                      f"{c['diverged']} |")
-    t = data["timings"]
-    lines += ["", f"Wall time {t['total_s']:.1f} s (estimated {t['estimate_s']:.0f} s); "
-              f"controllers {t['controllers_s']:.1f} s"
-              + "".join(f"; {k[:-2]} {v:.1f} s" for k, v in t.items()
-                        if k not in ("total_s", "estimate_s", "controllers_s")) + ".", ""]
+    lines += ["", timing_text(data), ""]
     return "\n".join(lines)
+
+
+def timing_text(data: dict[str, Any]) -> str:
+    """Return the wall time of a run and its parts in one line (ILC entries per speed)."""
+    t = data["timings"]
+    by_speed = data.get("ilc_timings_by_speed", {})
+    parts = [f"controllers {t['controllers_s']:.1f} s"]
+    for k, v in t.items():
+        if k in ("total_s", "estimate_s", "controllers_s"):
+            continue
+        name = k[:-2]
+        sp = by_speed.get(name)
+        parts.append(f"{name} {v:.1f} s" + (" (" + ", ".join(
+            f"×{x} {y:.1f} s" for x, y in sp.items()) + ")" if sp else ""))
+    return (f"Wall time {t['total_s']:.1f} s (estimated {t['estimate_s']:.0f} s): "
+            + "; ".join(parts) + ".")
 
 
 def write_scoreboard(data: dict[str, Any], out_dir: str | Path,
                      figure: bool = True) -> list[Path]:
-    """Write ``scoreboard.json``, ``scoreboard.md`` and (``figure``) ``scoreboard.png``.
+    """Write ``scoreboard.json``, ``scoreboard.md`` and (``figure``) the figures.
+
+    The figures are ``scoreboard.png`` and, for an ILC entry, one
+    ``ilc_<reference>.png`` per reference (:mod:`ztt.experiments.ilc_figure`).
 
     Parameters
     ----------
@@ -1262,6 +1492,7 @@ def write_scoreboard(data: dict[str, Any], out_dir: str | Path,
     files = [out / "scoreboard.json", out / "scoreboard.md"]
     if figure:
         files.append(write_figure(data, out / "scoreboard.png"))
+        files += write_ilc_figures(data, out)
     return files
 
 
@@ -1290,6 +1521,7 @@ def run_and_report(cfg: ScoreboardConfig, out_dir: str | Path, *, figure: bool =
     print(("QUICK RUN (numbers not comparable)\n\n" if cfg.quick else "")
           + ("INCOMPLETE (interrupted)\n\n" if not data["complete"] else "")
           + summary_text(data))
+    print(timing_text(data))
     print(f"wrote {', '.join(p.name for p in files)} under {out_dir}/ "
           f"({data['timings']['total_s']:.1f} s)")
     return bool(data["complete"])
