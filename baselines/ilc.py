@@ -33,6 +33,12 @@ sees the stage only through the measured pose, as an experimenter would:
    seeds 0–4 (those only evaluate the learned feed-forward,
    :func:`evaluate_ilc`).
 
+On several plants of one design (:func:`learn_and_evaluate`, the scoreboard's
+ILC row) the loop is identified and the filter designed once, on the design
+plant; every plant then runs its own trials with it, all plants in one
+compiled batch per trial, each stopping at its first measured step above
+1.05 times the previous trial.
+
 Monotone convergence (Norrlöf and Gunnarsson 2002, Bristow et al. 2006):
 the linearised trial-to-trial error map ``e_{j+1} − e_∞ = Q (I − α G L W)
 (e_j − e_∞)`` is a contraction in the ℓ2 norm when ``sup_ω σ̄(Q (I − α G L
@@ -111,6 +117,9 @@ _EXCITATION_SALT = 0x11C
 #: Reach (smallest singular value of ``G L``) from which a path set counts as covering
 #: every axis (the regularised inverse gives 0.999 where the model is well conditioned).
 _FULL_REACH = 0.9
+#: Threads of the learning update's FFTs (one per input or axis column, so the result is
+#: the same for any number): every core.
+_FFT_WORKERS = -1
 
 
 @dataclass(frozen=True)
@@ -849,14 +858,16 @@ class LearningFilter:
         -------
         numpy.ndarray, shape (n_steps, n_in)
         """
-        n, m = self._n, self._m
-        ew = sfft.irfft(sfft.rfft(error, n=m, axis=0) * self._snr_trial, n=m, axis=0)[:n]
+        n, m, w = self._n, self._m, _FFT_WORKERS
+        ew = sfft.irfft(sfft.rfft(error, n=m, axis=0, workers=w) * self._snr_trial, n=m, axis=0,
+                        workers=w)[:n]
         # L applied as the circular convolution on the trial grid (m >= n + the FIR's
         # length: equal to the linear convolution with the lag-centred FIR on [0, n))
-        lw = np.einsum("fik,fk->fi", self._l_trial, sfft.rfft(ew, n=m, axis=0))
-        dx = sfft.irfft(lw, n=m, axis=0)[:n]
-        xq = sfft.rfft(x + self.design.gain * dx, n=m, axis=0) * self._q_trial[:, None]
-        return sfft.irfft(xq, n=m, axis=0)[:n]
+        lw = np.einsum("fik,fk->fi", self._l_trial, sfft.rfft(ew, n=m, axis=0, workers=w))
+        dx = sfft.irfft(lw, n=m, axis=0, workers=w)[:n]
+        xq = (sfft.rfft(x + self.design.gain * dx, n=m, axis=0, workers=w)
+              * self._q_trial[:, None])
+        return sfft.irfft(xq, n=m, axis=0, workers=w)[:n]
 
 
 def _contraction(q: np.ndarray, gain: float, g: np.ndarray, inv: np.ndarray,
