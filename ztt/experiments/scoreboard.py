@@ -1444,6 +1444,25 @@ def scoreboard_markdown(data: dict[str, Any]) -> str:
                      f"{_ax3(c['rmse_measured'])} | {_ax3(c['rmse_true_noise_free'])} | "
                      f"{_ax3(c['ratio'], _r)} | {c['saturated']} | {c['probe_out']} | "
                      f"{c['diverged']} |")
+    ilc = [c for c in data["cells"] if c.get("ilc")]
+    if ilc:
+        lines += ["", "## ILC", "",
+                  "Per ILC cell: its base, the true-pose RMSE ratio to the base on the same "
+                  "runs (Z, θx, θy; mean), the measured-pose RMSE of the first and last trial "
+                  "(µm, µrad), the worst trial-to-trial step and the runs whose plant stopped "
+                  "learning at the 1.05 guard.", "",
+                  "| entry | reference | speed | plants | base | ratio to base | mean | "
+                  "measured, trial 0 | measured, last trial | worst step | stopped |",
+                  "|---|---|---|---|---|---|---:|---|---|---:|---:|"]
+        for c in ilc:
+            r = c["ilc"]
+            tr = r.get("trial_rmse_measured")
+            first = None if tr is None else {a: tr[a][0] for a in AXES}
+            last = None if tr is None else {a: tr[a][-1] for a in AXES}
+            lines.append(f"| {c['entry']} | {c['reference']} | ×{c['speed']:g} | "
+                         f"{c['plants']} | {r['base']} | {_ax3(r['ratio_to_base'], _r)} | "
+                         f"{_r(r['ratio_to_base_mean'])} | {_ax3(first)} | {_ax3(last)} | "
+                         f"{_r(r.get('worst_step'))} | {r.get('stopped', '—')} |")
     lines += ["", timing_text(data), ""]
     return "\n".join(lines)
 
