@@ -45,6 +45,7 @@ from ztt.experiments.report import text_report
 from ztt.experiments.scoreboard import (
     DEFAULT_ILC_BASE,
     ILC_BASES,
+    ILC_SPEEDS,
     ILC_TRIALS,
     SELECTORS,
     ScoreboardConfig,
@@ -188,12 +189,16 @@ def _cmd_scoreboard(args: argparse.Namespace) -> int:
     with in_flag("--entries"):
         selectors = parse_entries(args.entries) if explicit else list(SELECTORS)
     notes: list[str] = []
+    ilc_speeds = None
+    if args.ilc_speeds != "all":
+        with in_flag("--ilc-speeds"):
+            ilc_speeds = parse_speeds(args.ilc_speeds)
     with in_flag("--entries"):  # the library's messages name --gains, --agent and --ilc-*
         entries = default_entries(selectors, args.gains or [], args.agent or [],
                                   explicit=explicit, ilc_base=args.ilc_base,
                                   ilc_trials=(ILC_TRIALS if args.ilc_trials is None
                                               else args.ilc_trials), quick=args.quick,
-                                  notes=notes)
+                                  ilc_speeds=ilc_speeds, notes=notes)
     return _run_scoreboard(args, entries, notes, args.out)
 
 
@@ -251,6 +256,12 @@ def _add_scoreboard_parsers(sub: Any) -> None:
                    help=f"base of the ILC entry: {', '.join(ILC_BASES)} (tuned: SMC-NDO with "
                         "the shipped tuned gains; the others with the paper's gains; "
                         f"default {DEFAULT_ILC_BASE})")
+    p.add_argument("--ilc-speeds", default=",".join(f"{k:g}" for k in ILC_SPEEDS),
+                   metavar="K,...|all",
+                   help="speeds the ILC entry learns at (default "
+                        f"{','.join(f'{k:g}' for k in ILC_SPEEDS)}: at x1 it stays at the "
+                        "sensor-noise floor of the tuned base and takes most of the time; "
+                        "'all': every speed of --speeds)")
     p.add_argument("--ilc-trials", type=int_arg(lo=1), default=None, metavar="N",
                    help=f"learning trials per plant of the ILC entry (default {ILC_TRIALS})")
     _scoreboard_options(p, "results/scoreboard", "default results/scoreboard")

@@ -71,7 +71,8 @@ from ztt_env.references import Reference, load_reference
 __all__ = [
     "BASELINES", "KINDS", "SELECTORS", "PLANT_SETS", "QUICK_TIME_SCALE", "quick_time_scale",
     "QUICK_TEST_PLANTS",
-    "NOISE_FLOOR_RATIO", "ILC_TRIALS", "ILC_BASES", "DEFAULT_ILC_BASE", "ILC_TRAINING_SEED_BASE",
+    "NOISE_FLOOR_RATIO", "ILC_TRIALS", "ILC_SPEEDS", "ILC_BASES", "DEFAULT_ILC_BASE",
+    "ILC_TRAINING_SEED_BASE",
     "ILC_QUICK_TRIALS", "ILC_QUICK_DESIGN", "TEST_PLANT_NOISE_SEED",
     "Entry", "Runner", "RunMetrics", "ScoreboardConfig", "MissingDefaultError",
     "baseline_entry", "tuned_entries", "agent_entries", "base_entries", "tuned_comparison",
@@ -105,6 +106,10 @@ NOISE_FLOOR_RATIO = 0.5
 TEST_PLANT_NOISE_SEED = 0
 #: Default learning trials of an ILC entry (after its base trial).
 ILC_TRIALS = 10
+#: Speeds an ILC entry learns at unless ``--ilc-speeds`` says otherwise: not ×1, where
+#: ILC leaves the tuned base's error at the sensor-noise floor (0.996-1.000 of it, nominal
+#: and test plants; ``--ilc-speeds 1``) and costs most (the longest curves).
+ILC_SPEEDS: tuple[float, ...] = (5.0, 20.0, 50.0)
 #: What ``--ilc-base`` takes: a baseline with the paper's gains, or ``tuned``: SMC-NDO
 #: with the shipped tuned gains (``--gains default``).
 ILC_BASES: tuple[str, ...] = BASELINES + ("tuned",)
@@ -261,6 +266,8 @@ class Entry:
         ILC: learning trials per plant.
     ilc_design : str, optional
         ILC: ``"default"`` (``baselines.ilc.ILCDesign()``) or ``"quick"``.
+    speeds : tuple of float, optional
+        The speeds the entry runs at (None: every speed of the run).
     runner : Runner, optional
         How an agent or ILC entry runs; None for a gain set (run by
         :func:`baselines.evaluate.evaluate`).
@@ -282,6 +289,7 @@ class Entry:
     ilc_base: str | None = None
     trials: int | None = None
     ilc_design: str | None = None
+    speeds: tuple[float, ...] | None = None
     runner: Runner | None = field(default=None, compare=False, repr=False)
     batch_runs: bool = False
     policy: Mapping[str, Any] | None = None
@@ -320,7 +328,13 @@ class Entry:
             d["ilc_base"] = self.ilc_base
             d["trials"] = self.trials
             d["design"] = self.ilc_design
+        if self.speeds is not None:
+            d["speeds"] = [float(k) for k in self.speeds]
         return d
+
+    def runs_at(self, speed: float) -> bool:
+        """Whether the entry runs at ``speed`` (an ILC entry: its :attr:`speeds`; else all)."""
+        return self.speeds is None or any(abs(float(speed) - k) < 1e-9 for k in self.speeds)
 
 
 def baseline_entry(name: str) -> Entry:
@@ -687,7 +701,8 @@ def _check_ilc_args(base: str, trials: int) -> None:
 
 
 def ilc_entry(base: str = DEFAULT_ILC_BASE, trials: int = ILC_TRIALS,
-              dt: float = 1e-4, *, quick: bool = False) -> Entry:
+              dt: float = 1e-4, *, quick: bool = False,
+              speeds: Sequence[float] | None = ILC_SPEEDS) -> Entry:
     """Return the ILC entry over ``base``, if :mod:`baselines.ilc` is there.
 
     The ILC module provides::
@@ -719,6 +734,9 @@ def ilc_entry(base: str = DEFAULT_ILC_BASE, trials: int = ILC_TRIALS,
         For ``--quick``: at most :data:`ILC_QUICK_TRIALS` trials and the
         smaller identification of :data:`ILC_QUICK_DESIGN` (passed as
         ``design=``).
+    speeds : sequence of float or None
+        The speeds the entry learns and is reported at (default
+        :data:`ILC_SPEEDS`; None: every speed of the run).
 
     Returns
     -------
@@ -760,6 +778,7 @@ def ilc_entry(base: str = DEFAULT_ILC_BASE, trials: int = ILC_TRIALS,
         design = mod.ILCDesign(**ILC_QUICK_DESIGN)
     return Entry(name=name, kind="ilc", controller=ctrl, gains=gains, gains_file=gains_file,
                  ilc_base=base, trials=int(trials), ilc_design="quick" if quick else "default",
+                 speeds=None if speeds is None else tuple(float(k) for k in speeds),
                  runner=_ILCRunner(fn, make_controller(ctrl, gains, dt=dt), trials, design))
 
 
@@ -853,6 +872,7 @@ def parse_references(text: str, calibration: dict[str, Any] | None = None) -> li
 def default_entries(selectors: Sequence[str], gains: Sequence[str], agents: Sequence[str], *,
                     explicit: bool, ilc_base: str = DEFAULT_ILC_BASE,
                     ilc_trials: int = ILC_TRIALS, quick: bool = False,
+                    ilc_speeds: Sequence[float] | None = ILC_SPEEDS,
                     notes: list[str] | None = None) -> list[Entry]:
     """Build the entries of a run.
 
@@ -867,8 +887,9 @@ def default_entries(selectors: Sequence[str], gains: Sequence[str], agents: Sequ
         (no shipped gains file, no ``rl`` extra, no ILC module) is an error,
         except ILC, which is skipped with a note; otherwise each is skipped
         with a note.
-    ilc_base, ilc_trials, quick :
-        See :func:`ilc_entry` (``quick``: the run is ``--quick``).
+    ilc_base, ilc_trials, quick, ilc_speeds :
+        See :func:`ilc_entry` (``quick``: the run is ``--quick``; ``ilc_speeds``:
+        the speeds the ILC entry runs at, None: every speed of the run).
     notes : list, optional
         Receives one line per skipped entry.
 
@@ -908,7 +929,7 @@ def default_entries(selectors: Sequence[str], gains: Sequence[str], agents: Sequ
                 notes.append(f"agent: skipped ({exc})")
     if "ilc" in selectors:
         try:
-            out.append(ilc_entry(ilc_base, ilc_trials, quick=quick))
+            out.append(ilc_entry(ilc_base, ilc_trials, quick=quick, speeds=ilc_speeds))
         except MissingDefaultError as exc:
             notes.append(str(exc))
     if not out:
@@ -1107,6 +1128,8 @@ def _work(cfg: ScoreboardConfig, cases: list[_Case], n_runs: int,
             nl = n_runs if n_learn is None else n_learn
             ident = _ILC_QUICK_IDENT_RUNS if e.ilc_design == "quick" else _ILC_IDENT_RUNS
             for i, c in enumerate(cases):
+                if not e.runs_at(c.speed):
+                    continue
                 ns = c.reference.n_steps
                 runs = ident + nl * (trials + 1) + n_runs
                 work.append((e.name, [i], _ILC_CASE_S + runs * ns * _ILC_STEP_S
