@@ -107,7 +107,7 @@ TEST_PLANT_NOISE_SEED = 0
 #: Default learning trials of an ILC entry (after its base trial).
 ILC_TRIALS = 10
 #: Speeds an ILC entry learns at unless ``--ilc-speeds`` says otherwise: not ×1, where
-#: ILC leaves the tuned base's error at the sensor-noise floor (0.996-1.000 of it, nominal
+#: ILC leaves the tuned base's error at the sensor-noise floor (0.994-1.000 of it, nominal
 #: and test plants; ``--ilc-speeds 1``) and costs most (the longest curves).
 ILC_SPEEDS: tuple[float, ...] = (5.0, 20.0, 50.0)
 #: What ``--ilc-base`` takes: a baseline with the paper's gains, or ``tuned``: SMC-NDO
