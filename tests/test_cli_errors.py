@@ -82,7 +82,7 @@ CASES = [
      "--speeds: '0' is not allowed; allowed: numbers in [1, 100] (×k divides the "
      "calibrated reference's duration by k)"),
     (["scoreboard", "--ilc-base", "x"],
-     "--ilc-base: 'x' is not allowed; allowed: pid, smc, smc_ndo"),
+     "--ilc-base: 'x' is not allowed; allowed: pid, smc, smc_ndo, tuned"),
     (["scoreboard", "--ilc-trials", "0"],
      "--ilc-trials: 0 is not allowed; allowed: an integer >= 1"),
     (["scoreboard", "--references", "x"],
@@ -146,7 +146,6 @@ def test_reference_options_bad_value(tmp_path: Path, capsys: pytest.CaptureFixtu
     (["--timesteps", "1000"], "--timesteps"), (["--n-envs", "4"], "--n-envs"),
     (["--features", "reference"], "--features"), (["--init", "zero"], "--init"),
     (["--val-every", "10"], "--val-every"), (["--resume"], "--resume"),
-    (["--no-progress"], "--no-progress"),
 ])
 @pytest.mark.parametrize("algo", [[], ["--algo", "linear"]])
 def test_linear_refuses_rl_only_flags(tmp_path: Path, capsys: pytest.CaptureFixture[str],

@@ -99,7 +99,7 @@ def test_train_and_compare_take_gains_default_and_refuse_a_bad_file(tmp_path, ca
         assert "\n" not in err
     assert main(["compare", "--gains", "default", "--controller", "pid",
                  "--out", str(tmp_path / "c")]) == 2
-    assert "--gains 'default' has no 'pid' gains" in capsys.readouterr().err
+    assert "--gains: 'default' has no gains for 'pid'" in capsys.readouterr().err
 
 
 @pytest.mark.slow

@@ -161,7 +161,10 @@ def test_compare_and_eval_are_scoreboard_aliases(tmp_path: Path,
     data = json.loads((out / "scoreboard.json").read_text())
     entries = {e["name"]: e for e in data["entries"]}
     agent = next(e for e in entries.values() if e["kind"] == "agent")
-    assert agent["agent_dir"] == "default" and agent["controller"] in entries  # and its base
+    assert agent["agent_dir"] == "default"
+    # and its base, with the agent's gains (the shipped agent's: the shipped tuned gains)
+    assert any(e["kind"] in ("baseline", "tuned") and e["controller"] == agent["controller"]
+               and e["gains"] == agent["gains"] for e in entries.values())
     # the agent's nominal run is agents.rollout.simulate_agent's, on the same noise (within the
     # float32 policy's rounding, which differs with the batch size; the loop carries it on)
     from agents.rollout import simulate_agent

@@ -267,8 +267,8 @@ def test_cli_tune_writes_bench_gains(tmp_path, capsys):
     assert main(["tune", "smc_ndo", "--n-trials", "6", "--batch", "3", *TINY,
                  "--out", str(out)]) == 0
     meta = json.loads((out / "gains.json").read_text())["study"]
-    gains = read_gains_file(out / "gains.json", "smc_ndo")[1].to_dict()
-    assert gains == meta["gains"] and SMCNDOGains(**gains)  # the ztt bench --gains format
+    name, gains = read_gains_file(out / "gains.json")  # the ztt bench --gains format
+    assert name == "smc_ndo" and gains == SMCNDOGains.from_dict(meta["gains"])
     assert meta["scores"]["paper_train"] == pytest.approx(1.0, abs=1e-12)
     assert meta["n_trials_counted"] == 6 and (out / "study.md").is_file()
     # a rerun with more trials resumes the same study
