@@ -14,14 +14,33 @@ per axis Z, θx, θy; normalised by :mod:`ztt_env.loop.features`):
 
 The layout is the same for every base controller, so one env id has one
 observation space; only the lookahead's length changes it
-(:func:`obs_dim`). The packed task layout that the compiled step reads has
-its slots named here too (``L_*``).
+(:func:`obs_dim`).
+
+The packed arrays of the task that the compiled step
+(:mod:`ztt_env.envs.task_kernel`) reads and writes have their slots named here
+too, as the loop names its own (``C_*``, ``S_*``, ``A_*`` of
+:mod:`ztt_env.loop.kernels`):
+
+| array | shape | slots |
+|---|---|---|
+| ``settings`` | (CFG_LOOKAHEAD + n_lookahead,) float | ``CFG_*`` (scale, weights, ...) |
+| ``bank`` | (3, T, n_rows, 3) float | ``BANK_POS``, ``BANK_VEL``, ``BANK_ACC`` |
+| ``bank_meta`` | (2, n_rows) int64 | ``ROW_LEN``, ``ROW_START`` |
+| ``member`` | (2, n) int64 | ``M_ROW``, ``M_SAMPLE`` |
+| ``episode`` | (n, N_EPISODE) float | ``E_*``: previous action, episode sums, count, return |
+| ``out`` | (n, N_OUT) float | ``O_*``: reward, the window's RMS errors |
+| ``flags`` | (n, 2) bool | ``FL_TERMINATED``, ``FL_TRUNCATED`` |
 """
 
 from __future__ import annotations
 
 __all__ = ["OBS_ERROR", "OBS_VEL", "OBS_UBASE", "OBS_DHAT", "OBS_LOOKAHEAD", "obs_dim",
-           "lookahead_entry", "prev_action_entry", "L_DECIM", "L_REWARD_TRUE", "L_LOOKAHEAD"]
+           "lookahead_entry", "prev_action_entry",
+           "CFG_SCALE", "CFG_WEIGHTS", "CFG_ACTION_PENALTY", "CFG_BOUND", "CFG_DECIM",
+           "CFG_REWARD_TRUE", "CFG_LOOKAHEAD", "BANK_POS", "BANK_VEL", "BANK_ACC", "ROW_LEN",
+           "ROW_START", "M_ROW", "M_SAMPLE", "E_ACTION", "E_SSE_TRUE", "E_SSE_MEAS",
+           "E_COUNT", "E_RETURN", "N_EPISODE", "O_REWARD", "O_RMS_TRUE", "O_RMS_MEAS", "N_OUT",
+           "FL_TERMINATED", "FL_TRUNCATED"]
 
 OBS_ERROR = 0
 OBS_VEL = 3
@@ -29,11 +48,38 @@ OBS_UBASE = 6
 OBS_DHAT = 9
 OBS_LOOKAHEAD = 12
 
-# slots of the task's packed layout array (int64): decimation, reward on the true pose,
-# then the lookahead offsets [plant samples]
-L_DECIM = 0
-L_REWARD_TRUE = 1
-L_LOOKAHEAD = 2
+# the task's settings (float64, fixed at construction); integers are stored exactly,
+# as the loop stores its law's code in the packed controller row
+CFG_SCALE = 0  # 3: residual scale [effort units per unit action]
+CFG_WEIGHTS = 3  # 3: reward weights, normalised to sum 1
+CFG_ACTION_PENALTY = 6  # weight of the squared action in the reward
+CFG_BOUND = 7  # true-pose error that terminates an episode [m or rad]
+CFG_DECIM = 8  # plant samples per agent step
+CFG_REWARD_TRUE = 9  # 1: reward on the true pose, 0: on the measured one
+CFG_LOOKAHEAD = 10  # n_lookahead: lookahead offsets [plant samples]
+
+# the reference bank (float64, sample-major) and its rows' lengths and metric starts (int64)
+(BANK_POS, BANK_VEL, BANK_ACC) = range(3)
+(ROW_LEN, ROW_START) = range(2)
+
+# each member's bank row and current plant sample (int64)
+(M_ROW, M_SAMPLE) = range(2)
+
+# each member's episode (float64): the last clipped action, then accumulators over the
+# agent steps that began on the reference proper
+E_ACTION = 0  # 3: the last clipped action
+E_SSE_TRUE = 3  # 3: sum of squared true-pose errors [m², rad²]
+E_SSE_MEAS = 6  # 3: sum of squared measured-pose errors
+E_COUNT = 9  # plant samples in those sums
+E_RETURN = 10  # sum of the rewards
+N_EPISODE = 11
+
+# the step's results (float64), and its flags (bool)
+O_REWARD = 0
+O_RMS_TRUE = 1  # 3: the window's RMS true-pose error [m, rad]
+O_RMS_MEAS = 4  # 3: the window's RMS measured-pose error
+N_OUT = 7
+(FL_TERMINATED, FL_TRUNCATED) = range(2)
 
 
 def obs_dim(n_lookahead: int) -> int:

@@ -25,7 +25,30 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from ztt_env.envs.defaults import default_error_bound, default_residual_scale
-from ztt_env.envs.layout import L_DECIM, L_LOOKAHEAD, L_REWARD_TRUE, obs_dim
+from ztt_env.envs.layout import (
+    CFG_ACTION_PENALTY,
+    CFG_BOUND,
+    CFG_DECIM,
+    CFG_LOOKAHEAD,
+    CFG_REWARD_TRUE,
+    CFG_SCALE,
+    CFG_WEIGHTS,
+    E_COUNT,
+    E_RETURN,
+    E_SSE_MEAS,
+    E_SSE_TRUE,
+    FL_TERMINATED,
+    FL_TRUNCATED,
+    M_ROW,
+    M_SAMPLE,
+    N_EPISODE,
+    N_OUT,
+    O_REWARD,
+    O_RMS_TRUE,
+    ROW_LEN,
+    ROW_START,
+    obs_dim,
+)
 from ztt_env.envs.task_kernel import (
     EFFORT_SCALE,
     ERROR_SCALE,
@@ -303,31 +326,33 @@ class StageTask:
         n_la, spacing = config.lookahead
         self.la_offsets = (np.arange(1, n_la + 1) * spacing * self.decim).astype(np.int64)
         self.obs_dim = obs_dim(n_la)
-        self.prev_action = np.zeros((self.n, 3))
         self.noise_seed = np.zeros(self.n, dtype=np.int64)  # ``simulate(seed=...)`` equivalent
-        self.residual = np.zeros((self.n, 1, 3))
-        # episode accumulators: SSE true (0:3) and measured (3:6), count (6), return (7)
-        self.ep = np.zeros((self.n, 8))
+        #: Each member's episode (slots ``E_*`` of :mod:`ztt_env.envs.layout`): the last
+        #: clipped action and the sums over the agent steps on the reference proper.
+        self.episode = np.zeros((self.n, N_EPISODE))
         self.ep_terminated = np.zeros(self.n, dtype=bool)
-        self._layout = np.zeros(L_LOOKAHEAD + n_la, dtype=np.int64)  # the step's settings
-        self._layout[L_DECIM] = self.decim
-        self._layout[L_REWARD_TRUE] = int(config.reward_pose == "true")
-        self._layout[L_LOOKAHEAD:] = self.la_offsets
+        # the step's settings (slots CFG_*), fixed from here on
+        self.settings = np.zeros(CFG_LOOKAHEAD + n_la)
+        self.settings[CFG_SCALE:CFG_SCALE + 3] = self.scale
+        self.settings[CFG_WEIGHTS:CFG_WEIGHTS + 3] = self.weights
+        self.settings[CFG_ACTION_PENALTY] = float(config.action_penalty)
+        self.settings[CFG_BOUND] = float(config.error_bound)
+        self.settings[CFG_DECIM] = self.decim
+        self.settings[CFG_REWARD_TRUE] = float(config.reward_pose == "true")
+        self.settings[CFG_LOOKAHEAD:] = self.la_offsets
         self._st = tuple(self.batch.st)  # the plant-state arrays (updated in place)
-        self._cfg = np.concatenate([self.scale, self.weights,
-                                    [float(config.action_penalty), float(config.error_bound)]])
 
     # ------------------------------------------------- views of the kernel's arrays
     # (properties, not attributes: a view would come back as a copy from a pickle)
     @property
     def ref_idx(self) -> np.ndarray:
         """Each member's bank row, shape (n,), int64 (a view)."""
-        return self.member[0]
+        return self.member[M_ROW]
 
     @property
     def k(self) -> np.ndarray:
         """Each member's current plant sample, shape (n,), int64 (a view)."""
-        return self.member[1]
+        return self.member[M_SAMPLE]
 
     @property
     def bank_pos(self) -> np.ndarray:
@@ -347,12 +372,12 @@ class StageTask:
     @property
     def bank_len(self) -> np.ndarray:
         """Length of each bank row [samples], (n_rows,) (a view)."""
-        return self.bank_meta[0]
+        return self.bank_meta[ROW_LEN]
 
     @property
     def bank_start(self) -> np.ndarray:
         """Metric start of each bank row [samples], (n_rows,) (a view)."""
-        return self.bank_meta[1]
+        return self.bank_meta[ROW_START]
 
     # ---------------------------------------------------------------- references
     def _draw_curve(self, rng: np.random.Generator, i: int = 0) -> Reference:
@@ -510,8 +535,7 @@ class StageTask:
         self.batch.reset_one(i, seed_state=seed_states([int(self.noise_seed[i])])[0],
                              packed_params=packed)
         self.k[i] = 0
-        self.prev_action[i] = 0.0
-        self.ep[i] = 0.0
+        self.episode[i] = 0.0
         self.ep_terminated[i] = False
 
     def advance(self, action: np.ndarray) -> StepOutput:
@@ -538,26 +562,27 @@ class StageTask:
         b = self.batch
         n = self.n
         obs = np.empty((n, self.obs_dim), dtype=np.float32)
-        out = np.empty((n, 7))
+        out = np.empty((n, N_OUT))
         flags = np.empty((n, 2), dtype=bool)
-        code = task_step(b.pp, *self._st, b.cp, b.rp, b.cs, b.acc, self.bank, self.bank_meta,
-                         self.member, action, self._cfg, self._layout, self.residual,
-                         self.prev_action, self.ep, obs, out, flags)
+        code = task_step(b.pp, *self._st, b.cp, b.rp, b.cs, b.acc,
+                         self.bank, self.bank_meta, self.member, self.settings, self.episode,
+                         action, obs, out, flags)
         if code >= 0:
             raise ValueError(f"action contains a non-finite value {float(action.flat[code])!r}; "
                              "actions must be finite, in [-1, 1]")
         ended = code == -2
-        term = flags[:, 0]
+        term = flags[:, FL_TERMINATED]
         if ended:
             self.ep_terminated |= term
-        return StepOutput(obs, out[:, 0], term, flags[:, 1], out[:, 1:], ended)
+        return StepOutput(obs, out[:, O_REWARD], term, flags[:, FL_TRUNCATED],
+                          out[:, O_RMS_TRUE:], ended)
 
     def observe(self) -> np.ndarray:
         """Return the observation of every member, shape (n, obs_dim), float32."""
         out = np.empty((self.n, self.obs_dim), dtype=np.float32)
         st = self.batch.st
-        observe_into(out, st.q_meas, st.vel, self.batch.cs, self.bank_pos, self.bank_len,
-                     self.ref_idx, self.k, self.la_offsets, self.prev_action)
+        observe_into(out, st.q_meas, st.vel, self.batch.cs, self.bank, self.bank_meta,
+                     self.member, self.settings, self.episode)
         return out
 
     def episode_metrics(self, i: int) -> dict[str, Any]:
@@ -576,8 +601,10 @@ class StageTask:
             bound or a probe), ``ended_early`` (terminated before the path
             proper began, so no RMSE) and ``return``.
         """
-        c = float(self.ep[i, 6])
-        rmse = (np.sqrt(self.ep[i, 0:6] / c) * 1e6 if c > 0 else np.full(6, np.nan))
+        ep = self.episode[i]
+        c = float(ep[E_COUNT])
+        sse = np.concatenate([ep[E_SSE_TRUE:E_SSE_TRUE + 3], ep[E_SSE_MEAS:E_SSE_MEAS + 3]])
+        rmse = (np.sqrt(sse / c) * 1e6 if c > 0 else np.full(6, np.nan))
         j = int(self.ref_idx[i])
         n_path = int(self.bank_len[j] - 1 - self.bank_start[j])  # transitions on the path
         axes = tuple(DISPLAY_UNITS)
@@ -590,5 +617,5 @@ class StageTask:
             "path_fraction": min(1.0, c / n_path) if n_path > 0 else float(c > 0),
             "terminated": term,
             "ended_early": term and c == 0,
-            "return": float(self.ep[i, 7]),
+            "return": float(ep[E_RETURN]),
         }

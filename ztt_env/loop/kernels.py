@@ -39,7 +39,7 @@ __all__ = [
     "KIND_NONE", "KIND_PID", "KIND_SMC", "KIND_SMC_NDO", "KIND_NAMES", "N_CTRL", "N_CSTATE",
     "N_ACC",
     "closed_loop", "finish_pack", "ctrl_tuple", "law_core", "ndo_core", "law_step", "ndo_step",
-    "use_phased", "N_RES", "MAX_LOOKAHEAD", "residual_core",
+    "use_phased", "N_RES", "MAX_LOOKAHEAD", "residual_core", "closed_loop_window",
 ]
 
 KIND_NONE = 0
@@ -673,3 +673,22 @@ def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, rp: np.ndarray,
         _closed_loop_phased(pp, st, cp, rp, cs, ref_pos, ref_vel, ref_acc, ref_idx, k0, n_steps,
                             residual, disturbance, metric_start, guard, acc, rec_q_true,
                             rec_q_meas, rec_u, rec_volts, rec_flags, rec_dhat)
+
+
+@njit(cache=True, error_model="numpy")
+def closed_loop_window(pp: np.ndarray, st: PlantState, cp: np.ndarray, rp: np.ndarray,
+                       cs: np.ndarray, ref_pos: np.ndarray, ref_vel: np.ndarray,
+                       ref_acc: np.ndarray, ref_idx: np.ndarray, k0: np.ndarray, n_steps: int,
+                       residual: np.ndarray, guard: float, acc: np.ndarray) -> None:
+    """:func:`closed_loop` over one agent step's window: a held residual, nothing recorded.
+
+    No disturbance, every sample of the window in the running metrics
+    ``acc`` (the caller decides which windows count), no records. The
+    arguments are those of :func:`closed_loop`; ``residual`` has shape
+    (n_envs, 1, 3) [effort units].
+    """
+    n = pp.shape[0]
+    none3 = np.zeros((n, 0, 3))  # no disturbance, no records
+    closed_loop(pp, st, cp, rp, cs, ref_pos, ref_vel, ref_acc, ref_idx, k0, n_steps, residual,
+                none3, np.zeros(n, dtype=np.int64), guard, acc, none3, none3, none3, none3,
+                np.zeros((n, 0), dtype=np.int8), none3)
