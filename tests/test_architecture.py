@@ -37,15 +37,16 @@ def room(module: str) -> str:
     return "sim" if top == "ztt_env" else top
 
 
-def _module_name(path: Path) -> str:
-    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+def _module_name(path: Path, root: Path = ROOT) -> str:
+    parts = list(path.relative_to(root).with_suffix("").parts)
     if parts[-1] == "__init__":
         parts = parts[:-1]
     return ".".join(parts)
 
 
-def _modules() -> dict[str, Path]:
-    return {_module_name(p): p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py")}
+def _modules(root: Path = ROOT) -> dict[str, Path]:
+    """Every module of the project's packages under ``root``: dotted name -> file."""
+    return {_module_name(p, root): p for pkg in PACKAGES for p in (root / pkg).rglob("*.py")}
 
 
 def project_imports(path: Path, module: str) -> list[tuple[str, int, bool]]:
@@ -78,8 +79,9 @@ def project_imports(path: Path, module: str) -> list[tuple[str, int, bool]]:
     return out
 
 
-def _graph() -> tuple[dict[str, set[str]], list[str]]:
-    mods = _modules()
+def _graph(root: Path = ROOT) -> tuple[dict[str, set[str]], list[str]]:
+    """The import graph of the modules under ``root``, and its upward imports (messages)."""
+    mods = _modules(root)
     edges: dict[str, set[str]] = {m: set() for m in mods}
     upward = []
     for m, p in mods.items():
@@ -87,7 +89,7 @@ def _graph() -> tuple[dict[str, set[str]], list[str]]:
             if target not in mods:  # ``from pkg import name``: the name is not a module
                 continue
             if room(target) != room(m) and room(target) not in ALLOWED[room(m)]:
-                upward.append(f"{p.relative_to(ROOT)}:{line} ({room(m)}) imports {target} "
+                upward.append(f"{p.relative_to(root)}:{line} ({room(m)}) imports {target} "
                               f"({room(target)})")
             if target != m:
                 edges[m].add(target)
@@ -150,11 +152,43 @@ def test_no_import_loop() -> None:
     assert not loops, "import loops: " + "; ".join(" <-> ".join(c) for c in loops)
 
 
-def test_the_check_sees_a_loop_and_an_upward_import() -> None:
-    """The checker itself, on a made-up graph: a two-module loop and a sim -> baselines edge."""
-    assert _cycles({"a": {"b"}, "b": {"a"}, "c": {"a"}}) == [["a", "b"]]
+#: A made-up project with one of each fault: an upward import (the simulator imports
+#: ``baselines``), an import loop (``baselines.pid`` <-> ``baselines.smc``, one of its
+#: edges a relative import), a function-level import of a light package (``json``) and
+#: one of the project (``baselines.gains`` importing ``ztt_env.plant`` in a function);
+#: beside them what is allowed: ``baselines`` importing the simulator, ``optuna`` in a
+#: function, an import under ``TYPE_CHECKING`` and ``ztt.cli`` importing in a function.
+_BAD_PROJECT = {
+    "ztt_env/__init__.py": "",
+    "ztt_env/plant.py": "import numpy\n\nfrom baselines.pid import law\n",
+    "ztt_env/params.py": "X = 1\n",
+    "baselines/__init__.py": "",
+    "baselines/pid.py": "from ztt_env import params\nfrom baselines.smc import other\n\n"
+                        "def law():\n    return 0\n",
+    "baselines/smc.py": "from typing import TYPE_CHECKING\n\nfrom .pid import law\n\n"
+                        "if TYPE_CHECKING:\n    from ztt import cli\n\n"
+                        "def other():\n    return law()\n",
+    "baselines/gains.py": "def read():\n    import json\n    import optuna\n"
+                          "    from ztt_env import plant\n    return json, optuna, plant\n",
+    "ztt/__init__.py": "",
+    "ztt/cli.py": "def main():\n    from baselines import gains\n    return gains\n",
+}
+
+
+def test_the_checker_reports_each_fault_of_a_bad_project(tmp_path: Path) -> None:
+    """The checks themselves, on a small package with known faults (:data:`_BAD_PROJECT`)."""
+    for rel, text in _BAD_PROJECT.items():
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(text)
+    edges, upward = _graph(tmp_path)
+    assert upward == ["ztt_env/plant.py:3 (sim) imports baselines.pid (baselines)"]
+    assert _cycles(_package_parents(edges)) == [["baselines.pid", "baselines.smc"]]
+    assert "ztt" not in {room(t) for t in edges["baselines.smc"]}  # TYPE_CHECKING: not run
+    assert _function_level_imports(project=False, root=tmp_path) == [
+        "baselines/gains.py:2 imports json inside a function"]
+    assert _function_level_imports(project=True, root=tmp_path) == [
+        "baselines/gains.py:4 imports ztt_env.plant inside a function"]
     assert room("ztt_env.envs.task") == "envs" and room("ztt_env.loop.kernels") == "sim"
-    assert "baselines" not in ALLOWED[room("ztt_env.loop")]
 
 
 @pytest.mark.parametrize("module", ["ztt_env", "ztt_env.loop", "ztt_env.envs"])
@@ -208,10 +242,10 @@ def _names(module: str, names: tuple[str, ...]) -> bool:
     return any(module == n or module.startswith(n + ".") for n in names)
 
 
-def _function_level_imports(project: bool) -> list[str]:
+def _function_level_imports(project: bool, root: Path = ROOT) -> list[str]:
     """Function-level imports of project modules (``project``) or of others, against the rule."""
     bad = []
-    for m, p in _modules().items():
+    for m, p in sorted(_modules(root).items()):
         for target, line in _function_imports(p):
             is_project = target == "." or target.split(".")[0] in PACKAGES
             if is_project != project:
@@ -219,7 +253,7 @@ def _function_level_imports(project: bool) -> list[str]:
             ok = (m == COMPOSITION_ROOT or (room(m) == "ztt" and _names(target, HEAVY_PROJECT))
                   if project else _names(target, HEAVY))
             if not ok:
-                bad.append(f"{p.relative_to(ROOT)}:{line} imports {target} inside a function")
+                bad.append(f"{p.relative_to(root)}:{line} imports {target} inside a function")
     return bad
 
 
