@@ -187,3 +187,30 @@ def test_bench_runs_the_shipped_linear_agent(tmp_path: Path,
                  "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "smc_ndo+linear" in out and "Residual agents beside their base controller" in out
+
+
+def test_an_agent_file_builds_its_base_from_its_own_gains(tmp_path: Path) -> None:
+    """A linear agent whose law was fitted over gains other than the current defaults (its
+    config leaves the gains to the defaults) loads with the gains its file records; a file
+    whose law and config name different bases does not load."""
+    from agents.linear.agent import LinearAgent, load_linear_agent, save_linear_agent
+
+    cfg = AgentConfig(algo="linear", base="smc_ndo", lookahead=(2, 10))
+    assert cfg.gains is None
+    gains = {"lambda_p": 40.0, "lambda_i": 1.1e7, "lambda_d": 90.0, "a1": 2.0, "a2": 0.5,
+             "l": 120.0}
+    base = make_controller("smc_ndo", gains)
+    assert base.gains != cfg.controller().gains  # not the defaults
+    offsets = lookahead_offsets(cfg)
+    law = LinearResidual(base, np.full((3, 5 + len(offsets)), 0.01), (1.0, 63.0, 2.55),
+                         offsets)
+    save_linear_agent(tmp_path, LinearAgent(law, cfg))
+    loaded = load_linear_agent(tmp_path).law
+    assert loaded.base.name == "smc_ndo" and loaded.base.gains == base.gains
+    np.testing.assert_array_equal(loaded.pack(), law.pack())
+    np.testing.assert_array_equal(loaded.pack_residual(), law.pack_residual())
+    doc = json.loads((tmp_path / LINEAR_FILE).read_text())
+    doc["law"]["base"] = "smc"
+    (tmp_path / LINEAR_FILE).write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="the law's base 'smc' is not the config's"):
+        load_linear_agent(tmp_path)

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agents.config import AgentConfig
+from agents.config import AgentConfig, base_controller
 from agents.json_files import write_json
 from baselines.linear_residual import LinearResidual
 
@@ -62,9 +62,31 @@ class LinearAgent:
 
 
 def law_from_dict(data: dict[str, Any], config: AgentConfig) -> LinearResidual:
-    """Rebuild a law from :meth:`baselines.LinearResidual.to_dict` over ``config``'s base."""
-    return LinearResidual(config.controller(), data["weights"], data["scale"],
-                          data["lookahead"], data["squash"])
+    """Rebuild a law from :meth:`baselines.LinearResidual.to_dict`, its base as recorded.
+
+    The base is built from the name and gains the law records (the gains the
+    law was fitted over), not from the config, whose gains may be left to
+    defaults that have changed since.
+
+    Parameters
+    ----------
+    data : dict
+        The law's record: ``base``, ``gains`` (None: the base takes none),
+        ``weights``, ``scale``, ``lookahead``, ``squash``.
+    config : AgentConfig
+        The agent's config; its base must be the law's.
+
+    Raises
+    ------
+    ValueError
+        If the law's base is not the config's, or on invalid gains or law.
+    """
+    if data["base"] != config.base:
+        raise ValueError(f"the law's base {data['base']!r} is not the config's "
+                         f"{config.base!r}")
+    base = base_controller(data["base"], data["gains"])
+    return LinearResidual(base, data["weights"], data["scale"], data["lookahead"],
+                          data["squash"])
 
 
 def save_linear_agent(directory: str | Path, agent: LinearAgent) -> Path:
