@@ -42,7 +42,7 @@ def default_bound(cfg: AgentConfig) -> tuple[float, float, float]:
     base's own error).
     """
     # the env's own default for this base (TaskConfig takes it from the same table)
-    s = np.asarray(default_residual_scale(cfg.controller().name), dtype=float)
+    s = np.asarray(default_residual_scale(cfg.controller()), dtype=float)
     if cfg.init == "lstsq" or cfg.algo == "linear":  # a fitted law asks for more
         s = BOUND_FACTOR * s
     return tuple(float(x) for x in s)  # type: ignore[return-value]

@@ -41,6 +41,8 @@ from __future__ import annotations
 
 from types import MappingProxyType
 
+from ztt_env.loop.controller import Controller
+from ztt_env.loop.kernels import KIND_NAMES
 from ztt_env.validation import check_choice
 
 __all__ = ["ERROR_BOUND", "RESIDUAL_SCALE", "default_error_bound", "default_residual_scale"]
@@ -56,15 +58,22 @@ RESIDUAL_SCALE = MappingProxyType({
 })
 
 
-def _check(name: str) -> str:
-    return check_choice("base controller", name, sorted(ERROR_BOUND))
+def _check(base: str | Controller) -> str:
+    """Return the key of ``base``'s defaults: a law's name, or a Controller's law."""
+    if isinstance(base, Controller):
+        return KIND_NAMES[base.kind]
+    return check_choice("base controller", base, sorted(ERROR_BOUND))
 
 
-def default_error_bound(name: str) -> float:
-    """Default ``error_bound`` [m or rad] for the base controller ``name``."""
-    return ERROR_BOUND[_check(name)]
+def default_error_bound(base: str | Controller) -> float:
+    """Default ``error_bound`` [m or rad] for a base controller (a law's name or a Controller)."""
+    return ERROR_BOUND[_check(base)]
 
 
-def default_residual_scale(name: str) -> tuple[float, float, float]:
-    """Default ``residual_scale`` (3,) [effort units] for the base controller ``name``."""
-    return RESIDUAL_SCALE[_check(name)]
+def default_residual_scale(base: str | Controller) -> tuple[float, float, float]:
+    """Default ``residual_scale`` (3,) [effort units] for a base controller.
+
+    ``base`` is a law's name (``"none"``, ``"pid"``, ``"smc"``, ``"smc_ndo"``)
+    or a :class:`~ztt_env.loop.Controller`, which takes its law's defaults.
+    """
+    return RESIDUAL_SCALE[_check(base)]

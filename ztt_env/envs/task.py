@@ -71,7 +71,7 @@ from ztt_env.references import (
     from_array,
     load_reference,
 )
-from ztt_env.validation import check_choice, fmt
+from ztt_env.validation import check_choice, check_per_axis, fmt
 
 __all__ = ["TaskConfig", "StageTask", "StepOutput", "RESET_OPTIONS", "ERROR_SCALE",
            "VEL_SCALE", "EFFORT_SCALE", "TERMINATION_PENALTY"]
@@ -115,15 +115,10 @@ class TaskConfig:
         dt = self.params.dt
         ctrl = resolve_controller(self.base_controller, dt)  # raises on a bad one
         object.__setattr__(self, "base_name", ctrl.name)
-        name = K.KIND_NAMES[ctrl.kind]  # the defaults are those of the base's law
-        rs = default_residual_scale(name) if self.residual_scale is None else self.residual_scale
-        rs = np.asarray(rs, dtype=float)
-        if rs.ndim == 0:
-            rs = np.repeat(rs, 3)
-        if rs.shape != (3,) or not np.all(np.isfinite(rs)) or np.any(rs < 0):
-            raise ValueError(f"residual_scale={self.residual_scale!r} must be 1 or 3 finite "
-                             "values >= 0 (effort units per unit action), or None")
-        object.__setattr__(self, "residual_scale", tuple(float(x) for x in rs))
+        # the defaults are those of the base's law
+        rs = default_residual_scale(ctrl) if self.residual_scale is None else self.residual_scale
+        object.__setattr__(self, "residual_scale",
+                           check_per_axis("residual_scale", rs, strictly_positive=False))
         if isinstance(self.control_decimation, bool) or not isinstance(
                 self.control_decimation, (int, np.integer)) or not (
                 1 <= int(self.control_decimation) <= 10000):
@@ -144,7 +139,7 @@ class TaskConfig:
         if not (np.isfinite(self.action_penalty) and self.action_penalty >= 0):
             raise ValueError(f"action_penalty={self.action_penalty!r} must be >= 0")
         check_choice("reward_pose", self.reward_pose, ("true", "measured"))
-        eb = default_error_bound(name) if self.error_bound is None else self.error_bound
+        eb = default_error_bound(ctrl) if self.error_bound is None else self.error_bound
         if not (isinstance(eb, (int, float, np.floating)) and np.isfinite(eb) and eb > 0):
             raise ValueError(f"error_bound={self.error_bound!r} must be > 0 [m or rad], or None")
         object.__setattr__(self, "error_bound", float(eb))
