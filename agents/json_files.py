@@ -1,4 +1,8 @@
-"""The agents' JSON records (``agent.json``, ``linear.json``, ``run.json``, ...), written whole."""
+"""The agents' JSON records (``agent.json``, ``linear.json``, ``run.json``, ...), written whole.
+
+They are written by the project's one JSON writer,
+:func:`ztt_env.files.write_json_atomic` (numpy values as plain ones).
+"""
 
 from __future__ import annotations
 
@@ -6,20 +10,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from ztt_env.files import write_text_atomic
+from ztt_env.files import json_plain, write_json_atomic
 
 __all__ = ["write_json", "as_json"]
-
-
-def _plain(x: Any) -> Any:
-    """Return a numpy scalar or array as the Python value JSON takes."""
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    raise TypeError(f"{type(x).__name__} is not JSON-serialisable")
 
 
 def write_json(path: str | Path, doc: Any) -> None:
@@ -32,9 +25,9 @@ def write_json(path: str | Path, doc: Any) -> None:
     doc : dict or list
         JSON-serialisable, but for numpy scalars and arrays.
     """
-    write_text_atomic(Path(path), json.dumps(doc, indent=2, default=_plain) + "\n")
+    write_json_atomic(path, doc)
 
 
 def as_json(doc: Any) -> Any:
     """Return ``doc`` as it reads back from a JSON file (tuples as lists, numpy as plain)."""
-    return json.loads(json.dumps(doc, default=_plain))
+    return json.loads(json.dumps(doc, default=json_plain))

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from baselines.gains_file import default_gains_path, read_gains_file
-from tuning.report import write_json_atomic
+from ztt_env.files import write_json_atomic
 
 #: The study metadata the shipped file keeps.
 KEEP = ("command", "argv", "ztt_version", "controller", "sampler", "seed", "shared",

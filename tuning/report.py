@@ -10,24 +10,15 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import warnings
 from pathlib import Path
 from typing import Any
 
 from tuning.storage import WORKER_ATTR
-from ztt_env.files import write_text_atomic
+from ztt_env.files import write_json_atomic, write_text_atomic
 from ztt_env.paper import AXES
 
-__all__ = ["write_study_outputs", "summary_table", "write_json_atomic", "pareto_table"]
-
-
-def write_json_atomic(path: Path, data: Any) -> Path:
-    """Write ``data`` as indented JSON to ``path`` atomically; return the path.
-
-    See :func:`ztt_env.files.write_text_atomic` (the one atomic writer).
-    """
-    return write_text_atomic(path, json.dumps(data, indent=2, default=float) + "\n")
+__all__ = ["write_study_outputs", "summary_table", "pareto_table"]
 
 
 def _fmt(v: Any) -> str:

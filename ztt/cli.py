@@ -14,7 +14,6 @@ Subcommands::
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -55,7 +54,7 @@ from ztt.tune_command import add_parsers as add_tune_parsers
 from ztt_env import StageParams, __version__
 from ztt_env.calibration import load_calibration
 from ztt_env.console import log_stderr
-from ztt_env.files import write_text_atomic
+from ztt_env.files import write_json_atomic
 from ztt_env.protocol import TEST_REFERENCES, TEST_SPEEDS
 
 __all__ = ["main", "build_parser"]
@@ -105,7 +104,7 @@ def _cmd_sysid(args: argparse.Namespace) -> int:
              f"--amplitude (now {args.amplitude} V) for an FRF of the linear range")
     data = {"sysid": res.to_dict(), "seed": args.seed, "version": __version__}
     out = BenchOutcome(data=data, sysid=res, complete=True)
-    write_text_atomic(Path(args.out) / "sysid.json", json.dumps(out.data, indent=2) + "\n")
+    write_json_atomic(Path(args.out) / "sysid.json", out.data)
     if not args.no_figures:
         write_figures(out, args.out)
     print(text_report(out.data))

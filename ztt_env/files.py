@@ -1,16 +1,20 @@
 """Writing files so that an interrupted run never leaves a half-written one.
 
 The one atomic writer of the project: agents, tuning and the experiments all use
-:func:`write_text_atomic`.
+:func:`write_text_atomic`, and for a JSON file :func:`write_json_atomic`.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from pathlib import Path
+from typing import Any
 
-__all__ = ["write_text_atomic"]
+import numpy as np
+
+__all__ = ["write_text_atomic", "write_json_atomic", "json_plain"]
 
 
 def _umask() -> int:
@@ -69,3 +73,34 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
             pass
         raise
     return out
+
+
+def json_plain(x: Any) -> Any:
+    """Return a numpy scalar or array as the Python value JSON takes (``json``'s ``default``).
+
+    Raises
+    ------
+    TypeError
+        For anything else that JSON cannot take.
+    """
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(f"{type(x).__name__} is not JSON-serialisable")
+
+
+def write_json_atomic(path: str | Path, doc: Any, *, allow_nan: bool = True) -> Path:
+    """Write ``doc`` as indented JSON (and a final newline) atomically; return the path.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file (:func:`write_text_atomic`).
+    doc : dict or list
+        JSON-serialisable, but for numpy scalars and arrays (:func:`json_plain`).
+    allow_nan : bool
+        Write NaN and infinities as ``NaN`` / ``Infinity`` (else raise a ``ValueError``).
+    """
+    text = json.dumps(doc, indent=2, default=json_plain, allow_nan=allow_nan) + "\n"
+    return write_text_atomic(path, text)

@@ -57,7 +57,7 @@ from ztt_env.calibration import (
     load_calibration,
     plant_sha256,
 )
-from ztt_env.files import write_text_atomic
+from ztt_env.files import write_json_atomic, write_text_atomic
 from ztt_env.loop.registry import normalise_name
 from ztt_env.metrics import DISPLAY_SCALE, DISPLAY_UNITS, NANO_SCALE, NANO_UNITS, to_display
 from ztt_env.paper import AXES, CONTROLLER_KEYS, paper_results
@@ -703,7 +703,7 @@ def write_outputs(out: BenchOutcome, out_dir: str | Path, figures: bool = True) 
         The files written.
     """
     d = Path(out_dir)
-    written = [write_text_atomic(d / "benchmark.json", json.dumps(out.data, indent=2) + "\n"),
+    written = [write_json_atomic(d / "benchmark.json", out.data),
                write_text_atomic(d / "benchmark.md", markdown_report(out.data) + "\n")]
     if figures:
         written += write_figures(out, d)

@@ -55,7 +55,7 @@ from ztt_env.calibration import (
     CALIBRATION_NOISE_SEEDS,
     plant_sha256,
 )
-from ztt_env.files import write_text_atomic
+from ztt_env.files import write_json_atomic
 from ztt_env.metrics import DISPLAY_SCALE, hysteresis_pct
 from ztt_env.paper import AXES, paper_results
 from ztt_env.references import (
@@ -415,4 +415,4 @@ def calibrate(params: StageParams | None = None,
 
 def write_calibration(data: dict[str, Any], out_dir: str | Path) -> Path:
     """Write a calibration as ``out_dir/calibration.json`` (atomically); return the path."""
-    return write_text_atomic(Path(out_dir) / CALIBRATION_FILE, json.dumps(data, indent=2) + "\n")
+    return write_json_atomic(Path(out_dir) / CALIBRATION_FILE, data)
