@@ -675,7 +675,9 @@ def closed_loop(pp: np.ndarray, st: PlantState, cp: np.ndarray, rp: np.ndarray,
                             rec_q_meas, rec_u, rec_volts, rec_flags, rec_dhat)
 
 
-@njit(cache=True, error_model="numpy")
+# inlined into its caller: a call level more costs about 1 µs per env step (its 20 array
+# arguments handed on once more), a sixth of a single env's compiled step
+@njit(cache=True, error_model="numpy", inline="always")
 def closed_loop_window(pp: np.ndarray, st: PlantState, cp: np.ndarray, rp: np.ndarray,
                        cs: np.ndarray, ref_pos: np.ndarray, ref_vel: np.ndarray,
                        ref_acc: np.ndarray, ref_idx: np.ndarray, k0: np.ndarray, n_steps: int,
