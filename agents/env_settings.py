@@ -42,7 +42,7 @@ def default_bound(cfg: AgentConfig) -> tuple[float, float, float]:
     ``init="lstsq"`` or the linear agent :data:`BOUND_FACTOR` times the base's
     cancelling effort (a fitted law asks for more than the base's own error).
     """
-    name = cfg.controller().name
+    name = cfg.controller()
     if cfg.init == "lstsq" or cfg.algo == "linear":  # a fitted law asks for more
         s = BOUND_FACTOR * np.asarray(default_cancel_effort(name), dtype=float)
     else:  # the env's own default for this base (TaskConfig takes it from the same table)
