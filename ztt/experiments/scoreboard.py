@@ -451,6 +451,8 @@ class _AgentRunner:
 
     def __init__(self, agent: Any) -> None:
         self.agent = agent
+        #: A linear agent's law runs in the compiled loop, at the controllers' speed.
+        self.compiled = getattr(agent, "law", None) is not None
 
     def __call__(self, references: Sequence[Reference], plants: Sequence[StageParams],
                  seeds: Sequence[int]) -> Any:
@@ -1118,11 +1120,12 @@ def _work(cfg: ScoreboardConfig, cases: list[_Case], n_runs: int,
         if e.runner is None:
             continue
         if e.batch_runs:
+            compiled = getattr(e.runner, "compiled", False)
             for g in _agent_groups(cases, n_runs):
                 steps = cases[g[0]].reference.n_steps
                 replay = sum(cases[i].reference.n_steps for i in g) * n_runs
-                work.append((e.name, g, steps * _AGENT_STEP_S
-                             + replay / _CONTROLLER_STEPS_PER_S))
+                policy = 0.0 if compiled else steps * _AGENT_STEP_S  # a policy call per step
+                work.append((e.name, g, policy + replay / _CONTROLLER_STEPS_PER_S))
         else:  # ILC: identification, trials per learning plant, evaluation
             trials = e.trials or 1
             nl = n_runs if n_learn is None else n_learn
