@@ -23,7 +23,8 @@ the full table). The rules:
   learner starts with them (``clip(N(0, 1), -1, 1)``, independent per agent
   step and axis, SB3's initial Gaussian exploration) end no episode early on
   any base (16 episodes per base, randomised plants, the env's defaults
-  otherwise; at 0.3, 1–26 of them hit ``error_bound``;
+  otherwise; at 0.3 of it 2, 5 and 9 of 16 end early over SMC-NDO, PID and
+  none, and at 1 all 16 on every base;
   ``benchmarks/env_defaults.py`` measures it). A learned law that needs more
   authority says so: the fitted linear residual takes three times the
   cancelling effort (``agents.env_settings.BOUND_FACTOR``).
