@@ -87,7 +87,8 @@ class AgentConfig:
         Effort of a full action per axis [effort units], >= 0 as the env
         takes it (0: that axis has no residual); None:
         :func:`agents.env_settings.default_bound` (the env's default for the base
-        controller, times :data:`agents.env_settings.BOUND_FACTOR` with ``init="lstsq"``).
+        controller; with ``init="lstsq"`` or the linear agent
+        :data:`agents.env_settings.BOUND_FACTOR` times the base's cancelling effort).
     features : {"all", "reference"}
         What the policy sees: the whole observation (the default; with
         ``init="lstsq"`` the fit is then run in the loop and weighs each axis's

@@ -285,7 +285,7 @@ def policy_env_kwargs(base_controller: Controller,
     base_controller : baselines.Controller
         The base the policy's residual is added to.
     env_kwargs : dict, optional
-        The keyword arguments of ``ZTTStage-v1`` the policy was trained with:
+        The keyword arguments of ``ZTTStage-v2`` the policy was trained with:
         :data:`POLICY_ENV_KWARGS` are used (absent: the env's defaults for the
         base), :data:`TRAINING_ONLY_ENV_KWARGS` are accepted and not used.
 
@@ -332,7 +332,7 @@ def policy_residuals(policy: Any, base_controller: Controller, reference: Any,
     ----------
     policy : callable
         ``obs`` (n_runs, obs_dim) float32 -> actions (n_runs, 3) in [-1, 1]
-        (clipped), the observation and action of ``ZTTStage-v1``.
+        (clipped), the observation and action of ``ZTTStage-v2``.
     base_controller : baselines.Controller
     reference, params, seeds
         As :func:`agent_residuals`.

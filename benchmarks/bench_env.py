@@ -1,4 +1,4 @@
-"""Env throughput: ZTTStage-v1 beside Pendulum-v1, and the native vector env beside
+"""Env throughput: ZTTStage-v2 beside Pendulum-v1, and the native vector env beside
 SyncVectorEnv. Prints numbers (each the best of 5 timed runs); asserts nothing.
 Run: ``python benchmarks/bench_env.py``.
 """
@@ -13,7 +13,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
-ENV_ID = "ztt_env:ZTTStage-v1"
+ENV_ID = "ztt_env:ZTTStage-v2"
 
 
 def _steps_per_s(env: gym.Env | gym.vector.VectorEnv, n: int, action: np.ndarray,
@@ -58,9 +58,9 @@ def main() -> None:
     sync = gym.vector.SyncVectorEnv([lambda: gym.make(ENV_ID, control_decimation=1, **kw)
                                      for _ in range(n)])
     syn = _steps_per_s(sync, 20, np.zeros((n, 3), np.float32)) * n
-    print(f"ZTTStage-v1, control_decimation=1 : {ztt1:10.0f} agent steps/s")
+    print(f"ZTTStage-v2, control_decimation=1 : {ztt1:10.0f} agent steps/s")
     print(f"Pendulum-v1 (same run)            : {pend:10.0f} steps/s")
-    print(f"ZTTStage-v1, decimation 10        : {ztt10 * 10:10.0f} plant steps/s")
+    print(f"ZTTStage-v2, decimation 10        : {ztt10 * 10:10.0f} plant steps/s")
     print(f"native vector env, 256 envs, dec 1: {nat:10.0f} env-steps/s")
     print(f"SyncVectorEnv, 256 envs, dec 1    : {syn:10.0f} env-steps/s  "
           f"(native/sync = {nat / syn:.1f}x)")

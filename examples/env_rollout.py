@@ -2,7 +2,7 @@
 
 What it shows
 -------------
-``gym.make("ztt_env:ZTTStage-v1")`` builds the residual-control task: the
+``gym.make("ztt_env:ZTTStage-v2")`` builds the residual-control task: the
 paper's SMC-NDO tracks a reference at 10 kHz and the agent adds a bounded
 correction every ``control_decimation`` samples (default 10). The script
 prints the spaces, runs one episode with a zero action (the base alone) and
@@ -27,7 +27,7 @@ import argparse
 import gymnasium as gym
 import numpy as np
 
-import ztt_env  # noqa: F401  (registers ZTTStage-v1; gym.make("ztt_env:...") does it too)
+import ztt_env  # noqa: F401  (registers ZTTStage-v2; gym.make("ztt_env:...") does it too)
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--quick", action="store_true", help="0.5 s of path (default 2 s)")
@@ -36,7 +36,7 @@ parser.add_argument("--base", default="smc_ndo", help="pid, smc, smc_ndo or none
 parser.add_argument("--seed", type=int, default=0)
 args = parser.parse_args()
 
-env = gym.make("ztt_env:ZTTStage-v1", base_controller=args.base,
+env = gym.make("ztt_env:ZTTStage-v2", base_controller=args.base,
                episode_duration=0.5 if args.quick else 2.0)
 print("action space     ", env.action_space)
 print("observation space", env.observation_space)

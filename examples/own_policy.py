@@ -2,7 +2,7 @@
 
 What it shows
 -------------
-A policy for ``ZTTStage-v1`` is anything that maps a batch of observations
+A policy for ``ZTTStage-v2`` is anything that maps a batch of observations
 ``(num_envs, obs_dim)`` to actions ``(num_envs, 3)`` in [-1, 1]; the action
 times ``residual_scale`` is added to the base controller's effort. Here the
 policy is a proportional correction on the measured error (the first block
@@ -53,7 +53,7 @@ def zero_residual(obs: np.ndarray) -> np.ndarray:
 
 def run(policy) -> np.ndarray:
     """One episode per sub-env; return the true-pose RMSE (num_envs, 3) [µm, µrad]."""
-    env = gym.make_vec("ztt_env:ZTTStage-v1", num_envs=n_envs, base_controller=args.base,
+    env = gym.make_vec("ztt_env:ZTTStage-v2", num_envs=n_envs, base_controller=args.base,
                        reference_split="validation", episode_duration=duration,
                        control_decimation=args.decimation,
                        vectorization_mode="vector_entry_point")

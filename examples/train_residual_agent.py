@@ -61,7 +61,7 @@ def episode_rmse(policy):
 
     A sub-env that terminated before the path proper began has NaN RMSEs.
     """
-    env = gym.make_vec("ztt_env:ZTTStage-v1", num_envs=n_envs, reference_split="validation",
+    env = gym.make_vec("ztt_env:ZTTStage-v2", num_envs=n_envs, reference_split="validation",
                        vectorization_mode="vector_entry_point", **env_kwargs)
     obs, _ = env.reset(seed=12345)  # the same seed: the same curves, plants and noise
     rmse, done = np.full((n_envs, 3), np.nan), np.zeros(n_envs, dtype=bool)

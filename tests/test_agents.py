@@ -22,7 +22,7 @@ from ztt_env.envs import ZTTStageEnv, ZTTStageVectorEnv  # noqa: E402
 from ztt_env.plant.packing import pack_params  # noqa: E402
 from ztt_env.references import DEFAULT_AMPLITUDE, make_reference  # noqa: E402
 
-ENV_ID = "ztt_env:ZTTStage-v1"
+ENV_ID = "ztt_env:ZTTStage-v2"
 # A short, slow star: 0.17 s = 1701 plant samples (170 agent steps at decimation 10,
 # 34 at 50), tracked by every base controller without leaving the safety bound.
 REF = make_reference("star", duration=0.1, lead_in=0.05, dwell=0.02,

@@ -81,6 +81,11 @@ CASES = [
     (["scoreboard", "--speeds", "0"],
      "--speeds: '0' is not allowed; allowed: numbers in [1, 100] (×k divides the "
      "calibrated reference's duration by k)"),
+    (["scoreboard", "--ilc-speeds", "0"],
+     "--ilc-speeds: '0' is not allowed; allowed: numbers in [1, 100] (×k divides the "
+     "calibrated reference's duration by k)"),
+    (["scoreboard", "--speeds", "1", "--ilc-speeds", "5"],
+     "--ilc-speeds: none of 5 is in --speeds 1; allowed: speeds of --speeds, or all"),
     (["scoreboard", "--ilc-base", "x"],
      "--ilc-base: 'x' is not allowed; allowed: pid, smc, smc_ndo, tuned"),
     (["scoreboard", "--ilc-trials", "0"],

@@ -17,7 +17,7 @@ from ztt_env.envs import ZTTStageEnv, ZTTStageVectorEnv
 from ztt_env.envs.task import TaskConfig
 from ztt_env.references import DEFAULT_AMPLITUDE, make_reference
 
-ENV_ID = "ztt_env:ZTTStage-v1"
+ENV_ID = "ztt_env:ZTTStage-v2"
 
 
 @pytest.mark.parametrize("ctrl", ["pid", "smc", "smc_ndo", "none"])

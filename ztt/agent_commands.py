@@ -242,8 +242,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int_arg(lo=0), default=None, help=f"seed (default {d.seed})")
     p.add_argument("--residual-scale", type=_scale, default=None,
                    help="effort of a full action, 1 or 3 values [effort units]; default: "
-                        f"the env's default for the base, times {BOUND_FACTOR:g} with --init "
-                        "lstsq")
+                        "the env's default for the base (a tenth of its cancelling effort); "
+                        f"with --algo linear or --init lstsq {BOUND_FACTOR:g} x the cancelling "
+                        "effort")
     p.add_argument("--features", type=choice_arg(FEATURES), default=None,
                    help=f"what the policy sees: {', '.join(FEATURES)} (default {d.features}: "
                         "the whole observation; reference: the reference lookahead and the "
@@ -265,8 +266,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--control-decimation", type=int_arg(lo=1), default=None,
                    help="plant samples (0.1 ms each) per agent step (default "
                         f"{d.control_decimation}: the agent acts every sample, at the plant's "
-                        "10 kHz; 10: at 1 kHz, the env's default); the lookahead stays "
-                        "10-50 ms ahead")
+                        "10 kHz; 10: at 1 kHz, the env's default); the lookahead keeps its "
+                        "spacing in plant time (1-8 ms ahead for the linear agent, 10-50 ms "
+                        "for an SB3 learner)")
     p.add_argument("--val-every", type=int_arg(lo=1), default=None,
                    help=f"env steps between validations (default {d.val_every}; SB3 learners "
                         "only)")

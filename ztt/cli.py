@@ -189,9 +189,18 @@ def _cmd_scoreboard(args: argparse.Namespace) -> int:
         selectors = parse_entries(args.entries) if explicit else list(SELECTORS)
     notes: list[str] = []
     ilc_speeds = None
-    if args.ilc_speeds != "all":
-        with in_flag("--ilc-speeds"):
-            ilc_speeds = parse_speeds(args.ilc_speeds)
+    if args.ilc_speeds.strip().lower() != "all":
+        ilc_speeds = parse_speeds(args.ilc_speeds, flag="--ilc-speeds")
+    run_speeds = TEST_SPEEDS if args.speeds is None else parse_speeds(args.speeds)
+    if ilc_speeds is not None and "ilc" in selectors and not any(
+            abs(k - r) < 1e-9 for k in ilc_speeds for r in run_speeds):
+        if args.ilc_speeds != ",".join(f"{k:g}" for k in ILC_SPEEDS) or explicit:
+            raise UsageError(f"--ilc-speeds: none of {args.ilc_speeds} is in --speeds "
+                             f"{','.join(f'{k:g}' for k in run_speeds)}; allowed: speeds of "
+                             "--speeds, or all")
+        selectors = [s for s in selectors if s != "ilc"]
+        notes.append(f"ilc: skipped (it learns at x{', x'.join(f'{k:g}' for k in ilc_speeds)}"
+                     " by default, none of them in --speeds; --ilc-speeds all to run it)")
     with in_flag("--entries"):  # the library's messages name --gains, --agent and --ilc-*
         entries = default_entries(selectors, args.gains or [], args.agent or [],
                                   explicit=explicit, ilc_base=args.ilc_base,

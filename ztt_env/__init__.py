@@ -21,9 +21,9 @@ from ztt_env.params import (  # noqa: E402
     nominal_model,
 )
 
-if "ZTTStage-v1" not in registry:
+if "ZTTStage-v2" not in registry:
     register(
-        id="ZTTStage-v1",
+        id="ZTTStage-v2",
         entry_point="ztt_env.envs.stage_env:ZTTStageEnv",
         vector_entry_point="ztt_env.envs.stage_env:ZTTStageVectorEnv",
     )

@@ -19,7 +19,7 @@ instead of by a critic's gradient:
    weighted by ``1 / e_base²`` (its error relative to the base, as the §7
    score counts it).
 3. The bound: unless given, :func:`agents.env_settings.default_bound`
-   (:data:`agents.env_settings.BOUND_FACTOR` times the env's per-base default; the
+   (:data:`agents.env_settings.BOUND_FACTOR` times the base's cancelling effort; the
    largest residual the fit asks for on the training curves is recorded as
    ``peak``).
 4. Gauss-Newton steps through the squashing function (``tanh`` for SAC and

@@ -6,7 +6,7 @@ numbers (and say why in the commit)::
     python tests/data/make_regression.py
 
 The runs: an open-loop chirp on actuator 1 (full chain), SMC-NDO and PID on a
-short star (default plant, seed 0), and 20 agent steps of ``ZTTStage-v1``
+short star (default plant, seed 0), and 20 agent steps of ``ZTTStage-v2``
 (SMC-NDO base, fixed pseudo-random actions). Every 5th sample is kept.
 """
 
@@ -40,7 +40,7 @@ def runs() -> dict[str, np.ndarray]:
         out[f"{name}_q_meas"] = r.q_meas[::EVERY]
         out[f"{name}_q_true"] = r.q_true[::EVERY]
         out[f"{name}_effort"] = r.effort[::EVERY]
-    env = gym.make("ztt_env:ZTTStage-v1", reference=ref, base_controller="smc_ndo",
+    env = gym.make("ztt_env:ZTTStage-v2", reference=ref, base_controller="smc_ndo",
                    residual_scale=0.5, error_bound=5e-5)  # the v0 defaults the data were made with
     obs, _ = env.reset(seed=0)
     actions = np.random.default_rng(0).uniform(-1, 1, (20, 3)).astype(np.float32)

@@ -389,6 +389,9 @@ def tuned_entries(specs: Sequence[str], taken: Sequence[str] = ()) -> list[Entry
     out: list[Entry] = []
     names = list(taken)
     for spec in specs:
+        if str(spec) == DEFAULT_GAINS and not default_gains_path().is_file():
+            raise MissingDefaultError("--gains default: no tuned-gains file is shipped with "
+                                      "this install; give --gains FILE (a ztt tune gains.json)")
         try:
             found = read_gains(spec)
         except ValueError as exc:
@@ -532,7 +535,7 @@ def policy_entry(policy: Any, *, name: str, base_controller: str = "smc_ndo",
                  env_kwargs: Mapping[str, Any] | None = None) -> Entry:
     """Return a scoreboard entry of your own policy over its base controller.
 
-    The policy acts on ``ZTTStage-v1``'s observation and its action (times
+    The policy acts on ``ZTTStage-v2``'s observation and its action (times
     ``residual_scale``) is added to the base's effort, as in training. Each
     runner call steps every run of the cells it is given in one native vector
     env, with one policy call per agent step for all of them; the residuals
@@ -552,7 +555,7 @@ def policy_entry(policy: Any, *, name: str, base_controller: str = "smc_ndo",
     gains : mapping, optional
         The base's gains (None: the paper's Table 2).
     env_kwargs : mapping, optional
-        The keyword arguments of ``gym.make("ztt_env:ZTTStage-v1", ...)`` the
+        The keyword arguments of ``gym.make("ztt_env:ZTTStage-v2", ...)`` the
         policy was trained with: ``residual_scale``, ``control_decimation``
         and ``lookahead`` are used (absent: the env's defaults); the training
         curves, plants and reward (``reference_options``, ``randomize``,

@@ -165,11 +165,13 @@ class ZTTStageEnv(gym.Env):
     ``reset(options=...)`` takes ``"reference"`` and ``"plant_params"``.
 
     ## Version History
+    - v2: the default ``residual_scale`` is a tenth of v1's (a tenth of the
+      base's cancelling effort): v1's full action ended every episode early at
+      an RL learner's initial exploration.
     - v1: one observation layout for every base (the NDO slot is 0 without an
       NDO: 30 entries by default, where v0 had 27 for PID, SMC and "none");
       a base with a compiled linear residual law (:class:`baselines.LinearResidual`)
-      takes its law's defaults; the default ``residual_scale`` is a tenth of v0's
-      (v0's full action ended most episodes at an RL learner's initial exploration).
+      takes its law's defaults.
     - v0: first release; per-base defaults of ``residual_scale`` and ``error_bound``,
       a fresh random curve per episode in the vector env, units in the info keys.
     """
