@@ -206,14 +206,15 @@ def test_vector_env_takes_one_curve_option_set_per_member() -> None:
     from ztt_env.protocol import SPEED_BANDS
 
     opts = [b.options() for b in SPEED_BANDS]
-    env = ZTTStageVectorEnv(6, reference_options=opts, episode_duration=0.2)
+    n = len(opts) + 2  # more members than option sets: items wrap around
+    env = ZTTStageVectorEnv(n, reference_options=opts, episode_duration=0.2)
     env.reset(seed=3)
     for _ in range(2):  # the first episode, then one after a reset of every member
-        for i in range(6):
+        for i in range(n):
             got = env.task.reference(i).info["options"]
             band = SPEED_BANDS[i % len(SPEED_BANDS)]
             assert (got["min_freq"], got["max_freq"]) == (band.min_freq, band.max_freq)
-        env.reset_members(np.ones(6, dtype=bool))
+        env.reset_members(np.ones(n, dtype=bool))
     one = ZTTStageVectorEnv(2, reference_options=dict(opts[1]), episode_duration=0.2)
     listed = ZTTStageVectorEnv(2, reference_options=[dict(opts[1])], episode_duration=0.2)
     one.reset(seed=5)

@@ -10,9 +10,11 @@ leaves the whole 0.3 µm; the residual that cancels it is a constant action.
 SB3's SAC with every hyperparameter at its default, 8 000 steps on 8
 sub-envs (1 kHz agent steps, 1 s episodes): its deterministic policy's true
 Z RMSE over the zero residual's was 0.16, 0.12 and 0.27 for seeds 0, 1, 2
-(mean 0.18, standard deviation 0.08). The bound 0.6 is about the mean plus
-5 standard deviations: float32 torch kernels differ across CPUs, so the run
-is not bit-reproducible and the test asks for the property, not the numbers.
+(mean 0.18, sample standard deviation 0.08 over those 3 runs). The bound 0.6
+is the mean plus 5 of those sample standard deviations (a rough spread from
+3 runs, hence the wide margin): float32 torch kernels differ across CPUs, so
+the run is not bit-reproducible and the test asks for the property, not the
+numbers.
 """
 
 from __future__ import annotations
