@@ -11,8 +11,10 @@ from ztt.experiments.scoreboard import (
     ScoreboardConfig,
     base_entries,
     policy_entry,
+    quick_time_scale,
     run_scoreboard,
 )
+from ztt_env.calibration import calibrated_reference
 from ztt_env.envs.layout import OBS_ERROR
 
 
@@ -56,7 +58,9 @@ def test_a_policy_is_called_once_per_agent_step_for_all_runs() -> None:
                         env_kwargs={"control_decimation": 1, "reward_weights": (1, 1, 1)})
     data = _quick(base_entries([mine]) + [mine])
     runs = len(data["protocol"]["noise_seeds"]) + 1  # each run also noise-free
-    assert set(calls) == {runs}
+    assert set(calls) == {runs}  # every run of the cell in each call
+    n = calibrated_reference("logo", speed=1.0, time_scale=quick_time_scale(1.0)).n_steps
+    assert n - 1 <= len(calls) <= n + 1  # one call per agent step (one per plant sample)
     cell = _cells(data, "p")[0]
     assert cell["rmse_true"] != _cells(data, "pid")[0]["rmse_true"]
 
