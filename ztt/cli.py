@@ -191,10 +191,10 @@ def _cmd_scoreboard(args: argparse.Namespace) -> int:
     ilc_speeds = None
     if args.ilc_speeds.strip().lower() != "all":
         ilc_speeds = parse_speeds(args.ilc_speeds, flag="--ilc-speeds")
-    run_speeds = TEST_SPEEDS if args.speeds is None else parse_speeds(args.speeds)
+    run_speeds = args.parsed_speeds  # checked by _scoreboard_inputs
     if ilc_speeds is not None and "ilc" in selectors and not any(
             abs(k - r) < 1e-9 for k in ilc_speeds for r in run_speeds):
-        if args.ilc_speeds != ",".join(f"{k:g}" for k in ILC_SPEEDS) or explicit:
+        if ilc_speeds != list(ILC_SPEEDS) or explicit:
             raise UsageError(f"--ilc-speeds: none of {args.ilc_speeds} is in --speeds "
                              f"{','.join(f'{k:g}' for k in run_speeds)}; allowed: speeds of "
                              "--speeds, or all")
