@@ -141,6 +141,11 @@ class AgentConfig:
         spacing in agent steps; None (the default): :func:`default_lookahead`
         (an SB3 learner: 5 samples 10 ms apart, 10-50 ms ahead; the linear
         agent: 8 samples 1 ms apart).
+    hysteresis : bool
+        The linear agent's law also weighs the nominal inverse-hysteresis
+        feed-forward of the reference and its low-passed copy
+        (:class:`baselines.LinearResidual`); default True. SB3 learners
+        ignore it.
     hyper : dict
         Learner hyperparameters (see :func:`agents.hyper.default_hyper`).
     val_every : int
@@ -171,6 +176,7 @@ class AgentConfig:
     randomize: bool = True
     control_decimation: int = 1
     lookahead: tuple[int, int] | None = None
+    hysteresis: bool = True
     hyper: dict[str, Any] = field(default_factory=dict)
     val_every: int = 50_000
     val_curves: int = 4

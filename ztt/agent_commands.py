@@ -40,8 +40,10 @@ FLAGS: dict[str, str] = {
     "residual_scale": "--residual-scale", "features": "--features", "init": "--init",
     "curves": "--curves", "reference_options": "--reference-options",
     "control_decimation": "--control-decimation", "val_every": "--val-every",
-    "lookahead": "--lookahead",
+    "lookahead": "--lookahead", "hysteresis": "--hysteresis",
 }
+#: ``--hysteresis`` values -> ``AgentConfig.hysteresis``.
+HYSTERESIS_CHOICES: dict[str, bool] = {"on": True, "off": False}
 #: The words of a config's ``"unknown <what> 'x'; allowed: ..."`` -> the flag.
 _WHAT = {"algorithm": "--algo", "base controller": "--base"}
 #: Flags only the SB3 learners read (their ``args`` attribute -> the flag): the linear
@@ -142,6 +144,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
                             ("val_every", args.val_every)) if v is not None}
     if args.lookahead is not None:
         kw["lookahead"] = args.lookahead
+    if args.hysteresis is not None:
+        if (args.algo or DEFAULT_ALGO) != "linear":
+            raise UsageError("--hysteresis applies to --algo linear, not to --algo "
+                             f"{args.algo}: drop it or choose the linear agent")
+        kw["hysteresis"] = HYSTERESIS_CHOICES[args.hysteresis]
     gains_spec = args.gains
     if gains_spec is None and not args.resume:  # the shipped tuned gains over SMC-NDO
         gains_spec = DEFAULT_GAINS if (args.base or AgentConfig().base) == "smc_ndo" else PAPER
@@ -245,6 +252,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                         "the env's default for the base (a tenth of its cancelling effort); "
                         f"with --algo linear or --init lstsq {BOUND_FACTOR:g} x the cancelling "
                         "effort")
+    p.add_argument("--hysteresis", type=choice_arg(tuple(HYSTERESIS_CHOICES)), default=None,
+                   help="on, off: whether the linear law also weighs the nominal "
+                        "inverse-hysteresis feed-forward of the reference and its low-passed "
+                        f"copy (default {'on' if d.hysteresis else 'off'}; linear agent only)")
     p.add_argument("--features", type=choice_arg(FEATURES), default=None,
                    help=f"what the policy sees: {', '.join(FEATURES)} (default {d.features}: "
                         "the whole observation; reference: the reference lookahead and the "

@@ -72,7 +72,8 @@ def law_from_dict(data: dict[str, Any], config: AgentConfig) -> LinearResidual:
     ----------
     data : dict
         The law's record: ``base``, ``gains`` (None: the base takes none),
-        ``weights``, ``scale``, ``lookahead``, ``squash``.
+        ``weights``, ``scale``, ``lookahead``, ``squash``, and optionally
+        ``hysteresis`` and ``hysteresis_cutoff`` (absent: no hysteresis features).
     config : AgentConfig
         The agent's config; its base must be the law's.
 
@@ -86,7 +87,8 @@ def law_from_dict(data: dict[str, Any], config: AgentConfig) -> LinearResidual:
                          f"{config.base!r}")
     base = base_controller(data["base"], data["gains"])
     return LinearResidual(base, data["weights"], data["scale"], data["lookahead"],
-                          data["squash"])
+                          data["squash"], hysteresis=data.get("hysteresis"),
+                          hysteresis_cutoff=data.get("hysteresis_cutoff"))
 
 
 def save_linear_agent(directory: str | Path, agent: LinearAgent) -> Path:

@@ -2,7 +2,8 @@
 
 The law is :class:`baselines.LinearResidual`: per axis ``k``,
 ``u_res,k = s_k · squash(θ_k · x_k)`` over that axis's measured error,
-velocity estimate, base effort, NDO estimate (bases with an NDO) and
+velocity estimate, base effort, NDO estimate (bases with an NDO), optionally the
+nominal inverse-hysteresis feed-forward and its low-passed copy, and
 reference lookahead. It feeds the measured error back, so the closed loop's
 response to a weight depends on all the weights, and the fit runs in the
 loop:
@@ -21,6 +22,12 @@ loop:
    least-squares problem for the step.
 3. A line search over :data:`agents.least_squares.LINE_SEARCH` fractions of
    the step keeps the best one if it lowers the objective; else the fit stops.
+
+With the hysteresis inputs the fit starts at the nominal inverse (the full
+feed-forward correction, every other weight 0) if that lowers the training
+objective below the base's, else at 0: along the correction's direction the
+damped steps from 0 move slowly (measured: θy at 0.87 of the base after six
+steps from 0, where the nominal inverse alone gives 0.77).
 
 Every run is a compiled closed-loop batch (:class:`ztt_env.loop.LoopBatch`,
 one batch per curve with one member per weight set), so the fit needs no
@@ -98,21 +105,44 @@ class _Runs:
 
     def __init__(self, base: Controller, refs: Sequence[Reference],
                  plants: Sequence[StageParams], seeds: Sequence[int], scale: np.ndarray,
-                 lookahead: tuple[int, ...], squash: str) -> None:
+                 lookahead: tuple[int, ...], squash: str, hysteresis: bool) -> None:
         self.base, self.refs, self.plants = base, list(refs), list(plants)
         self.seeds = [int(s) for s in seeds]
         self.scale, self.lookahead, self.squash = scale, lookahead, squash
         self.has_ndo = base.kind == K.KIND_SMC_NDO
-        #: Per axis, the law's input slots the fit weighs.
+        #: Per axis, the law's input slots the fit weighs (then the hysteresis pair).
         self.slots = [_ERR, _VEL, _UB] + ([_DH] if self.has_ndo else []) + [
             _N_FIXED + m for m in range(len(lookahead))]
-        self.n_in = len(self.slots)
+        self.n_hyst = 2 if hysteresis else 0
+        self.n_in = len(self.slots) + self.n_hyst
 
     def law(self, theta: np.ndarray) -> LinearResidual:
         """Return the law of the parameter vector ``theta`` (3 · n_in,)."""
+        t = np.asarray(theta).reshape(3, self.n_in)
         w = np.zeros((3, _N_FIXED + len(self.lookahead)))
-        w[:, self.slots] = np.asarray(theta).reshape(3, self.n_in)
-        return LinearResidual(self.base, w, self.scale, self.lookahead, self.squash)
+        w[:, self.slots] = t[:, :len(self.slots)]
+        hw = t[:, len(self.slots):] if self.n_hyst else None
+        return LinearResidual(self.base, w, self.scale, self.lookahead, self.squash,
+                              hysteresis=hw)
+
+    def inverse_start(self) -> np.ndarray:
+        """Return the parameters (3 · n_in,) of the nominal inverse-hysteresis feed-forward alone.
+
+        The full correction ``f`` per axis, within the law's bound: weight
+        ``U / s`` on ``f − f̄``, and on ``f̄`` too unless the base's NDO supplies
+        that slow part (:class:`baselines.LinearResidual`); every other weight 0.
+        """
+        t = np.zeros((3, self.n_in))
+        full = EFFORT_SCALE / np.maximum(self.scale, 1e-300)
+        t[:, len(self.slots)] = full
+        if not self.has_ndo:
+            t[:, len(self.slots) + 1] = full
+        return t.reshape(-1)
+
+    def is_feedforward(self) -> np.ndarray:
+        """Per weight (3 · n_in,), whether its input is a function of the reference alone."""
+        per_axis = [s >= _N_FIXED for s in self.slots] + [True] * self.n_hyst
+        return np.tile(per_axis, 3)
 
     def run(self, i: int, ctrls: Sequence[Controller]) -> list[dict[str, np.ndarray]]:
         """Run curve ``i`` once per controller (same plant and noise); recorded arrays."""
@@ -165,13 +195,21 @@ class _Runs:
                 d = (ref.pos[np.minimum(ks + t, last)] - ref.pos[ks]) / LOOKAHEAD_SCALE
                 sq[:, _N_FIXED + m] += np.sum(d * d, axis=0)
             n += ref.n_steps - ref.metric_start
-        return np.sqrt(sq[:, self.slots] / max(n, 1)).reshape(-1)
+        cols = [sq[:, self.slots]]
+        if self.n_hyst:  # the hysteresis features: a function of the reference alone
+            law = self.law(np.ones(3 * self.n_in))
+            hq = np.zeros((3, 2))
+            for ref in self.refs:
+                f = law.hysteresis_series(ref.pos)[ref.metric_start:].reshape(-1, 2, 3)
+                hq += np.sum((f / EFFORT_SCALE[None, None, :]) ** 2, axis=0).T
+            cols.append(hq)
+        return np.sqrt(np.concatenate(cols, axis=1) / max(n, 1)).reshape(-1)
 
 
 def fit_linear_residual(base: Controller, refs: Sequence[Reference],
                         plants: Sequence[StageParams], seeds: Sequence[int], *,
                         scale: Any, lookahead: Sequence[int], squash: str = "tanh",
-                        iters: int = INIT_ITERS,
+                        iters: int = INIT_ITERS, hysteresis: bool = False,
                         log: Callable[[str], None] | None = None) -> LinearFit:
     """Fit a :class:`baselines.LinearResidual` over ``base`` in the loop (module docstring).
 
@@ -188,6 +226,9 @@ def fit_linear_residual(base: Controller, refs: Sequence[Reference],
     squash : {"tanh", "clip"}
     iters : int
         Gauss-Newton steps after the first one from zero, >= 0.
+    hysteresis : bool
+        Also fit the weights of the nominal inverse-hysteresis feed-forward
+        and its low-passed copy (:class:`baselines.LinearResidual`).
     log : callable, optional
         Receives one line per step, with the step's number out of the total.
 
@@ -207,7 +248,7 @@ def fit_linear_residual(base: Controller, refs: Sequence[Reference],
     say = log or (lambda line: None)
     t0 = time.perf_counter()
     runs = _Runs(base, refs, plants, seeds, np.asarray(scale, dtype=float),
-                 tuple(int(x) for x in lookahead), squash)
+                 tuple(int(x) for x in lookahead), squash, bool(hysteresis))
     base_runs = [runs.run(i, [base])[0] for i in range(len(refs))]
     errs = [runs.error(i, o) for i, o in enumerate(base_runs)]
     for i, e in enumerate(errs):
@@ -219,13 +260,24 @@ def fit_linear_residual(base: Controller, refs: Sequence[Reference],
     rms = runs.input_rms(base_runs)
     live = rms > 0.0  # an input that is always 0 gets no weight
     idx = np.flatnonzero(live)
-    is_la = np.tile([s >= _N_FIXED for s in runs.slots], 3)
+    is_la = runs.is_feedforward()
     delta = np.where(is_la, LOOKAHEAD_STEP, FEEDBACK_STEP) / np.where(live, rms, 1.0)
     theta = np.zeros(n_par)
     best = error_ratio(errs, weight)
     ratios, names = [best.tolist()], ["base"]
     say(f"linear residual: {len(idx)} weights, {len(refs)} training curves, up to "
         f"{iters + 1} steps of about {(len(idx) + len(LINE_SEARCH)) * len(refs)} runs each")
+    if runs.n_hyst:  # start at the nominal inverse if it beats the base on the training curves
+        start = runs.inverse_start()
+        start_errs = runs.errors([start])[0]
+        start_ratio = error_ratio(start_errs, weight)
+        if np.mean(start_ratio ** 2) < np.mean(best * best):
+            theta, errs, best = start, start_errs, start_ratio
+            ratios.append(best.tolist())
+            names.append("nominal inverse")
+        say(f"linear residual: the nominal inverse-hysteresis feed-forward alone, error "
+            f"{np.round(start_ratio, 3).tolist()} of the base: "
+            f"{'the start' if names[-1] == 'nominal inverse' else 'not kept, start at 0'}")
     for it in range(iters + 1):
         trial = gauss_newton_step(runs.errors, theta, delta, idx, errs, weight)
         name = "linear fit" if it == 0 else f"Gauss-Newton step {it}"

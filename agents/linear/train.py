@@ -30,9 +30,11 @@ from baselines.linear_residual import LinearResidual
 __all__ = ["train_linear"]
 
 def _masked(law: LinearResidual, axes: list[int]) -> LinearResidual:
-    w = law.weights.copy()
+    w, hw = law.weights.copy(), law.hysteresis.copy()
     w[axes] = 0.0
-    return LinearResidual(law.base, w, law.scale, law.lookahead, law.squash)
+    hw[axes] = 0.0
+    return LinearResidual(law.base, w, law.scale, law.lookahead, law.squash, hysteresis=hw,
+                          hysteresis_cutoff=law.hysteresis_cutoff)
 
 
 def mask_order(harmed: list[int]) -> list[list[int]]:
@@ -66,7 +68,7 @@ def train_linear(cfg: AgentConfig, out: str | Path, *, log: Callable[[str], None
     ----------
     cfg : AgentConfig
         Base and gains, curves (``curves``, ``episode_duration``,
-        ``randomize``), lookahead, ``residual_scale`` (default: 3 × the env's
+        ``randomize``), lookahead, ``hysteresis``, ``residual_scale`` (default: 3 × the env's
         per-base default), ``hyper["init_curves"]`` and ``hyper["init_iters"]``.
     out : str or Path
         The agent's directory (created).
@@ -88,7 +90,7 @@ def train_linear(cfg: AgentConfig, out: str | Path, *, log: Callable[[str], None
     refs, plants, seeds = training_set(cfg, n)
     fit = fit_linear_residual(base, refs, plants, seeds, scale=settings["residual_scale"],
                               lookahead=lookahead_offsets(cfg), squash="tanh", iters=iters,
-                              log=log)
+                              hysteresis=cfg.hysteresis, log=log)
     log(f"validation: {cfg.val_curves} curves in each of the groups (validation split)")
     validator = Validator(cfg)
     history: list[dict[str, Any]] = []

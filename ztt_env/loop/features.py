@@ -11,6 +11,7 @@ divided by a physical scale so that a unit weight is a sensible size:
 | velocity estimate [m/s, rad/s] | :data:`VEL_SCALE` |
 | base effort, NDO estimate [effort units] | :data:`EFFORT_SCALE` |
 | reference lookahead ``r(t + τ) - r(t)`` [m, rad] | :data:`LOOKAHEAD_SCALE` |
+| hysteresis feed-forward (linear law only) [effort units] | :data:`EFFORT_SCALE` |
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ import numpy as np
 
 from ztt_env.references import DEFAULT_AMPLITUDE
 
-__all__ = ["ERROR_SCALE", "VEL_SCALE", "EFFORT_SCALE", "LOOKAHEAD_SCALE", "LINEAR_FEATURES"]
+__all__ = ["ERROR_SCALE", "VEL_SCALE", "EFFORT_SCALE", "LOOKAHEAD_SCALE", "LINEAR_FEATURES",
+           "HYSTERESIS_FEATURES"]
 
 #: Normalisation of tracking errors in observation and reward [m, rad, rad].
 ERROR_SCALE = np.array([1e-7, 1e-6, 1e-6])
@@ -31,6 +33,9 @@ EFFORT_SCALE = np.array([20.0, 20.0, 20.0])
 LOOKAHEAD_SCALE = np.asarray(DEFAULT_AMPLITUDE, dtype=np.float64).copy()
 #: Per-axis inputs of the linear residual law, before its lookahead samples.
 LINEAR_FEATURES: tuple[str, ...] = ("error", "velocity", "base_effort", "ndo_estimate", "bias")
+#: Per-axis optional inputs of the linear residual law: the high- and low-passed parts of
+#: the nominal inverse-hysteresis feed-forward (scale :data:`EFFORT_SCALE`).
+HYSTERESIS_FEATURES: tuple[str, ...] = ("hysteresis_high", "hysteresis_low")
 
 for _a in (ERROR_SCALE, VEL_SCALE, EFFORT_SCALE, LOOKAHEAD_SCALE):
     _a.flags.writeable = False

@@ -39,7 +39,8 @@ __all__ = [
     "KIND_NONE", "KIND_PID", "KIND_SMC", "KIND_SMC_NDO", "KIND_NAMES", "N_CTRL", "N_CSTATE",
     "N_ACC",
     "closed_loop", "finish_pack", "ctrl_tuple", "law_core", "ndo_core", "law_step", "ndo_step",
-    "use_phased", "N_RES", "MAX_LOOKAHEAD", "residual_core", "closed_loop_window",
+    "use_phased", "N_RES", "MAX_LOOKAHEAD", "residual_core", "hysteresis_features",
+    "hysteresis_feature_series", "closed_loop_window",
 ]
 
 KIND_NONE = 0
@@ -64,7 +65,11 @@ S_Z = 3
 S_DHAT = 6
 S_UBASE = 9
 S_SATPREV = 12
-N_CSTATE = 13
+# the linear residual law's nominal inverse-hysteresis feed-forward (hysteresis_features)
+S_HH = 13  # 3: Bouc-Wen state of the nominal inverse, per actuator [V]
+S_HV = 16  # 3: its last voltage, per actuator, relative to the bias [V]
+S_HLP = 19  # 3: the low-passed feed-forward, per axis [effort units]
+N_CSTATE = 22
 
 # Running-metric accumulator columns (per plant).
 A_SSE_MEAS = 0  # 3 columns: sum of squared measured-pose error
@@ -88,11 +93,21 @@ R_SCALE = 3  # 3: bound per axis [effort units]
 R_OFF = 6  # MAX_LOOKAHEAD: lookahead offsets [plant samples]
 #: Most lookahead samples of the linear residual law.
 MAX_LOOKAHEAD = 8
-R_W = R_OFF + MAX_LOOKAHEAD  # start of the per-axis weight blocks
+# the nominal inverse-hysteresis feed-forward (hysteresis_features; nominal plant)
+R_HYST = R_OFF + MAX_LOOKAHEAD  # 1: it runs
+R_HM = R_HYST + 1  # 3x3 row-major: reference pose -> inverse's voltage ρ A diag(1/G0) [V/(m, rad)]
+R_HAI = R_HM + 9  # 3x3 row-major: A^-1, voltage -> effort [effort units/V]
+R_HU = R_HAI + 9  # 3: (ρ - 1) / G0 per axis [effort units/(m, rad)]
+R_HBW = R_HU + 3  # 3: Bouc-Wen α [-], β, γ [1/V]
+R_HVLO = R_HBW + 3  # amplifier range relative to the bias: low, high [V]
+R_HVHI = R_HVLO + 1
+R_HLP = R_HVHI + 1  # 3: low-pass coefficient 1 - exp(-ω_c dt) per axis [-]
+R_W = R_HLP + 3  # start of the per-axis weight blocks
 # per-axis weights (SI: the normalisation is folded in when packing): measured error,
-# velocity estimate, last base effort, last NDO estimate, bias, then the lookahead
-(F_ERR, F_VEL, F_UBASE, F_DHAT, F_BIAS) = range(5)
-F_LA = 5
+# velocity estimate, last base effort, last NDO estimate, bias, the high- and low-passed
+# parts of the hysteresis feed-forward, then the lookahead
+(F_ERR, F_VEL, F_UBASE, F_DHAT, F_BIAS, F_HFF, F_HLP) = range(7)
+F_LA = 7
 F_STRIDE = F_LA + MAX_LOOKAHEAD
 N_RES = R_W + 3 * F_STRIDE
 
@@ -264,15 +279,108 @@ def ndo_core(c: tuple, ax: int, q: float, qd: float, u: float, z: float) -> floa
 
 
 @njit(cache=True, error_model="numpy")
+def hysteresis_features(rp: np.ndarray, i: int, cs: np.ndarray, r0: float, r1: float,
+                        r2: float) -> tuple[float, float, float, float, float, float]:
+    """Advance the law's nominal inverse-hysteresis feed-forward by one sample.
+
+    The nominal Bouc–Wen inverse (Rakotondrabe's inverse multiplicative
+    structure, discretised as the plant's Bouc–Wen is, docs/model.md §2)
+    driven by the reference: per actuator the voltage
+    ``v = ρ A diag(1/G0) r + ĥ`` (relative to the bias, clipped to the
+    amplifier's range) makes the nominal stroke ``d_p (v − ĥ) / ρ`` the one
+    that puts the nominal plant at ``r`` quasi-statically; ``ĥ`` then advances
+    with ``Δv`` by the nominal Bouc–Wen law. The feed-forward is the effort
+    this adds to the nominal one, ``ff = A⁻¹ (v) − r / G0 = (ρ − 1) r / G0
+    + A⁻¹ ĥ`` (with ``ĥ`` of the previous sample), and ``lp`` is ``ff``
+    through a first-order low-pass (coefficient ``rp[i, R_HLP + ax]``). The
+    features are ``ff − lp`` and ``lp`` (two nearly uncorrelated inputs, where
+    ``ff`` and ``lp`` are nearly collinear).
+    State: ``cs[i, S_HH:S_HH + 3]``, ``cs[i, S_HV:S_HV + 3]``,
+    ``cs[i, S_HLP:S_HLP + 3]`` (zeros: at rest at the bias).
+
+    Parameters
+    ----------
+    rp : numpy.ndarray, shape (n, N_RES)
+    i : int
+        Plant row.
+    cs : numpy.ndarray, shape (n, N_CSTATE)
+        Controller state, advanced in place.
+    r0, r1, r2 : float
+        Reference pose of this sample [m, rad, rad].
+
+    Returns
+    -------
+    tuple of 6 float
+        ``ff − lp`` then ``lp`` per axis [effort units].
+    """
+    h0 = cs[i, S_HH]
+    h1 = cs[i, S_HH + 1]
+    h2 = cs[i, S_HH + 2]
+    f = np.empty(3)
+    for ax in range(3):
+        o = R_HAI + 3 * ax
+        f[ax] = (rp[i, R_HU + ax] * (r0 if ax == 0 else (r1 if ax == 1 else r2))
+                 + rp[i, o] * h0 + rp[i, o + 1] * h1 + rp[i, o + 2] * h2)
+    al = rp[i, R_HBW]
+    be = rp[i, R_HBW + 1]
+    ga = rp[i, R_HBW + 2]
+    for a in range(3):
+        o = R_HM + 3 * a
+        h = cs[i, S_HH + a]
+        v = rp[i, o] * r0 + rp[i, o + 1] * r1 + rp[i, o + 2] * r2 + h
+        v = min(max(v, rp[i, R_HVLO]), rp[i, R_HVHI])
+        dv = v - cs[i, S_HV + a]
+        cs[i, S_HH + a] = h + al * dv - be * abs(dv) * h - ga * dv * abs(h)
+        cs[i, S_HV + a] = v
+    lp = np.empty(3)
+    for ax in range(3):
+        y = cs[i, S_HLP + ax]
+        y = y + rp[i, R_HLP + ax] * (f[ax] - y)
+        cs[i, S_HLP + ax] = y
+        lp[ax] = y
+    return f[0] - lp[0], f[1] - lp[1], f[2] - lp[2], lp[0], lp[1], lp[2]
+
+
+@njit(cache=True, error_model="numpy")
+def hysteresis_feature_series(rp: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """Return :func:`hysteresis_features` over a whole reference, from rest.
+
+    Parameters
+    ----------
+    rp : numpy.ndarray, shape (N_RES,)
+        One packed law.
+    pos : numpy.ndarray, shape (T, 3)
+        Reference pose [m, rad, rad].
+
+    Returns
+    -------
+    numpy.ndarray, shape (T, 6)
+        Per sample ``ff − lp`` then ``lp`` of each axis [effort units], as the
+        law sees them at that sample.
+    """
+    row = rp.reshape(1, -1)
+    cs = np.zeros((1, N_CSTATE))
+    out = np.empty((pos.shape[0], 6))
+    for k in range(pos.shape[0]):
+        f = hysteresis_features(row, 0, cs, pos[k, 0], pos[k, 1], pos[k, 2])
+        for j in range(6):
+            out[k, j] = f[j]
+    return out
+
+
+@njit(cache=True, error_model="numpy")
 def residual_core(rp: np.ndarray, i: int, ax: int, q: float, qd: float, ub: float,
-                  dh: float, ref_pos: np.ndarray, ri: int, kr: int) -> float:
+                  dh: float, hf: float, hl: float, ref_pos: np.ndarray, ri: int,
+                  kr: int) -> float:
     """Return the linear residual effort of one axis (row ``i`` of the packed law ``rp``).
 
     ``scale · squash(w · x)`` with ``x`` the measured error ``q - r``, the
     velocity estimate ``qd``, the base effort ``ub`` and NDO estimate ``dh``
-    of the previous sample, 1, and the reference lookahead
-    ``r(kr + off_m) - r(kr)`` (index clipped to the last sample), all SI; the
-    weights carry the normalisation (:class:`baselines.LinearResidual`).
+    of the previous sample, 1, the high- and low-passed parts ``hf`` and
+    ``hl`` of the hysteresis feed-forward (:func:`hysteresis_features`; 0
+    where the law has none), and the reference lookahead ``r(kr + off_m) - r(kr)`` (index
+    clipped to the last sample), all SI; the weights carry the normalisation
+    (:class:`baselines.LinearResidual`).
 
     Parameters
     ----------
@@ -283,6 +391,8 @@ def residual_core(rp: np.ndarray, i: int, ax: int, q: float, qd: float, ub: floa
         Measured pose [m, rad] and velocity estimate [m/s, rad/s].
     ub, dh : float
         Base effort and NDO estimate of the previous sample [effort units].
+    hf, hl : float
+        High- and low-passed hysteresis feed-forward of this sample [effort units].
     ref_pos : numpy.ndarray, shape (n_refs, T, 3)
     ri, kr : int
         Reference row and the current sample of it.
@@ -290,7 +400,8 @@ def residual_core(rp: np.ndarray, i: int, ax: int, q: float, qd: float, ub: floa
     g = R_W + F_STRIDE * ax
     r0 = ref_pos[ri, kr, ax]
     z = (rp[i, g + F_ERR] * (q - r0) + rp[i, g + F_VEL] * qd + rp[i, g + F_UBASE] * ub
-         + rp[i, g + F_DHAT] * dh + rp[i, g + F_BIAS])
+         + rp[i, g + F_DHAT] * dh + rp[i, g + F_BIAS] + rp[i, g + F_HFF] * hf
+         + rp[i, g + F_HLP] * hl)
     last = ref_pos.shape[1] - 1
     for m in range(int(rp[i, R_NLA])):
         kk = min(kr + int(rp[i, R_OFF + m]), last)
@@ -375,7 +486,9 @@ def _closed_loop_serial(pp: np.ndarray, st: PlantState, cp: np.ndarray, rp: np.n
         kind = int(c[C_KIND])
         ndo = kind == KIND_SMC_NDO
         lin = rp[i, R_ON] != 0.0
+        hyst = lin and rp[i, R_HYST] != 0.0
         lr0 = lr1 = lr2 = 0.0
+        hf0 = hf1 = hf2 = hl0 = hl1 = hl2 = 0.0
         sx = load_state(st, i)
         rs = st.rng[i]
         in0 = cs[i, S_INT]
@@ -409,9 +522,11 @@ def _closed_loop_serial(pp: np.ndarray, st: PlantState, cp: np.ndarray, rp: np.n
             v1 = sx[19]
             v2 = sx[20]
             if lin:  # from the previous sample's base effort and NDO estimate
-                lr0 = residual_core(rp, i, 0, q0, v0, ub0, dh0, ref_pos, ri, kr)
-                lr1 = residual_core(rp, i, 1, q1, v1, ub1, dh1, ref_pos, ri, kr)
-                lr2 = residual_core(rp, i, 2, q2, v2, ub2, dh2, ref_pos, ri, kr)
+                if hyst:
+                    hf0, hf1, hf2, hl0, hl1, hl2 = hysteresis_features(rp, i, cs, r0, r1, r2)
+                lr0 = residual_core(rp, i, 0, q0, v0, ub0, dh0, hf0, hl0, ref_pos, ri, kr)
+                lr1 = residual_core(rp, i, 1, q1, v1, ub1, dh1, hf1, hl1, ref_pos, ri, kr)
+                lr2 = residual_core(rp, i, 2, q2, v2, ub2, dh2, hf2, hl2, ref_pos, ri, kr)
             ub0, in0, dh0 = law_core(c, kind, 0, q0, v0, r0, ref_vel[ri, kr, 0],
                                      ref_acc[ri, kr, 0], in0, sp, z0, dh0)
             ub1, in1, dh1 = law_core(c, kind, 1, q1, v1, r1, ref_vel[ri, kr, 1],
@@ -532,10 +647,14 @@ def _closed_loop_phased(pp: np.ndarray, st: PlantState, cp: np.ndarray, rp: np.n
             ri = ref_idx[i]
             sp = cs[i, S_SATPREV]
             if rp[i, R_ON] != 0.0:  # from the previous sample's base effort and NDO estimate
+                hf = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                if rp[i, R_HYST] != 0.0:
+                    hf = hysteresis_features(rp, i, cs, ref_pos[ri, kr, 0], ref_pos[ri, kr, 1],
+                                             ref_pos[ri, kr, 2])
                 for ax in range(3):
                     lres[i, ax] = residual_core(rp, i, ax, st.q_meas[i, ax], st.vel[i, ax],
                                                 cs[i, S_UBASE + ax], cs[i, S_DHAT + ax],
-                                                ref_pos, ri, kr)
+                                                hf[ax], hf[3 + ax], ref_pos, ri, kr)
             # axes written out (constant axis index): the parameter tuple stays unmaterialised
             u, integ, dh = law_core(c, kind, 0, st.q_meas[i, 0], st.vel[i, 0],
                                     ref_pos[ri, kr, 0], ref_vel[ri, kr, 0], ref_acc[ri, kr, 0],
