@@ -38,9 +38,9 @@ import numpy as np
 from ztt_env.loop import kernels as K
 from ztt_env.loop.controller import Controller
 from ztt_env.loop.features import (
-    HYSTERESIS_FEATURES,
     EFFORT_SCALE,
     ERROR_SCALE,
+    HYSTERESIS_FEATURES,
     LINEAR_FEATURES,
     LOOKAHEAD_SCALE,
     VEL_SCALE,
