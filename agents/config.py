@@ -12,12 +12,12 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
-from baselines import GAINS, Controller, make_controller
+from baselines import GAINS, Controller, LinearResidual, make_controller
 from ztt_env.validation import check_int, check_per_axis
 
 __all__ = ["ALGOS", "BASES", "FEATURES", "INITS", "CURVES",
            "LOOKAHEAD_SAMPLES", "LINEAR_LOOKAHEAD", "AgentConfig", "default_lookahead",
-           "base_controller"]
+           "base_controller", "law_from_record"]
 
 #: Algorithms by name: the SB3 learners and ``"linear"``, the fitted linear residual law
 #: alone (:mod:`agents.linear.train`, the default of ``ztt train``).
@@ -63,6 +63,19 @@ def base_controller(base: str, gains: dict[str, Any] | None = None,
                     dt: float = 1e-4) -> Controller:
     """Build the base :class:`baselines.Controller` (paper gains unless ``gains``)."""
     return make_controller(base, gains if base != "none" else None, dt=dt)
+
+
+def law_from_record(data: dict[str, Any], dt: float = 1e-4) -> LinearResidual:
+    """Rebuild a :class:`baselines.LinearResidual` from its ``to_dict`` record.
+
+    The base is built from the name and gains the law records (the gains it
+    was fitted over). ``hysteresis`` and ``hysteresis_cutoff`` may be absent
+    (a law without the hysteresis inputs).
+    """
+    base = base_controller(data["base"], data["gains"], dt)
+    return LinearResidual(base, data["weights"], data["scale"], data["lookahead"],
+                          data["squash"], hysteresis=data.get("hysteresis"),
+                          hysteresis_cutoff=data.get("hysteresis_cutoff"))
 
 
 @dataclass(frozen=True)
@@ -141,6 +154,12 @@ class AgentConfig:
         spacing in agent steps; None (the default): :func:`default_lookahead`
         (an SB3 learner: 5 samples 10 ms apart, 10-50 ms ahead; the linear
         agent: 8 samples 1 ms apart).
+    base_law : dict, optional
+        A fitted linear residual law (:meth:`baselines.LinearResidual.to_dict`,
+        e.g. a linear agent's ``law``) that becomes the base an SB3 learner
+        adds its residual to, in place of ``base`` with ``gains`` (whose base
+        it must have): the RL policy then starts at that law (a zero residual
+        on top of it), and validation scores relative to it.
     hysteresis : bool
         The linear agent's law also weighs the nominal inverse-hysteresis
         feed-forward of the reference and its low-passed copy
@@ -176,6 +195,7 @@ class AgentConfig:
     randomize: bool = True
     control_decimation: int = 1
     lookahead: tuple[int, int] | None = None
+    base_law: dict[str, Any] | None = None
     hysteresis: bool = True
     hyper: dict[str, Any] = field(default_factory=dict)
     val_every: int = 50_000
@@ -225,6 +245,14 @@ class AgentConfig:
             raise ValueError(f"episode_duration={self.episode_duration!r} must be > 0 [s]")
         if self.gains is not None and self.base != "none":
             GAINS[self.base].from_dict(self.gains)
+        if self.base_law is not None:
+            if self.algo == "linear":
+                raise ValueError("base_law is the base of an SB3 learner; the linear agent "
+                                 "fits its own law over base")
+            if self.base_law.get("base") != self.base:
+                raise ValueError(f"base_law's base {self.base_law.get('base')!r} is not the "
+                                 f"config's base {self.base!r}")
+            law_from_record(self.base_law)  # a valid law, or a ValueError now
 
     @property
     def critic_view(self) -> str:
@@ -234,7 +262,9 @@ class AgentConfig:
         return self.features if self.algo == "ppo" else "all"
 
     def controller(self, dt: float = 1e-4) -> Controller:
-        """Return the base :class:`baselines.Controller`."""
+        """Return the base :class:`baselines.Controller` (``base_law`` if given)."""
+        if self.base_law is not None:
+            return law_from_record(self.base_law, dt)
         return base_controller(self.base, self.gains, dt)
 
     def replace(self, **changes: Any) -> AgentConfig:

@@ -1,6 +1,6 @@
 """RL design choices from a zero residual: what each does to the validation score.
 
-Trains seven residual agents over the shipped tuned SMC-NDO gains, each from
+Trains ten residual agents over the shipped tuned SMC-NDO gains, each from
 a zero residual (``init="zero"``), for 50 000 env steps, validated every
 12 500, seed 0, every other option at ``ztt train``'s default, each into
 ``results/rl_designs/<design>``:
@@ -12,6 +12,13 @@ a zero residual (``init="zero"``), for 50 000 env steps, validated every
 - ``sac_lr1e-4``: SAC with learning rate 1e-4 (default 3e-4);
 - ``sac_reference``: SAC whose actor sees the reference lookahead and its
   previous action only (``--features reference``; the critic sees all);
+- ``sac_1khz``: SAC acting every 10 plant samples (``--control-decimation
+  10``), each action held over 1 ms;
+- ``sac_over_linear``, ``sac_mlp_over_linear``: SAC whose base is the shipped
+  linear agent's law (``AgentConfig.base_law``), so that the policy starts
+  at that law and adds a zero-initialised part, linear or an MLP of two
+  layers of 64; their scores are relative to that law (the acceptance of
+  "RL earns its place": 0.85 or below);
 - ``td3``, ``ppo``: TD3 and PPO with the defaults.
 
 ``ztt train`` has no flag for a hyperparameter, so each run builds the
@@ -88,6 +95,13 @@ DESIGNS: dict[str, tuple[str, dict[str, Any]]] = {
                    {"algo": "sac", "hyper": {"learning_rate": 1e-4}}),
     "sac_reference": ("actor sees lookahead + last action",
                       {"algo": "sac", "features": "reference"}),
+    "sac_1khz": ("agent at 1 kHz (control_decimation 10; gamma 0.95: 20 ms)",
+                 {"algo": "sac", "control_decimation": 10}),
+    "sac_over_linear": ("SAC on top of the shipped linear law (score vs that law)",
+                        {"algo": "sac", "base_law": "shipped"}),
+    "sac_mlp_over_linear": ("as above, MLP actor [64, 64], zero output layer",
+                            {"algo": "sac", "base_law": "shipped",
+                             "hyper": {"actor_net": [64, 64]}}),
     "td3": ("TD3 defaults", {"algo": "td3"}),
     "ppo": ("PPO defaults (lr 1e-4)", {"algo": "ppo"}),
 }
@@ -104,9 +118,12 @@ def actor_frozen_steps() -> int:
 def design_config(name: str, steps: int, every: int) -> AgentConfig:
     """The config ``ztt train --algo ALGO --init zero --timesteps STEPS`` builds, changed."""
     gains = read_gains_file(DEFAULT_GAINS, "smc_ndo")[1].to_dict()
+    fields = dict(DESIGNS[name][1])
+    if fields.get("base_law") == "shipped":  # the shipped linear agent's law as the base
+        fields["base_law"] = json.loads(SHIPPED.read_text())["law"]
     return AgentConfig(**{"base": "smc_ndo", "gains": gains, "gains_file": DEFAULT_GAINS,
                           "init": "zero", "timesteps": steps, "val_every": every, "seed": 0,
-                          **DESIGNS[name][1]})
+                          **fields})
 
 
 def command(cfg: AgentConfig, out: Path) -> str:
@@ -116,7 +133,11 @@ def command(cfg: AgentConfig, out: Path) -> str:
             "--out", str(out)]
     if cfg.features != "all":
         argv += ["--features", cfg.features]
+    if cfg.control_decimation != AgentConfig().control_decimation:
+        argv += ["--control-decimation", str(cfg.control_decimation)]
     line = " ".join(shlex.quote(a) for a in argv)
+    if cfg.base_law is not None:
+        line += "  # base: the shipped linear agent's law"
     return line + (f"  # hyper {json.dumps(cfg.hyper)}" if cfg.hyper else "")
 
 
@@ -143,7 +164,9 @@ def run_design(name: str, steps: int, every: int, out_dir: Path, reuse: bool,
     if reuse and (out / VALIDATION_FILE).is_file() and (out / RUN_FILE).is_file():
         run = json.loads((out / RUN_FILE).read_text())
         want = with_default_hyper(cfg).to_dict()
-        diff = sorted(k for k in want if run["config"].get(k) != want[k])
+        # a field the earlier run's config predates counts as its default
+        diff = sorted(k for k in want if run["config"].get(k, AgentConfig().to_dict()[k])
+                      != want[k])
         if diff:
             print(f"{name}: the earlier run in {out} differs from the design in {diff}",
                   flush=True)

@@ -52,6 +52,19 @@ CASES = [
     (["train", "--curves", "x"],
      "--curves: 'x' is not allowed; allowed: bands+moves, bands, single"),
     (["train", "--init", "x"], "--init: 'x' is not allowed; allowed: lstsq, zero"),
+    (["train", "--hysteresis", "yes"], "--hysteresis: 'yes' is not allowed; allowed: on, off"),
+    (["train", "--algo", "sac", "--hysteresis", "off"],
+     "--hysteresis applies to --algo linear, not to --algo sac: drop it or choose the linear "
+     "agent"),
+    (["train", "--base-law", "default"],
+     "--base-law applies to --algo sac|td3|ppo, not to --algo linear (the default): the "
+     "linear fit has no RL stage; drop it or choose an SB3 learner"),
+    (["train", "--algo", "sac", "--base-law", "no/such/dir"],
+     "--base-law: no linear agent in 'no/such/dir' (no linear.json); give the directory of a "
+     "`ztt train --algo linear` agent or 'default'"),
+    (["train", "--algo", "sac", "--base-law", "default", "--gains", "paper"],
+     "--gains conflicts with --base-law: the law's base keeps the gains it was fitted over; "
+     "drop one of them"),
     (["train", "--timesteps", "0"], "--timesteps: 0 is not allowed; allowed: an integer >= 1"),
     (["train", "--n-envs", "0"], "--n-envs: 0 is not allowed; allowed: an integer >= 1"),
     (["train", "--residual-scale", "-1"],

@@ -43,15 +43,18 @@ def test_damped_step_is_the_least_squares_solution() -> None:
     np.testing.assert_allclose(x, want, rtol=1e-10, atol=1e-12)
 
 
-def test_fit_lowers_the_training_error_as_simulate_measures_it() -> None:
+@pytest.mark.parametrize("hysteresis", [False, True])
+def test_fit_lowers_the_training_error_as_simulate_measures_it(hysteresis: bool) -> None:
     """The ratio the fit reports for its law equals the one recomputed from plain ``simulate``
     runs of that law (an independent path: one run per call, its own noise stream), and it
-    is below the base's 1.0; every kept step lowered the objective."""
+    is below the base's 1.0; every kept step (the nominal inverse's start included) lowered
+    the objective."""
     refs = _curves("train", 3)
     plants = list(training_plants(3, seed=0))
     base = make_controller("smc_ndo")
     fit = fit_linear_residual(base, refs, plants, [0, 1, 2], scale=(1.0, 63.0, 2.55),
-                              lookahead=(100, 200, 300), iters=2)
+                              lookahead=(100, 200, 300), iters=2, hysteresis=hysteresis)
+    assert bool(np.any(fit.law.hysteresis != 0.0)) == hysteresis
     assert isinstance(fit.law, LinearResidual) and fit.law.base is base
     ms = []
     for ref, p, s in zip(refs, plants, (0, 1, 2), strict=True):
@@ -214,3 +217,21 @@ def test_an_agent_file_builds_its_base_from_its_own_gains(tmp_path: Path) -> Non
     (tmp_path / LINEAR_FILE).write_text(json.dumps(doc))
     with pytest.raises(ValueError, match="the law's base 'smc' is not the config's"):
         load_linear_agent(tmp_path)
+
+
+def test_a_base_law_is_the_base_an_sb3_learner_starts_on() -> None:
+    """``AgentConfig.base_law``: the config's controller is that law (the same run as the law
+    rebuilt from its record), and a law over another base, or one for the linear agent,
+    is refused with the reason."""
+    law = LinearResidual(make_controller("smc_ndo"), np.full((3, 8), 0.01), (1.0, 63.0, 2.55),
+                         (10, 20, 30), hysteresis=np.full((3, 2), 0.05))
+    cfg = AgentConfig(algo="sac", base_law=law.to_dict())
+    ctrl = cfg.controller()
+    assert isinstance(ctrl, LinearResidual)
+    ref = _curves("train", 1)[0]
+    a, b = simulate(ref, ctrl, seed=1), simulate(ref, law, seed=1)
+    assert np.array_equal(a.q_true, b.q_true)
+    with pytest.raises(ValueError, match="base_law's base 'smc_ndo' is not the config's"):
+        AgentConfig(algo="sac", base="pid", base_law=law.to_dict())
+    with pytest.raises(ValueError, match="base_law is the base of an SB3 learner"):
+        AgentConfig(algo="linear", base_law=law.to_dict())

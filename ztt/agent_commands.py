@@ -40,7 +40,7 @@ FLAGS: dict[str, str] = {
     "residual_scale": "--residual-scale", "features": "--features", "init": "--init",
     "curves": "--curves", "reference_options": "--reference-options",
     "control_decimation": "--control-decimation", "val_every": "--val-every",
-    "lookahead": "--lookahead", "hysteresis": "--hysteresis",
+    "lookahead": "--lookahead", "hysteresis": "--hysteresis", "base_law": "--base-law",
 }
 #: ``--hysteresis`` values -> ``AgentConfig.hysteresis``.
 HYSTERESIS_CHOICES: dict[str, bool] = {"on": True, "off": False}
@@ -53,6 +53,7 @@ _WHAT = {"algorithm": "--algo", "base controller": "--base"}
 RL_ONLY: dict[str, str] = {
     "timesteps": "--timesteps", "n_envs": "--n-envs", "features": "--features",
     "init": "--init", "val_every": "--val-every", "resume": "--resume",
+    "base_law": "--base-law",
 }
 #: Keys ``--reference-options`` takes: the ``random`` shape's options and its amplitude.
 #: ``seed``, ``dt`` and ``duration`` are the protocol's (the split's seeds, the plant's
@@ -111,6 +112,20 @@ def _check_rl_only(args: argparse.Namespace) -> None:
                          "linear fit has no RL stage; drop it or choose an SB3 learner")
 
 
+def _base_law(spec: str) -> dict[str, Any]:
+    """Read ``--base-law DIR|default``: the law of a linear agent's ``linear.json``."""
+    from agents.linear.agent import LINEAR_FILE  # the linear agent: no torch
+    from agents.store import default_agent_path
+
+    d = default_agent_path() if spec == "default" else Path(spec)
+    path = d / LINEAR_FILE
+    if not path.is_file():
+        raise UsageError(f"--base-law: no linear agent in {spec!r} (no {LINEAR_FILE}); give "
+                         "the directory of a `ztt train --algo linear` agent or 'default'")
+    with in_flag("--base-law"):
+        return dict(json.loads(path.read_text())["law"])
+
+
 def _lookahead(text: str) -> tuple[int, int]:
     """Parse ``--lookahead N,SPACING``: N in 1..MAX_LOOKAHEAD samples, SPACING >= 1 steps."""
     parts = text.split(",")
@@ -144,6 +159,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
                             ("val_every", args.val_every)) if v is not None}
     if args.lookahead is not None:
         kw["lookahead"] = args.lookahead
+    if args.base_law is not None:
+        if args.gains is not None:
+            raise UsageError("--gains conflicts with --base-law: the law's base keeps the "
+                             "gains it was fitted over; drop one of them")
+        kw["base_law"] = _base_law(args.base_law)
+        kw.setdefault("base", kw["base_law"]["base"])
     if args.hysteresis is not None:
         if (args.algo or DEFAULT_ALGO) != "linear":
             raise UsageError("--hysteresis applies to --algo linear, not to --algo "
@@ -252,6 +273,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                         "the env's default for the base (a tenth of its cancelling effort); "
                         f"with --algo linear or --init lstsq {BOUND_FACTOR:g} x the cancelling "
                         "effort")
+    p.add_argument("--base-law", default=None, metavar="DIR|default",
+                   help="start an SB3 learner on top of a linear agent's law: the law of "
+                        "DIR/linear.json ('default': the shipped agent) becomes the base, so "
+                        "the policy is that law plus a zero-initialised residual, and "
+                        "validation scores it against that law (SB3 learners only)")
     p.add_argument("--hysteresis", type=choice_arg(tuple(HYSTERESIS_CHOICES)), default=None,
                    help="on, off: whether the linear law also weighs the nominal "
                         "inverse-hysteresis feed-forward of the reference and its low-passed "

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agents.config import AgentConfig, base_controller
+from agents.config import AgentConfig, law_from_record
 from agents.json_files import write_json
 from baselines.linear_residual import LinearResidual
 
@@ -85,10 +85,7 @@ def law_from_dict(data: dict[str, Any], config: AgentConfig) -> LinearResidual:
     if data["base"] != config.base:
         raise ValueError(f"the law's base {data['base']!r} is not the config's "
                          f"{config.base!r}")
-    base = base_controller(data["base"], data["gains"])
-    return LinearResidual(base, data["weights"], data["scale"], data["lookahead"],
-                          data["squash"], hysteresis=data.get("hysteresis"),
-                          hysteresis_cutoff=data.get("hysteresis_cutoff"))
+    return law_from_record(data)
 
 
 def save_linear_agent(directory: str | Path, agent: LinearAgent) -> Path:
