@@ -1,7 +1,7 @@
 """RL design choices from a zero residual: what each does to the validation score.
 
-Trains ten residual agents over the shipped tuned SMC-NDO gains, each from
-a zero residual (``init="zero"``), for 50 000 env steps, validated every
+Trains ten residual agents over the shipped tuned SMC-NDO gains (or over
+the shipped linear agent's law), each from a zero residual (``init="zero"``), for 50 000 env steps, validated every
 12 500, seed 0, every other option at ``ztt train``'s default, each into
 ``results/rl_designs/<design>``:
 
@@ -39,8 +39,9 @@ and its last rollout ends past ``--steps`` (53 248 of 50 000).
 
 Run: ``python benchmarks/rl_designs.py [DESIGN ...] [--steps N] [--every N]
 [--out DIR] [--reuse]`` (default all designs, 50 000 steps validated every
-12 500, into ``results/rl_designs``; 1-2 min per design on 2 cores, 10 min
-in all; ``--reuse`` draws the earlier runs in ``--out`` without training,
+12 500, into ``results/rl_designs``; 1-4 min per design on 2 cores, about
+15 min in all; docs/agents.md draws ``--steps 150000 --every 25000 --out
+results/rl_designs_150k``, about 30 min; ``--reuse`` draws the earlier runs in ``--out`` without training,
 training only the designs that have none). Asserts nothing.
 """
 
@@ -248,14 +249,15 @@ def draw(runs: list[dict[str, Any]], linear: float, steps: int, path: Path) -> N
                label=f"SAC, TD3: actor not yet trained (first {frozen} steps)")
     ax.axhline(1.0, color="0.4", ls="--", lw=1, label="the base alone (1.0)")
     ax.axhline(0.85, color="0.4", ls=":", lw=1, label="15 % below the base (0.85)")
-    ax.axhline(linear, color="k", lw=1.6, label=f"the shipped linear agent ({linear:.3f})")
+    ax.axhline(linear, color="k", lw=1.6,
+               label=f"the shipped linear agent over the tuned base ({linear:.3f})")
     ax.plot([], [], "o", color="0.3", ms=4, label="checkpoint (admissible)")
     ax.plot([], [], "x", color="0.3", ms=9, mew=2,
             label=f"checkpoint (refused: an axis above {LIMIT})")
     ax.set_xlabel("env steps (summed over the 16 plants)")
     ax.set_ylabel("validation score (1.0 = base; lower is better)")
-    ax.set_title(f"RL design choices from a zero residual over the tuned SMC-NDO "
-                 f"({steps} steps, seed 0)", fontsize=10)
+    fig.suptitle(f"RL designs from a zero residual, {steps} steps, seed 0 (base: the tuned "
+                 "SMC-NDO; for *_over_linear the shipped linear law)", fontsize=10)
     top = max(v["score"] for r in runs for v in r["curve"] if math.isfinite(v["score"]))
     ax.set_ylim(min(linear, 0.85) - 0.03, min(max(top, 1.0) + 0.03, 2.0))
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
