@@ -1,8 +1,9 @@
 """RL design choices from a zero residual: what each does to the validation score.
 
 Trains ten residual agents over the shipped tuned SMC-NDO gains (or over
-the shipped linear agent's law), each from a zero residual (``init="zero"``), for 50 000 env steps, validated every
-12 500, seed 0, every other option at ``ztt train``'s default, each into
+the shipped linear agent's law), each from a zero residual
+(``init="zero"``), for 50 000 env steps, validated every 12 500, seed 0,
+every other option at ``ztt train``'s default, each into
 ``results/rl_designs/<design>``:
 
 - ``sac``: SAC with the defaults (gamma 0.95; at the default 10 kHz agent
@@ -41,8 +42,8 @@ Run: ``python benchmarks/rl_designs.py [DESIGN ...] [--steps N] [--every N]
 [--out DIR] [--reuse]`` (default all designs, 50 000 steps validated every
 12 500, into ``results/rl_designs``; 1-4 min per design on 2 cores, about
 15 min in all; docs/agents.md draws ``--steps 150000 --every 25000 --out
-results/rl_designs_150k``, about 30 min; ``--reuse`` draws the earlier runs in ``--out`` without training,
-training only the designs that have none). Asserts nothing.
+results/rl_designs_150k``, about 30 min; ``--reuse`` draws the earlier runs
+in ``--out`` without training, training only the designs that have none). Asserts nothing.
 """
 
 from __future__ import annotations
