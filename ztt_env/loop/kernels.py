@@ -316,29 +316,32 @@ def hysteresis_features(rp: np.ndarray, i: int, cs: np.ndarray, r0: float, r1: f
     h0 = cs[i, S_HH]
     h1 = cs[i, S_HH + 1]
     h2 = cs[i, S_HH + 2]
-    f = np.empty(3)
-    for ax in range(3):
-        o = R_HAI + 3 * ax
-        f[ax] = (rp[i, R_HU + ax] * (r0 if ax == 0 else (r1 if ax == 1 else r2))
-                 + rp[i, o] * h0 + rp[i, o + 1] * h1 + rp[i, o + 2] * h2)
+    # the feed-forward, from the previous sample's Bouc-Wen state (scalars: no allocation)
+    f0 = (rp[i, R_HU] * r0 + rp[i, R_HAI] * h0 + rp[i, R_HAI + 1] * h1
+          + rp[i, R_HAI + 2] * h2)
+    f1 = (rp[i, R_HU + 1] * r1 + rp[i, R_HAI + 3] * h0 + rp[i, R_HAI + 4] * h1
+          + rp[i, R_HAI + 5] * h2)
+    f2 = (rp[i, R_HU + 2] * r2 + rp[i, R_HAI + 6] * h0 + rp[i, R_HAI + 7] * h1
+          + rp[i, R_HAI + 8] * h2)
     al = rp[i, R_HBW]
     be = rp[i, R_HBW + 1]
     ga = rp[i, R_HBW + 2]
+    lo = rp[i, R_HVLO]
+    hi = rp[i, R_HVHI]
     for a in range(3):
         o = R_HM + 3 * a
         h = cs[i, S_HH + a]
-        v = rp[i, o] * r0 + rp[i, o + 1] * r1 + rp[i, o + 2] * r2 + h
-        v = min(max(v, rp[i, R_HVLO]), rp[i, R_HVHI])
+        v = min(max(rp[i, o] * r0 + rp[i, o + 1] * r1 + rp[i, o + 2] * r2 + h, lo), hi)
         dv = v - cs[i, S_HV + a]
         cs[i, S_HH + a] = h + al * dv - be * abs(dv) * h - ga * dv * abs(h)
         cs[i, S_HV + a] = v
-    lp = np.empty(3)
-    for ax in range(3):
-        y = cs[i, S_HLP + ax]
-        y = y + rp[i, R_HLP + ax] * (f[ax] - y)
-        cs[i, S_HLP + ax] = y
-        lp[ax] = y
-    return f[0] - lp[0], f[1] - lp[1], f[2] - lp[2], lp[0], lp[1], lp[2]
+    y0 = cs[i, S_HLP] + rp[i, R_HLP] * (f0 - cs[i, S_HLP])
+    y1 = cs[i, S_HLP + 1] + rp[i, R_HLP + 1] * (f1 - cs[i, S_HLP + 1])
+    y2 = cs[i, S_HLP + 2] + rp[i, R_HLP + 2] * (f2 - cs[i, S_HLP + 2])
+    cs[i, S_HLP] = y0
+    cs[i, S_HLP + 1] = y1
+    cs[i, S_HLP + 2] = y2
+    return f0 - y0, f1 - y1, f2 - y2, y0, y1, y2
 
 
 @njit(cache=True, error_model="numpy")
