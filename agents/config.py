@@ -68,9 +68,24 @@ def base_controller(base: str, gains: dict[str, Any] | None = None,
 def law_from_record(data: dict[str, Any], dt: float = 1e-4) -> LinearResidual:
     """Rebuild a :class:`baselines.LinearResidual` from its ``to_dict`` record.
 
-    The base is built from the name and gains the law records (the gains it
-    was fitted over). ``hysteresis`` and ``hysteresis_cutoff`` may be absent
-    (a law without the hysteresis inputs).
+    Parameters
+    ----------
+    data : dict
+        The record: ``base``, ``gains`` (the gains the law was fitted over;
+        None: the paper's), ``weights``, ``scale``, ``lookahead``, ``squash``,
+        and optionally ``hysteresis`` and ``hysteresis_cutoff`` (absent: a
+        law without the hysteresis inputs).
+    dt : float
+        Sample period of the base [s].
+
+    Returns
+    -------
+    LinearResidual
+
+    Raises
+    ------
+    ValueError
+        On invalid gains or law; KeyError on a record without a key above.
     """
     base = base_controller(data["base"], data["gains"], dt)
     return LinearResidual(base, data["weights"], data["scale"], data["lookahead"],
@@ -252,7 +267,13 @@ class AgentConfig:
             if self.base_law.get("base") != self.base:
                 raise ValueError(f"base_law's base {self.base_law.get('base')!r} is not the "
                                  f"config's base {self.base!r}")
-            law_from_record(self.base_law)  # a valid law, or a ValueError now
+            if self.base_law.get("gains") != self.gains:
+                raise ValueError("base_law's gains are not the config's gains: the base is "
+                                 "the law's, with the gains it was fitted over")
+            try:
+                law_from_record(self.base_law)  # a valid law, or a ValueError now
+            except (KeyError, TypeError) as exc:
+                raise ValueError(f"base_law is not a linear law's record ({exc!r})") from exc
 
     @property
     def critic_view(self) -> str:
@@ -300,6 +321,7 @@ class AgentConfig:
         d = dict(data)
         # records from before these fields: a zero-initialised actor, a critic of the same view
         d.setdefault("init", "zero")
+        d.setdefault("hysteresis", False)  # a linear law fitted without the hysteresis inputs
         d.setdefault("relative_reward", False)
         d.setdefault("curves", "single")
         d.setdefault("features", "reference")

@@ -187,6 +187,7 @@ class LinearResidual(Controller):
                 "weights": self.weights.tolist(), "scale": self.scale.tolist(),
                 "lookahead": list(self.lookahead), "squash": self.squash,
                 "features": [*LINEAR_FEATURES, *(f"lookahead_{t}" for t in self.lookahead)],
+                "hysteresis_features": list(HYSTERESIS_FEATURES),
                 "hysteresis": self.hysteresis.tolist(),
                 "hysteresis_cutoff": self.hysteresis_cutoff.tolist()}
 
@@ -196,10 +197,18 @@ class LinearResidual(Controller):
 
 
 def default_cutoff(base: Controller) -> np.ndarray:
-    """Return the default cutoff of the hysteresis feed-forward's low-pass [rad/s], (3,).
+    """Return the default cutoff of the hysteresis feed-forward's low-pass.
 
-    The NDO's rate ``l / m`` per axis (nominal ``m``) for a base with an NDO
-    of positive gain, else :data:`HYSTERESIS_CUTOFF_NO_NDO`.
+    Parameters
+    ----------
+    base : Controller
+        The law's base.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3,)
+        The NDO's rate ``l / m`` per axis [rad/s] (nominal ``m``) for a base
+        with an NDO of positive gain, else :data:`HYSTERESIS_CUTOFF_NO_NDO`.
     """
     gains = base.gains
     if base.kind == K.KIND_SMC_NDO and gains is not None:

@@ -139,7 +139,7 @@ def command(cfg: AgentConfig, out: Path) -> str:
         argv += ["--control-decimation", str(cfg.control_decimation)]
     line = " ".join(shlex.quote(a) for a in argv)
     if cfg.base_law is not None:
-        line += "  # base: the shipped linear agent's law"
+        line += " --base-law default"
     return line + (f"  # hyper {json.dumps(cfg.hyper)}" if cfg.hyper else "")
 
 

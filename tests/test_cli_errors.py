@@ -54,8 +54,10 @@ CASES = [
     (["train", "--init", "x"], "--init: 'x' is not allowed; allowed: lstsq, zero"),
     (["train", "--hysteresis", "yes"], "--hysteresis: 'yes' is not allowed; allowed: on, off"),
     (["train", "--algo", "sac", "--hysteresis", "off"],
-     "--hysteresis applies to --algo linear, not to --algo sac: drop it or choose the linear "
-     "agent"),
+     "--hysteresis applies to --algo linear (a new fit), not to --algo sac: drop it or "
+     "choose the linear agent"),
+    (["train", "--algo", "sac", "--base", "pid", "--base-law", "default"],
+     "--base pid conflicts with --base-law default, a law over smc_ndo: drop --base"),
     (["train", "--base-law", "default"],
      "--base-law applies to --algo sac|td3|ppo, not to --algo linear (the default): the "
      "linear fit has no RL stage; drop it or choose an SB3 learner"),

@@ -10,12 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.config import AgentConfig
+from agents.config import AgentConfig, law_from_record
 from agents.least_squares import damped_step
 from agents.linear.agent import LINEAR_FILE, lookahead_offsets
 from agents.linear.fit import fit_linear_residual
 from agents.linear.train import train_linear
 from baselines import LinearResidual, make_controller, simulate
+from ztt_env.loop import kernels as K
 from ztt_env.params import StageParams
 from ztt_env.protocol import random_references, reference_seeds, training_plants
 
@@ -225,7 +226,8 @@ def test_a_base_law_is_the_base_an_sb3_learner_starts_on() -> None:
     is refused with the reason."""
     law = LinearResidual(make_controller("smc_ndo"), np.full((3, 8), 0.01), (1.0, 63.0, 2.55),
                          (10, 20, 30), hysteresis=np.full((3, 2), 0.05))
-    cfg = AgentConfig(algo="sac", base_law=law.to_dict())
+    rec = law.to_dict()
+    cfg = AgentConfig(algo="sac", base_law=rec, gains=rec["gains"])
     ctrl = cfg.controller()
     assert isinstance(ctrl, LinearResidual)
     ref = _curves("train", 1)[0]
@@ -234,4 +236,22 @@ def test_a_base_law_is_the_base_an_sb3_learner_starts_on() -> None:
     with pytest.raises(ValueError, match="base_law's base 'smc_ndo' is not the config's"):
         AgentConfig(algo="sac", base="pid", base_law=law.to_dict())
     with pytest.raises(ValueError, match="base_law is the base of an SB3 learner"):
-        AgentConfig(algo="linear", base_law=law.to_dict())
+        AgentConfig(algo="linear", base_law=rec, gains=rec["gains"])
+    with pytest.raises(ValueError, match="base_law's gains are not the config's gains"):
+        AgentConfig(algo="sac", base_law=rec)
+
+
+def test_a_law_recorded_without_the_hysteresis_inputs_loads_without_them() -> None:
+    """A law's record from before the hysteresis inputs (no ``hysteresis`` keys) loads with
+    zero hysteresis weights and runs as the law it records; its config reads as a fit
+    without the inputs."""
+    law = LinearResidual(make_controller("smc_ndo"), np.full((3, 8), 0.01), (1.0, 63.0, 2.55),
+                         (10, 20, 30))
+    rec = {k: v for k, v in law.to_dict().items()
+           if k not in ("hysteresis", "hysteresis_cutoff")}
+    old = law_from_record(rec)
+    assert not np.any(old.hysteresis) and old.pack_residual()[K.R_HYST] == 0.0
+    ref = _curves("train", 1)[0]
+    assert np.array_equal(simulate(ref, old, seed=2).q_true, simulate(ref, law, seed=2).q_true)
+    cfg = {k: v for k, v in AgentConfig(algo="linear").to_dict().items() if k != "hysteresis"}
+    assert AgentConfig.from_dict(cfg).hysteresis is False

@@ -114,7 +114,8 @@ def _check_rl_only(args: argparse.Namespace) -> None:
 
 def _base_law(spec: str) -> dict[str, Any]:
     """Read ``--base-law DIR|default``: the law of a linear agent's ``linear.json``."""
-    from agents.linear.agent import LINEAR_FILE  # the linear agent: no torch
+    from agents.config import law_from_record  # the linear agent: no torch
+    from agents.linear.agent import LINEAR_FILE
     from agents.store import default_agent_path
 
     d = default_agent_path() if spec == "default" else Path(spec)
@@ -122,8 +123,12 @@ def _base_law(spec: str) -> dict[str, Any]:
     if not path.is_file():
         raise UsageError(f"--base-law: no linear agent in {spec!r} (no {LINEAR_FILE}); give "
                          "the directory of a `ztt train --algo linear` agent or 'default'")
-    with in_flag("--base-law"):
-        return dict(json.loads(path.read_text())["law"])
+    try:
+        law = dict(json.loads(path.read_text())["law"])
+        law_from_record(law)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise UsageError(f"--base-law: {path} holds no valid linear law ({exc})") from exc
+    return law
 
 
 def _lookahead(text: str) -> tuple[int, int]:
@@ -163,15 +168,20 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if args.gains is not None:
             raise UsageError("--gains conflicts with --base-law: the law's base keeps the "
                              "gains it was fitted over; drop one of them")
-        kw["base_law"] = _base_law(args.base_law)
-        kw.setdefault("base", kw["base_law"]["base"])
+        law = _base_law(args.base_law)
+        if args.base is not None and args.base != law["base"]:
+            raise UsageError(f"--base {args.base} conflicts with --base-law {args.base_law}, "
+                             f"a law over {law['base']}: drop --base")
+        kw.update(base_law=law, base=law["base"], gains=law["gains"])
     if args.hysteresis is not None:
-        if (args.algo or DEFAULT_ALGO) != "linear":
-            raise UsageError("--hysteresis applies to --algo linear, not to --algo "
-                             f"{args.algo}: drop it or choose the linear agent")
+        if args.resume or (args.algo or DEFAULT_ALGO) != "linear":
+            raise UsageError("--hysteresis applies to --algo linear (a new fit), not to "
+                             f"{'--resume' if args.resume else '--algo ' + args.algo}: drop "
+                             "it or choose the linear agent")
         kw["hysteresis"] = HYSTERESIS_CHOICES[args.hysteresis]
     gains_spec = args.gains
-    if gains_spec is None and not args.resume:  # the shipped tuned gains over SMC-NDO
+    if gains_spec is None and not args.resume and args.base_law is None:  # the shipped tuned
+        # gains over SMC-NDO
         gains_spec = DEFAULT_GAINS if (args.base or AgentConfig().base) == "smc_ndo" else PAPER
     if gains_spec and gains_spec != PAPER:
         base = args.base

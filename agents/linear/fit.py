@@ -25,9 +25,8 @@ loop:
 
 With the hysteresis inputs the fit starts at the nominal inverse (the full
 feed-forward correction, every other weight 0) if that lowers the training
-objective below the base's, else at 0: along the correction's direction the
-damped steps from 0 move slowly (measured: θy at 0.87 of the base after six
-steps from 0, where the nominal inverse alone gives 0.77).
+objective below the base's, else at 0: the correction needs large weights
+along a direction the damped steps from 0 move along slowly.
 
 Every run is a compiled closed-loop batch (:class:`ztt_env.loop.LoopBatch`,
 one batch per curve with one member per weight set), so the fit needs no

@@ -70,8 +70,9 @@ class ResidualAgent:
 
     @property
     def name(self) -> str:
-        """A short label, e.g. ``"smc_ndo+sac"``."""
-        return f"{self.config.base}+{self.config.algo}"
+        """A short label, e.g. ``"smc_ndo+sac"`` (``"smc_ndo+linear+sac"`` over a law)."""
+        law = "+linear" if self.config.base_law is not None else ""
+        return f"{self.config.base}{law}+{self.config.algo}"
 
     @property
     def residual_scale(self) -> tuple[float, float, float]:

@@ -134,11 +134,12 @@ def base_row_matches(agent: Any, controllers: list[str], gains: dict[str, Any]) 
     """Return the bench row key (e.g. ``"SMC-NDO"``) that is this agent's base, or None.
 
     A row matches if it is the agent's base controller with the same gains
-    (the paper's Table 2 on both sides, or equal gain sets).
+    (the paper's Table 2 on both sides, or equal gain sets); an agent over a
+    fitted linear law (``base_law``) matches none.
     """
     base = agent.config.base
-    if base not in controllers:
-        return None
+    if base not in controllers or getattr(agent.config, "base_law", None) is not None:
+        return None  # an agent over a fitted law has that law as its base, not a bench row
     return CONTROLLER_KEYS[base] if agent.config.gains == gains.get(base) else None
 
 

@@ -14,7 +14,8 @@ Packed controller parameters ``cp`` (per plant, ``N_CTRL``):
 a1 a2 l m c k`` and the derived ``m λi/λd, m λp/λd, c/m, k/m, l/m``
 (:func:`finish_pack`, so the loop does not divide). Controller state ``cs``
 (per plant, ``N_CSTATE``):
-``int_e (3), z (3), d_hat (3), u_base (3), sat_prev``.
+``int_e (3), z (3), d_hat (3), u_base (3), sat_prev``, then the linear residual
+law's hysteresis state (:func:`hysteresis_features`): ``ĥ (3), v (3), lp (3)``.
 """
 
 from __future__ import annotations
