@@ -42,6 +42,8 @@ FLAGS: dict[str, str] = {
     "control_decimation": "--control-decimation", "val_every": "--val-every",
     "lookahead": "--lookahead", "hysteresis": "--hysteresis", "base_law": "--base-law",
 }
+#: Largest ``--seed`` (SB3 seeds numpy's legacy generator, which takes 32 bits).
+MAX_TRAIN_SEED = 2**32 - 1
 #: ``--hysteresis`` values -> ``AgentConfig.hysteresis``.
 HYSTERESIS_CHOICES: dict[str, bool] = {"on": True, "off": False}
 #: The words of a config's ``"unknown <what> 'x'; allowed: ..."`` -> the flag.
@@ -277,7 +279,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                         "SB3 learners only)")
     p.add_argument("--n-envs", type=int_arg(lo=1), default=None,
                    help=f"plants stepped together (default {d.n_envs}; SB3 learners only)")
-    p.add_argument("--seed", type=int_arg(lo=0), default=None, help=f"seed (default {d.seed})")
+    p.add_argument("--seed", type=int_arg(0, MAX_TRAIN_SEED), default=None,
+                   help=f"seed (default {d.seed})")
     p.add_argument("--residual-scale", type=_scale, default=None,
                    help="effort of a full action, 1 or 3 values [effort units]; default: "
                         "the env's default for the base (a tenth of its cancelling effort); "
