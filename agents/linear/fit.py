@@ -196,7 +196,7 @@ class _Runs:
             n += ref.n_steps - ref.metric_start
         cols = [sq[:, self.slots]]
         if self.n_hyst:  # the hysteresis features: a function of the reference alone
-            law = self.law(np.ones(3 * self.n_in))
+            law = self.law(np.zeros(3 * self.n_in))  # the features do not depend on weights
             hq = np.zeros((3, 2))
             for ref in self.refs:
                 f = law.hysteresis_series(ref.pos)[ref.metric_start:].reshape(-1, 2, 3)
