@@ -28,6 +28,7 @@ from numba import njit
 from ztt_env.plant.kernel import (
     FLAG_PROBE,
     FLAG_SAT,
+    bouc_wen_step,
     load_state,
     params_row,
     params_tuple,
@@ -334,7 +335,7 @@ def hysteresis_features(rp: np.ndarray, i: int, cs: np.ndarray, r0: float, r1: f
         h = cs[i, S_HH + a]
         v = min(max(rp[i, o] * r0 + rp[i, o + 1] * r1 + rp[i, o + 2] * r2 + h, lo), hi)
         dv = v - cs[i, S_HV + a]
-        cs[i, S_HH + a] = h + al * dv - be * abs(dv) * h - ga * dv * abs(h)
+        cs[i, S_HH + a] = bouc_wen_step(h, dv, al, be, ga)
         cs[i, S_HV + a] = v
     y0 = cs[i, S_HLP] + rp[i, R_HLP] * (f0 - cs[i, S_HLP])
     y1 = cs[i, S_HLP + 1] + rp[i, R_HLP + 1] * (f1 - cs[i, S_HLP + 1])

@@ -34,7 +34,7 @@ if P.N_PARAMS != 78:  # params_tuple lists every entry of the packed row
 
 __all__ = ["FLAG_SAT", "FLAG_PROBE", "env_view", "measure", "reset_plant",
            "load_state", "store_state", "params_tuple", "params_row", "step_core",
-           "measure_core", "run_open_loop_final", "run_open_loop"]
+           "measure_core", "run_open_loop_final", "run_open_loop", "bouc_wen_step"]
 
 
 
@@ -138,6 +138,12 @@ def store_state(st: PlantState, i: int, s: tuple) -> None:
     st.vel[i, 2] = s[20]
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def bouc_wen_step(h: float, dv: float, alpha: float, beta: float, gamma: float) -> float:
+    """Return the Bouc–Wen state after a voltage step ``dv`` (docs/model.md §2, n = 1) [V]."""
+    return h + alpha * dv - beta * abs(dv) * h - gamma * dv * abs(h)
+
+
 @njit(cache=True, error_model="numpy")
 def _actuator(p: tuple, a: int, u0: float, u1: float, u2: float, v_prev: float,
               vl: float, h: float) -> tuple[float, float, float, float, int]:
@@ -154,8 +160,7 @@ def _actuator(p: tuple, a: int, u0: float, u1: float, u2: float, v_prev: float,
         sat = FLAG_SAT
     if p[P.I_SW_HYST] != 0.0:
         dv = v - v_prev
-        h = h + p[P.I_BW_ALPHA] * dv - p[P.I_BW_BETA] * abs(dv) * h \
-            - p[P.I_BW_GAMMA] * dv * abs(h)
+        h = bouc_wen_step(h, dv, p[P.I_BW_ALPHA], p[P.I_BW_BETA], p[P.I_BW_GAMMA])
     return v, vl, h, p[P.I_STROKE] * (v - vb - h), sat
 
 
