@@ -177,7 +177,7 @@ class AgentConfig:
         on top of it), and validation scores relative to it.
     hysteresis : bool
         The linear agent's law also weighs the nominal inverse-hysteresis
-        feed-forward of the reference and its low-passed copy
+        feed-forward of the reference, split into its high- and low-passed parts
         (:class:`baselines.LinearResidual`); default True. SB3 learners
         ignore it.
     hyper : dict

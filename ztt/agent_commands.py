@@ -293,8 +293,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                         "validation scores it against that law (SB3 learners only)")
     p.add_argument("--hysteresis", type=choice_arg(tuple(HYSTERESIS_CHOICES)), default=None,
                    help="on, off: whether the linear law also weighs the nominal "
-                        "inverse-hysteresis feed-forward of the reference and its low-passed "
-                        f"copy (default {'on' if d.hysteresis else 'off'}; linear agent only)")
+                        "inverse-hysteresis feed-forward of the reference, split into its high- "
+                        f"and low-passed parts (default {'on' if d.hysteresis else 'off'}; "
+                        "linear agent only)")
     p.add_argument("--features", type=choice_arg(FEATURES), default=None,
                    help=f"what the policy sees: {', '.join(FEATURES)} (default {d.features}: "
                         "the whole observation; reference: the reference lookahead and the "

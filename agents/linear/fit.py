@@ -3,7 +3,7 @@
 The law is :class:`baselines.LinearResidual`: per axis ``k``,
 ``u_res,k = s_k · squash(θ_k · x_k)`` over that axis's measured error,
 velocity estimate, base effort, NDO estimate (bases with an NDO), optionally the
-nominal inverse-hysteresis feed-forward and its low-passed copy, and
+nominal inverse-hysteresis feed-forward split into its high- and low-passed parts, and
 reference lookahead. It feeds the measured error back, so the closed loop's
 response to a weight depends on all the weights, and the fit runs in the
 loop:
@@ -227,7 +227,7 @@ def fit_linear_residual(base: Controller, refs: Sequence[Reference],
         Gauss-Newton steps after the first one from zero, >= 0.
     hysteresis : bool
         Also fit the weights of the nominal inverse-hysteresis feed-forward
-        and its low-passed copy (:class:`baselines.LinearResidual`).
+        split into its high- and low-passed parts (:class:`baselines.LinearResidual`).
     log : callable, optional
         Receives one line per step, with the step's number out of the total.
 
