@@ -9,6 +9,8 @@ Subcommands::
     ztt scoreboard every entry (baselines, tuned gains, agents, ILC) on the test protocol
                    (``ztt compare`` and ``ztt eval`` are its aliases for tuned gains and agents)
     ztt info       the plant summary and a short open-loop run
+    ztt identify   a twin of a stage: the identification experiment, and the fit to a run of it
+    ztt simulate   a virtual stage: voltages open loop, or a closed loop, on any plant
 """
 
 from __future__ import annotations
@@ -60,6 +62,7 @@ from ztt.experiments.scoreboard import parse_references as parse_scoreboard_refe
 from ztt.experiments.sysid import SWEEP_RANGE_S, SWEEP_S, run_sysid
 from ztt.summary import plant_summary
 from ztt.tune_command import add_parsers as add_tune_parsers
+from ztt.twin_commands import add_parsers as add_twin_parsers
 from ztt_env import StageParams, __version__
 from ztt_env.calibration import SPEED_RANGE, load_calibration
 from ztt_env.console import log_stderr
@@ -366,6 +369,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scoreboard_parsers(sub)
     add_agent_parsers(sub)
     add_tune_parsers(sub)
+    add_twin_parsers(sub)
     return parser
 
 

@@ -14,8 +14,10 @@ volts. Axis order is ``(Z, theta_x, theta_y)``; actuator order PEA 1, 2, 3.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -332,6 +334,36 @@ quantization, probe_clip, velocity_filter : bool
         Missing keys take their defaults; unknown keys raise ``ValueError``.
         """
         return cls().replace(**dict(data))
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> StageParams:
+        """Read a ``--plant`` file: a JSON object of :meth:`to_dict` fields at the top level.
+
+        Missing fields take their defaults (a ``ztt identify`` twin, ``twin.json``, has
+        them all).
+
+        Raises
+        ------
+        FileNotFoundError
+            If ``path`` does not exist.
+        ValueError
+            One line naming the file: not JSON, not an object, an unknown field or an
+            invalid value.
+        """
+        p = Path(path)
+        if not p.is_file():
+            raise FileNotFoundError(f"plant file {str(p)!r} does not exist")
+        try:
+            data = json.loads(p.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise ValueError(f"plant file {str(p)!r} is not valid JSON: {exc}") from None
+        if not isinstance(data, dict):
+            raise ValueError(f"plant file {str(p)!r} must hold a JSON object of StageParams "
+                             "fields")
+        try:
+            return cls.from_dict(data)
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"plant file {str(p)!r}: {exc}") from None
 
     @property
     def adc_lsb(self) -> float:

@@ -208,12 +208,11 @@ def _read_json(path: str | Path, what: str) -> Any:
 
 
 def load_plant_file(path: str | Path) -> StageParams:
-    """Read plant parameters (a JSON of :meth:`StageParams.to_dict`, missing fields default)."""
-    data = _read_json(path, "plant")
-    if not isinstance(data, dict):
-        raise ValueError(f"plant file {str(path)!r} must hold a JSON object of StageParams "
-                         "fields")
-    return StageParams.from_dict(data)
+    """Read plant parameters (a JSON of :meth:`StageParams.to_dict`, missing fields default).
+
+    :meth:`ztt_env.StageParams.from_file`, the one reader of ``--plant`` files.
+    """
+    return StageParams.from_file(path)
 
 
 @dataclass

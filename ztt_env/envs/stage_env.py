@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -152,7 +153,8 @@ class ZTTStageEnv(gym.Env):
       [s], default 2; an episode also covers the 0.5 s lead-in and 0.2 s
       dwell, i.e. ``(episode_duration + 0.7) / (dt · control_decimation)``
       agent steps (2700 by default).
-    - ``plant_params``: :class:`~ztt_env.StageParams` (default nominal).
+    - ``plant_params``: :class:`~ztt_env.StageParams`, or the path of a ``--plant`` file such
+      as a ``ztt identify`` twin (``twin.json``); default nominal.
     - ``randomize``: a :class:`~ztt_env.RandomizationSpec` drawn anew at each reset.
     - ``lookahead``: ``(n, spacing)``: n future reference samples, spacing in agent steps.
     - ``reward_weights``: per-axis weights (3,); ``action_penalty``; ``reward_pose``.
@@ -186,7 +188,7 @@ class ZTTStageEnv(gym.Env):
                  residual_scale: Any = None,
                  control_decimation: int = 10,
                  episode_duration: float = 2.0,
-                 plant_params: StageParams | None = None,
+                 plant_params: StageParams | str | Path | None = None,
                  randomize: RandomizationSpec | None = None,
                  lookahead: tuple[int, int] = (5, 10),
                  reward_weights: tuple[float, float, float] = (1.0, 1.0, 1.0),
@@ -318,7 +320,7 @@ class ZTTStageVectorEnv(VectorEnv):
                  residual_scale: Any = None,
                  control_decimation: int = 10,
                  episode_duration: float = 2.0,
-                 plant_params: StageParams | None = None,
+                 plant_params: StageParams | str | Path | None = None,
                  randomize: RandomizationSpec | None = None,
                  lookahead: tuple[int, int] = (5, 10),
                  reward_weights: tuple[float, float, float] = (1.0, 1.0, 1.0),

@@ -100,7 +100,7 @@ class TaskConfig:
     residual_scale: Any = None
     control_decimation: int = 10
     episode_duration: float = 2.0
-    plant_params: StageParams | None = None
+    plant_params: StageParams | str | Path | None = None
     randomize: RandomizationSpec | None = None
     lookahead: tuple[int, int] = (5, 10)
     reward_weights: tuple[float, float, float] = (1.0, 1.0, 1.0)
@@ -110,8 +110,11 @@ class TaskConfig:
     base_name: str = field(default="", init=False)
 
     def __post_init__(self) -> None:
+        if isinstance(self.plant_params, (str, Path)):  # a --plant file, e.g. a twin.json
+            object.__setattr__(self, "plant_params", StageParams.from_file(self.plant_params))
         if self.plant_params is not None and not isinstance(self.plant_params, StageParams):
-            raise ValueError(f"plant_params={self.plant_params!r} must be a StageParams")
+            raise ValueError(f"plant_params={self.plant_params!r} must be a StageParams or "
+                             "the path of a --plant file")
         dt = self.params.dt
         ctrl = resolve_controller(self.base_controller, dt)  # raises on a bad one
         object.__setattr__(self, "base_name", ctrl.name)

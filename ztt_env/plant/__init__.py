@@ -10,6 +10,7 @@ from ztt_env.plant.packing import (
     pack_params,
     small_signal_stroke_per_volt,
     stroke_rho,
+    zoh_axis,
 )
 from ztt_env.plant.state import PlantState, empty_state
 
@@ -28,4 +29,5 @@ __all__ = [
     "pack_batch",
     "pack_params",
     "simulate_open_loop",
+    "zoh_axis",
 ]

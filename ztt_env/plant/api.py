@@ -211,6 +211,23 @@ class Plant:
         kernel.run_open_loop(self.packed, self.state, u, *out, flags)
         return OpenLoopResult(np.arange(t) * self.dt, u, *out, flags)
 
+    def run_pose(self, efforts: np.ndarray) -> np.ndarray:
+        """Run an effort sequence through every plant, the plants in parallel; the true pose.
+
+        Parameters
+        ----------
+        efforts : numpy.ndarray, shape (n_steps, 3) or (n_envs, n_steps, 3)
+            Effort per sample (effort units); 2-D input is shared by all plants.
+
+        Returns
+        -------
+        numpy.ndarray, shape (n_envs, n_steps, 3)
+            True pose at ``t_k`` [m, rad], as :meth:`run`'s ``q_true``.
+        """
+        u = check_series("efforts", efforts, self.n_envs)
+        q = np.empty((u.shape[0], u.shape[1], 3))
+        kernel.run_open_loop_pose(self.packed, self.state, u, q)
+        return q
 
     def advance(self, efforts: np.ndarray) -> np.ndarray:
         """Advance every plant through an effort sequence without recording it.

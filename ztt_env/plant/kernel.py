@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from ztt_env.flags import FLAG_PROBE, FLAG_SAT
 from ztt_env.plant import packing as P
@@ -34,7 +34,8 @@ if P.N_PARAMS != 78:  # params_tuple lists every entry of the packed row
 
 __all__ = ["FLAG_SAT", "FLAG_PROBE", "env_view", "measure", "reset_plant",
            "load_state", "store_state", "params_tuple", "params_row", "step_core",
-           "measure_core", "run_open_loop_final", "run_open_loop", "bouc_wen_step"]
+           "measure_core", "run_open_loop_final", "run_open_loop", "run_open_loop_pose",
+           "bouc_wen_step"]
 
 
 
@@ -385,3 +386,42 @@ def run_open_loop_final(pp: np.ndarray, st: PlantState, efforts: np.ndarray,
         st.rng[i] = rs
         counts[i, 0] += n_sat
         counts[i, 1] += n_probe
+
+
+@njit(cache=True, error_model="numpy")
+def _run_pose_one(pp: np.ndarray, st: PlantState, efforts: np.ndarray, q_true: np.ndarray,
+                  i: int) -> None:
+    """Run plant ``i`` of a batch through its efforts, recording the true pose."""
+    p = params_tuple(pp[i])
+    s = load_state(st, i)
+    rs = st.rng[i]
+    for k in range(efforts.shape[1]):
+        q_true[i, k, 0] = s[0]
+        q_true[i, k, 1] = s[1]
+        q_true[i, k, 2] = s[2]
+        s, rs, f = step_core(p, s, rs, efforts[i, k, 0], efforts[i, k, 1], efforts[i, k, 2])
+    store_state(st, i, s)
+    st.rng[i] = rs
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def run_open_loop_pose(pp: np.ndarray, st: PlantState, efforts: np.ndarray,
+                       q_true: np.ndarray) -> None:
+    """Like :func:`run_open_loop` but record the true pose alone, plants in parallel.
+
+    What a grey-box fit needs of each candidate plant of a batch (a finite-difference
+    Jacobian runs one plant per parameter): the plants run on numba's threads, each
+    with the step of :func:`step_core`, so a plant's numbers do not depend on the
+    thread count.
+
+    Parameters
+    ----------
+    pp : numpy.ndarray, shape (n_envs, N_PARAMS)
+    st : PlantState
+        Advanced in place by ``n_steps`` samples.
+    efforts : numpy.ndarray, shape (n_envs, n_steps, 3)
+    q_true : numpy.ndarray, shape (n_envs, n_steps, 3)
+        Receives the true pose at ``t_k`` [m, rad].
+    """
+    for i in prange(efforts.shape[0]):
+        _run_pose_one(pp, st, efforts, q_true, i)

@@ -19,7 +19,7 @@ from numba import njit
 from ztt_env.params import StageParams
 
 __all__ = ["N_PARAMS", "pack_params", "pack_batch", "bouc_wen_span", "stroke_rho",
-           "small_signal_stroke_per_volt", "allocation_matrix"]
+           "small_signal_stroke_per_volt", "allocation_matrix", "zoh_axis"]
 
 # Index layout of the packed vector (offsets of each block).
 I_A = 0  # allocation matrix A (3x3, row-major): v - v_bias = A u   [V / effort unit]
@@ -135,7 +135,7 @@ def allocation_matrix(p: StageParams) -> np.ndarray:
 
 
 @lru_cache(maxsize=1024)
-def _zoh_axis(omega: float, zeta: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def zoh_axis(omega: float, zeta: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Return the ZOH discretisation ``(Φ, Γ)`` of one axis's mode (read-only arrays).
 
     Cached: the matrix exponential is most of the cost of packing a plant, and
@@ -179,7 +179,7 @@ def pack_params(p: StageParams) -> np.ndarray:
     out[I_STROKE] = p.stroke_per_volt / stroke_rho(p)
     out[I_JTRUE:I_JTRUE + 9] = p.j_true.ravel()
     for ax in range(3):
-        phi, gam = _zoh_axis(p.omega[ax], p.zeta[ax], p.dt)
+        phi, gam = zoh_axis(p.omega[ax], p.zeta[ax], p.dt)
         out[I_PHI + 4 * ax:I_PHI + 4 * ax + 4] = phi.ravel()
         out[I_GAM + 2 * ax:I_GAM + 2 * ax + 2] = gam
     out[I_GAP0] = p.gap0

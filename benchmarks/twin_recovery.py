@@ -1,0 +1,225 @@
+"""How well `ztt identify` recovers known plants, and what its twins are good for.
+
+Phases (``--phase``, default all; each writes ``OUT/<phase>.json`` and prints a table):
+
+- ``recovery``: 20 plants drawn with seeds 5000-5019 (never the test plants' 1000-1019)
+  from a spec wider than the test one (omega +-20 %, zeta +-30 %, G0 +-20 %, alpha, beta,
+  gamma +-30 %, coupling entries +-0.08, noise x0.5-2); the default experiment played on
+  each with noise and ADC on through the CSV files (`ztt simulate`, then `ztt identify`),
+  every estimate against the plant's, and the twin's noise-free output on the validation
+  segment against the plant's;
+- ``prediction``: the tuned SMC-NDO (`--gains default`) on star, logo and spiral at x1,
+  x20 and x50 on each plant and on its twin (other noise seeds), true-pose RMSE per axis;
+- ``ilc``: ILC learned in the noise-free twin and applied to the plant, against ILC learned
+  in the plant's own noise-free copy, on the logo at x20 and x50;
+- ``uncertainty``: 20 noise seeds of one plant (seed 5000), the spread of each estimate
+  against its mean reported standard error;
+- ``family``: a plant with a 300 Hz amplifier lag and one with hysteresis off.
+
+The prediction and ilc phases run test trajectories on plants that are not test plants:
+they check the twin and choose nothing (docs/protocol-record.md).
+
+usage: python benchmarks/twin_recovery.py [--phase P] [--plants N] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from baselines import make_controller, simulate_batch
+from baselines.gains_file import read_gains_file
+from baselines.ilc import evaluate_ilc, learn_ilc
+from ztt.cli import main as ztt
+from ztt_env import RandomizationSpec, StageParams
+from ztt_env.calibration import calibrated_reference
+from ztt_env.files import write_json_atomic
+from ztt_env.twin.design import design_experiment
+from ztt_env.twin.fit import simulate_record
+
+SPEC = RandomizationSpec(omega_rel=0.2, zeta_rel=0.3, gain_rel=0.2, bouc_wen_rel=0.3,
+                         coupling_abs=0.08, noise_scale=(0.5, 2.0))
+PLANT_SEEDS = range(5000, 5020)
+NOISE_SEED = 7  # of the identification run on each plant (not a test seed)
+PHASES = ("recovery", "prediction", "ilc", "uncertainty", "family")
+
+
+def plant(seed: int) -> StageParams:
+    return StageParams().randomize(seed, SPEC)
+
+
+def run_identify(p: StageParams, work: Path, noise_seed: int = NOISE_SEED,
+                 reuse: bool = True) -> dict:
+    """Design, simulate and identify through the CLI and its files; return identify.json."""
+    work.mkdir(parents=True, exist_ok=True)
+    done = work / "twin" / "identify.json"
+    if reuse and done.is_file():
+        return json.loads(done.read_text())
+    (work / "plant.json").write_text(json.dumps(p.to_dict()))
+    design = work.parent / "design.csv"
+    if not design.is_file():
+        assert ztt(["identify", "--design", str(design)]) == 0
+    assert ztt(["simulate", "--plant", str(work / "plant.json"), "--voltages", str(design),
+                "--out", str(work / "run.csv"), "--seed", str(noise_seed)]) == 0
+    assert ztt(["identify", str(work / "run.csv"), "--out", str(work / "twin"),
+                "--no-figures"]) == 0
+    return json.loads(done.read_text())
+
+
+def twin_of(work: Path) -> StageParams:
+    return StageParams.from_dict(json.loads((work / "twin" / "twin.json").read_text()))
+
+
+def errors(p: StageParams, t: StageParams) -> dict:
+    c = np.asarray(t.coupling) - np.asarray(p.coupling)
+    rel = {k: (100 * (np.asarray(getattr(t, k)) / np.asarray(getattr(p, k)) - 1)).tolist()
+           for k in ("omega", "zeta", "dc_gain")}
+    for k in ("bw_alpha", "bw_beta", "bw_gamma", "noise_std"):
+        rel[k] = 100 * (getattr(t, k) / getattr(p, k) - 1)
+    rel["coupling_abs"] = float(np.abs(c).max())
+    exp = design_experiment()
+    a, b = exp.bounds["validation"]
+    y_p, y_t = simulate_record([p, t], exp.volts)[:, a:b]
+    rel["validation_nrmse_pct"] = (100 * np.linalg.norm(y_t - y_p, axis=0)
+                                   / np.linalg.norm(y_p - y_p.mean(axis=0), axis=0)).tolist()
+    return rel
+
+
+def phase_recovery(out: Path, n: int) -> dict:
+    rows = {}
+    for i, s in enumerate(PLANT_SEEDS[:n]):
+        t0 = time.time()
+        doc = run_identify(plant(s), out / f"plant_{s}")
+        e = errors(plant(s), twin_of(out / f"plant_{s}"))
+        e["warnings"] = doc["warnings"]
+        e["fit_seconds"] = doc["seconds"]["identify"]
+        rows[s] = e
+        print(f"[{i + 1}/{n}] plant {s}: omega {np.abs(e['omega']).max():.4f} %, zeta "
+              f"{np.abs(e['zeta']).max():.3f} %, G0 {np.abs(e['dc_gain']).max():.3f} %, "
+              f"C {e['coupling_abs']:.5f}, noise {e['noise_std']:+.2f} %, alpha "
+              f"{e['bw_alpha']:+.2f} %, beta {e['bw_beta']:+.2f} %, gamma "
+              f"{e['bw_gamma']:+.2f} %, validation NRMSE "
+              f"{max(e['validation_nrmse_pct']):.4f} %, warnings {len(e['warnings'])}, "
+              f"{time.time() - t0:.0f} s", flush=True)
+    ok = {s: (np.abs(e["omega"]).max() <= 0.1 and np.abs(e["zeta"]).max() <= 3
+              and np.abs(e["dc_gain"]).max() <= 1 and e["coupling_abs"] <= 0.003
+              and abs(e["noise_std"]) <= 10
+              and (max(abs(e[k]) for k in ("bw_alpha", "bw_beta", "bw_gamma")) <= 10
+                   or max(e["validation_nrmse_pct"]) <= 1.0)) for s, e in rows.items()}
+    print(f"recovery: {sum(ok.values())}/{len(ok)} plants within every tolerance")
+    return {"plants": rows, "within_tolerance": ok}
+
+
+def phase_prediction(out: Path, n: int) -> dict:
+    name, gains = read_gains_file("default")
+    ctrl = make_controller(name, gains=gains)
+    rows, worst = {}, 0.0
+    for i, s in enumerate(PLANT_SEEDS[:n]):
+        run_identify(plant(s), out / f"plant_{s}")
+        p, t = plant(s), twin_of(out / f"plant_{s}")
+        cells = {}
+        for ref_name in ("star", "logo", "spiral"):
+            for sp in (1.0, 20.0, 50.0):
+                ref = calibrated_reference(ref_name, speed=sp)
+                rp = simulate_batch(ref, ctrl, p, seeds=list(range(20, 25))).rmse_true.mean(0)
+                rt = simulate_batch(ref, ctrl, t, seeds=list(range(40, 45))).rmse_true.mean(0)
+                ratio = (rt / rp).tolist()
+                worst = max(worst, float(np.abs(np.asarray(ratio) - 1).max()))
+                cells[f"{ref_name} x{sp:g}"] = ratio
+        rows[s] = cells
+        w = max(abs(r - 1) for c in cells.values() for r in c)
+        print(f"[{i + 1}/{n}] plant {s}: twin/plant true-pose RMSE, worst cell and axis "
+              f"{100 * w:.2f} % off", flush=True)
+    print(f"prediction: worst {100 * worst:.2f} % over every plant, cell and axis")
+    return {"ratio_twin_over_plant": rows, "worst_pct": 100 * worst}
+
+
+def phase_ilc(out: Path, n: int) -> dict:
+    name, gains = read_gains_file("default")
+    ctrl = make_controller(name, gains=gains)
+    rows, worst = {}, 0.0
+    for i, s in enumerate(PLANT_SEEDS[:n]):
+        run_identify(plant(s), out / f"plant_{s}")
+        p, t = plant(s), twin_of(out / f"plant_{s}")
+        cells = {}
+        for sp in (20.0, 50.0):
+            ref = calibrated_reference("logo", speed=sp)
+            ev_t = evaluate_ilc(learn_ilc(ref, ctrl, t.replace(noise_std=0.0)), ctrl, p,
+                                seeds=(20, 21))
+            ev_e = evaluate_ilc(learn_ilc(ref, ctrl, p.replace(noise_std=0.0)), ctrl, p,
+                                seeds=(20, 21))
+            ratio = float(ev_t.rmse_true.mean() / ev_e.rmse_true.mean())
+            per_axis = (ev_t.rmse_true.mean(0) / ev_e.rmse_true.mean(0)).tolist()
+            cells[f"logo x{sp:g}"] = {"ratio_mean": ratio, "per_axis": per_axis,
+                                      "over_base_twin": (ev_t.rmse_true.mean(0)
+                                                         / ev_t.base_rmse_true.mean(0)).tolist()}
+            worst = max(worst, max(per_axis))
+        rows[s] = cells
+        print(f"[{i + 1}/{n}] plant {s}: ILC in twin / in exact copy: "
+              + ", ".join(f"{k} {max(v['per_axis']):.3f}" for k, v in cells.items()), flush=True)
+    print(f"ilc: worst per-axis ratio {worst:.3f} (at most 1.25 asked)")
+    return {"plants": rows, "worst_ratio": worst}
+
+
+def phase_uncertainty(out: Path, n_seeds: int = 20) -> dict:
+    p = plant(PLANT_SEEDS[0])
+    vals, ses = [], []
+    for k in range(n_seeds):
+        doc = run_identify(p, out / "uncertainty" / f"seed_{k}", noise_seed=100 + k)
+        vals.append({n: v["value"] for n, v in doc["parameters"].items()})
+        ses.append({n: v["se"] for n, v in doc["parameters"].items()})
+        print(f"[{k + 1}/{n_seeds}] noise seed {100 + k}", flush=True)
+    names = list(vals[0])
+    rows = {}
+    for name in names:
+        v = np.array([x[name] for x in vals])
+        se = np.array([x[name] for x in ses])
+        rows[name] = {"spread": float(v.std(ddof=1)), "mean_se": float(np.nanmean(se)),
+                      "ratio": float(v.std(ddof=1) / np.nanmean(se))}
+    print(f"{'parameter':22s} {'spread':>11s} {'mean SE':>11s} {'ratio':>6s}")
+    for name, r in rows.items():
+        print(f"{name:22s} {r['spread']:11.4g} {r['mean_se']:11.4g} {r['ratio']:6.2f}")
+    ratios = [r["ratio"] for r in rows.values() if np.isfinite(r["ratio"])]
+    print(f"uncertainty: spread / SE in [{min(ratios):.2f}, {max(ratios):.2f}] "
+          "(within a factor 2 asked)")
+    return {"plant_seed": PLANT_SEEDS[0], "n_seeds": n_seeds, "parameters": rows}
+
+
+def phase_family(out: Path) -> dict:
+    base = plant(PLANT_SEEDS[1])
+    rows = {}
+    for label, p in (("amplifier lag 300 Hz", base.replace(amplifier_lag=True,
+                                                            amp_lag_hz=300.0)),
+                     ("hysteresis off", base.replace(hysteresis=False))):
+        doc = run_identify(p, out / "family" / label.replace(" ", "_"))
+        rows[label] = {"warnings": doc["warnings"], "alpha": doc["parameters"]["bw_alpha"],
+                       "fit_percent": doc["fit_percent"]}
+        print(f"{label}: alpha {doc['parameters']['bw_alpha']['value']:.4g}; warnings: "
+              + ("; ".join(doc["warnings"]) or "NONE"), flush=True)
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--phase", default="all", help=f"one of {', '.join(PHASES)}, or all")
+    ap.add_argument("--plants", type=int, default=20)
+    ap.add_argument("--out", default="results/twin_recovery")
+    a = ap.parse_args()
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    phases = PHASES if a.phase == "all" else tuple(a.phase.split(","))
+    for ph in phases:
+        t0 = time.time()
+        print(f"== {ph}", flush=True)
+        res = (phase_uncertainty(out) if ph == "uncertainty" else phase_family(out)
+               if ph == "family" else globals()[f"phase_{ph}"](out, a.plants))
+        res["seconds"] = time.time() - t0
+        write_json_atomic(out / f"{ph}.json", res)
+
+
+if __name__ == "__main__":
+    main()

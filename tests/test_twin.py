@@ -1,0 +1,263 @@
+"""The twin: experiment design, record files, the linear start and the grey-box fit.
+
+Independent checks: the discrete mode against ``scipy.signal``; the gain/coupling
+solve against the forward formula in numpy; the FRF of a simulated linear plant against
+``scipy.signal`` of its own parameters; the round trip against the plants it was given;
+the standard errors against the spread over noise seeds (slow).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from ztt.cli import main
+from ztt_env import RandomizationSpec, StageParams
+from ztt_env.plant import simulate_open_loop, small_signal_stroke_per_volt
+from ztt_env.twin.design import design_experiment, segments
+from ztt_env.twin.fit import simulate_record
+from ztt_env.twin.identify import identify
+from ztt_env.twin.linear import fit_linear, frf, gains_and_coupling, mode_response
+from ztt_env.twin.records import (
+    Record,
+    effort_to_volts,
+    read_record,
+    volts_to_effort,
+    write_record,
+)
+
+WIDE = RandomizationSpec(omega_rel=0.2, zeta_rel=0.3, gain_rel=0.2, bouc_wen_rel=0.3,
+                         coupling_abs=0.08, noise_scale=(0.5, 2.0))
+SHORT = 15.0  # [s]: the shortest experiment, for fast round trips
+
+
+def _run(plant: StageParams, duration: float = SHORT, seed: int = 3) -> Record:
+    exp = design_experiment(duration)
+    res = simulate_open_loop(volts_to_effort(exp.volts, plant), plant, seed=seed)
+    return Record(t=exp.t, volts=exp.volts, pose=res.q_meas[0])
+
+
+def test_the_design_starts_and_ends_at_the_bias_inside_every_range():
+    p = StageParams()
+    exp = design_experiment()
+    assert exp.t[-1] + exp.dt == pytest.approx(30.0)
+    np.testing.assert_array_equal(exp.volts[0], p.v_bias)
+    np.testing.assert_allclose(exp.volts[-1], p.v_bias, atol=1e-9)
+    assert exp.volts.min() > p.v_min and exp.volts.max() < p.v_max
+    assert segments(len(exp.t), exp.dt) == exp.bounds  # found again from the length alone
+    b = exp.bounds
+    assert [b[k] for k in b] == sorted(b.values()) and b["end"][1] == len(exp.t)
+    np.testing.assert_array_equal(exp.volts[slice(*b["rest"])], p.v_bias)
+    # a stage whose gains are 30 % above the paper's keeps every probe in range
+    strong = p.replace(dc_gain=tuple(1.3 * g for g in p.dc_gain))
+    res = simulate_open_loop(volts_to_effort(exp.volts, strong), strong, seed=0)
+    assert not res.probe_out.any() and not res.saturated.any()
+
+
+def test_the_multisine_puts_each_actuator_on_its_own_lines():
+    exp = design_experiment(SHORT, seed=4)
+    a, b = exp.bounds["multisine"]
+    per = 10000
+    one = exp.volts[a + per:a + 2 * per] - 50.0
+    spec = np.abs(np.fft.rfft(one, axis=0))
+    for act in range(3):
+        lines = np.flatnonzero(spec[:, act] > 1e-6 * spec[:, act].max())
+        assert lines.size > 100 and np.all(lines % 3 == act)
+
+
+def test_the_mode_is_scipys_zoh_discretisation():
+    w, z, dt = 2 * np.pi * 150.0, 0.03, 1e-4
+    num, den, _ = signal.cont2discrete(([w * w], [1.0, 2 * z * w, w * w]), dt, "zoh")
+    f = np.linspace(1.0, 2000.0, 300)
+    _, h = signal.freqz(np.ravel(num), den, worN=f, fs=1.0 / dt)
+    np.testing.assert_allclose(mode_response(f, w, z, dt), h, rtol=1e-9)
+
+
+def test_gains_and_coupling_invert_the_small_signal_map():
+    p = StageParams()
+    c = np.array([[0.0, 0.05, -0.02], [0.07, 0.0, 0.01], [-0.04, 0.03, 0.0]])
+    g = np.array([0.9, 1.15, 1.05])
+    j = np.asarray(p.jinv)
+    k = small_signal_stroke_per_volt(p) * np.linalg.inv(j) @ (np.eye(3) + c) @ j @ np.diag(
+        g) @ np.linalg.inv(j)
+    g0, c_out = gains_and_coupling(k, p)
+    np.testing.assert_allclose(g0, g * np.asarray(p.dc_gain), rtol=1e-12)
+    np.testing.assert_allclose(c_out, c, atol=1e-12)
+
+
+def test_the_frf_of_a_linear_plant_is_scipys_of_its_own_parameters():
+    # no hysteresis, no noise: the averaged multisine FRF is exact at its lines
+    p = StageParams().randomize(11, WIDE).replace(hysteresis=False, sensor_noise=False,
+                                                  quantization=False)
+    exp = design_experiment(SHORT)
+    q = simulate_record(p, exp.volts)[0]
+    resp = frf(exp.volts, q, exp.bounds["multisine"], exp.dt)
+    # the static map from volts to the quasi-static pose, in numpy
+    j = np.asarray(p.jinv)
+    g = np.asarray(p.dc_gain) / np.asarray(StageParams().dc_gain)
+    k = p.stroke_per_volt * np.linalg.inv(j) @ (np.eye(3) + np.asarray(p.coupling)) @ j \
+        @ np.diag(g) @ np.linalg.inv(j)
+    for i in range(3):
+        w, z = p.omega[i], p.zeta[i]
+        num, den, _ = signal.cont2discrete(([w * w], [1.0, 2 * z * w, w * w]), p.dt, "zoh")
+        for a in range(3):
+            _, h = signal.freqz(np.ravel(num), den, worN=resp.f[a], fs=1.0 / p.dt)
+            np.testing.assert_allclose(resp.h[i, a], k[i, a] * h, rtol=1e-6,
+                                       atol=1e-9 * np.abs(k[i]).max())
+    lin = fit_linear(resp, p.dt)
+    np.testing.assert_allclose(lin.omega, p.omega, rtol=1e-7)
+    np.testing.assert_allclose(lin.zeta, p.zeta, rtol=1e-6)
+    np.testing.assert_allclose(lin.gain, k, rtol=1e-6, atol=1e-9 * np.abs(k).max())
+
+
+def test_a_record_round_trips_through_its_csv(tmp_path):
+    exp = design_experiment(SHORT)
+    rec = _run(StageParams())
+    rec.true_pose = rec.pose + 1e-9
+    path = write_record(tmp_path / "run.csv", rec)
+    back = read_record(path, need=("volts", "pose"))
+    np.testing.assert_allclose(back.t, exp.t, atol=5e-8)
+    np.testing.assert_allclose(back.volts, rec.volts, atol=5e-7)
+    np.testing.assert_allclose(back.pose, rec.pose, atol=5e-13)
+    np.testing.assert_allclose(back.true_pose, rec.true_pose, atol=5e-13)
+    u = np.random.default_rng(0).normal(size=(50, 3))
+    np.testing.assert_allclose(volts_to_effort(effort_to_volts(u, StageParams()),
+                                               StageParams()), u, rtol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [5001, 5007])
+def test_identify_recovers_a_known_plant(seed):
+    plant = StageParams().randomize(seed, WIDE)
+    idf = identify(_run(plant))
+    tw = idf.twin
+    assert not idf.warnings, idf.warnings
+    np.testing.assert_allclose(tw.omega, plant.omega, rtol=1e-3)
+    np.testing.assert_allclose(tw.zeta, plant.zeta, rtol=0.03)
+    np.testing.assert_allclose(tw.dc_gain, plant.dc_gain, rtol=0.01)
+    np.testing.assert_allclose(tw.coupling, plant.coupling, atol=0.003)
+    assert tw.noise_std == pytest.approx(plant.noise_std, rel=0.1)
+    for k in ("bw_alpha", "bw_beta", "bw_gamma"):
+        assert getattr(tw, k) == pytest.approx(getattr(plant, k), rel=0.1)
+    for part in ("fitting", "validation"):
+        assert min(idf.fit_pct[part].values()) > 99.0
+    assert idf.white.passed and idf.xcorr.passed
+
+
+def test_a_plant_outside_the_family_is_flagged():
+    plant = StageParams().randomize(5003, WIDE)
+    lag = identify(_run(plant.replace(amplifier_lag=True, amp_lag_hz=300.0)))
+    assert lag.warnings and not lag.white.passed
+    flat = identify(_run(plant.replace(hysteresis=False)))
+    assert flat.twin.bw_alpha < 0.01 or flat.warnings
+
+
+def test_the_cli_round_trip_writes_a_twin_every_plant_command_reads(tmp_path, capsys):
+    plant = StageParams().randomize(5002, WIDE)
+    (tmp_path / "plant.json").write_text(json.dumps(plant.to_dict()))
+    d, r, out = tmp_path / "d.csv", tmp_path / "r.csv", tmp_path / "tw"
+    assert main(["identify", "--design", str(d), "--duration", str(SHORT)]) == 0
+    assert main(["simulate", "--plant", str(tmp_path / "plant.json"), "--voltages", str(d),
+                 "--out", str(r), "--seed", "2", "--true-pose"]) == 0
+    side = json.loads(r.with_suffix(".json").read_text())
+    assert side["saturation_count"] == 0 and side["probe_out_count"] == 0
+    assert "true_Z_um" in r.read_text().splitlines()[0]
+    assert main(["identify", str(r), "--out", str(out)]) == 0
+    doc = json.loads((out / "identify.json").read_text())
+    assert set(doc["parameters"]) >= {"omega_Z", "bw_alpha", "noise_std", "coupling_12"}
+    assert all(np.isfinite(v["se"]) and v["se"] >= 0 for v in doc["parameters"].values())
+    for name in ("identify.md", "frf.png", "hysteresis.png", "validation.png"):
+        assert (out / name).is_file()
+    twin = StageParams.from_file(out / "twin.json")
+    assert twin.omega == pytest.approx(plant.omega, rel=1e-3)
+    # the twin is a --plant file of the closed-loop simulator and of the env
+    run = tmp_path / "cl.csv"
+    assert main(["simulate", "--plant", str(out / "twin.json"), "--reference", "spiral",
+                 "--speed", "20", "--controller", "smc_ndo", "--gains", "default",
+                 "--out", str(run)]) == 0
+    m = json.loads(run.with_suffix(".json").read_text())
+    assert set(m["metrics"]["rmse_true"]) == {"Z", "theta_x", "theta_y"}
+    import gymnasium as gym
+
+    env = gym.make("ztt_env:ZTTStage-v2", plant_params=str(out / "twin.json"))
+    env.reset(seed=0)
+    assert env.unwrapped.config.plant_params == twin
+    capsys.readouterr()
+
+
+def _bad(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "bad.csv"
+    p.write_text(text)
+    return p
+
+
+def _rows(n: int, dt: float = 1e-4, v: float = 50.0) -> list[str]:
+    return [f"{k * dt:.7f},{v},{v},{v},0,0,0" for k in range(n)]
+
+
+HEAD = "t,v1,v2,v3,Z_um,theta_x_urad,theta_y_urad"
+
+
+@pytest.mark.parametrize(("text", "match"), [
+    ("t,v1,v2,Z_um,theta_x_urad,theta_y_urad\n0,50,50,0,0,0\n", "missing column 'v3'"),
+    (HEAD + ",extra\n", "unknown column 'extra'"),
+    ("\n".join([HEAD, *_rows(200)[:50], "0.0050000,50,50,50,0,0,nan", *_rows(200)[51:]]),
+     "row 52, column theta_y_urad"),
+    ("\n".join([HEAD, *_rows(200)[:60], "0.0060000,50,50,abc,0,0,0", *_rows(200)[61:]]),
+     "row 62, column v3: 'abc' is not a number"),
+    ("\n".join([HEAD, *_rows(200, dt=2e-4)]), "allowed: a uniform step of 0.0001 s"),
+    ("\n".join([HEAD, *_rows(50)]), "needs at least 100"),
+    ("\n".join([HEAD, *_rows(200)[:10], "0.0010000,50,120,50,0,0,0", *_rows(200)[11:]]),
+     "row 12, column v2: 120 V is outside the amplifier range"),
+    ("\n".join([HEAD, *_rows(200)[:10], "0.0010000,50,50,50,40,0,0", *_rows(200)[11:]]),
+     "outside its range"),
+    ("\n".join([HEAD, *_rows(200)[:10], "0.0010000,50,50,50", *_rows(200)[11:]]),
+     "row 12: 4 cells; expected 7"),
+])
+def test_a_bad_run_is_one_line_naming_file_row_and_column(tmp_path, capsys, text, match):
+    p = _bad(tmp_path, text)
+    out = tmp_path / "out"
+    assert main(["identify", str(p), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("ztt: error:") and match in err and str(p) in err, err
+    assert "\n" not in err and not out.exists()
+
+
+def test_an_actuator_never_excited_and_bad_files_are_refused(tmp_path, capsys):
+    d, r = tmp_path / "d.csv", tmp_path / "r.csv"
+    assert main(["identify", "--design", str(d), "--duration", str(SHORT)]) == 0
+    rec = read_record(d)
+    rec.volts[:, 1] = 50.0
+    rec.pose = np.zeros_like(rec.volts)
+    write_record(r, rec)
+    capsys.readouterr()
+    assert main(["identify", str(r), "--out", str(tmp_path / "o")]) == 2
+    assert "actuator 2 is never excited" in capsys.readouterr().err
+    (tmp_path / "p.json").write_text(json.dumps({"omega": [700.0, 1000.0, 1100.0],
+                                                 "bogus": 1}))
+    assert main(["simulate", "--plant", str(tmp_path / "p.json"), "--voltages", str(d),
+                 "--out", str(tmp_path / "x.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "--plant" in err and "p.json" in err and "bogus" in err and err.count("\n") == 1
+    assert not (tmp_path / "x.csv").exists()
+
+
+@pytest.mark.slow
+def test_standard_errors_match_the_spread_over_noise_seeds():
+    # 20 noise seeds of one plant; with residuals independent and of unit variance the
+    # least-squares standard error is the spread of the estimate. The sample std of 20
+    # draws is within 0.6-1.4 of the true one at about 3 sigma; a factor 2 either way
+    # (the issue's bound) is well outside chance.
+    plant = StageParams().randomize(5000, WIDE)
+    vals, ses = [], []
+    for s in range(20):
+        idf = identify(_run(plant, seed=100 + s))
+        est = idf.fit.estimates()
+        vals.append([v for v, _ in est.values()])
+        ses.append([e for _, e in est.values()])
+    ratio = np.std(vals, axis=0, ddof=1) / np.mean(ses, axis=0)
+    assert np.all((ratio > 0.5) & (ratio < 2.0)), dict(zip(est, np.round(ratio, 2),
+                                                           strict=True))
