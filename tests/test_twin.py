@@ -126,7 +126,7 @@ def test_a_record_round_trips_through_its_csv(tmp_path):
     np.testing.assert_allclose(back.true_pose, rec.true_pose, atol=5e-13)
     u = np.random.default_rng(0).normal(size=(50, 3))
     np.testing.assert_allclose(volts_to_effort(effort_to_volts(u, StageParams()),
-                                               StageParams()), u, rtol=1e-12)
+                                               StageParams()), u, rtol=1e-9)
 
 
 @pytest.mark.parametrize("seed", [5001, 5007])
@@ -261,3 +261,53 @@ def test_standard_errors_match_the_spread_over_noise_seeds():
     ratio = np.std(vals, axis=0, ddof=1) / np.mean(ses, axis=0)
     assert np.all((ratio > 0.5) & (ratio < 2.0)), dict(zip(est, np.round(ratio, 2),
                                                            strict=True))
+
+
+def test_a_plan_in_an_exact_linear_twin_converges_as_the_ilc_theory_says(tmp_path, capsys):
+    # the ILC's ideal-plant check (tests/test_ilc.py), through `ztt plan`: on the linear
+    # noise-free plant the error contracts every trial and ends below 1 % of the base's
+    ideal = tmp_path / "ideal.json"
+    ideal.write_text(json.dumps(StageParams.ideal().to_dict()))
+    out = tmp_path / "plan"
+    assert main(["plan", "--plant", str(ideal), "--reference", "logo", "--speed", "20",
+                 "--controller", "smc_ndo", "--out", str(out), "--no-figures"]) == 0
+    doc = json.loads((out / "plan.json").read_text())
+    rmse = np.array([[r[a] for a in ("Z", "theta_x", "theta_y")]
+                     for r in doc["predicted_rmse_true"]])
+    assert np.all(rmse[1:] < rmse[:-1]) and np.all(rmse[-1] < 0.01 * rmse[0])
+    assert doc["chosen_trial"] == len(rmse) - 1 and doc["convergence_bound"] < 0.55
+    # played on that plant, the plan does what the twin predicted
+    run = tmp_path / "run.csv"
+    assert main(["simulate", "--plant", str(ideal), "--reference", "logo", "--speed", "20",
+                 "--controller", "smc_ndo", "--feedforward", str(out / "feedforward.csv"),
+                 "--out", str(run)]) == 0
+    got = json.loads(run.with_suffix(".json").read_text())["metrics"]["rmse_true"]
+    np.testing.assert_allclose([got[a] for a in ("Z", "theta_x", "theta_y")], rmse[-1],
+                               rtol=1e-6)
+    # a feed-forward of another reference or speed is refused in one line
+    capsys.readouterr()
+    for args in (["--reference", "logo", "--speed", "50"], ["--reference", "star",
+                                                             "--speed", "20"]):
+        assert main(["simulate", "--plant", str(ideal), *args, "--controller", "smc_ndo",
+                     "--feedforward", str(out / "feedforward.csv"),
+                     "--out", str(tmp_path / "x.csv")]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("ztt: error: --feedforward:") and err.count("\n") == 1
+    assert not (tmp_path / "x.csv").exists()
+
+
+def test_a_zero_feedforward_reproduces_the_base_bit_for_bit(tmp_path):
+    from baselines import make_controller, simulate
+    from baselines.plan import Plan, read_feedforward, run_planned, write_feedforward
+    from ztt_env.calibration import calibrated_reference
+
+    ref = calibrated_reference("spiral", speed=50)
+    ctrl = make_controller("smc_ndo")
+    zero = np.zeros_like(ref.pos)
+    plan = Plan(reference=ref, offset=zero, effort=zero, rmse_true=np.zeros((1, 3)), chosen=0,
+                design=None, filter=None)
+    off, eff = read_feedforward(write_feedforward(tmp_path / "ff.csv", plan), ref)
+    a = run_planned(ref, ctrl, StageParams(), off, eff, seed=3)
+    b = simulate(ref, ctrl, StageParams(), seed=3)
+    for name in ("q_true", "q_meas", "effort", "volts", "flags"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))

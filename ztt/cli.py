@@ -296,6 +296,18 @@ def _add_scoreboard_parsers(sub: Any) -> None:
     e.set_defaults(func=_cmd_eval)
 
 
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from ztt.plan_command import cmd_simulate  # the subcommand's module pulls the ILC
+
+    return cmd_simulate(args)
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    from ztt.plan_command import cmd_plan  # the subcommand's module pulls the ILC
+
+    return cmd_plan(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of the ``ztt`` command."""
     parser = ArgumentParser(
@@ -369,7 +381,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scoreboard_parsers(sub)
     add_agent_parsers(sub)
     add_tune_parsers(sub)
-    add_twin_parsers(sub)
+    add_twin_parsers(sub, simulate=_cmd_simulate, plan=_cmd_plan)
     return parser
 
 

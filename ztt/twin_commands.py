@@ -1,4 +1,4 @@
-"""``ztt identify`` and ``ztt simulate``: a twin of a stage from the command line.
+"""``ztt identify``, ``ztt simulate`` and ``ztt plan``: a twin of a stage from the command line.
 
 ::
 
@@ -6,32 +6,30 @@
     ztt simulate --plant PLANT.json --voltages FILE.csv --out RUN.csv [--seed N]
     ztt identify RUN.csv --out DIR
     ztt simulate --plant DIR/twin.json --reference REF --controller NAME --out RUN.csv
+    ztt plan --plant DIR/twin.json --reference REF --controller NAME --out PLAN
 
 The design is what a user plays on their stage; ``simulate`` is a virtual stage that
 plays it (or runs a closed loop) on any ``--plant`` file; ``identify`` fits a twin to what
-the probes measured (docs/twin.md).
+the probes measured; ``plan`` learns a feed-forward for a reference in the twin
+(docs/twin.md).
 """
 
 from __future__ import annotations
 
 import argparse
-import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from baselines import make_controller, simulate
-from baselines.gains_file import read_gains_file
 from ztt.args import UsageError, float_arg, in_flag, int_arg
 from ztt.experiments.bench import load_plant_file
 from ztt.experiments.twin_report import write_report
 from ztt_env import StageParams
-from ztt_env.calibration import SPEED_RANGE, calibrated_reference, load_calibration
+from ztt_env.calibration import SPEED_RANGE
 from ztt_env.console import log_stderr
 from ztt_env.files import write_json_atomic
-from ztt_env.plant import FLAG_PROBE, FLAG_SAT, simulate_open_loop
-from ztt_env.references import Reference, load_reference
 from ztt_env.twin.design import (
     AMPLITUDE_RANGE_V,
     DEFAULT_AMPLITUDE_V,
@@ -43,13 +41,11 @@ from ztt_env.twin.design import (
 from ztt_env.twin.identify import identify
 from ztt_env.twin.records import (
     Record,
-    effort_to_volts,
     read_record,
-    volts_to_effort,
     write_record,
 )
 
-__all__ = ["add_parsers", "plant_arg", "closed_loop_reference"]
+__all__ = ["add_parsers", "plant_arg", "check_out_file", "SIM_CONTROLLERS"]
 
 #: The controllers ``ztt simulate --controller`` takes.
 SIM_CONTROLLERS = ("pid", "smc", "smc_ndo")
@@ -63,7 +59,8 @@ def plant_arg(path: str | None) -> StageParams:
         return load_plant_file(path)
 
 
-def _check_out_file(path: str, flag: str, suffix: str = ".csv") -> Path:
+def check_out_file(path: str, flag: str, suffix: str = ".csv") -> Path:
+    """Return ``flag``'s output file, refused in one line unless a ``suffix`` file can go there."""
     p = Path(path)
     if p.suffix.lower() != suffix:
         raise UsageError(f"{flag}: {path!r} must end in {suffix}")
@@ -75,7 +72,7 @@ def _check_out_file(path: str, flag: str, suffix: str = ".csv") -> Path:
 
 
 def _cmd_design(args: argparse.Namespace) -> int:
-    out = _check_out_file(args.design, "--design")
+    out = check_out_file(args.design, "--design")
     params = plant_arg(args.plant)
     with in_flag("--amplitude"):
         exp = design_experiment(args.duration, args.amplitude, args.seed, params)
@@ -151,88 +148,13 @@ def _check_excited(rec: Record, bounds: dict, params: StageParams) -> None:
                              "all three")
 
 
-def closed_loop_reference(text: str, speed: float, params: StageParams) -> Reference:
-    """Return ``--reference``: a calibrated test name at ``speed``, another name or a CSV."""
-    cal = load_calibration(None)
-    if text in cal["references"]:
-        return calibrated_reference(text, speed=speed, dt=params.dt)
-    if speed != 1.0:
-        raise UsageError(f"--speed: only a calibrated reference ({', '.join(cal['references'])}"
-                         f") runs at a speed; {text!r} runs at its own timing")
-    return load_reference(text, **({"dt_out": params.dt} if text.lower().endswith(".csv")
-                                   else {}))
+def add_parsers(sub: Any, simulate: Callable[[argparse.Namespace], int],
+                plan: Callable[[argparse.Namespace], int]) -> None:
+    """Add ``identify``, ``simulate`` and ``plan`` to the ``ztt`` subcommands.
 
-
-def _cmd_simulate(args: argparse.Namespace) -> int:
-    out = _check_out_file(args.out, "--out")
-    closed = args.reference is not None
-    if closed == (args.voltages is not None):
-        raise UsageError("simulate: give --voltages FILE.csv (open loop) or --reference REF "
-                         "--controller NAME (closed loop)")
-    if not closed:
-        for flag, v in (("--controller", args.controller), ("--gains", args.gains),
-                        ("--feedforward", args.feedforward)):
-            if v is not None:
-                raise UsageError(f"{flag}: only a closed-loop run (--reference) takes it")
-    params = plant_arg(args.plant)
-    t0 = time.perf_counter()
-    if closed:
-        rec, summary = _closed_loop(args, params)
-    else:
-        with in_flag("--voltages"):
-            design = read_record(args.voltages, need=("volts",), allow=("volts",),
-                                 params=params)
-        res = simulate_open_loop(volts_to_effort(design.volts, params), params, seed=args.seed)
-        flags = res.flags[0]
-        rec = Record(t=design.t, volts=design.volts, pose=res.q_meas[0],
-                     true_pose=res.q_true[0] if args.true_pose else None)
-        summary = {"kind": "open_loop", "voltages": str(args.voltages)}
-        summary.update(_counts(flags, diverged=False))
-    summary.update(plant=str(args.plant) if args.plant else "paper", seed=args.seed,
-                   n_samples=len(rec.t), columns=rec.columns())
-    write_record(out, rec)
-    side = out.with_suffix(".json")
-    write_json_atomic(side, summary)
-    print(f"wrote {out} and {side} ({len(rec.t)} samples, {time.perf_counter() - t0:.1f} s)")
-    if summary["saturation_count"] or summary["probe_out_count"] or summary["diverged"]:
-        log_stderr(f"ztt: warning: {summary['saturation_count']} saturated samples, "
-                   f"{summary['probe_out_count']} with a probe out of range, diverged: "
-                   f"{summary['diverged']}")
-    return 0
-
-
-def _counts(flags: np.ndarray, diverged: bool) -> dict[str, Any]:
-    return {"saturation_count": int(np.count_nonzero(flags & FLAG_SAT)),
-            "probe_out_count": int(np.count_nonzero(flags & FLAG_PROBE)),
-            "diverged": bool(diverged)}
-
-
-def _closed_loop(args: argparse.Namespace, params: StageParams) -> tuple[Record, dict]:
-    if args.controller is None:
-        raise UsageError(f"--controller: a closed-loop run needs one; allowed: "
-                         f"{', '.join(SIM_CONTROLLERS)}")
-    if args.controller not in SIM_CONTROLLERS:
-        raise UsageError(f"--controller: {args.controller!r} is not allowed; allowed: "
-                         f"{', '.join(SIM_CONTROLLERS)}")
-    gains = None
-    if args.gains is not None:
-        with in_flag("--gains"):
-            _, gains = read_gains_file(args.gains, args.controller)
-    with in_flag("--reference"):
-        ref = closed_loop_reference(args.reference, args.speed, params)
-    ctrl = make_controller(args.controller, gains=gains, dt=params.dt)
-    run = simulate(ref, ctrl, params, seed=args.seed)
-    rec = Record(t=run.t, volts=effort_to_volts(run.effort, params), pose=run.q_meas,
-                 ref=ref.pos, true_pose=run.q_true if args.true_pose else None)
-    summary = {"kind": "closed_loop", "reference": args.reference, "speed": args.speed,
-               "controller": args.controller, "gains": args.gains or "paper",
-               "metrics": run.metrics.to_dict()}
-    summary.update(_counts(run.flags, run.diverged))
-    return rec, summary
-
-
-def add_parsers(sub: Any) -> None:
-    """Add ``identify`` and ``simulate`` to the ``ztt`` subcommands."""
+    ``simulate`` and ``plan`` run them (:mod:`ztt.plan_command`, which the composition root
+    imports when one of them runs: it pulls the ILC).
+    """
     p = sub.add_parser("identify", help="a twin of your stage: write an identification "
                        "experiment (--design) or fit a twin to a run of it")
     p.add_argument("run", nargs="?", default=None, metavar="RUN.csv",
@@ -283,4 +205,23 @@ def add_parsers(sub: Any) -> None:
                    help="add the true pose (true_Z_um, ...), which only a simulator knows")
     s.add_argument("--out", required=True, metavar="RUN.csv",
                    help="the run's CSV; its summary goes beside it as RUN.json")
-    s.set_defaults(func=_cmd_simulate)
+    s.set_defaults(func=simulate)
+
+    q = sub.add_parser("plan", help="plan in a twin: a feed-forward for a reference, learned "
+                       "by ILC in the noise-free twin before the stage runs it")
+    q.add_argument("--plant", default=None, metavar="TWIN.json",
+                   help="the twin (`ztt identify`'s twin.json, or any --plant file); default "
+                        "the paper's stage")
+    q.add_argument("--reference", required=True, metavar="REF",
+                   help="a reference name (star, logo, spiral at their calibration) or a CSV")
+    q.add_argument("--speed", type=float_arg(*SPEED_RANGE), default=1.0,
+                   help="xK of a calibrated reference (default 1)")
+    q.add_argument("--controller", default="smc_ndo",
+                   help=f"the base: {', '.join(SIM_CONTROLLERS)} (default smc_ndo)")
+    q.add_argument("--gains", default=None, metavar="FILE|default",
+                   help="the base's gains file, or 'default' (the shipped tuned SMC-NDO); "
+                        "default the paper's")
+    q.add_argument("--out", required=True, metavar="DIR",
+                   help="where feedforward.csv, plan.json and plan.png go")
+    q.add_argument("--no-figures", action="store_true", help="skip plan.png")
+    q.set_defaults(func=plan)

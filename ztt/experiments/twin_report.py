@@ -24,7 +24,7 @@ from ztt_env.twin.identify import Identification
 from ztt_env.twin.linear import frf
 from ztt_env.twin.records import Record, volts_to_effort
 
-__all__ = ["write_report", "report_markdown", "FIGURES"]
+__all__ = ["write_report", "report_markdown", "plan_figure", "static_pose", "FIGURES"]
 
 #: The figures :func:`write_report` draws.
 FIGURES: tuple[str, ...] = ("frf.png", "hysteresis.png", "validation.png")
@@ -188,3 +188,40 @@ def write_report(rec: Record, idf: Identification, doc: dict, out_dir: str | Pat
             tmp.replace(out / name)
             paths.append(out / name)
     return paths
+
+
+def plan_figure(rmse: np.ndarray, chosen: int, name: str, path: Path) -> None:
+    """Draw ``plan.png``: the twin's true-pose RMSE per trial and axis (log), the kept one marked.
+
+    Parameters
+    ----------
+    rmse : numpy.ndarray, shape (trials + 1, 3)
+        [µm, µrad]; row 0 is the base alone.
+    chosen : int
+        The trial kept.
+    name : str
+        The reference's name.
+    path : Path
+        The file.
+    """
+    import matplotlib  # matplotlib is slow to import and needed by the figures only
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axs = plt.subplots(1, 3, figsize=(12, 3.6))
+    trials = np.arange(rmse.shape[0])
+    for i, ax_name in enumerate(AXES):
+        axs[i].semilogy(trials, rmse[:, i], "o-", ms=3)
+        axs[i].semilogy([chosen], [rmse[chosen, i]], "*", ms=12, color="tab:red",
+                        label=f"kept: trial {chosen}")
+        axs[i].set_xlabel("trial (0: the base alone)")
+        axs[i].set_ylabel(f"true-pose RMSE {_LABEL[ax_name]}")
+        axs[i].set_title(f"{ax_name}")
+        axs[i].legend(fontsize=8)
+    fig.suptitle(f"Plan for {name} in the noise-free twin")
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)

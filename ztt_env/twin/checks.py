@@ -19,9 +19,9 @@ parameter on a bound is reported with a warning (:func:`warnings`), never silent
 from __future__ import annotations
 
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
-from scipy import stats
 
 from ztt_env.paper import AXES
 
@@ -71,7 +71,7 @@ class CorrelationTest:
 
 
 def _bound(n_tests: int) -> float:
-    return float(stats.norm.isf(RISK / (2.0 * n_tests)))
+    return float(NormalDist().inv_cdf(1.0 - RISK / (2.0 * n_tests)))
 
 
 def _corr(a: np.ndarray, b: np.ndarray, lags: range) -> np.ndarray:

@@ -232,8 +232,14 @@ def fit_twin(rec: Record, params: StageParams | None = None,
     seconds["noise"] = time.perf_counter() - t0
     start = fit_linear(frf(rec.volts, data, bounds["multisine"], tmpl.dt), tmpl.dt)
     g0, c = gains_and_coupling(start.gain, tmpl)
-    p0 = tmpl.replace(omega=tuple(start.omega), zeta=tuple(np.clip(start.zeta, 1e-3, 0.9)),
-                      dc_gain=tuple(g0), coupling=np.clip(c, -0.45, 0.45))
+    # a start the data cannot give (a broken experiment) falls back on the template's
+    # values, and the grey box goes on from there
+    g0 = np.where(np.isfinite(g0) & (g0 > 0.0), g0, np.asarray(tmpl.dc_gain))
+    c = np.where(np.isfinite(c), np.clip(c, -0.45, 0.45), np.asarray(tmpl.coupling))
+    ok = np.isfinite(start.omega) & (start.omega > 0.0) & (start.omega < 0.5 * np.pi / tmpl.dt)
+    p0 = tmpl.replace(omega=tuple(np.where(ok, start.omega, tmpl.omega)),
+                      zeta=tuple(np.clip(np.nan_to_num(start.zeta, nan=0.03), 1e-3, 0.9)),
+                      dc_gain=tuple(g0), coupling=c)
     seconds["linear"] = time.perf_counter() - t0 - seconds["noise"]
     say(f"linear start: f = {', '.join(f'{w / 2 / np.pi:.2f}' for w in start.omega)} Hz, "
         f"zeta = {', '.join(f'{z:.4f}' for z in start.zeta)}; noise {sigma * 1e9:.3f} nm")

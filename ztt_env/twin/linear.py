@@ -119,7 +119,8 @@ def fit_linear(resp: FRF, dt: float) -> LinearStart:
         best = None
         for z0 in (0.01, 0.03, 0.1):
             sol = optimize.least_squares(lambda th: basis(th)[0], [np.log(w0), np.log(z0)],
-                                         x_scale=[0.01, 0.3])
+                                         x_scale=[0.01, 0.3], xtol=1e-12, ftol=1e-12,
+                                         gtol=1e-12)
             if best is None or sol.cost < best.cost:
                 best = sol
         omega[i], zeta[i] = np.exp(best.x)
