@@ -3,10 +3,17 @@
 Both fits of a linear residual (:mod:`agents.linear.fit`, in the compiled
 loop, and :mod:`agents.rl.feedforward`, through the env, for an SB3 actor)
 minimise the true-pose error over training curves, each curve and axis
-weighted by ``1 / mean(e_base²)`` (its error relative to the base's, as the
-score of docs/model.md §7 counts it), by Gauss-Newton steps: perturb each
-weight by a finite difference, solve the damped least-squares problem for
-the step, and keep the best fraction of it that lowers the objective.
+weighted by ``1 / mean(e_base²)`` (its error relative to the base's), by
+Gauss-Newton steps: perturb each weight by a finite difference, solve the
+damped least-squares problem for the step, and keep the best fraction of it
+that lowers the objective.
+
+The objective is the fits' loss, not the score: per axis, the root of the
+mean over curves of each curve's mean squared error over the base's
+(:func:`error_ratio`), a sum of squares that Gauss-Newton can minimise. The
+score of docs/model.md §7 (:mod:`ztt_env.score`: the mean over runs and
+axes of the RMSE ratios) is what validation (:mod:`agents.validation`)
+computes and what chooses between fits.
 """
 
 from __future__ import annotations
@@ -53,7 +60,11 @@ def relative_weights(base_errors: Sequence[np.ndarray]) -> list[np.ndarray]:
 
 
 def error_ratio(errors: Sequence[np.ndarray], weights: Sequence[np.ndarray]) -> np.ndarray:
-    """Per axis, ``sqrt(mean over curves of mean(e²) / mean(e_base²))``, shape (3,).
+    """Return the fits' loss per axis: ``sqrt(mean over curves of mean(e²) / mean(e_base²))``.
+
+    Not the §7 score (:func:`ztt_env.score.score`, a mean of RMSE ratios): a
+    root of pooled squared ratios, whose square is the least-squares sum the
+    Gauss-Newton step lowers.
 
     Parameters
     ----------

@@ -22,7 +22,9 @@ samples than its base controller alone on the same curve and noise. The score
 of a group is the mean over its curves and axes of the agent's true-pose RMSE
 divided by its base controller's on the same curve and noise (1.0 = no
 change; lower is better), an axis's score in a group the mean over the
-group's curves; the selection score is the mean of the groups' scores.
+group's curves; the selection score is the mean of the groups' scores. The
+ratios and means are those of the §7 score (:mod:`ztt_env.score`), with the
+agent's base controller as the reference run.
 
 The guard is per axis because a mean over the axes lets an axis that gains
 hide one that loses: the first in-loop fit of the default agent scored 0.77
@@ -43,6 +45,7 @@ from baselines import simulate_batch
 from ztt_env.metrics import ZERO_GUARD
 from ztt_env.protocol import random_references, reference_seeds
 from ztt_env.references import SHAPE_OPTIONS
+from ztt_env.score import run_ratios, score
 
 __all__ = ["SLOW_FACTOR", "FAST_FACTOR", "LIMIT", "GROUPS", "AXIS_NAMES", "group_options",
            "axes_to_switch_off", "Validator"]
@@ -153,11 +156,11 @@ class Validator:
         axes: dict[str, list[float]] = {}
         for g in names:
             m = len(self.groups[g])
-            ratio = rm[k:k + m] / np.maximum(self.base[g], ZERO_GUARD)  # (m, 3)
+            ratio = run_ratios(rm[k:k + m], np.maximum(self.base[g], ZERO_GUARD))  # (m, 3)
             k += m
-            out[g] = float(np.mean(ratio)) if np.all(np.isfinite(ratio)) else float("inf")
+            out[g] = score(ratio) if np.all(np.isfinite(ratio)) else float("inf")
             # an axis with a non-finite ratio on any curve (a diverged run) scores inf
-            axes[g] = [float(np.mean(ratio[:, a])) if np.all(np.isfinite(ratio[:, a]))
+            axes[g] = [score(ratio[:, a]) if np.all(np.isfinite(ratio[:, a]))
                        else float("inf") for a in range(3)]
         out["score"] = float(np.mean([out[g] for g in names]))
         out["axes"] = axes

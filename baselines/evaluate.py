@@ -28,6 +28,7 @@ from ztt_env.loop.controller import Controller
 from ztt_env.params import DT_TOLERANCE, StageParams
 from ztt_env.plant.api import resolve_seeds
 from ztt_env.references import Reference
+from ztt_env.score import check_reference_runs, run_ratios
 
 __all__ = ["Evaluation", "Evaluator", "evaluate", "paper_baseline", "relative_scores", "aggregate",
            "CHUNK_MEMBER_STEPS"]
@@ -311,6 +312,9 @@ def paper_baseline(references: Sequence[Reference], plants: Sequence[StageParams
 def relative_scores(result: Evaluation, baseline: Evaluation) -> np.ndarray:
     """Per-run §7 score: true-pose RMSE over the baseline's, averaged over axes.
 
+    The ratio is :func:`ztt_env.score.run_ratios`; the mean of these over
+    references and plants (:func:`aggregate`) is :func:`ztt_env.score.score`.
+
     Parameters
     ----------
     result : Evaluation
@@ -332,10 +336,8 @@ def relative_scores(result: Evaluation, baseline: Evaluation) -> np.ndarray:
         raise ValueError(f"baseline grid {baseline.rmse_true.shape[1:]} differs from "
                          f"{result.rmse_true.shape[1:]}")
     base = baseline.rmse_true[0]
-    if baseline.diverged.any() or not np.all(base > 0):
-        raise ValueError("the paper-gain baseline diverged or has a zero RMSE on this set; "
-                         "it cannot normalise the score")
-    return np.mean(result.rmse_true / base[None], axis=-1)
+    check_reference_runs(base, baseline.diverged)
+    return np.mean(run_ratios(result.rmse_true, base[None]), axis=-1)
 
 
 def aggregate(per_plant: np.ndarray, cvar_alpha: float | None = None) -> np.ndarray:

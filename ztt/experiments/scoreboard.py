@@ -67,6 +67,7 @@ from ztt_env.protocol import (
     test_plants,
 )
 from ztt_env.references import Reference, load_reference
+from ztt_env.score import cell_ratio, score
 
 __all__ = [
     "BASELINES", "KINDS", "SELECTORS", "PLANT_SETS", "QUICK_TIME_SCALE", "quick_time_scale",
@@ -1218,8 +1219,7 @@ def _ilc_fields(m: RunMetrics, base: RunMetrics | None, base_name: str, noisy: s
     """Return the ``"ilc"`` record of an ILC cell: its base, the ratio to it, the trials."""
     out: dict[str, Any] = {"base": base_name, "ratio_to_base": None, "ratio_to_base_mean": None}
     if base is not None:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = np.mean(m.rmse_true[noisy] / base.rmse_true[noisy], axis=0)
+        r = cell_ratio(m.rmse_true[noisy], base.rmse_true[noisy])
         out["ratio_to_base"] = {a: _finite(float(x)) for a, x in zip(AXES, r, strict=True)}
         out["ratio_to_base_mean"] = _finite(float(np.mean(r)))
     if m.trial_rmse_measured is not None:
@@ -1243,11 +1243,11 @@ def _cell(entry: Entry, case: _Case, plant_set: str, runs: tuple[slice, slice], 
     noisy, nf = runs
     rt, rm = m.rmse_true[noisy], m.rmse_measured[noisy]
     d = denom.rmse_true[noisy]
+    ratio = cell_ratio(rt, d)
     with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.mean(rt / d, axis=0)
         nf_mean = np.mean(m.rmse_true[nf], axis=0)
         floor = float(np.mean(nf_mean / np.mean(rt, axis=0)))
-    ratio_mean = float(np.mean(ratio))
+    ratio_mean = score(ratio)
     return {
         "entry": entry.name, "reference": case.label, "speed": case.speed,
         "plants": plant_set, "n_runs": int(rt.shape[0]),
@@ -1278,8 +1278,8 @@ def _scores(cells: list[dict[str, Any]], entries: Sequence[Entry],
                 if not cs:
                     continue
                 vals = [c["ratio"][a] for c in cs for a in AXES]
-                score = (None if any(v is None for v in vals) else float(np.mean(vals)))
-                out.append({"entry": e.name, "speed": k, "plants": ps, "score": score,
+                value = None if any(v is None for v in vals) else score(vals)
+                out.append({"entry": e.name, "speed": k, "plants": ps, "score": value,
                             "references": [c["reference"] for c in cs]})
     return out
 
