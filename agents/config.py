@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from baselines import GAINS, Controller, LinearResidual, make_controller
+from ztt_env.params import DEFAULT_DT
 from ztt_env.validation import check_int, check_per_axis
 
 __all__ = ["ALGOS", "BASES", "FEATURES", "INITS", "CURVES",
@@ -60,12 +61,12 @@ def _nonneg(name: str, value: Any) -> float:
 
 
 def base_controller(base: str, gains: dict[str, Any] | None = None,
-                    dt: float = 1e-4) -> Controller:
+                    dt: float = DEFAULT_DT) -> Controller:
     """Build the base :class:`baselines.Controller` (paper gains unless ``gains``)."""
     return make_controller(base, gains if base != "none" else None, dt=dt)
 
 
-def law_from_record(data: dict[str, Any], dt: float = 1e-4) -> LinearResidual:
+def law_from_record(data: dict[str, Any], dt: float = DEFAULT_DT) -> LinearResidual:
     """Rebuild a :class:`baselines.LinearResidual` from its ``to_dict`` record.
 
     Parameters
@@ -282,7 +283,7 @@ class AgentConfig:
             return self.critic_features
         return self.features if self.algo == "ppo" else "all"
 
-    def controller(self, dt: float = 1e-4) -> Controller:
+    def controller(self, dt: float = DEFAULT_DT) -> Controller:
         """Return the base :class:`baselines.Controller` (``base_law`` if given)."""
         if self.base_law is not None:
             return law_from_record(self.base_law, dt)

@@ -43,7 +43,8 @@ from agents.config import AgentConfig
 from agents.curves import band_options, curve_bands
 from baselines import simulate_batch
 from ztt_env.metrics import ZERO_GUARD
-from ztt_env.protocol import random_references, reference_seeds
+from ztt_env.paper import AXIS_NAMES as AXIS_NAME_OF
+from ztt_env.protocol import VALIDATION_NOISE_SEED, random_references, reference_seeds
 from ztt_env.references import SHAPE_OPTIONS
 from ztt_env.score import run_ratios, score
 
@@ -58,10 +59,10 @@ FAST_FACTOR = 2.0
 LIMIT = 1.02
 #: The groups of ``curves="single"``.
 GROUPS = ("train", "slow", "fast")
-#: Sensor-noise seed of the validation runs.
-NOISE_SEED = 0
+#: Sensor-noise seed of the validation runs (the protocol's).
+NOISE_SEED = VALIDATION_NOISE_SEED
 #: The axes' names in the validation lines.
-AXIS_NAMES = ("Z", "θx", "θy")
+AXIS_NAMES = tuple(AXIS_NAME_OF.values())
 
 
 def group_options(cfg: AgentConfig) -> dict[str, dict[str, Any]]:

@@ -22,19 +22,22 @@ from ztt_env.loop.closed_loop import (
     simulate_batch,
 )
 from ztt_env.loop.controller import Controller, NoController
+from ztt_env.loop.kernels import KIND_NAMES
 from ztt_env.loop.registry import normalise_name
+from ztt_env.params import DEFAULT_DT
 from ztt_env.validation import check_choice
 
-#: Controller classes by name.
+#: Controller classes by name: the name of each one's compiled law
+#: (:data:`ztt_env.loop.kernels.KIND_NAMES`, the one list of the controllers' names).
 CONTROLLERS: dict[str, type[Controller]] = {
-    "none": NoController, "pid": PID, "smc": SMC, "smc_ndo": SMCNDO,
-}
+    KIND_NAMES[c.kind]: c for c in (NoController, PID, SMC, SMCNDO)}
 #: Gain classes by controller name.
-GAINS: dict[str, type[Gains]] = {"pid": PIDGains, "smc": SMCGains, "smc_ndo": SMCNDOGains}
+GAINS: dict[str, type[Gains]] = {
+    KIND_NAMES[c.kind]: g for c, g in ((PID, PIDGains), (SMC, SMCGains), (SMCNDO, SMCNDOGains))}
 
 
 def make_controller(name: str, gains: Gains | dict[str, Any] | None = None,
-                    dt: float = 1e-4) -> Controller:
+                    dt: float = DEFAULT_DT) -> Controller:
     """Build a controller by name (``"none"``, ``"pid"``, ``"smc"``, ``"smc_ndo"``).
 
     Parameters

@@ -11,6 +11,7 @@ from baselines.base import Gains
 from ztt_env.loop import kernels as K
 from ztt_env.loop.controller import Controller
 from ztt_env.paper import paper_results
+from ztt_env.params import DEFAULT_DT
 
 __all__ = ["PIDGains", "PID"]
 
@@ -51,7 +52,7 @@ class PID(Controller):
     kind = K.KIND_PID
     name = "pid"
 
-    def __init__(self, gains: PIDGains | None = None, dt: float = 1e-4,
+    def __init__(self, gains: PIDGains | None = None, dt: float = DEFAULT_DT,
                  anti_windup: bool = True) -> None:
         gains = PIDGains.paper() if gains is None else gains
         if not isinstance(gains, PIDGains):

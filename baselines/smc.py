@@ -11,6 +11,7 @@ from baselines.base import Gains
 from ztt_env.loop import kernels as K
 from ztt_env.loop.controller import Controller
 from ztt_env.paper import paper_results
+from ztt_env.params import DEFAULT_DT
 
 __all__ = ["SMCGains", "SMC"]
 
@@ -60,7 +61,7 @@ class SMC(Controller):
     name = "smc"
     gains_type: ClassVar[type[Gains]] = SMCGains
 
-    def __init__(self, gains: Gains | None = None, dt: float = 1e-4,
+    def __init__(self, gains: Gains | None = None, dt: float = DEFAULT_DT,
                  anti_windup: bool = True) -> None:
         gains = self.gains_type.paper() if gains is None else gains  # type: ignore[attr-defined]
         if not isinstance(gains, self.gains_type):

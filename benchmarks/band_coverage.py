@@ -21,9 +21,11 @@ import numpy as np
 
 from ztt_env import StageParams, nominal_model
 from ztt_env.calibration import calibrated_reference, default_calibration
+from ztt_env.metrics import DISPLAY_SCALE
 from ztt_env.paper import AXES
 from ztt_env.plant.packing import allocation_matrix
 from ztt_env.protocol import (
+    BANDS_WITH_MOVES,
     MOVES_BAND,
     SPEED_BANDS,
     TEST_REFERENCES,
@@ -56,7 +58,7 @@ def amplitude(band) -> str:
 def main() -> None:
     """Print the coverage table, the bands' spreads and the range checks."""
     cal = default_calibration()
-    bands = SPEED_BANDS + (MOVES_BAND,)
+    bands = BANDS_WITH_MOVES
     spreads = [band_content(b, N_CURVES, seed=99) for b in bands]
     print(f"calibration {cal.get('calibration_id')}; bands' spreads over {N_CURVES} training "
           "curves each (1 s path, 0.3 s lead-in, 0.1 s dwell)\n")
@@ -77,8 +79,8 @@ def main() -> None:
                 if not speed:
                     uncovered.append(f"{name} x{k:g} {AXES[ax]}")
                 print(f"| {name} x{k:g} | {AXES[ax]} | {c.f50[ax]:.3g} | {c.f95[ax]:.3g} | "
-                      f"{c.peak_velocity[ax] * 1e6:.3g} {UNIT[ax]}/s | "
-                      f"{c.peak_acceleration[ax] * 1e6:.3g} {UNIT[ax]}/s² | "
+                      f"{c.peak_velocity[ax] * DISPLAY_SCALE:.3g} {UNIT[ax]}/s | "
+                      f"{c.peak_acceleration[ax] * DISPLAY_SCALE:.3g} {UNIT[ax]}/s² | "
                       f"{', '.join(speed) or 'NONE'}{'; moves' if moves else ''} |")
     print(f"\nuncovered by the speed bands: {', '.join(uncovered) or 'none'}; the highest band "
           f"frequency is {max(b.max_freq for b in SPEED_BANDS):g} Hz\n")
@@ -93,23 +95,24 @@ def main() -> None:
             print(f"| {b.name} | {kind} | {b.min_freq:g}–{b.max_freq:g} | "
                   f"{amplitude(b)} × U({b.min_scale:g}, 1) | {AXES[ax]} | "
                   f"{bc.f50[0, ax]:.3g}–{bc.f50[1, ax]:.3g} | "
-                  f"{bc.peak_velocity[0, ax] * 1e6:.3g}–{bc.peak_velocity[1, ax] * 1e6:.3g} | "
-                  f"{bc.peak_acceleration[0, ax] * 1e6:.3g}–"
-                  f"{bc.peak_acceleration[1, ax] * 1e6:.3g} |")
+                  f"{bc.peak_velocity[0, ax] * DISPLAY_SCALE:.3g}–"
+                  f"{bc.peak_velocity[1, ax] * DISPLAY_SCALE:.3g} | "
+                  f"{bc.peak_acceleration[0, ax] * DISPLAY_SCALE:.3g}–"
+                  f"{bc.peak_acceleration[1, ax] * DISPLAY_SCALE:.3g} |")
     print("\nInverse-model amplifier voltage (nominal model, no controller) against 0–100 V, "
           "and the probe margin of the reference (smallest distance of a gap to either end of "
           "its 0–50 µm range):\n")
     print("| curve | lowest [V] | highest [V] | probe margin [µm] |")
     print("|---|---:|---:|---:|")
     for label, lo, hi, margin in volts:
-        print(f"| {label} | {lo:.1f} | {hi:.1f} | {margin * 1e6:.2f} |")
+        print(f"| {label} | {lo:.1f} | {hi:.1f} | {margin * DISPLAY_SCALE:.2f} |")
     seeds = reference_seeds("train", N_CURVES, 99)
     for b in bands:
         refs = band_references("train", seeds, duration=1.0, bands=[b], lead_in=0.3, dwell=0.1)
         v = np.array([inverse_model_volts(r) for r in refs])
         m = min(probe_margin(r) for r in refs)
         print(f"| band {b.name} ({N_CURVES} curves) | {v[:, 0].min():.1f} | {v[:, 1].max():.1f} "
-              f"| {m * 1e6:.2f} |")
+              f"| {m * DISPLAY_SCALE:.2f} |")
 
 
 if __name__ == "__main__":

@@ -45,11 +45,13 @@ from baselines.gains_file import read_gains_file  # noqa: E402
 from baselines.ilc import TEST_SEEDS, ILCDesign, evaluate_ilc, learn_ilc  # noqa: E402
 from ztt_env import StageParams  # noqa: E402
 from ztt_env.calibration import calibrated_reference  # noqa: E402
+from ztt_env.metrics import DISPLAY_SCALE  # noqa: E402
 from ztt_env.paper import AXES  # noqa: E402
+from ztt_env.protocol import TEST_REFERENCES, TEST_SPEEDS  # noqa: E402
 
-REFERENCES = ("star", "logo", "spiral")
-SPEEDS = (1.0, 5.0, 20.0, 50.0)
-UNITS = np.array([1e6, 1e6, 1e6])  # m -> µm, rad -> µrad
+REFERENCES = TEST_REFERENCES
+SPEEDS = TEST_SPEEDS
+UNITS = DISPLAY_SCALE  # m -> µm, rad -> µrad
 MAX_STEP = 1.05
 TARGETS = {"logo": 0.3, "star": 0.7, "spiral": 0.7}  # mean ratio at x20 and x50
 

@@ -34,11 +34,12 @@ import numpy as np  # noqa: E402
 from baselines import make_controller, simulate  # noqa: E402
 from baselines.gains_file import read_gains_file  # noqa: E402
 from ztt_env.calibration import calibrated_reference  # noqa: E402
+from ztt_env.metrics import DISPLAY_SCALE  # noqa: E402
 from ztt_env.params import StageParams  # noqa: E402
 from ztt_env.protocol import TEST_NOISE_SEEDS, TEST_REFERENCES, TEST_SPEEDS  # noqa: E402
 
 OUT = Path("results") / "noise_floor.json"
-UNITS = (1e6, 1e6, 1e6)  # m -> µm, rad -> µrad
+UNITS = DISPLAY_SCALE  # m -> µm, rad -> µrad
 
 
 def measure(gains_file: str | None) -> list[dict[str, Any]]:

@@ -44,7 +44,8 @@ from typing import Any
 
 import numpy as np
 
-from ztt_env.params import StageParams
+from ztt_env.params import DEFAULT_DT, StageParams
+from ztt_env.protocol import CALIBRATION_NOISE_SEEDS
 from ztt_env.references import EVALUATION_NAMES, Reference, make_reference
 
 __all__ = [
@@ -63,9 +64,6 @@ __all__ = [
 
 #: Version of the calibration file layout this code reads and writes.
 CALIBRATION_FORMAT_VERSION = 2
-#: Sensor-noise seeds of the calibration runs; the benchmark refuses them, so
-#: no reported cell is measured on the noise it was fitted on.
-CALIBRATION_NOISE_SEEDS: tuple[int, ...] = (900_001, 900_002, 900_003)
 #: The speed variants ×k of a calibrated reference (its duration divided by k), lowest
 #: and highest.
 SPEED_RANGE: tuple[float, float] = (1.0, 100.0)
@@ -199,7 +197,7 @@ def check_speed(speed: float) -> float:
 
 def calibrated_reference(name: str, calibration: dict[str, Any] | str | Path | None = None,
                          *, time_scale: float = 1.0, speed: float = 1.0,
-                         dt: float = 1e-4) -> Reference:
+                         dt: float = DEFAULT_DT) -> Reference:
     """Build an evaluation reference with its calibrated duration and amplitudes.
 
     Parameters

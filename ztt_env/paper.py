@@ -16,10 +16,15 @@ from functools import lru_cache
 from importlib import resources
 from typing import Any
 
-__all__ = ["paper_results", "AXES", "CONTROLLER_KEYS"]
+__all__ = ["paper_results", "AXES", "AXIS_NAMES", "AXIS_LABELS", "CONTROLLER_KEYS"]
 
 #: Cartesian axis names, in the order used by every ``(..., 3)`` array.
 AXES: tuple[str, str, str] = ("Z", "theta_x", "theta_y")
+#: The axes as tables and figures name them, by :data:`AXES` name.
+AXIS_NAMES: dict[str, str] = {"Z": "Z", "theta_x": "θx", "theta_y": "θy"}
+#: The axes with the display units (µm, µrad: ``ztt_env.metrics.DISPLAY_SCALE``), by name.
+AXIS_LABELS: dict[str, str] = {a: f"{n} [{'µm' if a == 'Z' else 'µrad'}]"
+                               for a, n in AXIS_NAMES.items()}
 
 #: Controller names as the paper's Table 3 spells them, keyed by ztt's names.
 CONTROLLER_KEYS: dict[str, str] = {"pid": "PID", "smc": "SMC", "smc_ndo": "SMC-NDO"}

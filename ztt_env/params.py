@@ -23,7 +23,8 @@ import numpy as np
 from ztt_env.paper import paper_results
 from ztt_env.validation import check_int, check_keys, check_range
 
-__all__ = ["StageParams", "RandomizationSpec", "NominalModel", "nominal_model", "DT_TOLERANCE"]
+__all__ = ["StageParams", "RandomizationSpec", "NominalModel", "nominal_model", "DT_TOLERANCE",
+           "DEFAULT_DT"]
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
@@ -122,6 +123,11 @@ DT_TOLERANCE = 1e-15
 
 def _default_dt() -> float:
     return 1.0 / paper_results()["sensors"]["sample_rate_hz"]
+
+
+#: The sample period of the paper's stage [s]: one over its sensors' sample rate (10 kHz).
+#: The default ``dt`` of every function that takes one.
+DEFAULT_DT: float = _default_dt()
 
 
 #: Chosen sign pattern of the actuator-space coupling matrix ``C`` (docs/model.md §2.4).

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from ztt_env.params import RandomizationSpec, StageParams
+from ztt_env.params import DEFAULT_DT, RandomizationSpec, StageParams
 from ztt_env.references import (
     DEFAULT_AMPLITUDE,
     Content,
@@ -49,6 +49,13 @@ __all__ = [
     "TEST_SPEEDS",
     "TEST_NOISE_SEEDS",
     "TEST_PLANT_SEEDS",
+    "TEST_PLANT_NOISE_SEED",
+    "VALIDATION_NOISE_SEED",
+    "CALIBRATION_NOISE_SEEDS",
+    "ILC_TRIAL_SEED_BASE",
+    "ILC_IDENTIFICATION_SEED_BASE",
+    "ILC_TRAINING_SEED_BASE",
+    "ilc_training_seeds",
     "check_reference_seed",
     "reference_seeds",
     "random_references",
@@ -81,6 +88,21 @@ TEST_SPEEDS: tuple[float, ...] = (1.0, 5.0, 20.0, 50.0)
 TEST_NOISE_SEEDS: range = range(0, 5)
 #: Seeds of the randomised test plants (``StageParams().randomize(seed)``).
 TEST_PLANT_SEEDS: range = range(1000, 1020)
+#: Sensor-noise seed of every test run on a randomised test plant.
+TEST_PLANT_NOISE_SEED = 0
+#: Sensor-noise seed of the agents' validation runs (``agents.validation``).
+VALIDATION_NOISE_SEED = 0
+#: Sensor-noise seeds of the calibration runs (``ztt calibrate``); the benchmark refuses
+#: them, so no reported cell is measured on the noise it was fitted on.
+CALIBRATION_NOISE_SEEDS: tuple[int, ...] = (900_001, 900_002, 900_003)
+#: Noise seeds of ILC's learning trials on one plant by default
+#: (``baselines.ilc.learn_ilc``): trial ``j`` has ``ILC_TRIAL_SEED_BASE + j``.
+ILC_TRIAL_SEED_BASE = 70_000
+#: Noise seeds of ILC's identification runs by default start here.
+ILC_IDENTIFICATION_SEED_BASE = 80_000
+#: First training noise seed of ILC on many runs (the scoreboard's ILC row,
+#: :func:`ilc_training_seeds`); no evaluation or calibration seed is as large.
+ILC_TRAINING_SEED_BASE = 7_000_000
 
 # salt of the training-plant streams, so that no training plant is a test plant
 _TRAIN_PLANT_SALT = 0x7A7474
@@ -132,7 +154,7 @@ def reference_seeds(split: str, n: int, seed: int = 0) -> np.ndarray:
 
 
 def random_references(split: str, seeds: Sequence[int] | np.ndarray, *,
-                      duration: float = 2.0, dt: float = 1e-4,
+                      duration: float = 2.0, dt: float = DEFAULT_DT,
                       **options: Any) -> list[Reference]:
     """Build the ``random`` references of ``split`` with the given seeds.
 
@@ -282,7 +304,7 @@ class BandContent:
 def band_content(band: Band, n_curves: int = 200, seed: int = 0, *,
                  duration: float = CONTENT_CURVE["duration"],
                  lead_in: float = CONTENT_CURVE["lead_in"],
-                 dwell: float = CONTENT_CURVE["dwell"], dt: float = 1e-4) -> BandContent:
+                 dwell: float = CONTENT_CURVE["dwell"], dt: float = DEFAULT_DT) -> BandContent:
     """Draw ``n_curves`` training curves of ``band`` and measure the spread of their content.
 
     Parameters
@@ -362,7 +384,7 @@ def band_coverage(contents: Sequence[BandContent], content: Content) -> list[lis
 
 def band_references(split: str, seeds: Sequence[int] | np.ndarray, *,
                     duration: float = 2.0, bands: Sequence[Band] = SPEED_BANDS,
-                    dt: float = 1e-4, **options: Any) -> list[Reference]:
+                    dt: float = DEFAULT_DT, **options: Any) -> list[Reference]:
     """Build ``random`` references of ``split``, curve ``i`` in band ``i mod len(bands)``.
 
     The arguments are those of :func:`random_references` (``seeds`` of shape
@@ -433,3 +455,24 @@ def test_plants(nominal: StageParams | None = None,
 
 
 test_plants.__test__ = False  # type: ignore[attr-defined]  # not a pytest test
+
+
+def ilc_training_seeds(n_runs: int, trials: int) -> np.ndarray:
+    """Training noise seeds of ILC learning on many runs: run ``i``, trial ``j`` (0: the base).
+
+    Parameters
+    ----------
+    n_runs, trials : int
+        Runs, and learning trials after the base trial.
+
+    Returns
+    -------
+    numpy.ndarray of int64, shape (n_runs, trials + 1)
+        ``ILC_TRAINING_SEED_BASE + i * (trials + 1) + j``: distinct, and none is
+        an evaluation seed (:data:`TEST_NOISE_SEEDS`, :data:`TEST_PLANT_NOISE_SEED`)
+        or a calibration seed.
+    """
+    per = int(trials) + 1
+    return (ILC_TRAINING_SEED_BASE
+            + np.arange(n_runs, dtype=np.int64)[:, None] * per
+            + np.arange(per, dtype=np.int64)[None, :])

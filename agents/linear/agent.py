@@ -18,6 +18,7 @@ from typing import Any
 from agents.config import AgentConfig, law_from_record
 from agents.json_files import write_json
 from baselines.linear_residual import LinearResidual
+from ztt_env.params import DEFAULT_DT, DT_TOLERANCE
 
 __all__ = ["LinearAgent", "LINEAR_FILE", "FORMAT", "save_linear_agent", "load_linear_agent",
            "law_from_dict", "lookahead_offsets"]
@@ -54,9 +55,9 @@ class LinearAgent:
         """Bound of the law's residual per axis [effort units]."""
         return tuple(float(x) for x in self.law.scale)  # type: ignore[return-value]
 
-    def controller(self, dt: float = 1e-4) -> LinearResidual:
+    def controller(self, dt: float = DEFAULT_DT) -> LinearResidual:
         """Return the law (a controller of the compiled loop)."""
-        if abs(dt - self.law.dt) > 1e-15:
+        if abs(dt - self.law.dt) > DT_TOLERANCE:
             raise ValueError(f"the agent runs at dt={self.law.dt!r} s, not {dt!r} s")
         return self.law
 

@@ -25,6 +25,7 @@ from agents.layout import check_layout, config_layout
 from agents.rl.features import feature_index, model_features
 from agents.rl.learners import load_model, set_torch_threads
 from baselines import Controller
+from ztt_env.params import DEFAULT_DT
 
 __all__ = ["ResidualAgent", "save_agent", "load_sb3_agent", "agent_document", "AGENT_FILE",
            "MODEL_FILE"]
@@ -79,7 +80,7 @@ class ResidualAgent:
         """Effort of a full action per axis [effort units]."""
         return tuple(float(x) for x in self.env_settings["residual_scale"])  # type: ignore
 
-    def controller(self, dt: float = 1e-4) -> Controller:
+    def controller(self, dt: float = DEFAULT_DT) -> Controller:
         """Return the base :class:`baselines.Controller`."""
         return self.config.controller(dt)
 

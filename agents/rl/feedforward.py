@@ -434,6 +434,35 @@ def _fit_in_loop(cfg: AgentConfig, curves: _Curves, s: np.ndarray, squash: str, 
     return theta.reshape(3, loop.n_in), loop.inputs, peak, ratios
 
 
+def _open_loop(curves: _Curves, weights: np.ndarray, s: np.ndarray, squash: str
+               ) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    """Per curve, the error, the residual and its gain of the feed-forward ``weights``."""
+    errs, resid, gains = [], [], []
+    for i, f in enumerate(curves.feats):
+        val, der = _squash(np.einsum("tkm,km->tk", f, weights), squash)
+        resid.append(s * val)
+        gains.append(s * der)
+        errs.append(curves.error(i, resid[-1]))
+    return errs, resid, gains
+
+
+def _checked(cfg: AgentConfig, scale: Any, squash: str, n_curves: int, iters: int,
+             ridge: float) -> tuple[int, int, int, np.ndarray | None]:
+    """Check the arguments of :func:`fit_feedforward`: curves, steps, lookahead, the bound."""
+    check_choice("squash", squash, ("tanh", "clip"))
+    n_curves = check_int("n_curves", n_curves, lo=1)
+    iters = check_int("iters", iters, lo=0)
+    if not (np.isfinite(ridge) and ridge >= 0):
+        raise ValueError(f"ridge={ridge!r} must be a finite number >= 0")
+    n_la = int(cfg.lookahead[0])
+    if n_la < 1:
+        raise ValueError(f"lookahead={tuple(cfg.lookahead)!r}: the least-squares fit needs at "
+                         "least 1 lookahead sample; use init 'zero' (--init zero)")
+    given = (None if scale is None else  # [effort units]
+             np.asarray(check_per_axis("scale", scale, strictly_positive=False)))
+    return n_curves, iters, n_la, given
+
+
 def fit_feedforward(cfg: AgentConfig, *, scale: Any = None, squash: str = "tanh",
                     n_curves: int = INIT_CURVES, iters: int = INIT_ITERS,
                     ridge: float = 1e-4,
@@ -472,17 +501,9 @@ def fit_feedforward(cfg: AgentConfig, *, scale: Any = None, squash: str = "tanh"
     -------
     FeedforwardFit
     """
-    check_choice("squash", squash, ("tanh", "clip"))
-    n_curves = check_int("n_curves", n_curves, lo=1)
-    iters = check_int("iters", iters, lo=0)
-    if not (np.isfinite(ridge) and ridge >= 0):
-        raise ValueError(f"ridge={ridge!r} must be a finite number >= 0")
-    n_la = int(cfg.lookahead[0])
-    if n_la < 1:
-        raise ValueError(f"lookahead={tuple(cfg.lookahead)!r}: the least-squares fit needs at "
-                         "least 1 lookahead sample; use init 'zero' (--init zero)")
-    if scale is not None:
-        s = np.asarray(check_per_axis("scale", scale, strictly_positive=False))  # [effort units]
+    n_curves, iters, n_la, given = _checked(cfg, scale, squash, n_curves, iters, ridge)
+    if given is not None:
+        s = given
     t0 = time.perf_counter()
     seed = cfg.seed if seed is None else int(seed)
     curves = _Curves(cfg, n_curves, seed)
@@ -511,16 +532,7 @@ def fit_feedforward(cfg: AgentConfig, *, scale: Any = None, squash: str = "tanh"
         s = np.asarray(default_bound(cfg.replace(init="lstsq")), dtype=float)
     w = np.divide(w_eff, s[:, None], out=np.zeros_like(w_eff), where=s[:, None] > 0.0)
 
-    def run(weights: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
-        errs, resid, gains = [], [], []
-        for i, f in enumerate(curves.feats):
-            val, der = _squash(np.einsum("tkm,km->tk", f, weights), squash)
-            resid.append(s * val)
-            gains.append(s * der)
-            errs.append(curves.error(i, resid[-1]))
-        return errs, resid, gains
-
-    errs, resid, gains = run(w)
+    errs, resid, gains = _open_loop(curves, w, s, squash)
     best = curves.ratio(errs)
     ratios.append(best.tolist())
     say(f"feed-forward: linear fit, bound {np.round(s, 4).tolist()} effort units, error "
@@ -530,7 +542,7 @@ def fit_feedforward(cfg: AgentConfig, *, scale: Any = None, squash: str = "tanh"
         cols = [_columns(curves, i, errs[i], resid[i], gains[i]) for i in range(n_curves)]
         step = damped_step(errs, cols, curves.weight, ridge=ridge).reshape(3, n_la)
         for frac in OPEN_LOOP_LINE_SEARCH:
-            trial = run(w + frac * step)
+            trial = _open_loop(curves, w + frac * step, s, squash)
             r = curves.ratio(trial[0])
             if np.mean(r * r) < np.mean(best * best):
                 w, (errs, resid, gains), best = w + frac * step, trial, r

@@ -32,11 +32,9 @@ from ztt.experiments.agent_rows import (
     load_bench_agents,
     vs_base,
 )
+from ztt.experiments.bench_outcome import BenchOutcome
 from ztt.experiments.calibrate import HYSTERESIS_CYCLES
 from ztt.experiments.closed_loop_tests import (
-    HysteresisRun,
-    OpenLoopHysteresis,
-    ResolutionRun,
     TrackingRun,
     open_loop_hysteresis,
     run_hysteresis,
@@ -48,7 +46,7 @@ from ztt.experiments.closed_loop_tests import (
 )
 from ztt.experiments.figures import write_figures
 from ztt.experiments.report import markdown_report
-from ztt.experiments.sysid import QUICK_SWEEP_S, SWEEP_S, SysidResult, run_sysid
+from ztt.experiments.sysid import QUICK_SWEEP_S, SWEEP_S, run_sysid
 from ztt_env import StageParams, __version__
 from ztt_env.calibration import (
     CALIBRATION_NOISE_SEEDS,
@@ -61,6 +59,7 @@ from ztt_env.files import write_json_atomic, write_text_atomic
 from ztt_env.loop.registry import normalise_name
 from ztt_env.metrics import DISPLAY_SCALE, DISPLAY_UNITS, NANO_SCALE, NANO_UNITS, to_display
 from ztt_env.paper import AXES, CONTROLLER_KEYS, paper_results
+from ztt_env.protocol import TEST_NOISE_SEEDS
 from ztt_env.references import EVALUATION_NAMES, REFERENCE_NAMES, Reference, load_reference
 
 __all__ = ["BenchConfig", "BenchOutcome", "run_bench", "write_outputs", "load_plant_file",
@@ -70,8 +69,9 @@ __all__ = ["BenchConfig", "BenchOutcome", "run_bench", "write_outputs", "load_pl
 #: Quick mode traces each calibrated reference over this fraction of its
 #: duration and amplitudes (same speed, a tenth of the samples).
 QUICK_TIME_SCALE = 0.1
-#: Noise seeds per tracking cell of a full run (``--seeds``); a quick run uses 1.
-FULL_SEEDS = 5
+#: Noise seeds per tracking cell of a full run (``--seeds``): as many as the test protocol's
+#: (:data:`ztt_env.protocol.TEST_NOISE_SEEDS`); a quick run uses 1.
+FULL_SEEDS = len(TEST_NOISE_SEEDS)
 #: The experiments of a run, in the order they run.
 EXPERIMENTS = ("sysid", "resolution", "tracking", "hysteresis")
 #: Units of every number in ``benchmark.json``.
@@ -267,38 +267,6 @@ class BenchConfig:
     calibration: str | None = None
     experiments: tuple[str, ...] = ("sysid", "resolution", "tracking", "hysteresis")
     agents: list[str] = field(default_factory=list)
-
-
-@dataclass
-class BenchOutcome:
-    """Results of :func:`run_bench`.
-
-    Attributes
-    ----------
-    data : dict
-        The ``benchmark.json`` content.
-    tracking : dict
-        ``{reference: {controller key: TrackingRun}}`` (decimated traces).
-    resolution : dict
-        ``{controller key: ResolutionRun}``.
-    hysteresis : dict
-        ``{controller key: HysteresisRun}``.
-    open_loop : OpenLoopHysteresis or None
-    agent_tracking : dict
-        ``{reference: {agent label: TrackingRun}}`` of ``--agent`` rows.
-    sysid : SysidResult or None
-    complete : bool
-        False if the run was interrupted; ``data`` then holds what finished.
-    """
-
-    data: dict[str, Any]
-    tracking: dict[str, dict[str, TrackingRun]] = field(default_factory=dict)
-    resolution: dict[str, ResolutionRun] = field(default_factory=dict)
-    hysteresis: dict[str, HysteresisRun] = field(default_factory=dict)
-    open_loop: OpenLoopHysteresis | None = None
-    sysid: SysidResult | None = None
-    complete: bool = False
-    agent_tracking: dict[str, dict[str, TrackingRun]] = field(default_factory=dict)
 
 
 def _axes(values: np.ndarray, scale: float = 1.0) -> dict[str, float]:

@@ -22,6 +22,7 @@ from baselines import (
 from ztt.experiments.calibrate import HYSTERESIS_CYCLES
 from ztt_env import StageParams
 from ztt_env.metrics import TrackingMetrics, hysteresis_pct, staircase_resolution_axes
+from ztt_env.params import DEFAULT_DT
 from ztt_env.plant import allocation_matrix
 from ztt_env.references import Reference, make_reference
 from ztt_env.traces import decimate
@@ -156,7 +157,7 @@ class ResolutionRun:
     q_meas: np.ndarray
 
 
-def staircase_reference(quick: bool = False, dt: float = 1e-4) -> Reference:
+def staircase_reference(quick: bool = False, dt: float = DEFAULT_DT) -> Reference:
     """Return the resolution-test staircase (20 nm / 900 nrad steps; shorter if ``quick``)."""
     if quick:
         return make_reference("staircase", dt=dt, n_steps=2, hold=0.2)
@@ -216,7 +217,7 @@ class HysteresisRun:
 
 
 def sine_reference(frequency: float, n_cycles: int = HYSTERESIS_CYCLES, quick: bool = False,
-                   dt: float = 1e-4) -> Reference:
+                   dt: float = DEFAULT_DT) -> Reference:
     """Return the hysteresis-test sine (in phase on the three axes, 0.8 × the default amplitude).
 
     Parameters

@@ -3,22 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ztt.experiments.bench_outcome import BenchOutcome
 from ztt_env.metrics import DISPLAY_SCALE, NANO_SCALE
-from ztt_env.paper import AXES, paper_results
+from ztt_env.paper import AXES, AXIS_LABELS, AXIS_NAMES, paper_results
 from ztt_env.traces import decimate
-
-if TYPE_CHECKING:
-    from ztt.experiments.bench import BenchOutcome
 
 __all__ = ["write_figures"]
 
-_LABEL = {"Z": "Z [µm]", "theta_x": "θx [µrad]", "theta_y": "θy [µrad]"}
-#: The axes as figures name them.
-_NAME = {"Z": "Z", "theta_x": "θx", "theta_y": "θy"}
 _COLOR = {"PID": "tab:red", "SMC": "tab:orange", "SMC-NDO": "tab:blue"}
 _DPI = 110
 #: Points of a trace drawn in a 3D plot at the most (they are slow to draw).
@@ -84,8 +78,8 @@ def _trajectories(out: BenchOutcome, path: Path) -> Path | None:
             a = fig.add_subplot(grid[r, 1 + c])
             a.plot(ref[:, i], ref[:, j], "k-", lw=0.8)
             a.plot(q[:, i], q[:, j], "-", color=_COLOR.get(key, "tab:blue"), lw=0.6)
-            a.set_xlabel(_LABEL[AXES[i]])
-            a.set_ylabel(_LABEL[AXES[j]])
+            a.set_xlabel(AXIS_LABELS[AXES[i]])
+            a.set_ylabel(AXIS_LABELS[AXES[j]])
         if r == 0:
             ax.legend(loc="upper left", fontsize=7)
     fig.savefig(path, dpi=_DPI)  # the grid sets the margins
@@ -119,7 +113,7 @@ def _errors(out: BenchOutcome, name: str, path: Path) -> Path:
         if t0 > 0:  # the lead-in: not scored, its transient may leave the range
             axs[i].axvspan(0.0, t0, color="0.92", zorder=0,
                            label="lead-in (not scored)" if i == 0 else None)
-        axs[i].set_ylabel("error " + _LABEL[ax])
+        axs[i].set_ylabel("error " + AXIS_LABELS[ax])
         axs[i].grid(alpha=0.3)
     axs[0].legend(fontsize=8, ncol=4, loc="lower right", bbox_to_anchor=(1.0, 1.0),
                   frameon=False)  # above the panel, clear of the traces
@@ -146,12 +140,12 @@ def _hysteresis(out: BenchOutcome, path: Path) -> Path | None:
             a.plot(ref, (run.q_meas[:, i] - run.ref[:, i]) * DISPLAY_SCALE, lw=0.7,
                    color=_COLOR.get(key))
             a.axhline(0.0, color="0.6", lw=0.6)
-            a.set_title(f"{key}, {_NAME[ax]}: hysteresis {run.pct_measured[i]:.3g} %",
+            a.set_title(f"{key}, {AXIS_NAMES[ax]}: hysteresis {run.pct_measured[i]:.3g} %",
                         fontsize=9)
-            a.set_ylabel(f"measured − ref. {_LABEL[ax]}", fontsize=8)
+            a.set_ylabel(f"measured − ref. {AXIS_LABELS[ax]}", fontsize=8)
             a.tick_params(labelsize=7)
             if r == len(runs) - 1:
-                a.set_xlabel("reference " + _LABEL[ax], fontsize=8)
+                a.set_xlabel("reference " + AXIS_LABELS[ax], fontsize=8)
     if out.open_loop:
         a = axs[0, 3]
         for label, (v, d) in out.open_loop.curves.items():
@@ -215,7 +209,7 @@ def _sysid(out: BenchOutcome, path: Path) -> Path | None:
         axs[1, i].semilogx(f, np.degrees(np.unwrap(np.angle(h))), ".", ms=1.5, color="0.5")
         axs[1, i].semilogx(f, np.degrees(np.angle(fit)), "-", color="tab:blue", lw=1.2)
         axs[1, i].semilogx(f, np.degrees(np.angle(hp)), "--", color="tab:red", lw=1.0)
-        axs[0, i].set_title(f"{_NAME[ax]}: f_n {s.resonance_hz[i]:.1f} Hz")
+        axs[0, i].set_title(f"{AXIS_NAMES[ax]}: f_n {s.resonance_hz[i]:.1f} Hz")
         axs[0, i].set_ylabel("|H| [" + ("µm" if i == 0 else "µrad") + " / effort unit]")
         axs[1, i].set_ylabel("phase [deg]")
         axs[1, i].set_xlabel("frequency [Hz]")

@@ -15,11 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from ztt_env.paper import AXES
+from ztt_env.paper import AXES, AXIS_LABELS
 
 __all__ = ["ilc_figure_names", "write_ilc_figures"]
 
-_AXIS_LABEL = {"Z": "Z [µm]", "theta_x": "θx [µrad]", "theta_y": "θy [µrad]"}
 _STYLE = {"nominal": "-", "test": "--"}
 
 
@@ -52,7 +51,7 @@ def write_ilc_figures(data: dict[str, Any], out_dir: str | Path) -> list[Path]:
     Parameters
     ----------
     data : dict
-        ``scoreboard.json`` content (:func:`ztt.experiments.scoreboard.run_scoreboard`).
+        ``scoreboard.json`` content (:func:`ztt.scoreboard.run_scoreboard`).
     out_dir : str or Path
         Existing directory.
 
@@ -90,7 +89,7 @@ def write_ilc_figures(data: dict[str, Any], out_dir: str | Path) -> list[Path]:
                             marker="o", ms=3,
                             label=(f"×{c['speed']:g}" if c["plants"] == "nominal" else None))
                 ax.set_yscale("log")
-                ax.set_title(_AXIS_LABEL[a])
+                ax.set_title(AXIS_LABELS[a])
                 ax.set_xlabel("trial (0 = base alone)")
                 ax.grid(True, which="both", alpha=0.3)
                 if ax_i == 0:

@@ -5,14 +5,14 @@ from __future__ import annotations
 from typing import Any
 
 from ztt.experiments.acceptance import CHECK_KINDS
-from ztt_env.paper import AXES
+from ztt_env.paper import AXES, AXIS_NAMES
 
-__all__ = ["text_report", "markdown_report"]
-
-_AX = {"Z": "Z", "theta_x": "θx", "theta_y": "θy"}
+__all__ = ["text_report", "markdown_report", "number_text"]
 
 
-def _num(x: float | None, width: int = 0) -> str:
+
+def number_text(x: float | None, width: int = 0) -> str:
+    """Return ``x`` as the report prints it: 4 decimals below 1, 3 below 10, 2, then 1."""
     if x is None:
         return f"{'-':>{width}s}"
     a = abs(x)
@@ -20,32 +20,104 @@ def _num(x: float | None, width: int = 0) -> str:
     return f"{s:>{width}s}"
 
 
+_Section = tuple[str, list[str], list[list[str]], list[str]]
+
+
+def _sysid_section(s: dict[str, Any]) -> _Section:
+    """Return the system identification's section of a report."""
+    rows = []
+    for ax in AXES:
+        r, tf = s["resonance_hz"][ax], s["tf"][ax]
+        rows.append([AXIS_NAMES[ax], f"{r['sim']:.2f}", f"{r['paper']:.1f}",
+                     f"{tf['sim']['num'][0]:.4g}", f"{tf['paper']['num'][0]:.4g}",
+                     f"{tf['sim']['den'][1]:.2f}", f"{tf['paper']['den'][1]:.2f}",
+                     f"{tf['sim']['den'][2]:.4g}", f"{tf['paper']['den'][2]:.4g}"])
+    return ("System identification (chirp 1-250 Hz, measured pose)",
+            ["axis", "f_n sim", "paper", "b0 sim", "paper", "a1 sim", "paper",
+             "a0 sim", "paper"], rows,
+            ["TF = b0 / (s^2 + a1 s + a0); f_n = sqrt(a0)/2pi [Hz]",
+             "b0 sim/paper " + " ".join(f"{s['numerator_ratio'][ax]:.3f}"
+                                        for ax in AXES)
+             + f"; predicted (1-alpha)/rho {s['expected_small_signal_gain_ratio']:.3f}"]
+            + ([("large-signal gain/paper (full-range cycle) "
+                 + " ".join(f"{v:.3f}" for v in s["large_signal_gain_ratio"].values()))]
+               if all(v is not None
+                      for v in s.get("large_signal_gain_ratio", {None: None}).values())
+               else [])
+            + ([f"! a probe left its range on {s['probe_out_count']} samples"]
+               if s.get("probe_out_count") else []))
+
+
+def _tracking_sections(d: dict[str, Any]) -> list[_Section]:
+    """Return the tracking sections of a report (Table 3, agents, max error, improvement)."""
+    out = []
+    rows = []
+    for ref, per in d["tracking"].items():
+        for k, v in per.items():
+            row = [ref[:10], k]
+            for ax in AXES:
+                sim = v["rmse_measured"][ax]
+                pap = v["paper_rmse"][ax] if v["paper_rmse"] else None
+                row += [number_text(sim), number_text(pap), f"{sim / pap:.2f}" if pap else "-"]
+            sp = v.get("spread", {}).get("rmse_measured")
+            row.append(f"{max(100 * sp['sd'][ax] / sp['mean'][ax] for ax in AXES):.1f}"
+                       if sp else "-")
+            rows.append(row)
+    head = ["ref", "ctrl"]
+    for ax in AXES:
+        head += [f"{AXIS_NAMES[ax]}", "paper", "x"]
+    head.append("sd%")
+    seeds = d.get("seeds") or [d.get("seed")]
+    notes = ["sim RMSE of the measured pose, Z [um], θx θy [urad]; x = sim / paper",
+             f"mean of {len(seeds)} noise seeds ({seeds[0]}..{seeds[-1]}); sd% = row's "
+             "largest sd over seeds, % of mean"]
+    if float(d.get("speed", 1.0)) != 1.0:
+        notes.append(f"speed x{d['speed']:g}: the paper's values are at x1 (not comparable)")
+    for key, row in d.get("row_summary", {}).items():
+        notes.append(f"{key}: {row['within_1.25x']}/{row['cells']} cells within x1.25, "
+                     f"{row['within_2x']}/{row['cells']} within x2 ({row['role']})")
+    cal = d.get("calibration", {})
+    fitted = [r for r, i in d.get("references", {}).items() if i.get("source") == "calibrated"]
+    if cal.get("applies", True) and fitted:
+        notes.append("spiral: only its duration is fitted (amplitudes the paper's)")
+    else:
+        notes.append("no row is fitted: " + cal.get("applies_reason", "no calibrated "
+                                                     "reference"))
+    for ref, per in d["tracking"].items():
+        for k, v in per.items():
+            bad = [f"{n} {what}" for what, n in (("saturated", v["saturation_count"]),
+                                                ("probe out", v["probe_out_count"])) if n]
+            if v.get("diverged"):
+                bad.append("DIVERGED")
+            if bad:
+                notes.append(f"! {ref} {k}: " + ", ".join(bad) + " (samples)")
+    if d.get("quick"):
+        notes.append("QUICK run: shortened references, not comparable with the paper")
+    out.append(("Tracking (Table 3)", head, rows, notes))
+    if d.get("tracking_agents"):
+        out.append(_agent_section(d))
+    pm = [(ref, v["SMC-NDO"]) for ref, v in d["tracking"].items()
+          if "paper_max_error" in v.get("SMC-NDO", {})]
+    if pm:
+        rows = [[ref[:10]] + [f"{c['max_error'][ax]:.4f} / {c['paper_max_error'][ax]:.3f}"
+                              for ax in AXES] for ref, c in pm]
+        out.append(("SMC-NDO max |error| (sim / paper), Z [um], θ [urad]",
+                    ["ref", "Z", "θx", "θy"], rows, []))
+    imp = d.get("improvement_pct", {})
+    if imp:
+        rows = [[ref[:10]] + [f"{v[ax]['sim']:.1f} / "
+                         + (f"{v[ax]['paper']:.1f}" if v[ax]["paper"] is not None else "-")
+                         for ax in AXES] for ref, v in imp.items()]
+        out.append(("Improvement SMC-NDO vs PID [%] (sim / paper)",
+                    ["ref", "Z", "θx", "θy"], rows, []))
+    return out
+
+
 def _sections(d: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]], list[str]]]:
     """Return (title, header, rows, notes) per section; shared by both formats."""
     out = []
     if "sysid" in d:
-        s = d["sysid"]
-        rows = []
-        for ax in AXES:
-            r, tf = s["resonance_hz"][ax], s["tf"][ax]
-            rows.append([_AX[ax], f"{r['sim']:.2f}", f"{r['paper']:.1f}",
-                         f"{tf['sim']['num'][0]:.4g}", f"{tf['paper']['num'][0]:.4g}",
-                         f"{tf['sim']['den'][1]:.2f}", f"{tf['paper']['den'][1]:.2f}",
-                         f"{tf['sim']['den'][2]:.4g}", f"{tf['paper']['den'][2]:.4g}"])
-        out.append(("System identification (chirp 1-250 Hz, measured pose)",
-                    ["axis", "f_n sim", "paper", "b0 sim", "paper", "a1 sim", "paper",
-                     "a0 sim", "paper"], rows,
-                    ["TF = b0 / (s^2 + a1 s + a0); f_n = sqrt(a0)/2pi [Hz]",
-                     "b0 sim/paper " + " ".join(f"{s['numerator_ratio'][ax]:.3f}"
-                                                for ax in AXES)
-                     + f"; predicted (1-alpha)/rho {s['expected_small_signal_gain_ratio']:.3f}"]
-                    + ([("large-signal gain/paper (full-range cycle) "
-                         + " ".join(f"{v:.3f}" for v in s["large_signal_gain_ratio"].values()))]
-                       if all(v is not None
-                              for v in s.get("large_signal_gain_ratio", {None: None}).values())
-                       else [])
-                    + ([f"! a probe left its range on {s['probe_out_count']} samples"]
-                       if s.get("probe_out_count") else [])))
+        out.append(_sysid_section(d["sysid"]))
     if "resolution" in d:
         rows = [[k] + [f"{v[ax]:.1f}" for ax in AXES] for k, v in d["resolution"].items()]
         p = d["resolution_paper"]
@@ -55,65 +127,7 @@ def _sections(d: dict[str, Any]) -> list[tuple[str, list[str], list[list[str]], 
                     [f"steps: {d['resolution_step']['Z']} nm, {d['resolution_step']['theta_x']}"
                      " nrad"]))
     if "tracking" in d:
-        rows = []
-        for ref, per in d["tracking"].items():
-            for k, v in per.items():
-                row = [ref[:10], k]
-                for ax in AXES:
-                    sim = v["rmse_measured"][ax]
-                    pap = v["paper_rmse"][ax] if v["paper_rmse"] else None
-                    row += [_num(sim), _num(pap), f"{sim / pap:.2f}" if pap else "-"]
-                sp = v.get("spread", {}).get("rmse_measured")
-                row.append(f"{max(100 * sp['sd'][ax] / sp['mean'][ax] for ax in AXES):.1f}"
-                           if sp else "-")
-                rows.append(row)
-        head = ["ref", "ctrl"]
-        for ax in AXES:
-            head += [f"{_AX[ax]}", "paper", "x"]
-        head.append("sd%")
-        seeds = d.get("seeds") or [d.get("seed")]
-        notes = ["sim RMSE of the measured pose, Z [um], θx θy [urad]; x = sim / paper",
-                 f"mean of {len(seeds)} noise seeds ({seeds[0]}..{seeds[-1]}); sd% = row's "
-                 "largest sd over seeds, % of mean"]
-        if float(d.get("speed", 1.0)) != 1.0:
-            notes.append(f"speed x{d['speed']:g}: the paper's values are at x1 (not comparable)")
-        for key, row in d.get("row_summary", {}).items():
-            notes.append(f"{key}: {row['within_1.25x']}/{row['cells']} cells within x1.25, "
-                         f"{row['within_2x']}/{row['cells']} within x2 ({row['role']})")
-        cal = d.get("calibration", {})
-        fitted = [r for r, i in d.get("references", {}).items() if i.get("source") == "calibrated"]
-        if cal.get("applies", True) and fitted:
-            notes.append("spiral: only its duration is fitted (amplitudes the paper's)")
-        else:
-            notes.append("no row is fitted: " + cal.get("applies_reason", "no calibrated "
-                                                         "reference"))
-        for ref, per in d["tracking"].items():
-            for k, v in per.items():
-                bad = [f"{n} {what}" for what, n in (("saturated", v["saturation_count"]),
-                                                    ("probe out", v["probe_out_count"])) if n]
-                if v.get("diverged"):
-                    bad.append("DIVERGED")
-                if bad:
-                    notes.append(f"! {ref} {k}: " + ", ".join(bad) + " (samples)")
-        if d.get("quick"):
-            notes.append("QUICK run: shortened references, not comparable with the paper")
-        out.append(("Tracking (Table 3)", head, rows, notes))
-        if d.get("tracking_agents"):
-            out.append(_agent_section(d))
-        pm = [(ref, v["SMC-NDO"]) for ref, v in d["tracking"].items()
-              if "paper_max_error" in v.get("SMC-NDO", {})]
-        if pm:
-            rows = [[ref[:10]] + [f"{c['max_error'][ax]:.4f} / {c['paper_max_error'][ax]:.3f}"
-                                  for ax in AXES] for ref, c in pm]
-            out.append(("SMC-NDO max |error| (sim / paper), Z [um], θ [urad]",
-                        ["ref", "Z", "θx", "θy"], rows, []))
-        imp = d.get("improvement_pct", {})
-        if imp:
-            rows = [[ref[:10]] + [f"{v[ax]['sim']:.1f} / "
-                             + (f"{v[ax]['paper']:.1f}" if v[ax]["paper"] is not None else "-")
-                             for ax in AXES] for ref, v in imp.items()]
-            out.append(("Improvement SMC-NDO vs PID [%] (sim / paper)",
-                        ["ref", "Z", "θx", "θy"], rows, []))
+        out += _tracking_sections(d)
     if "hysteresis_pct" in d:
         rows = []
         for k, v in d["hysteresis_pct"].items():
@@ -143,13 +157,13 @@ def _agent_section(d: dict[str, Any]) -> tuple[str, list[str], list[list[str]], 
                 if base["source"] == "the bench row" else base
             row = [ref[:10], label, base["row"]]
             for ax in AXES:
-                row += [_num(v["rmse_true"][ax]), f"{v['vs_base']['rmse_true'][ax]:.3f}"]
+                row += [number_text(v["rmse_true"][ax]), f"{v['vs_base']['rmse_true'][ax]:.3f}"]
             row.append(" ".join(f"{v['vs_base']['rmse_measured'][ax]:.3f}" for ax in AXES))
             row.append(f"{v['saturation_count']}/{bcell.get('saturation_count', '-')}")
             rows.append(row)
     head = ["ref", "agent", "base"]
     for ax in AXES:
-        head += [f"{_AX[ax]} true", "/base"]
+        head += [f"{AXIS_NAMES[ax]} true", "/base"]
     head += ["meas /base (Z θx θy)", "sat"]
     notes = ["true-pose RMSE of the agent, Z [um], θx θy [urad]",
              "/base = agent / its base controller on the same references, speed and noise "

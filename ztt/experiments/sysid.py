@@ -35,6 +35,7 @@ from scipy import optimize
 
 from ztt.experiments.closed_loop_tests import run_efforts
 from ztt_env import StageParams
+from ztt_env.metrics import DISPLAY_SCALE
 from ztt_env.paper import AXES, paper_results
 from ztt_env.plant import FLAG_PROBE, allocation_matrix, small_signal_stroke_per_volt
 from ztt_env.references import chirp_signal
@@ -243,7 +244,7 @@ def run_sysid(params: StageParams | None = None, seed: int = 0, *, sweep_s: floa
     f = freq[band]
     wt = 2.0 * np.pi * f * dt
     hold = np.exp(-0.5j * wt) * np.sinc(wt / (2.0 * np.pi))
-    frf = np.einsum("ijf,il->jlf", h_qv[:, :, band], a) / hold * 1e6  # µm|µrad / unit
+    frf = np.einsum("ijf,il->jlf", h_qv[:, :, band], a) / hold * DISPLAY_SCALE  # µm|µrad / unit
     tf, res_hz, peak = {}, np.zeros(3), np.zeros(3)
     cc = np.zeros((3, 3))
     for j, ax in enumerate(AXES):

@@ -59,16 +59,17 @@ from ztt_env.validation import check_choice
 __all__ = ["ERROR_BOUND", "CANCEL_EFFORT", "EXPLORATION_FRACTION", "RESIDUAL_SCALE",
            "default_error_bound", "default_cancel_effort", "default_residual_scale"]
 
-#: Default safety bound on the true error [m or rad], per base controller.
-ERROR_BOUND = MappingProxyType({"none": 8e-4, "pid": 7e-4, "smc": 2e-4, "smc_ndo": 3e-5})
+#: Default safety bound on the true error [m or rad], per base controller (by law, in the
+#: order of :data:`~ztt_env.loop.kernels.KIND_NAMES`: none, pid, smc, smc_ndo).
+ERROR_BOUND = MappingProxyType(dict(zip(KIND_NAMES, (8e-4, 7e-4, 2e-4, 3e-5), strict=True)))
 #: Effort that cancels the base's own error on 95 % of the training curves, per axis
-#: (Z, θx, θy) [effort units], per base controller.
-CANCEL_EFFORT = MappingProxyType({
-    "none": (16.0, 740.0, 200.0),
-    "pid": (9.2, 540.0, 91.0),
-    "smc": (1.2, 110.0, 13.0),
-    "smc_ndo": (0.33, 21.0, 0.85),
-})
+#: (Z, θx, θy) [effort units], per base controller (by law, as :data:`ERROR_BOUND`).
+CANCEL_EFFORT = MappingProxyType(dict(zip(KIND_NAMES, (
+    (16.0, 740.0, 200.0),
+    (9.2, 540.0, 91.0),
+    (1.2, 110.0, 13.0),
+    (0.33, 21.0, 0.85),
+), strict=True)))
 #: The env's default ``residual_scale`` as a fraction of :data:`CANCEL_EFFORT`: random
 #: full-range exploration ends no episode early at it (the module docstring).
 EXPLORATION_FRACTION = 0.1

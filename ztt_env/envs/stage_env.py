@@ -10,7 +10,9 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from ztt_env.envs.task import RESET_OPTIONS, StageTask, TaskConfig, resolve_reference
-from ztt_env.params import RandomizationSpec, StageParams
+from ztt_env.metrics import DISPLAY_SCALE
+from ztt_env.paper import AXIS_LABELS
+from ztt_env.params import DT_TOLERANCE, RandomizationSpec, StageParams
 from ztt_env.references import Reference
 from ztt_env.validation import check_choice
 
@@ -64,7 +66,7 @@ def _parse_options(options: dict[str, Any] | None, n: int,
         if p is not None and not isinstance(p, StageParams):
             raise ValueError(f"options['plant_params']={p!r} must be a StageParams (or a "
                              "list of them, one per sub-env)")
-        if p is not None and abs(p.dt - dt) > 1e-15:
+        if p is not None and abs(p.dt - dt) > DT_TOLERANCE:
             raise ValueError(f"options['plant_params'] dt={p.dt!r} s differs from the env's "
                              f"dt={dt!r} s")
     return ref_out, plants
@@ -269,9 +271,9 @@ class ZTTStageEnv(gym.Env):
         fig, axs = plt.subplots(3, 1, figsize=(6, 5), sharex=True)
         h = np.array(self._history) if self._history else np.zeros((1, 6))
         t = np.arange(len(h)) * self.task.dt * self.task.decim
-        for ax, name in enumerate(("Z [µm]", "θx [µrad]", "θy [µrad]")):
-            axs[ax].plot(t, h[:, ax] * 1e6, "k--", lw=1, label="reference")
-            axs[ax].plot(t, h[:, 3 + ax] * 1e6, lw=1, label="measured")
+        for ax, name in enumerate(AXIS_LABELS.values()):
+            axs[ax].plot(t, h[:, ax] * DISPLAY_SCALE, "k--", lw=1, label="reference")
+            axs[ax].plot(t, h[:, 3 + ax] * DISPLAY_SCALE, lw=1, label="measured")
             axs[ax].set_ylabel(name)
         axs[0].legend(loc="upper right", fontsize=7)
         axs[-1].set_xlabel("t [s]")

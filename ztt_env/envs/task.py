@@ -60,8 +60,8 @@ from ztt_env.envs.task_kernel import (
 from ztt_env.loop import LoopBatch
 from ztt_env.loop import kernels as K
 from ztt_env.loop.registry import resolve_controller
-from ztt_env.metrics import DISPLAY_UNITS
-from ztt_env.params import RandomizationSpec, StageParams
+from ztt_env.metrics import DISPLAY_SCALE, DISPLAY_UNITS
+from ztt_env.params import DT_TOLERANCE, RandomizationSpec, StageParams
 from ztt_env.plant.packing import pack_params
 from ztt_env.plant.rng import seed_states
 from ztt_env.protocol import SPLITS, random_references
@@ -163,7 +163,7 @@ class TaskConfig:
         if isinstance(ref, str) and ref == "random":
             pass
         elif isinstance(ref, Reference):
-            if abs(ref.dt - dt) > 1e-15:
+            if abs(ref.dt - dt) > DT_TOLERANCE:
                 raise ValueError(f"reference dt={ref.dt!r} s differs from the plant's "
                                  f"dt={dt!r} s")
         elif isinstance(ref, (str, Path)):
@@ -226,7 +226,7 @@ def resolve_reference(ref: Any, dt: float) -> Reference:
         On ``"random"``, a reference of another ``dt``, or anything else.
     """
     if isinstance(ref, Reference):
-        if abs(ref.dt - dt) > 1e-15:
+        if abs(ref.dt - dt) > DT_TOLERANCE:
             raise ValueError(f"reference dt={ref.dt!r} s differs from the plant's dt={dt!r} s")
         return ref
     if isinstance(ref, np.ndarray):
@@ -599,7 +599,7 @@ class StageTask:
         ep = self.episode[i]
         c = float(ep[E_COUNT])
         sse = np.concatenate([ep[E_SSE_TRUE:E_SSE_TRUE + 3], ep[E_SSE_MEAS:E_SSE_MEAS + 3]])
-        rmse = (np.sqrt(sse / c) * 1e6 if c > 0 else np.full(6, np.nan))
+        rmse = (np.sqrt(sse / c) * DISPLAY_SCALE if c > 0 else np.full(6, np.nan))
         j = int(self.ref_idx[i])
         n_path = int(self.bank_len[j] - 1 - self.bank_start[j])  # transitions on the path
         axes = tuple(DISPLAY_UNITS)

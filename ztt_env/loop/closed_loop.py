@@ -11,7 +11,7 @@ from ztt_env.loop import kernels as K
 from ztt_env.loop.accumulators import accumulated_metrics
 from ztt_env.loop.controller import Controller
 from ztt_env.metrics import TrackingMetrics, tracking_metrics
-from ztt_env.params import StageParams
+from ztt_env.params import DT_TOLERANCE, StageParams
 from ztt_env.plant.api import check_series, resolve_seeds
 from ztt_env.plant.kernel import reset_plant
 from ztt_env.plant.packing import pack_batch
@@ -270,7 +270,8 @@ def simulate(reference: Reference, controller: Controller,
     """
     _check_reference(reference)
     params = StageParams() if params is None else params
-    if abs(reference.dt - params.dt) > 1e-15 or abs(controller.dt - params.dt) > 1e-15:
+    if (abs(reference.dt - params.dt) > DT_TOLERANCE
+            or abs(controller.dt - params.dt) > DT_TOLERANCE):
         raise ValueError(f"reference dt={reference.dt!r}, controller dt={controller.dt!r} and "
                          f"plant dt={params.dt!r} must agree")
     n = reference.n_steps

@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ztt_env.loop import kernels as K
-from ztt_env.params import NominalModel, nominal_model
+from ztt_env.params import DEFAULT_DT, NominalModel, nominal_model
 from ztt_env.validation import check_number
 
 __all__ = ["Controller", "NoController"]
@@ -38,7 +38,7 @@ class Controller:
     kind: ClassVar[int] = K.KIND_NONE
     name: ClassVar[str] = "none"
 
-    def __init__(self, gains: Any = None, dt: float = 1e-4,
+    def __init__(self, gains: Any = None, dt: float = DEFAULT_DT,
                  anti_windup: bool = True) -> None:
         self.gains = gains
         self.dt = check_number("dt", dt, 0.0, 1e-2, lo_open=True, unit="s")

@@ -22,6 +22,7 @@ from importlib.metadata import EntryPoint, entry_points
 from typing import Any
 
 from ztt_env.loop.controller import Controller
+from ztt_env.params import DEFAULT_DT, DT_TOLERANCE
 from ztt_env.validation import check_choice
 
 __all__ = ["ENTRY_POINT_GROUP", "controller_names", "normalise_name", "controller_by_name",
@@ -46,7 +47,7 @@ def normalise_name(name: str) -> str:
     return str(name).lower().replace("-", "_")
 
 
-def controller_by_name(name: str, dt: float = 1e-4) -> Controller:
+def controller_by_name(name: str, dt: float = DEFAULT_DT) -> Controller:
     """Build the registered controller ``name`` with its default gains.
 
     Parameters
@@ -84,7 +85,7 @@ def resolve_controller(ctrl: Any, dt: float) -> Controller:
         On a controller of another ``dt`` or an unknown name.
     """
     if isinstance(ctrl, Controller):
-        if abs(ctrl.dt - dt) > 1e-15:
+        if abs(ctrl.dt - dt) > DT_TOLERANCE:
             raise ValueError(f"base_controller dt={ctrl.dt!r} s differs from the plant's "
                              f"dt={dt!r} s; build it with dt={dt!r}")
         return ctrl

@@ -15,6 +15,7 @@ from numpy.typing import ArrayLike
 from scipy.interpolate import CubicSpline
 
 from ztt_env.paper import AXES
+from ztt_env.params import DEFAULT_DT
 from ztt_env.references.container import REFERENCE_NAMES, Reference
 from ztt_env.references.shapes import make_reference
 from ztt_env.references.timing import _assemble
@@ -26,7 +27,7 @@ _CSV_COLUMNS = ("t", "Z_um", "theta_x_urad", "theta_y_urad")
 
 
 def from_array(pos: ArrayLike, *, dt: float | None = None, t: ArrayLike | None = None,
-               name: str = "user", dt_out: float = 1e-4, lead_in: float = 0.5,
+               name: str = "user", dt_out: float = DEFAULT_DT, lead_in: float = 0.5,
                dwell: float = 0.2) -> Reference:
     """Build a reference from a user trajectory, resampled with a C2 cubic spline.
 
@@ -131,7 +132,7 @@ def _check_header(path: Path, lineno: int, cells: list[str]) -> None:
                          f"columns {list(_CSV_COLUMNS)} (t [s], Z [µm], theta [µrad])")
 
 
-def from_csv(path: str | Path, *, dt_out: float = 1e-4, lead_in: float = 0.5,
+def from_csv(path: str | Path, *, dt_out: float = DEFAULT_DT, lead_in: float = 0.5,
              dwell: float = 0.2) -> Reference:
     """Load a user trajectory from a CSV file (see :func:`from_array`).
 

@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.interpolate import CubicSpline
 
+from ztt_env.params import DEFAULT_DT
 from ztt_env.references.container import (
     _AXES_SI,
     DEFAULT_AMPLITUDE,
@@ -436,7 +437,29 @@ _BUILDERS: dict[str, Callable[[float, np.ndarray, dict, np.random.Generator], _B
 }
 
 
-def make_reference(name: str, *, dt: float = 1e-4, duration: float | None = None,
+def _checked(name: str, dt: float, lead_in: float, dwell: float, options: dict[str, Any],
+             amplitude: ArrayLike | None, duration: float | None, seed: int | None
+             ) -> tuple[float, float, float, dict[str, Any], Any, float | None, int | None]:
+    """Check the arguments of :func:`make_reference`; the options with their defaults."""
+    check_choice("reference name", name, REFERENCE_NAMES)
+    dt = check_number("dt", dt, 0.0, lo_open=True)
+    lead_in = check_number("lead_in", lead_in, 0.0, unit="s")
+    dwell = check_number("dwell", dwell, 0.0, unit="s")
+    allowed = SHAPE_OPTIONS[name]
+    check_keys(options, allowed, "option(s)", f" for reference {name!r}")
+    opt = {**allowed, **options}
+    if amplitude is not None:
+        amplitude = check_vector("amplitude", amplitude, positive=True, what=_AXES_SI)
+    if duration is not None:
+        duration = check_number("duration", duration, 0.0, lo_open=True)
+    if seed is not None:
+        seed = check_int("seed", seed, 0)
+    if seed is None and name == "random":
+        seed = int(np.random.SeedSequence().entropy % (2**63))
+    return dt, lead_in, dwell, opt, amplitude, duration, seed
+
+
+def make_reference(name: str, *, dt: float = DEFAULT_DT, duration: float | None = None,
                    amplitude: ArrayLike | None = None, seed: int | None = None,
                    lead_in: float = 0.5, dwell: float = 0.2, **options: Any) -> Reference:
     """Build a named reference trajectory.
@@ -512,21 +535,8 @@ def make_reference(name: str, *, dt: float = 1e-4, duration: float | None = None
         On an unknown name or option, an invalid argument or option value, or
         a trajectory that drives a probe out of its range.
     """
-    check_choice("reference name", name, REFERENCE_NAMES)
-    dt = check_number("dt", dt, 0.0, lo_open=True)
-    lead_in = check_number("lead_in", lead_in, 0.0, unit="s")
-    dwell = check_number("dwell", dwell, 0.0, unit="s")
-    allowed = SHAPE_OPTIONS[name]
-    check_keys(options, allowed, "option(s)", f" for reference {name!r}")
-    opt = {**allowed, **options}
-    if amplitude is not None:
-        amplitude = check_vector("amplitude", amplitude, positive=True, what=_AXES_SI)
-    if duration is not None:
-        duration = check_number("duration", duration, 0.0, lo_open=True)
-    if seed is not None:
-        seed = check_int("seed", seed, 0)
-    if seed is None and name == "random":
-        seed = int(np.random.SeedSequence().entropy % (2**63))
+    dt, lead_in, dwell, opt, amplitude, duration, seed = _checked(
+        name, dt, lead_in, dwell, options, amplitude, duration, seed)
     duration = _path_duration(name, duration, opt, options)
     amp = _amplitude(name, amplitude)
     build = _BUILDERS[name](duration, np.ones(3) if amp is None else np.asarray(amp), opt,
