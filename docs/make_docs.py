@@ -1,10 +1,15 @@
-"""Write the generated parts of the user docs: ``docs/cli.md`` and the env part of ``docs/env.md``.
+"""Write the generated parts of the docs: ``docs/cli.md``, the env part of ``docs/env.md``, ...
 
 ``docs/cli.md`` is written whole from the ``ztt`` argument parser
 (:func:`ztt.cli.build_parser`): every subcommand, its usage and every flag.
 ``docs/env.md`` keeps its hand-written text; the part between the two
 ``<!-- generated -->`` markers is rewritten from the docstrings of
 :class:`ztt_env.envs.ZTTStageEnv` and :class:`ztt_env.envs.ZTTStageVectorEnv`.
+The controllers' entry points of ``pyproject.toml`` are written from
+:data:`baselines.CONTROLLERS`, and the README's result tables from the JSON
+files of ``docs/results/`` (``benchmark.json`` of ``ztt bench``,
+``scoreboard.json`` of ``ztt scoreboard``; after a new run, copy its file
+there first).
 ``tests/test_docs.py`` checks both against the code, so after a change of a
 flag or of the env docstring run, from the repository root::
 
@@ -15,11 +20,15 @@ from __future__ import annotations
 
 import argparse
 import inspect
+import json
 import os
 import re
 from pathlib import Path
 
+from baselines import CONTROLLERS
 from ztt.cli import build_parser
+from ztt.experiments.report import number_text
+from ztt.scoreboard import score_table
 from ztt_env.envs import ZTTStageEnv, ZTTStageVectorEnv
 
 DOCS = Path(__file__).resolve().parent
@@ -144,7 +153,106 @@ def write_env_md(path: Path) -> None:
     path.write_text(head + env_generated() + tail.split(END, 1)[1], encoding="utf-8")
 
 
+#: The results the README's tables show, written by the commands that produce them:
+#: ``ztt bench --out DIR`` (``DIR/benchmark.json``) and ``ztt scoreboard --out DIR``
+#: (``DIR/scoreboard.json``), copied here.
+RESULTS = DOCS / "results"
+#: The README's generated tables: name -> the JSON file of :data:`RESULTS` it is made from.
+README_TABLES = {"benchmark": "benchmark.json", "scoreboard": "scoreboard.json"}
+#: The controllers of the README's benchmark table, as ``benchmark.json`` keys them.
+BENCHMARK_ROWS = ("PID", "SMC-NDO")
+
+
+def _table_begin(name: str) -> str:
+    return (f"<!-- table from docs/results/{README_TABLES[name]}, written by "
+            "`python docs/make_docs.py` -->")
+
+
+TABLE_END = "<!-- end of the table -->"
+
+
+def benchmark_table(data: dict) -> str:
+    """Return the README's Table 3 rows: measured-pose RMSE of PID and SMC-NDO beside the paper.
+
+    Parameters
+    ----------
+    data : dict
+        A ``benchmark.json`` content (``ztt bench``).
+
+    Returns
+    -------
+    str
+        A Markdown table, per reference and controller: per axis the simulated RMSE,
+        the paper's and their ratio (``x``); the PID rows are marked fitted when the
+        run's calibration applies (its PID row is what ``ztt calibrate`` fits).
+    """
+    axes = ("Z", "theta_x", "theta_y")
+    fitted = data.get("calibration", {}).get("applies", False)
+    lines = ["| ref | ctrl | Z | paper | x | θx | paper | x | θy | paper | x |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for ref, per in data["tracking"].items():
+        for key in BENCHMARK_ROWS:
+            if key not in per or not per[key].get("paper_rmse"):
+                continue
+            row = per[key]
+            label = f"{key} (fitted)" if key == "PID" and fitted else key
+            cells = []
+            for ax in axes:
+                sim, pap = row["rmse_measured"][ax], row["paper_rmse"][ax]
+                cells += [number_text(sim), number_text(pap), f"{sim / pap:.2f}"]
+            lines.append(f"| {ref} | {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def readme_table(name: str, results: Path = RESULTS) -> str:
+    """Return the README's generated table ``name`` from its JSON, markers included."""
+    data = json.loads((results / README_TABLES[name]).read_text(encoding="utf-8"))
+    table = (benchmark_table(data) if name == "benchmark"
+             else score_table(data, {"nominal": "nom", "test": "test"}))
+    return "\n".join([_table_begin(name), "", table, "", TABLE_END])
+
+
+def write_readme_tables(path: Path, results: Path = RESULTS) -> None:
+    """Replace each generated table of ``path`` (between its markers) from its JSON."""
+    text = path.read_text(encoding="utf-8")
+    for name in README_TABLES:
+        head, sep, tail = text.partition(_table_begin(name))
+        if not sep or TABLE_END not in tail:
+            raise SystemExit(f"{path}: no generated table {name!r}")
+        text = head + readme_table(name, results) + tail.split(TABLE_END, 1)[1]
+    path.write_text(text, encoding="utf-8")
+
+
+#: The header of the controllers' entry points in ``pyproject.toml``.
+ENTRY_POINTS_HEADER = '[project.entry-points."ztt.controllers"]'
+
+
+def entry_points_text() -> str:
+    """Return the ``ztt.controllers`` entry points of ``pyproject.toml``, header included.
+
+    One line per controller of :data:`baselines.CONTROLLERS` (whose names are
+    those of the compiled laws, ``ztt_env.loop.kernels.KIND_NAMES``).
+    """
+    lines = [ENTRY_POINTS_HEADER]
+    lines += [f'{name} = "{cls.__module__}:{cls.__qualname__}"'
+              for name, cls in CONTROLLERS.items()]
+    return "\n".join(lines) + "\n"
+
+
+def write_entry_points(path: Path) -> None:
+    """Replace the ``ztt.controllers`` table of ``path`` (up to its blank line)."""
+    text = path.read_text(encoding="utf-8")
+    head, sep, tail = text.partition(ENTRY_POINTS_HEADER + "\n")
+    if not sep:
+        raise SystemExit(f"{path}: no {ENTRY_POINTS_HEADER} table")
+    rest = tail.split("\n\n", 1)[1] if "\n\n" in tail else ""
+    path.write_text(head + entry_points_text() + "\n" + rest, encoding="utf-8")
+
+
 if __name__ == "__main__":
     (DOCS / "cli.md").write_text(cli_markdown(), encoding="utf-8")
     write_env_md(DOCS / "env.md")
-    print(f"wrote {DOCS / 'cli.md'} and the generated part of {DOCS / 'env.md'}")
+    write_entry_points(DOCS.parent / "pyproject.toml")
+    write_readme_tables(DOCS.parent / "README.md")
+    print(f"wrote {DOCS / 'cli.md'}, the generated part of {DOCS / 'env.md'}, the "
+          "controllers' entry points of pyproject.toml and the README's result tables")

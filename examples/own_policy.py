@@ -12,7 +12,7 @@ episodes past ``error_bound``). The script runs it and the zero residual (the
 base alone) for one episode on the same validation curves, plants and noise
 seeds, and prints the true-pose RMSE of each and their ratio per axis (below
 1: the policy helps). It ends with the policy on the scoreboard beside its
-base (:func:`ztt.experiments.scoreboard.policy_entry`; 1.0 = the paper's
+base (:func:`ztt.scoreboard.policy_entry`; 1.0 = the paper's
 SMC-NDO). Swap ``my_policy`` for yours: a network, a table, a law, or an SB3
 model (its ``predict`` is used). Run it: ``python examples/own_policy.py --quick``
 
@@ -27,7 +27,7 @@ import argparse
 import gymnasium as gym
 import numpy as np
 
-from ztt.experiments import scoreboard as sb
+import ztt.scoreboard as sb
 from ztt_env.envs.layout import OBS_ERROR
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

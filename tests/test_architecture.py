@@ -49,8 +49,13 @@ def _modules(root: Path = ROOT) -> dict[str, Path]:
     return {_module_name(p, root): p for pkg in PACKAGES for p in (root / pkg).rglob("*.py")}
 
 
-def project_imports(path: Path, module: str) -> list[tuple[str, int, bool]]:
-    """Every import of a project module in one file: (target, line, at module level)."""
+def project_imports(path: Path, module: str,
+                    typing: bool = False) -> list[tuple[str, int, bool]]:
+    """Every import of a project module in one file: (target, line, at module level).
+
+    ``typing``: also the imports under ``if TYPE_CHECKING:`` (not run, but a loop of
+    them is still two modules that need each other).
+    """
     tree = ast.parse(path.read_text(encoding="utf-8"))
     top = {id(n) for n in tree.body}
     typing_only = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If)
@@ -71,7 +76,7 @@ def project_imports(path: Path, module: str) -> list[tuple[str, int, bool]]:
             targets += [f"{targets[0]}.{a.name}" for a in node.names]
         else:
             continue
-        if id(node) in typing_only:  # not imported at run time
+        if id(node) in typing_only and not typing:  # not imported at run time
             continue
         for t in targets:
             if t.split(".")[0] in PACKAGES:
@@ -79,13 +84,16 @@ def project_imports(path: Path, module: str) -> list[tuple[str, int, bool]]:
     return out
 
 
-def _graph(root: Path = ROOT) -> tuple[dict[str, set[str]], list[str]]:
-    """The import graph of the modules under ``root``, and its upward imports (messages)."""
+def _graph(root: Path = ROOT, typing: bool = False) -> tuple[dict[str, set[str]], list[str]]:
+    """The import graph of the modules under ``root``, and its upward imports (messages).
+
+    ``typing``: with the imports under ``TYPE_CHECKING``.
+    """
     mods = _modules(root)
     edges: dict[str, set[str]] = {m: set() for m in mods}
     upward = []
     for m, p in mods.items():
-        for target, line, _ in project_imports(p, m):
+        for target, line, _ in project_imports(p, m, typing):
             if target not in mods:  # ``from pkg import name``: the name is not a module
                 continue
             if room(target) != room(m) and room(target) not in ALLOWED[room(m)]:
@@ -147,7 +155,8 @@ def _package_parents(edges: dict[str, set[str]]) -> dict[str, set[str]]:
 
 
 def test_no_import_loop() -> None:
-    edges, _ = _graph()
+    """No loop, counting the imports under ``TYPE_CHECKING`` (annotations too are a need)."""
+    edges, _ = _graph(typing=True)
     loops = _cycles(_package_parents(edges))
     assert not loops, "import loops: " + "; ".join(" <-> ".join(c) for c in loops)
 
@@ -184,6 +193,7 @@ def test_the_checker_reports_each_fault_of_a_bad_project(tmp_path: Path) -> None
     assert upward == ["ztt_env/plant.py:3 (sim) imports baselines.pid (baselines)"]
     assert _cycles(_package_parents(edges)) == [["baselines.pid", "baselines.smc"]]
     assert "ztt" not in {room(t) for t in edges["baselines.smc"]}  # TYPE_CHECKING: not run
+    assert "ztt.cli" in _graph(tmp_path, typing=True)[0]["baselines.smc"]  # ... but a need
     assert _function_level_imports(project=False, root=tmp_path) == [
         "baselines/gains.py:2 imports json inside a function"]
     assert _function_level_imports(project=True, root=tmp_path) == [
@@ -337,3 +347,69 @@ def test_the_rooms_of_agents_import_as_documented() -> None:
             bad += [f"{p.relative_to(ROOT)}:{line} imports {t} outside agents.rl"
                     for t, line in _module_level_imports(p) if _names(t, RL_ONLY)]
     assert not bad, "\n".join(bad)
+
+
+#: Longest module of the project's packages [lines].
+MAX_MODULE_LINES = 800
+#: Longest function [lines, ``def`` to its last line]; a compiled kernel may be longer
+#: if a comment in it says why it stays whole (a comment line with "stays whole").
+MAX_FUNCTION_LINES = 100
+#: Known excesses, each with its reason. ``ztt_env/loop/kernels.py`` is not edited on
+#: this line of work (its closed-loop kernels keep a plant's state in registers over a
+#: run; their split or the "stays whole" comment goes with the next change of that file).
+KNOWN_EXCESS: dict[str, str] = {
+    "ztt_env/loop/kernels.py": "module of 820 lines (the compiled closed loop)",
+    "ztt_env/loop/kernels.py:_closed_loop_serial": "compiled kernel without its comment",
+    "ztt_env/loop/kernels.py:_closed_loop_phased": "compiled kernel without its comment",
+}
+
+
+def _compiled(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
+    return any("njit" in ast.unparse(d) or "jit" in ast.unparse(d) for d in fn.decorator_list)
+
+
+def _excesses(root: Path = ROOT) -> list[str]:
+    """Modules over :data:`MAX_MODULE_LINES` and functions over :data:`MAX_FUNCTION_LINES`."""
+    out = []
+    for _, p in sorted(_modules(root).items()):
+        rel = p.relative_to(root).as_posix()
+        text = p.read_text(encoding="utf-8")
+        lines = text.splitlines()
+        if len(lines) > MAX_MODULE_LINES:
+            out.append(rel)
+        for fn in ast.walk(ast.parse(text)):
+            if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            size = fn.end_lineno - fn.lineno + 1
+            whole = _compiled(fn) and any(
+                "#" in ln and "stays whole" in ln for ln in lines[fn.lineno - 1:fn.end_lineno])
+            if size > MAX_FUNCTION_LINES and not whole:
+                out.append(f"{rel}:{fn.name}")
+    return out
+
+
+def test_modules_and_functions_stay_short() -> None:
+    """No module over 800 lines, no function over 100 (but a compiled kernel that says why)."""
+    bad = [f"{x} is too long" for x in _excesses() if x not in KNOWN_EXCESS]
+    assert not bad, "\n".join(bad)
+
+
+def test_the_known_excesses_are_still_there() -> None:
+    """:data:`KNOWN_EXCESS` lists only what is still too long (a fixed one leaves the list)."""
+    found = set(_excesses())
+    stale = [x for x in KNOWN_EXCESS if x not in found]
+    assert not stale, f"no longer too long, remove from KNOWN_EXCESS: {stale}"
+
+
+def test_the_size_check_sees_a_long_function_and_the_kernel_that_says_why(
+        tmp_path: Path) -> None:
+    """The checker itself: a long function is reported, a long compiled one with the comment
+    is not, a long compiled one without it is, and so is a long module."""
+    body = "".join(f"    x{i} = {i}\n" for i in range(MAX_FUNCTION_LINES))
+    (tmp_path / "ztt_env").mkdir()
+    (tmp_path / "ztt_env" / "a.py").write_text(
+        "def long():\n" + body
+        + "\n@njit(cache=True)\ndef kernel():\n    # stays whole: state in registers\n" + body
+        + "\n@njit(cache=True)\ndef bare():\n" + body
+        + "".join("\n" for _ in range(MAX_MODULE_LINES)))
+    assert _excesses(tmp_path) == ["ztt_env/a.py", "ztt_env/a.py:long", "ztt_env/a.py:bare"]

@@ -24,6 +24,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
 USER_DOCS = [ROOT / "README.md", *sorted(DOCS.glob("*.md"))]
+#: The design studies and measurements behind the user pages (docs/reports/).
+REPORTS = sorted((DOCS / "reports").glob("*.md"))
 #: Programs other than ``ztt`` whose flags the docs name (not checked).
 OTHER_PROGRAMS = ("python", "make", "pip", "pytest", ".venv/", "benchmarks/", "createdb",
                   "ruff", "git", ".ci/")
@@ -121,7 +123,7 @@ def doc_problems(path: Path) -> list[str]:
     return problems
 
 
-@pytest.mark.parametrize("path", USER_DOCS, ids=lambda p: p.name)
+@pytest.mark.parametrize("path", USER_DOCS + REPORTS, ids=lambda p: p.name)
 def test_every_ztt_command_and_flag_in_the_docs_exists(path: Path) -> None:
     problems = doc_problems(path)
     assert not problems, "\n".join(problems)
@@ -255,3 +257,36 @@ def test_random_is_not_offered_as_a_fixed_reference() -> None:
         env.reset(options={"reference": "circle"})
     assert "random" not in _allowed(str(err.value))
     assert np.isfinite(env.reset(seed=0)[0]).all()
+
+
+def test_the_controllers_entry_points_are_written_from_baselines() -> None:
+    """``pyproject.toml`` registers exactly :data:`baselines.CONTROLLERS`, each under the name
+    of its compiled law (``ztt_env.loop.kernels.KIND_NAMES``)."""
+    from baselines import CONTROLLERS
+    from ztt_env.loop.kernels import KIND_NAMES
+
+    text = (ROOT / "pyproject.toml").read_text(encoding="utf-8")
+    assert MAKE_DOCS.entry_points_text() in text, "run python docs/make_docs.py"
+    assert list(CONTROLLERS) == list(KIND_NAMES)
+    assert all(KIND_NAMES[cls.kind] == name for name, cls in CONTROLLERS.items())
+
+
+#: Largest user page of docs/ [bytes]: what it is, how to use it, what it gets; design
+#: studies and their measurements go to docs/reports/.
+MAX_USER_PAGE = 12 * 1024
+#: User pages still over :data:`MAX_USER_PAGE`, each moving its studies to docs/reports/
+#: on its own line of work (docs/cli.md is written whole from the parser).
+LONG_PAGES = {"cli.md", "tuning.md", "benchmark.md", "model.md"}
+
+
+def test_user_pages_are_short_and_reports_are_apart() -> None:
+    """Every user page but :data:`LONG_PAGES` is at most 12 KiB, and each report is linked
+    from a user page."""
+    long = [f"{p.name}: {p.stat().st_size} bytes" for p in DOCS.glob("*.md")
+            if p.name not in LONG_PAGES and p.stat().st_size > MAX_USER_PAGE]
+    assert not long, long
+    linked = "".join(p.read_text(encoding="utf-8") for p in USER_DOCS)
+    assert REPORTS and all(f"docs/reports/{p.name}" in linked for p in REPORTS)
+    for p in REPORTS:  # a report's figures are one level up
+        for fig in re.findall(r"\]\(([^)]+\.png)\)", p.read_text(encoding="utf-8")):
+            assert (p.parent / fig).is_file(), f"{p.name}: {fig}"

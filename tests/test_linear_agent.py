@@ -255,3 +255,27 @@ def test_a_law_recorded_without_the_hysteresis_inputs_loads_without_them() -> No
     assert np.array_equal(simulate(ref, old, seed=2).q_true, simulate(ref, law, seed=2).q_true)
     cfg = {k: v for k, v in AgentConfig(algo="linear").to_dict().items() if k != "hysteresis"}
     assert AgentConfig.from_dict(cfg).hysteresis is False
+
+
+def test_the_shipped_agent_reproduces_its_recorded_validation() -> None:
+    """The shipped agent (``agents/data/default/linear.json``) scores on the validation curves
+    what its file records (``record["best"]``, written by ``ztt train`` when it chose it).
+
+    The agent's law runs in the compiled float64 loop, so the run is the recorded one up to
+    rounding: measured 2e-11 relative on the development machine; another CPU's rounding
+    moves a score far less than the 1e-6 allowed, while another agent or base differs in
+    the second decimal.
+    """
+    from agents.store import default_agent_path, load_agent
+    from agents.validation import Validator
+
+    assert (default_agent_path() / LINEAR_FILE).is_file()
+    agent = load_agent("default")
+    want = agent.record["best"]
+    validator = Validator(agent.config)
+    got = validator.score(agent)
+    for group in validator.groups:
+        assert got[group] == pytest.approx(want[group], rel=1e-6), group
+        assert got["axes"][group] == pytest.approx(want["axes"][group], rel=1e-6), group
+    assert got["score"] == pytest.approx(want["score"], rel=1e-6)
+    assert got["admissible"] is want["admissible"] is True

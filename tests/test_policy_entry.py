@@ -1,4 +1,4 @@
-"""Your own policy on the scoreboard: :func:`ztt.experiments.scoreboard.policy_entry`."""
+"""Your own policy on the scoreboard: :func:`ztt.scoreboard.policy_entry`."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from ztt.experiments.scoreboard import (
+from ztt.scoreboard import (
     ScoreboardConfig,
     base_entries,
     policy_entry,

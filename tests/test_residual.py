@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -19,8 +18,8 @@ from agents.rl.agent import ResidualAgent, save_agent  # noqa: E402
 from agents.rl.learners import actor_mean_layers, build_for_config, residual_is_zero  # noqa: E402
 from agents.rl.training_env import make_training_env  # noqa: E402
 from agents.rl.vec_env import native_env  # noqa: E402
-from agents.rollout import agent_residuals, simulate_agent, simulate_agent_batch  # noqa: E402
-from agents.store import default_agent_path, load_agent  # noqa: E402
+from agents.rollout import agent_residuals, simulate_agent  # noqa: E402
+from agents.store import load_agent  # noqa: E402
 from baselines import simulate  # noqa: E402
 from ztt_env.params import StageParams  # noqa: E402
 from ztt_env.references import make_reference  # noqa: E402
@@ -414,28 +413,6 @@ def _check_reference(check: dict) -> object:
     opts = {**dict(SHAPE_OPTIONS["random"]), **check["reference_options"]}
     return random_references(check["split"], [check["reference_seed"]],
                              duration=check["duration_s"], **opts)[0]
-
-
-@pytest.mark.skipif(not (default_agent_path() / "agent.json").is_file(),
-                    reason="no shipped default agent")
-def test_default_agent_reproduces_its_recorded_rmse(tmp_path: Path) -> None:
-    agent = load_agent("default")
-    check = agent.record["check"]
-    ref = _check_reference(check)
-    # The policy runs in float32: on another CPU or torch build its actions differ in the
-    # last bits, and the loop (sensor noise through the ADC) turns that into another run
-    # with the same statistics. So the recorded run is compared with the spread of the
-    # agent's RMSE over other noise seeds of the same reference (16 seeds), at 5 sigma.
-    seeds = list(range(1, 17))
-    spread = simulate_agent_batch(agent, ref, None, seeds).rmse_true
-    sigma = spread.std(axis=0, ddof=1)
-    r = simulate_agent(agent, ref, seed=check["noise_seed"])
-    got = r.metrics.rmse_true * 1e6
-    want = np.asarray(check["rmse_true"])
-    assert np.all(np.abs(got - want) <= 5.0 * sigma * 1e6), (got, want, sigma * 1e6)
-    # and the recorded run is one of that population, not a run of another agent
-    assert np.all(np.abs(want - spread.mean(axis=0) * 1e6) <= 5.0 * sigma * 1e6)
-    shutil.rmtree(tmp_path, ignore_errors=True)
 
 
 def test_a_residual_at_the_plant_rate_turns_one_controller_into_another() -> None:

@@ -1,4 +1,4 @@
-"""Tests of ``ztt scoreboard`` (ztt/experiments/scoreboard.py) and its aliases.
+"""Tests of ``ztt scoreboard`` (ztt/scoreboard/) and its aliases.
 
 Short references (``--quick``: the calibrated shapes shortened by
 ``quick_time_scale``) keep every run small.
@@ -12,14 +12,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import ztt.experiments.scoreboard as sb
+import ztt.scoreboard as sb
+import ztt.scoreboard.runs as sb_runs
+import ztt.scoreboard_command as sb_cli
 from baselines import make_controller, simulate
 from baselines.smc_ndo import SMCNDOGains
 from ztt.cli import main
 from ztt_env import StageParams
 from ztt_env.calibration import calibrated_reference
 from ztt_env.paper import AXES
-from ztt_env.protocol import TEST_PLANT_SEEDS, test_plants
+from ztt_env.protocol import (
+    ILC_TRAINING_SEED_BASE,
+    TEST_PLANT_SEEDS,
+    ilc_training_seeds,
+    test_plants,
+)
 
 CELL_KEYS = {"entry", "reference", "speed", "plants", "rmse_true", "rmse_true_worst",
              "rmse_measured", "rmse_true_noise_free", "ratio", "saturated", "probe_out",
@@ -195,6 +202,8 @@ def test_compare_and_eval_are_scoreboard_aliases(tmp_path: Path,
         (["--references", "circle"], "--references"),
         (["--references", "no_such_file.csv"], "--references"),
         (["--ilc-trials", "0"], "--ilc-trials"),
+        (["--name", "mine"], "--name"),
+        (["--agent", "default", "--name", "a", "--name", "b"], "--name"),
     ],
 )
 def test_bad_input_is_one_error_line_and_exit_2(argv: list[str], flag: str,
@@ -216,7 +225,7 @@ def test_a_csv_with_wrong_columns_is_one_error_line(tmp_path: Path,
 def test_an_interrupted_run_keeps_what_finished(tmp_path: Path,
                                                 monkeypatch: pytest.MonkeyPatch) -> None:
     calls = []
-    real = sb.evaluate
+    real = sb_runs.evaluate
 
     def evaluate(*args, **kwargs):
         calls.append(1)
@@ -224,7 +233,7 @@ def test_an_interrupted_run_keeps_what_finished(tmp_path: Path,
             raise KeyboardInterrupt
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(sb, "evaluate", evaluate)
+    monkeypatch.setattr(sb_runs, "evaluate", evaluate)
     cfg = sb.ScoreboardConfig(entries=[sb.baseline_entry("smc_ndo")], references=["logo"],
                               speeds=[20.0, 50.0], quick=True, nominal_only=True)
     data = sb.run_scoreboard(cfg, log=_quiet, progress=False)
@@ -244,9 +253,9 @@ def test_ilc_is_skipped_with_a_note_without_its_module(monkeypatch: pytest.Monke
 
 
 def test_ilc_training_seeds_are_never_evaluation_seeds() -> None:
-    seeds = sb.ilc_training_seeds(46, 10)  # trials 0 (the base alone) to 10
+    seeds = ilc_training_seeds(46, 10)  # trials 0 (the base alone) to 10
     assert seeds.shape == (46, 11) and len(np.unique(seeds)) == seeds.size
-    assert seeds.min() >= sb.ILC_TRAINING_SEED_BASE > max(TEST_PLANT_SEEDS)
+    assert seeds.min() >= ILC_TRAINING_SEED_BASE > max(TEST_PLANT_SEEDS)
 
 
 @pytest.fixture(scope="module")
@@ -325,5 +334,43 @@ def test_a_bad_ilc_base_is_one_error_line_and_exit_2(base: str,
 
 
 def test_parse_speeds_keeps_order_and_drops_repeats() -> None:
-    assert sb.parse_speeds("5,1,5,20") == [5.0, 1.0, 20.0]
-    assert sb.parse_entries("ilc,pid,PID") == ["pid", "ilc"]
+    assert sb_cli.parse_speeds("5,1,5,20") == [5.0, 1.0, 20.0]
+    assert sb_cli.parse_entries("ilc,pid,PID") == ["pid", "ilc"]
+
+
+def test_an_agent_row_is_named_by_its_directory_or_its_name(tmp_path: Path,
+                                                           capsys: pytest.CaptureFixture
+                                                           ) -> None:
+    """``--agent DIR`` names the row after DIR, ``--name`` as given; the shipped agent keeps
+    its own name, and the record keeps the agent's label."""
+    import shutil
+
+    from agents.store import default_agent_path
+
+    mine = tmp_path / "my_agent"
+    shutil.copytree(default_agent_path(), mine)
+    (shipped,) = sb.agent_entries(["default"])
+    (e,) = sb.agent_entries([str(mine)], [shipped.name])
+    assert e.name == "my_agent" and e.to_dict()["agent"] == shipped.name
+    assert e.to_dict()["agent_dir"] == str(mine)
+    (n,) = sb.agent_entries([str(mine)], names=["fit A"])
+    assert n.name == "fit A"
+    assert [x.name for x in sb.agent_entries([str(mine), str(mine)])] == ["my_agent",
+                                                                         "my_agent#2"]
+    out = tmp_path / "eval"
+    assert main(["eval", "--agent", str(mine), "--quick", "--references", "logo", "--speeds",
+                 "50", "--nominal-only", "--no-figures", "--no-progress", "--out",
+                 str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "| my_agent |" in printed and "smc_ndo+linear" not in printed
+
+
+def test_every_terminal_table_has_its_legend(small_run: dict) -> None:
+    """The printed summary explains the ratio under each table and ``*`` under the cells'."""
+    text = sb.summary_text(small_run)
+    blocks = [b for b in text.split("\n\n") if b.startswith("|")]
+    assert len(blocks) == 2
+    after = [text.split(b, 1)[1].lstrip("\n").split("\n", 1)[0] for b in blocks]
+    assert all(a.startswith("Ratio: true-pose RMSE over that of SMC-NDO") for a in after)
+    floor = small_run["protocol"]["noise_floor_ratio"]
+    assert "`*`: at the sensor-noise floor" in after[1] and f"below {floor:g}" in after[1]

@@ -19,10 +19,12 @@ import contextlib
 import math
 import re
 from collections.abc import Callable, Iterable, Iterator, Mapping
+from pathlib import Path
 from typing import Any, NoReturn
 
 __all__ = ["ArgumentParser", "UsageError", "not_allowed", "allowed_list", "int_arg",
-           "float_arg", "choice_arg", "user_message", "in_flag", "in_flags"]
+           "float_arg", "choice_arg", "user_message", "in_flag", "in_flags",
+           "check_out_dir"]
 
 
 class UsageError(ValueError):
@@ -297,3 +299,9 @@ def in_flags(fields: Mapping[str, str], what: Mapping[str, str] | None = None) -
         raise
     except ValueError as exc:
         raise UsageError(user_message(str(exc), fields, what)) from None
+
+
+def check_out_dir(out: str) -> None:
+    """Fail before any run if ``--out`` names an existing file."""
+    if Path(out).exists() and not Path(out).is_dir():
+        raise UsageError(f"--out: {out!r} exists and is not a directory")

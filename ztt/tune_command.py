@@ -36,7 +36,7 @@ from tuning.study import (
     run_worker,
 )
 from ztt.args import UsageError, choice_arg, float_arg, in_flag, in_flags, int_arg
-from ztt.experiments.scoreboard import ScoreboardConfig, run_and_report, tuned_comparison
+from ztt.scoreboard import ScoreboardConfig, run_and_report, tuned_comparison
 from ztt_env._version import __version__
 from ztt_env.console import Progress, log_stderr
 from ztt_env.loop.registry import normalise_name

@@ -4,7 +4,7 @@ Rows are the entries, columns reference × speed × plant set. A cell's colour
 is log10 of its ratio to SMC-NDO with the paper's gains (mean over the axes):
 blue below 1 (better than the paper's SMC-NDO), red above. Each cell is
 annotated with the ratio; a hatched cell is at the sensor-noise floor (its
-noise-free true-pose RMSE is below :data:`~ztt.experiments.scoreboard.NOISE_FLOOR_RATIO`
+noise-free true-pose RMSE is below :data:`~ztt.scoreboard.NOISE_FLOOR_RATIO`
 of the noisy one, so most of its error is the sensor's); a grey cell holds a
 divergence; an empty one did not run.
 """
@@ -44,7 +44,7 @@ def write_figure(data: dict[str, Any], path: str | Path) -> Path:
     Parameters
     ----------
     data : dict
-        From :func:`ztt.experiments.scoreboard.run_scoreboard`.
+        From :func:`ztt.scoreboard.run_scoreboard`.
     path : str or Path
         PNG file to write.
 

@@ -1,0 +1,152 @@
+"""The rough wall time of a scoreboard run, printed before it starts, and its units of work.
+
+The rates below are of one core of the machine class the project runs on,
+with a warm numba cache; they order the work and size the progress bar,
+and the plan line calls the estimate rough.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from typing import Any
+
+from ztt.scoreboard.config import Case, Layout, ScoreboardConfig, prepare
+from ztt_env import StageParams
+
+#: Bytes of the residuals one agent call may hold (runs × samples × 3 float64): the
+#: references and speeds of an agent are grouped into calls up to this.
+AGENT_BATCH_BYTES = 1.2e9
+
+
+# rough rates of this machine class (one core), for the estimate printed before a run
+_CONTROLLER_STEPS_PER_S = 8e6   # batched closed-loop plant-steps per second
+
+
+_AGENT_STEP_S = 4e-4            # one step of the vector env and the policy, any batch size
+
+
+_AGENT_LOAD_S = 6.0             # import torch and SB3, load an agent
+
+
+_ILC_IDENT_RUNS = 52            # identification runs of the default ILC design
+
+
+_ILC_QUICK_IDENT_RUNS = 26      # ... of ILC_QUICK_DESIGN
+
+
+_ILC_CASE_S = 1.0               # fit and learning filter of one reference
+
+
+_ILC_STEP_S = 1.6e-7            # one recorded closed-loop step
+
+
+_ILC_UPDATE_S = 1.5e-6          # one learning update, per sample of the trial
+
+
+_SPAWN_S = 4.0                  # start the second process, import, load the cached kernels
+
+
+def agent_groups(cases: list[Case], n_runs: int) -> list[list[int]]:
+    """Group case indices for batched runners, longest first, up to :data:`AGENT_BATCH_BYTES`."""
+    order = sorted(range(len(cases)), key=lambda i: -cases[i].reference.n_steps)
+    groups: list[list[int]] = []
+    for i in order:
+        if groups:
+            g = groups[-1]
+            longest = cases[g[0]].reference.n_steps
+            if (len(g) + 1) * n_runs * longest * 24 <= AGENT_BATCH_BYTES:
+                g.append(i)
+                continue
+        groups.append([i])
+    return groups
+
+
+def learning_plants(plants: Sequence[StageParams]) -> int:
+    """Distinct plants an ILC entry learns on (the noise-free copies play those)."""
+    return len({p for p in plants if p.sensor_noise or p.quantization}) or len(set(plants))
+
+
+def work_units(cfg: ScoreboardConfig, cases: list[Case], n_runs: int,
+               n_learn: int | None = None) -> list[tuple[str, Any, float]]:
+    """Return the units of work in order, with rough seconds: ``(kind, key, seconds)``."""
+    ctrl = [e for e in cfg.entries if e.runner is None]
+    n_ctrl = len(ctrl) + (0 if any(e.is_paper_smc_ndo for e in ctrl) else 1)
+    work: list[tuple[str, Any, float]] = []
+    for i, c in enumerate(cases):
+        work.append(("controllers", i, n_ctrl * n_runs * c.reference.n_steps
+                     / _CONTROLLER_STEPS_PER_S))
+    for e in cfg.entries:
+        if e.runner is None:
+            continue
+        if e.batch_runs:
+            compiled = getattr(e.runner, "compiled", False)
+            for g in agent_groups(cases, n_runs):
+                steps = cases[g[0]].reference.n_steps
+                replay = sum(cases[i].reference.n_steps for i in g) * n_runs
+                policy = 0.0 if compiled else steps * _AGENT_STEP_S  # a policy call per step
+                work.append((e.name, g, policy + replay / _CONTROLLER_STEPS_PER_S))
+        else:  # ILC: identification, trials per learning plant, evaluation
+            trials = e.trials or 1
+            nl = n_runs if n_learn is None else n_learn
+            ident = _ILC_QUICK_IDENT_RUNS if e.ilc_design == "quick" else _ILC_IDENT_RUNS
+            for i, c in enumerate(cases):
+                if not e.runs_at(c.speed):
+                    continue
+                ns = c.reference.n_steps
+                runs = ident + nl * (trials + 1) + n_runs
+                work.append((e.name, [i], _ILC_CASE_S + runs * ns * _ILC_STEP_S
+                             + nl * trials * ns * _ILC_UPDATE_S))
+    return work
+
+
+def parallel(cfg: ScoreboardConfig) -> bool:
+    """Whether the ILC entries run in a second process (:func:`_start_remote`)."""
+    return bool(cfg.ilc_process and (os.cpu_count() or 1) >= 2
+                and any(e.kind == "ilc" for e in cfg.entries))
+
+
+def estimate_of(cfg: ScoreboardConfig, cases: list[Case], lay: Layout) -> float:
+    """Return the rough wall time of ``cfg``'s cases on ``lay`` [s]."""
+    load = _AGENT_LOAD_S if any(e.kind == "agent" for e in cfg.entries) else 0.0
+    work = work_units(cfg, cases, len(lay.plants), learning_plants(lay.plants))
+    ilc = {e.name for e in cfg.entries if e.kind == "ilc"}
+    mine = sum(w[2] for w in work if w[0] in ilc)
+    rest = load + sum(w[2] for w in work if w[0] not in ilc)
+    return max(rest, mine + _SPAWN_S) if parallel(cfg) else rest + mine
+
+
+def estimate_seconds(cfg: ScoreboardConfig) -> float:
+    """Return a rough wall time of ``cfg`` on one core [s] (a warm numba cache)."""
+    _, cases, lay = prepare(cfg)
+    return estimate_of(cfg, cases, lay)
+
+
+def _duration_text(s: float) -> str:
+    return "1 s or less" if s < 1.5 else f"{s:.0f} s" if s < 90 else f"{s / 60:.0f} min"
+
+
+def plan_of(cfg: ScoreboardConfig, cases: list[Case], lay: Layout, est: float) -> str:
+    """Return the two lines printed before a run: what runs, and the estimate ``est`` [s]."""
+    refs = list(dict.fromkeys(c.label for c in cases))
+    n_nom = lay.sets["nominal"][0].stop
+    sets = [f"nominal ({n_nom} noise seed{'s' if n_nom > 1 else ''})"]
+    if "test" in lay.sets:
+        a, _ = lay.sets["test"]
+        sets.append(f"{a.stop - a.start} test plants")
+    n_e = len(cfg.entries)
+    return (f"scoreboard: {n_e} entr{'y' if n_e == 1 else 'ies'} "
+            f"({', '.join(e.name for e in cfg.entries)}), {len(refs)} reference"
+            f"{'' if len(refs) == 1 else 's'} ({', '.join(refs)}) at "
+            f"{', '.join(f'x{k:g}' for k in cfg.speeds)}, on {' and '.join(sets)}, each run "
+            f"also noise-free: {len(lay.plants)} runs per entry, reference and speed"
+            + (" [quick: numbers not comparable]" if cfg.quick else "")
+            + f"\nestimated time: about {_duration_text(est)} (rough: warm numba cache, "
+            + ("ILC in a second process)" if parallel(cfg) else "one core)"))
+
+
+def plan_text(cfg: ScoreboardConfig) -> str:
+    """Describe what ``cfg`` runs and how long it should take, in two lines."""
+    _, cases, lay = prepare(cfg)
+    return plan_of(cfg, cases, lay, estimate_of(cfg, cases, lay))
+
