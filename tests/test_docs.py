@@ -271,6 +271,54 @@ def test_the_controllers_entry_points_are_written_from_baselines() -> None:
     assert all(KIND_NAMES[cls.kind] == name for name, cls in CONTROLLERS.items())
 
 
+def test_the_readme_result_tables_are_written_from_their_json() -> None:
+    """The README's benchmark and score tables are those ``docs/make_docs.py`` writes from
+    ``docs/results/*.json``, the files ``ztt bench`` and ``ztt scoreboard`` wrote."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    for name in MAKE_DOCS.README_TABLES:
+        assert MAKE_DOCS.readme_table(name) in readme, (
+            f"README's {name} table is not docs/results' (run python docs/make_docs.py)")
+
+
+def test_the_benchmark_json_holds_the_papers_numbers_beside_its_own() -> None:
+    """The benchmark table's paper columns are Table 3 of the paper's JSON and its x column
+    the ratio of the two: the file is a ``ztt bench`` run of the full protocol."""
+    import json
+
+    from ztt_env.paper import paper_results
+
+    data = json.loads((DOCS / "results" / "benchmark.json").read_text(encoding="utf-8"))
+    assert not data.get("quick") and data.get("seeds") == [0, 1, 2, 3, 4]
+    table3 = paper_results()["table3_rmse"]
+    rows = 0
+    for ref, per in data["tracking"].items():
+        for key in MAKE_DOCS.BENCHMARK_ROWS:
+            assert per[key]["paper_rmse"] == pytest.approx(table3[ref][key], rel=1e-12)
+            rows += 1
+    assert rows == 6
+
+
+def test_the_scoreboard_json_scores_are_the_means_of_its_cells() -> None:
+    """Each score of ``docs/results/scoreboard.json`` is the mean over references and axes of
+    its cells' ratios (docs/model.md §7), recomputed here; the run is the full protocol."""
+    import json
+
+    data = json.loads((DOCS / "results" / "scoreboard.json").read_text(encoding="utf-8"))
+    p = data["protocol"]
+    assert data["complete"] and p["comparable"] and not p["quick"]
+    assert p["noise_seeds"] == [0, 1, 2, 3, 4] and p["n_test_plants"] == 20
+    assert p["speeds"] == list(TEST_SPEEDS)
+    for s in data["scores"]:
+        cells = [c for c in data["cells"] if (c["entry"], c["speed"], c["plants"])
+                 == (s["entry"], s["speed"], s["plants"])]
+        assert sorted(c["reference"] for c in cells) == sorted(s["references"])
+        vals = [c["ratio"][a] for c in cells for a in ("Z", "theta_x", "theta_y")]
+        want = None if None in vals else sum(vals) / len(vals)
+        assert (s["score"] is None) == (want is None)
+        if want is not None:
+            assert s["score"] == pytest.approx(want, rel=1e-12)
+
+
 #: Largest user page of docs/ [bytes]: what it is, how to use it, what it gets; design
 #: studies and their measurements go to docs/reports/.
 MAX_USER_PAGE = 12 * 1024
