@@ -1,4 +1,4 @@
-"""ILC over SMC-NDO on every test cell: trial by trial, and against its base (docs/ilc.md).
+"""ILC over SMC-NDO on every test cell: trial by trial, and against its base (docs/reports/ilc.md).
 
 For each base (the gains of ``--gains FILE`` and/or the paper's) and each test
 cell (star, logo and spiral as calibrated, at ×1, ×5, ×20 and ×50, on the
@@ -123,7 +123,7 @@ def run_ideal(base: str, ctrl: Any, design: ILCDesign) -> dict:
 
 
 def acceptance(cells: list[dict], ideal: list[dict], base: str) -> list[tuple[str, bool, str]]:
-    """The checks of docs/ilc.md for one base (mean ratios of the true-pose RMSE)."""
+    """The checks of docs/reports/ilc.md for one base (mean ratios of the true-pose RMSE)."""
     mine = [c for c in cells if c["base"] == base]
     out = []
     worst = max(max(c["max_step"]) for c in mine)

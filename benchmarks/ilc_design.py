@@ -1,4 +1,4 @@
-"""How the ILC defaults were chosen: a sweep on validation curves only (docs/ilc.md).
+"""How the ILC defaults were chosen: a sweep on validation curves only (docs/reports/ilc.md).
 
 Every candidate design learns, over SMC-NDO with the gains of ``--gains FILE``
 and/or the paper's (``--paper``; each is a *base*), on ``random`` curves of the

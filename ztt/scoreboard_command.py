@@ -121,7 +121,6 @@ def parse_references(text: str, calibration: dict[str, Any] | None = None) -> li
     return out
 
 
-
 def _scoreboard_config(args: argparse.Namespace, entries: list, notes: list[str]):
 
     return ScoreboardConfig(entries=entries, references=args.parsed_references,

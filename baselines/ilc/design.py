@@ -22,19 +22,11 @@ __all__ = ["PATHS", "TEST_SEEDS", "TRIAL_SEED_BASE", "IDENTIFICATION_SEED_BASE",
 #: Input paths of the learned feed-forward: a reference offset (serial ILC) and an
 #: effort at the plant input (parallel ILC).
 PATHS: tuple[str, ...] = ("reference", "effort")
-
-
 _AXES_SI = "(Z [m], theta_x [rad], theta_y [rad])"
-
-
 EXCITATION_SALT = 0x11C
-
-
 #: Reach (smallest singular value of ``G L``) from which a path set counts as covering
 #: every axis (the regularised inverse gives 0.999 where the model is well conditioned).
 FULL_REACH = 0.9
-
-
 #: Threads of the learning update's FFTs (one per input or axis column, so the result is
 #: the same for any number): every core.
 FFT_WORKERS = -1
@@ -45,7 +37,7 @@ class ILCDesign:
     """Design of the learning: trials, filters and identification experiment.
 
     The defaults were chosen on ``random`` validation curves (seeds 10 000–19 999,
-    docs/ilc.md "How the design was chosen"), never on a test cell.
+    docs/reports/ilc.md "How the defaults were chosen"), never on a test cell.
 
     Parameters
     ----------

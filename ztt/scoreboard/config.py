@@ -27,18 +27,13 @@ from ztt_env.references import Reference, load_reference
 
 #: Plant sets of a cell.
 PLANT_SETS: tuple[str, ...] = ("nominal", "test")
-
-
 #: ``--quick`` traces each calibrated reference at ×1 over this fraction of its duration
 #: and amplitudes (the same speed; lead-in and dwell keep their length); at ×k over
 #: ``min(1, k * QUICK_TIME_SCALE)`` (:func:`quick_time_scale`), so that every speed's path
 #: lasts as long as the ×1 one (the logo's strokes need a few ms each).
 QUICK_TIME_SCALE = 0.015
-
-
 #: ``--quick`` runs the nominal plant with noise seed 0 only and this many test plants.
 QUICK_TEST_PLANTS = 2
-
 
 
 @dataclass(frozen=True)

@@ -23,12 +23,8 @@ from ztt_env.references import Reference
 
 #: The paper's baselines, by ztt controller name.
 BASELINES: tuple[str, ...] = tuple(n for n in CONTROLLERS if n != "none")
-
-
 #: Entry kinds.
 KINDS: tuple[str, ...] = ("baseline", "tuned", "agent", "ilc")
-
-
 #: What ``--entries`` selects: a baseline by name, or every entry of a kind.
 SELECTORS: tuple[str, ...] = BASELINES + ("tuned", "agent", "ilc")
 

@@ -21,29 +21,13 @@ AGENT_BATCH_BYTES = 1.2e9
 
 # rough rates of this machine class (one core), for the estimate printed before a run
 _CONTROLLER_STEPS_PER_S = 8e6   # batched closed-loop plant-steps per second
-
-
 _AGENT_STEP_S = 4e-4            # one step of the vector env and the policy, any batch size
-
-
 _AGENT_LOAD_S = 6.0             # import torch and SB3, load an agent
-
-
 _ILC_IDENT_RUNS = 52            # identification runs of the default ILC design
-
-
 _ILC_QUICK_IDENT_RUNS = 26      # ... of ILC_QUICK_DESIGN
-
-
 _ILC_CASE_S = 1.0               # fit and learning filter of one reference
-
-
 _ILC_STEP_S = 1.6e-7            # one recorded closed-loop step
-
-
 _ILC_UPDATE_S = 1.5e-6          # one learning update, per sample of the trial
-
-
 _SPAWN_S = 4.0                  # start the second process, import, load the cached kernels
 
 

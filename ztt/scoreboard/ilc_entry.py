@@ -29,33 +29,21 @@ from ztt_env.references import Reference
 
 #: Default learning trials of an ILC entry (after its base trial).
 ILC_TRIALS = 10
-
-
 #: Speeds an ILC entry learns at unless ``--ilc-speeds`` says otherwise: not ×1, where
 #: ILC leaves the tuned base's error at the sensor-noise floor (0.994-1.000 of it, nominal
 #: and test plants; ``--ilc-speeds 1``) and costs most (the longest curves).
 ILC_SPEEDS: tuple[float, ...] = (5.0, 20.0, 50.0)
-
-
 #: What ``--ilc-base`` takes: a baseline with the paper's gains, or ``tuned``: SMC-NDO
 #: with the shipped tuned gains (``--gains default``).
 ILC_BASES: tuple[str, ...] = BASELINES + ("tuned",)
-
-
 #: The ILC entry's base when ``--ilc-base`` is not given.
 DEFAULT_ILC_BASE = "tuned"
-
-
 #: ``--quick``: at most this many learning trials, and a smaller identification
 #: (:data:`ILC_QUICK_DESIGN`): a smoke run of the ILC entry, like the rest of ``--quick``.
 ILC_QUICK_TRIALS = 3
-
-
 #: ``--quick``: the fields of ``baselines.ilc.ILCDesign`` changed from its defaults.
 ILC_QUICK_DESIGN: dict[str, int] = {"identification_repeats": 2, "fir_length": 256,
                                     "fir_noncausal": 16}
-
-
 #: Name of the function of :mod:`baselines.ilc` that an ILC entry calls (see :func:`ilc_entry`).
 ILC_FUNCTION = "learn_and_evaluate"
 

@@ -24,8 +24,6 @@ from ztt_env.score import cell_ratio, score
 NOISE_FLOOR_RATIO = 0.5
 
 
-
-
 def _axes(v: np.ndarray) -> dict[str, float | None]:
     return {a: _finite(float(x) * DISPLAY_SCALE) for a, x in zip(AXES, v, strict=True)}
 

@@ -3,7 +3,7 @@
 Both come from the base controller's own error on the env's default
 training curves (``random``, 2 s path proper, training split) with zero
 residual, measured by ``python benchmarks/env_defaults.py 200`` (200 curves,
-on the nominal plant and on 200 randomised training plants; docs/env.md has
+on the nominal plant and on 200 randomised training plants; docs/reports/env-defaults.md has
 the full table). The rules:
 
 - ``error_bound`` = twice the largest peak true-pose error on any axis over
