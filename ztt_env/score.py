@@ -13,12 +13,16 @@ lower is better). Its parts, each computed here only:
   seed) and axis of the per-run ratio; with the same number of runs per
   reference it is the mean over references and axes of the cells' ratios.
 
-The functions know arrays of RMSEs, not controllers: the tuner
-(``baselines.evaluate.relative_scores``), the agents' validation (whose
-reference run is the agent's own base controller) and the scoreboard pass
-the two runs' RMSEs. A fit's loss is not the score: the least-squares fits
-of ``agents.least_squares`` minimise a root of pooled mean squared errors,
-a smooth function of the weights, and report it as their loss.
+The functions know arrays of RMSEs, not controllers: the batched
+evaluator's per-run scores (``baselines.evaluate.relative_scores``), the
+agents' validation (whose reference run is the agent's own base
+controller) and the scoreboard pass the two runs' RMSEs. (The tuner's
+objective, ``tuning.objective``, still divides the RMSEs itself, with the
+same arithmetic, before it clips a diverged run's ratio.)
+
+A fit's loss is not the score: the least-squares fits of
+``agents.least_squares`` minimise a root of pooled mean squared errors, a
+smooth function of the weights, and report it as their loss.
 """
 
 from __future__ import annotations
