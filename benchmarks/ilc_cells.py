@@ -1,4 +1,4 @@
-"""ILC over SMC-NDO on every test cell: trial by trial, and against its base (docs/ilc.md).
+"""ILC over SMC-NDO on every test cell: trial by trial, and against its base (docs/reports/ilc.md).
 
 For each base (the gains of ``--gains FILE`` and/or the paper's) and each test
 cell (star, logo and spiral as calibrated, at ×1, ×5, ×20 and ×50, on the
@@ -45,11 +45,13 @@ from baselines.gains_file import read_gains_file  # noqa: E402
 from baselines.ilc import TEST_SEEDS, ILCDesign, evaluate_ilc, learn_ilc  # noqa: E402
 from ztt_env import StageParams  # noqa: E402
 from ztt_env.calibration import calibrated_reference  # noqa: E402
+from ztt_env.metrics import DISPLAY_SCALE  # noqa: E402
 from ztt_env.paper import AXES  # noqa: E402
+from ztt_env.protocol import TEST_REFERENCES, TEST_SPEEDS  # noqa: E402
 
-REFERENCES = ("star", "logo", "spiral")
-SPEEDS = (1.0, 5.0, 20.0, 50.0)
-UNITS = np.array([1e6, 1e6, 1e6])  # m -> µm, rad -> µrad
+REFERENCES = TEST_REFERENCES
+SPEEDS = TEST_SPEEDS
+UNITS = DISPLAY_SCALE  # m -> µm, rad -> µrad
 MAX_STEP = 1.05
 TARGETS = {"logo": 0.3, "star": 0.7, "spiral": 0.7}  # mean ratio at x20 and x50
 
@@ -121,7 +123,7 @@ def run_ideal(base: str, ctrl: Any, design: ILCDesign) -> dict:
 
 
 def acceptance(cells: list[dict], ideal: list[dict], base: str) -> list[tuple[str, bool, str]]:
-    """The checks of docs/ilc.md for one base (mean ratios of the true-pose RMSE)."""
+    """The checks of docs/reports/ilc.md for one base (mean ratios of the true-pose RMSE)."""
     mine = [c for c in cells if c["base"] == base]
     out = []
     worst = max(max(c["max_step"]) for c in mine)

@@ -24,6 +24,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
 USER_DOCS = [ROOT / "README.md", *sorted(DOCS.glob("*.md"))]
+#: The design studies and measurements behind the user pages (docs/reports/).
+REPORTS = sorted((DOCS / "reports").glob("*.md"))
 #: Programs other than ``ztt`` whose flags the docs name (not checked).
 OTHER_PROGRAMS = ("python", "make", "pip", "pytest", ".venv/", "benchmarks/", "createdb",
                   "ruff", "git", ".ci/")
@@ -121,7 +123,7 @@ def doc_problems(path: Path) -> list[str]:
     return problems
 
 
-@pytest.mark.parametrize("path", USER_DOCS, ids=lambda p: p.name)
+@pytest.mark.parametrize("path", USER_DOCS + REPORTS, ids=lambda p: p.name)
 def test_every_ztt_command_and_flag_in_the_docs_exists(path: Path) -> None:
     problems = doc_problems(path)
     assert not problems, "\n".join(problems)
@@ -255,3 +257,84 @@ def test_random_is_not_offered_as_a_fixed_reference() -> None:
         env.reset(options={"reference": "circle"})
     assert "random" not in _allowed(str(err.value))
     assert np.isfinite(env.reset(seed=0)[0]).all()
+
+
+def test_the_controllers_entry_points_are_written_from_baselines() -> None:
+    """``pyproject.toml`` registers exactly :data:`baselines.CONTROLLERS`, each under the name
+    of its compiled law (``ztt_env.loop.kernels.KIND_NAMES``)."""
+    from baselines import CONTROLLERS
+    from ztt_env.loop.kernels import KIND_NAMES
+
+    text = (ROOT / "pyproject.toml").read_text(encoding="utf-8")
+    assert MAKE_DOCS.entry_points_text() in text, "run python docs/make_docs.py"
+    assert list(CONTROLLERS) == list(KIND_NAMES)
+    assert all(KIND_NAMES[cls.kind] == name for name, cls in CONTROLLERS.items())
+
+
+def test_the_readme_result_tables_are_written_from_their_json() -> None:
+    """The README's benchmark and score tables are those ``docs/make_docs.py`` writes from
+    ``docs/results/*.json``, the files ``ztt bench`` and ``ztt scoreboard`` wrote."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    for name in MAKE_DOCS.README_TABLES:
+        assert MAKE_DOCS.readme_table(name) in readme, (
+            f"README's {name} table is not docs/results' (run python docs/make_docs.py)")
+
+
+def test_the_benchmark_json_holds_the_papers_numbers_beside_its_own() -> None:
+    """The benchmark table's paper columns are Table 3 of the paper's JSON and its x column
+    the ratio of the two: the file is a ``ztt bench`` run of the full protocol."""
+    import json
+
+    from ztt_env.paper import paper_results
+
+    data = json.loads((DOCS / "results" / "benchmark.json").read_text(encoding="utf-8"))
+    assert not data.get("quick") and data.get("seeds") == [0, 1, 2, 3, 4]
+    table3 = paper_results()["table3_rmse"]
+    rows = 0
+    for ref, per in data["tracking"].items():
+        for key in MAKE_DOCS.BENCHMARK_ROWS:
+            assert per[key]["paper_rmse"] == pytest.approx(table3[ref][key], rel=1e-12)
+            rows += 1
+    assert rows == 6
+
+
+def test_the_scoreboard_json_scores_are_the_means_of_its_cells() -> None:
+    """Each score of ``docs/results/scoreboard.json`` is the mean over references and axes of
+    its cells' ratios (docs/model.md §7), recomputed here; the run is the full protocol."""
+    import json
+
+    data = json.loads((DOCS / "results" / "scoreboard.json").read_text(encoding="utf-8"))
+    p = data["protocol"]
+    assert data["complete"] and p["comparable"] and not p["quick"]
+    assert p["noise_seeds"] == [0, 1, 2, 3, 4] and p["n_test_plants"] == 20
+    assert p["speeds"] == list(TEST_SPEEDS)
+    for s in data["scores"]:
+        cells = [c for c in data["cells"] if (c["entry"], c["speed"], c["plants"])
+                 == (s["entry"], s["speed"], s["plants"])]
+        assert sorted(c["reference"] for c in cells) == sorted(s["references"])
+        vals = [c["ratio"][a] for c in cells for a in ("Z", "theta_x", "theta_y")]
+        want = None if None in vals else sum(vals) / len(vals)
+        assert (s["score"] is None) == (want is None)
+        if want is not None:
+            assert s["score"] == pytest.approx(want, rel=1e-12)
+
+
+#: Largest user page of docs/ [bytes]: what it is, how to use it, what it gets; design
+#: studies and their measurements go to docs/reports/.
+MAX_USER_PAGE = 12 * 1024
+#: User pages still over :data:`MAX_USER_PAGE`, each moving its studies to docs/reports/
+#: on its own line of work (docs/cli.md is written whole from the parser).
+LONG_PAGES = {"cli.md", "tuning.md", "benchmark.md", "model.md"}
+
+
+def test_user_pages_are_short_and_reports_are_apart() -> None:
+    """Every user page but :data:`LONG_PAGES` is at most 12 KiB, and each report is linked
+    from a user page."""
+    long = [f"{p.name}: {p.stat().st_size} bytes" for p in DOCS.glob("*.md")
+            if p.name not in LONG_PAGES and p.stat().st_size > MAX_USER_PAGE]
+    assert not long, long
+    linked = "".join(p.read_text(encoding="utf-8") for p in USER_DOCS)
+    assert REPORTS and all(f"docs/reports/{p.name}" in linked for p in REPORTS)
+    for p in REPORTS:  # a report's figures are one level up
+        for fig in re.findall(r"\]\(([^)]+\.png)\)", p.read_text(encoding="utf-8")):
+            assert (p.parent / fig).is_file(), f"{p.name}: {fig}"
