@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from baselines import GAINS, Controller, LinearResidual, make_controller
+from ztt_env import StageParams
 from ztt_env.params import DEFAULT_DT
 from ztt_env.validation import check_int, check_per_axis
 
@@ -159,6 +160,10 @@ class AgentConfig:
         Options of the ``random`` training curves (``max_freq``, ...), passed to the env.
     randomize : bool
         Train on domain-randomised plants (docs/model.md §2) as well.
+    plant : dict, optional
+        The nominal plant as :meth:`ztt_env.StageParams.to_dict` gives it (``ztt train
+        --plant``, e.g. a ``ztt identify`` twin): training, its randomised plants and
+        validation run on it; default (None) the paper's stage.
     control_decimation : int
         Plant samples per agent step. Default 1: the residual acts at the
         plant's 10 kHz, every sample, like the base controller (the env's
@@ -209,6 +214,7 @@ class AgentConfig:
     episode_duration: float = 2.0
     reference_options: dict[str, Any] = field(default_factory=dict)
     randomize: bool = True
+    plant: dict[str, Any] | None = None
     control_decimation: int = 1
     lookahead: tuple[int, int] | None = None
     base_law: dict[str, Any] | None = None
@@ -218,6 +224,8 @@ class AgentConfig:
     val_curves: int = 4
 
     def __post_init__(self) -> None:
+        if self.plant is not None:
+            self.nominal_plant()  # an invalid plant fails here, in one line
         if self.algo not in ALGOS:
             raise ValueError(f"unknown algorithm {self.algo!r}; allowed: {list(ALGOS)}")
         if self.base not in BASES:
@@ -303,6 +311,10 @@ class AgentConfig:
             d["lookahead"] = None
         d.update(changes)
         return AgentConfig(**d)
+
+    def nominal_plant(self) -> StageParams:
+        """Return the nominal plant: :attr:`plant` (validated), or the paper's stage."""
+        return StageParams() if self.plant is None else StageParams.from_dict(self.plant)
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-serialisable dict."""

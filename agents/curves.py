@@ -78,12 +78,14 @@ def training_set(cfg: AgentConfig, n: int, seed: int | None = None
     refs : list of Reference
         ``n`` train-split curves.
     plants : list of StageParams
-        Training plants (:func:`ztt_env.protocol.training_plants`) with
-        ``randomize``, else the nominal plant ``n`` times.
+        Training plants (:func:`ztt_env.protocol.training_plants`, around the config's
+        nominal plant) with ``randomize``, else the nominal plant ``n`` times.
     noise_seeds : list of int
         ``0 .. n-1``.
     """
     seed = cfg.seed if seed is None else int(seed)
     refs = training_curves(cfg, reference_seeds("train", n, seed=seed))
-    plants = list(training_plants(n, seed=seed)) if cfg.randomize else [StageParams()] * n
+    nominal = cfg.nominal_plant()
+    plants = (list(training_plants(n, seed=seed, nominal=nominal)) if cfg.randomize
+              else [nominal] * n)
     return refs, plants, list(range(n))

@@ -104,6 +104,7 @@ def env_kwargs(cfg: AgentConfig, settings: dict[str, Any], **overrides: Any) -> 
         "action_penalty": cfg.action_penalty, "control_decimation": cfg.control_decimation,
         "lookahead": tuple(cfg.lookahead), "episode_duration": cfg.episode_duration,
         "randomize": RandomizationSpec() if cfg.randomize else None,
+        "plant_params": cfg.nominal_plant(),
     }
     if curve_bands(cfg) is not None:  # sub-env i draws its episodes in band i mod n_bands
         kw["reference_options"] = list(band_options(cfg).values())

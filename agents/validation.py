@@ -122,7 +122,9 @@ class Validator:
             for j, (g, opt) in enumerate(self.options.items())}
         self.seeds = [int(s) for s in seeds]
         ctrl = cfg.controller()
-        runs = {g: [simulate_batch(r, ctrl, seeds=[NOISE_SEED]) for r in refs]
+        #: The plant the curves run on (the config's nominal plant).
+        self.plant = cfg.nominal_plant()
+        runs = {g: [simulate_batch(r, ctrl, self.plant, seeds=[NOISE_SEED]) for r in refs]
                 for g, refs in self.groups.items()}
         #: Per group, the base controller's true-pose RMSE per curve, shape (m, 3) [SI].
         self.base = {g: np.array([b.rmse_true[0] for b in bs]) for g, bs in runs.items()}
@@ -149,7 +151,7 @@ class Validator:
         out: dict[str, Any] = {}
         names = list(self.groups)
         refs = [r for g in names for r in self.groups[g]]
-        batch = rollout.simulate_agent_batch(agent, refs, None, [NOISE_SEED] * len(refs))
+        batch = rollout.simulate_agent_batch(agent, refs, self.plant, [NOISE_SEED] * len(refs))
         rm = batch.rmse_true
         base_sat = np.concatenate([self.base_saturation[g] for g in names])
         sat = np.asarray(batch.saturation_count, dtype=np.int64)

@@ -19,7 +19,9 @@ Phases (``--phase``, default all; each writes ``OUT/<phase>.json`` and prints a 
 The prediction and ilc phases run test trajectories on plants that are not test plants:
 they check the twin and choose nothing (docs/protocol-record.md).
 
-usage: python benchmarks/twin_recovery.py [--phase P] [--plants N] [--out DIR]
+Every run ends by writing docs/reports/twin.md from the JSON files in OUT.
+
+usage: python benchmarks/twin_recovery.py [--phase P|report] [--plants N] [--out DIR]
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ SPEC = RandomizationSpec(omega_rel=0.2, zeta_rel=0.3, gain_rel=0.2, bouc_wen_rel
 PLANT_SEEDS = range(5000, 5020)
 NOISE_SEED = 7  # of the identification run on each plant (not a test seed)
 PHASES = ("recovery", "prediction", "ilc", "uncertainty", "family")
+REPORT = Path(__file__).resolve().parents[1] / "docs" / "reports" / "twin.md"
 
 
 def plant(seed: int) -> StageParams:
@@ -203,14 +206,92 @@ def phase_family(out: Path) -> dict:
     return rows
 
 
+def write_report(out: Path) -> Path:
+    """Write docs/reports/twin.md from the phases' JSON files in ``out``."""
+    def load(ph: str) -> dict | None:
+        f = out / f"{ph}.json"
+        return json.loads(f.read_text()) if f.is_file() else None
+
+    lines = ["# Twins: what `ztt identify` recovers and what its twins predict", "",
+             "Every number on this page is written by `python benchmarks/twin_recovery.py` "
+             "(the phases' JSON files, then `--phase report`). The plants are drawn with "
+             "seeds 5000-5019 from a spec wider than the test one (omega +-20 %, zeta "
+             "+-30 %, G0 +-20 %, alpha, beta, gamma +-30 %, coupling +-0.08, noise x0.5-2); "
+             "none is a test plant.", ""]
+    rec = load("recovery")
+    if rec:
+        lines += ["## Recovery (default experiment, noise and ADC on, through the CSV files)",
+                  "", "Largest error over the axes or entries of each parameter group:", "",
+                  "| plant | omega [%] | zeta [%] | G0 [%] | coupling [abs] | noise [%] | "
+                  "alpha [%] | beta [%] | gamma [%] | validation NRMSE [%] | warnings | fit [s] |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for s_, e in rec["plants"].items():
+            lines.append(
+                f"| {s_} | {max(map(abs, e['omega'])):.4f} | {max(map(abs, e['zeta'])):.4f} | "
+                f"{max(map(abs, e['dc_gain'])):.4f} | {e['coupling_abs']:.2e} | "
+                f"{e['noise_std']:+.2f} | {e['bw_alpha']:+.3f} | {e['bw_beta']:+.3f} | "
+                f"{e['bw_gamma']:+.3f} | {max(e['validation_nrmse_pct']):.4f} | "
+                f"{len(e['warnings'])} | {e['fit_seconds']:.0f} |")
+        ok = rec["within_tolerance"]
+        lines += ["", f"Within every tolerance (omega 0.1 %, zeta 3 %, G0 1 %, coupling 0.003, "
+                  f"noise 10 %, alpha/beta/gamma 10 %): {sum(ok.values())} of {len(ok)} "
+                  "plants. The fit times ran on a shared, loaded machine; "
+                  "`benchmarks/bench_twin.py` times the fit alone.", ""]
+    pred = load("prediction")
+    if pred:
+        lines += ["## Prediction (tuned SMC-NDO, star, logo, spiral at x1, x20, x50)", "",
+                  "The twin's true-pose RMSE over the plant's (5 noise seeds each, other seeds "
+                  "in the twin), largest deviation from 1 over the cells and axes of each "
+                  "plant:", "", "| plant | largest deviation [%] |", "|---|---:|"]
+        for s_, cells in pred["ratio_twin_over_plant"].items():
+            w = max(abs(r - 1) for c in cells.values() for r in c)
+            lines.append(f"| {s_} | {100 * w:.2f} |")
+        lines += ["", f"Worst over every plant, cell and axis: {pred['worst_pct']:.2f} %.", ""]
+    ilc = load("ilc")
+    if ilc:
+        lines += ["## ILC learned in the twin (logo x20 and x50)", "",
+                  "True-pose RMSE on the plant of ILC learned in the noise-free twin over that "
+                  "of ILC learned in the plant's own noise-free copy, largest over the axes:",
+                  "", "| plant | logo x20 | logo x50 |", "|---|---:|---:|"]
+        for s_, cells in ilc["plants"].items():
+            lines.append(f"| {s_} | " + " | ".join(f"{max(cells[k]['per_axis']):.3f}"
+                                                   for k in ("logo x20", "logo x50")) + " |")
+        lines += ["", f"Worst: {ilc['worst_ratio']:.3f}.", ""]
+    unc = load("uncertainty")
+    if unc:
+        lines += ["## Standard errors against the spread over noise seeds", "",
+                  f"Plant {unc['plant_seed']}, {unc['n_seeds']} noise seeds of the "
+                  "identification run:", "", "| parameter | spread | mean SE | ratio |",
+                  "|---|---:|---:|---:|"]
+        for n, r in unc["parameters"].items():
+            lines.append(f"| {n} | {r['spread']:.4g} | {r['mean_se']:.4g} | {r['ratio']:.2f} |")
+        lines.append("")
+    fam = load("family")
+    if fam:
+        lines += ["## Stages outside the model family", ""]
+        for label, r in fam.items():
+            if label == "seconds":
+                continue
+            w = "; ".join(r["warnings"]) or "none"
+            lines.append(f"- {label}: alpha {r['alpha']['value']:.4g}; warnings: {w}.")
+        lines.append("")
+    REPORT.parent.mkdir(parents=True, exist_ok=True)
+    REPORT.write_text("\n".join(lines))
+    return REPORT
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--phase", default="all", help=f"one of {', '.join(PHASES)}, or all")
+    ap.add_argument("--phase", default="all",
+                    help=f"one of {', '.join(PHASES)}, all, or report (docs/reports/twin.md)")
     ap.add_argument("--plants", type=int, default=20)
     ap.add_argument("--out", default="results/twin_recovery")
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    if a.phase == "report":
+        print(f"wrote {write_report(out)}")
+        return
     phases = PHASES if a.phase == "all" else tuple(a.phase.split(","))
     for ph in phases:
         t0 = time.time()
@@ -219,6 +300,7 @@ def main() -> None:
                if ph == "family" else globals()[f"phase_{ph}"](out, a.plants))
         res["seconds"] = time.time() - t0
         write_json_atomic(out / f"{ph}.json", res)
+    print(f"wrote {write_report(out)}")
 
 
 if __name__ == "__main__":

@@ -311,3 +311,34 @@ def test_a_zero_feedforward_reproduces_the_base_bit_for_bit(tmp_path):
     b = simulate(ref, ctrl, StageParams(), seed=3)
     for name in ("q_true", "q_meas", "effort", "volts", "flags"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
+def test_a_twin_entry_cell_is_the_same_steps_run_by_hand(tmp_path, monkeypatch):
+    from baselines import make_controller
+    from baselines.gains_file import read_gains_file
+    from baselines.plan import plan_feedforward, run_planned
+    from ztt.scoreboard import ScoreboardConfig, run_scoreboard, twin_entry
+    from ztt_env.calibration import calibrated_reference
+    from ztt_env.protocol import TEST_NOISE_SEEDS, TWIN_EXPERIMENT_SEED
+
+    assert TWIN_EXPERIMENT_SEED not in TEST_NOISE_SEEDS
+    monkeypatch.setenv("ZTT_TWIN_CACHE", str(tmp_path / "twins"))
+    entry = twin_entry(quick=True, speeds=(50.0,))
+    cfg = ScoreboardConfig(entries=[entry], references=["spiral"], speeds=[50.0],
+                           nominal_only=True, noise_seeds=[3])
+    data = run_scoreboard(cfg, progress=False, log=lambda _m: None)
+    cell = next(c for c in data["cells"] if c["entry"] == entry.name)
+    # by hand: the experiment on the plant with the entry's noise seed, the fit (template:
+    # the paper's stage), the plan in the twin, the plan on the plant with the test seed
+    plant = StageParams()
+    exp = design_experiment(SHORT)
+    res = simulate_open_loop(volts_to_effort(exp.volts, plant), plant, seed=TWIN_EXPERIMENT_SEED)
+    twin = identify(Record(t=exp.t, volts=exp.volts, pose=res.q_meas[0])).twin
+    name, gains = read_gains_file("default")
+    ctrl = make_controller(name, gains=gains)
+    ref = calibrated_reference("spiral", speed=50.0)
+    plan = plan_feedforward(ref, ctrl, twin)
+    run = run_planned(ref, ctrl, plant, plan.offset, plan.effort, seed=3)
+    got = [cell["rmse_true"][a] for a in ("Z", "theta_x", "theta_y")]
+    np.testing.assert_allclose(got, run.metrics.rmse_true, rtol=1e-12)
+    assert len(list((tmp_path / "twins").glob("*.json"))) == 1  # the noise-free run reuses it

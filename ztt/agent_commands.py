@@ -21,6 +21,7 @@ from typing import Any
 
 from baselines.gains_file import DEFAULT_GAINS, read_gains_file
 from ztt.args import UsageError, choice_arg, in_flag, in_flags, int_arg, not_allowed
+from ztt_env import StageParams
 from ztt_env.console import log_stderr
 from ztt_env.loop.kernels import MAX_LOOKAHEAD
 from ztt_env.references import SHAPE_OPTIONS, make_reference
@@ -41,6 +42,7 @@ FLAGS: dict[str, str] = {
     "curves": "--curves", "reference_options": "--reference-options",
     "control_decimation": "--control-decimation", "val_every": "--val-every",
     "lookahead": "--lookahead", "hysteresis": "--hysteresis", "base_law": "--base-law",
+    "plant": "--plant",
 }
 #: Largest ``--seed`` (SB3 seeds numpy's legacy generator, which takes 32 bits).
 MAX_TRAIN_SEED = 2**32 - 1
@@ -195,6 +197,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
         kw["gains_file"] = gains_spec
     if args.reference_options:
         kw["reference_options"] = _reference_options(args.reference_options)
+    if args.plant is not None:
+        if args.resume:
+            raise UsageError("--plant applies to a new run, not to --resume (the run keeps "
+                             "the plant it started on)")
+        with in_flag("--plant"):
+            kw["plant"] = StageParams.from_file(args.plant).to_dict()
     if args.resume:
         if not (out / "run.json").is_file():
             raise UsageError(f"--resume: no run in {args.out!r} (no run.json)")
@@ -281,6 +289,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help=f"plants stepped together (default {d.n_envs}; SB3 learners only)")
     p.add_argument("--seed", type=int_arg(0, MAX_TRAIN_SEED), default=None,
                    help=f"seed (default {d.seed})")
+    p.add_argument("--plant", default=None, metavar="PLANT.json",
+                   help="the nominal plant (a --plant file, e.g. a `ztt identify` twin): the "
+                        "training plants are drawn around it and validation runs on it; "
+                        "default the paper's stage")
     p.add_argument("--residual-scale", type=_scale, default=None,
                    help="effort of a full action, 1 or 3 values [effort units]; default: "
                         "the env's default for the base (a tenth of its cancelling effort); "

@@ -16,6 +16,7 @@ from baselines.gains_file import DEFAULT_GAINS
 from ztt.args import UsageError, check_out_dir, in_flag, int_arg
 from ztt.scoreboard import (
     DEFAULT_ILC_BASE,
+    DEFAULT_SELECTORS,
     ILC_BASES,
     ILC_SPEEDS,
     ILC_TRIALS,
@@ -27,6 +28,7 @@ from ztt.scoreboard import (
     run_and_report,
     tuned_comparison,
 )
+from ztt_env import StageParams
 from ztt_env.calibration import load_calibration
 from ztt_env.console import log_stderr
 from ztt_env.protocol import TEST_REFERENCES, TEST_SPEEDS
@@ -125,7 +127,8 @@ def _scoreboard_config(args: argparse.Namespace, entries: list, notes: list[str]
 
     return ScoreboardConfig(entries=entries, references=args.parsed_references,
                             speeds=args.parsed_speeds, nominal_only=args.nominal_only,
-                            quick=args.quick, calibration=args.calibration, notes=notes)
+                            quick=args.quick, calibration=args.calibration, notes=notes,
+                            nominal=args.parsed_plant)
 
 
 def _scoreboard_inputs(args: argparse.Namespace, out: str) -> None:
@@ -138,6 +141,10 @@ def _scoreboard_inputs(args: argparse.Namespace, out: str) -> None:
         cal = load_calibration(args.calibration)
     with in_flag("--references"):
         args.parsed_references = parse_references(args.references, cal)
+    args.parsed_plant = None
+    if args.plant is not None:
+        with in_flag("--plant"):
+            args.parsed_plant = StageParams.from_file(args.plant)
 
 
 def _run_scoreboard(args: argparse.Namespace, entries: list, notes: list[str], out: str) -> int:
@@ -152,7 +159,7 @@ def _cmd_scoreboard(args: argparse.Namespace) -> int:
     _scoreboard_inputs(args, args.out)
     explicit = args.entries is not None
     with in_flag("--entries"):
-        selectors = parse_entries(args.entries) if explicit else list(SELECTORS)
+        selectors = parse_entries(args.entries) if explicit else list(DEFAULT_SELECTORS)
     notes: list[str] = []
     ilc_speeds = None
     if args.ilc_speeds.strip().lower() != "all":
@@ -205,6 +212,9 @@ def _scoreboard_options(p: argparse.ArgumentParser, out: str | None, out_help: s
                    help="speed factors in [1, 100] (xK divides the calibrated duration by K); "
                         f"default {','.join(f'{k:g}' for k in TEST_SPEEDS)}")
     p.add_argument("--nominal-only", action="store_true", help="skip the randomised test plants")
+    p.add_argument("--plant", default=None, metavar="PLANT.json",
+                   help="the nominal plant (a --plant file, e.g. a `ztt identify` twin); the "
+                        "test plants are drawn around it; default the paper's stage")
     p.add_argument("--quick", action="store_true",
                    help="shortened references, nominal noise seed 0 and 2 test plants (a smoke "
                         "run; numbers not comparable)")
@@ -220,8 +230,9 @@ def add_parsers(sub: Any) -> None:
     p = sub.add_parser("scoreboard", help="every entry (baselines, tuned gains, agents, ILC) on "
                        "the test protocol: one table, its JSON and a heat map")
     p.add_argument("--entries", default=None, metavar="LIST",
-                   help="comma-separated: pid, smc, smc_ndo (paper gains), tuned, agent, ilc "
-                        "(default all; a missing shipped file is then skipped with a note)")
+                   help="comma-separated: pid, smc, smc_ndo (paper gains), tuned, agent, ilc, "
+                        "twin (default all but twin, whose first run fits a twin of every "
+                        "plant; a missing shipped file is then skipped with a note)")
     p.add_argument("--gains", action="append", default=None, metavar="FILE|default",
                    help="tuned gains (a `ztt tune` gains.json, or 'default': the shipped "
                         "file); repeat for several")

@@ -55,6 +55,7 @@ __all__ = [
     "ILC_TRIAL_SEED_BASE",
     "ILC_IDENTIFICATION_SEED_BASE",
     "ILC_TRAINING_SEED_BASE",
+    "TWIN_EXPERIMENT_SEED",
     "ilc_training_seeds",
     "check_reference_seed",
     "reference_seeds",
@@ -103,6 +104,9 @@ ILC_IDENTIFICATION_SEED_BASE = 80_000
 #: First training noise seed of ILC on many runs (the scoreboard's ILC row,
 #: :func:`ilc_training_seeds`); no evaluation or calibration seed is as large.
 ILC_TRAINING_SEED_BASE = 7_000_000
+#: Sensor-noise seed of the identification experiment a twin entry plays on each plant
+#: (``ztt.scoreboard.twin_entry``): not a test, calibration or ILC seed.
+TWIN_EXPERIMENT_SEED = 8_000_000
 
 # salt of the training-plant streams, so that no training plant is a test plant
 _TRAIN_PLANT_SALT = 0x7A7474

@@ -52,6 +52,7 @@ from ztt.scoreboard.config import (
 )
 from ztt.scoreboard.entries import (
     BASELINES,
+    DEFAULT_SELECTORS,
     KINDS,
     SELECTORS,
     Entry,
@@ -85,9 +86,11 @@ from ztt.scoreboard.reports import (
 from ztt.scoreboard.runs import run_scoreboard
 from ztt.scoreboard.scoring import NOISE_FLOOR_RATIO
 from ztt.scoreboard.selection import default_entries
+from ztt.scoreboard.twin_entry import twin_entry
 
 __all__ = [
-    "BASELINES", "KINDS", "SELECTORS", "PLANT_SETS", "QUICK_TIME_SCALE", "quick_time_scale",
+    "BASELINES", "KINDS", "SELECTORS", "DEFAULT_SELECTORS", "twin_entry", "PLANT_SETS",
+    "QUICK_TIME_SCALE", "quick_time_scale",
     "QUICK_TEST_PLANTS", "NOISE_FLOOR_RATIO", "ILC_TRIALS", "ILC_SPEEDS", "ILC_BASES",
     "DEFAULT_ILC_BASE", "ILC_QUICK_TRIALS", "ILC_QUICK_DESIGN",
     "Entry", "Runner", "RunMetrics", "ScoreboardConfig", "MissingDefaultError",

@@ -58,7 +58,11 @@ class ScoreboardConfig:
     noise_seeds : sequence of int, optional
         Nominal-plant noise seeds (default :data:`~ztt_env.protocol.TEST_NOISE_SEEDS`).
     plants : sequence of StageParams, optional
-        Test plants (default :func:`~ztt_env.protocol.test_plants`), noise seed 0 each.
+        Test plants (default :func:`~ztt_env.protocol.test_plants` around ``nominal``),
+        noise seed 0 each.
+    nominal : StageParams, optional
+        The nominal plant set's plant (default the paper's stage; ``--plant``, e.g. a
+        ``ztt identify`` twin); the default test plants are drawn around it.
     calibration : str or Path, optional
         Calibration file (default the packaged one).
     notes : sequence of str
@@ -75,6 +79,7 @@ class ScoreboardConfig:
     quick: bool = False
     noise_seeds: Sequence[int] | None = None
     plants: Sequence[StageParams] | None = None
+    nominal: StageParams | None = None
     calibration: str | Path | None = None
     notes: Sequence[str] = ()
     ilc_process: bool = True
@@ -120,7 +125,7 @@ def noise_free(p: StageParams) -> StageParams:
 
 def run_layout(cfg: ScoreboardConfig) -> Layout:
     """Return the runs of one reference: nominal noise seeds, test plants, noise-free copies."""
-    nominal = StageParams()
+    nominal = StageParams() if cfg.nominal is None else cfg.nominal
     seeds = list(cfg.noise_seeds) if cfg.noise_seeds is not None else (
         [TEST_NOISE_SEEDS[0]] if cfg.quick else list(TEST_NOISE_SEEDS))
     if not seeds:
@@ -134,7 +139,7 @@ def run_layout(cfg: ScoreboardConfig) -> Layout:
             tp = list(cfg.plants)
         else:
             plant_seeds = list(TEST_PLANT_SEEDS)[:QUICK_TEST_PLANTS if cfg.quick else None]
-            tp = test_plants(seeds=plant_seeds)
+            tp = test_plants(nominal=nominal, seeds=plant_seeds)
         if tp:
             a = len(plants)
             plants += tp + [noise_free(p) for p in tp]

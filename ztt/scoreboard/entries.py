@@ -24,9 +24,12 @@ from ztt_env.references import Reference
 #: The paper's baselines, by ztt controller name.
 BASELINES: tuple[str, ...] = tuple(n for n in CONTROLLERS if n != "none")
 #: Entry kinds.
-KINDS: tuple[str, ...] = ("baseline", "tuned", "agent", "ilc")
+KINDS: tuple[str, ...] = ("baseline", "tuned", "agent", "ilc", "twin")
 #: What ``--entries`` selects: a baseline by name, or every entry of a kind.
-SELECTORS: tuple[str, ...] = BASELINES + ("tuned", "agent", "ilc")
+SELECTORS: tuple[str, ...] = BASELINES + ("tuned", "agent", "ilc", "twin")
+#: What runs without ``--entries``: every kind but ``twin``, whose first run fits a twin
+#: of every plant (``--entries ...,twin`` adds it).
+DEFAULT_SELECTORS: tuple[str, ...] = BASELINES + ("tuned", "agent", "ilc")
 
 
 class MissingDefaultError(ValueError):
@@ -190,7 +193,7 @@ class Entry:
         if self.controller not in BASELINES:
             raise ValueError(f"entry {self.name!r}: controller {self.controller!r}; allowed: "
                              f"{list(BASELINES)}")
-        if self.kind in ("agent", "ilc") and self.runner is None:
+        if self.kind in ("agent", "ilc", "twin") and self.runner is None:
             raise ValueError(f"entry {self.name!r} of kind {self.kind!r} needs a runner")
 
     def make_controller(self, dt: float) -> Controller:

@@ -70,10 +70,12 @@ def work_units(cfg: ScoreboardConfig, cases: list[Case], n_runs: int,
                 replay = sum(cases[i].reference.n_steps for i in g) * n_runs
                 policy = 0.0 if compiled else steps * _AGENT_STEP_S  # a policy call per step
                 work.append((e.name, g, policy + replay / _CONTROLLER_STEPS_PER_S))
-        else:  # ILC: identification, trials per learning plant, evaluation
-            trials = e.trials or 1
+        else:  # ILC or a twin's plan: identification, trials per learning plant, evaluation
+            twin = e.kind == "twin"  # a plan: two identification repeats, ten trials
+            trials = 10 if twin else (e.trials or 1)
             nl = n_runs if n_learn is None else n_learn
-            ident = _ILC_QUICK_IDENT_RUNS if e.ilc_design == "quick" else _ILC_IDENT_RUNS
+            ident = (_ILC_QUICK_IDENT_RUNS if twin or e.ilc_design == "quick"
+                     else _ILC_IDENT_RUNS)
             for i, c in enumerate(cases):
                 if not e.runs_at(c.speed):
                     continue

@@ -19,6 +19,7 @@ from ztt.scoreboard.ilc_entry import (
     check_ilc_args,
     ilc_entry,
 )
+from ztt.scoreboard.twin_entry import twin_entry
 
 
 def default_entries(selectors: Sequence[str], gains: Sequence[str], agents: Sequence[str], *,
@@ -89,6 +90,11 @@ def default_entries(selectors: Sequence[str], gains: Sequence[str], agents: Sequ
     if "ilc" in selectors:
         try:
             out.append(ilc_entry(ilc_base, ilc_trials, quick=quick, speeds=ilc_speeds))
+        except MissingDefaultError as exc:
+            notes.append(str(exc))
+    if "twin" in selectors:
+        try:
+            out.append(twin_entry(quick=quick))
         except MissingDefaultError as exc:
             notes.append(str(exc))
     if not out:

@@ -1,0 +1,132 @@
+"""The twin entry: identify each plant, plan each reference in its twin, run the plan.
+
+An entry under test (docs/model.md §7, "Identification"): on each plant it is judged on,
+it runs one identification experiment (``ztt identify``'s default design, its own noise
+seed :data:`~ztt_env.protocol.TWIN_EXPERIMENT_SEED`, never a test seed, never a test
+trajectory), fits a twin to what the probes measured, learns a feed-forward for the test
+reference in that twin (:func:`baselines.plan.plan_feedforward`: every trial in
+simulation), and then runs the base with the plan on the plant with the test seeds.
+A twin depends on the plant and the experiment's seed, not on the reference, so twins are
+cached on disk (:func:`twin_cache_dir`) and a second run fits none.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from baselines import Controller, make_controller
+from baselines.gains_file import DEFAULT_GAINS, default_gains_path
+from baselines.plan import plan_feedforward, run_planned
+from ztt.scoreboard.entries import Entry, MissingDefaultError, RunMetrics, read_gains
+from ztt.scoreboard.ilc_entry import ILC_SPEEDS
+from ztt_env import StageParams, __version__
+from ztt_env.params import DEFAULT_DT
+from ztt_env.plant import simulate_open_loop
+from ztt_env.protocol import TWIN_EXPERIMENT_SEED
+from ztt_env.references import Reference
+from ztt_env.twin.design import DEFAULT_DURATION_S, DURATION_RANGE_S, design_experiment
+from ztt_env.twin.identify import identify
+from ztt_env.twin.records import Record, volts_to_effort
+
+__all__ = ["twin_entry", "twin_of", "twin_cache_dir", "TWIN_SPEEDS"]
+
+#: Speeds the twin entry runs at by default: the ILC row's.
+TWIN_SPEEDS: tuple[float, ...] = ILC_SPEEDS
+
+
+def twin_cache_dir() -> Path:
+    """Return where fitted twins are kept: ``$ZTT_TWIN_CACHE`` or ``~/.cache/ztt/twins``."""
+    env = os.environ.get("ZTT_TWIN_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "ztt" / "twins"
+
+
+def _parent(p: StageParams) -> StageParams:
+    """Return the plant a run's plant stands for: a noise-free copy's noisy original."""
+    return p.replace(sensor_noise=True, quantization=True)
+
+
+def twin_of(plant: StageParams, duration: float = DEFAULT_DURATION_S,
+            seed: int = TWIN_EXPERIMENT_SEED) -> StageParams:
+    """Return the twin ``ztt identify`` fits to the default experiment played on ``plant``.
+
+    Cached on disk by the plant, the experiment and the package version.
+    """
+    key = hashlib.sha256(json.dumps([plant.to_dict(), duration, seed, __version__],
+                                    sort_keys=True).encode()).hexdigest()[:24]
+    path = twin_cache_dir() / f"{key}.json"
+    if path.is_file():
+        return StageParams.from_file(path)
+    exp = design_experiment(duration, seed=0, params=plant)
+    res = simulate_open_loop(volts_to_effort(exp.volts, plant), plant, seed=seed)
+    # the fit's template is the paper's stage, as for a user: it knows nothing of the plant
+    twin = identify(Record(t=exp.t, volts=exp.volts, pose=res.q_meas[0])).twin
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(twin.to_dict()))
+    tmp.replace(path)
+    return twin
+
+
+class _TwinRunner:
+    """Identify, plan and run, per plant of a case (see the module docstring)."""
+
+    def __init__(self, base: Controller, duration: float) -> None:
+        self.base, self.duration = base, float(duration)
+
+    def __call__(self, references: Sequence[Reference], plants: Sequence[StageParams],
+                 seeds: Sequence[int]) -> RunMetrics:
+        n = len(plants)
+        out = {k: np.zeros((n, 3)) for k in ("rmse_true", "rmse_measured")}
+        sat, probe = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
+        div = np.zeros(n, dtype=bool)
+        plans: dict[tuple[int, StageParams], tuple[np.ndarray, np.ndarray]] = {}
+        twins: dict[StageParams, StageParams] = {}
+        for i, (ref, p) in enumerate(zip(references, plants, strict=True)):
+            parent = _parent(p)
+            if parent not in twins:
+                twins[parent] = twin_of(parent, self.duration)
+            key = (id(ref), parent)
+            if key not in plans:
+                plan = plan_feedforward(ref, self.base, twins[parent])
+                plans[key] = (plan.offset, plan.effort)
+            res = run_planned(ref, self.base, p, *plans[key], seed=int(seeds[i]))
+            m = res.metrics
+            out["rmse_true"][i], out["rmse_measured"][i] = m.rmse_true, m.rmse_measured
+            sat[i], probe[i], div[i] = m.saturation_count, m.probe_out_count, res.diverged
+        rt = np.where(div[:, None], np.inf, out["rmse_true"])
+        rm = np.where(div[:, None], np.inf, out["rmse_measured"])
+        return RunMetrics(rt, rm, sat, probe, div)
+
+
+def twin_entry(quick: bool = False, speeds: Sequence[float] | None = TWIN_SPEEDS,
+               dt: float = DEFAULT_DT) -> Entry:
+    """Return the twin entry over SMC-NDO with the shipped tuned gains.
+
+    Parameters
+    ----------
+    quick : bool
+        For ``--quick``: the shortest identification experiment.
+    speeds : sequence of float or None
+        The speeds it runs at (default :data:`TWIN_SPEEDS`; None: every speed of the run).
+    dt : float
+        Sample period [s].
+
+    Raises
+    ------
+    MissingDefaultError
+        No tuned gains are shipped.
+    """
+    if not default_gains_path().is_file():
+        raise MissingDefaultError("twin: no tuned gains are shipped; the twin entry is skipped")
+    gains = read_gains(DEFAULT_GAINS)["smc_ndo"]
+    duration = DURATION_RANGE_S[0] if quick else DEFAULT_DURATION_S
+    return Entry(name="twin-tuned-smc_ndo", kind="twin", controller="smc_ndo", gains=gains,
+                 gains_file=DEFAULT_GAINS,
+                 speeds=None if speeds is None else tuple(float(k) for k in speeds),
+                 runner=_TwinRunner(make_controller("smc_ndo", gains, dt=dt), duration))
