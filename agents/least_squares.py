@@ -19,7 +19,8 @@ import numpy as np
 from ztt_env.metrics import ZERO_GUARD
 
 __all__ = ["LOOKAHEAD_STEP", "FEEDBACK_STEP", "LM_DAMPING", "LINE_SEARCH", "DIAGONAL_FLOOR",
-           "relative_weights", "error_ratio", "damped_step", "Trial", "gauss_newton_step"]
+           "relative_weights", "error_ratio", "damped_step", "Normal", "Trial",
+           "gauss_newton_step"]
 
 #: Finite-difference step of a lookahead weight: a pre-squash change of this RMS.
 LOOKAHEAD_STEP = 0.3
@@ -96,25 +97,51 @@ def damped_step(errors: Sequence[np.ndarray], columns: Sequence[Sequence[np.ndar
         Zeros if every curve's run diverged (no linear information).
     """
     n_par = len(columns[0])
-    ata = np.zeros((n_par, n_par))
-    atb = np.zeros(n_par)
-    used = 0
+    normal = Normal(n_par)
     for e, cols, w in zip(errors, columns, weights, strict=True):
+        normal.add(e, cols, w)
+    return normal.solve(ridge=ridge, damping=damping)
+
+
+class Normal:
+    """The normal equations of :func:`damped_step`, summed one curve at a time.
+
+    A fit that runs its curves one by one adds each curve's columns here and
+    drops them, so its memory holds one curve's responses, not every curve's.
+
+    Parameters
+    ----------
+    n_par : int
+        Number of parameters (columns).
+    """
+
+    def __init__(self, n_par: int) -> None:
+        self.n_par = n_par
+        self.ata = np.zeros((n_par, n_par))
+        self.atb = np.zeros(n_par)
+        self.used = 0
+
+    def add(self, e: np.ndarray, cols: Sequence[np.ndarray], w: np.ndarray) -> None:
+        """Add one curve: its error ``e`` (n, 3), responses ``cols`` (each (n, 3)), weights."""
         if not (np.all(np.isfinite(e)) and all(np.all(np.isfinite(c)) for c in cols)):
-            continue  # a run diverged: no linear information on this curve
-        used += 1
-        a = np.stack([c * np.sqrt(w) for c in cols], axis=-1).reshape(-1, n_par)
+            return  # a run diverged: no linear information on this curve
+        self.used += 1
+        a = np.stack([c * np.sqrt(w) for c in cols], axis=-1).reshape(-1, self.n_par)
         b = (e * np.sqrt(w)).reshape(-1)
-        ata += a.T @ a
-        atb += a.T @ b
-    if used == 0:
-        return np.zeros(n_par)
-    reg = ridge * max(float(np.trace(ata)) / n_par, ZERO_GUARD) * np.eye(n_par)
-    if damping > 0.0:
-        diag = np.diag(ata).copy()
-        reg += damping * np.diag(diag) + DIAGONAL_FLOOR * max(float(diag.max(initial=0.0)),
-                                                              ZERO_GUARD) * np.eye(n_par)
-    return np.linalg.solve(ata + reg, -atb)
+        self.ata += a.T @ a
+        self.atb += a.T @ b
+
+    def solve(self, *, ridge: float = 0.0, damping: float = 0.0) -> np.ndarray:
+        """Return the step (see :func:`damped_step`); zeros if no curve was usable."""
+        n_par, ata = self.n_par, self.ata
+        if self.used == 0:
+            return np.zeros(n_par)
+        reg = ridge * max(float(np.trace(ata)) / n_par, ZERO_GUARD) * np.eye(n_par)
+        if damping > 0.0:
+            diag = np.diag(ata).copy()
+            reg += damping * np.diag(diag) + DIAGONAL_FLOOR * max(
+                float(diag.max(initial=0.0)), ZERO_GUARD) * np.eye(n_par)
+        return np.linalg.solve(ata + reg, -self.atb)
 
 
 class Trial(NamedTuple):
@@ -137,7 +164,8 @@ class Trial(NamedTuple):
 
 def gauss_newton_step(errors_of: Callable[[list[np.ndarray]], list[list[np.ndarray]]],
                       theta: np.ndarray, delta: np.ndarray, live: np.ndarray,
-                      errors: list[np.ndarray], weights: Sequence[np.ndarray]) -> Trial:
+                      errors: list[np.ndarray], weights: Sequence[np.ndarray], *,
+                      curve_by_curve: Callable[..., None] | None = None) -> Trial:
     """Take one damped Gauss-Newton step from ``theta``, with a line search over its fractions.
 
     Parameters
@@ -155,6 +183,13 @@ def gauss_newton_step(errors_of: Callable[[list[np.ndarray]], list[list[np.ndarr
         The error on each curve at ``theta``.
     weights : sequence of numpy.ndarray
         From :func:`relative_weights`.
+    curve_by_curve : callable, optional
+        ``curve_by_curve(thetas, take)`` runs every curve once per parameter
+        vector and calls ``take(i, errors_i)`` after curve ``i`` (``errors_i``
+        the error of each vector on it): the finite differences are then
+        summed one curve at a time (:class:`Normal`), the same sums in the
+        same order, holding one curve's responses at a time. None: through
+        ``errors_of``, every curve's at once.
 
     Returns
     -------
@@ -163,11 +198,22 @@ def gauss_newton_step(errors_of: Callable[[list[np.ndarray]], list[list[np.ndarr
         caller keeps it only if it is lower than at ``theta``).
     """
     n_par = len(theta)
-    responses = errors_of([theta + delta[j] * np.eye(n_par)[j] for j in live])
-    columns = [[(responses[c][i] - errors[i]) / delta[j] for c, j in enumerate(live)]
-               for i in range(len(errors))]
+    probes = [theta + delta[j] * np.eye(n_par)[j] for j in live]
     step = np.zeros(n_par)
-    step[live] = damped_step(errors, columns, weights, damping=LM_DAMPING)
+    if curve_by_curve is not None:
+        normal = Normal(len(live))
+
+        def take(i: int, resp: list[np.ndarray]) -> None:
+            normal.add(errors[i], [(resp[c] - errors[i]) / delta[j]
+                                   for c, j in enumerate(live)], weights[i])
+
+        curve_by_curve(probes, take)
+        step[live] = normal.solve(damping=LM_DAMPING)
+    else:
+        responses = errors_of(probes)
+        columns = [[(responses[c][i] - errors[i]) / delta[j] for c, j in enumerate(live)]
+                   for i in range(len(errors))]
+        step[live] = damped_step(errors, columns, weights, damping=LM_DAMPING)
     thetas = [theta + f * step for f in LINE_SEARCH]
     trials = errors_of(thetas)
     scores = [error_ratio(t, weights) for t in trials]

@@ -20,6 +20,7 @@ import re
 from pathlib import Path
 
 from ztt.cli import build_parser
+from ztt.extras import INSTALL, NEEDS
 from ztt_env.envs import ZTTStageEnv, ZTTStageVectorEnv
 
 DOCS = Path(__file__).resolve().parent
@@ -84,12 +85,19 @@ def cli_markdown() -> str:
            "`python docs/make_docs.py` (`tests/test_docs.py` checks that this page "
            "lists every one, and that every `ztt` command and flag named in the "
            "README and in docs/ exists). `ztt <command> --help` prints the same. "
-           "`ztt train`, `ztt eval` and `ztt tune` need the `rl` and `tune` "
-           "extras (`make test` installs them). Bad input prints one "
-           "`ztt: error: ...` line and exits with status 2; an interrupted run "
-           "exits with 130.", "",
+           "Bad input prints one `ztt: error: ...` line and exits with status 2; an "
+           "interrupted run exits with 130.", "",
            "| command | what it does |", "|---|---|"]
     out += [f"| [`ztt {n}`](#ztt-{n}) | {_cell(h)} |" for n, (h, _) in cmds.items()]
+    out += ["", "## What needs an extra", "",
+            "`make bench` installs the core (numpy, scipy, numba, gymnasium, matplotlib, "
+            "tqdm); `make setup` or `make test` adds every extra. A command whose extra is "
+            "missing prints one `ztt: error:` line naming the extra and the command that "
+            "installs it, and exits with 2 (`tests/test_core_install.py` runs each row in "
+            "a core-only install).", "",
+            "| command | needs | why |", "|---|---|---|"]
+    out += [f"| {_cell(c)} | {f'the `{e}` extra: `{INSTALL[e]}`' if e else 'the core only'} "
+            f"| {_cell(why)} |" for c, e, why in NEEDS]
     for name, (help_text, sp) in cmds.items():
         out += ["", f"## `ztt {name}`", "", _cell(help_text[:1].upper() + help_text[1:]) + ".",
                 "", "```text", sp.format_usage().strip(), "```", "",

@@ -212,3 +212,43 @@ def test_relational_errors_name_the_flag(tmp_path: Path, capsys: pytest.CaptureF
     line = _error_line(capsys)  # one line: no warning of a library before it
     assert line.startswith(want), line
     _check_words(line)
+
+
+def test_a_storage_file_in_a_missing_directory_creates_nothing(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("optuna")
+    for spec in (f"sqlite:///{tmp_path}/no/such/dir/x.db", f"{tmp_path}/no/such/dir/x.journal"):
+        assert main(["tune", "smc_ndo", "--storage", spec, "--out", str(tmp_path / "o")]) == 2
+        line = _error_line(capsys)
+        assert line.startswith("--storage: directory ") and "does not exist" in line, line
+        assert not (tmp_path / "no").exists()  # nothing outside --out
+
+
+def test_an_unreachable_database_is_one_line_without_warnings(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("psycopg")
+    url = "postgresql://ztt@127.0.0.1:1/ztt"  # port 1: refused at once
+    assert main(["tune", "smc_ndo", "--storage", url, "--out", str(tmp_path / "o")]) == 2
+    line = _error_line(capsys)  # one line: no ExperimentalWarning before it
+    assert line.startswith(f"--storage: cannot open storage {url!r}"), line
+
+
+def test_a_ragged_csv_names_the_flag(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    csv = tmp_path / "ragged.csv"
+    csv.write_text("t,Z_um,theta_x_urad,theta_y_urad\n0,0,0,0\n0.1,1,2\n0.2,0,0,0\n")
+    for cmd in (["bench", "--experiments", "tracking", "--quick"], ["scoreboard", "--quick"]):
+        assert main([*cmd, "--references", str(csv), "--out", str(tmp_path / "o")]) == 2
+        line = _error_line(capsys)
+        assert line == (f"--references: {csv}, line 3: expected 4 columns (t, Z_um, "
+                        "theta_x_urad, theta_y_urad), got 3"), line
+        assert not (tmp_path / "o").exists()
+
+
+def test_an_array_for_a_reference_points_to_from_array() -> None:
+    import numpy as np
+
+    from baselines import make_controller, simulate
+    from ztt_env import StageParams
+
+    with pytest.raises(ValueError, match=r"got ndarray; an array of poses .*from_array"):
+        simulate(np.zeros((100, 2)), make_controller("pid"), StageParams(), seed=0)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from ztt_env.console import LINE_EVERY_S, Progress, log_stderr
+from ztt_env.console import LINE_EVERY_S, Progress, log_stderr, plural, rate_text
 
 
 class _Clock:
@@ -43,7 +43,7 @@ def test_without_a_bar_a_line_every_interval() -> None:
     bar.update(100, "val 0.9")
     clock.t += 1.0
     bar.update(110)
-    assert lines == ["step 100/1000  10.0 steps/s  left 01:30  val 0.9"]
+    assert lines == ["100/1000 steps  10.0 steps/s  left 01:30  val 0.9"]
     bar.close()
 
 
@@ -64,4 +64,19 @@ def test_the_bar_goes_to_stderr_with_the_note(capsys: pytest.CaptureFixture[str]
     bar.close()
     out = capsys.readouterr()
     assert out.out == ""
-    assert "6/10" in out.err and "best 0.9000, 2.0 trials/s" in out.err
+    assert "6/10 trials" in out.err and "best 0.9000, 2.0 trials/s" in out.err
+
+
+def test_a_quantity_unit_reads_as_english(capsys: pytest.CaptureFixture[str]) -> None:
+    """The scoreboard counts estimated seconds of work: no 's/s of work' nor 'works/s'."""
+    assert plural("trial") == "trials" and plural("s of work") == "s of work"
+    assert rate_text(0.5, "s of work") == "0.5 s of work per second"
+    assert rate_text(2.0, "trial") == "2.0 trials/s"
+    clock = _Clock()
+    bar = Progress(400, unit="s of work", clock=clock)
+    clock.t += 10.0
+    bar.update(5, "logo x1")  # 0.5 s of work per second: tqdm alone writes "2.00s/s of work"
+    bar.close()
+    err = capsys.readouterr().err
+    assert "5/400 s of work" in err and "logo x1, 0.5 s of work per second" in err
+    assert "s/s" not in err and "works" not in err

@@ -63,6 +63,22 @@ def test_the_error_plot_is_scaled_to_the_scored_window(figures: list, tmp_path) 
     _check_words(fig)
 
 
+def test_every_controller_error_is_readable(figures: list, tmp_path) -> None:
+    """PID's error 100x SMC-NDO's: each controller's panels are scaled to its own curve."""
+    small, big = _tracking(), _tracking()
+    big.err_meas[:] *= 100.0
+    out = BenchOutcome(data={}, tracking={"star": {"PID": big, "SMC-NDO": small}})
+    F._errors(out, "star", tmp_path / "e.png")
+    fig = figures[0]
+    axs = np.array(fig.axes).reshape(3, 2)
+    for col, amp in ((0, 1.0), (1, 0.01)):  # the scored error's amplitude [µm / µrad]
+        for ax in axs[:, col]:
+            lo, hi = ax.get_ylim()
+            assert 2 * amp < hi - lo < 4 * amp, (col, lo, hi)  # the curve fills the panel
+    assert "SMC-NDO, Z: RMSE 0.00707" in _texts(fig)  # 0.01 / sqrt(2)
+    _check_words(fig)
+
+
 def test_closed_loop_hysteresis_loops_are_visible(figures: list, tmp_path) -> None:
     s = np.sin(np.linspace(0, 2 * np.pi, 2000))
     c = np.cos(np.linspace(0, 2 * np.pi, 2000))

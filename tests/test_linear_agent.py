@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from agents.config import AgentConfig, law_from_record
-from agents.least_squares import damped_step
+from agents.least_squares import DIAGONAL_FLOOR, LM_DAMPING, damped_step, gauss_newton_step
 from agents.linear.agent import LINEAR_FILE, lookahead_offsets
 from agents.linear.fit import fit_linear_residual
 from agents.linear.train import train_linear
@@ -42,6 +42,39 @@ def test_damped_step_is_the_least_squares_solution() -> None:
                         zip(errors, weights, strict=True)])
     want, *_ = np.linalg.lstsq(a, -b, rcond=None)
     np.testing.assert_allclose(x, want, rtol=1e-10, atol=1e-12)
+
+
+def test_a_step_summed_curve_by_curve_is_the_same_step() -> None:
+    """On an affine error model e_i(θ) = e0_i + J_i θ (exact finite differences), the
+    Gauss-Newton step summed one curve at a time equals the one of every curve at once, and
+    both are the damped least-squares solution built with numpy."""
+    rng = np.random.default_rng(1)
+    n_par, n = 5, 40
+    e0 = [rng.normal(size=(n, 3)) for _ in range(4)]
+    jac = [rng.normal(size=(n, 3, n_par)) for _ in range(4)]
+    weights = [rng.uniform(0.5, 2.0, 3) for _ in range(4)]
+
+    def errors_of(thetas):
+        return [[e + j @ t for e, j in zip(e0, jac, strict=True)] for t in thetas]
+
+    def curve_by_curve(thetas, take):
+        for i, (e, j) in enumerate(zip(e0, jac, strict=True)):
+            take(i, [e + j @ t for t in thetas])
+
+    theta, delta = np.zeros(n_par), np.full(n_par, 0.1)
+    live = np.arange(n_par)
+    errs = errors_of([theta])[0]
+    whole = gauss_newton_step(errors_of, theta, delta, live, errs, weights)
+    streamed = gauss_newton_step(errors_of, theta, delta, live, errs, weights,
+                                 curve_by_curve=curve_by_curve)
+    np.testing.assert_array_equal(whole.theta, streamed.theta)
+    a = np.concatenate([(j * np.sqrt(w)[:, None]).reshape(-1, n_par)
+                        for j, w in zip(jac, weights, strict=True)])
+    b = np.concatenate([(e * np.sqrt(w)).reshape(-1) for e, w in zip(e0, weights, strict=True)])
+    ata = a.T @ a
+    reg = LM_DAMPING * np.diag(np.diag(ata)) + DIAGONAL_FLOOR * np.diag(ata).max() * np.eye(n_par)
+    step = np.linalg.solve(ata + reg, -a.T @ b)
+    np.testing.assert_allclose(streamed.theta, whole.fraction * step, rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.parametrize("hysteresis", [False, True])

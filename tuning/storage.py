@@ -253,12 +253,30 @@ def _journal_backend(path: str) -> Any:
     return _Backend(path, lock_obj=JournalFileOpenLock(path))
 
 
-def _journal(path: Path, url: str) -> StorageHandle:
+def _check_parent(path: Path, url: str) -> None:
+    """Refuse a storage file whose directory does not exist (nothing is created for it)."""
+    if not path.parent.is_dir():
+        raise ValueError(f"directory {str(path.parent)!r} of storage {url!r} does not exist; "
+                         "create it first or give a file in an existing directory")
+
+
+def _rdb(url: str, **kwargs: Any) -> Any:
+    """Optuna's ``RDBStorage(url, **kwargs)`` without its experimental-feature warnings."""
+    import optuna
+
+    with warnings.catch_warnings():  # heartbeat_interval is experimental: no news to a user
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        return optuna.storages.RDBStorage(url, **kwargs)
+
+
+def _journal(path: Path, url: str, create_dir: bool = False) -> StorageHandle:
     from optuna.storages import JournalStorage
 
     if path.exists() and path.is_dir():
         raise ValueError(f"journal storage {str(path)!r} is a directory")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if create_dir:  # the default journal, in --out
+        path.parent.mkdir(parents=True, exist_ok=True)
+    _check_parent(path, url)
     backend = _journal_backend(str(path))
     return StorageHandle(JournalStorage(backend), "journal", url,
                          Path(str(path) + ".ztt-lock"))
@@ -280,7 +298,8 @@ def open_storage(url: str | None, out_dir: str | Path) -> StorageHandle:
         database that cannot be reached (one line, the driver's reason).
     """
     if url is None or url == "":
-        return _journal(Path(out_dir) / "study.journal", str(Path(out_dir) / "study.journal"))
+        return _journal(Path(out_dir) / "study.journal", str(Path(out_dir) / "study.journal"),
+                        create_dir=True)
     url = str(url)
     if url.startswith("journal:"):
         rest = url[len("journal:"):]
@@ -305,9 +324,9 @@ def open_storage(url: str | None, out_dir: str | Path) -> StorageHandle:
         if not path:
             raise ValueError(f"malformed storage URL {url!r}: sqlite needs sqlite:///FILE; "
                              f"{_HELP}")
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        _check_parent(Path(path), url)
         try:
-            rdb = optuna.storages.RDBStorage(url, heartbeat_interval=_HEARTBEAT_S,
+            rdb = _rdb(url, heartbeat_interval=_HEARTBEAT_S,
                                              grace_period=_GRACE_S,
                                              heartbeat_stale_trial_callback=retry)
         except (sqlalchemy.exc.SQLAlchemyError, OSError) as exc:
@@ -320,7 +339,7 @@ def open_storage(url: str | None, out_dir: str | Path) -> StorageHandle:
         full = "postgresql+psycopg://" + rest
         for attempt in range(_CREATE_RETRIES):
             try:
-                rdb = optuna.storages.RDBStorage(
+                rdb = _rdb(
                     full, engine_kwargs={"connect_args": {"connect_timeout": 5},
                                          "pool_pre_ping": True},
                     heartbeat_interval=_HEARTBEAT_S, grace_period=_GRACE_S,

@@ -33,6 +33,8 @@ DEFAULT_ALGO = "linear"
 PAPER = "paper"
 #: Wall time of the linear fit per second of training curve per step [s / s], one core.
 LINEAR_FIT_S_PER_CURVE_S = 0.5
+#: ``--quick``: training curves of the fit, and env steps of an SB3 learner.
+QUICK_CURVES, QUICK_TIMESTEPS = 6, 2048
 #: ``AgentConfig`` field -> the flag of ``ztt train`` that sets it (the words of its errors).
 FLAGS: dict[str, str] = {
     "algo": "--algo", "base": "--base", "gains": "--gains", "gains_file": "--gains",
@@ -203,6 +205,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     else:
         with in_flags(FLAGS, _WHAT):
             cfg = AgentConfig(**{"algo": DEFAULT_ALGO, **kw})
+    if args.quick:
+        cfg = _quick(cfg, args)
     if cfg.algo == "linear":
         return _train_linear(cfg, args)
     from agents.rl.train import train  # an SB3 learner: the rl extra (SB3, torch)
@@ -222,6 +226,34 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 130 if rec["interrupted"] else 0
 
 
+def linear_fit_estimate(n_curves: int, iters: int, episode_duration: float) -> str:
+    """Return the time a linear fit may take, in words (one core, from measured rates).
+
+    A Gauss-Newton step runs every curve once per weight and line-search
+    fraction: about :data:`LINEAR_FIT_S_PER_CURVE_S` s per second of curve. The
+    fit stops at the first step that does not lower the error, so the total
+    is an upper bound; the steps taken are often far fewer.
+    """
+    step_s = n_curves * (episode_duration + 0.7) * LINEAR_FIT_S_PER_CURVE_S
+    total_s = (iters + 1) * step_s
+    up_to = f"{total_s / 60:.0f} min" if total_s >= 90 else f"{total_s:.0f} s"
+    return (f"about {step_s:.0f} s per step on one core, up to {up_to} in all (it stops at "
+            "the first step that does not lower the error, often after a few)")
+
+
+def _quick(cfg: Any, args: argparse.Namespace) -> Any:
+    """``--quick``: a smoke run of ``cfg`` (few curves, one Gauss-Newton step, short RL)."""
+    if args.resume:
+        raise UsageError("--quick conflicts with --resume: a resumed run keeps its options")
+    changes: dict[str, Any] = {
+        "hyper": {**cfg.hyper, "init_curves": QUICK_CURVES, "init_iters": 1},
+        "val_curves": 1}
+    if cfg.algo != "linear":
+        steps = args.timesteps or QUICK_TIMESTEPS
+        changes.update(timesteps=steps, val_every=args.val_every or steps)
+    return cfg.replace(**changes)
+
+
 def _train_linear(cfg: Any, args: argparse.Namespace) -> int:
     """``ztt train --algo linear``: the fitted linear residual law alone (no RL, no torch)."""
     from agents.hyper import fit_budget  # the linear agent: no torch
@@ -239,11 +271,9 @@ def _train_linear(cfg: Any, args: argparse.Namespace) -> int:
         for p in clear_train_outputs(out):
             log_stderr(f"--force: removed {p}")
     n, iters = fit_budget(cfg)
-    # measured: about 0.5 s of one core per second of curve per Gauss-Newton step
-    minutes = n * (iters + 1) * (cfg.episode_duration + 0.7) * LINEAR_FIT_S_PER_CURVE_S / 60
     log_stderr(f"ztt train --algo linear: fits a linear residual law over {cfg.base} on {n} "
-               f"training curves in up to {iters + 1} Gauss-Newton steps (about "
-               f"{max(1, round(minutes))} min on one core), then validates it")
+               f"training curves in up to {iters + 1} Gauss-Newton steps, then validates it; "
+               + linear_fit_estimate(n, iters, cfg.episode_duration))
     rec = train_linear(cfg, out, log=log_stderr,
                        command="ztt " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     best = rec["best"]
@@ -324,6 +354,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help=f"env steps between validations (default {d.val_every}; SB3 learners "
                         "only)")
     p.add_argument("--out", default="results/agent", help="output directory")
+    p.add_argument("--quick", action="store_true",
+                   help=f"a smoke run: {QUICK_CURVES} training curves, one Gauss-Newton step, "
+                        f"one validation curve per group; an SB3 learner {QUICK_TIMESTEPS} "
+                        "steps unless --timesteps is given (numbers not comparable)")
     p.add_argument("--force", action="store_true",
                    help="train into a non-empty --out: first remove the files ztt train wrote "
                         "there (an earlier agent of either kind; other files are kept)")

@@ -58,6 +58,7 @@ from ztt.experiments.scoreboard import (
 )
 from ztt.experiments.scoreboard import parse_references as parse_scoreboard_references
 from ztt.experiments.sysid import SWEEP_RANGE_S, SWEEP_S, run_sysid
+from ztt.extras import missing_extra
 from ztt.summary import plant_summary
 from ztt.tune_command import add_parsers as add_tune_parsers
 from ztt_env import StageParams, __version__
@@ -259,7 +260,8 @@ def _add_scoreboard_parsers(sub: Any) -> None:
                         "file); repeat for several")
     p.add_argument("--agent", action="append", default=None, metavar="DIR|default",
                    help="a residual agent (a `ztt train` directory, or 'default': the shipped "
-                        "one; needs the rl extra); repeat for several")
+                        "one; an SB3 agent needs the rl extra, a linear one does not); "
+                        "repeat for several")
     p.add_argument("--ilc-base", default=DEFAULT_ILC_BASE, metavar="BASE",
                    help=f"base of the ILC entry: {', '.join(ILC_BASES)} (tuned: SMC-NDO with "
                         "the shipped tuned gains; the others with the paper's gains; "
@@ -335,7 +337,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_bench.add_argument("--agent", action="append", default=None, metavar="PATH",
                          help="a residual agent (a `ztt train` directory, or 'default'): "
                               "its tracking rows beside its base controller's, not in "
-                              "Table 3; repeat for several (needs the rl extra)")
+                              "Table 3; repeat for several (an SB3 agent needs the rl extra; a "
+                              "linear one, as the shipped default, runs on the core install)")
     p_bench.add_argument("--out", default="results", help="output directory (default results/)")
     p_bench.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p_bench.set_defaults(func=_cmd_bench)
@@ -374,15 +377,24 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Bad input (a flag's bad value, an unknown reference or controller, a
     missing file, invalid gains) prints one ``ztt: error: ...`` line that
-    names the flag (:mod:`ztt.args`) and returns 2.
+    names the flag (:mod:`ztt.args`) and returns 2; so does a command whose
+    optional extra is not installed (one line naming the extra and the command
+    that installs it, :mod:`ztt.extras`).
     """
     parser = build_parser()
+    args = None
     try:
         args = parser.parse_args(argv)
         args.argv = list(sys.argv[1:] if argv is None else argv)  # recorded by `ztt tune`
         return int(args.func(args))
     except (ValueError, FileNotFoundError) as exc:  # a UsageError of the parser too
         log_stderr(f"ztt: error: {exc}")
+        return 2
+    except ModuleNotFoundError as exc:  # an optional extra the command needs (ztt.extras)
+        message = missing_extra(exc, getattr(args, "command", None))
+        if message is None:
+            raise
+        log_stderr(f"ztt: error: {message}")
         return 2
 
 

@@ -14,7 +14,7 @@ from collections.abc import Callable
 
 from tqdm import tqdm
 
-__all__ = ["log_stderr", "Progress", "LINE_EVERY_S"]
+__all__ = ["log_stderr", "Progress", "LINE_EVERY_S", "plural", "rate_text"]
 
 #: Without a bar, seconds between two progress lines [s].
 LINE_EVERY_S = 10.0
@@ -35,6 +35,30 @@ def _rate_text(rate: float) -> str:
     return f"{rate:.1f}" if rate < 100.0 else f"{rate:.0f}"
 
 
+def plural(unit: str) -> str:
+    """Return the plural of a progress unit: ``"trial"`` -> ``"trials"``.
+
+    A unit of several words (``"s of work"``) is already a quantity and stays
+    as it is.
+    """
+    return unit if " " in unit or unit.endswith("s") else unit + "s"
+
+
+def rate_text(rate: float, unit: str) -> str:
+    """Return a rate in words: ``"2.0 trials/s"``, ``"0.5 s of work per second"``.
+
+    Parameters
+    ----------
+    rate : float
+        Units per second [1/s].
+    unit : str
+        One unit, as :class:`Progress` takes it.
+    """
+    if " " in unit:
+        return f"{_rate_text(rate)} {unit} per second"
+    return f"{_rate_text(rate)} {plural(unit)}/s"
+
+
 class Progress:
     """A progress bar on stderr (tqdm) of units done out of ``total``, with rate and time left.
 
@@ -46,7 +70,9 @@ class Progress:
         Units already done when the bar starts (a resumed run); the rate
         counts from here. Default 0.
     unit : str, optional
-        Name of one unit (``"trial"``, ``"step"``); default ``"it"``.
+        Name of one unit (``"trial"``, ``"step"``), or a quantity of several
+        words (``"s of work"``, shown as it is); default ``"it"``. The bar
+        reads ``6/10 trials [00:02<00:02, 2.0 trials/s]``.
     enabled : bool, optional
         Draw the bar (default). False: no bar.
     log : callable, optional
@@ -62,8 +88,11 @@ class Progress:
         self.total, self.start, self.n, self.unit = int(total), int(start), int(start), unit
         self.log, self.clock = log, clock
         self.t0 = self.last_line = clock()
+        # the rate is ours (rate_text), in the postfix: tqdm's own reads "2.20s/s of work"
+        fmt = ("{l_bar}{bar}| {n_fmt}/{total_fmt} " + plural(unit)
+               + " [{elapsed}<{remaining}{postfix}]")
         self.bar = (tqdm(total=self.total, initial=self.start, unit=unit, file=sys.stderr,
-                         dynamic_ncols=True) if enabled else None)
+                         dynamic_ncols=True, bar_format=fmt) if enabled else None)
 
     @property
     def rate(self) -> float:
@@ -89,7 +118,7 @@ class Progress:
         """
         n = int(n)
         delta, self.n = n - self.n, n
-        rate = f"{_rate_text(self.rate)} {self.unit}s/s"
+        rate = rate_text(self.rate, self.unit)
         if self.bar is not None:
             self.bar.set_postfix_str(f"{note}, {rate}" if note else rate, refresh=False)
             self.bar.update(delta)
@@ -99,7 +128,7 @@ class Progress:
             self.last_line = now
             eta = self.eta_s
             left = "-" if eta is None else tqdm.format_interval(eta)
-            self.log(f"{self.unit} {n}/{self.total}  {rate}  left {left}"
+            self.log(f"{n}/{self.total} {plural(self.unit)}  {rate}  left {left}"
                      + (f"  {note}" if note else ""))
 
     def close(self) -> None:

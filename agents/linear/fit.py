@@ -63,7 +63,10 @@ from ztt_env.plant.api import resolve_seeds
 from ztt_env.references import Reference
 from ztt_env.validation import check_int
 
-__all__ = ["LinearFit", "fit_linear_residual"]
+__all__ = ["LinearFit", "fit_linear_residual", "PROGRESS_EVERY_S"]
+
+#: Seconds between two progress lines within a step of the fit [s].
+PROGRESS_EVERY_S = 10.0
 
 # input slots of the law's weights (baselines.linear_residual): error, velocity, base
 # effort, NDO estimate, bias, then the lookahead
@@ -114,6 +117,8 @@ class _Runs:
             _N_FIXED + m for m in range(len(lookahead))]
         self.n_hyst = 2 if hysteresis else 0
         self.n_in = len(self.slots) + self.n_hyst
+        #: Called after each curve's runs with the curve's index (progress lines).
+        self.on_curve: Callable[[int], None] = lambda i: None
 
     def law(self, theta: np.ndarray) -> LinearResidual:
         """Return the law of the parameter vector ``theta`` (3 · n_in,)."""
@@ -170,9 +175,19 @@ class _Runs:
     def errors(self, thetas: Sequence[np.ndarray]) -> list[list[np.ndarray]]:
         """Per parameter set, the error of every curve."""
         laws = [self.law(t) for t in thetas]
-        per_curve = [[self.error(i, o) for o in self.run(i, laws)]
-                     for i in range(len(self.refs))]
+        per_curve = []
+        for i in range(len(self.refs)):
+            per_curve.append([self.error(i, o) for o in self.run(i, laws)])
+            self.on_curve(i)
         return [[per_curve[i][j] for i in range(len(self.refs))] for j in range(len(laws))]
+
+    def curve_by_curve(self, thetas: Sequence[np.ndarray],
+                       take: Callable[[int, list[np.ndarray]], None]) -> None:
+        """Run every curve once per parameter set; ``take(i, errors)`` after curve ``i``."""
+        laws = [self.law(t) for t in thetas]
+        for i in range(len(self.refs)):
+            take(i, [self.error(i, o) for o in self.run(i, laws)])
+            self.on_curve(i)
 
     def input_rms(self, base_runs: list[dict[str, np.ndarray]]) -> np.ndarray:
         """RMS of each weighed input on the base runs, normalised as the law sees it (3 · n_in,).
@@ -248,7 +263,21 @@ def fit_linear_residual(base: Controller, refs: Sequence[Reference],
     t0 = time.perf_counter()
     runs = _Runs(base, refs, plants, seeds, np.asarray(scale, dtype=float),
                  tuple(int(x) for x in lookahead), squash, bool(hysteresis))
-    base_runs = [runs.run(i, [base])[0] for i in range(len(refs))]
+    phase = ["the base alone"]
+    last = [time.perf_counter()]
+
+    def heartbeat(i: int) -> None:  # a line at least every PROGRESS_EVERY_S within a step
+        now = time.perf_counter()
+        if now - last[0] >= PROGRESS_EVERY_S:
+            last[0] = now
+            say(f"linear residual: {phase[0]}: curve {i + 1}/{len(refs)} run "
+                f"({now - t0:.0f} s)")
+
+    runs.on_curve = heartbeat
+    base_runs = []
+    for i in range(len(refs)):
+        base_runs.append(runs.run(i, [base])[0])
+        heartbeat(i)
     errs = [runs.error(i, o) for i, o in enumerate(base_runs)]
     for i, e in enumerate(errs):
         if not np.all(np.isfinite(e)):
@@ -267,6 +296,7 @@ def fit_linear_residual(base: Controller, refs: Sequence[Reference],
     say(f"linear residual: {len(idx)} weights, {len(refs)} training curves, up to "
         f"{iters + 1} steps of about {(len(idx) + len(LINE_SEARCH)) * len(refs)} runs each")
     if runs.n_hyst:  # start at the nominal inverse if it beats the base on the training curves
+        phase[0] = "the nominal inverse-hysteresis start"
         start = runs.inverse_start()
         start_errs = runs.errors([start])[0]
         start_ratio = error_ratio(start_errs, weight)
@@ -278,7 +308,9 @@ def fit_linear_residual(base: Controller, refs: Sequence[Reference],
             f"{np.round(start_ratio, 3).tolist()} of the base: "
             f"{'the start' if names[-1] == 'nominal inverse' else 'not kept, start at 0'}")
     for it in range(iters + 1):
-        trial = gauss_newton_step(runs.errors, theta, delta, idx, errs, weight)
+        phase[0] = f"step {it + 1}/{iters + 1}"
+        trial = gauss_newton_step(runs.errors, theta, delta, idx, errs, weight,
+                                  curve_by_curve=runs.curve_by_curve)
         name = "linear fit" if it == 0 else f"Gauss-Newton step {it}"
         if not np.mean(trial.ratio ** 2) < np.mean(best * best):
             say(f"linear residual: step {it + 1}/{iters + 1} ({name}) does not lower the "

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from ztt.experiments.closed_loop_tests import TrackingRun, run_tracking_seeds
+from ztt.extras import install_text
 from ztt_env import StageParams
 from ztt_env.paper import AXES, CONTROLLER_KEYS
 from ztt_env.references import Reference
@@ -72,8 +73,8 @@ def check_agent_paths(paths: list[str]) -> None:
         missing = [m for m in modules if importlib.util.find_spec(m) is None]
         if missing:
             raise ValueError(f"--agent {str(p)!r} is an SB3 agent and needs the '{extra}' "
-                             f"extra ({', '.join(missing)} not installed): "
-                             f"pip install 'ztt[{extra}]'")
+                             f"extra ({', '.join(missing)} not installed); "
+                             f"{install_text(extra)}")
 
 
 def load_bench_agents(paths: list[str]) -> list[tuple[str, str, Any]]:

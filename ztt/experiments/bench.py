@@ -175,6 +175,9 @@ def parse_references(spec: str | Sequence[str]) -> list[str]:
         On an entry that is neither a reference name nor a ``.csv`` path.
     FileNotFoundError
         On a CSV path that does not exist.
+
+    A CSV file is read once here, so that a file :func:`ztt_env.references.from_csv`
+    refuses (wrong columns, a ragged row, ...) fails before any run.
     """
     items = spec.split(",") if isinstance(spec, str) else list(spec)
     out = []
@@ -187,6 +190,7 @@ def parse_references(spec: str | Sequence[str]) -> list[str]:
         elif item.lower().endswith(".csv"):
             if not Path(item).is_file():
                 raise FileNotFoundError(f"reference file {item!r} does not exist")
+            load_reference(item)
             out.append(item)
         else:
             raise ValueError(f"unknown reference {item!r}; allowed: "

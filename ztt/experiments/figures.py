@@ -105,28 +105,43 @@ def _scored_range(runs: list, i: int) -> tuple[float, float]:
 
 
 def _errors(out: BenchOutcome, name: str, path: Path) -> Path:
-    """Per-axis measured-pose error; the y-range is the scored window's (not the lead-in's)."""
+    """Per-axis measured-pose error, one column per controller, each panel on its own scale.
+
+    The controllers' errors differ by up to 100x (PID against SMC-NDO), so on
+    one shared scale the smallest is a flat line; each panel's y-range is its
+    own scored window's (not the lead-in's) and its title gives the RMSE.
+    """
     plt = _plt()
-    fig, axs = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
     runs = out.tracking[name]
-    for key, run in runs.items():
-        for i in range(3):
-            axs[i].plot(run.t, run.err_meas[:, i] * DISPLAY_SCALE, lw=0.6, color=_COLOR.get(key),
-                        label=key)
+    n = len(runs)
+    fig, axs = plt.subplots(3, n, figsize=(4.2 * n + 1.0, 7), sharex=True, squeeze=False)
     t0 = next(iter(runs.values())).t_scored
-    for i, ax in enumerate(AXES):
-        axs[i].set_ylim(*_scored_range(list(runs.values()), i))
-        if t0 > 0:  # the lead-in: not scored, its transient may leave the range
-            axs[i].axvspan(0.0, t0, color="0.92", zorder=0,
-                           label="lead-in (not scored)" if i == 0 else None)
-        axs[i].set_ylabel("error " + _LABEL[ax])
-        axs[i].grid(alpha=0.3)
-    axs[0].legend(fontsize=8, ncol=4, loc="lower right", bbox_to_anchor=(1.0, 1.0),
-                  frameon=False)  # above the panel, clear of the traces
-    axs[0].set_title(f"{name}: measured-pose error (range: the scored window)", loc="left",
-                     fontsize=10)
-    axs[-1].set_xlabel("t [s]")
-    return _save(fig, path)
+    for c, (key, run) in enumerate(runs.items()):
+        scored = run.t >= run.t_scored
+        for i, ax in enumerate(AXES):
+            a = axs[i, c]
+            e = run.err_meas[:, i] * DISPLAY_SCALE
+            a.plot(run.t, e, lw=0.6, color=_COLOR.get(key))
+            a.set_ylim(*_scored_range([run], i))
+            if t0 > 0:  # the lead-in: not scored, its transient may leave the range
+                a.axvspan(0.0, t0, color="0.92", zorder=0,
+                          label="lead-in (not scored)" if i == 0 and c == 0 else None)
+            rms = float(np.sqrt(np.nanmean(e[scored] ** 2))) if scored.any() else float("nan")
+            a.set_title(f"{key}, {_NAME[ax]}: RMSE {rms:.3g}", fontsize=9)
+            if c == 0:
+                a.set_ylabel("error " + _LABEL[ax])
+            a.tick_params(labelsize=7)
+            a.grid(alpha=0.3)
+        axs[-1, c].set_xlabel("t [s]")
+    if t0 > 0:
+        axs[0, 0].legend(fontsize=7, loc="lower left", bbox_to_anchor=(0.0, 1.12),
+                         frameon=False)
+    fig.suptitle(f"{name}: measured-pose error per controller (each panel on its own scale: "
+                 "the scored window's)", fontsize=10)
+    fig.subplots_adjust(left=0.07, right=0.99, bottom=0.08, top=0.86, wspace=0.3, hspace=0.4)
+    fig.savefig(path, dpi=_DPI)
+    _plt().close(fig)
+    return path
 
 
 def _hysteresis(out: BenchOutcome, path: Path) -> Path | None:
@@ -215,12 +230,24 @@ def _sysid(out: BenchOutcome, path: Path) -> Path | None:
         axs[1, i].semilogx(f, np.degrees(np.unwrap(np.angle(h))), ".", ms=1.5, color="0.5")
         axs[1, i].semilogx(f, np.degrees(np.angle(fit)), "-", color="tab:blue", lw=1.2)
         axs[1, i].semilogx(f, np.degrees(np.angle(hp)), "--", color="tab:red", lw=1.0)
-        axs[0, i].set_title(f"{_NAME[ax]}: f_n {s.resonance_hz[i]:.1f} Hz")
+        axs[0, i].set_title(f"{_NAME[ax]}: f_n {s.resonance_hz[i]:.1f} Hz, fit/paper gain "
+                            f"{abs(s.fit_response(i)[0]) / abs(hp[0]):.3f}", fontsize=9)
         axs[0, i].set_ylabel("|H| [" + ("µm" if i == 0 else "µrad") + " / effort unit]")
         axs[1, i].set_ylabel("phase [deg]")
         axs[1, i].set_xlabel("frequency [Hz]")
     axs[0, 0].legend(fontsize=7)
-    return _save(fig, path)
+    ratio = s.expected_gain_ratio
+    fig.text(0.5, 0.005, (f"The paper's TF (dashed) sits above the fit by the piezo's small-"
+                          f"signal gain: a {s.amplitude_v:g} V chirp sees the Bouc-Wen "
+                          f"element's slope (1 − α)/ρ = {ratio:.3f} of the large-signal gain the "
+                          "TFs are scaled to (docs/benchmark.md)." if ratio < 0.999 else
+                          "Hysteresis off: the fit and the paper's TF share the same gain.")
+             + " Effort unit: the TFs' input; one unit moves the stage statically by the "
+             "TF's DC gain (docs/env.md).", ha="center", va="bottom", fontsize=7.5, wrap=True)
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.16, top=0.92, wspace=0.38, hspace=0.32)
+    fig.savefig(path, dpi=_DPI)
+    _plt().close(fig)
+    return path
 
 
 def write_figures(out: BenchOutcome, out_dir: str | Path) -> list[Path]:

@@ -204,8 +204,12 @@ def _batch_len(x: object, single: type | None) -> int | None:
 
 def _check_reference(reference: Reference) -> None:
     if not isinstance(reference, Reference):
+        hint = ""
+        if isinstance(reference, np.ndarray) or isinstance(reference, (list, tuple)):
+            hint = ("; an array of poses (n, 3) [m, rad, rad] becomes one with "
+                    "ztt_env.references.from_array(pos, dt=...)")
         raise ValueError(f"reference must be a ztt_env.references.Reference, got "
-                         f"{type(reference).__name__}")
+                         f"{type(reference).__name__}{hint}")
 
 
 def _metrics_from_acc(a: np.ndarray, n_window: int) -> TrackingMetrics | None:
