@@ -309,7 +309,11 @@ def fit_linear_residual(base: Controller, refs: Sequence[Reference],
             f"{'the start' if names[-1] == 'nominal inverse' else 'not kept, start at 0'}")
     for it in range(iters + 1):
         phase[0] = f"step {it + 1}/{iters + 1}"
-        trial = gauss_newton_step(runs.errors, theta, delta, idx, errs, weight,
+        def line_search(thetas: list[np.ndarray], it: int = it) -> list[list[np.ndarray]]:
+            phase[0] = f"step {it + 1}/{iters + 1}, line search"
+            return runs.errors(thetas)
+
+        trial = gauss_newton_step(line_search, theta, delta, idx, errs, weight,
                                   curve_by_curve=runs.curve_by_curve)
         name = "linear fit" if it == 0 else f"Gauss-Newton step {it}"
         if not np.mean(trial.ratio ** 2) < np.mean(best * best):
