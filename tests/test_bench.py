@@ -153,6 +153,8 @@ def test_bench_interrupt_inside_a_reference_still_writes_figures(tmp_path: Path)
     seen: list[str] = []
 
     def log(line: str) -> None:
+        if not line.startswith("["):  # the plan line before the runs
+            return
         seen.append(line)
         if len(seen) == 4:  # after star PID, SMC, SMC-NDO and logo PID
             raise KeyboardInterrupt
@@ -192,10 +194,20 @@ def test_csv_named_like_a_paper_reference_gets_no_paper_values(tmp_path: Path) -
                               quick=True), log=lambda s: None)
 
 
+def test_bench_says_up_front_what_it_runs() -> None:
+    lines: list[str] = []
+    run_bench(BenchConfig(references=["logo"], controllers=["pid"], quick=True,
+                          experiments=("resolution",)), log=lines.append)
+    assert lines[0].startswith("ztt bench: 1 run (resolution, quick), about ")
+    assert lines[1].startswith("[ 1/1] resolution: staircase, PID")
+
+
 def test_bench_interrupt_keeps_finished_runs(tmp_path: Path) -> None:
     seen: list[str] = []
 
     def log(line: str) -> None:
+        if not line.startswith("["):  # the plan line before the runs
+            return
         seen.append(line)
         if len(seen) == 2:
             raise KeyboardInterrupt

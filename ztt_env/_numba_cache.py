@@ -27,7 +27,7 @@ from pathlib import Path
 
 from numba.core import caching
 
-__all__ = ["ZTTCacheLocator", "cache_dir", "install_cache_locator"]
+__all__ = ["ZTTCacheLocator", "cache_dir", "install_cache_locator", "has_compiled_kernels"]
 
 _PACKAGES = ("ztt_env", "baselines")
 _ROOT = Path(__file__).resolve().parent.parent
@@ -67,6 +67,14 @@ def cache_dir() -> Path:
     except (OSError, RuntimeError, KeyError):  # not writable (or no home at all)
         target = Path(tempfile.gettempdir()) / "ztt-numba" / _KEY
     return target
+
+
+def has_compiled_kernels() -> bool:
+    """Whether :func:`cache_dir` holds compiled kernels (False: the first run compiles them)."""
+    try:
+        return any(cache_dir().rglob("*.nbi"))
+    except OSError:
+        return False
 
 
 def _ours(py_file: str) -> bool:

@@ -50,6 +50,7 @@ from ztt.experiments.figures import write_figures
 from ztt.experiments.report import markdown_report
 from ztt.experiments.sysid import QUICK_SWEEP_S, SWEEP_S, SysidResult, run_sysid
 from ztt_env import StageParams, __version__
+from ztt_env._numba_cache import has_compiled_kernels
 from ztt_env.calibration import (
     CALIBRATION_NOISE_SEEDS,
     calibrated_reference,
@@ -620,6 +621,11 @@ def _hysteresis(run: _Run, cal: dict[str, Any]) -> None:
     run.step("hysteresis: open-loop piezo loop", t0)
 
 
+#: Time of ``ztt bench`` with the kernels cached, full and ``--quick`` [s of one core]:
+#: the default run took 14 s of CPU time (`/usr/bin/time`), ``--quick`` 7 s.
+FULL_WARM_S, QUICK_WARM_S = 30, 10
+
+
 def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutcome:
     """Run the benchmark; Ctrl-C returns what finished (``complete=False``).
 
@@ -665,6 +671,12 @@ def run_bench(cfg: BenchConfig, log: Callable[[str], None] = print) -> BenchOutc
         log(f"[{done:2d}/{n_tasks}] {label:34s} {time.perf_counter() - t0:6.2f} s "
             f"(total {time.perf_counter() - t_start:6.1f} s)")
 
+    log(f"ztt bench: {n_tasks} run{'' if n_tasks == 1 else 's'} ({', '.join(cfg.experiments)}"
+        f"{', quick' if cfg.quick else ''}), about "
+        f"{QUICK_WARM_S if cfg.quick else FULL_WARM_S} s of one core with the compiled "
+        "simulator cached" + ("" if has_compiled_kernels() else
+                              "; none is cached yet: compiling it first (a few minutes, once "
+                              "per machine and source version)"))
     run = _Run(cfg, ctrls, seeds, paper_results(), out, step)
     try:
         if "sysid" in cfg.experiments:
