@@ -255,3 +255,22 @@ def test_random_is_not_offered_as_a_fixed_reference() -> None:
         env.reset(options={"reference": "circle"})
     assert "random" not in _allowed(str(err.value))
     assert np.isfinite(env.reset(seed=0)[0]).all()
+
+
+def test_the_doc_command_runner_knows_every_command() -> None:
+    """`.ci/doc_commands.py` runs every README and examples/README command; its tables of
+    quick variants and skips name only commands that are still in the text, and each quick
+    variant is a command the text itself names."""
+    spec = importlib.util.spec_from_file_location("doc_commands",
+                                                  ROOT / ".ci" / "doc_commands.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    text = "\n".join(p.read_text() for p in mod.DOCS)
+    found = [c for p in mod.DOCS for c in mod.commands(p.read_text())]
+    keys = {mod._key(k, c) for k, c in found}
+    assert {k for k, _ in found} == {"bash", "python"}
+    for table in (mod.QUICK, mod.SKIP, mod.BUDGET_S):
+        assert set(table) <= keys, set(table) - keys
+    for quick in mod.QUICK.values():
+        assert f"`{quick}`" in text, quick  # the text gives the quick variant
+    assert "source .venv/bin/activate" in keys  # the quick start says how to run the tools
