@@ -29,7 +29,7 @@ FENCE = re.compile(r"^```(\w*)[^\n]*\n(.*?)^```[ \t]*$", re.M | re.S)
 
 #: command as written -> the quick variant the text names (the full run is the user's)
 QUICK = {
-    "ztt bench": "ztt bench --quick",
+    "ztt bench": "ztt bench --quick",  # make bench above ran it in full
     "ztt tune smc_ndo --n-trials 200 --out results/tune":
         "ztt tune smc_ndo --n-trials 20 --out results/tune",
     "ztt train --out results/agent": "ztt train --out results/agent --quick",
@@ -46,7 +46,7 @@ SKIP = {
 #: the time the text gives a command or block (by its first line) [s], printed beside
 BUDGET_S = {
     "make bench": 300.0,  # "a few minutes" on a fresh machine, "about 30 s" later
-    "import gymnasium as gym": 90.0,  # "about 1.5 min of one core"
+    "import gymnasium as gym": 120.0,  # "about 2 min on two cores"
     "python examples/baseline_on_reference.py --quick --out results/examples": 10.0,
 }
 
