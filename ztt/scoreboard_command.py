@@ -238,7 +238,8 @@ def add_parsers(sub: Any) -> None:
                         "file); repeat for several")
     p.add_argument("--agent", action="append", default=None, metavar="DIR|default",
                    help="a residual agent (a `ztt train` directory, or 'default': the shipped "
-                        "one; an SB3 agent needs the rl extra); repeat for several")
+                        "one; an SB3 agent needs the rl extra, a linear one does not); "
+                        "repeat for several")
     p.add_argument("--name", action="append", default=None, metavar="NAME",
                    help="the row name of each --agent, in order (default: the agent's "
                         "directory name; the shipped agent: its own, e.g. smc_ndo+linear)")
