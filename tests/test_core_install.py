@@ -101,6 +101,9 @@ CASES = {
     "`--agent DIR` with a linear agent (`ztt bench`, `scoreboard`, `eval`)":
         (lambda tmp, out: _quick_scoreboard(out, "--entries", "agent", "--agent", "default"),
          "scoreboard.json"),
+    "`ztt identify`, `ztt simulate`, `ztt plan`":
+        (lambda tmp, out: ["plan", "--reference", "spiral", "--speed", "50", "--no-figures",
+                           "--out", str(out)], "plan.json"),
     "`ztt tune`": (lambda tmp, out: ["tune", "smc_ndo", "--n-trials", "1", "--out", str(out)],
                  None),
     "`ztt train --algo sac|td3|ppo`":

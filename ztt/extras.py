@@ -37,6 +37,8 @@ NEEDS: tuple[tuple[str, str | None, str], ...] = (
      "the linear residual law is fitted in the compiled loop"),
     ("`--agent DIR` with a linear agent (`ztt bench`, `scoreboard`, `eval`)", None,
      "a linear agent (`linear.json`, the shipped default) runs in the compiled loop"),
+    ("`ztt identify`, `ztt simulate`, `ztt plan`", None,
+     "the simulator, the twin's fit and the ILC run on the core install"),
     ("`ztt tune`", "tune", "Optuna runs the study"),
     ("`ztt train --algo sac|td3|ppo`", "rl", "stable-baselines3 and torch train the learner"),
     ("`--agent DIR` with an SB3 agent (`ztt bench`, `scoreboard`, `eval`)", "rl",
