@@ -34,14 +34,11 @@ QUICK = {
         "ztt tune smc_ndo --n-trials 20 --out results/tune",
     "ztt train --out results/agent": "ztt train --out results/agent --quick",
     "ztt scoreboard": "ztt scoreboard --quick",
+    "ztt identify --design experiment.csv": "ztt identify --design experiment.csv --duration 15",
 }
 #: command (or a block's first line) -> why it does not run here
 SKIP = {
     "make test": ".ci/run runs it first",
-    "createdb ztt": "needs a PostgreSQL server (the block's own text says so)",
-    "ztt tune smc_ndo --n-trials 2000 --storage postgresql://ztt:PASSWORD@dbhost:5432/ztt "
-    "--study-name smc-ndo-2000 --workers 2 --out results/tune-$(hostname)":
-        "needs a PostgreSQL server on dbhost",
 }
 #: the time the text gives a command or block (by its first line) [s], printed beside
 BUDGET_S = {
