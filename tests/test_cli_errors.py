@@ -42,7 +42,7 @@ CASES = [
     (["tune", "smc_ndo", "--sampler", "annealing"],
      "--sampler: 'annealing' is not allowed; allowed: tpe, gp, cmaes, random"),
     (["tune", "smc_ndo", "--pruner", "x"],
-     "--pruner: 'x' is not allowed; allowed: none, wilcoxon, median"),
+     "--pruner: 'x' is not allowed; allowed: bound, none, wilcoxon, median"),
     (["tune", "lqr"], "CONTROLLER: 'lqr' is not allowed; allowed: pid, smc, smc_ndo"),
     (["train", "--seed", "-1"],
      "--seed: -1 is not allowed; allowed: an integer in [0, 4294967295]"),

@@ -18,7 +18,7 @@ optuna = pytest.importorskip("optuna")
 from baselines import SMCNDOGains, make_controller, simulate  # noqa: E402
 from baselines.evaluate import aggregate, evaluate, paper_baseline, relative_scores  # noqa: E402
 from baselines.gains_file import read_gains_file  # noqa: E402
-from tuning.objective import Band, Objective, reference_set  # noqa: E402
+from tuning.objective import Band, Objective, Stopped, reference_set  # noqa: E402
 from tuning.space import default_space, parse_bounds  # noqa: E402
 from tuning.storage import open_storage  # noqa: E402
 from tuning.study import (  # noqa: E402
@@ -236,6 +236,110 @@ def test_band_limit_keeps_the_choice_nowhere_worse_than_the_paper(tmp_path):
         choose(dataclasses.replace(cfg, band_limit=1e-3), study, val)
     with pytest.raises(ValueError, match="band_limit"):
         _cfg(band_limit=0.0)
+
+
+def _random_params(space, n: int, seed: int) -> list[dict]:
+    rng = np.random.default_rng(seed)
+    return [{k: float(np.exp(rng.uniform(np.log(d.low), np.log(d.high)))) for k, d in
+             space.distributions().items()} for _ in range(n)]
+
+
+def test_bounded_scores_equal_the_full_scores_and_stops_only_what_cannot_win():
+    """Stage by stage, a gain set that runs every stage gets the unstaged outcome bit for
+    bit (runs are independent); a stopped one's lower bound is below its full score, and
+    it is stopped only if its full score is above the threshold (the bound's theory)."""
+    rs = reference_set("train", 6, 2, 0, duration=0.2, lead_in=0.05, dwell=0.05)
+    sp = default_space("smc_ndo")
+    obj = Objective(sp, rs)
+    params = _random_params(sp, 7, 1) + [sp.params_from_gains(sp.paper_gains())]
+    full = obj(params)
+    for a, b in zip(full, obj.bounded(params, None), strict=True):
+        assert (a.score, a.constraints, a.effort, a.reason) == (b.score, b.constraints,
+                                                                b.effort, b.reason)
+        assert np.array_equal(a.per_plant, b.per_plant)
+        assert np.array_equal(a.band_axis, b.band_axis, equal_nan=True)
+    thr = float(np.median([o.score for o in full]))
+    staged = obj.bounded(params, thr, stop_infeasible=True)
+    stopped = [(o, s) for o, s in zip(full, staged, strict=True) if isinstance(s, Stopped)]
+    assert stopped and len(stopped) < len(params)
+    for o, s in stopped:
+        assert s.lower_bound <= o.score and s.runs < 12
+        assert (s.why == "bound" and o.score > thr) or (s.why == "infeasible"
+                                                        and not o.feasible)
+    for o, s in zip(full, staged, strict=True):
+        if not isinstance(s, Stopped):
+            assert s.score == o.score
+    po = obj.paper_outcome()  # from the baseline's own runs: what scoring them gives
+    assert po.score == full[-1].score == 1.0 and np.array_equal(po.per_plant,
+                                                               full[-1].per_plant)
+
+
+def test_bound_pruning_keeps_the_trials_and_the_choice(tmp_path):
+    """The same TPE study with ``--pruner bound`` and ``none``: every trial's parameters
+    and the chosen trial are the same (the pruner's claim), and some trials stopped."""
+    import dataclasses
+
+    cfg = _cfg(n_trials=72, n_references=6, top_k=3, batch=4, band_limit=None)
+    runs = {}
+    for pruner in ("bound", "none"):
+        c = dataclasses.replace(cfg, pruner=pruner)
+        h = open_storage(None, tmp_path / pruner)
+        st = run_worker(c, h, "s", objective=_tiny_objective(c))
+        study = optuna.load_study(study_name="s", storage=h.storage)
+        runs[pruner] = (st, study, choose(c, study, _tiny_set("validation", n_refs=6)))
+    (sb, bound, cb), (sn, none, cn) = runs["bound"], runs["none"]
+    assert sb.pruned > 0 and sn.pruned == 0
+    assert [t.params for t in bound.get_trials()] == [t.params for t in none.get_trials()]
+    assert (cb.trial_number, cb.validation_score) == (cn.trial_number, cn.validation_score)
+    states = {t.number: t.state for t in none.get_trials()}
+    ranked = sorted((t.value, t.number) for t in none.get_trials()
+                    if t.state == optuna.trial.TrialState.COMPLETE and t.constraints
+                    and all(v <= 0 for v in t.constraints.values()))
+    best25 = {n for _, n in ranked[:25]}
+    for t in bound.get_trials(states=(optuna.trial.TrialState.PRUNED,)):
+        assert t.number not in best25 and states[t.number].is_finished()
+        e = t.user_attrs["eval"]
+        assert e["lower_bound"] > e["threshold"] or e["stopped"] == "infeasible"
+
+
+def test_staged_choice_is_the_full_choice(tmp_path):
+    """choose() stops candidates early; a full re-scoring of every candidate (numpy on
+    the plain objective) picks the same trial with the same score."""
+    cfg = _cfg(n_trials=30, n_references=6, top_k=20, pruner="none")
+    h = open_storage(None, tmp_path)
+    run_worker(cfg, h, "s", objective=_tiny_objective(cfg))
+    study = optuna.load_study(study_name="s", storage=h.storage)
+    val = _tiny_set("validation", n_refs=6, n_plants=3)
+    for limit in (None, 1.0, 2.0):
+        import dataclasses
+
+        c = dataclasses.replace(cfg, band_limit=limit)
+        got = choose(c, study, val)
+        cands = sorted((t for t in study.get_trials()
+                        if t.state == optuna.trial.TrialState.COMPLETE
+                        and all(v <= 0 for v in t.constraints.values())),
+                       key=lambda t: t.value)[:c.top_k]
+        outs = Objective(c.space(), val)([t.params for t in cands])
+        ok = [(o.score, k) for k, o in enumerate(outs) if o.feasible and (
+            limit is None or np.nanmax(o.band_axis) <= limit)]
+        if not any(t.user_attrs.get("paper") for t in cands):
+            ok.append((1.0, len(cands)))
+            cands.append(study.get_trials()[0])
+        score, k = min(ok)
+        assert (got.trial_number, got.validation_score) == (cands[k].number, score)
+        for row in got.candidates:  # a stopped candidate's bound is below its full score
+            if row.get("stopped"):
+                full = outs[[t.number for t in cands].index(row["number"])]
+                assert row["validation_lower_bound"] <= full.score
+
+
+def test_pruner_defaults_and_refusals():
+    assert TuneConfig().pruner == "bound" and TuneConfig(sampler="random").pruner == "bound"
+    assert TuneConfig(sampler="cmaes").pruner == "none"
+    assert TuneConfig(sampler="gp").pruner == "none"
+    assert TuneConfig(multi_objective="effort", sampler="nsga2").pruner == "none"
+    with pytest.raises(ValueError, match="'bound' would hide stopped trials from the cmaes"):
+        TuneConfig(sampler="cmaes", pruner="bound")
 
 
 def test_study_with_other_options_is_refused(tmp_path):
@@ -547,6 +651,8 @@ def test_tune_config_checks_every_option(kw, match):
      "--seed: 4294967296 is not allowed; allowed: an integer in [0, 4294967295]"),
     (["--workers", "0"], "--workers: 0 is not allowed; allowed: an integer >= 1"),
     (["--plants", "0"], "--plants: 0 is not allowed; allowed: an integer >= 1"),
+    (["--sampler", "cmaes", "--pruner", "bound"],
+     "--pruner: 'bound' would hide stopped trials from the cmaes sampler"),
 ])
 def test_bad_option_leaves_no_study(tmp_path, capsys, argv, match):
     """A bad option is refused before the study exists: a corrected rerun is not blocked."""

@@ -14,7 +14,7 @@ the reason, and the study records it as such (never as a plain score).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -22,6 +22,7 @@ import numpy as np
 
 from baselines import make_controller
 from baselines.evaluate import Evaluation, Evaluator, aggregate, paper_baseline
+from tuning.pool import PlantPool, plant_shares
 from tuning.space import SearchSpace
 from ztt_env.params import StageParams
 from ztt_env.protocol import (
@@ -35,7 +36,7 @@ from ztt_env.references import Reference
 from ztt_env.validation import check_int, check_number
 
 __all__ = ["Band", "BANDS", "ReferenceSet", "reference_set", "validation_plant_seed",
-           "Outcome", "Objective",
+           "Outcome", "Stopped", "Objective", "BOUND_MARGIN",
            "DEFAULT_DURATION", "DEFAULT_LEAD_IN", "DEFAULT_DWELL", "DIVERGED_RATIO"]
 
 #: Path proper of each training/validation curve [s].
@@ -51,9 +52,23 @@ DEFAULT_DWELL = 0.1
 #: run that stayed in the guard (the trial is infeasible in any case).
 DIVERGED_RATIO = 1e3
 
+#: Relative margin of every bound test: a lower bound must exceed its threshold by
+#: more than this to stop a gain set. Far above the rounding of a mean of a few
+#: thousand ratios (about 1e-13), so a bound computed in another order of summation
+#: than the score never stops a gain set whose score equals the threshold.
+BOUND_MARGIN = 1e-9
+
 #: Speed bands of the training and validation curves (:data:`ztt_env.protocol.SPEED_BANDS`;
 #: docs/tuning.md gives the reasoning from the test shapes' definitions).
 BANDS: tuple[Band, ...] = SPEED_BANDS
+
+#: Order of the bands in :meth:`Objective.stages` (any order is exact): first
+#: fast50, where the gain sets of a study are furthest from the paper's and where
+#: the band limit excludes most candidates on validation, then the other bands by
+#: their typical ratio to the paper's, largest first, so that the lower bound of a
+#: poor gain set's score rises fastest (docs/reports/tuning.md).
+STAGE_BAND_ORDER: tuple[str, ...] = ("fast50", "very_slow", "slow", "fast20", "medium",
+                                     "fast")
 
 
 @dataclass(frozen=True)
@@ -191,6 +206,41 @@ class Outcome:
     band_axis: np.ndarray | None = None
 
 
+@dataclass(frozen=True)
+class Stopped:
+    """A gain set whose evaluation stopped early: it provably cannot reach a threshold.
+
+    Every run's ratio to the paper's RMSE is >= 0, so the score of the runs
+    evaluated so far, with the other runs counted as 0, is a lower bound of
+    the full score (the mean and the CVaR both grow with every run's ratio).
+
+    Attributes
+    ----------
+    lower_bound : float
+        That lower bound of the score.
+    stages : int
+        Stages evaluated (of :meth:`Objective.stages`).
+    runs : int
+        (Curve, plant) runs evaluated.
+    constraints : list of float
+        ``[diverged runs, saturated samples, probe-out samples]`` on those runs.
+    why : str
+        ``"bound"`` (the lower bound exceeds the threshold), ``"infeasible"``
+        (a run evaluated violates a constraint) or ``"band"`` (a band's mean
+        ratio on one axis provably exceeds the band limit).
+    band_axis_lower_bound : numpy.ndarray, shape (n_bands, 3)
+        Lower bounds of the mean ratio per band and axis (as
+        :attr:`Outcome.band_axis`), from the runs evaluated.
+    """
+
+    lower_bound: float
+    stages: int
+    runs: int
+    constraints: list[float]
+    why: str
+    band_axis_lower_bound: np.ndarray
+
+
 class Objective:
     """Score gain sets of one search space on a reference set, many at a time.
 
@@ -203,12 +253,22 @@ class Objective:
         (CVaR); default the mean.
     chattering : bool
         Also measure the chattering (records the effort; slower).
+    processes : int
+        Processes that run each batch, each on a share of the plants
+        (:class:`tuning.pool.PlantPool`; the same numbers as one process).
+        With more than one, every evaluation runs stage by stage
+        (:meth:`bounded`); not with ``chattering``.
     """
 
     def __init__(self, space: SearchSpace, refset: ReferenceSet,
-                 cvar_alpha: float | None = None, chattering: bool = False) -> None:
+                 cvar_alpha: float | None = None, chattering: bool = False,
+                 processes: int = 1) -> None:
         if cvar_alpha is not None:
             check_number("cvar_alpha", cvar_alpha, 0.0, 1.0, lo_open=True)
+        self.processes = check_int("processes", processes, lo=1)
+        if self.processes > 1 and chattering:
+            raise ValueError("processes > 1 needs chattering=False (the chattering is summed "
+                             "chunk by chunk, in an order that depends on the batch)")
         self.space = space
         self.refset = refset
         self.cvar_alpha = cvar_alpha
@@ -221,6 +281,9 @@ class Objective:
         self._all = Evaluator(refset.references, refset.plants, refset.noise_seeds,
                               chattering=chattering)
         self._one: dict[int, Evaluator] = {}
+        self._stage_eval: dict[int, Evaluator] = {}
+        self._stages: list[tuple[np.ndarray, np.ndarray]] | None = None
+        self._pool: Any = None
 
     @property
     def n_plants(self) -> int:
@@ -284,9 +347,177 @@ class Objective:
 
     def __call__(self, params_list: Sequence[Mapping[str, float]]) -> list[Outcome]:
         """Score gain sets (Optuna parameter dicts) on the whole set in one batch."""
+        if self.processes > 1:  # stage by stage, shared over the processes: the same outcomes
+            return [o for o in self.bounded(params_list, None) if isinstance(o, Outcome)]
         per_plant, ev = self.per_plant_scores(params_list)
         return self.outcomes(per_plant, ev)
+
+    def close(self) -> None:
+        """Stop the helper processes (if any); the objective stays usable in this one."""
+        if self._pool is not None:
+            self._pool.close()
+            self._pool = None
 
     def score_gains(self, gains_list: Sequence[Any]) -> list[Outcome]:
         """Score gain objects (e.g. the paper's) rather than parameter dicts."""
         return self([self.space.params_from_gains(g) for g in gains_list])
+
+    def paper_outcome(self) -> Outcome:
+        """Return the paper's gains' outcome, from the baseline's own runs (no new run).
+
+        The baseline is SMC-NDO with the paper's gains on exactly these runs and
+        noise seeds, so scoring the paper's gains would repeat it bit for bit:
+        score 1.0, every ratio 1.
+        """
+        base = self.baseline
+        ratio = np.minimum(base.rmse_true / base.rmse_true[0][None], DIVERGED_RATIO)
+        return self.outcomes(ratio.mean(axis=(1, 3)), base)[0]
+
+    def stages(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Return the blocks of the (curve, plant) grid that :meth:`bounded` runs in turn.
+
+        One block per speed band of the set, its curves on every plant, the
+        bands in :data:`STAGE_BAND_ORDER` (the bands with the largest ratios
+        first, so that a lower bound rises fastest; any order is exact).
+
+        Returns
+        -------
+        list of (curves, plants)
+            Index arrays into ``refset.references`` and ``refset.plants``;
+            together they cover every run once.
+        """
+        if self._stages is None:
+            names = self.refset.band_names()
+            band = self.refset.band_of_curve()
+            rank = {n: i for i, n in enumerate(STAGE_BAND_ORDER)}
+            order = sorted(range(len(names)), key=lambda b: (rank.get(names[b], len(rank)), b))
+            plants = np.arange(self.n_plants)
+            self._stages = [(np.flatnonzero(band == b), plants) for b in order
+                            if np.any(band == b)]
+        return self._stages
+
+    def _stage_evaluator(self, k: int) -> Evaluator:
+        """Return the evaluator of stage ``k``'s curves on this process's share of plants."""
+        if k not in self._stage_eval:
+            curves, plants = self.stages()[k]
+            mine = plant_shares(plants, self.processes)[0]
+            rs = self.refset
+            self._stage_eval[k] = Evaluator([rs.references[i] for i in curves],
+                                            [rs.plants[j] for j in mine],
+                                            rs.noise_seeds[np.ix_(curves, mine)],
+                                            chattering=self.chattering)
+        return self._stage_eval[k]
+
+    def _run_stage(self, k: int, ctrls: list[Any],
+                   params: list[Mapping[str, float]]) -> tuple[np.ndarray, ...]:
+        """Run stage ``k`` for these gain sets, sharing its plants over the processes.
+
+        Returns ``(rmse_true, rmse_measured, effort_rms, saturated, probe-out,
+        diverged)``, shape (n_gains, n_curves, n_plants[, 3]).
+        """
+        if self.processes == 1:
+            ev = self._stage_evaluator(k)(ctrls)
+            return (ev.rmse_true, ev.rmse_measured, ev.effort_rms, ev.saturation_count,
+                    ev.probe_out_count, ev.diverged)
+        if self._pool is None:
+            self._pool = PlantPool(self.space, self.refset, self.stages(), self.processes)
+        self._pool.submit(k, params)  # the other shares run while this one does
+        ev = self._stage_evaluator(k)(ctrls)
+        parts = [(ev.rmse_true, ev.rmse_measured, ev.effort_rms, ev.saturation_count,
+                  ev.probe_out_count, ev.diverged), *self._pool.results()]
+        return tuple(np.concatenate([p[m] for p in parts], axis=2) for m in range(6))
+
+    def bounded(self, params_list: Sequence[Mapping[str, float]], threshold: float | None,
+                *, stop_infeasible: bool = False, band_limit: float | None = None,
+                between: Callable[[list[int]], None] | None = None) -> list[Outcome | Stopped]:
+        """Score gain sets stage by stage, stopping those that provably cannot win.
+
+        After each stage but the last, a gain set stops if the lower bound of
+        its score (:class:`Stopped`) exceeds ``threshold`` by more than
+        :data:`BOUND_MARGIN`; with ``stop_infeasible``, if a run evaluated
+        violates a constraint (the full set would be infeasible); with
+        ``band_limit``, if the lower bound of its mean ratio on one band and
+        axis exceeds the limit. A gain set that runs every stage gets exactly
+        the :class:`Outcome` that :meth:`__call__` gives it: every run is
+        independent of the others in its batch.
+
+        Parameters
+        ----------
+        params_list : sequence of dict
+        threshold : float or None
+            No bound test if None.
+        stop_infeasible : bool
+        band_limit : float or None
+        between : callable, optional
+            Called with the indices of the gain sets still running between two
+            stages (a heartbeat: each stage is one compiled call).
+
+        Returns
+        -------
+        list of Outcome or Stopped
+            One per gain set, in order.
+        """
+        if self.chattering:
+            raise ValueError("bounded evaluation needs chattering=False (the chattering is "
+                             "summed chunk by chunk, in an order that depends on the batch)")
+        n = len(params_list)
+        rs = self.refset
+        nr, npl = len(rs.references), len(rs.plants)
+        rt = np.zeros((n, nr, npl, 3))
+        rm = np.zeros_like(rt)
+        ef = np.zeros_like(rt)
+        sat = np.zeros((n, nr, npl), dtype=np.int64)
+        probe = np.zeros_like(sat)
+        div = np.zeros((n, nr, npl), dtype=bool)
+        done = np.zeros((nr, npl), dtype=bool)
+        ctrls = self.controllers(params_list)
+        base = self.baseline.rmse_true[0]
+        band = rs.band_of_curve()
+        n_band = np.bincount(band, minlength=len(rs.band_names()))
+        alive = list(range(n))
+        out: list[Outcome | Stopped | None] = [None] * n
+        stages = self.stages()
+        for k, (curves, plants) in enumerate(stages):
+            arrs = self._run_stage(k, [ctrls[i] for i in alive],
+                                   [params_list[i] for i in alive])
+            ix = np.ix_(alive, curves, plants)
+            rt[ix], rm[ix], ef[ix], sat[ix], probe[ix], div[ix] = arrs
+            done[np.ix_(curves, plants)] = True
+            if k == len(stages) - 1:
+                break
+            a = np.asarray(alive)
+            ratio = np.minimum(rt[a] / base[None], DIVERGED_RATIO)  # 0 where not yet run
+            lb = aggregate(ratio.mean(axis=(1, 3)), self.cvar_alpha)
+            bad = div[a] | (sat[a] > 0) | (probe[a] > 0)
+            band_lb = np.full((len(a), len(n_band), 3), np.nan)  # NaN: a band with no curve
+            for b in range(len(n_band)):
+                if n_band[b]:
+                    band_lb[:, b] = ratio[:, band == b].sum(axis=(1, 2)) / (n_band[b] * npl)
+            still = []
+            for m, i in enumerate(alive):
+                why = None
+                if threshold is not None and lb[m] > threshold * (1.0 + BOUND_MARGIN):
+                    why = "bound"
+                elif stop_infeasible and bad[m].any():
+                    why = "infeasible"
+                elif band_limit is not None and np.nanmax(band_lb[m]) > band_limit * (
+                        1.0 + BOUND_MARGIN):
+                    why = "band"
+                if why is None:
+                    still.append(i)
+                    continue
+                cons = [float(np.count_nonzero(div[i])), float(sat[i].sum()),
+                        float(probe[i].sum())]
+                out[i] = Stopped(float(lb[m]), k + 1, int(done.sum()), cons, why, band_lb[m])
+            alive = still
+            if not alive:
+                break
+            if between is not None:
+                between(list(alive))
+        if alive:
+            a = np.asarray(alive)
+            ev = Evaluation(rt[a], rm[a], ef[a], None, sat[a], probe[a], div[a])
+            per_plant = np.minimum(ev.rmse_true / base[None], DIVERGED_RATIO).mean(axis=(1, 3))
+            for i, o in zip(alive, self.outcomes(per_plant, ev), strict=True):
+                out[i] = o
+        return [o for o in out if o is not None]

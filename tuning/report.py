@@ -48,6 +48,10 @@ def summary_table(meta: dict[str, Any]) -> str:
         f"{s['best_train_validation']:.4f} |",
         f"| **chosen on validation (#{meta['chosen_trial']})** | {s['chosen_train']:.4f} | "
         f"**{s['chosen_validation']:.4f}** |", "",
+        *(["**The chosen trial is the paper's own gains**: no tuned candidate was feasible on "
+           "every validation run and within the band limit.", ""]
+          if any(c["paper"] and c["number"] == meta["chosen_trial"]
+                 for c in meta["candidates"]) else []),
         "| gain | " + " | ".join(f"paper {a}" for a in AXES) + " | "
         + " | ".join(f"tuned {a}" for a in AXES) + " |",
         "|---|" + "---:|" * 6,
@@ -66,6 +70,11 @@ def summary_table(meta: dict[str, Any]) -> str:
               "|---:|---:|---:|---|---|"]
     for c in meta["candidates"]:
         tag = " (paper)" if c["paper"] else ""
+        if c.get("stopped"):  # provably not the choice: re-scoring stopped early
+            lines.append(f"| {c['number']}{tag} | {c['train_score']:.4f} | "
+                         f"≥ {c['validation_lower_bound']:.4f} | "
+                         f"{c['validation_reason']} | |")
+            continue
         worst = c.get("worst_band_axis")
         where = ("" if worst is None else f"{worst:.3f} ({c['worst_band_axis_at']})"
                  + ("" if c.get("within_band_limit", True) else ", above the limit"))
@@ -109,13 +118,16 @@ def _trials_csv(study: Any, path: Path) -> None:
 HISTORY_TOP_QUANTILE = 0.9
 
 
-def _history(study: Any, plt: Any) -> Any:
+def _history(study: Any, plt: Any, chosen: int | None = None,
+             paper_chosen: bool = False) -> Any:
     """Draw the optimisation history on a log scale set by the feasible trials.
 
-    Feasible complete trials are dots, the best so far a line; infeasible
-    trials (scored ~1000, a diverged run) and feasible ones above the
-    :data:`HISTORY_TOP_QUANTILE` of the feasible scores are marked at the top
-    edge, so that they do not set the range and the best value is visible.
+    Feasible complete trials are dots, the best so far a line, the trial
+    chosen on validation a ringed star; infeasible trials (scored ~1000, a
+    diverged run), trials stopped early by the pruner (no score) and feasible
+    ones above the :data:`HISTORY_TOP_QUANTILE` of the feasible scores are
+    marked at the top edge, so that they do not set the range and the best
+    value is visible.
     """
     from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter  # as in _figures
     from optuna.trial import TrialState  # the tune extra, as in _figures
@@ -139,6 +151,13 @@ def _history(study: Any, plt: Any) -> Any:
         best.append(runs)
     ax.step([n[i] for i in order], best, where="post", color="tab:red", lw=1.2,
             label=f"best so far ({min(v):.4g}, trial {n[v.index(min(v))]})")
+    if chosen is not None and chosen in n:
+        y = v[n.index(chosen)]
+        ax.scatter([chosen], [y], marker="*", s=220, color="gold", edgecolors="black",
+                   linewidths=0.8, zorder=5,
+                   label=f"chosen on validation (trial {chosen}"
+                         + (", the paper's gains)" if paper_chosen else ")"))
+    pruned = [t.number for t in study.get_trials(deepcopy=False, states=(TrialState.PRUNED,))]
     off = [t.number for t in done if not is_feasible(t)]
     above = [x for x, y in zip(n, v, strict=True) if y > hi]
     edge = ax.get_xaxis_transform()  # x in data, y in axes units: the top edge
@@ -148,6 +167,10 @@ def _history(study: Any, plt: Any) -> Any:
     if above:
         ax.scatter(above, [0.985] * len(above), marker="^", s=14, color="tab:blue",
                    transform=edge, clip_on=False, label=f"above the scale ({len(above)})")
+    if pruned:
+        ax.scatter(pruned, [0.96] * len(pruned), marker="|", s=14, color="tab:orange",
+                   transform=edge, clip_on=False,
+                   label=f"stopped early ({len(pruned)}, provably not among the best)")
     ax.set_yscale("log")
     ax.set_ylim(lo / 1.5, hi)
     ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
@@ -164,7 +187,8 @@ def _history(study: Any, plt: Any) -> Any:
     return ax
 
 
-def _figures(study: Any, out: Path, multi: bool) -> list[Path]:
+def _figures(study: Any, out: Path, multi: bool, chosen: int | None = None,
+             paper_chosen: bool = False) -> list[Path]:
     # matplotlib (slow to import) and optuna (the tune extra) load only when figures are drawn
     import matplotlib
 
@@ -179,9 +203,9 @@ def _figures(study: Any, out: Path, multi: bool) -> list[Path]:
     if multi:
         plots.append(("pareto_front.png", lambda: ovm.plot_pareto_front(
             study, target_names=["score", "second objective"])))
-        plots.append(("history.png", lambda: _history(study, plt)))
+        plots.append(("history.png", lambda: _history(study, plt, chosen, paper_chosen)))
     else:
-        plots.append(("history.png", lambda: _history(study, plt)))
+        plots.append(("history.png", lambda: _history(study, plt, chosen, paper_chosen)))
         plots.append(("importances.png", lambda: ovm.plot_param_importances(study)))
     for name, fn in plots:
         try:
@@ -226,5 +250,7 @@ def write_study_outputs(out_dir: str | Path, study: Any, meta: dict[str, Any],
         write_json_atomic(out / "pareto.json", meta["pareto"])
         files.append(out / "pareto.json")
     if figures:
-        files += _figures(study, out, bool(meta.get("multi_objective")))
+        chosen = meta.get("chosen_trial")
+        paper = any(c["paper"] and c["number"] == chosen for c in meta.get("candidates", []))
+        files += _figures(study, out, bool(meta.get("multi_objective")), chosen, paper)
     return files

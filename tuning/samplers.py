@@ -17,15 +17,26 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-__all__ = ["SAMPLERS", "MULTI_OBJECTIVE_SAMPLERS", "PRUNERS", "make_sampler", "make_pruner",
+__all__ = ["SAMPLERS", "MULTI_OBJECTIVE_SAMPLERS", "PRUNERS", "BOUND_SAMPLERS", "TPE_MAX_BELOW",
+           "default_pruner", "make_sampler", "make_pruner",
            "supports_constraints", "is_feasible", "CONSTRAINT_NAME", "VIOLATIONS"]
 
 #: Single-objective sampler names.
 SAMPLERS: tuple[str, ...] = ("tpe", "gp", "cmaes", "random")
 #: Multi-objective sampler names.
 MULTI_OBJECTIVE_SAMPLERS: tuple[str, ...] = ("nsga2", "gp", "tpe", "random")
-#: Pruner names (``none``: no pruning).
-PRUNERS: tuple[str, ...] = ("none", "wilcoxon", "median")
+#: Pruner names: ``bound`` (exact: stops a trial whose score provably cannot reach the
+#: study's best ones, :func:`tuning.study.run_worker`), ``none``, and Optuna's
+#: ``wilcoxon`` and ``median`` over plants.
+PRUNERS: tuple[str, ...] = ("bound", "none", "wilcoxon", "median")
+#: Samplers whose proposals ``bound`` pruning leaves unchanged: TPE splits the trials
+#: into its best ones and the rest, and a stopped trial is never among its best
+#: (random sampling reads no score at all). GP and CMA-ES learn only from complete
+#: trials, so stopping one would hide what it showed them.
+BOUND_SAMPLERS: tuple[str, ...] = ("tpe", "random")
+#: TPE's largest number of "below" (best) trials: Optuna's default gamma,
+#: ``min(ceil(0.1 n), 25)`` (tests/test_optuna_contract.py checks it).
+TPE_MAX_BELOW = 25
 #: The constraint of a trial: diverged runs + saturated samples + probe-out samples
 #: (feasible iff 0); the three counts are kept apart in the trial's user attributes.
 CONSTRAINT_NAME = "violations"
@@ -90,8 +101,16 @@ def make_sampler(name: str, seed: int, *, multi_objective: bool = False,
     return optuna.samplers.RandomSampler(seed=s)
 
 
+def default_pruner(sampler: str, multi_objective: bool) -> str:
+    """Return the pruner a study uses unless told: ``bound`` where it is exact, else ``none``."""
+    return "bound" if sampler in BOUND_SAMPLERS and not multi_objective else "none"
+
+
 def make_pruner(name: str, n_startup_steps: int = 2) -> Any:
-    """Build a pruner by name: ``wilcoxon`` (over plants), ``median`` or ``none``.
+    """Build Optuna's pruner by name: ``wilcoxon`` (over plants), ``median``, else none.
+
+    ``bound`` and ``none`` get Optuna's ``NopPruner``: the bound is applied by
+    the worker itself (it needs the study's best scores, not one trial's).
 
     Raises
     ------

@@ -120,6 +120,16 @@ class StorageHandle:
         """Whether this storage fails trials whose worker stops beating (RDB storages)."""
         return self._rdb is not None
 
+    def trial_ids(self, study: Any, numbers: Sequence[int]) -> list[int]:
+        """Storage ids of the trials ``numbers`` of ``study`` (Optuna's public storage API).
+
+        The heartbeat and the reaping of lost trials address a trial by its
+        storage id; ``BaseStorage`` maps a study's name and a trial's number to it.
+        """
+        sid = self.storage.get_study_id_from_name(study.study_name)
+        return [self.storage.get_trial_id_from_study_id_trial_number(sid, int(n))
+                for n in numbers]
+
     def beat(self, trial_ids: Sequence[int]) -> None:
         """Record one heartbeat of each of ``trial_ids`` now (no-op without heartbeat).
 
@@ -165,13 +175,13 @@ class StorageHandle:
         under that lock, so a RUNNING trial with no owner then is one whose worker died
         in between (it would otherwise count as running forever).
         """
-        reap_unowned_trials(study)
+        reap_unowned_trials(study, self.storage)
         if self._rdb is not None:
             import optuna
 
             optuna.storages.fail_stale_trials(study)
         else:
-            reap_dead_trials(study)
+            reap_dead_trials(study, self.storage)
 
 
 def _pid_alive(pid: int) -> bool:
@@ -184,34 +194,48 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def _fail_lost(study: Any, trial: Any, why: str) -> bool:
+def _fail_lost(study: Any, storage: Any, number: int, why: str) -> bool:
+    """Fail trial ``number`` of ``study`` as lost (not counted); False if it had finished.
+
+    Another process's trial is reached through the storage (Optuna's public
+    ``BaseStorage`` methods), by the id the storage gives its number.
+    """
     import optuna
 
+    sid = storage.get_study_id_from_name(study.study_name)
+    tid = storage.get_trial_id_from_study_id_trial_number(sid, int(number))
     with contextlib.suppress(optuna.exceptions.UpdateFinishedTrialError):
-        study._storage.set_trial_user_attr(trial._trial_id, REASON_ATTR,
-                                           {"infeasible": False, "why": why})
-        study._storage.set_trial_state_values(trial._trial_id,
-                                              state=optuna.trial.TrialState.FAIL)
+        storage.set_trial_user_attr(tid, REASON_ATTR, {"infeasible": False, "why": why})
+        storage.set_trial_state_values(tid, state=optuna.trial.TrialState.FAIL)
         return True
     return False
 
 
-def reap_unowned_trials(study: Any) -> list[int]:
+def reap_unowned_trials(study: Any, storage: Any) -> list[int]:
     """Fail the RUNNING trials that have no owner; return their numbers.
 
     Only safe under the storage lock (see :meth:`StorageHandle.fail_stale`).
+
+    Parameters
+    ----------
+    study : optuna.Study
+    storage : optuna storage
+        The study's storage (``StorageHandle.storage``).
     """
     import optuna
 
     return [t.number for t in study.get_trials(deepcopy=False,
                                                states=(optuna.trial.TrialState.RUNNING,))
             if not isinstance(t.user_attrs.get(WORKER_ATTR), dict)
-            and _fail_lost(study, t, "its worker exited between asking the trial and "
-                                     "recording itself as the owner")]
+            and _fail_lost(study, storage, t.number, "its worker exited between asking the "
+                                                     "trial and recording itself as the owner")]
 
 
-def reap_dead_trials(study: Any) -> list[int]:
-    """Fail the RUNNING trials whose worker on this host has exited; return their numbers."""
+def reap_dead_trials(study: Any, storage: Any) -> list[int]:
+    """Fail the RUNNING trials whose worker on this host has exited; return their numbers.
+
+    Parameters are those of :func:`reap_unowned_trials`.
+    """
     import optuna
 
     host = socket.gethostname()
@@ -223,34 +247,51 @@ def reap_dead_trials(study: Any) -> list[int]:
         pid = int(w.get("pid", -1))
         if pid == os.getpid() or _pid_alive(pid):
             continue
-        if _fail_lost(study, t, f"worker pid {pid} on {host} exited"):
+        if _fail_lost(study, storage, t.number, f"worker pid {pid} on {host} exited"):
             out.append(t.number)
     return out
 
 
 def _journal_backend(path: str) -> Any:
-    """Optuna's journal file backend, appending without an ``fsync`` per record.
+    """Return a journal file backend like Optuna's, appending without an ``fsync`` per record.
 
     Every storage call (each parameter, attribute and state of a trial) is one
-    appended record, and Optuna's backend ``fsync``s each: about 4.5 ms on
-    this machine's disk, 100+ ms per trial. Without it a killed or interrupted
-    worker still loses nothing it wrote (the records are in the kernel's page
-    cache); only a crash of the machine itself can drop the last records.
+    appended record, and Optuna's ``JournalFileBackend`` ``fsync``s each
+    (milliseconds per record on a local disk, 100+ ms per trial). This backend reads with
+    Optuna's (``read_logs``) and appends the same JSON lines under the same
+    ``JournalFileOpenLock`` (so other processes using Optuna's backend on the
+    file stay in step), without the ``fsync``: a killed or interrupted worker
+    still loses nothing it wrote (the records are in the kernel's page cache);
+    only a crash of the machine itself can drop the last records. Public
+    Optuna API only (``BaseJournalBackend``, ``JournalFileBackend.read_logs``,
+    ``JournalFileOpenLock.acquire/release``).
     """
-    from optuna.storages.journal import JournalFileBackend, JournalFileOpenLock
+    from optuna.storages.journal import (
+        BaseJournalBackend,
+        JournalFileBackend,
+        JournalFileOpenLock,
+    )
 
-    class _Backend(JournalFileBackend):
+    class _Backend(BaseJournalBackend):
+        def __init__(self, file_path: str) -> None:
+            self.path = file_path
+            self.lock = JournalFileOpenLock(file_path)
+            self.reader = JournalFileBackend(file_path, lock_obj=JournalFileOpenLock(file_path))
+
+        def read_logs(self, log_number_from: int) -> Any:
+            return self.reader.read_logs(log_number_from)
+
         def append_logs(self, logs: list[dict[str, Any]]) -> None:
             text = "\n".join(json.dumps(log, separators=(",", ":")) for log in logs) + "\n"
-            self._lock.acquire()
+            self.lock.acquire()
             try:
-                with open(self._file_path, "ab") as f:
+                with open(self.path, "ab") as f:
                     f.write(text.encode("utf-8"))
                     f.flush()
             finally:
-                self._lock.release()
+                self.lock.release()
 
-    return _Backend(path, lock_obj=JournalFileOpenLock(path))
+    return _Backend(path)
 
 
 def _journal(path: Path, url: str) -> StorageHandle:

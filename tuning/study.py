@@ -31,14 +31,19 @@ from tuning.objective import (
     Objective,
     Outcome,
     ReferenceSet,
+    Stopped,
     reference_set,
     validation_plant_seed,
 )
 from tuning.samplers import (
+    BOUND_SAMPLERS,
     CONSTRAINT_NAME,
     MULTI_OBJECTIVE_SAMPLERS,
+    PRUNERS,
     SAMPLERS,
+    TPE_MAX_BELOW,
     VIOLATIONS,
+    default_pruner,
     is_feasible,
     make_pruner,
     make_sampler,
@@ -47,10 +52,12 @@ from tuning.samplers import (
 from tuning.space import SearchSpace, default_space
 from tuning.storage import MAX_CALL_S, REASON_ATTR, WORKER_ATTR, StorageHandle
 from ztt_env.paper import AXES
+from ztt_env.protocol import MAX_SEED
 from ztt_env.validation import check_int, check_number
 
 __all__ = ["TuneConfig", "WorkerStats", "Choice", "create_or_load", "join_study", "run_worker",
            "choose", "counted_trials", "feasible_complete", "is_infeasible_failure",
+           "bound_threshold",
            "heartbeat_batch",
            "worker_seed", "MULTI_OBJECTIVES", "EVAL_ATTR", "WORKERS_ATTR", "MAX_SEED"]
 
@@ -60,8 +67,6 @@ MULTI_OBJECTIVES: tuple[str, ...] = ("effort", "chattering")
 EVAL_ATTR = "eval"
 #: Study user attribute: how many workers have joined the study (the next one's number).
 WORKERS_ATTR = "workers_joined"
-#: Largest study seed: the samplers take an unsigned 32-bit seed.
-MAX_SEED = 2**32 - 1
 _INTERRUPTED = "interrupted"
 
 
@@ -101,7 +106,9 @@ class TuneConfig:
         ``worker_seed(seed, k)``.
     batch : int
         Trials asked and evaluated per compiled call.
-    pruner : {"none", "wilcoxon", "median"}
+    pruner : {"bound", "none", "wilcoxon", "median"} or None
+        None: ``bound`` with the TPE and random samplers (where it changes no
+        proposal and no choice), ``none`` otherwise (:func:`run_worker`).
     cvar_alpha : float or None
         Aggregate plants by CVaR at this tail fraction instead of the mean.
     bounds : dict
@@ -123,7 +130,7 @@ class TuneConfig:
     band_limit: float | None = 1.0
     seed: int = 0
     batch: int = 8
-    pruner: str = "none"
+    pruner: str | None = None
     cvar_alpha: float | None = None
     bounds: dict = field(default_factory=dict)
     timeout: float | None = None
@@ -146,6 +153,15 @@ class TuneConfig:
             mode = "multi-objective" if self.multi_objective else "single-objective"
             raise ValueError(f"unknown {mode} sampler {self.sampler!r}; allowed: "
                              f"{', '.join(allowed)}")
+        if self.pruner is None:
+            object.__setattr__(self, "pruner", default_pruner(self.sampler,
+                                                              self.multi_objective is not None))
+        if self.pruner not in PRUNERS:
+            raise ValueError(f"unknown pruner {self.pruner!r}; allowed: {', '.join(PRUNERS)}")
+        if self.pruner == "bound" and self.sampler not in BOUND_SAMPLERS:
+            raise ValueError(f"--pruner: 'bound' would hide stopped trials from the "
+                             f"{self.sampler} sampler (it learns from complete trials only); "
+                             f"use it with {' or '.join(BOUND_SAMPLERS)}, or --pruner none")
         if self.multi_objective and self.pruner != "none":
             raise ValueError(f"--pruner: {self.pruner!r} cannot prune a multi-objective study; "
                              "use --pruner none")
@@ -389,15 +405,71 @@ def _tell(study: Any, trial: Any, out: Outcome, cfg: TuneConfig, stats: WorkerSt
     study.tell(trial, values)
 
 
+def bound_threshold(trials: Sequence[Any], top_k: int) -> float | None:
+    """Return the score a trial must provably exceed to be stopped by the ``bound`` pruner.
+
+    The ``max(top_k, TPE_MAX_BELOW)``-th best score among the study's feasible
+    complete trials (None while it has fewer). That value only falls as the
+    study goes on, so a trial whose score exceeds it is never among the
+    ``top_k`` re-scored on validation (it cannot be chosen), nor among the
+    best trials TPE models (at most :data:`~tuning.samplers.TPE_MAX_BELOW`,
+    all feasible and complete once that many exist); TPE then treats it as
+    one of "the rest", complete or pruned, so its proposals and the choice
+    are those of the same study without pruning.
+
+    Parameters
+    ----------
+    trials : sequence of FrozenTrial
+    top_k : int
+
+    Returns
+    -------
+    float or None
+    """
+    from optuna.trial import TrialState
+
+    k = max(int(top_k), TPE_MAX_BELOW)
+    vals = sorted(t.values[0] for t in trials
+                  if t.state == TrialState.COMPLETE and t.values and is_feasible(t))
+    return float(vals[k - 1]) if len(vals) >= k else None
+
+
+def _tell_stopped(study: Any, trial: Any, st: Stopped, threshold: float,
+                  stats: WorkerStats) -> None:
+    import optuna
+
+    trial.set_constraint(CONSTRAINT_NAME, float(sum(st.constraints)))
+    trial.set_user_attr(EVAL_ATTR, {
+        "stopped": st.why, "lower_bound": st.lower_bound, "threshold": threshold,
+        "runs": st.runs, "violations": dict(zip(VIOLATIONS, st.constraints, strict=True))})
+    study.tell(trial, state=optuna.trial.TrialState.PRUNED)
+    stats.pruned += 1
+
+
 def _evaluate_batch(study: Any, trials: list[Any], objective: Objective, cfg: TuneConfig,
                     stats: WorkerStats, plant_order: np.ndarray,
-                    beat: Callable[[list[int]], None] | None = None) -> None:
+                    beat: Callable[[list[Any]], None] | None = None,
+                    threshold: float | None = None) -> None:
     import optuna
 
     params = [t.params for t in trials]
-    if cfg.pruner == "none":
+    if cfg.pruner == "none" or (cfg.pruner == "bound" and threshold is None):
         for t, out in zip(trials, objective(params), strict=True):
             _tell(study, t, out, cfg, stats)
+        return
+    if cfg.pruner == "bound":
+        assert threshold is not None
+
+        def between(alive: list[int]) -> None:
+            if beat is not None:
+                beat([trials[i] for i in alive])
+
+        for t, o in zip(trials, objective.bounded(params, threshold, stop_infeasible=True,
+                                                  between=between), strict=True):
+            if isinstance(o, Stopped):
+                _tell_stopped(study, t, o, threshold, stats)
+            else:
+                _tell(study, t, o, cfg, stats)
         return
     alive = list(range(len(trials)))
     per_plant = np.zeros((len(trials), objective.n_plants))
@@ -419,7 +491,7 @@ def _evaluate_batch(study: Any, trials: list[Any], objective: Objective, cfg: Tu
         if not alive:
             return
         if beat is not None:  # between compiled calls (they hold the GIL)
-            beat([trials[i]._trial_id for i in alive])
+            beat([trials[i] for i in alive])
     for i in alive:
         merged = _merge_plants([evs[i][j] for j in range(objective.n_plants)])
         out = objective.outcomes(per_plant[i:i + 1], merged)[0]
@@ -521,7 +593,9 @@ def run_worker(cfg: TuneConfig, handle: StorageHandle, study_name: str, *,
         try:
             with handle.lock(study_name):
                 handle.fail_stale(study)
-                n, waiting = _counts(study.get_trials(deepcopy=False))
+                trials = study.get_trials(deepcopy=False)
+                n, waiting = _counts(trials)
+                threshold = bound_threshold(trials, cfg.top_k) if cfg.pruner == "bound" else None
                 n_ask = min(cfg.batch, waiting + max(0, cfg.n_trials - n))
                 if handle.has_heartbeat:
                     n_ask = min(n_ask, heartbeat_batch(cfg.batch, per_trial_s))
@@ -532,8 +606,16 @@ def run_worker(cfg: TuneConfig, handle: StorageHandle, study_name: str, *,
             if not asked:
                 break
             te = time.perf_counter()
-            with handle.heartbeat([t._trial_id for t in asked]):
-                _evaluate_batch(study, asked, obj, cfg, stats, plant_order, handle.beat)
+            ids: dict[int, int] = {}
+            if handle.has_heartbeat:  # the heartbeat addresses trials by storage id
+                ids = dict(zip([t.number for t in asked],
+                               handle.trial_ids(study, [t.number for t in asked]), strict=True))
+
+            def beat(alive: list[Any], ids: dict[int, int] = ids) -> None:
+                handle.beat([ids[t.number] for t in alive if t.number in ids])
+
+            with handle.heartbeat(list(ids.values())):
+                _evaluate_batch(study, asked, obj, cfg, stats, plant_order, beat, threshold)
             took = time.perf_counter() - te
             stats.eval_s += took
             per_trial_s = took / len(asked)
@@ -613,6 +695,35 @@ def _pareto(trials: Sequence[Any]) -> list[Any]:
     return keep
 
 
+def _candidate_row(t: Any, o: Outcome | Stopped, names: list[str],
+                   band_limit: float | None) -> dict[str, Any]:
+    """One re-scored candidate of :func:`choose` (a full outcome, or a provable stop)."""
+    row: dict[str, Any] = {"number": t.number, "train_score": float(t.values[0]),
+                           "paper": bool(t.user_attrs.get("paper"))}
+    if isinstance(o, Stopped):
+        b, ax = np.unravel_index(int(np.nanargmax(o.band_axis_lower_bound)),
+                                 o.band_axis_lower_bound.shape)
+        worst = float(o.band_axis_lower_bound[b, ax])
+        why = {"bound": f"stopped after {o.runs} runs: its validation score is at least "
+                        f"{o.lower_bound:.4f}, above the best admissible one",
+               "infeasible": f"infeasible on validation (stopped after {o.runs} runs)",
+               "band": f"stopped after {o.runs} runs: its mean ratio on {names[b]} "
+                       f"{AXES[ax]} is at least {worst:.3f}, above --band-limit"}[o.why]
+        return {**row, "validation_score": None, "validation_lower_bound": o.lower_bound,
+                "stopped": o.why, "validation_feasible": False if o.why == "infeasible" else None,
+                "validation_reason": why, "worst_band_axis_lower_bound": worst,
+                "worst_band_axis_at": f"{names[b]} {AXES[ax]}",
+                "within_band_limit": (True if band_limit is None else
+                                      False if o.why == "band" else None)}
+    ba = o.band_axis if o.band_axis is not None else np.full((1, 3), np.nan)
+    b, ax = np.unravel_index(int(np.nanargmax(ba)), ba.shape)
+    worst = float(ba[b, ax])
+    return {**row, "validation_score": o.score, "validation_feasible": o.feasible,
+            "validation_reason": o.reason, "worst_band_axis": worst,
+            "worst_band_axis_at": f"{names[b]} {AXES[ax]}",
+            "within_band_limit": bool(band_limit is None or worst <= band_limit)}
+
+
 def choose(cfg: TuneConfig, study: Any, validation: ReferenceSet | None = None, *,
            upto: int | None = None, objective: Objective | None = None) -> Choice:
     """Re-score the best feasible trials on validation curves; return the best there.
@@ -623,6 +734,15 @@ def choose(cfg: TuneConfig, study: Any, validation: ReferenceSet | None = None, 
     ratio to the paper's on some band and axis of the validation set exceeds
     ``cfg.band_limit`` (the paper's trial, 1.0 everywhere, always passes a
     limit of at least 1).
+
+    The candidates are re-scored one by one in the order of their training
+    scores, band by band (:meth:`Objective.bounded`, the fast50 curves first),
+    and a candidate stops as soon as it provably cannot be chosen: a run
+    evaluated is infeasible, a lower bound of one band's mean ratio exceeds
+    the band limit, or a lower bound of its validation score exceeds the best
+    admissible score so far. The choice is the one a full re-scoring of every
+    candidate makes. The best training trial is always scored in full; the
+    paper's trial is the baseline itself (:meth:`Objective.paper_outcome`).
 
     Parameters
     ----------
@@ -660,29 +780,34 @@ def choose(cfg: TuneConfig, study: Any, validation: ReferenceSet | None = None, 
     else:
         vobj = Objective(space, cfg.validation_set() if validation is None else validation,
                          cfg.cvar_alpha)
-    outs = vobj([t.params for t in cands])
-    paper_val = vobj.score_gains([space.paper_gains()])[0].score
-    rows = []
+    paper_out = vobj.paper_outcome()
     names = vobj.refset.band_names()
-    for t, o in zip(cands, outs, strict=True):
-        ba = o.band_axis if o.band_axis is not None else np.full((1, 3), np.nan)
-        b, ax = np.unravel_index(int(np.nanargmax(ba)), ba.shape)
-        worst = float(ba[b, ax])
-        within = cfg.band_limit is None or worst <= cfg.band_limit
-        rows.append({"number": t.number, "train_score": float(t.values[0]),
-                     "validation_score": o.score, "validation_feasible": o.feasible,
-                     "validation_reason": o.reason, "paper": bool(t.user_attrs.get("paper")),
-                     "worst_band_axis": worst,
-                     "worst_band_axis_at": f"{names[b]} {AXES[ax]}",
-                     "within_band_limit": bool(within)})
+    rows: list[dict[str, Any]] = []
+    best: float | None = None  # best admissible validation score so far
+    for k, t in enumerate(cands):
+        if t.user_attrs.get("paper"):
+            o: Outcome | Stopped = paper_out
+        elif k == 0:  # the best training trial: in full, for the record
+            o = vobj([t.params])[0]
+        else:
+            o = vobj.bounded([t.params], best, stop_infeasible=True,
+                             band_limit=cfg.band_limit)[0]
+        row = _candidate_row(t, o, names, cfg.band_limit)
+        rows.append(row)
+        if row["validation_score"] is not None and row["validation_feasible"] and row[
+                "within_band_limit"]:
+            best = row["validation_score"] if best is None else min(best,
+                                                                    row["validation_score"])
     ok = [(r, t) for r, t in zip(rows, cands, strict=True)
-          if r["validation_feasible"] and r["within_band_limit"]]
+          if r["validation_score"] is not None and r["validation_feasible"]
+          and r["within_band_limit"]]
     if not ok:
         raise ValueError("no re-scored trial is feasible on the validation set"
                          + ("" if cfg.band_limit is None else
                             f" and within --band-limit {cfg.band_limit:g}"))
-    best_row, best = min(ok, key=lambda rt: rt[0]["validation_score"])
-    return Choice(best.number, dict(best.params), space.gains_from_params(best.params),
-                  float(best.values[0]), float(best_row["validation_score"]), float(paper_val),
-                  rows, [{"number": t.number, "values": [float(v) for v in t.values]}
-                         for t in pareto])
+    best_row, chosen = min(ok, key=lambda rt: rt[0]["validation_score"])
+    return Choice(chosen.number, dict(chosen.params), space.gains_from_params(chosen.params),
+                  float(chosen.values[0]), float(best_row["validation_score"]),
+                  float(paper_out.score), rows,
+                  [{"number": t.number, "values": [float(v) for v in t.values]}
+                   for t in pareto])

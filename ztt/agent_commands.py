@@ -23,6 +23,7 @@ from baselines.gains_file import DEFAULT_GAINS, read_gains_file
 from ztt.args import UsageError, choice_arg, in_flag, in_flags, int_arg, not_allowed
 from ztt_env.console import log_stderr
 from ztt_env.loop.kernels import MAX_LOOKAHEAD
+from ztt_env.protocol import MAX_SEED
 from ztt_env.references import SHAPE_OPTIONS, make_reference
 
 __all__ = ["add_parsers", "DEFAULT_ALGO", "FLAGS", "RL_ONLY", "REFERENCE_OPTION_KEYS"]
@@ -42,8 +43,6 @@ FLAGS: dict[str, str] = {
     "control_decimation": "--control-decimation", "val_every": "--val-every",
     "lookahead": "--lookahead", "hysteresis": "--hysteresis", "base_law": "--base-law",
 }
-#: Largest ``--seed`` (SB3 seeds numpy's legacy generator, which takes 32 bits).
-MAX_TRAIN_SEED = 2**32 - 1
 #: ``--hysteresis`` values -> ``AgentConfig.hysteresis``.
 HYSTERESIS_CHOICES: dict[str, bool] = {"on": True, "off": False}
 #: The words of a config's ``"unknown <what> 'x'; allowed: ..."`` -> the flag.
@@ -279,7 +278,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                         "SB3 learners only)")
     p.add_argument("--n-envs", type=int_arg(lo=1), default=None,
                    help=f"plants stepped together (default {d.n_envs}; SB3 learners only)")
-    p.add_argument("--seed", type=int_arg(0, MAX_TRAIN_SEED), default=None,
+    p.add_argument("--seed", type=int_arg(0, MAX_SEED), default=None,
                    help=f"seed (default {d.seed})")
     p.add_argument("--residual-scale", type=_scale, default=None,
                    help="effort of a full action, 1 or 3 values [effort units]; default: "

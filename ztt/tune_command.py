@@ -26,7 +26,6 @@ from tuning.samplers import PRUNERS
 from tuning.space import CONTROLLER_NAMES, default_space, parse_bounds
 from tuning.storage import open_storage
 from tuning.study import (
-    MAX_SEED,
     MULTI_OBJECTIVES,
     TuneConfig,
     choose,
@@ -40,6 +39,7 @@ from ztt.experiments.scoreboard import ScoreboardConfig, run_and_report, tuned_c
 from ztt_env._version import __version__
 from ztt_env.console import Progress, log_stderr
 from ztt_env.loop.registry import normalise_name
+from ztt_env.protocol import MAX_SEED
 
 __all__ = ["add_parsers", "FLAGS"]
 
@@ -99,7 +99,10 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--batch", type=int_arg(lo=1), default=d.batch,
                    help=f"trials per compiled call ({d.batch})")
     p.add_argument("--pruner", choices=PRUNERS, default=d.pruner,
-                   help=f"prune over plants: wilcoxon, median or none ({d.pruner})")
+                   help="bound: stop a trial as soon as its score provably cannot reach the "
+                        "study's best (the same trials and choice as none, fewer runs; the "
+                        "default with tpe and random); none (the default with gp and cmaes); "
+                        "wilcoxon or median: Optuna's pruners over plants")
     p.add_argument("--cvar", type=float_arg(0.0, 1.0, lo_open=True, none=True),
                    default=d.cvar_alpha, metavar="ALPHA",
                    help="aggregate plants by the mean of the worst ALPHA fraction (CVaR), "
@@ -307,10 +310,27 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     done = counted_trials(study) - start
     rate = done / wall if wall > 0 else None
     stats.update({"wall_s": wall, "trials_this_run": done, "trials_per_s": rate})
+    from optuna.trial import TrialState
+
+    n_pruned = len(study.get_trials(deepcopy=False, states=(TrialState.PRUNED,)))
     log_stderr(f"{done} trials in {wall:.1f} s "
-               f"({'-' if rate is None else f'{rate:.1f}'} trials/s)"
-         + (" (interrupted: finished trials are kept; rerun to resume)" if interrupted else ""))
+               f"({'-' if rate is None else f'{rate:.1f}'} trials/s"
+               + (f"; {n_pruned} stopped early by --pruner {cfg.pruner}" if n_pruned else "")
+               + ")"
+               + (" (interrupted: finished trials are kept; rerun to resume)" if interrupted
+                  else ""))
+    log_stderr(f"choosing: the best {cfg.top_k} trials re-scored on {cfg.n_validation} "
+               f"validation curves x {cfg.n_validation_plants} plants")
+    tc = time.perf_counter()
     choice = choose(cfg, study)
+    stats["choose_s"] = time.perf_counter() - tc
+    log_stderr(f"chose trial #{choice.trial_number} (validation {choice.validation_score:.4f}) "
+               f"in {stats['choose_s']:.1f} s")
+    if any(c["paper"] and c["number"] == choice.trial_number for c in choice.candidates):
+        log_stderr(f"the chosen trial #{choice.trial_number} is the paper's own gains: no tuned "
+                   "candidate was feasible on every validation run and within --band-limit "
+                   f"{cfg.band_limit if cfg.band_limit is not None else 'none'} (more "
+                   "--n-trials, or a larger --top-k, gives the choice more candidates)")
     paper_train = next((c["train_score"] for c in choice.candidates if c["paper"]), 1.0)
     meta = _metadata(cfg, study, handle, choice, paper_train, stats)
     meta["argv"] = ["ztt", *getattr(args, "argv", [])]

@@ -49,6 +49,7 @@ __all__ = [
     "TEST_SPEEDS",
     "TEST_NOISE_SEEDS",
     "TEST_PLANT_SEEDS",
+    "MAX_SEED",
     "check_reference_seed",
     "reference_seeds",
     "random_references",
@@ -81,6 +82,9 @@ TEST_SPEEDS: tuple[float, ...] = (1.0, 5.0, 20.0, 50.0)
 TEST_NOISE_SEEDS: range = range(0, 5)
 #: Seeds of the randomised test plants (``StageParams().randomize(seed)``).
 TEST_PLANT_SEEDS: range = range(1000, 1020)
+#: Largest seed a study or a training run takes: Optuna's samplers and SB3 (numpy's
+#: legacy generator) take an unsigned 32-bit seed.
+MAX_SEED: int = 2**32 - 1
 
 # salt of the training-plant streams, so that no training plant is a test plant
 _TRAIN_PLANT_SALT = 0x7A7474
