@@ -8,19 +8,20 @@ Prints (and writes ``--out``, default ``results/bench_tune.json``):
 2. Optuna's own cost per trial (ask + tell, no simulation) per sampler
    (``--samplers``), over 200 trials in memory, and for TPE also on the
    journal file ``ztt tune`` uses;
-3. the README's tune command (``ztt tune smc_ndo --workers 2``: the default
-   study, 1000 TPE trials, ``--pruner bound``) and the same study with
-   ``--pruner none``, one after the other: trials per second of the study,
-   the time of the choice on validation and of the whole command, the CPU
-   time per trial (all processes; what other users of the machine do not
-   change), the chosen trial and its validation score beside the shipped
-   gains' (``baselines/data/smc_ndo_tuned.json``).
+3. the README's tune command (``ztt tune smc_ndo --eval-processes 2``: the
+   default study, 1000 TPE trials, ``--pruner bound``, each batch shared over
+   two processes) and the same study with ``--pruner none``, one after the
+   other: trials per second of the study, the time of the choice on
+   validation and of the whole command, the CPU time per trial (all
+   processes; what other users of the machine do not change), the chosen
+   trial and its validation score beside the shipped gains'
+   (``baselines/data/smc_ndo_tuned.json``).
 
-With ``--workers 1`` the two studies are one sampler stream, and the script
-also says whether they made the same trials and the same choice (the bound
-pruner's claim). With ``--full-choice`` it also times re-scoring every
-candidate of the pruned study in full on validation, as a choice without
-early stops would.
+With one study worker (the default) the two studies are one sampler stream,
+and the script also says whether they made the same trials and the same
+choice (the bound pruner's claim). With ``--full-choice`` it also times
+re-scoring every candidate of the pruned study in full on validation, as a
+choice without early stops would.
 
 Asserts nothing. Run: ``python benchmarks/bench_tune.py`` (about 5 minutes on
 2 free cores; ``--trials`` for a shorter study). The machine may be shared,
@@ -33,6 +34,7 @@ import argparse
 import json
 import os
 import resource
+import shlex
 import tempfile
 import time
 import warnings
@@ -157,7 +159,9 @@ def main() -> None:
     ap.add_argument("--samplers", default="tpe",
                     help=f"samplers whose overhead to measure, of {', '.join(SAMPLERS)} "
                          "(gp takes minutes; none: skip)")
-    ap.add_argument("--workers", type=int, default=2, help="--workers of both studies (2)")
+    ap.add_argument("--options", default="--eval-processes 2",
+                    help="options of both studies after `ztt tune smc_ndo` (the README's: "
+                         "--eval-processes 2)")
     ap.add_argument("--trials", type=int, default=None,
                     help="--n-trials of both studies (default: the default study's 1000)")
     ap.add_argument("--full-choice", action="store_true",
@@ -177,7 +181,7 @@ def main() -> None:
               flush=True)
         res["optuna_overhead"] = optuna_overhead(cfg, args.samplers.split(","))
     shipped = gains_file_metadata("default")["made_by"]["scores"]["chosen_validation"]
-    base = ["smc_ndo", "--workers", str(args.workers)]
+    base = ["smc_ndo", *shlex.split(args.options)]
     if args.trials is not None:
         base += ["--n-trials", str(args.trials)]
     print(f"the README's command: ztt tune {' '.join(base)} (every other option at its "
@@ -192,7 +196,7 @@ def main() -> None:
                   f"early); choice {r['choose_s']:.1f} s; whole command {r['total_s']:.1f} s; "
                   f"CPU {r['cpu_ms_per_trial']:.0f} ms/trial; chose #{r['chosen_trial']}, "
                   f"validation {r['chosen_validation']:.4f}", flush=True)
-        if args.workers == 1:
+        if "--workers" not in base:
             studies = {}
             for name in runs:
                 s = optuna.load_study(study_name="ztt-smc_ndo",

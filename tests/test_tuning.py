@@ -333,6 +333,27 @@ def test_staged_choice_is_the_full_choice(tmp_path):
                 assert row["validation_lower_bound"] <= full.score
 
 
+def test_two_evaluation_processes_make_the_same_study(tmp_path):
+    """``--eval-processes 2``: each stage's plants shared over two processes; every trial's
+    parameters, values and state, and the choice, are those of one process."""
+    import dataclasses
+
+    cfg = _cfg(n_trials=40, n_references=6, n_plants=3, top_k=3)
+    got = {}
+    for n in (1, 2):
+        c = dataclasses.replace(cfg, eval_processes=n)
+        rs = reference_set("train", 6, 3, 0, duration=0.2, lead_in=0.05, dwell=0.05)
+        obj = Objective(c.space(), rs, processes=n)
+        h = open_storage(None, tmp_path / str(n))
+        st = run_worker(c, h, "s", objective=obj)
+        obj.close()
+        study = optuna.load_study(study_name="s", storage=h.storage)
+        ch = choose(c, study, _tiny_set("validation", n_refs=6, n_plants=3))
+        got[n] = ([(t.params, t.values, t.state) for t in study.get_trials()], st.pruned,
+                  ch.trial_number, ch.validation_score)
+    assert got[1] == got[2] and got[1][1] > 0
+
+
 def test_pruner_defaults_and_refusals():
     assert TuneConfig().pruner == "bound" and TuneConfig(sampler="random").pruner == "bound"
     assert TuneConfig(sampler="cmaes").pruner == "none"

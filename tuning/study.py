@@ -115,6 +115,10 @@ class TuneConfig:
         Gain range overrides ``{name: (low, high)}``.
     timeout : float or None
         Stop asking after this many seconds (per worker) [s].
+    eval_processes : int
+        Processes that evaluate each batch of a worker, and the choice, each on
+        a share of the plants (the same numbers as one process; not with the
+        chattering objective).
     """
 
     controller: str = "smc_ndo"
@@ -134,11 +138,12 @@ class TuneConfig:
     cvar_alpha: float | None = None
     bounds: dict = field(default_factory=dict)
     timeout: float | None = None
+    eval_processes: int = 1
 
     def __post_init__(self) -> None:
         for name, lo in (("n_trials", 1), ("n_plants", 1), ("n_references", 1),
                          ("n_validation", 1), ("n_validation_plants", 1), ("top_k", 1),
-                         ("batch", 1)):
+                         ("batch", 1), ("eval_processes", 1)):
             check_int(name, getattr(self, name), lo=lo)
         check_int("seed", self.seed, lo=0, hi=MAX_SEED)
         if self.cvar_alpha is not None:
@@ -162,6 +167,9 @@ class TuneConfig:
             raise ValueError(f"--pruner: 'bound' would hide stopped trials from the "
                              f"{self.sampler} sampler (it learns from complete trials only); "
                              f"use it with {' or '.join(BOUND_SAMPLERS)}, or --pruner none")
+        if self.eval_processes > 1 and self.multi_objective == "chattering":
+            raise ValueError("--eval-processes: the chattering objective runs in one process "
+                             "(use --eval-processes 1)")
         if self.multi_objective and self.pruner != "none":
             raise ValueError(f"--pruner: {self.pruner!r} cannot prune a multi-objective study; "
                              "use --pruner none")
@@ -178,7 +186,7 @@ class TuneConfig:
         """Return what every worker of one study must share (stored in the study)."""
         d = asdict(self)
         for k in ("n_trials", "timeout", "batch", "top_k", "n_validation",
-                  "n_validation_plants", "band_limit"):
+                  "n_validation_plants", "band_limit", "eval_processes"):
             d.pop(k)
         d["bounds"] = {k: list(v) for k, v in sorted(self.bounds.items())}
         return d
@@ -578,7 +586,7 @@ def run_worker(cfg: TuneConfig, handle: StorageHandle, study_name: str, *,
     stats = WorkerStats(worker=worker, sampler_seed=seed)
     obj = objective if objective is not None else Objective(
         cfg.space(), cfg.training_set(), cfg.cvar_alpha,
-        chattering=cfg.multi_objective == "chattering")
+        chattering=cfg.multi_objective == "chattering", processes=cfg.eval_processes)
     dists = cfg.space().distributions()
     plant_order = np.random.default_rng(cfg.seed).permutation(obj.n_plants)
     me = {"host": socket.gethostname(), "pid": os.getpid(), "index": worker,
@@ -639,6 +647,8 @@ def run_worker(cfg: TuneConfig, handle: StorageHandle, study_name: str, *,
             break
         if on_batch is not None:
             on_batch(study, stats)
+    if objective is None:
+        obj.close()
     stats.wall_s = time.perf_counter() - t0
     return stats
 
@@ -779,7 +789,7 @@ def choose(cfg: TuneConfig, study: Any, validation: ReferenceSet | None = None, 
         vobj = objective
     else:
         vobj = Objective(space, cfg.validation_set() if validation is None else validation,
-                         cfg.cvar_alpha)
+                         cfg.cvar_alpha, processes=cfg.eval_processes)
     paper_out = vobj.paper_outcome()
     names = vobj.refset.band_names()
     rows: list[dict[str, Any]] = []
@@ -798,6 +808,8 @@ def choose(cfg: TuneConfig, study: Any, validation: ReferenceSet | None = None, 
                 "within_band_limit"]:
             best = row["validation_score"] if best is None else min(best,
                                                                     row["validation_score"])
+    if objective is None:
+        vobj.close()
     ok = [(r, t) for r, t in zip(rows, cands, strict=True)
           if r["validation_score"] is not None and r["validation_feasible"]
           and r["within_band_limit"]]

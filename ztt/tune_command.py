@@ -51,6 +51,7 @@ FLAGS: dict[str, str] = {
     "n_validation_plants": "--validation-plants", "top_k": "--top-k",
     "band_limit": "--band-limit", "seed": "--seed", "batch": "--batch", "pruner": "--pruner",
     "cvar_alpha": "--cvar", "bounds": "--bounds", "timeout": "--timeout",
+    "eval_processes": "--eval-processes",
 }
 #: The words of a config's ``"unknown <what> 'x'; allowed: ..."`` -> the flag.
 _WHAT = {"single-objective sampler": "--sampler", "multi-objective sampler": "--sampler",
@@ -116,6 +117,10 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--workers", type=int_arg(lo=1), default=1,
                    help="worker processes on this machine (each joins the study as its next "
                         "worker and samples its own stream)")
+    p.add_argument("--eval-processes", type=int_arg(lo=1), default=d.eval_processes,
+                   help="processes that evaluate each batch of a worker (and the choice), "
+                        "each on a share of the plants: the same trials and numbers as one "
+                        f"process, on more cores ({d.eval_processes})")
     p.add_argument("--seed", type=int_arg(0, MAX_SEED), default=d.seed,
                    help="seed of the curves, plants and samplers, in [0, 2**32 - 1]; the "
                         "same on every worker of a study, whose samplers each draw a stream "
@@ -144,7 +149,8 @@ def _config(args: argparse.Namespace) -> TuneConfig:
             n_plants=args.plants, n_references=args.references, n_validation=args.validation,
             n_validation_plants=args.validation_plants,
             top_k=args.top_k, band_limit=args.band_limit, seed=args.seed, batch=args.batch,
-            pruner=args.pruner, cvar_alpha=args.cvar, bounds=bounds, timeout=args.timeout)
+            pruner=args.pruner, cvar_alpha=args.cvar, bounds=bounds, timeout=args.timeout,
+            eval_processes=args.eval_processes)
 
 
 def _best(study: Any) -> float | None:
@@ -268,7 +274,8 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     start = counted_trials(study)
     log_stderr(f"study {study_name!r} in {handle.url}: {start}/{cfg.n_trials} trials so far; "
          f"{cfg.n_references} training curves x {cfg.n_plants} plants, batch {cfg.batch}, "
-         f"sampler {cfg.sampler}, {args.workers} worker(s)")
+         f"sampler {cfg.sampler}, pruner {cfg.pruner}, {args.workers} worker(s) x "
+         f"{cfg.eval_processes} evaluation process(es)")
     bar = Progress(cfg.n_trials, start, unit="trial", enabled=not args.no_progress)
     interrupted = False
     if args.workers == 1:
