@@ -355,10 +355,14 @@ def test_two_evaluation_processes_make_the_same_study(tmp_path):
 
 
 def test_pruner_defaults_and_refusals():
-    assert TuneConfig().pruner == "bound" and TuneConfig(sampler="random").pruner == "bound"
-    assert TuneConfig(sampler="cmaes").pruner == "none"
-    assert TuneConfig(sampler="gp").pruner == "none"
-    assert TuneConfig(multi_objective="effort", sampler="nsga2").pruner == "none"
+    import dataclasses
+
+    assert TuneConfig().pruning == "bound" and TuneConfig(sampler="random").pruning == "bound"
+    assert TuneConfig(sampler="cmaes").pruning == "none"
+    assert TuneConfig(sampler="gp").pruning == "none"
+    assert TuneConfig(multi_objective="effort", sampler="nsga2").pruning == "none"
+    assert dataclasses.replace(TuneConfig(), sampler="gp").pruning == "none"  # not sticky
+    assert TuneConfig().identity()["pruner"] == TuneConfig(pruner="bound").identity()["pruner"]
     with pytest.raises(ValueError, match="'bound' would hide stopped trials from the cmaes"):
         TuneConfig(sampler="cmaes", pruner="bound")
 

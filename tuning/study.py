@@ -158,25 +158,29 @@ class TuneConfig:
             mode = "multi-objective" if self.multi_objective else "single-objective"
             raise ValueError(f"unknown {mode} sampler {self.sampler!r}; allowed: "
                              f"{', '.join(allowed)}")
-        if self.pruner is None:
-            object.__setattr__(self, "pruner", default_pruner(self.sampler,
-                                                              self.multi_objective is not None))
-        if self.pruner not in PRUNERS:
+        if self.pruner is not None and self.pruner not in PRUNERS:
             raise ValueError(f"unknown pruner {self.pruner!r}; allowed: {', '.join(PRUNERS)}")
-        if self.pruner == "bound" and self.sampler not in BOUND_SAMPLERS:
+        if self.pruning == "bound" and self.sampler not in BOUND_SAMPLERS:
             raise ValueError(f"--pruner: 'bound' would hide stopped trials from the "
                              f"{self.sampler} sampler (it learns from complete trials only); "
                              f"use it with {' or '.join(BOUND_SAMPLERS)}, or --pruner none")
         if self.eval_processes > 1 and self.multi_objective == "chattering":
             raise ValueError("--eval-processes: the chattering objective runs in one process "
                              "(use --eval-processes 1)")
-        if self.multi_objective and self.pruner != "none":
-            raise ValueError(f"--pruner: {self.pruner!r} cannot prune a multi-objective study; "
+        if self.multi_objective and self.pruning != "none":
+            raise ValueError(f"--pruner: {self.pruning!r} cannot prune a multi-objective study; "
                              "use --pruner none")
         if self.timeout is not None and not (self.timeout > 0):
             raise ValueError(f"timeout={self.timeout!r} must be > 0 s")
         self.space()  # validates controller and bounds
-        make_pruner(self.pruner)
+        make_pruner(self.pruning)
+
+    @property
+    def pruning(self) -> str:
+        """The pruner the study uses: ``pruner``, or its default for the sampler."""
+        if self.pruner is not None:
+            return self.pruner
+        return default_pruner(self.sampler, self.multi_objective is not None)
 
     def space(self) -> SearchSpace:
         """Return the search space."""
@@ -189,6 +193,7 @@ class TuneConfig:
                   "n_validation_plants", "band_limit", "eval_processes"):
             d.pop(k)
         d["bounds"] = {k: list(v) for k, v in sorted(self.bounds.items())}
+        d["pruner"] = self.pruning
         return d
 
     def training_set(self) -> ReferenceSet:
@@ -278,7 +283,7 @@ def _create_or_load_locked(cfg: TuneConfig, handle: StorageHandle, study_name: s
     space = cfg.space()
     study = optuna.create_study(storage=handle.storage, study_name=study_name,
                                 directions=_directions(cfg), sampler=sampler,
-                                pruner=make_pruner(cfg.pruner), load_if_exists=True)
+                                pruner=make_pruner(cfg.pruning), load_if_exists=True)
     ident = cfg.identity()
     have = study.user_attrs.get("config")
     if have is None:
@@ -354,7 +359,7 @@ def join_study(cfg: TuneConfig, handle: StorageHandle, study_name: str,
         study.set_user_attr(WORKERS_ATTR, worker + 1)
     seed = worker_seed(cfg.seed, worker) if sampler_seed is None else int(sampler_seed)
     study = optuna.load_study(study_name=study_name, storage=handle.storage,
-                              sampler=_sampler(cfg, seed), pruner=make_pruner(cfg.pruner))
+                              sampler=_sampler(cfg, seed), pruner=make_pruner(cfg.pruning))
     return study, worker, seed
 
 
@@ -461,11 +466,11 @@ def _evaluate_batch(study: Any, trials: list[Any], objective: Objective, cfg: Tu
     import optuna
 
     params = [t.params for t in trials]
-    if cfg.pruner == "none" or (cfg.pruner == "bound" and threshold is None):
+    if cfg.pruning == "none" or (cfg.pruning == "bound" and threshold is None):
         for t, out in zip(trials, objective(params), strict=True):
             _tell(study, t, out, cfg, stats)
         return
-    if cfg.pruner == "bound":
+    if cfg.pruning == "bound":
         assert threshold is not None
 
         def between(alive: list[int]) -> None:
@@ -603,7 +608,7 @@ def run_worker(cfg: TuneConfig, handle: StorageHandle, study_name: str, *,
                 handle.fail_stale(study)
                 trials = study.get_trials(deepcopy=False)
                 n, waiting = _counts(trials)
-                threshold = bound_threshold(trials, cfg.top_k) if cfg.pruner == "bound" else None
+                threshold = bound_threshold(trials, cfg.top_k) if cfg.pruning == "bound" else None
                 n_ask = min(cfg.batch, waiting + max(0, cfg.n_trials - n))
                 if handle.has_heartbeat:
                     n_ask = min(n_ask, heartbeat_batch(cfg.batch, per_trial_s))

@@ -232,7 +232,7 @@ def _metadata(cfg: Any, study: Any, handle: Any, choice: Any, train_paper: float
     return {
         "controller": cfg.controller, "study_name": study.study_name,
         "storage": handle.url, "sampler": cfg.sampler, "seed": cfg.seed,
-        "multi_objective": cfg.multi_objective, "shared": cfg.shared, "pruner": cfg.pruner,
+        "multi_objective": cfg.multi_objective, "shared": cfg.shared, "pruner": cfg.pruning,
         "cvar_alpha": cfg.cvar_alpha, "band_limit": cfg.band_limit, "space": space.to_dict(),
         "n_trials_requested": cfg.n_trials, "n_trials_counted": counted_trials(study),
         "n_complete": sum(t.state == TrialState.COMPLETE for t in trials),
@@ -274,7 +274,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     start = counted_trials(study)
     log_stderr(f"study {study_name!r} in {handle.url}: {start}/{cfg.n_trials} trials so far; "
          f"{cfg.n_references} training curves x {cfg.n_plants} plants, batch {cfg.batch}, "
-         f"sampler {cfg.sampler}, pruner {cfg.pruner}, {args.workers} worker(s) x "
+         f"sampler {cfg.sampler}, pruner {cfg.pruning}, {args.workers} worker(s) x "
          f"{cfg.eval_processes} evaluation process(es)")
     bar = Progress(cfg.n_trials, start, unit="trial", enabled=not args.no_progress)
     interrupted = False
@@ -322,7 +322,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     n_pruned = len(study.get_trials(deepcopy=False, states=(TrialState.PRUNED,)))
     log_stderr(f"{done} trials in {wall:.1f} s "
                f"({'-' if rate is None else f'{rate:.1f}'} trials/s"
-               + (f"; {n_pruned} stopped early by --pruner {cfg.pruner}" if n_pruned else "")
+               + (f"; {n_pruned} stopped early by --pruner {cfg.pruning}" if n_pruned else "")
                + ")"
                + (" (interrupted: finished trials are kept; rerun to resume)" if interrupted
                   else ""))
