@@ -104,7 +104,12 @@ def test_train_and_compare_take_gains_default_and_refuse_a_bad_file(tmp_path, ca
 
 @pytest.mark.slow
 def test_the_shipped_gains_are_what_their_recorded_command_makes(tmp_path):
-    """Rerun the recorded ``ztt tune`` command (minutes) and compare with the shipped file."""
+    """Rerun the recorded ``ztt tune`` command (minutes) and compare with the shipped file.
+
+    1000 TPE trials reach the recorded trial number only with the Optuna the file was
+    made with: pyproject.toml pins its minor version and tests/test_optuna_contract.py
+    checks the pin. The default ``--pruner bound`` changes no trial (it is exact).
+    """
     pytest.importorskip("optuna")
     made = gains_file_metadata("default")["made_by"]
     argv = list(made["argv"][1:])

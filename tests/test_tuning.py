@@ -354,6 +354,30 @@ def test_two_evaluation_processes_make_the_same_study(tmp_path):
     assert got[1] == got[2] and got[1][1] > 0
 
 
+def test_the_terminal_and_the_history_say_when_the_paper_is_chosen(tmp_path, capsys):
+    """One trial (the paper's gains): the choice is the paper's, and the run says so in
+    the terminal and in study.md; history.png stars the chosen trial."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tuning.report import _history
+
+    out = tmp_path / "o"
+    tiny = [a for a in TINY if a != "--no-figures"]
+    assert main(["tune", "smc_ndo", "--n-trials", "1", *tiny, "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "the chosen trial #0 is the paper's own gains" in err
+    assert "chosen trial is the paper's own gains" in (out / "study.md").read_text()
+    assert (out / "history.png").is_file()
+    study = optuna.load_study(study_name="ztt-smc_ndo", storage=open_storage(None, out).storage)
+    ax = _history(study, plt, chosen=0, paper_chosen=True)
+    labels = ax.get_legend_handles_labels()[1]
+    assert "chosen on validation (trial 0, the paper's gains)" in labels
+    plt.close("all")
+
+
 def test_pruner_defaults_and_refusals():
     import dataclasses
 
