@@ -134,6 +134,8 @@ def tune_command(argv: list[str], out: Path) -> dict[str, object]:
     n = int(run["trials_this_run"])
     return {"argv": argv, "trials": n, "study_s": run["wall_s"],
             "trials_per_s": run["trials_per_s"], "choose_s": run["choose_s"],
+            "study_cpu_s": run["cpu_s"], "choose_cpu_s": run["choose_cpu_s"],
+            "study_cpu_ms_per_trial": 1e3 * run["cpu_s"] / max(n, 1),
             "total_s": wall, "cpu_s": cpu, "cpu_ms_per_trial": 1e3 * cpu / max(n, 1),
             "n_pruned": meta["n_pruned"], "chosen_trial": meta["chosen_trial"],
             "chosen_validation": sc["chosen_validation"]}
@@ -193,9 +195,10 @@ def main() -> None:
             r = runs[name]
             print(f"  --pruner {name:5s}: {r['trials_per_s']:5.1f} trials/s "
                   f"({r['trials']} trials in {r['study_s']:.1f} s, {r['n_pruned']} stopped "
-                  f"early); choice {r['choose_s']:.1f} s; whole command {r['total_s']:.1f} s; "
-                  f"CPU {r['cpu_ms_per_trial']:.0f} ms/trial; chose #{r['chosen_trial']}, "
-                  f"validation {r['chosen_validation']:.4f}", flush=True)
+                  f"early; CPU {r['study_cpu_ms_per_trial']:.0f} ms/trial); choice "
+                  f"{r['choose_s']:.1f} s (CPU {r['choose_cpu_s']:.1f} s); whole command "
+                  f"{r['total_s']:.1f} s (CPU {r['cpu_s']:.0f} s); chose "
+                  f"#{r['chosen_trial']}, validation {r['chosen_validation']:.4f}", flush=True)
         if "--workers" not in base:
             studies = {}
             for name in runs:
@@ -218,12 +221,13 @@ def main() -> None:
                      "budget_s": BUDGET_S}
     print(f"study speed with --pruner bound: {b['trials_per_s']:.1f} trials/s, "
           f"{b['trials_per_s'] / n['trials_per_s']:.2f}x the same study without pruning "
-          f"({n['trials_per_s']:.1f} trials/s)")
+          f"({n['trials_per_s']:.1f} trials/s); CPU per trial of the study "
+          f"{b['study_cpu_ms_per_trial']:.0f} ms against {n['study_cpu_ms_per_trial']:.0f} ms")
     print(f"the README's command: validation {b['chosen_validation']:.4f}, "
           f"{100 * rel:+.1f} % against the shipped gains' {shipped:.4f} "
           f"({'within' if res['readme']['within'] else 'NOT within'} {100 * WITHIN:.0f} %), "
           f"in {b['total_s']:.0f} s ({'within' if b['total_s'] <= BUDGET_S else 'over'} "
-          f"{BUDGET_S:.0f} s)")
+          f"{BUDGET_S:.0f} s), {b['cpu_s']:.0f} s of CPU over all its processes")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=2) + "\n")

@@ -14,6 +14,7 @@ import argparse
 import contextlib
 import dataclasses
 import multiprocessing as mp
+import resource
 import shlex
 import signal
 import sys
@@ -153,6 +154,17 @@ def _config(args: argparse.Namespace) -> TuneConfig:
             eval_processes=args.eval_processes)
 
 
+def _cpu_s() -> float:
+    """CPU time of this process and of its children that have ended [s].
+
+    The study's worker and evaluation processes have ended when it is read
+    after the study (and after the choice), so it counts all of their work.
+    """
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def _best(study: Any) -> float | None:
     vals = [t.values[0] for t in feasible_complete(study)]
     return min(vals) if vals else None
@@ -269,7 +281,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     if args.force:
         _force(handle, study_name, out, args.storage is None)
         handle = open_storage(args.storage, out)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu_s()
     study = create_or_load(cfg, handle, study_name)
     start = counted_trials(study)
     log_stderr(f"study {study_name!r} in {handle.url}: {start}/{cfg.n_trials} trials so far; "
@@ -316,7 +328,8 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     done = counted_trials(study) - start
     rate = done / wall if wall > 0 else None
-    stats.update({"wall_s": wall, "trials_this_run": done, "trials_per_s": rate})
+    stats.update({"wall_s": wall, "trials_this_run": done, "trials_per_s": rate,
+                  "cpu_s": _cpu_s() - c0})
     from optuna.trial import TrialState
 
     n_pruned = len(study.get_trials(deepcopy=False, states=(TrialState.PRUNED,)))
@@ -328,9 +341,9 @@ def _cmd_tune(args: argparse.Namespace) -> int:
                   else ""))
     log_stderr(f"choosing: the best {cfg.top_k} trials re-scored on {cfg.n_validation} "
                f"validation curves x {cfg.n_validation_plants} plants")
-    tc = time.perf_counter()
+    tc, cc = time.perf_counter(), _cpu_s()
     choice = choose(cfg, study)
-    stats["choose_s"] = time.perf_counter() - tc
+    stats["choose_s"], stats["choose_cpu_s"] = time.perf_counter() - tc, _cpu_s() - cc
     log_stderr(f"chose trial #{choice.trial_number} (validation {choice.validation_score:.4f}) "
                f"in {stats['choose_s']:.1f} s")
     if any(c["paper"] and c["number"] == choice.trial_number for c in choice.candidates):
