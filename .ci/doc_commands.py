@@ -30,7 +30,7 @@ FENCE = re.compile(r"^```(\w*)[^\n]*\n(.*?)^```[ \t]*$", re.M | re.S)
 #: command as written -> the quick variant the text names (the full run is the user's)
 QUICK = {
     "ztt bench": "ztt bench --quick",  # make bench above ran it in full
-    "ztt tune smc_ndo --n-trials 200 --out results/tune":
+    "ztt tune smc_ndo --eval-processes 2 --out results/tune":
         "ztt tune smc_ndo --n-trials 20 --out results/tune",
     "ztt train --out results/agent": "ztt train --out results/agent --quick",
     "ztt scoreboard": "ztt scoreboard --quick",

@@ -14,6 +14,7 @@ import argparse
 import contextlib
 import dataclasses
 import multiprocessing as mp
+import resource
 import shlex
 import signal
 import sys
@@ -26,7 +27,6 @@ from tuning.samplers import PRUNERS
 from tuning.space import CONTROLLER_NAMES, default_space, parse_bounds
 from tuning.storage import open_storage
 from tuning.study import (
-    MAX_SEED,
     MULTI_OBJECTIVES,
     TuneConfig,
     choose,
@@ -40,6 +40,7 @@ from ztt.scoreboard import ScoreboardConfig, run_and_report, tuned_comparison
 from ztt_env._version import __version__
 from ztt_env.console import Progress, log_stderr
 from ztt_env.loop.registry import normalise_name
+from ztt_env.protocol import MAX_SEED
 
 __all__ = ["add_parsers", "FLAGS"]
 
@@ -51,6 +52,7 @@ FLAGS: dict[str, str] = {
     "n_validation_plants": "--validation-plants", "top_k": "--top-k",
     "band_limit": "--band-limit", "seed": "--seed", "batch": "--batch", "pruner": "--pruner",
     "cvar_alpha": "--cvar", "bounds": "--bounds", "timeout": "--timeout",
+    "eval_processes": "--eval-processes",
 }
 #: The words of a config's ``"unknown <what> 'x'; allowed: ..."`` -> the flag.
 _WHAT = {"single-objective sampler": "--sampler", "multi-objective sampler": "--sampler",
@@ -99,7 +101,10 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--batch", type=int_arg(lo=1), default=d.batch,
                    help=f"trials per compiled call ({d.batch})")
     p.add_argument("--pruner", choices=PRUNERS, default=d.pruner,
-                   help=f"prune over plants: wilcoxon, median or none ({d.pruner})")
+                   help="bound: stop a trial as soon as its score provably cannot reach the "
+                        "study's best (the same trials and choice as none, fewer runs; the "
+                        "default with tpe and random); none (the default with gp and cmaes); "
+                        "wilcoxon or median: Optuna's pruners over plants")
     p.add_argument("--cvar", type=float_arg(0.0, 1.0, lo_open=True, none=True),
                    default=d.cvar_alpha, metavar="ALPHA",
                    help="aggregate plants by the mean of the worst ALPHA fraction (CVaR), "
@@ -113,6 +118,10 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--workers", type=int_arg(lo=1), default=1,
                    help="worker processes on this machine (each joins the study as its next "
                         "worker and samples its own stream)")
+    p.add_argument("--eval-processes", type=int_arg(lo=1), default=d.eval_processes,
+                   help="processes that evaluate each batch of a worker (and the choice), "
+                        "each on a share of the plants: the same trials and numbers as one "
+                        f"process, on more cores ({d.eval_processes})")
     p.add_argument("--seed", type=int_arg(0, MAX_SEED), default=d.seed,
                    help="seed of the curves, plants and samplers, in [0, 2**32 - 1]; the "
                         "same on every worker of a study, whose samplers each draw a stream "
@@ -141,7 +150,19 @@ def _config(args: argparse.Namespace) -> TuneConfig:
             n_plants=args.plants, n_references=args.references, n_validation=args.validation,
             n_validation_plants=args.validation_plants,
             top_k=args.top_k, band_limit=args.band_limit, seed=args.seed, batch=args.batch,
-            pruner=args.pruner, cvar_alpha=args.cvar, bounds=bounds, timeout=args.timeout)
+            pruner=args.pruner, cvar_alpha=args.cvar, bounds=bounds, timeout=args.timeout,
+            eval_processes=args.eval_processes)
+
+
+def _cpu_s() -> float:
+    """CPU time of this process and of its children that have ended [s].
+
+    The study's worker and evaluation processes have ended when it is read
+    after the study (and after the choice), so it counts all of their work.
+    """
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def _best(study: Any) -> float | None:
@@ -223,7 +244,7 @@ def _metadata(cfg: Any, study: Any, handle: Any, choice: Any, train_paper: float
     return {
         "controller": cfg.controller, "study_name": study.study_name,
         "storage": handle.url, "sampler": cfg.sampler, "seed": cfg.seed,
-        "multi_objective": cfg.multi_objective, "shared": cfg.shared, "pruner": cfg.pruner,
+        "multi_objective": cfg.multi_objective, "shared": cfg.shared, "pruner": cfg.pruning,
         "cvar_alpha": cfg.cvar_alpha, "band_limit": cfg.band_limit, "space": space.to_dict(),
         "n_trials_requested": cfg.n_trials, "n_trials_counted": counted_trials(study),
         "n_complete": sum(t.state == TrialState.COMPLETE for t in trials),
@@ -260,12 +281,13 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     if args.force:
         _force(handle, study_name, out, args.storage is None)
         handle = open_storage(args.storage, out)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu_s()
     study = create_or_load(cfg, handle, study_name)
     start = counted_trials(study)
     log_stderr(f"study {study_name!r} in {handle.url}: {start}/{cfg.n_trials} trials so far; "
          f"{cfg.n_references} training curves x {cfg.n_plants} plants, batch {cfg.batch}, "
-         f"sampler {cfg.sampler}, {args.workers} worker(s)")
+         f"sampler {cfg.sampler}, pruner {cfg.pruning}, {args.workers} worker(s) x "
+         f"{cfg.eval_processes} evaluation process(es)")
     bar = Progress(cfg.n_trials, start, unit="trial", enabled=not args.no_progress)
     interrupted = False
     if args.workers == 1:
@@ -306,11 +328,29 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     done = counted_trials(study) - start
     rate = done / wall if wall > 0 else None
-    stats.update({"wall_s": wall, "trials_this_run": done, "trials_per_s": rate})
+    stats.update({"wall_s": wall, "trials_this_run": done, "trials_per_s": rate,
+                  "cpu_s": _cpu_s() - c0})
+    from optuna.trial import TrialState
+
+    n_pruned = len(study.get_trials(deepcopy=False, states=(TrialState.PRUNED,)))
     log_stderr(f"{done} trials in {wall:.1f} s "
-               f"({'-' if rate is None else f'{rate:.1f}'} trials/s)"
-         + (" (interrupted: finished trials are kept; rerun to resume)" if interrupted else ""))
+               f"({'-' if rate is None else f'{rate:.1f}'} trials/s"
+               + (f"; {n_pruned} stopped early by --pruner {cfg.pruning}" if n_pruned else "")
+               + ")"
+               + (" (interrupted: finished trials are kept; rerun to resume)" if interrupted
+                  else ""))
+    log_stderr(f"choosing: the best {cfg.top_k} trials re-scored on {cfg.n_validation} "
+               f"validation curves x {cfg.n_validation_plants} plants")
+    tc, cc = time.perf_counter(), _cpu_s()
     choice = choose(cfg, study)
+    stats["choose_s"], stats["choose_cpu_s"] = time.perf_counter() - tc, _cpu_s() - cc
+    log_stderr(f"chose trial #{choice.trial_number} (validation {choice.validation_score:.4f}) "
+               f"in {stats['choose_s']:.1f} s")
+    if any(c["paper"] and c["number"] == choice.trial_number for c in choice.candidates):
+        log_stderr(f"the chosen trial #{choice.trial_number} is the paper's own gains: no tuned "
+                   "candidate was feasible on every validation run and within --band-limit "
+                   f"{cfg.band_limit if cfg.band_limit is not None else 'none'} (more "
+                   "--n-trials, or a larger --top-k, gives the choice more candidates)")
     paper_train = next((c["train_score"] for c in choice.candidates if c["paper"]), 1.0)
     meta = _metadata(cfg, study, handle, choice, paper_train, stats)
     meta["argv"] = ["ztt", *getattr(args, "argv", [])]

@@ -57,6 +57,7 @@ __all__ = [
     "ILC_TRAINING_SEED_BASE",
     "TWIN_EXPERIMENT_SEED",
     "ilc_training_seeds",
+    "MAX_SEED",
     "check_reference_seed",
     "reference_seeds",
     "random_references",
@@ -107,6 +108,9 @@ ILC_TRAINING_SEED_BASE = 7_000_000
 #: Sensor-noise seed of the identification experiment a twin entry plays on each plant
 #: (``ztt.scoreboard.twin_entry``): not a test, calibration or ILC seed.
 TWIN_EXPERIMENT_SEED = 8_000_000
+#: Largest seed a study or a training run takes: Optuna's samplers and SB3 (numpy's
+#: legacy generator) take an unsigned 32-bit seed.
+MAX_SEED: int = 2**32 - 1
 
 # salt of the training-plant streams, so that no training plant is a test plant
 _TRAIN_PLANT_SALT = 0x7A7474
