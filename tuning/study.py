@@ -52,7 +52,8 @@ from tuning.samplers import (
 from tuning.space import SearchSpace, default_space
 from tuning.storage import MAX_CALL_S, REASON_ATTR, WORKER_ATTR, StorageHandle
 from ztt_env.paper import AXES
-from ztt_env.protocol import MAX_SEED
+from ztt_env.params import StageParams
+from ztt_env.protocol import MAX_SEED, training_plants
 from ztt_env.validation import check_int, check_number
 
 __all__ = ["TuneConfig", "WorkerStats", "Choice", "create_or_load", "join_study", "run_worker",
@@ -119,6 +120,10 @@ class TuneConfig:
         Processes that evaluate each batch of a worker, and the choice, each on
         a share of the plants (the same numbers as one process; not with the
         chattering objective).
+    plant : dict, optional
+        The nominal plant as :meth:`ztt_env.StageParams.to_dict` gives it (``--plant``,
+        e.g. a ``ztt identify`` twin): the training and validation plants are it and
+        plants drawn around it; default (None) the paper's stage.
     """
 
     controller: str = "smc_ndo"
@@ -139,6 +144,7 @@ class TuneConfig:
     bounds: dict = field(default_factory=dict)
     timeout: float | None = None
     eval_processes: int = 1
+    plant: dict | None = None
 
     def __post_init__(self) -> None:
         for name, lo in (("n_trials", 1), ("n_plants", 1), ("n_references", 1),
@@ -174,6 +180,7 @@ class TuneConfig:
             raise ValueError(f"timeout={self.timeout!r} must be > 0 s")
         self.space()  # validates controller and bounds
         make_pruner(self.pruning)
+        self.nominal_plant()  # an invalid plant fails here, in one line
 
     @property
     def pruning(self) -> str:
@@ -196,14 +203,26 @@ class TuneConfig:
         d["pruner"] = self.pruning
         return d
 
+    def nominal_plant(self) -> StageParams:
+        """Return the nominal plant: :attr:`plant`, or the paper's stage."""
+        return StageParams() if self.plant is None else StageParams.from_dict(self.plant)
+
+    def _plants(self, n: int, seed: int) -> list[StageParams] | None:
+        """Return the plants of a set around :attr:`plant` (None: the sets draw their own)."""
+        return None if self.plant is None else training_plants(n, seed,
+                                                               nominal=self.nominal_plant())
+
     def training_set(self) -> ReferenceSet:
         """Build the seeded training set."""
-        return reference_set("train", self.n_references, self.n_plants, self.seed)
+        return reference_set("train", self.n_references, self.n_plants, self.seed,
+                             plants=self._plants(self.n_plants, self.seed))
 
     def validation_set(self) -> ReferenceSet:
         """Build the seeded validation set (validation curves on plants of its own)."""
+        pseed = validation_plant_seed(self.seed)
         return reference_set("validation", self.n_validation, self.n_validation_plants,
-                             self.seed, plant_seed=validation_plant_seed(self.seed))
+                             self.seed, plant_seed=pseed,
+                             plants=self._plants(self.n_validation_plants, pseed))
 
 
 @dataclass

@@ -37,6 +37,7 @@ from tuning.study import (
 )
 from ztt.args import UsageError, choice_arg, float_arg, in_flag, in_flags, int_arg
 from ztt.scoreboard import ScoreboardConfig, run_and_report, tuned_comparison
+from ztt_env import StageParams
 from ztt_env._version import __version__
 from ztt_env.console import Progress, log_stderr
 from ztt_env.loop.registry import normalise_name
@@ -52,7 +53,7 @@ FLAGS: dict[str, str] = {
     "n_validation_plants": "--validation-plants", "top_k": "--top-k",
     "band_limit": "--band-limit", "seed": "--seed", "batch": "--batch", "pruner": "--pruner",
     "cvar_alpha": "--cvar", "bounds": "--bounds", "timeout": "--timeout",
-    "eval_processes": "--eval-processes",
+    "eval_processes": "--eval-processes", "plant": "--plant",
 }
 #: The words of a config's ``"unknown <what> 'x'; allowed: ..."`` -> the flag.
 _WHAT = {"single-objective sampler": "--sampler", "multi-objective sampler": "--sampler",
@@ -126,6 +127,10 @@ def add_parsers(sub: Any) -> None:
                    help="seed of the curves, plants and samplers, in [0, 2**32 - 1]; the "
                         "same on every worker of a study, whose samplers each draw a stream "
                         f"of their own from it ({d.seed})")
+    p.add_argument("--plant", default=None, metavar="PLANT.json",
+                   help="the nominal plant (a --plant file, e.g. a `ztt identify` twin): the "
+                        "training and validation plants are it and plants drawn around it "
+                        "(default the paper's stage)")
     p.add_argument("--out", default="results/tune", help="output directory (results/tune)")
     p.add_argument("--force", action="store_true",
                    help="start over: delete the study of that name and DIR's outputs")
@@ -143,6 +148,10 @@ def _config(args: argparse.Namespace) -> TuneConfig:
     if bounds:
         with in_flag("--bounds", keep_what=True):
             default_space(normalise_name(args.controller), args.shared, bounds)
+    plant = None
+    if args.plant is not None:
+        with in_flag("--plant"):
+            plant = StageParams.from_file(args.plant).to_dict()
     with in_flags(FLAGS, _WHAT):
         return TuneConfig(
             controller=normalise_name(args.controller), n_trials=args.n_trials,
@@ -151,7 +160,7 @@ def _config(args: argparse.Namespace) -> TuneConfig:
             n_validation_plants=args.validation_plants,
             top_k=args.top_k, band_limit=args.band_limit, seed=args.seed, batch=args.batch,
             pruner=args.pruner, cvar_alpha=args.cvar, bounds=bounds, timeout=args.timeout,
-            eval_processes=args.eval_processes)
+            eval_processes=args.eval_processes, plant=plant)
 
 
 def _cpu_s() -> float:
