@@ -201,6 +201,8 @@ class TuneConfig:
             d.pop(k)
         d["bounds"] = {k: list(v) for k, v in sorted(self.bounds.items())}
         d["pruner"] = self.pruning
+        if self.plant is None:  # the paper's stage, as every study before --plant
+            d.pop("plant")
         return d
 
     def nominal_plant(self) -> StageParams:
