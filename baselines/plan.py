@@ -15,6 +15,7 @@ measure a noise that the twin does not have.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,7 +30,7 @@ from baselines.ilc import (
 )
 from ztt_env.files import write_text_atomic
 from ztt_env.loop import ClosedLoopResult, Controller, simulate
-from ztt_env.metrics import DISPLAY_SCALE
+from ztt_env.metrics import DISPLAY_SCALE, tracking_metrics
 from ztt_env.params import StageParams
 from ztt_env.references import Reference
 
@@ -91,10 +92,17 @@ def run_planned(reference: Reference, controller: Controller, params: StageParam
                 seed: int = 0) -> ClosedLoopResult:
     """Run the base on ``reference + offset`` with ``effort`` added at the plant input.
 
-    A zero (or absent) feed-forward runs exactly :func:`ztt_env.loop.simulate` of the base.
+    The result's reference and metrics are ``reference``'s: the error is the pose's from the
+    reference the user wants, not from the shifted one the base tracks. A zero (or absent)
+    feed-forward runs exactly :func:`ztt_env.loop.simulate` of the base.
     """
-    ref = reference if offset is None else offset_reference(reference, offset)
-    return simulate(ref, controller, params, seed=seed, residual=effort)
+    if offset is None:
+        return simulate(reference, controller, params, seed=seed, residual=effort)
+    res = simulate(offset_reference(reference, offset), controller, params, seed=seed,
+                   residual=effort)
+    m = tracking_metrics(reference.pos, res.q_meas, res.q_true, res.effort, res.flags,
+                         reference.metric_start)
+    return dataclasses.replace(res, reference=reference, metrics=m)
 
 
 def plan_feedforward(reference: Reference, controller: Controller, twin: StageParams,
@@ -145,7 +153,7 @@ def write_feedforward(path: str | Path, plan: Plan) -> Path:
     r = plan.reference
     t = np.arange(r.n_steps) * r.dt
     cols = [t, *(plan.offset.T * DISPLAY_SCALE), *plan.effort.T, *(r.pos.T * DISPLAY_SCALE)]
-    row = ",".join(["%.7f"] + ["%.9g"] * 9)
+    row = ",".join(["%.7f"] + ["%.15g"] * 9)
     body = "\n".join(row % v for v in zip(*(c.tolist() for c in cols), strict=True))
     return write_text_atomic(path, ",".join(FF_COLUMNS) + "\n" + body + "\n")
 

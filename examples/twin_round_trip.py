@@ -2,18 +2,13 @@
 
 What it shows
 -------------
-A randomised plant stands for "your stage" (one you do not know the parameters of). The
-script writes the identification experiment (``ztt_env.twin.design``), plays it open loop
-on the stage and records what the probes measure as the CSV a real stage would give
-(``ztt_env.twin.records``), fits a twin to that file (``ztt_env.twin.identify``: the
-linear start from the multisine, then the grey-box fit of the simulator's own
-parameters), prints the twin's parameters beside the stage's, and checks what the twin is
-for: the tuned SMC-NDO's true-pose RMSE on a spiral at x20 as the twin predicts it and as
-the stage gives it. It writes ``twin_validation.png``: the validation segment, stage and
-twin, which the fit never saw.
-
-The same steps from the command line are ``ztt identify --design``, ``ztt simulate`` and
-``ztt identify RUN.csv`` (docs/twin.md).
+A randomised plant stands for "your stage". The script writes the identification
+experiment (``ztt_env.twin.design``), plays it open loop and records the probes as the CSV
+a real stage would give (``ztt_env.twin.records``), fits a twin to that file
+(``ztt_env.twin.identify``), prints its parameters beside the stage's, and compares the
+tuned SMC-NDO's true-pose RMSE on a spiral at x20 in the twin and on the stage. It writes
+``twin_validation.png``: the validation segment, which the fit never saw. From the command
+line: ``ztt identify --design``, ``ztt simulate``, ``ztt identify RUN.csv`` (docs/twin.md).
 
 Run it::
 
@@ -63,13 +58,9 @@ write_record(out / "run.csv", Record(t=played.t, volts=played.volts, pose=res.q_
 idf = identify(read_record(out / "run.csv", need=("volts", "pose")), log=print)
 twin = idf.twin
 print("warnings:", idf.warnings or "none")
-print(f"{'':10s} {'stage':>30s} {'twin':>30s}")
-for name, scale in (("omega", 1 / (2 * np.pi)), ("zeta", 1.0), ("dc_gain", 1e6)):
-    a, b = np.asarray(getattr(stage, name)) * scale, np.asarray(getattr(twin, name)) * scale
-    print(f"{name:10s} {np.array2string(a, precision=4):>30s} "
-          f"{np.array2string(b, precision=4):>30s}")
-for name in ("bw_alpha", "bw_beta", "bw_gamma", "noise_std"):
-    print(f"{name:10s} {getattr(stage, name):30.4g} {getattr(twin, name):30.4g}")
+for name in ("omega", "zeta", "dc_gain", "bw_alpha", "bw_beta", "bw_gamma", "noise_std"):
+    print(f"{name:10s} stage {np.round(getattr(stage, name), 10)}, twin "
+          f"{np.round(getattr(twin, name), 10)}")
 print("fit on the validation segment [%]:",
       {k: round(v, 3) for k, v in idf.fit_pct["validation"].items()})
 

@@ -339,6 +339,6 @@ def test_a_twin_entry_cell_is_the_same_steps_run_by_hand(tmp_path, monkeypatch):
     ref = calibrated_reference("spiral", speed=50.0)
     plan = plan_feedforward(ref, ctrl, twin)
     run = run_planned(ref, ctrl, plant, plan.offset, plan.effort, seed=3)
-    got = [cell["rmse_true"][a] for a in ("Z", "theta_x", "theta_y")]
-    np.testing.assert_allclose(got, run.metrics.rmse_true, rtol=1e-12)
+    got = [cell["rmse_true"][a] * 1e-6 for a in ("Z", "theta_x", "theta_y")]  # µm, µrad
+    np.testing.assert_allclose(got, run.metrics.rmse_true, rtol=1e-9)
     assert len(list((tmp_path / "twins").glob("*.json"))) == 1  # the noise-free run reuses it

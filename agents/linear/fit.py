@@ -220,6 +220,27 @@ class _Runs:
         return np.sqrt(np.concatenate(cols, axis=1) / max(n, 1)).reshape(-1)
 
 
+def _base_errors(runs: _Runs, base: Controller, n: int,
+                 heartbeat: Callable[[int], None]) -> tuple[list[Any], list[np.ndarray]]:
+    """Run the base alone on the ``n`` training curves; return its runs and errors.
+
+    Raises
+    ------
+    ValueError
+        If the base diverges on a curve (the residual cannot be fitted on it).
+    """
+    base_runs = []
+    for i in range(n):
+        base_runs.append(runs.run(i, [base])[0])
+        heartbeat(i)
+    errs = [runs.error(i, o) for i, o in enumerate(base_runs)]
+    for i, e in enumerate(errs):
+        if not np.all(np.isfinite(e)):
+            raise ValueError(f"the base controller diverged on training curve {i}: the linear "
+                             "residual cannot be fitted on it")
+    return base_runs, errs
+
+
 def fit_linear_residual(base: Controller, refs: Sequence[Reference],
                         plants: Sequence[StageParams], seeds: Sequence[int], *,
                         scale: Any, lookahead: Sequence[int], squash: str = "tanh",
@@ -274,15 +295,7 @@ def fit_linear_residual(base: Controller, refs: Sequence[Reference],
                 f"({now - t0:.0f} s)")
 
     runs.on_curve = heartbeat
-    base_runs = []
-    for i in range(len(refs)):
-        base_runs.append(runs.run(i, [base])[0])
-        heartbeat(i)
-    errs = [runs.error(i, o) for i, o in enumerate(base_runs)]
-    for i, e in enumerate(errs):
-        if not np.all(np.isfinite(e)):
-            raise ValueError(f"the base controller diverged on training curve {i}: the linear "
-                             "residual cannot be fitted on it")
+    base_runs, errs = _base_errors(runs, base, len(refs), heartbeat)
     weight = relative_weights(errs)
     n_par = 3 * runs.n_in
     rms = runs.input_rms(base_runs)

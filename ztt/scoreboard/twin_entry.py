@@ -13,6 +13,7 @@ cached on disk (:func:`twin_cache_dir`) and a second run fits none.
 from __future__ import annotations
 
 import hashlib
+import importlib
 import json
 import os
 from collections.abc import Sequence
@@ -22,7 +23,6 @@ import numpy as np
 
 from baselines import Controller, make_controller
 from baselines.gains_file import DEFAULT_GAINS, default_gains_path
-from baselines.plan import plan_feedforward, run_planned
 from ztt.scoreboard.entries import Entry, MissingDefaultError, RunMetrics, read_gains
 from ztt.scoreboard.ilc_entry import ILC_SPEEDS
 from ztt_env import StageParams, __version__
@@ -78,6 +78,9 @@ class _TwinRunner:
 
     def __init__(self, base: Controller, duration: float) -> None:
         self.base, self.duration = base, float(duration)
+        # the plan pulls the ILC (and scipy.signal): imported when an entry is made, not
+        # when the scoreboard's command line is
+        self.plan = importlib.import_module("baselines.plan")
 
     def __call__(self, references: Sequence[Reference], plants: Sequence[StageParams],
                  seeds: Sequence[int]) -> RunMetrics:
@@ -93,9 +96,9 @@ class _TwinRunner:
                 twins[parent] = twin_of(parent, self.duration)
             key = (id(ref), parent)
             if key not in plans:
-                plan = plan_feedforward(ref, self.base, twins[parent])
+                plan = self.plan.plan_feedforward(ref, self.base, twins[parent])
                 plans[key] = (plan.offset, plan.effort)
-            res = run_planned(ref, self.base, p, *plans[key], seed=int(seeds[i]))
+            res = self.plan.run_planned(ref, self.base, p, *plans[key], seed=int(seeds[i]))
             m = res.metrics
             out["rmse_true"][i], out["rmse_measured"][i] = m.rmse_true, m.rmse_measured
             sat[i], probe[i], div[i] = m.saturation_count, m.probe_out_count, res.diverged

@@ -203,6 +203,103 @@ def _residuals(model: np.ndarray, data: np.ndarray, geom: np.ndarray,
     return g.ravel()
 
 
+def _start(rec: Record, tmpl: StageParams, bounds: dict,
+           say: Callable[[str], None]) -> tuple[LinearStart, StageParams]:
+    """Return the linear estimate of the multisine and the plant the grey box starts at.
+
+    A start the data cannot give (a broken experiment) falls back on the template's
+    values, and the grey box goes on from there.
+    """
+    start = fit_linear(frf(rec.volts, rec.pose, bounds["multisine"], tmpl.dt), tmpl.dt)
+    g0, c = gains_and_coupling(start.gain, tmpl)
+    g0 = np.where(np.isfinite(g0) & (g0 > 0.0), g0, np.asarray(tmpl.dc_gain))
+    c = np.where(np.isfinite(c), np.clip(c, -0.45, 0.45), np.asarray(tmpl.coupling))
+    ok = np.isfinite(start.omega) & (start.omega > 0.0) & (start.omega < 0.5 * np.pi / tmpl.dt)
+    p0 = tmpl.replace(omega=tuple(np.where(ok, start.omega, tmpl.omega)),
+                      zeta=tuple(np.clip(np.nan_to_num(start.zeta, nan=0.03), 1e-3, 0.9)),
+                      dc_gain=tuple(g0), coupling=c)
+    say(f"linear start: f = {', '.join(f'{w / 2 / np.pi:.2f}' for w in start.omega)} Hz, "
+        f"zeta = {', '.join(f'{z:.4f}' for z in start.zeta)}")
+    return start, p0
+
+
+def _levenberg_marquardt(theta: np.ndarray, batch: Callable[[list[np.ndarray]], np.ndarray],
+                         residuals: Callable[[np.ndarray], np.ndarray],
+                         say: Callable[[str], None]) -> tuple[np.ndarray, float, int, int,
+                                                              np.ndarray]:
+    """Minimise the squared residuals over the box ``[_LO, _HI]`` from ``theta``.
+
+    ``batch`` runs the plants of a list of parameter vectors (one compiled call) and
+    ``residuals`` maps one run's pose to its residual vector. Each iteration runs
+    ``theta`` and its 18 forward-difference neighbours in one batch.
+
+    Returns
+    -------
+    theta, cost, n_residuals, iterations, jtj
+        The solution, its cost, the residual count, the iterations run and ``JᵀJ`` of the
+        last Jacobian.
+    """
+    n_p = len(theta)
+    r = residuals(batch([theta])[0])
+    cost = float(r @ r)
+    lam = 1e-3
+    it = 0
+    jac = np.empty((r.size, n_p))
+    jtj = np.eye(n_p)
+    for it in range(1, _MAX_ITER + 1):
+        steps = _STEP.copy()
+        # step inward at an upper bound so the column stays inside the box
+        sign = np.where(theta + steps > _HI, -1.0, 1.0)
+        pert = [theta + sign[k] * steps[k] * np.eye(n_p)[k] for k in range(n_p)]
+        out = batch([theta, *pert])
+        r = residuals(out[0])
+        cost = float(r @ r)
+        for k in range(n_p):
+            jac[:, k] = (residuals(out[k + 1]) - r) / (sign[k] * steps[k])
+        jtj = jac.T @ jac
+        grad = jac.T @ r
+        improved = False
+        for _ in range(12):
+            a = jtj + lam * np.diag(np.maximum(np.diag(jtj), 1e-12))
+            step = -np.linalg.lstsq(a, grad, rcond=None)[0]
+            trial = np.clip(theta + step, _LO, _HI)
+            r_new = residuals(batch([trial])[0])
+            c_new = float(r_new @ r_new)
+            if c_new < cost:
+                improved = True
+                gain = cost - c_new
+                theta, cost = trial, c_new
+                lam = max(lam / 10.0, 1e-9)
+                break
+            lam *= 10.0
+        say(f"iteration {it}: cost {cost / r.size:.6f} per residual, lambda {lam:.1e}")
+        if not improved or gain < _TOL_COST:
+            break
+    return theta, cost, r.size, it, jtj
+
+
+def _covariance(theta: np.ndarray, cost: float, n_res: int,
+                jtj: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[int], list[int]]:
+    """Return ``cov``, ``se``, the parameters on a bound and those the data do not move.
+
+    The covariance is ``s² (JᵀJ)⁻¹`` at the solution over the parameters that are free
+    there: one on a bound is held by it (standard error 0), and one the data do not move
+    (alpha = 0 leaves beta and gamma without effect) has no standard error (NaN).
+    """
+    n_p = len(theta)
+    at_bound = [k for k in range(n_p) if np.isfinite(_LO[k])
+                and (theta[k] <= _LO[k] + _STEP[k] or theta[k] >= _HI[k] - _STEP[k])]
+    diag = np.diag(jtj)
+    dead = [k for k in range(n_p) if not diag[k] > 1e-9 * diag.max()]
+    free = [k for k in range(n_p) if k not in at_bound and k not in dead]
+    s2 = cost / max(n_res - len(free), 1)
+    cov = np.zeros((n_p, n_p))
+    cov[np.ix_(free, free)] = s2 * np.linalg.inv(jtj[np.ix_(free, free)])
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    se[dead] = np.nan
+    return cov, se, at_bound, dead
+
+
 def fit_twin(rec: Record, params: StageParams | None = None,
              log: Callable[[str], None] | None = None) -> TwinFit:
     """Fit a twin to a run of the identification experiment.
@@ -230,84 +327,22 @@ def fit_twin(rec: Record, params: StageParams | None = None,
     sigma, sigma_se, zero = noise_estimate(rec, tmpl, bounds["rest"])
     data = rec.pose - zero
     seconds["noise"] = time.perf_counter() - t0
-    start = fit_linear(frf(rec.volts, data, bounds["multisine"], tmpl.dt), tmpl.dt)
-    g0, c = gains_and_coupling(start.gain, tmpl)
-    # a start the data cannot give (a broken experiment) falls back on the template's
-    # values, and the grey box goes on from there
-    g0 = np.where(np.isfinite(g0) & (g0 > 0.0), g0, np.asarray(tmpl.dc_gain))
-    c = np.where(np.isfinite(c), np.clip(c, -0.45, 0.45), np.asarray(tmpl.coupling))
-    ok = np.isfinite(start.omega) & (start.omega > 0.0) & (start.omega < 0.5 * np.pi / tmpl.dt)
-    p0 = tmpl.replace(omega=tuple(np.where(ok, start.omega, tmpl.omega)),
-                      zeta=tuple(np.clip(np.nan_to_num(start.zeta, nan=0.03), 1e-3, 0.9)),
-                      dc_gain=tuple(g0), coupling=c)
+    say(f"noise {sigma * 1e9:.3f} nm")
+    start, p0 = _start(Record(t=rec.t, volts=rec.volts, pose=data), tmpl, bounds, say)
     seconds["linear"] = time.perf_counter() - t0 - seconds["noise"]
-    say(f"linear start: f = {', '.join(f'{w / 2 / np.pi:.2f}' for w in start.omega)} Hz, "
-        f"zeta = {', '.join(f'{z:.4f}' for z in start.zeta)}; noise {sigma * 1e9:.3f} nm")
 
     fit_end = bounds["validation"][0]
     volts = rec.volts[:fit_end]
     y = data[:fit_end]
     geom = tmpl.probe_geometry
     w_sigma = max(sigma, 0.1 * tmpl.adc_lsb)
-    theta = _theta(p0)
-    n_p = len(theta)
     t1 = time.perf_counter()
-
-    def batch(thetas: list[np.ndarray]) -> np.ndarray:
-        return simulate_record([twin_params(th, tmpl) for th in thetas], volts)
-
-    def cost_of(th: np.ndarray) -> tuple[float, np.ndarray]:
-        r = _residuals(batch([th])[0], y, geom, w_sigma)
-        return float(r @ r), r
-
-    cost, r = cost_of(theta)
-    lam = 1e-3
-    it = 0
-    jac = np.empty((r.size, n_p))
-    jtj = np.eye(n_p)
-    for it in range(1, _MAX_ITER + 1):
-        steps = _STEP.copy()
-        # step inward at an upper bound so the column stays inside the box
-        sign = np.where(theta + steps > _HI, -1.0, 1.0)
-        pert = [theta + sign[k] * steps[k] * np.eye(n_p)[k] for k in range(n_p)]
-        out = batch([theta, *pert])
-        r = _residuals(out[0], y, geom, w_sigma)
-        cost = float(r @ r)
-        for k in range(n_p):
-            jac[:, k] = (_residuals(out[k + 1], y, geom, w_sigma) - r) / (sign[k] * steps[k])
-        jtj = jac.T @ jac
-        grad = jac.T @ r
-        improved = False
-        for _ in range(12):
-            a = jtj + lam * np.diag(np.maximum(np.diag(jtj), 1e-12))
-            step = -np.linalg.lstsq(a, grad, rcond=None)[0]
-            trial = np.clip(theta + step, _LO, _HI)
-            c_new, _ = cost_of(trial)
-            if c_new < cost:
-                improved = True
-                gain = cost - c_new
-                theta, cost = trial, c_new
-                lam = max(lam / 10.0, 1e-9)
-                break
-            lam *= 10.0
-        say(f"iteration {it}: cost {cost / r.size:.6f} per residual, lambda {lam:.1e}")
-        if not improved or gain < _TOL_COST:
-            break
+    theta, cost, n_res, it, jtj = _levenberg_marquardt(
+        _theta(p0),
+        lambda thetas: simulate_record([twin_params(th, tmpl) for th in thetas], volts),
+        lambda pose: _residuals(pose, y, geom, w_sigma), say)
     seconds["grey_box"] = time.perf_counter() - t1
-
-    # covariance at the solution from the last Jacobian (the final step is tiny), over the
-    # parameters that are free there: one on a bound is held by it, and one the data do
-    # not move (alpha = 0 leaves beta and gamma without effect) has no standard error
-    at_bound = [k for k in range(n_p) if np.isfinite(_LO[k])
-                and (theta[k] <= _LO[k] + _STEP[k] or theta[k] >= _HI[k] - _STEP[k])]
-    diag = np.diag(jtj)
-    dead = [k for k in range(n_p) if not diag[k] > 1e-9 * diag.max()]
-    free = [k for k in range(n_p) if k not in at_bound and k not in dead]
-    s2 = cost / max(r.size - len(free), 1)
-    cov = np.zeros((n_p, n_p))
-    cov[np.ix_(free, free)] = s2 * np.linalg.inv(jtj[np.ix_(free, free)])
-    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    se[dead] = np.nan
+    cov, se, at_bound, dead = _covariance(theta, cost, n_res, jtj)
     twin = twin_params(theta, tmpl).replace(noise_std=sigma, sensor_noise=tmpl.sensor_noise)
     model = simulate_record(twin, rec.volts)[0]
     fitted = _residuals(model[:fit_end], y, geom, 1.0)

@@ -144,6 +144,30 @@ def _bad_cell(path: Path, lines: list[str], header: list[str]) -> str:
     return f"{path}: not a CSV of numbers"
 
 
+def _check_header(path: Path, header: list[str], need: tuple[str, ...],
+                  allow: tuple[str, ...]) -> None:
+    """Refuse, in one line naming the column, a header of other columns than allowed."""
+    known = {"t"} | {c for g in allow for c in _GROUPS[g]}
+    unknown = [c for c in header if c not in known]
+    if unknown:
+        raise ValueError(f"{path}, header: unknown column {unknown[0]!r}; allowed: "
+                         f"{', '.join(['t', *(c for g in allow for c in _GROUPS[g])])}")
+    if len(set(header)) != len(header):
+        dup = next(c for c in header if header.count(c) > 1)
+        raise ValueError(f"{path}, header: column {dup!r} appears twice")
+    for g in ("t", *need):
+        for c in (("t",) if g == "t" else _GROUPS[g]):
+            if c not in header:
+                raise ValueError(f"{path}, header: missing column {c!r}; this file needs "
+                                 f"{', '.join(['t', *(x for n in need for x in _GROUPS[n])])}")
+    for g in allow:
+        have = [c for c in _GROUPS[g] if c in header]
+        if have and len(have) != 3:
+            miss = next(c for c in _GROUPS[g] if c not in header)
+            raise ValueError(f"{path}, header: missing column {miss!r} (the {g} columns "
+                             f"come in threes: {', '.join(_GROUPS[g])})")
+
+
 def read_record(path: str | Path, *, need: tuple[str, ...] = ("volts",),
                 allow: tuple[str, ...] = ("volts", "pose", "ref", "true_pose"),
                 params: StageParams | None = None) -> Record:
@@ -186,25 +210,7 @@ def read_record(path: str | Path, *, need: tuple[str, ...] = ("volts",),
     if not lines:
         raise ValueError(f"{path}: empty file; expected a header line and rows")
     header = [c.strip() for c in lines[0].split(",")]
-    known = {"t"} | {c for g in allow for c in _GROUPS[g]}
-    unknown = [c for c in header if c not in known]
-    if unknown:
-        raise ValueError(f"{path}, header: unknown column {unknown[0]!r}; allowed: "
-                         f"{', '.join(['t', *(c for g in allow for c in _GROUPS[g])])}")
-    if len(set(header)) != len(header):
-        dup = next(c for c in header if header.count(c) > 1)
-        raise ValueError(f"{path}, header: column {dup!r} appears twice")
-    for g in ("t", *need):
-        for c in (("t",) if g == "t" else _GROUPS[g]):
-            if c not in header:
-                raise ValueError(f"{path}, header: missing column {c!r}; this file needs "
-                                 f"{', '.join(['t', *(x for n in need for x in _GROUPS[n])])}")
-    for g in allow:
-        have = [c for c in _GROUPS[g] if c in header]
-        if have and len(have) != 3:
-            miss = next(c for c in _GROUPS[g] if c not in header)
-            raise ValueError(f"{path}, header: missing column {miss!r} (the {g} columns "
-                             f"come in threes: {', '.join(_GROUPS[g])})")
+    _check_header(path, header, need, allow)
     try:
         with np.errstate(all="ignore"):
             data = np.loadtxt(lines[1:], delimiter=",", ndmin=2)
