@@ -34,7 +34,8 @@ QUICK = {
         "ztt tune smc_ndo --n-trials 20 --out results/tune",
     "ztt train --out results/agent": "ztt train --out results/agent --quick",
     "ztt scoreboard": "ztt scoreboard --quick",
-    "ztt identify --design experiment.csv": "ztt identify --design experiment.csv --duration 15",
+    "ztt identify --design results/experiment.csv":
+        "ztt identify --design results/experiment.csv --duration 15",
 }
 #: command (or a block's first line) -> why it does not run here
 SKIP = {

@@ -28,10 +28,11 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 import optuna  # noqa: E402
 
+from tuning.choice import choose  # noqa: E402
 from tuning.objective import Objective  # noqa: E402
 from tuning.samplers import SAMPLERS  # noqa: E402
 from tuning.storage import open_storage  # noqa: E402
-from tuning.study import TuneConfig, choose, run_worker  # noqa: E402
+from tuning.study import TuneConfig, run_worker  # noqa: E402
 
 warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
 optuna.logging.set_verbosity(optuna.logging.WARNING)

@@ -9,7 +9,8 @@ Phases (``--phase``, default all; each writes ``OUT/<phase>.json`` and prints a 
   every estimate against the plant's, and the twin's noise-free output on the validation
   segment against the plant's;
 - ``prediction``: the tuned SMC-NDO (`--gains default`) on star, logo and spiral at x1,
-  x20 and x50 on each plant and on its twin (other noise seeds), true-pose RMSE per axis;
+  x20 and x50 on each plant and on its twin (the same noise seeds, and other ones),
+  true-pose RMSE per axis;
 - ``ilc``: ILC learned in the noise-free twin and applied to the plant, against ILC learned
   in the plant's own noise-free copy, on the logo at x20 and x50;
 - ``uncertainty``: 20 noise seeds of one plant (seed 5000), the spread of each estimate
@@ -47,6 +48,8 @@ SPEC = RandomizationSpec(omega_rel=0.2, zeta_rel=0.3, gain_rel=0.2, bouc_wen_rel
                          coupling_abs=0.08, noise_scale=(0.5, 2.0))
 PLANT_SEEDS = range(5000, 5020)
 NOISE_SEED = 7  # of the identification run on each plant (not a test seed)
+SEEDS = range(20, 25)  # noise seeds of the prediction runs on each plant and its twin
+OTHER_SEEDS = range(40, 45)  # ... and of the twin's runs on seeds of its own
 PHASES = ("recovery", "prediction", "ilc", "uncertainty", "family")
 REPORT = Path(__file__).resolve().parents[1] / "docs" / "reports" / "twin.md"
 
@@ -120,25 +123,40 @@ def phase_recovery(out: Path, n: int) -> dict:
 def phase_prediction(out: Path, n: int) -> dict:
     name, gains = read_gains_file("default")
     ctrl = make_controller(name, gains=gains)
-    rows, worst = {}, 0.0
+    rows, diverged, worst, worst_other = {}, {}, 0.0, 0.0
     for i, s in enumerate(PLANT_SEEDS[:n]):
         run_identify(plant(s), out / f"plant_{s}")
         p, t = plant(s), twin_of(out / f"plant_{s}")
-        cells = {}
+        cells, div = {}, {}
         for ref_name in ("star", "logo", "spiral"):
             for sp in (1.0, 20.0, 50.0):
                 ref = calibrated_reference(ref_name, speed=sp)
-                rp = simulate_batch(ref, ctrl, p, seeds=list(range(20, 25))).rmse_true.mean(0)
-                rt = simulate_batch(ref, ctrl, t, seeds=list(range(40, 45))).rmse_true.mean(0)
-                ratio = (rt / rp).tolist()
+                bp = simulate_batch(ref, ctrl, p, seeds=list(SEEDS))
+                bt = simulate_batch(ref, ctrl, t, seeds=list(SEEDS))  # the plant's seeds
+                bo = simulate_batch(ref, ctrl, t, seeds=list(OTHER_SEEDS))
+                key = f"{ref_name} x{sp:g}"
+                div[key] = [int(bp.diverged.sum()), int(bt.diverged.sum())]
+                if bp.diverged.any() or bt.diverged.any() or bo.diverged.any():
+                    continue  # the RMSE of a run cut off by the guard predicts nothing
+                ratio = (bt.rmse_true.mean(0) / bp.rmse_true.mean(0)).tolist()
+                other = (bo.rmse_true.mean(0) / bp.rmse_true.mean(0)).tolist()
                 worst = max(worst, float(np.abs(np.asarray(ratio) - 1).max()))
-                cells[f"{ref_name} x{sp:g}"] = ratio
-        rows[s] = cells
-        w = max(abs(r - 1) for c in cells.values() for r in c)
+                worst_other = max(worst_other, float(np.abs(np.asarray(other) - 1).max()))
+                cells[key] = ratio
+        rows[s], diverged[s] = cells, div
+        w = max((abs(r - 1) for c in cells.values() for r in c), default=float("nan"))
+        n_div = sum(1 for d in div.values() if any(d))
+        agree = all((a == 0) == (b == 0) for a, b in div.values())
         print(f"[{i + 1}/{n}] plant {s}: twin/plant true-pose RMSE, worst cell and axis "
-              f"{100 * w:.2f} % off", flush=True)
-    print(f"prediction: worst {100 * worst:.2f} % over every plant, cell and axis")
-    return {"ratio_twin_over_plant": rows, "worst_pct": 100 * worst}
+              f"{100 * w:.2f} % off; {n_div} cells with a divergence (twin and plant agree: "
+              f"{agree})", flush=True)
+    agree = all((a == 0) == (b == 0) for d in diverged.values() for a, b in d.values())
+    print(f"prediction: worst {100 * worst:.2f} % over every plant, cell and axis that ran "
+          f"(other noise seeds in the twin: {100 * worst_other:.2f} %); divergences "
+          f"predicted: {agree}")
+    return {"ratio_twin_over_plant": rows, "worst_pct": 100 * worst,
+            "worst_other_seeds_pct": 100 * worst_other,
+            "diverged_plant_twin": diverged, "divergence_agrees": agree}
 
 
 def phase_ilc(out: Path, n: int) -> dict:
@@ -240,13 +258,24 @@ def write_report(out: Path) -> Path:
     pred = load("prediction")
     if pred:
         lines += ["## Prediction (tuned SMC-NDO, star, logo, spiral at x1, x20, x50)", "",
-                  "The twin's true-pose RMSE over the plant's (5 noise seeds each, other seeds "
-                  "in the twin), largest deviation from 1 over the cells and axes of each "
-                  "plant:", "", "| plant | largest deviation [%] |", "|---|---:|"]
+                  "The twin's true-pose RMSE over the plant's on the same 5 noise seeds (the "
+                  "twin has the plant's noise level; a noise sample is not what it models), "
+                  "largest deviation from 1 over the cells and axes of each plant; a cell "
+                  "where a run diverges (the tuned gains are not robust to "
+                  "every plant of this wide spec) is counted apart, with whether the twin "
+                  "diverged too:", "",
+                  "| plant | largest deviation [%] | cells with a divergence | twin agrees |",
+                  "|---|---:|---:|---|"]
         for s_, cells in pred["ratio_twin_over_plant"].items():
-            w = max(abs(r - 1) for c in cells.values() for r in c)
-            lines.append(f"| {s_} | {100 * w:.2f} |")
-        lines += ["", f"Worst over every plant, cell and axis: {pred['worst_pct']:.2f} %.", ""]
+            w = max((abs(r - 1) for c in cells.values() for r in c), default=float("nan"))
+            div = pred["diverged_plant_twin"][s_]
+            agree = all((a == 0) == (b == 0) for a, b in div.values())
+            lines.append(f"| {s_} | {100 * w:.2f} | {sum(1 for d in div.values() if any(d))}"
+                         f" | {'yes' if agree else 'no'} |")
+        lines += ["", f"Worst over every plant, cell and axis that ran: {pred['worst_pct']:.2f} "
+                  f"% (with 5 other noise seeds in the twin: "
+                  f"{pred['worst_other_seeds_pct']:.2f} %, the seeds' own spread); every "
+                  f"divergence predicted: {pred['divergence_agrees']}.", ""]
     ilc = load("ilc")
     if ilc:
         lines += ["## ILC learned in the twin (logo x20 and x50)", "",

@@ -18,13 +18,13 @@ optuna = pytest.importorskip("optuna")
 from baselines import SMCNDOGains, make_controller, simulate  # noqa: E402
 from baselines.evaluate import aggregate, evaluate, paper_baseline, relative_scores  # noqa: E402
 from baselines.gains_file import read_gains_file  # noqa: E402
+from tuning.choice import choose  # noqa: E402
 from tuning.objective import Band, Objective, Stopped, reference_set  # noqa: E402
 from tuning.space import default_space, parse_bounds  # noqa: E402
 from tuning.storage import open_storage  # noqa: E402
 from tuning.study import (  # noqa: E402
     WORKERS_ATTR,
     TuneConfig,
-    choose,
     counted_trials,
     run_worker,
     worker_seed,

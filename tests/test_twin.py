@@ -58,6 +58,23 @@ def test_the_design_starts_and_ends_at_the_bias_inside_every_range():
     assert not res.probe_out.any() and not res.saturated.any()
 
 
+def test_the_residual_tests_keep_their_false_alarm_rate_on_white_noise():
+    # white residuals, independent of a coloured input: each test's risk is RISK (1 %),
+    # with Bonferroni over lags and channels at most that; 400 draws give at most
+    # 4 expected alarms, and 15 is 5 sigma above (binomial sd 2)
+    from ztt_env.twin.checks import RISK, cross_correlation, whiteness
+
+    rng = np.random.default_rng(0)
+    u = np.cumsum(rng.normal(size=(20_000, 3)), axis=0)  # a random walk: strongly coloured
+    white = sum(not whiteness(rng.normal(size=(20_000, 3))).passed for _ in range(200))
+    xcorr = sum(not cross_correlation(rng.normal(size=(20_000, 3)), u).passed
+                for _ in range(200))
+    assert white + xcorr <= 15 and RISK == 0.01
+    # and a coloured residual fails at once
+    e = rng.normal(size=(20_000, 3))
+    assert not whiteness(e + np.roll(e, 1, axis=0)).passed
+
+
 def test_the_multisine_puts_each_actuator_on_its_own_lines():
     exp = design_experiment(SHORT, seed=4)
     a, b = exp.bounds["multisine"]
@@ -152,7 +169,8 @@ def test_a_plant_outside_the_family_is_flagged():
     lag = identify(_run(plant.replace(amplifier_lag=True, amp_lag_hz=300.0)))
     assert lag.warnings and not lag.white.passed
     flat = identify(_run(plant.replace(hysteresis=False)))
-    assert flat.twin.bw_alpha < 0.01 or flat.warnings
+    assert flat.twin.bw_alpha < 1e-3
+    assert any(w.startswith("no hysteresis found") for w in flat.warnings), flat.warnings
 
 
 def test_the_cli_round_trip_writes_a_twin_every_plant_command_reads(tmp_path, capsys):
@@ -216,6 +234,8 @@ HEAD = "t,v1,v2,v3,Z_um,theta_x_urad,theta_y_urad"
      "outside its range"),
     ("\n".join([HEAD, *_rows(200)[:10], "0.0010000,50,50,50", *_rows(200)[11:]]),
      "row 12: 4 cells; expected 7"),
+    ("\n".join([HEAD, *_rows(200)[:20], "", *_rows(200)[20:]]), "row 22: an empty or comment"),
+    ("\n".join([HEAD, *_rows(200)]), "outside the experiment's length; allowed: 15 to 600 s"),
 ])
 def test_a_bad_run_is_one_line_naming_file_row_and_column(tmp_path, capsys, text, match):
     p = _bad(tmp_path, text)
@@ -224,6 +244,24 @@ def test_a_bad_run_is_one_line_naming_file_row_and_column(tmp_path, capsys, text
     err = capsys.readouterr().err.strip()
     assert err.startswith("ztt: error:") and match in err and str(p) in err, err
     assert "\n" not in err and not out.exists()
+
+
+@pytest.mark.parametrize(("args", "flag"), [
+    (["identify", "RUN", "--duration", "20"], "--duration"),
+    (["identify", "RUN", "--seed", "3"], "--seed"),
+    (["identify", "--design", "D", "--out", "O"], "--out"),
+    (["simulate", "--voltages", "D", "--speed", "5"], "--speed")])
+def test_a_flag_the_mode_does_not_use_is_refused(tmp_path, capsys, args, flag):
+    files = {"RUN": str(tmp_path / "r.csv"), "D": str(tmp_path / "d.csv"),
+             "O": str(tmp_path / "o")}
+    argv = [files.get(a, a) for a in args] + (["--out", str(tmp_path / "x.csv")]
+                                              if args[0] == "simulate" else
+                                              ["--out", str(tmp_path / "o")]
+                                              if "RUN" in args else [])
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("ztt: error: " + flag) and err.count("\n") == 1, err
+    assert not list(tmp_path.iterdir())
 
 
 def test_an_actuator_never_excited_and_bad_files_are_refused(tmp_path, capsys):
@@ -249,8 +287,8 @@ def test_an_actuator_never_excited_and_bad_files_are_refused(tmp_path, capsys):
 def test_standard_errors_match_the_spread_over_noise_seeds():
     # 20 noise seeds of one plant; with residuals independent and of unit variance the
     # least-squares standard error is the spread of the estimate. The sample std of 20
-    # draws is within 0.6-1.4 of the true one at about 3 sigma; a factor 2 either way
-    # (the bound) is well outside chance.
+    # draws is within 0.6-1.4 of the true one at about 3 sigma; a factor 2 either way is
+    # well outside chance.
     plant = StageParams().randomize(5000, WIDE)
     vals, ses = [], []
     for s in range(20):

@@ -9,6 +9,7 @@ what the probes measure; ``plan`` learns a feed-forward for a reference by ILC i
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 from typing import Any
@@ -59,7 +60,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                          "--controller NAME (closed loop)")
     if not closed:
         for flag, v in (("--controller", args.controller), ("--gains", args.gains),
-                        ("--feedforward", args.feedforward)):
+                        ("--feedforward", args.feedforward), ("--speed", args.speed)):
             if v is not None:
                 raise UsageError(f"{flag}: only a closed-loop run (--reference) takes it")
     params = plant_arg(args.plant)
@@ -78,6 +79,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         summary.update(_counts(flags, diverged=False))
     summary.update(plant=str(args.plant) if args.plant else "paper", seed=args.seed,
                    n_samples=len(rec.t), columns=rec.columns())
+    out.parent.mkdir(parents=True, exist_ok=True)
     write_record(out, rec)
     side = out.with_suffix(".json")
     write_json_atomic(side, summary)
@@ -110,14 +112,30 @@ def _controller(args: argparse.Namespace, params: StageParams) -> Any:
     return make_controller(args.controller, gains=gains, dt=params.dt)
 
 
+def _check_plan_base(path: Path, args: argparse.Namespace) -> None:
+    """Refuse a plan learned over another base: its ``plan.json`` (beside it) names the base."""
+    side = path.with_name("plan.json")
+    if not side.is_file():
+        return  # a feed-forward moved without its plan.json: the reference check alone
+    doc = json.loads(side.read_text())
+    want = (doc.get("controller"), doc.get("gains"))
+    have = (args.controller, args.gains or "paper")
+    if want != have:
+        raise ValueError(f"{path} was planned over {want[0]} with gains {want[1]} "
+                         f"({side}); this run is {have[0]} with gains {have[1]}: plan it "
+                         "over this base, or run that base")
+
+
 def _closed_loop(args: argparse.Namespace, params: StageParams) -> tuple[Record, dict]:
     ctrl = _controller(args, params)
+    args.speed = 1.0 if args.speed is None else args.speed
     with in_flag("--reference"):
         ref = closed_loop_reference(args.reference, args.speed, params)
     offset = effort = None
     if args.feedforward is not None:
         with in_flag("--feedforward"):
             offset, effort = read_feedforward(args.feedforward, ref)
+            _check_plan_base(Path(args.feedforward), args)
     run = run_planned(ref, ctrl, params, offset, effort, seed=args.seed)
     rec = Record(t=run.t, volts=effort_to_volts(run.effort, params), pose=run.q_meas,
                  ref=ref.pos, true_pose=run.q_true if args.true_pose else None)

@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from tuning.choice import choose, feasible_complete
 from tuning.report import write_study_outputs
 from tuning.samplers import PRUNERS
 from tuning.space import CONTROLLER_NAMES, default_space, parse_bounds
@@ -29,10 +30,8 @@ from tuning.storage import open_storage
 from tuning.study import (
     MULTI_OBJECTIVES,
     TuneConfig,
-    choose,
     counted_trials,
     create_or_load,
-    feasible_complete,
     run_worker,
 )
 from ztt.args import UsageError, choice_arg, float_arg, in_flag, in_flags, int_arg

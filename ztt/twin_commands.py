@@ -30,6 +30,7 @@ from ztt_env import StageParams
 from ztt_env.calibration import SPEED_RANGE
 from ztt_env.console import log_stderr
 from ztt_env.files import write_json_atomic
+from ztt_env.protocol import MAX_SEED
 from ztt_env.twin.design import (
     AMPLITUDE_RANGE_V,
     DEFAULT_AMPLITUDE_V,
@@ -66,8 +67,8 @@ def check_out_file(path: str, flag: str, suffix: str = ".csv") -> Path:
         raise UsageError(f"{flag}: {path!r} must end in {suffix}")
     if p.is_dir():
         raise UsageError(f"{flag}: {path!r} is a directory; give a file name ending in {suffix}")
-    if not p.parent.exists():
-        raise UsageError(f"{flag}: the directory {str(p.parent)!r} does not exist")
+    if p.parent.exists() and not p.parent.is_dir():
+        raise UsageError(f"{flag}: {str(p.parent)!r} is not a directory")
     return p
 
 
@@ -76,6 +77,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
     params = plant_arg(args.plant)
     with in_flag("--amplitude"):
         exp = design_experiment(args.duration, args.amplitude, args.seed, params)
+    out.parent.mkdir(parents=True, exist_ok=True)
     write_record(out, Record(t=exp.t, volts=exp.volts))
     print(f"wrote {out}: {len(exp.t)} samples at {1 / exp.dt:g} Hz ({exp.t[-1] + exp.dt:g} s "
           f"of stage time), amplitude {exp.amplitude:g} V about the bias {params.v_bias:g} V")
@@ -92,21 +94,35 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         if args.run is not None:
             raise UsageError(f"--design: give either --design FILE.csv (write an experiment) "
                              f"or a run to fit ({args.run!r}), not both")
+        for flag, v in (("--out", args.out), ("--no-figures", args.no_figures or None)):
+            if v is not None:
+                raise UsageError(f"{flag}: only a fit (identify RUN.csv) takes it; --design "
+                                 "writes FILE.csv alone")
+        args.duration = DEFAULT_DURATION_S if args.duration is None else args.duration
+        args.amplitude = DEFAULT_AMPLITUDE_V if args.amplitude is None else args.amplitude
+        args.seed = 0 if args.seed is None else args.seed
         return _cmd_design(args)
     if args.run is None:
         raise UsageError("identify: give a run to fit (RUN.csv) or --design FILE.csv")
+    for flag, v in (("--duration", args.duration), ("--amplitude", args.amplitude),
+                    ("--seed", args.seed)):
+        if v is not None:
+            raise UsageError(f"{flag}: only --design takes it (a fit finds the experiment's "
+                             "segments from the run's length)")
     if args.out is None:
         raise UsageError("--out: identify RUN.csv needs --out DIR for the twin and its report")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out: {args.out!r} exists and is not a directory")
     params = plant_arg(args.plant)
-    with in_flag("RUN.csv"):
-        rec = read_record(args.run, need=("volts", "pose"), allow=("volts", "pose", "ref",
-                                                                      "true_pose"),
-                          params=params)
+    # read_record's and the checks' messages name the file, its row and column
+    rec = read_record(args.run, need=("volts", "pose"), allow=("volts", "pose", "ref",
+                                                                  "true_pose"), params=params)
+    try:
         bounds = segments(len(rec.t), params.dt)
-        _check_excited(rec, bounds, params)
+    except ValueError as exc:
+        raise ValueError(f"{rec.path}: {exc}") from None
+    _check_excited(rec, bounds, params)
     log_stderr(f"identify: fitting a twin to {args.run} ({len(rec.t)} samples): the linear "
                "start, then up to 30 Levenberg–Marquardt iterations of 19 plants each "
                "(about 10–60 s on 2 cores)")
@@ -116,9 +132,10 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     doc = idf.to_dict(nominal=params)
     doc["run"] = str(args.run)
     doc["twin"] = str(twin_path)
-    write_json_atomic(twin_path, idf.twin.to_dict())
-    write_json_atomic(out / "identify.json", doc)
+    # the report and figures first: a twin is written only with the report that judges it
     write_report(rec, idf, doc, out, str(twin_path), figures=not args.no_figures)
+    write_json_atomic(out / "identify.json", doc)
+    write_json_atomic(twin_path, idf.twin.to_dict())
     fp = doc["fit_percent"]
     print(f"twin: {twin_path} ({doc['seconds']['identify']:.1f} s, {doc['iterations']} "
           "iterations)")
@@ -163,15 +180,15 @@ def add_parsers(sub: Any, simulate: Callable[[argparse.Namespace], int],
     p.add_argument("--design", default=None, metavar="FILE.csv",
                    help="write the experiment's voltages (t, v1, v2, v3) to FILE.csv")
     p.add_argument("--duration", type=float_arg(*DURATION_RANGE_S, unit="[s]"),
-                   default=DEFAULT_DURATION_S,
+                   default=None,
                    help=f"stage time of the experiment [s], in [{DURATION_RANGE_S[0]:g}, "
                         f"{DURATION_RANGE_S[1]:g}] (default {DEFAULT_DURATION_S:g})")
     p.add_argument("--amplitude", type=float_arg(*AMPLITUDE_RANGE_V, unit="[V]"),
-                   default=DEFAULT_AMPLITUDE_V,
+                   default=None,
                    help="peak of the largest hysteresis cycle about the bias [V], in "
                         f"[{AMPLITUDE_RANGE_V[0]:g}, {AMPLITUDE_RANGE_V[1]:g}] "
                         f"(default {DEFAULT_AMPLITUDE_V:g})")
-    p.add_argument("--seed", type=int_arg(lo=0, hi=2**32 - 1), default=0,
+    p.add_argument("--seed", type=int_arg(lo=0, hi=MAX_SEED), default=None,
                    help="seed of the multisine's phases and the validation signal (default 0)")
     p.add_argument("--plant", default=None, metavar="PLANT.json",
                    help="the stage's fixed parts (geometry, stroke, amplifier range, ADC) "
@@ -191,7 +208,7 @@ def add_parsers(sub: Any, simulate: Callable[[argparse.Namespace], int],
     s.add_argument("--reference", default=None, metavar="REF",
                    help="closed loop: a reference name (star, logo, spiral at their "
                         "calibration) or a CSV (t, Z_um, theta_x_urad, theta_y_urad)")
-    s.add_argument("--speed", type=float_arg(*SPEED_RANGE), default=1.0,
+    s.add_argument("--speed", type=float_arg(*SPEED_RANGE), default=None,
                    help="closed loop: xK of a calibrated reference (default 1)")
     s.add_argument("--controller", default=None,
                    help=f"closed loop: {', '.join(SIM_CONTROLLERS)}")

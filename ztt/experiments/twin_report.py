@@ -29,15 +29,27 @@ __all__ = ["write_report", "report_markdown", "plan_figure", "static_pose", "FIG
 #: The figures :func:`write_report` draws.
 FIGURES: tuple[str, ...] = ("frf.png", "hysteresis.png", "validation.png")
 _LABEL = {"Z": "Z [µm]", "theta_x": "θx [µrad]", "theta_y": "θy [µrad]"}
-_SHOWN = {"omega": ("f", "Hz", lambda v: v / (2 * np.pi)), "zeta": ("ζ", "", lambda v: v),
-          "dc_gain": ("G0", "µm or µrad / effort unit", lambda v: v * 1e6)}
+#: How the report shows a parameter of ``identify.json`` (SI there): (scale, unit).
+_SHOWN = {"omega": (1.0 / (2.0 * np.pi), "Hz"), "dc_gain_Z": (1e6, "µm / effort unit"),
+          "dc_gain": (1e6, "µrad / effort unit"), "noise_std": (1e9, "nm")}
+
+
+def _shown(name: str, unit: str) -> tuple[float, str]:
+    """Return the display scale and unit of parameter ``name`` (SI ``unit``)."""
+    for key in (name, name.rsplit("_", 1)[0], name.split("_")[0]):
+        if key in _SHOWN:
+            return _SHOWN[key]
+    if name.startswith("dc_gain"):
+        return _SHOWN["dc_gain"]
+    return 1.0, unit
 
 
 def _param_rows(doc: dict) -> list[str]:
     rows = ["| parameter | value | standard error | nominal | unit |", "|---|---:|---:|---:|---|"]
     for name, p in doc["parameters"].items():
-        rows.append(f"| {name} | {p['value']:.6g} | {p['se']:.3g} | {p['nominal']:.6g} | "
-                    f"{p['unit']} |")
+        k, unit = _shown(name, p["unit"])
+        rows.append(f"| {name} | {p['value'] * k:.6g} | {p['se'] * k:.3g} | "
+                    f"{p['nominal'] * k:.6g} | {unit} |")
     return rows
 
 

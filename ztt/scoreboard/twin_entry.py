@@ -21,11 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
+import ztt_env.twin
 from baselines import Controller, make_controller
 from baselines.gains_file import DEFAULT_GAINS, default_gains_path
 from ztt.scoreboard.entries import Entry, MissingDefaultError, RunMetrics, read_gains
 from ztt.scoreboard.ilc_entry import ILC_SPEEDS
 from ztt_env import StageParams, __version__
+from ztt_env.files import write_json_atomic
 from ztt_env.params import DEFAULT_DT
 from ztt_env.plant import simulate_open_loop
 from ztt_env.protocol import TWIN_EXPERIMENT_SEED
@@ -36,6 +38,9 @@ from ztt_env.twin.records import Record, volts_to_effort
 
 __all__ = ["twin_entry", "twin_of", "twin_cache_dir", "TWIN_SPEEDS"]
 
+#: Hash of the twin package's source (the design and the fit), part of a cached twin's key.
+_TWIN_SOURCE = hashlib.sha256(b"".join(
+    p.read_bytes() for p in sorted(Path(ztt_env.twin.__file__).parent.glob("*.py")))).hexdigest()
 #: Speeds the twin entry runs at by default: the ILC row's.
 TWIN_SPEEDS: tuple[float, ...] = ILC_SPEEDS
 
@@ -55,10 +60,11 @@ def twin_of(plant: StageParams, duration: float = DEFAULT_DURATION_S,
             seed: int = TWIN_EXPERIMENT_SEED) -> StageParams:
     """Return the twin ``ztt identify`` fits to the default experiment played on ``plant``.
 
-    Cached on disk by the plant, the experiment and the package version.
+    Cached on disk by the plant, the experiment, the package version and the source of
+    :mod:`ztt_env.twin` (a changed design or fit fits anew).
     """
-    key = hashlib.sha256(json.dumps([plant.to_dict(), duration, seed, __version__],
-                                    sort_keys=True).encode()).hexdigest()[:24]
+    key = hashlib.sha256(json.dumps([plant.to_dict(), duration, seed, __version__,
+                                     _TWIN_SOURCE], sort_keys=True).encode()).hexdigest()[:24]
     path = twin_cache_dir() / f"{key}.json"
     if path.is_file():
         return StageParams.from_file(path)
@@ -67,9 +73,7 @@ def twin_of(plant: StageParams, duration: float = DEFAULT_DURATION_S,
     # the fit's template is the paper's stage, as for a user: it knows nothing of the plant
     twin = identify(Record(t=exp.t, volts=exp.volts, pose=res.q_meas[0])).twin
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(twin.to_dict()))
-    tmp.replace(path)
+    write_json_atomic(path, twin.to_dict())
     return twin
 
 

@@ -142,8 +142,6 @@ class TwinFit:
         The linear estimate the fit started from.
     iterations : int
         Levenberg–Marquardt iterations.
-    residual_rms : float
-        RMS gap residual over the fitted samples [m].
     seconds : dict of str to float
         Time taken by each stage.
     at_bound : list of str
@@ -164,7 +162,6 @@ class TwinFit:
     data: np.ndarray
     start: LinearStart
     iterations: int
-    residual_rms: float
     seconds: dict = field(default_factory=dict)
     at_bound: list = field(default_factory=list)
     unidentified: list = field(default_factory=list)
@@ -320,7 +317,7 @@ def fit_twin(rec: Record, params: StageParams | None = None,
     """
     say = log or (lambda _m: None)
     tmpl = StageParams() if params is None else params
-    tmpl = tmpl.replace(hysteresis=True, cross_coupling=True, amplifier_lag=False)
+    tmpl = tmpl.replace(hysteresis=True, cross_coupling=True)
     t0 = time.perf_counter()
     seconds: dict[str, float] = {}
     bounds = segments(len(rec.t), tmpl.dt)
@@ -345,10 +342,9 @@ def fit_twin(rec: Record, params: StageParams | None = None,
     cov, se, at_bound, dead = _covariance(theta, cost, n_res, jtj)
     twin = twin_params(theta, tmpl).replace(noise_std=sigma, sensor_noise=tmpl.sensor_noise)
     model = simulate_record(twin, rec.volts)[0]
-    fitted = _residuals(model[:fit_end], y, geom, 1.0)
     seconds["total"] = time.perf_counter() - t0
     return TwinFit(params=twin, theta=theta, se=se, cov=cov, noise_std=sigma,
                    noise_se=sigma_se, zero=zero, bounds=bounds, model=model, data=data,
-                   start=start, iterations=it, residual_rms=float(np.sqrt(np.mean(fitted ** 2))),
-                   seconds=seconds, at_bound=[PARAM_NAMES[k] for k in at_bound],
+                   start=start, iterations=it, seconds=seconds,
+                   at_bound=[PARAM_NAMES[k] for k in at_bound],
                    unidentified=[PARAM_NAMES[k] for k in dead])

@@ -67,7 +67,8 @@ class Identification:
         """Return ``identify.json``'s content.
 
         Every estimate with its standard error, unit and nominal value, the fits, the
-        residual tests, the warnings and the time taken (SI units).
+        residual tests, the warnings, the zero pose (the rest segment's mean, subtracted
+        from the data) and the time taken; SI units throughout.
         """
         nom = StageParams() if nominal is None else nominal
         est = self.fit.estimates()
@@ -89,7 +90,7 @@ class Identification:
             "residual_over_noise": self.excess,
             "warnings": list(self.warnings),
             "segments": {k: [int(a), int(b)] for k, (a, b) in self.fit.bounds.items()},
-            "zero_pose": {ax: float(self.fit.zero[i] * 1e6) for i, ax in enumerate(AXES)},
+            "zero_pose": {ax: float(self.fit.zero[i]) for i, ax in enumerate(AXES)},
             "iterations": int(self.fit.iterations),
             "seconds": {**{k: round(v, 3) for k, v in self.fit.seconds.items()},
                         "identify": round(self.seconds, 3)},

@@ -211,6 +211,12 @@ def read_record(path: str | Path, *, need: tuple[str, ...] = ("volts",),
         raise ValueError(f"{path}: empty file; expected a header line and rows")
     header = [c.strip() for c in lines[0].split(",")]
     _check_header(path, header, need, allow)
+    while len(lines) > 1 and not lines[-1].strip():
+        lines.pop()
+    for i, line in enumerate(lines[1:], start=2):  # numpy would skip them, shifting rows
+        if not line.strip() or line.lstrip().startswith("#"):
+            raise ValueError(f"{path}, row {i}: an empty or comment line; a record has one "
+                             "row of numbers per sample after its header")
     try:
         with np.errstate(all="ignore"):
             data = np.loadtxt(lines[1:], delimiter=",", ndmin=2)
@@ -222,8 +228,8 @@ def read_record(path: str | Path, *, need: tuple[str, ...] = ("volts",),
     bad = ~np.isfinite(data)
     if bad.any():
         r, c = (int(x) for x in np.argwhere(bad)[0])
-        raise ValueError(f"{path}, row {r + 2}, column {header[c]}: {data[r, c]!r} is not "
-                         "finite")
+        cell = lines[r + 1].split(",")[c].strip()
+        raise ValueError(f"{path}, row {r + 2}, column {header[c]}: {cell!r} is not finite")
     n = data.shape[0]
     if n < MIN_SAMPLES:
         raise ValueError(f"{path}: {n} rows; needs at least {MIN_SAMPLES}")
