@@ -126,7 +126,11 @@ class Validator:
         self.base_saturation = {g: np.array([int(b.saturation_count[0]) for b in bs])
                                 for g, bs in runs.items()}
 
-    def score(self, agent: Any) -> dict[str, float]:
+    def references(self) -> list[Any]:
+        """Return every validation curve, group after group in the order of :attr:`groups`."""
+        return [r for g in self.groups for r in self.groups[g]]
+
+    def score(self, agent: Any) -> dict[str, Any]:
         """Scores of ``agent`` (an agent of :mod:`agents.linear` or :mod:`agents.rl`).
 
         Returns
@@ -142,10 +146,55 @@ class Validator:
             (every axis of every guarded group <= :data:`LIMIT`, no run
             diverged, none saturated more than its base).
         """
+        refs = self.references()
+        return self.scores_of(rollout.simulate_agent_batch(agent, refs, None,
+                                                           [NOISE_SEED] * len(refs)))
+
+    def policy_batch(self, policy: Any, env_kwargs: dict[str, Any] | None = None) -> Any:
+        """Run a policy ``obs -> action`` over the config's base on every validation curve.
+
+        Parameters
+        ----------
+        policy : callable
+            ``obs`` (n_runs, obs_dim) -> actions (n_runs, 3) in [-1, 1], the
+            observation and action of ``ZTTStage-v2``.
+        env_kwargs : dict, optional
+            The env's keyword arguments the policy trained with
+            (:func:`agents.rollout.policy_env_kwargs`).
+
+        Returns
+        -------
+        baselines.BatchResult
+            One run per curve of :meth:`references`, noise seed :data:`NOISE_SEED`.
+        """
+        refs = self.references()
+        return rollout.simulate_policy_batch(policy, self.cfg.controller(), refs, None,
+                                             [NOISE_SEED] * len(refs), env_kwargs=env_kwargs)
+
+    def score_policy(self, policy: Any, env_kwargs: dict[str, Any] | None = None
+                     ) -> dict[str, Any]:
+        """Scores of a policy ``obs -> action`` over the config's base, as :meth:`score`'s.
+
+        Parameters are those of :meth:`policy_batch`.
+        """
+        return self.scores_of(self.policy_batch(policy, env_kwargs))
+
+    def scores_of(self, batch: Any, base: dict[str, np.ndarray] | None = None
+                  ) -> dict[str, Any]:
+        """Scores of the runs ``batch`` on :meth:`references` (:meth:`score`'s dict).
+
+        Parameters
+        ----------
+        batch : baselines.BatchResult
+            One run per curve of :meth:`references`, in their order.
+        base : dict, optional
+            Per group, the true-pose RMSE (m, 3) [SI] the scores divide by
+            (default :attr:`base`, the base controller's); the guard against
+            saturation compares with the base controller's in any case.
+        """
+        base = self.base if base is None else base
         out: dict[str, Any] = {}
         names = list(self.groups)
-        refs = [r for g in names for r in self.groups[g]]
-        batch = rollout.simulate_agent_batch(agent, refs, None, [NOISE_SEED] * len(refs))
         rm = batch.rmse_true
         base_sat = np.concatenate([self.base_saturation[g] for g in names])
         sat = np.asarray(batch.saturation_count, dtype=np.int64)
@@ -153,7 +202,7 @@ class Validator:
         axes: dict[str, list[float]] = {}
         for g in names:
             m = len(self.groups[g])
-            ratio = rm[k:k + m] / np.maximum(self.base[g], ZERO_GUARD)  # (m, 3)
+            ratio = rm[k:k + m] / np.maximum(base[g], ZERO_GUARD)  # (m, 3)
             k += m
             out[g] = float(np.mean(ratio)) if np.all(np.isfinite(ratio)) else float("inf")
             # an axis with a non-finite ratio on any curve (a diverged run) scores inf
@@ -170,6 +219,14 @@ class Validator:
         # every axis within LIMIT implies the group's mean over the axes is
         out["admissible"] = bool(not out["harmed_axes"]
                                  and out["diverged"] == 0 and out["saturated_more"] == 0)
+        return out
+
+    def by_group(self, values: np.ndarray) -> dict[str, np.ndarray]:
+        """Split per-run rows (in the order of :meth:`references`) into the groups."""
+        out, k = {}, 0
+        for g, refs in self.groups.items():
+            out[g] = np.asarray(values)[k:k + len(refs)]
+            k += len(refs)
         return out
 
     def describe(self, scores: dict[str, Any]) -> str:

@@ -20,13 +20,15 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from baselines import GAINS, Gains
+from baselines import GAINS, SMCNDO, Gains
 
-__all__ = ["DEFAULT_GAINS", "default_gains_path", "read_gains", "read_gains_file",
-           "gains_file_metadata"]
+__all__ = ["DEFAULT_GAINS", "TUNED_SMC_NDO", "default_gains_path", "read_gains",
+           "read_gains_file", "gains_file_metadata", "tuned_smc_ndo"]
 
 #: The name that stands for the shipped tuned gains wherever a gains file is read.
 DEFAULT_GAINS = "default"
+#: The env's name (entry point of ``ztt.controllers``) of SMC-NDO with the shipped tuned gains.
+TUNED_SMC_NDO = "tuned_smc_ndo"
 
 
 def default_gains_path() -> Path:
@@ -152,3 +154,27 @@ def gains_file_metadata(path: str | Path) -> dict[str, Any]:
     if isinstance(data, dict) and isinstance(data.get("gains"), dict):
         return {k: v for k, v in data.items() if k != "gains"}
     return {}
+
+
+def tuned_smc_ndo(gains: Gains | None = None, dt: float = 1e-4) -> SMCNDO:
+    """SMC-NDO with the shipped tuned gains: the env's base controller ``"tuned_smc_ndo"``.
+
+    Registered in the entry-point group ``ztt.controllers`` (``pyproject.toml``),
+    so that ``gym.make("ztt_env:ZTTStage-v2", base_controller="tuned_smc_ndo")``
+    and a hyperparameter file of the RL Zoo, whose ``env_kwargs`` hold only
+    names, train over the base that ``--gains default`` gives.
+
+    Parameters
+    ----------
+    gains : SMCNDOGains, optional
+        Other gains (None: the shipped tuned ones, ``baselines/data/smc_ndo_tuned.json``).
+    dt : float
+        Sample period [s].
+
+    Returns
+    -------
+    SMCNDO
+    """
+    if gains is None:
+        gains = read_gains_file(DEFAULT_GAINS, "smc_ndo")[1]
+    return SMCNDO(gains, dt)  # type: ignore[arg-type]

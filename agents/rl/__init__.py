@@ -12,6 +12,8 @@
 - :mod:`agents.rl.runs`: a training run's directory (its files, resuming);
 - :mod:`agents.rl.figures`: the validation curve's figure;
 - :mod:`agents.rl.train`: the training loop (validation, checkpoints, best agent).
+- :mod:`agents.rl.zoo`: the RL Zoo's hyperparameter files, their env wrapper, a Zoo
+  model as a policy (the ``zoo`` extra: ``rl-zoo3``, ``sb3-contrib``).
 
 These modules import SB3 and torch; ``import agents.rl`` alone does not.
 """

@@ -140,7 +140,9 @@ class ZTTStageEnv(gym.Env):
       takes a list of such dicts: member ``i`` draws its curves with item
       ``i mod len(list)`` (e.g. one speed band per member).
     - ``base_controller``: ``"pid"``, ``"smc"``, ``"smc_ndo"`` (default),
-      ``"none"`` or a :class:`ztt_env.loop.Controller` instance (its ``dt`` must be
+      ``"none"`` (the paper's gains), ``"tuned_smc_ndo"`` (SMC-NDO with the
+      shipped tuned gains), any other name of the ``ztt.controllers`` entry
+      points, or a :class:`ztt_env.loop.Controller` instance (its ``dt`` must be
       the plant's).
     - ``residual_scale``: effort of a full action per axis [effort units];
       default (None) per base controller: a tenth of the effort that cancels
@@ -153,7 +155,8 @@ class ZTTStageEnv(gym.Env):
       dwell, i.e. ``(episode_duration + 0.7) / (dt · control_decimation)``
       agent steps (2700 by default).
     - ``plant_params``: :class:`~ztt_env.StageParams` (default nominal).
-    - ``randomize``: a :class:`~ztt_env.RandomizationSpec` drawn anew at each reset.
+    - ``randomize``: a :class:`~ztt_env.RandomizationSpec` drawn anew at each reset
+      (``True``: its defaults, as a config file can say it).
     - ``lookahead``: ``(n, spacing)``: n future reference samples, spacing in agent steps.
     - ``reward_weights``: per-axis weights (3,); ``action_penalty``; ``reward_pose``.
     - ``error_bound``: safety bound on the true error [m or rad]; default
@@ -187,7 +190,7 @@ class ZTTStageEnv(gym.Env):
                  control_decimation: int = 10,
                  episode_duration: float = 2.0,
                  plant_params: StageParams | None = None,
-                 randomize: RandomizationSpec | None = None,
+                 randomize: RandomizationSpec | bool | None = None,
                  lookahead: tuple[int, int] = (5, 10),
                  reward_weights: tuple[float, float, float] = (1.0, 1.0, 1.0),
                  action_penalty: float = 1e-3,
@@ -319,7 +322,7 @@ class ZTTStageVectorEnv(VectorEnv):
                  control_decimation: int = 10,
                  episode_duration: float = 2.0,
                  plant_params: StageParams | None = None,
-                 randomize: RandomizationSpec | None = None,
+                 randomize: RandomizationSpec | bool | None = None,
                  lookahead: tuple[int, int] = (5, 10),
                  reward_weights: tuple[float, float, float] = (1.0, 1.0, 1.0),
                  action_penalty: float = 1e-3,

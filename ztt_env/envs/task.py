@@ -101,7 +101,7 @@ class TaskConfig:
     control_decimation: int = 10
     episode_duration: float = 2.0
     plant_params: StageParams | None = None
-    randomize: RandomizationSpec | None = None
+    randomize: RandomizationSpec | bool | None = None
     lookahead: tuple[int, int] = (5, 10)
     reward_weights: tuple[float, float, float] = (1.0, 1.0, 1.0)
     action_penalty: float = 1e-3
@@ -143,8 +143,12 @@ class TaskConfig:
         if not (isinstance(eb, (int, float, np.floating)) and np.isfinite(eb) and eb > 0):
             raise ValueError(f"error_bound={self.error_bound!r} must be > 0 [m or rad], or None")
         object.__setattr__(self, "error_bound", float(eb))
+        if isinstance(self.randomize, bool):  # a config file's spelling: the default spec
+            object.__setattr__(self, "randomize", RandomizationSpec() if self.randomize
+                               else None)
         if self.randomize is not None and not isinstance(self.randomize, RandomizationSpec):
-            raise ValueError(f"randomize={self.randomize!r} must be a RandomizationSpec")
+            raise ValueError(f"randomize={self.randomize!r} must be a RandomizationSpec, "
+                             "True (its defaults) or False / None (the nominal plant)")
         check_choice("reference_split", self.reference_split, SPLITS)
         opts = {} if self.reference_options is None else self.reference_options
         sets = [opts] if isinstance(opts, dict) else list(opts) if isinstance(
