@@ -107,13 +107,20 @@ def zoo_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return {"log": tmp_path_factory.mktemp("zoo")}
 
 
+def _smoke_run(algo: str, zoo_runs: dict[str, Path], monkeypatch: pytest.MonkeyPatch) -> Path:
+    """The short run of ``algo`` (trained once per test process)."""
+    if algo not in zoo_runs:
+        log = zoo_runs["log"]
+        _train_in_process(monkeypatch, _zoo_args(algo, log, "-n", str(SMOKE_STEPS),
+                                                 "-params", *SMOKE_PARAMS[algo]))
+        zoo_runs[algo] = log / algo / f"{ENV}_1"
+    return zoo_runs[algo]
+
+
 @pytest.mark.parametrize("algo", zoo.ZOO_ALGOS)
 def test_zoo_trains_and_saves_each_algorithm(algo: str, zoo_runs: dict[str, Path],
                                             monkeypatch: pytest.MonkeyPatch) -> None:
-    log = zoo_runs["log"]
-    _train_in_process(monkeypatch, _zoo_args(algo, log, "-n", str(SMOKE_STEPS), "-params",
-                                             *SMOKE_PARAMS[algo]))
-    run = log / algo / f"{ENV}_1"
+    run = _smoke_run(algo, zoo_runs, monkeypatch)
     assert (run / f"{ENV}.zip").is_file() and (run / ENV / "config.yml").is_file()
     policy = zoo.load_zoo_policy(run)
     assert policy.algo == algo and policy.model.num_timesteps >= SMOKE_STEPS
@@ -123,7 +130,6 @@ def test_zoo_trains_and_saves_each_algorithm(algo: str, zoo_runs: dict[str, Path
     obs = ZTTStageVectorEnv(4, base_controller="tuned_smc_ndo").reset(seed=0)[0]
     a = policy(obs)
     assert a.shape == (4, 3) and np.all(np.abs(a) <= 1.0)
-    zoo_runs[algo] = run
 
 
 def test_the_zoo_commands_train_and_enjoy(tmp_path: Path) -> None:
@@ -188,7 +194,8 @@ def test_a_recurrent_policy_keeps_its_state_and_starts_it_at_an_episode_start() 
     assert not np.allclose(np.array(stateless[1:]), np.array(want[1:]))
 
 
-def test_a_zoo_model_goes_on_the_scoreboard(zoo_runs: dict[str, Path]) -> None:
+def test_a_zoo_model_goes_on_the_scoreboard(zoo_runs: dict[str, Path],
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
     from ztt.experiments.scoreboard import (
         ScoreboardConfig,
         base_entries,
@@ -196,9 +203,7 @@ def test_a_zoo_model_goes_on_the_scoreboard(zoo_runs: dict[str, Path]) -> None:
         run_scoreboard,
     )
 
-    if "sac" not in zoo_runs:
-        pytest.skip("needs the SAC run of test_zoo_trains_and_saves_each_algorithm")
-    policy = zoo.load_zoo_policy(zoo_runs["sac"])
+    policy = zoo.load_zoo_policy(_smoke_run("sac", zoo_runs, monkeypatch))
     kw = policy.entry_kwargs()
     gains = json.loads(default_gains_path().read_text())["gains"]["smc_ndo"]
     assert kw["base_controller"] == "smc_ndo" and kw["gains"] == gains
