@@ -38,8 +38,9 @@ Run: ``python benchmarks/rl_table.py [ALGO ...] [--steps N] [--seeds 0,1,2]
 [--every N] [--out DIR] [--jobs N] [--reuse] [--scoreboard full|quick|none]`` (default
 every algorithm, 200 000 steps, seeds 0, 1, 2, a checkpoint every 25 000, into
 ``results/rl_table``; SAC runs at about 100-300 env steps/s on one core, so the
-default takes many hours; ``--reuse`` scores the runs already in OUT without
-training again, and trains only those missing). Asserts nothing.
+default takes many hours; ``--reuse`` takes the runs already in OUT without
+training them again, and their scores from ``rl_table.json`` when they are of
+the same model files, and trains and scores only what is missing). Asserts nothing.
 """
 
 from __future__ import annotations
@@ -185,6 +186,23 @@ def score_run(run: Path, steps: int, validator: Validator,
                       "axes": v["axes"], "bands": {g: v[g] for g in validator.groups},
                       "refused": "" if v["admissible"] else refusal(v)})
     return curve
+
+
+def earlier_curve(record: dict[str, Any] | None, run: Path, steps: int
+                  ) -> list[dict[str, Any]] | None:
+    """An earlier run's scores from ``rl_table.json`` if they are of the same models, else None.
+
+    Same models: the same checkpoint files, none newer than the record, and the
+    same budget.
+    """
+    if not record or record.get("steps") != steps:
+        return None
+    models = [str(p) for _, p in checkpoints(run, steps)]
+    curve = record["curve"]
+    if [v["model"] for v in curve] != models:
+        return None
+    written = (run.parents[3] / "rl_table.json").stat().st_mtime
+    return curve if all(Path(m).stat().st_mtime <= written for m in models) else None
 
 
 def kept(curve: list[dict[str, Any]]) -> dict[str, Any] | None:
@@ -363,7 +381,10 @@ def main() -> None:
             line, wall = fut.result()
             log_stderr(f"[{k}/{len(runs)}] {algo} seed {seed}: trained in {wall:.0f} s; "
                        "scoring")
-            curve = score_run(run_dir(out, algo, seed), args.steps, validator, linear_rmse)
+            curve = earlier_curve(earlier.get(f"{algo}-s{seed}"), run_dir(out, algo, seed),
+                                  args.steps) if args.reuse else None
+            if curve is None:
+                curve = score_run(run_dir(out, algo, seed), args.steps, validator, linear_rmse)
             rows.append({"algo": algo, "seed": seed, "steps": args.steps, "command": line,
                          "wall_s": wall, "curve": curve, "kept": kept(curve)})
             rows.sort(key=lambda r: runs.index((r["algo"], r["seed"])))
