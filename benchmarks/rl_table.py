@@ -60,6 +60,7 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -269,10 +270,12 @@ def draw(rows: list[dict[str, Any]], meta: dict[str, Any], path: Path) -> None:
     ax.plot([], [], "x", color="0.3", ms=7, mew=1.6,
             label=f"checkpoint (refused: an axis above {LIMIT})")
     finite = [v["score"] for r in rows for v in r["curve"] if math.isfinite(v["score"])]
-    top = max(finite + [1.0])
-    ax.set_ylim(min(meta["linear_score"], min(finite + [1.0])) - 0.03, min(top + 0.05, 3.0))
+    ax.set_yscale("log")  # ratios: 2.0 as far above the base as 0.5 below it
+    ax.set_ylim(min(finite + [meta["linear_score"]]) / 1.05, max(finite + [1.0]) * 1.1)
+    ax.yaxis.set_major_formatter(matplotlib.ticker.ScalarFormatter())
+    ax.yaxis.set_minor_formatter(matplotlib.ticker.ScalarFormatter())
     ax.set_xlabel("env steps")
-    ax.set_ylabel("validation score over the tuned base (lower is better)")
+    ax.set_ylabel("validation score over the tuned base (log; lower is better)")
     ax.set_title(f"RL Zoo on {ENV_ID}: {meta['steps']} steps, seed(s) "
                  f"{', '.join(map(str, meta['seeds']))}", fontsize=10)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
