@@ -299,7 +299,7 @@ def best_checkpoint(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 def scoreboard(best: dict[str, Any], mode: str, out: Path) -> dict[str, Any]:
     """Put ``best`` (:func:`best_checkpoint`) on the scoreboard beside its base and the law."""
-    from ztt.experiments.scoreboard import (
+    from ztt.scoreboard import (
         ScoreboardConfig,
         agent_entries,
         base_entries,
