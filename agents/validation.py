@@ -44,6 +44,7 @@ from agents.curves import band_options, curve_bands
 from baselines import simulate_batch
 from ztt_env.metrics import ZERO_GUARD
 from ztt_env.paper import AXIS_NAMES as AXIS_NAME_OF
+from ztt_env.params import StageParams
 from ztt_env.protocol import VALIDATION_NOISE_SEED, random_references, reference_seeds
 from ztt_env.references import SHAPE_OPTIONS
 from ztt_env.score import run_ratios, score
@@ -108,6 +109,9 @@ class Validator:
         ``val_curves`` curves per group, of ``episode_duration`` seconds.
     """
 
+    #: The plant the curves run on (None: the paper's stage; set from the config).
+    plant: StageParams | None = None
+
     def __init__(self, cfg: AgentConfig) -> None:
         self.cfg = cfg
         m = cfg.val_curves
@@ -122,7 +126,6 @@ class Validator:
             for j, (g, opt) in enumerate(self.options.items())}
         self.seeds = [int(s) for s in seeds]
         ctrl = cfg.controller()
-        #: The plant the curves run on (the config's nominal plant).
         self.plant = cfg.nominal_plant()
         runs = {g: [simulate_batch(r, ctrl, self.plant, seeds=[NOISE_SEED]) for r in refs]
                 for g, refs in self.groups.items()}

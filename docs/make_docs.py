@@ -26,6 +26,7 @@ import re
 from pathlib import Path
 
 from baselines import CONTROLLERS
+from baselines.gains_file import TUNED_SMC_NDO, tuned_smc_ndo
 from ztt.cli import build_parser
 from ztt.experiments.report import number_text
 from ztt.extras import INSTALL, NEEDS
@@ -239,11 +240,14 @@ def entry_points_text() -> str:
     """Return the ``ztt.controllers`` entry points of ``pyproject.toml``, header included.
 
     One line per controller of :data:`baselines.CONTROLLERS` (whose names are
-    those of the compiled laws, ``ztt_env.loop.kernels.KIND_NAMES``).
+    those of the compiled laws, ``ztt_env.loop.kernels.KIND_NAMES``), then the
+    shipped tuned SMC-NDO (:func:`baselines.gains_file.tuned_smc_ndo`).
     """
     lines = [ENTRY_POINTS_HEADER]
     lines += [f'{name} = "{cls.__module__}:{cls.__qualname__}"'
               for name, cls in CONTROLLERS.items()]
+    # and the named gain sets the env takes as a base (an RL Zoo file names them)
+    lines.append(f'{TUNED_SMC_NDO} = "{tuned_smc_ndo.__module__}:{tuned_smc_ndo.__name__}"')
     return "\n".join(lines) + "\n"
 
 

@@ -196,7 +196,7 @@ def test_a_recurrent_policy_keeps_its_state_and_starts_it_at_an_episode_start() 
 
 def test_a_zoo_model_goes_on_the_scoreboard(zoo_runs: dict[str, Path],
                                             monkeypatch: pytest.MonkeyPatch) -> None:
-    from ztt.experiments.scoreboard import (
+    from ztt.scoreboard import (
         ScoreboardConfig,
         base_entries,
         policy_entry,
