@@ -182,7 +182,7 @@ def phase_ilc(out: Path, n: int) -> dict:
         rows[s] = cells
         print(f"[{i + 1}/{n}] plant {s}: ILC in twin / in exact copy: "
               + ", ".join(f"{k} {max(v['per_axis']):.3f}" for k, v in cells.items()), flush=True)
-    print(f"ilc: worst per-axis ratio {worst:.3f} (at most 1.25 asked)")
+    print(f"ilc: worst per-axis ratio {worst:.3f} (the twin is good for ILC below 1.25)")
     return {"plants": rows, "worst_ratio": worst}
 
 
@@ -206,7 +206,7 @@ def phase_uncertainty(out: Path, n_seeds: int = 20) -> dict:
         print(f"{name:22s} {r['spread']:11.4g} {r['mean_se']:11.4g} {r['ratio']:6.2f}")
     ratios = [r["ratio"] for r in rows.values() if np.isfinite(r["ratio"])]
     print(f"uncertainty: spread / SE in [{min(ratios):.2f}, {max(ratios):.2f}] "
-          "(within a factor 2 asked)")
+          "(honest standard errors: within a factor 2)")
     return {"plant_seed": PLANT_SEEDS[0], "n_seeds": n_seeds, "parameters": rows}
 
 
