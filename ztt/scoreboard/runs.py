@@ -215,6 +215,7 @@ def _protocol(cfg: ScoreboardConfig, cal: dict[str, Any], cases: list[Case],
         "comparable": not cfg.quick, "nominal_only": bool(cfg.nominal_only),
         "noise_floor_ratio": NOISE_FLOOR_RATIO,
         "ratio_to": "smc_ndo, paper gains, same plant and noise seed",
+        "nominal_plant": "paper" if cfg.nominal is None else cfg.nominal.to_dict(),
     }
 
 
