@@ -50,7 +50,7 @@ from ztt_env.references import SHAPE_OPTIONS
 from ztt_env.score import run_ratios, score
 
 __all__ = ["SLOW_FACTOR", "FAST_FACTOR", "LIMIT", "GROUPS", "AXIS_NAMES", "group_options",
-           "axes_to_switch_off", "Validator"]
+           "axes_to_switch_off", "Validator", "refusal"]
 
 #: The slow group's frequencies are the training spread's divided by this (``single``).
 SLOW_FACTOR = 10.0
@@ -255,3 +255,20 @@ class Validator:
         hurt = "".join(f", {AXIS_NAMES[a]} hurt" for a in scores["harmed_axes"])
         refused = "" if scores["admissible"] else ", rejected" + hurt
         return f"score {scores['score']:.4f} ({groups}{refused})"
+
+
+def refusal(scores: dict[str, Any]) -> str:
+    """Return why a result of :meth:`Validator.score` is not admissible, as one phrase.
+
+    Each hurt axis at its worst group, then the runs that diverged or saturated more than
+    the base; empty for an admissible result.
+    """
+    parts = []
+    for a in scores["harmed_axes"]:
+        g = max(scores["axes"], key=lambda g, a=a: scores["axes"][g][a])
+        parts.append(f"{AXIS_NAMES[a]} {scores['axes'][g][a]:.3f} on {g}")
+    if scores["diverged"]:
+        parts.append(f"{scores['diverged']} runs diverged")
+    if scores["saturated_more"]:
+        parts.append(f"{scores['saturated_more']} runs saturated more than the base")
+    return ", ".join(parts)

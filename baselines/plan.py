@@ -28,6 +28,7 @@ from baselines.ilc import (
     learning_filter,
     offset_reference,
 )
+from baselines.ilc.runs import rmse_of, split_paths
 from ztt_env.files import write_text_atomic
 from ztt_env.loop import ClosedLoopResult, Controller, simulate
 from ztt_env.metrics import DISPLAY_SCALE, tracking_metrics
@@ -81,10 +82,10 @@ class Plan:
 
 
 def _split(x: np.ndarray, design: ILCDesign) -> tuple[np.ndarray, np.ndarray]:
-    off, eff = np.zeros((x.shape[0], 3)), np.zeros((x.shape[0], 3))
-    for k, path in enumerate(design.paths):
-        (off if path == "reference" else eff)[:] = x[:, 3 * k:3 * k + 3]
-    return off, eff
+    """Return :func:`baselines.ilc.runs.split_paths` of ``x``, zeros for a path not learned."""
+    off, eff = split_paths(x, design.paths)
+    zero = np.zeros((x.shape[0], 3))
+    return (zero if off is None else off), (zero if eff is None else eff)
 
 
 def run_planned(reference: Reference, controller: Controller, params: StageParams,
@@ -137,7 +138,7 @@ def plan_feedforward(reference: Reference, controller: Controller, twin: StagePa
         if res.diverged:
             break
         e = reference.pos - res.q_meas  # the twin's measured pose is its true pose
-        rmse[j] = np.sqrt(np.mean((reference.pos - res.q_true)[ms:] ** 2, axis=0))
+        rmse[j] = rmse_of(reference.pos - res.q_true, ms)
         score = float(np.mean(rmse[j] / rmse[0]))
         if score < best_score:
             best, best_x, best_score = j, x, score

@@ -66,7 +66,7 @@ from agents.config import AgentConfig  # noqa: E402
 from agents.hyper import default_hyper, with_default_hyper  # noqa: E402
 from agents.linear.agent import LINEAR_FILE  # noqa: E402
 from agents.rl.runs import RUN_FILE, VALIDATION_FILE  # noqa: E402
-from agents.validation import AXIS_NAMES, LIMIT  # noqa: E402
+from agents.validation import LIMIT, refusal  # noqa: E402
 from baselines.gains_file import DEFAULT_GAINS, read_gains_file  # noqa: E402
 from ztt_env.console import log_stderr  # noqa: E402
 
@@ -141,19 +141,6 @@ def command(cfg: AgentConfig, out: Path) -> str:
     if cfg.base_law is not None:
         line += " --base-law default"
     return line + (f"  # hyper {json.dumps(cfg.hyper)}" if cfg.hyper else "")
-
-
-def refusal(v: dict[str, Any]) -> str:
-    """Why a checkpoint was refused: each hurt axis at its worst group, runs that failed."""
-    parts = []
-    for a in v["harmed_axes"]:
-        g = max(v["axes"], key=lambda g, a=a: v["axes"][g][a])
-        parts.append(f"{AXIS_NAMES[a]} {v['axes'][g][a]:.3f} on {g}")
-    if v["diverged"]:
-        parts.append(f"{v['diverged']} runs diverged")
-    if v["saturated_more"]:
-        parts.append(f"{v['saturated_more']} runs saturated more than the base")
-    return ", ".join(parts)
 
 
 def run_design(name: str, steps: int, every: int, out_dir: Path, reuse: bool,

@@ -70,7 +70,7 @@ import yaml  # noqa: E402
 from agents.rl.zoo import ENV_ID, ZOO_ALGOS, hyperparams_path, load_zoo_policy  # noqa: E402
 from agents.rollout import simulate_agent_batch  # noqa: E402
 from agents.store import load_agent  # noqa: E402
-from agents.validation import AXIS_NAMES, LIMIT, NOISE_SEED, Validator  # noqa: E402
+from agents.validation import LIMIT, NOISE_SEED, Validator, refusal  # noqa: E402
 from baselines import make_controller  # noqa: E402
 from ztt_env.console import log_stderr  # noqa: E402
 
@@ -154,19 +154,6 @@ def checkpoints(run: Path, steps: int) -> list[tuple[int, Path]]:
     if not out or out[-1][0] < steps:
         out.append((steps, final))  # the learner's last steps may pass the budget
     return out
-
-
-def refusal(v: dict[str, Any]) -> str:
-    """Why a checkpoint was refused: each hurt axis at its worst band, runs that failed."""
-    parts = []
-    for a in v["harmed_axes"]:
-        g = max(v["axes"], key=lambda g, a=a: v["axes"][g][a])
-        parts.append(f"{AXIS_NAMES[a]} {v['axes'][g][a]:.3f} on {g}")
-    if v["diverged"]:
-        parts.append(f"{v['diverged']} runs diverged")
-    if v["saturated_more"]:
-        parts.append(f"{v['saturated_more']} runs saturated more than the base")
-    return ", ".join(parts)
 
 
 def score_run(run: Path, steps: int, validator: Validator,
