@@ -10,7 +10,7 @@ same arithmetic as the env's step, sample for sample; a test checks it).
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -102,8 +102,8 @@ def _replay_env(kw: dict[str, Any], refs: list[Reference], plants: list[StagePar
 
 def agent_residuals(agent: Any, reference: Reference | Sequence[Reference],
                     params: StageParams | Sequence[StageParams] | None = None,
-                    seeds: int | Sequence[int] = 0, *, ended: list[bool] | None = None
-                    ) -> list[np.ndarray]:
+                    seeds: int | Sequence[int] = 0, *, ended: list[bool] | None = None,
+                    progress: Callable[[float], None] | None = None) -> list[np.ndarray]:
     """Run the agent on each (reference, plant, noise seed) at once; return its residuals.
 
     Parameters
@@ -122,6 +122,8 @@ def agent_residuals(agent: Any, reference: Reference | Sequence[Reference],
         bound or a probe out of range) before the reference's end, after
         which the residual is 0 and a replay through ``simulate`` runs on
         with the base alone.
+    progress : callable, optional
+        Called now and then with the fraction of agent steps done, in [0, 1].
 
     Returns
     -------
@@ -140,11 +142,16 @@ def agent_residuals(agent: Any, reference: Reference | Sequence[Reference],
                          "per run")
     env = replay_env(agent.config, agent.env_settings, refs, plist, slist)
     agent.check_env_layout(env_layout(env))
-    return _residuals(env, agent.act, np.asarray(agent.residual_scale), refs, ended)
+    return _residuals(env, agent.act, np.asarray(agent.residual_scale), refs, ended, progress)
+
+
+#: Agent steps between two calls of a rollout's ``progress``.
+PROGRESS_EVERY = 200
 
 
 def _residuals(env: ZTTStageVectorEnv, act: Any, scale: np.ndarray, refs: list[Reference],
-               ended: list[bool] | None) -> list[np.ndarray]:
+               ended: list[bool] | None,
+               progress: Callable[[float], None] | None = None) -> list[np.ndarray]:
     """Step ``env`` with ``act(obs)`` (one call per agent step for every run); the residuals."""
     n = len(refs)
     task = env.task
@@ -164,6 +171,8 @@ def _residuals(env: ZTTStageVectorEnv, act: Any, scale: np.ndarray, refs: list[R
         live &= ~(term | trunc)
         if not live.any():
             break
+        if progress is not None and j % PROGRESS_EVERY == PROGRESS_EVERY - 1:
+            progress((j + 1) / n_agent)
     env.close()
     if ended is not None:
         ended[:] = [bool(x) for x in stopped]
@@ -199,7 +208,8 @@ def simulate_agent(agent: Any, reference: Reference, params: StageParams | None 
 
 def simulate_agent_batch(agent: Any, reference: Reference | Sequence[Reference],
                          params: StageParams | Sequence[StageParams] | None = None,
-                         seeds: int | Sequence[int] = 0) -> BatchResult:
+                         seeds: int | Sequence[int] = 0, *,
+                         progress: Callable[[float], None] | None = None) -> BatchResult:
     """Run the agent on many plants (one vector env); return the metrics only.
 
     Parameters
@@ -210,6 +220,8 @@ def simulate_agent_batch(agent: Any, reference: Reference | Sequence[Reference],
     params : StageParams or sequence of StageParams, optional
     seeds : int or sequence of int
         Noise seed per run.
+    progress : callable, optional
+        As :func:`agent_residuals` (a compiled law's batch runs in one call: not called).
 
     Returns
     -------
@@ -219,7 +231,7 @@ def simulate_agent_batch(agent: Any, reference: Reference | Sequence[Reference],
     refs, plist, slist = _runs(reference, params, seeds)
     if not hasattr(agent, "act"):  # a law of the compiled loop: one batch per reference
         return _compiled_batch(agent, refs, plist, slist)
-    res = agent_residuals(agent, refs, plist, slist)
+    res = agent_residuals(agent, refs, plist, slist, progress=progress)
     return _replayed(agent.controller, refs, plist, slist, res)
 
 
@@ -322,7 +334,8 @@ def _checked_policy(policy: Any, n: int) -> Any:
 def policy_residuals(policy: Any, base_controller: Controller, reference: Any,
                      params: Any = None, seeds: Any = 0, *,
                      env_kwargs: dict[str, Any] | None = None,
-                     ended: list[bool] | None = None) -> list[np.ndarray]:
+                     ended: list[bool] | None = None,
+                     progress: Callable[[float], None] | None = None) -> list[np.ndarray]:
     """Run a policy ``obs -> action`` on each (reference, plant, noise seed); its residuals.
 
     Every run is a sub-env of one native vector env; ``policy`` is called once
@@ -339,7 +352,7 @@ def policy_residuals(policy: Any, base_controller: Controller, reference: Any,
     env_kwargs : dict, optional
         The env's keyword arguments the policy was trained with
         (:func:`policy_env_kwargs`).
-    ended : list, optional
+    ended, progress : optional
         As :func:`agent_residuals`.
 
     Returns
@@ -352,12 +365,13 @@ def policy_residuals(policy: Any, base_controller: Controller, reference: Any,
     env = _replay_env({**kw, "reference": refs[0], "randomize": None,
                        "error_bound": DEFAULT_GUARD}, refs, plist, slist)
     scale = np.asarray(env.task.cfg.residual_scale)
-    return _residuals(env, _checked_policy(policy, len(refs)), scale, refs, ended)
+    return _residuals(env, _checked_policy(policy, len(refs)), scale, refs, ended, progress)
 
 
 def simulate_policy_batch(policy: Any, base_controller: Controller, reference: Any,
                           params: Any = None, seeds: Any = 0, *,
-                          env_kwargs: dict[str, Any] | None = None) -> BatchResult:
+                          env_kwargs: dict[str, Any] | None = None,
+                          progress: Callable[[float], None] | None = None) -> BatchResult:
     """Run a policy over its base on many runs (one vector env); return the metrics only.
 
     The residuals of :func:`policy_residuals` are replayed through
@@ -377,6 +391,8 @@ def simulate_policy_batch(policy: Any, base_controller: Controller, reference: A
         Noise seed per run.
     env_kwargs : dict, optional
         :func:`policy_env_kwargs`.
+    progress : callable, optional
+        As :func:`agent_residuals`.
 
     Returns
     -------
@@ -384,5 +400,6 @@ def simulate_policy_batch(policy: Any, base_controller: Controller, reference: A
         SI units.
     """
     refs, plist, slist = _runs(reference, params, seeds)
-    res = policy_residuals(policy, base_controller, refs, plist, slist, env_kwargs=env_kwargs)
+    res = policy_residuals(policy, base_controller, refs, plist, slist, env_kwargs=env_kwargs,
+                           progress=progress)
     return _replayed(lambda dt: base_controller, refs, plist, slist, res)

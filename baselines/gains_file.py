@@ -10,7 +10,9 @@ validated by its gain class. Every error is one line that names the file.
 ``"default"`` in place of a path names the tuned SMC-NDO gains shipped in
 the package (``baselines/data/smc_ndo_tuned.json``, made by ``ztt tune
 smc_ndo``; the file records the exact command, the package version and the
-validation score).
+validation score). ``"plan"`` names the shipped SMC-NDO gains of the loop for a
+plan (``baselines/data/smc_ndo_plan.json``, made by
+``benchmarks/ship_plan_gains.py``: tuned with a planned feed-forward in place).
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ from typing import Any
 
 from baselines import GAINS, SMCNDO, Gains
 
-__all__ = ["DEFAULT_GAINS", "TUNED_SMC_NDO", "default_gains_path", "read_gains",
+__all__ = ["DEFAULT_GAINS", "PLAN_GAINS", "TUNED_SMC_NDO", "default_gains_path",
+           "plan_gains_path", "gains_path", "read_gains",
            "read_gains_file", "gains_file_metadata", "tuned_smc_ndo"]
 
 #: The name that stands for the shipped tuned gains wherever a gains file is read.
@@ -36,12 +39,24 @@ def default_gains_path() -> Path:
     return Path(str(resources.files("baselines") / "data" / "smc_ndo_tuned.json"))
 
 
-def _resolve(path: str | Path) -> Path:
-    return default_gains_path() if str(path) == DEFAULT_GAINS else Path(path)
+#: The name that stands for the shipped gains of the loop for a plan.
+PLAN_GAINS = "plan"
+
+
+def plan_gains_path() -> Path:
+    """Return the path of the shipped SMC-NDO gains of the loop for a plan (``--gains plan``)."""
+    return Path(str(resources.files("baselines") / "data" / "smc_ndo_plan.json"))
+
+
+def gains_path(path: str | Path) -> Path:
+    """Return the file ``path`` names: itself, or a shipped file for ``default`` / ``plan``."""
+    if str(path) == DEFAULT_GAINS:
+        return default_gains_path()
+    return plan_gains_path() if str(path) == PLAN_GAINS else Path(path)
 
 
 def _load(path: str | Path) -> tuple[Path, Any]:
-    p = _resolve(path)
+    p = gains_path(path)
     if not p.is_file():
         raise ValueError(f"gains file {str(path)!r} does not exist")
     try:

@@ -117,3 +117,37 @@ def test_an_sb3_model_enters_through_predict() -> None:
     assert data["entries"][1]["policy"]["source"] == "sb3"
     cell = _cells(data, "ppo")[0]
     assert cell["diverged"] == 0 and all(v is not None for v in cell["rmse_true"].values())
+
+
+def test_a_policy_rollout_reports_its_progress() -> None:
+    """``progress`` gets the fraction of agent steps done every PROGRESS_EVERY steps."""
+    from agents.rollout import PROGRESS_EVERY, policy_residuals
+    from baselines import make_controller
+
+    ref = calibrated_reference("logo", speed=50.0)
+    seen: list[float] = []
+    policy_residuals(_zero, make_controller("pid"), ref, seeds=[0, 1],
+                     env_kwargs={"control_decimation": 1}, progress=seen.append)
+    n_agent = ref.n_steps  # one agent step per plant sample
+    assert len(seen) == n_agent // PROGRESS_EVERY
+    assert seen == [PROGRESS_EVERY * (k + 1) / n_agent for k in range(len(seen))]
+
+
+def test_the_scoreboard_bar_moves_inside_an_agent_unit() -> None:
+    """A policy entry's unit of work updates the bar while it runs, not only at its end."""
+    from ztt.scoreboard import runs
+
+    got: list[float] = []
+
+    class Runner:
+        reports_progress = True
+
+        def __call__(self, refs, plants, seeds, progress=None):  # noqa: ANN001
+            for f in (0.25, 0.5, 1.0):
+                progress(f)
+            raise StopIteration  # enough: only the calls are checked
+
+    with pytest.raises(StopIteration):
+        runs._run_entry(Runner(), [calibrated_reference("logo", speed=50.0)], [None], [0],
+                        got.append)
+    assert got == [0.25, 0.5, 1.0]

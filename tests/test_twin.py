@@ -380,3 +380,20 @@ def test_a_twin_entry_cell_is_the_same_steps_run_by_hand(tmp_path, monkeypatch):
     got = [cell["rmse_true"][a] * 1e-6 for a in ("Z", "theta_x", "theta_y")]  # µm, µrad
     np.testing.assert_allclose(got, run.metrics.rmse_true, rtol=1e-9)
     assert len(list((tmp_path / "twins").glob("*.json"))) == 1  # the noise-free run reuses it
+
+
+def test_a_cold_run_says_up_front_how_many_twins_it_fits(tmp_path, monkeypatch):
+    from ztt.scoreboard import ScoreboardConfig, twin_entry
+    from ztt.scoreboard.estimates import plan_text
+
+    monkeypatch.setenv("ZTT_TWIN_CACHE", str(tmp_path / "twins"))
+    cfg = ScoreboardConfig(entries=[twin_entry(quick=True, speeds=(50.0,))],
+                           references=["spiral"], speeds=[50.0], nominal_only=True,
+                           noise_seeds=[3])
+    assert "first the twin entries fit 1 twin " in plan_text(cfg)  # the noise-free copy shares
+    (tmp_path / "twins").mkdir()
+    from ztt.scoreboard.twin_entry import _twin_path
+    from ztt_env.protocol import TWIN_EXPERIMENT_SEED
+    from ztt_env.twin.design import DURATION_RANGE_S
+    _twin_path(StageParams(), DURATION_RANGE_S[0], TWIN_EXPERIMENT_SEED).write_text("{}")
+    assert "fit" not in plan_text(cfg).split("\n")[-1]  # warm: no fit line

@@ -33,6 +33,7 @@ from ztt_env.protocol import (
     training_plants,
 )
 from ztt_env.references import Reference
+from ztt_env.score import run_ratios
 from ztt_env.validation import check_int, check_number
 
 __all__ = ["Band", "BANDS", "ReferenceSet", "reference_set", "validation_plant_seed",
@@ -318,7 +319,7 @@ class Objective:
             evaluator = self._one[j]
         ev = evaluator(self.controllers(params_list))
         base = self.baseline.rmse_true[0][:, cols]
-        ratio = np.minimum(ev.rmse_true / base[None], DIVERGED_RATIO)  # (g, r, p, 3)
+        ratio = np.minimum(run_ratios(ev.rmse_true, base[None]), DIVERGED_RATIO)  # (g, r, p, 3)
         return ratio.mean(axis=(1, 3)), ev
 
     def outcomes(self, per_plant: np.ndarray, ev: Evaluation,
@@ -332,7 +333,7 @@ class Objective:
         if ev.chattering is not None and self.baseline.chattering is not None:
             chat = np.mean(np.minimum(ev.chattering / self.baseline.chattering[0][:, cols][None],
                                       DIVERGED_RATIO), axis=(1, 2, 3))
-        ratio = np.minimum(ev.rmse_true / self.baseline.rmse_true[0][:, cols][None],
+        ratio = np.minimum(run_ratios(ev.rmse_true, self.baseline.rmse_true[0][:, cols][None]),
                            DIVERGED_RATIO)  # (g, r, p, 3)
         band = self.refset.band_of_curve()
         band_axis = np.full((ratio.shape[0], len(self.refset.band_names()), 3), np.nan)
@@ -370,7 +371,7 @@ class Objective:
         score 1.0, every ratio 1.
         """
         base = self.baseline
-        ratio = np.minimum(base.rmse_true / base.rmse_true[0][None], DIVERGED_RATIO)
+        ratio = np.minimum(run_ratios(base.rmse_true, base.rmse_true[0][None]), DIVERGED_RATIO)
         return self.outcomes(ratio.mean(axis=(1, 3)), base)[0]
 
     def stages(self) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -486,7 +487,7 @@ class Objective:
             if k == len(stages) - 1:
                 break
             a = np.asarray(alive)
-            ratio = np.minimum(rt[a] / base[None], DIVERGED_RATIO)  # 0 where not yet run
+            ratio = np.minimum(run_ratios(rt[a], base[None]), DIVERGED_RATIO)  # 0 where not yet run
             lb = aggregate(ratio.mean(axis=(1, 3)), self.cvar_alpha)
             bad = div[a] | (sat[a] > 0) | (probe[a] > 0)
             band_lb = np.full((len(a), len(n_band), 3), np.nan)  # NaN: a band with no curve
@@ -517,7 +518,8 @@ class Objective:
         if alive:
             a = np.asarray(alive)
             ev = Evaluation(rt[a], rm[a], ef[a], None, sat[a], probe[a], div[a])
-            per_plant = np.minimum(ev.rmse_true / base[None], DIVERGED_RATIO).mean(axis=(1, 3))
+            per_plant = np.minimum(run_ratios(ev.rmse_true, base[None]),
+                                   DIVERGED_RATIO).mean(axis=(1, 3))
             for i, o in zip(alive, self.outcomes(per_plant, ev), strict=True):
                 out[i] = o
         return [o for o in out if o is not None]

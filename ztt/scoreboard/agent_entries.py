@@ -22,17 +22,20 @@ from ztt_env.references import Reference
 class _AgentRunner:
     """Run a residual agent (:func:`agents.rollout.simulate_agent_batch`)."""
 
+    #: It calls ``progress`` with the fraction of its agent steps done.
+    reports_progress = True
+
     def __init__(self, agent: Any) -> None:
         self.agent = agent
         #: A linear agent's law runs in the compiled loop, at the controllers' speed.
         self.compiled = getattr(agent, "law", None) is not None
 
     def __call__(self, references: Sequence[Reference], plants: Sequence[StageParams],
-                 seeds: Sequence[int]) -> Any:
+                 seeds: Sequence[int], progress: Callable[[float], None] | None = None) -> Any:
         from agents.rollout import simulate_agent_batch
 
         return simulate_agent_batch(self.agent, list(references), list(plants),
-                                    [int(s) for s in seeds])
+                                    [int(s) for s in seeds], progress=progress)
 
 
 def agent_label(spec: str, agent_name: str) -> str:
@@ -102,16 +105,20 @@ def agent_entries(specs: Sequence[str], taken: Sequence[str] = (),
 class _PolicyRunner:
     """Run a policy ``obs -> action`` over its base (``agents.rollout.simulate_policy_batch``)."""
 
+    #: It calls ``progress`` with the fraction of its agent steps done.
+    reports_progress = True
+
     def __init__(self, act: Callable[[np.ndarray], Any], base: Controller,
                  env_kwargs: dict[str, Any]) -> None:
         self.act, self.base, self.env_kwargs = act, base, env_kwargs
 
     def __call__(self, references: Sequence[Reference], plants: Sequence[StageParams],
-                 seeds: Sequence[int]) -> Any:
+                 seeds: Sequence[int], progress: Callable[[float], None] | None = None) -> Any:
         from agents.rollout import simulate_policy_batch  # agents: in a function, as below
 
         return simulate_policy_batch(self.act, self.base, list(references), list(plants),
-                                     [int(s) for s in seeds], env_kwargs=self.env_kwargs)
+                                     [int(s) for s in seeds], env_kwargs=self.env_kwargs,
+                                     progress=progress)
 
 
 def _json_value(v: Any) -> Any:

@@ -29,6 +29,10 @@ _ILC_CASE_S = 1.0               # fit and learning filter of one reference
 _ILC_STEP_S = 1.6e-7            # one recorded closed-loop step
 _ILC_UPDATE_S = 1.5e-6          # one learning update, per sample of the trial
 _SPAWN_S = 4.0                  # start the second process, import, load the cached kernels
+_TWIN_FIT_S = 12.0              # play the default experiment on a plant and fit its twin
+
+#: Entry kinds that learn a feed-forward and run in the second process (:func:`parallel`).
+LEARNED_KINDS: tuple[str, ...] = ("ilc", "twin")
 
 
 def agent_groups(cases: list[Case], n_runs: int) -> list[list[int]]:
@@ -52,8 +56,14 @@ def learning_plants(plants: Sequence[StageParams]) -> int:
 
 
 def work_units(cfg: ScoreboardConfig, cases: list[Case], n_runs: int,
-               n_learn: int | None = None) -> list[tuple[str, Any, float]]:
-    """Return the units of work in order, with rough seconds: ``(kind, key, seconds)``."""
+               n_learn: int | None = None, plants: Sequence[StageParams] = ()
+               ) -> list[tuple[str, Any, float]]:
+    """Return the units of work in order, with rough seconds: ``(kind, key, seconds)``.
+
+    The first twin entry's first unit carries the fits of the twins of ``plants`` not
+    cached (the twin entries share their twins).
+    """
+    fitted = False
     ctrl = [e for e in cfg.entries if e.runner is None]
     n_ctrl = len(ctrl) + (0 if any(e.is_paper_smc_ndo for e in ctrl) else 1)
     work: list[tuple[str, Any, float]] = []
@@ -76,27 +86,36 @@ def work_units(cfg: ScoreboardConfig, cases: list[Case], n_runs: int,
             nl = n_runs if n_learn is None else n_learn
             ident = (_ILC_QUICK_IDENT_RUNS if twin or e.ilc_design == "quick"
                      else _ILC_IDENT_RUNS)
+            fits = 0.0 if fitted else cold_fits(e, plants) * _TWIN_FIT_S
+            fitted = fitted or twin
             for i, c in enumerate(cases):
                 if not e.runs_at(c.speed):
                     continue
                 ns = c.reference.n_steps
                 runs = ident + nl * (trials + 1) + n_runs
-                work.append((e.name, [i], _ILC_CASE_S + runs * ns * _ILC_STEP_S
+                work.append((e.name, [i], fits + _ILC_CASE_S + runs * ns * _ILC_STEP_S
                              + nl * trials * ns * _ILC_UPDATE_S))
+                fits = 0.0
     return work
 
 
+def cold_fits(e: Any, plants: Sequence[StageParams]) -> int:
+    """Return the twins entry ``e`` must fit for ``plants`` (0 for an entry that fits none)."""
+    count = getattr(e.runner, "cold_fits", None)
+    return int(count(plants)) if count is not None and plants else 0
+
+
 def parallel(cfg: ScoreboardConfig) -> bool:
-    """Whether the ILC entries run in a second process (:func:`_start_remote`)."""
+    """Whether the ILC and twin entries run in a second process (:func:`_start_remote`)."""
     return bool(cfg.ilc_process and (os.cpu_count() or 1) >= 2
-                and any(e.kind == "ilc" for e in cfg.entries))
+                and any(e.kind in LEARNED_KINDS for e in cfg.entries))
 
 
 def estimate_of(cfg: ScoreboardConfig, cases: list[Case], lay: Layout) -> float:
     """Return the rough wall time of ``cfg``'s cases on ``lay`` [s]."""
     load = _AGENT_LOAD_S if any(e.kind == "agent" for e in cfg.entries) else 0.0
-    work = work_units(cfg, cases, len(lay.plants), learning_plants(lay.plants))
-    ilc = {e.name for e in cfg.entries if e.kind == "ilc"}
+    work = work_units(cfg, cases, len(lay.plants), learning_plants(lay.plants), lay.plants)
+    ilc = {e.name for e in cfg.entries if e.kind in LEARNED_KINDS}
     mine = sum(w[2] for w in work if w[0] in ilc)
     rest = load + sum(w[2] for w in work if w[0] not in ilc)
     return max(rest, mine + _SPAWN_S) if parallel(cfg) else rest + mine
@@ -121,6 +140,9 @@ def plan_of(cfg: ScoreboardConfig, cases: list[Case], lay: Layout, est: float) -
         a, _ = lay.sets["test"]
         sets.append(f"{a.stop - a.start} test plants")
     n_e = len(cfg.entries)
+    fits = max((cold_fits(e, lay.plants) for e in cfg.entries), default=0)
+    cold = (f"\nfirst the twin entries fit {fits} twin{'s' if fits > 1 else ''} (about "
+            f"{_duration_text(fits * _TWIN_FIT_S)}; kept for the next run)" if fits else "")
     return (f"scoreboard: {n_e} entr{'y' if n_e == 1 else 'ies'} "
             f"({', '.join(e.name for e in cfg.entries)}), {len(refs)} reference"
             f"{'' if len(refs) == 1 else 's'} ({', '.join(refs)}) at "
@@ -128,7 +150,8 @@ def plan_of(cfg: ScoreboardConfig, cases: list[Case], lay: Layout, est: float) -
             f"also noise-free: {len(lay.plants)} runs per entry, reference and speed"
             + (" [quick: numbers not comparable]" if cfg.quick else "")
             + f"\nestimated time: about {_duration_text(est)} (rough: warm numba cache, "
-            + ("ILC in a second process)" if parallel(cfg) else "one core)"))
+            + ("ILC and twins in a second process)" if parallel(cfg) else "one core)")
+            + cold)
 
 
 def plan_text(cfg: ScoreboardConfig) -> str:

@@ -15,7 +15,14 @@ from baselines import Controller, make_controller
 from baselines.evaluate import evaluate
 from ztt.scoreboard.config import Case, Layout, ScoreboardConfig, prepare
 from ztt.scoreboard.entries import Entry, RunMetrics, Runner
-from ztt.scoreboard.estimates import estimate_of, learning_plants, parallel, plan_of, work_units
+from ztt.scoreboard.estimates import (
+    LEARNED_KINDS,
+    estimate_of,
+    learning_plants,
+    parallel,
+    plan_of,
+    work_units,
+)
 from ztt.scoreboard.scoring import NOISE_FLOOR_RATIO, cell_record, score_records
 from ztt_env import StageParams, __version__
 from ztt_env.console import Progress, log_stderr
@@ -25,24 +32,32 @@ from ztt_env.references import Reference
 
 
 def _run_entry(runner: Runner, references: list[Reference], plants: list[StageParams],
-               seeds: list[int]) -> tuple[RunMetrics, float]:
-    """Run every plant and seed of ``references`` through ``runner``; metrics and seconds."""
+               seeds: list[int], progress: Callable[[float], None] | None = None
+               ) -> tuple[RunMetrics, float]:
+    """Run every plant and seed of ``references`` through ``runner``; metrics and seconds.
+
+    ``progress`` (the fraction done) goes to a runner that reports it
+    (``runner.reports_progress``: an agent's, stepped in Python).
+    """
     t0 = time.perf_counter()
     n, k = len(plants), len(references)
     refs = [r for r in references for _ in range(n)]
-    res = RunMetrics.of(runner(refs, plants * k, seeds * k), n * k)
+    kw = {"progress": progress} if progress and getattr(runner, "reports_progress", False) else {}
+    res = RunMetrics.of(runner(refs, plants * k, seeds * k, **kw), n * k)
     return res, time.perf_counter() - t0
 
 
 def _start_remote(cfg: ScoreboardConfig, work: list[tuple[str, Any, float]],
                   cases: list[Case], lay: Layout
                   ) -> tuple[ProcessPoolExecutor | None, dict[tuple[str, tuple[int, ...]], Any]]:
-    """Start the ILC entries' work in a second process, beside the rest (see ``ilc_process``).
+    """Start the ILC and twin entries' work in a second process, beside the rest.
+
+    (See ``ilc_process``: both learn feed-forwards, and the rest is batched.)
 
     Returns the pool (None when nothing runs there) and a future per ``(entry, cases)``
     whose result is that of :func:`_run_entry`.
     """
-    ilc = {e.name: e for e in cfg.entries if e.kind == "ilc"}
+    ilc = {e.name: e for e in cfg.entries if e.kind in LEARNED_KINDS}
     mine = [(k, key) for k, key, _ in work if k in ilc]
     others = [k for k, _, _ in work if k not in ilc]
     if not (parallel(cfg) and mine and others):
@@ -134,14 +149,14 @@ def _run_controllers(ctl: _Controllers, case: Case, key: int, lay: Layout,
 
 
 def _run_runner(e: Entry, key: list[int], cases: list[Case], lay: Layout, fut: Any,
-                out: _Results) -> None:
+                out: _Results, progress: Callable[[float], None] | None = None) -> None:
     """Run (or collect from the second process, ``fut``) an entry on the cases ``key``."""
     n = len(lay.plants)
     if fut is not None:  # ran in the second process: its own time
         res, dt_s = fut.result()
     else:
         res, dt_s = _run_entry(e.runner, [cases[i].reference for i in key], lay.plants,
-                               lay.seeds)
+                               lay.seeds, progress)
     for j, i in enumerate(key):
         out.results[(e.name, i)] = res.take(slice(j * n, (j + 1) * n))
     out.timings[f"{e.name}_s"] = out.timings.get(f"{e.name}_s", 0.0) + dt_s
@@ -156,7 +171,7 @@ def _run_work(cfg: ScoreboardConfig, ctl: _Controllers, cases: list[Case], lay: 
               progress: bool) -> _Results:
     """Run every unit of work of ``cfg`` in order, with the progress bar; Ctrl-C stops."""
     out = _Results()
-    work = work_units(cfg, cases, len(lay.plants), learning_plants(lay.plants))
+    work = work_units(cfg, cases, len(lay.plants), learning_plants(lay.plants), lay.plants)
     # the bar counts estimated seconds of work (run sets differ in cost by 100x)
     bar = Progress(round(sum(w[2] for w in work)), unit="s of work",
                    enabled=progress and bool(work))
@@ -169,9 +184,14 @@ def _run_work(cfg: ScoreboardConfig, ctl: _Controllers, cases: list[Case], lay: 
                 what = f"{cases[key].label} x{cases[key].speed:g}"
             else:
                 e = next(x for x in cfg.entries if x.name == kind)
-                _run_runner(e, key, cases, lay, remote.get((kind, tuple(key))), out)
                 what = f"{e.name} " + ", ".join(f"{cases[i].label} x{cases[i].speed:g}"
                                                  for i in key)
+
+                def within(frac: float, start: float = done_s, secs: float = secs,
+                           what: str = what) -> None:  # the bar moves inside the unit
+                    bar.update(round(start + frac * secs), what)
+
+                _run_runner(e, key, cases, lay, remote.get((kind, tuple(key))), out, within)
             done_s += secs
             bar.update(round(done_s), what)
     except KeyboardInterrupt:

@@ -18,12 +18,13 @@ import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 import ztt_env.twin
 from baselines import Controller, make_controller
-from baselines.gains_file import DEFAULT_GAINS, default_gains_path
+from baselines.gains_file import DEFAULT_GAINS, PLAN_GAINS, gains_path
 from ztt.scoreboard.entries import Entry, MissingDefaultError, RunMetrics, read_gains
 from ztt.scoreboard.ilc_entry import ILC_SPEEDS
 from ztt_env import StageParams, __version__
@@ -36,7 +37,8 @@ from ztt_env.twin.design import DEFAULT_DURATION_S, DURATION_RANGE_S, design_exp
 from ztt_env.twin.identify import identify
 from ztt_env.twin.records import Record, volts_to_effort
 
-__all__ = ["twin_entry", "twin_of", "twin_cache_dir", "TWIN_SPEEDS"]
+__all__ = ["twin_entry", "twin_of", "twin_cached", "twin_cache_dir", "TWIN_SPEEDS",
+           "LOWNOISE_NAME"]
 
 #: Hash of the twin package's source (the design and the fit), part of a cached twin's key.
 _TWIN_SOURCE = hashlib.sha256(b"".join(
@@ -56,6 +58,19 @@ def _parent(p: StageParams) -> StageParams:
     return p.replace(sensor_noise=True, quantization=True)
 
 
+def _twin_path(plant: StageParams, duration: float, seed: int) -> Path:
+    """Return where the twin of ``plant`` is cached (its key: see :func:`twin_of`)."""
+    key = hashlib.sha256(json.dumps([plant.to_dict(), duration, seed, __version__,
+                                     _TWIN_SOURCE], sort_keys=True).encode()).hexdigest()[:24]
+    return twin_cache_dir() / f"{key}.json"
+
+
+def twin_cached(plant: StageParams, duration: float = DEFAULT_DURATION_S,
+                seed: int = TWIN_EXPERIMENT_SEED) -> bool:
+    """Return whether :func:`twin_of` of ``plant`` is on disk (no fit to run)."""
+    return _twin_path(_parent(plant), duration, seed).is_file()
+
+
 def twin_of(plant: StageParams, duration: float = DEFAULT_DURATION_S,
             seed: int = TWIN_EXPERIMENT_SEED) -> StageParams:
     """Return the twin ``ztt identify`` fits to the default experiment played on ``plant``.
@@ -63,9 +78,7 @@ def twin_of(plant: StageParams, duration: float = DEFAULT_DURATION_S,
     Cached on disk by the plant, the experiment, the package version and the source of
     :mod:`ztt_env.twin` (a changed design or fit fits anew).
     """
-    key = hashlib.sha256(json.dumps([plant.to_dict(), duration, seed, __version__,
-                                     _TWIN_SOURCE], sort_keys=True).encode()).hexdigest()[:24]
-    path = twin_cache_dir() / f"{key}.json"
+    path = _twin_path(plant, duration, seed)
     if path.is_file():
         return StageParams.from_file(path)
     exp = design_experiment(duration, seed=0, params=plant)
@@ -82,9 +95,19 @@ class _TwinRunner:
 
     def __init__(self, base: Controller, duration: float) -> None:
         self.base, self.duration = base, float(duration)
-        # the plan pulls the ILC (and scipy.signal): imported when an entry is made, not
-        # when the scoreboard's command line is
-        self.plan = importlib.import_module("baselines.plan")
+
+    @property
+    def plan(self) -> Any:
+        """Return :mod:`baselines.plan`, imported when the entry runs.
+
+        It pulls the ILC and scipy.signal, and the runner goes to the second process
+        by pickle, which a module does not.
+        """
+        return importlib.import_module("baselines.plan")
+
+    def cold_fits(self, plants: Sequence[StageParams]) -> int:
+        """Return how many of ``plants``' twins are not cached (a fit each)."""
+        return sum(not twin_cached(p, self.duration) for p in {_parent(q) for q in plants})
 
     def __call__(self, references: Sequence[Reference], plants: Sequence[StageParams],
                  seeds: Sequence[int]) -> RunMetrics:
@@ -111,9 +134,13 @@ class _TwinRunner:
         return RunMetrics(rt, rm, sat, probe, div)
 
 
+#: The row name of the twin entry over the loop for a plan (``--gains plan``).
+LOWNOISE_NAME = "twin-lownoise"
+
+
 def twin_entry(quick: bool = False, speeds: Sequence[float] | None = TWIN_SPEEDS,
-               dt: float = DEFAULT_DT) -> Entry:
-    """Return the twin entry over SMC-NDO with the shipped tuned gains.
+               dt: float = DEFAULT_DT, gains_file: str = DEFAULT_GAINS) -> Entry:
+    """Return the twin entry over SMC-NDO with shipped gains.
 
     Parameters
     ----------
@@ -123,17 +150,23 @@ def twin_entry(quick: bool = False, speeds: Sequence[float] | None = TWIN_SPEEDS
         The speeds it runs at (default :data:`TWIN_SPEEDS`; None: every speed of the run).
     dt : float
         Sample period [s].
+    gains_file : {"default", "plan"}
+        The base's gains: the shipped tuned ones (the row ``twin-tuned-smc_ndo``) or the
+        loop for a plan (:data:`LOWNOISE_NAME`).
 
     Raises
     ------
     MissingDefaultError
-        No tuned gains are shipped.
+        The gains file is not shipped.
     """
-    if not default_gains_path().is_file():
-        raise MissingDefaultError("twin: no tuned gains are shipped; the twin entry is skipped")
-    gains = read_gains(DEFAULT_GAINS)["smc_ndo"]
+    lownoise = gains_file == PLAN_GAINS
+    name = LOWNOISE_NAME if lownoise else "twin-tuned-smc_ndo"
+    if not gains_path(gains_file).is_file():
+        raise MissingDefaultError(f"{name}: no {'plan' if lownoise else 'tuned'} gains are "
+                                  f"shipped; the entry is skipped")
+    gains = read_gains(gains_file)["smc_ndo"]
     duration = DURATION_RANGE_S[0] if quick else DEFAULT_DURATION_S
-    return Entry(name="twin-tuned-smc_ndo", kind="twin", controller="smc_ndo", gains=gains,
-                 gains_file=DEFAULT_GAINS,
+    return Entry(name=name, kind="twin", controller="smc_ndo", gains=gains,
+                 gains_file=gains_file,
                  speeds=None if speeds is None else tuple(float(k) for k in speeds),
                  runner=_TwinRunner(make_controller("smc_ndo", gains, dt=dt), duration))
