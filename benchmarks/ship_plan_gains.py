@@ -51,7 +51,9 @@ from tuning.plan_loop import (  # noqa: E402
 from tuning.storage import open_storage  # noqa: E402
 from ztt_env.paper import AXES  # noqa: E402
 
-SHIPPED = Path(__file__).resolve().parent.parent / "baselines" / "data" / "smc_ndo_plan.json"
+_ROOT = Path(__file__).resolve().parent.parent
+SHIPPED = _ROOT / "baselines" / "data" / "smc_ndo_plan.json"
+REPORT = _ROOT / "docs" / "reports" / "plan-loop.md"
 #: Slack of the choice's band limit: a band's mean ratio on two runs moves by a few
 #: percent from one noise seed to another.
 SLACK = 1.05
@@ -125,9 +127,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="results/plan_loop")
     ap.add_argument("--ship", action="store_true")
+    ap.add_argument("--report", default=str(REPORT), help="the Markdown page written")
+    ap.add_argument("--report-only", action="store_true",
+                    help="write the page from OUT/plan_loop.json and stop")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    if a.report_only:
+        _report(json.loads((out / "plan_loop.json").read_text()), Path(a.report))
+        return 0
     name, tuned_gains = read_gains_file("default")
     base = make_controller(name, gains=tuned_gains)
     space, tuned_params = plan_space(tuned_gains), params_of(tuned_gains)
@@ -169,12 +177,37 @@ def main(argv: list[str] | None = None) -> int:
                "time_s": time.perf_counter() - t0}
     (out / "plan_loop.json").write_text(json.dumps(summary, indent=1))
     _figure(summary, out / "plan_loop.png")
+    _report(summary, Path(a.report))
     print(f"chose {chosen['candidate']}: validation {chosen['validation']:.3f} (the tuned "
           f"gains: {rows[0]['validation']:.3f}); wrote {out / 'gains.json'}")
     if a.ship and chosen["candidate"] != "tuned":
         shutil.copyfile(out / "gains.json", SHIPPED)
         print(f"shipped {SHIPPED}")
     return 0
+
+
+def _report(summary: dict, path: Path) -> None:
+    """Write the page: the candidates' validation per band and axis, the chosen gains."""
+    rows = summary["candidates"]
+    bands = rows[0]["bands"]
+    n = min(len(r["trials"]) for r in summary["rounds"])
+    lines = ["# The loop for a plan", "",
+             f"Written by `python benchmarks/ship_plan_gains.py` ({n} rounds; its docstring "
+             "says what runs). Validation: true-pose RMSE with a plan learned in each "
+             "validation plant's noise-free copy, over the tuned base alone on the same run, "
+             "per speed band (mean over curves and plants) and axis Z / θx / θy.", "",
+             "| candidate | score | " + " | ".join(bands) + " |",
+             "|---|---|" + "---|" * len(bands)]
+    for r in rows:
+        cells = [" / ".join(f"{v:.2f}" for v in ba) for ba in r["band_axis"]]
+        lines.append(f"| {r['candidate']} | {r['validation']:.3f} | " + " | ".join(cells) + " |")
+    ch = next(r for r in rows if r["candidate"] == summary["chosen"])
+    lines += ["", f"Chosen: **{summary['chosen']}** (validation {ch['validation']:.3f}). Its "
+              "gains per axis (Z, θx, θy):", "", "| gain | Z | θx | θy |", "|---|---|---|---|"]
+    for k, v in ch["gains"].items():
+        lines.append(f"| {k} | " + " | ".join(f"{x:.4g}" for x in v) + " |")
+    lines += ["", "![search and candidates](../figures/plan_loop.png)", ""]
+    path.write_text("\n".join(lines))
 
 
 def _figure(summary: dict, path: Path) -> None:

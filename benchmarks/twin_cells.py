@@ -23,8 +23,12 @@ Writes ``OUT/twin_cells.json`` after each plant (a second run skips the plants i
 so an interrupted run keeps what it finished), ``OUT/twin_cells.md`` and
 ``OUT/twin_cells.png``. Twins are cached as the entry caches them.
 
+With ``--gains plan`` the plans run over the loop for a plan (the ``twin-lownoise``
+entry), still over the tuned base alone.
+
 usage: python benchmarks/twin_cells.py [--plants N] [--speeds 1,5,20,50]
-       [--references star,logo,spiral] [--exact N] [--processes 2] [--out DIR]
+       [--references star,logo,spiral] [--exact N] [--gains default|plan|FILE]
+       [--processes 2] [--out DIR] [--report PAGE]
 """
 
 from __future__ import annotations
@@ -57,9 +61,11 @@ from ztt_env.protocol import (  # noqa: E402
 )
 from ztt_env.score import cell_ratio  # noqa: E402
 
+REPORT = Path(__file__).resolve().parent.parent / "docs" / "reports" / "twin-cells.md"
 LOGO_MAX = 0.2  # at x20 and x50
 FLOOR_FACTOR = 1.15  # star and spiral at x20 and x50: at most this times the floor
 SLOW_MAX = 1.01  # x1 and x5: at most this times the base
+LOWNOISE_MAX = 0.67  # the loop for a plan: star and spiral at x1 and x5
 
 
 def _runs(ref: Any, ctrl: Any, plant: StageParams, plan: Any, seeds: list[int],
@@ -90,10 +96,15 @@ def _runs(ref: Any, ctrl: Any, plant: StageParams, plan: Any, seeds: list[int],
 
 
 def plant_cells(label: str, plant: StageParams, seeds: list[int], refs: list[str],
-                speeds: list[float], exact: bool) -> dict:
-    """Every cell of one plant (the module docstring); RMSEs in µm, µrad."""
+                speeds: list[float], exact: bool, gains_file: str = "default") -> dict:
+    """Every cell of one plant (the module docstring); RMSEs in µm, µrad.
+
+    The plan runs over SMC-NDO with ``gains_file``'s gains; the ratios and the floor are
+    the tuned base's (the shipped tuned gains) alone.
+    """
     name, gains = read_gains_file("default")
     base = make_controller(name, gains=gains)
+    loop = make_controller(*read_gains_file(gains_file, "smc_ndo"))
     paper = make_controller("smc_ndo")
     t0 = time.perf_counter()
     twin = twin_of(plant)
@@ -103,12 +114,12 @@ def plant_cells(label: str, plant: StageParams, seeds: list[int], refs: list[str
         for sp in speeds:
             ref = calibrated_reference(r, speed=sp)
             t1 = time.perf_counter()
-            plan = plan_feedforward(ref, base, twin)
+            plan = plan_feedforward(ref, loop, twin)
             t_plan = time.perf_counter() - t1
             quiet = simulate(ref, base, plant.replace(sensor_noise=False, quantization=False),
                              seed=0).q_true
             b = _runs(ref, base, plant, None, seeds, quiet)
-            p = _runs(ref, base, plant, plan, seeds)
+            p = _runs(ref, loop, plant, plan, seeds)
             cell: dict[str, Any] = {
                 "reference": r, "speed": sp, "plan_time_s": t_plan, "chosen": plan.chosen,
                 "base_rmse_true": (b["rmse_true"].mean(0) * 1e6).tolist(),
@@ -118,7 +129,7 @@ def plant_cells(label: str, plant: StageParams, seeds: list[int], refs: list[str
                 "saturated": p["saturated"], "probe_out": p["probe_out"],
                 "diverged": p["diverged"], "base_diverged": b["diverged"]}
             if exact:
-                x = _runs(ref, base, plant, plan_feedforward(ref, base, plant), seeds)
+                x = _runs(ref, loop, plant, plan_feedforward(ref, loop, plant), seeds)
                 q = _runs(ref, paper, plant, None, seeds)
                 cell["exact_ratio"] = cell_ratio(x["rmse_true"], b["rmse_true"]).tolist()
                 cell["exact_over_paper"] = cell_ratio(x["rmse_true"], q["rmse_true"]).tolist()
@@ -128,19 +139,32 @@ def plant_cells(label: str, plant: StageParams, seeds: list[int], refs: list[str
             "time_s": time.perf_counter() - t0, "cells": cells}
 
 
-def checks(plants: list[dict]) -> list[dict]:
-    """The acceptance checks per reference and speed, over every plant that ran."""
+def _bound(r: str, sp: float, floor: np.ndarray, lownoise: bool) -> tuple[np.ndarray, str]:
+    """The bound of a cell's ratios, per plant, and its rule in words."""
+    if lownoise:  # the loop for a plan: below today's floor where the noise rules
+        if r in ("star", "spiral") and sp <= 5:
+            return np.full_like(floor, LOWNOISE_MAX), f"<= {LOWNOISE_MAX}"
+        return np.ones_like(floor), "<= 1"
+    if sp >= 20:
+        if r == "logo":
+            return np.full_like(floor, LOGO_MAX), f"<= {LOGO_MAX}"
+        return FLOOR_FACTOR * floor, f"<= {FLOOR_FACTOR} x floor"
+    return np.full_like(floor, SLOW_MAX), f"<= {SLOW_MAX}"
+
+
+def checks(plants: list[dict], lownoise: bool = False) -> list[dict]:
+    """The acceptance checks per reference and speed, over every plant that ran.
+
+    ``lownoise``: the loop for a plan's (star and spiral at x1 and x5 at most
+    :data:`LOWNOISE_MAX`, every cell at most the tuned base) instead of the twin entry's.
+    """
     out = []
     keys = sorted({(c["reference"], c["speed"]) for p in plants for c in p["cells"]})
     for r, sp in keys:
         cs = [c for p in plants for c in p["cells"] if (c["reference"], c["speed"]) == (r, sp)]
         ratio = np.array([np.mean(c["twin_ratio"]) for c in cs])
         floor = np.array([np.mean(c["floor_ratio"]) for c in cs])
-        if sp >= 20:
-            bound = np.full_like(ratio, LOGO_MAX) if r == "logo" else FLOOR_FACTOR * floor
-            rule = f"<= {LOGO_MAX}" if r == "logo" else f"<= {FLOOR_FACTOR} x floor"
-        else:
-            bound, rule = np.full_like(ratio, SLOW_MAX), f"<= {SLOW_MAX}"
+        bound, rule = _bound(r, sp, floor, lownoise)
         bad = sum(c["saturated"] + c["probe_out"] + c["diverged"] for c in cs)
         out.append({"reference": r, "speed": sp, "rule": rule, "plants": len(cs),
                     "mean_ratio": float(ratio.mean()), "worst_ratio": float(ratio.max()),
@@ -175,8 +199,11 @@ def exact_table(plants: list[dict]) -> list[dict]:
 
 def markdown(data: dict) -> str:
     """The report page."""
-    lines = ["# The twin entry on the test cells", "",
-             "Written by `python benchmarks/twin_cells.py` (its docstring says what runs). "
+    g = data.get("gains", "default")
+    title = "The loop for a plan" if g == "plan" else "The twin entry"
+    lines = [f"# {title} on the test cells", "",
+             f"Written by `python benchmarks/twin_cells.py --gains {g}` (its docstring says "
+             "what runs). "
              "Ratios: mean over plants of the mean over axes of the per-axis true-RMSE "
              "ratio to the tuned base on the same runs; floor: the base's noise floor.", "",
              "| reference | speed | plants | rule | mean ratio | worst ratio | mean floor "
@@ -237,7 +264,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--references", default=",".join(TEST_REFERENCES))
     ap.add_argument("--exact", type=int, default=5, help="test plants with an exact twin too")
     ap.add_argument("--processes", type=int, default=2)
+    ap.add_argument("--gains", default="default",
+                    help="the planned loop's SMC-NDO gains: default (tuned), plan, or a file")
     ap.add_argument("--out", default="results/twin_cells")
+    ap.add_argument("--report", default=str(REPORT),
+                    help="the Markdown page written (its figure goes to docs/figures/)")
+    ap.add_argument("--report-only", action="store_true",
+                    help="write the page from OUT/twin_cells.json and stop")
     a = ap.parse_args(argv)
     if not 0 <= a.plants <= 20:
         ap.error(f"--plants {a.plants}: 0 to 20")
@@ -246,6 +279,8 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "twin_cells.json"
+    if a.report_only:
+        return _write(json.loads(path.read_text()), path, out, Path(a.report))
     done = json.loads(path.read_text())["plants"] if path.is_file() else []
     have = {p["plant"] for p in done}
     jobs = [("nominal", StageParams(), list(TEST_NOISE_SEEDS), True)]
@@ -257,21 +292,31 @@ def main(argv: list[str] | None = None) -> int:
           f"process (a cold twin adds its fit)", flush=True)
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=a.processes) as pool:
-        futs = [pool.submit(plant_cells, lab, p, s, refs, speeds, x) for lab, p, s, x in jobs]
+        futs = [pool.submit(plant_cells, lab, p, s, refs, speeds, x, a.gains)
+                for lab, p, s, x in jobs]
         for k, f in enumerate(as_completed(futs), 1):
             rec = f.result()
             done.append(rec)
-            data = {"plants": sorted(done, key=lambda p: (p["plant"] != "nominal",
+            data = {"gains": a.gains, "plants": sorted(done, key=lambda p: (p["plant"] != "nominal",
                                                          int(p["plant"].split()[-1])
                                                          if p["plant"] != "nominal" else 0))}
             path.write_text(json.dumps(data, indent=1))
             print(f"[{k}/{len(jobs)}] {rec['plant']}: {rec['time_s']:.0f} s "
                   f"({time.perf_counter() - t0:.0f} s so far)", flush=True)
-    data = json.loads(path.read_text())
-    data["checks"], data["exact"] = checks(data["plants"]), exact_table(data["plants"])
+    return _write(json.loads(path.read_text()), path, out, Path(a.report))
+
+
+def _write(data: dict, path: Path, out: Path, report: Path) -> int:
+    """Add the checks to the JSON, write the page and the figure; 0 if every check passes."""
+    data["checks"] = checks(data["plants"], data.get("gains") == "plan")
+    data["exact"] = exact_table(data["plants"])
     path.write_text(json.dumps(data, indent=1))
-    (out / "twin_cells.md").write_text(markdown(data))
+    fig = report.stem.replace("-", "_") + ".png"
+    text = markdown(data) + f"\n![each plant's ratio and floor](../figures/{fig})\n"
+    (out / "twin_cells.md").write_text(text)
+    report.write_text(text)
     figure(data, out / "twin_cells.png")
+    figure(data, report.parent.parent / "figures" / fig)
     print(markdown(data))
     return 0 if all(c["pass"] for c in data["checks"]) else 1
 

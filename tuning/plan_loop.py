@@ -21,7 +21,7 @@ enters (docs/model.md §7).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -29,7 +29,8 @@ import numpy as np
 
 from baselines import Controller, SMCNDOGains, make_controller
 from baselines.evaluate import Evaluator
-from tuning.objective import reference_set, validation_plant_seed
+from baselines.plan import plan_feedforward, run_planned
+from tuning.objective import BANDS, Band, reference_set, validation_plant_seed
 from ztt_env.paper import AXES
 from ztt_env.score import run_ratios, score
 
@@ -71,15 +72,18 @@ class PlanObjective:
         The tuned base alone, which the ratios divide by.
     split : {"train", "validation"}
     n_curves, n_plants : int
-        Curves (curve ``i`` in speed band ``i mod 6``) and plants (the nominal first).
+        Curves (curve ``i`` in band ``i mod len(bands)``) and plants (the nominal first).
     seed : int
         Seed of the curves, plants and noise seeds (validation: plants of their own).
+    bands : sequence of Band, optional
+        Default the tuner's (:data:`tuning.objective.BANDS`).
     """
 
     def __init__(self, base: Controller, split: str = "train", n_curves: int = 6,
-                 n_plants: int = 2, seed: int = 0) -> None:
+                 n_plants: int = 2, seed: int = 0, bands: Sequence[Band] = BANDS) -> None:
         pseed = validation_plant_seed(seed) if split == "validation" else None
-        self.set = reference_set(split, n_curves, n_plants, seed=seed, plant_seed=pseed)
+        self.set = reference_set(split, n_curves, n_plants, seed=seed, plant_seed=pseed,
+                                 bands=bands)
         self.faults = Evaluator(self.set.references, self.set.plants, self.set.noise_seeds)
         self.base_rmse = self.faults([base]).rmse_true[0]
         self.band = self.set.band_of_curve()
@@ -88,8 +92,6 @@ class PlanObjective:
     def __call__(self, controller: Controller,
                  progress: Callable[[int, int], None] | None = None) -> PlanScore:
         """Score one gain set (its plans learned and run one curve and plant at a time)."""
-        from baselines.plan import plan_feedforward, run_planned
-
         reason = self.faults([controller]).infeasible_reason(0)
         nb = len(self.bands)
         if reason is not None:

@@ -1,0 +1,54 @@
+"""The loop for a plan (:mod:`tuning.plan_loop`): its space, its gates and its score."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from baselines import make_controller
+from baselines.gains_file import read_gains_file
+from tuning.objective import BANDS
+from tuning.plan_loop import (
+    SPAN_ABOVE,
+    SPAN_BELOW,
+    PlanObjective,
+    controller_of,
+    gains_of,
+    params_of,
+    plan_space,
+)
+
+
+@pytest.fixture(scope="module")
+def tuned():
+    return read_gains_file("default")[1]
+
+
+def test_the_space_spans_the_tuned_gains_per_axis(tuned) -> None:
+    space = plan_space(tuned)
+    assert len(space) == 6 * 3
+    for key, d in space.items():
+        v = params_of(tuned)[key]
+        assert d.log and d.low == pytest.approx(v / SPAN_BELOW) and d.high == pytest.approx(
+            v * SPAN_ABOVE)
+    assert gains_of(params_of(tuned)) == {k: list(v) for k, v in tuned.__dict__.items()}
+
+
+def test_a_loop_that_faults_without_a_plan_learns_nothing(tuned) -> None:
+    obj = PlanObjective(make_controller("smc_ndo", tuned), n_curves=1, n_plants=1)
+    wild = dict(params_of(tuned))
+    wild.update({k: v * 1e4 for k, v in wild.items() if k.startswith("a1")})  # saturates
+    out = obj(controller_of(wild), progress=lambda *_: pytest.fail("a plan was learned"))
+    assert not out.feasible and out.reason.startswith("without a plan")
+    assert out.score == np.inf
+
+
+def test_with_a_plan_the_tuned_loop_keeps_only_the_noise(tuned) -> None:
+    """On a fast curve a plan removes the repeating error, so the ratio to the base
+    alone falls far below 1 (ILC's convergence), and the plan never makes a run worse
+    than about its noise's spread (the plan's trial 0 is the base alone)."""
+    base = make_controller("smc_ndo", tuned)
+    fast50 = [b for b in BANDS if b.name == "fast50"]
+    out = PlanObjective(base, n_curves=1, n_plants=1, bands=fast50)(base)
+    assert out.feasible
+    assert out.band_axis.max() < 0.5
