@@ -187,7 +187,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _report(summary: dict, path: Path) -> None:
-    """Write the page: the candidates' validation per band and axis, the chosen gains."""
+    """Write the page and its figure (``docs/figures/plan_loop.png``).
+
+    The page: the candidates' validation per band and axis, and the chosen gains.
+    """
+    _figure(summary, path.parent.parent / "figures" / "plan_loop.png")
     rows = summary["candidates"]
     bands = rows[0]["bands"]
     n = min(len(r["trials"]) for r in summary["rounds"])
@@ -217,8 +221,9 @@ def _figure(summary: dict, path: Path) -> None:
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10.5, 3.8))
     for r in summary["rounds"]:
         v = np.array([t["value"] for t in r["trials"]])
-        a1.plot(np.minimum.accumulate(v), label=f"{r['axis']} best so far")
-        a1.plot(np.where(v < INFEASIBLE, v, np.nan), ".", ms=3, alpha=0.5)
+        (line,) = a1.plot(np.minimum.accumulate(v), label=f"{r['axis']} best so far")
+        a1.plot(np.where(v < INFEASIBLE, v, np.nan), ".", ms=3, alpha=0.5,
+                color=line.get_color())
     a1.axhline(1.0, color="grey", lw=0.8)
     a1.set_yscale("log")
     a1.set_xlabel("round")

@@ -7,7 +7,8 @@ multi-objective mode) on *validation* references and picks the best there
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -25,7 +26,10 @@ from tuning.samplers import (
 from tuning.study import TuneConfig
 from ztt_env.paper import AXES
 
-__all__ = ["Choice", "choose", "feasible_complete"]
+__all__ = ["Choice", "choose", "feasible_complete", "PROGRESS_S"]
+
+#: Most seconds between two progress lines of :func:`choose`.
+PROGRESS_S = 5.0
 
 
 @dataclass
@@ -110,7 +114,8 @@ def _candidate_row(t: Any, o: Outcome | Stopped, names: list[str],
 
 
 def choose(cfg: TuneConfig, study: Any, validation: ReferenceSet | None = None, *,
-           upto: int | None = None, objective: Objective | None = None) -> Choice:
+           upto: int | None = None, objective: Objective | None = None,
+           progress: Callable[[str], None] | None = None) -> Choice:
     """Re-score the best feasible trials on validation curves; return the best there.
 
     Single objective: the ``top_k`` best training scores (and the paper's
@@ -139,6 +144,10 @@ def choose(cfg: TuneConfig, study: Any, validation: ReferenceSet | None = None, 
         Consider only trials numbered below this (the choice after ``upto`` trials).
     objective : Objective, optional
         A prepared validation objective (saves its baseline runs).
+    progress : callable, optional
+        Receives a line when the paper's validation runs are done, then after a
+        candidate at most every :data:`PROGRESS_S` seconds and after the last one (so
+        a long choice is never silent).
 
     Raises
     ------
@@ -169,6 +178,9 @@ def choose(cfg: TuneConfig, study: Any, validation: ReferenceSet | None = None, 
     names = vobj.refset.band_names()
     rows: list[dict[str, Any]] = []
     best: float | None = None  # best admissible validation score so far
+    t0 = last = time.perf_counter()
+    say = progress or (lambda _line: None)
+    say(f"  the paper's gains on the validation runs: done ({len(cands)} candidates next)")
     for k, t in enumerate(cands):
         if t.user_attrs.get("paper"):
             o: Outcome | Stopped = paper_out
@@ -183,6 +195,11 @@ def choose(cfg: TuneConfig, study: Any, validation: ReferenceSet | None = None, 
                 "within_band_limit"]:
             best = row["validation_score"] if best is None else min(best,
                                                                     row["validation_score"])
+        now = time.perf_counter()
+        if now - last >= PROGRESS_S or k == len(cands) - 1:
+            last = now
+            say(f"  candidate {k + 1}/{len(cands)} re-scored; best admissible validation "
+                f"so far {'none' if best is None else f'{best:.4f}'} ({now - t0:.0f} s)")
     if objective is None:
         vobj.close()
     ok = [(r, t) for r, t in zip(rows, cands, strict=True)

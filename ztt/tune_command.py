@@ -350,7 +350,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     log_stderr(f"choosing: the best {cfg.top_k} trials re-scored on {cfg.n_validation} "
                f"validation curves x {cfg.n_validation_plants} plants")
     tc, cc = time.perf_counter(), _cpu_s()
-    choice = choose(cfg, study)
+    choice = choose(cfg, study, progress=log_stderr)
     stats["choose_s"], stats["choose_cpu_s"] = time.perf_counter() - tc, _cpu_s() - cc
     log_stderr(f"chose trial #{choice.trial_number} (validation {choice.validation_score:.4f}) "
                f"in {stats['choose_s']:.1f} s")
