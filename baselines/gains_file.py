@@ -10,9 +10,7 @@ validated by its gain class. Every error is one line that names the file.
 ``"default"`` in place of a path names the tuned SMC-NDO gains shipped in
 the package (``baselines/data/smc_ndo_tuned.json``, made by ``ztt tune
 smc_ndo``; the file records the exact command, the package version and the
-validation score). ``"plan"`` names the shipped SMC-NDO gains of the loop for a
-plan (``baselines/data/smc_ndo_plan.json``, made by
-``benchmarks/ship_plan_gains.py``: tuned with a planned feed-forward in place).
+validation score).
 """
 
 from __future__ import annotations
@@ -24,8 +22,8 @@ from typing import Any
 
 from baselines import GAINS, SMCNDO, Gains
 
-__all__ = ["DEFAULT_GAINS", "PLAN_GAINS", "TUNED_SMC_NDO", "default_gains_path",
-           "plan_gains_path", "gains_path", "read_gains",
+__all__ = ["DEFAULT_GAINS", "TUNED_SMC_NDO", "default_gains_path", "gains_path",
+           "read_gains",
            "read_gains_file", "gains_file_metadata", "tuned_smc_ndo"]
 
 #: The name that stands for the shipped tuned gains wherever a gains file is read.
@@ -39,20 +37,9 @@ def default_gains_path() -> Path:
     return Path(str(resources.files("baselines") / "data" / "smc_ndo_tuned.json"))
 
 
-#: The name that stands for the shipped gains of the loop for a plan.
-PLAN_GAINS = "plan"
-
-
-def plan_gains_path() -> Path:
-    """Return the path of the shipped SMC-NDO gains of the loop for a plan (``--gains plan``)."""
-    return Path(str(resources.files("baselines") / "data" / "smc_ndo_plan.json"))
-
-
 def gains_path(path: str | Path) -> Path:
-    """Return the file ``path`` names: itself, or a shipped file for ``default`` / ``plan``."""
-    if str(path) == DEFAULT_GAINS:
-        return default_gains_path()
-    return plan_gains_path() if str(path) == PLAN_GAINS else Path(path)
+    """Return the file ``path`` names: itself, or the shipped file for ``default``."""
+    return default_gains_path() if str(path) == DEFAULT_GAINS else Path(path)
 
 
 def _load(path: str | Path) -> tuple[Path, Any]:

@@ -13,14 +13,13 @@
    every band and axis is at most the tuned base alone (or the tuned gains with their
    plan), within ``SLACK``, is chosen (the tuned gains if
    none beats them).
-3. ``OUT/gains.json`` (a gains file), ``OUT/plan_loop.json`` (every round, every
-   candidate's validation) and ``OUT/plan_loop.png``. ``--ship`` copies the gains file
-   into the package (``baselines/data/smc_ndo_plan.json``: the scoreboard's
-   ``twin-lownoise`` entry) when the chosen gains are not the tuned ones.
+3. ``OUT/gains.json`` (a gains file: ``ztt plan --gains OUT/gains.json``),
+   ``OUT/plan_loop.json`` (every round, every candidate's validation),
+   ``OUT/plan_loop.png`` and the page ``docs/reports/plan-loop.md``.
 
 An interrupted run keeps its rounds (the journal) and resumes. Nothing here runs a test
 trajectory. usage:
-``python benchmarks/ship_plan_gains.py [--rounds 60] [--out DIR] [--ship]``
+``python benchmarks/ship_plan_gains.py [--rounds 60] [--out DIR] [--report-only]``
 """
 
 from __future__ import annotations
@@ -28,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -52,7 +50,6 @@ from tuning.storage import open_storage  # noqa: E402
 from ztt_env.paper import AXES  # noqa: E402
 
 _ROOT = Path(__file__).resolve().parent.parent
-SHIPPED = _ROOT / "baselines" / "data" / "smc_ndo_plan.json"
 REPORT = _ROOT / "docs" / "reports" / "plan-loop.md"
 #: Slack of the choice's band limit: a band's mean ratio on two runs moves by a few
 #: percent from one noise seed to another.
@@ -126,7 +123,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=60)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="results/plan_loop")
-    ap.add_argument("--ship", action="store_true")
     ap.add_argument("--report", default=str(REPORT), help="the Markdown page written")
     ap.add_argument("--report-only", action="store_true",
                     help="write the page from OUT/plan_loop.json and stop")
@@ -180,9 +176,6 @@ def main(argv: list[str] | None = None) -> int:
     _report(summary, Path(a.report))
     print(f"chose {chosen['candidate']}: validation {chosen['validation']:.3f} (the tuned "
           f"gains: {rows[0]['validation']:.3f}); wrote {out / 'gains.json'}")
-    if a.ship and chosen["candidate"] != "tuned":
-        shutil.copyfile(out / "gains.json", SHIPPED)
-        print(f"shipped {SHIPPED}")
     return 0
 
 

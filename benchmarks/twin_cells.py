@@ -23,11 +23,13 @@ Writes ``OUT/twin_cells.json`` after each plant (a second run skips the plants i
 so an interrupted run keeps what it finished), ``OUT/twin_cells.md`` and
 ``OUT/twin_cells.png``. Twins are cached as the entry caches them.
 
-With ``--gains plan`` the plans run over the loop for a plan (the ``twin-lownoise``
-entry), still over the tuned base alone.
+With ``--gains FILE`` (e.g. the loop for a plan of ``benchmarks/ship_plan_gains.py``)
+the plans run over that SMC-NDO, the ratios still over the tuned base alone, and the
+checks are the loop for a plan's: star and spiral at x1 and x5 at most 0.67, every cell
+at most 1.
 
 usage: python benchmarks/twin_cells.py [--plants N] [--speeds 1,5,20,50]
-       [--references star,logo,spiral] [--exact N] [--gains default|plan|FILE]
+       [--references star,logo,spiral] [--exact N] [--gains default|FILE]
        [--processes 2] [--out DIR] [--report PAGE]
 """
 
@@ -200,7 +202,7 @@ def exact_table(plants: list[dict]) -> list[dict]:
 def markdown(data: dict) -> str:
     """The report page."""
     g = data.get("gains", "default")
-    title = "The loop for a plan" if g == "plan" else "The twin entry"
+    title = "The twin entry" if g == "default" else "The loop for a plan"
     lines = [f"# {title} on the test cells", "",
              f"Written by `python benchmarks/twin_cells.py --gains {g}` (its docstring says "
              "what runs). "
@@ -265,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--exact", type=int, default=5, help="test plants with an exact twin too")
     ap.add_argument("--processes", type=int, default=2)
     ap.add_argument("--gains", default="default",
-                    help="the planned loop's SMC-NDO gains: default (tuned), plan, or a file")
+                    help="the planned loop's SMC-NDO gains: default (tuned) or a gains file")
     ap.add_argument("--out", default="results/twin_cells")
     ap.add_argument("--report", default=str(REPORT),
                     help="the Markdown page written (its figure goes to docs/figures/)")
@@ -308,7 +310,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _write(data: dict, path: Path, out: Path, report: Path) -> int:
     """Add the checks to the JSON, write the page and the figure; 0 if every check passes."""
-    data["checks"] = checks(data["plants"], data.get("gains") == "plan")
+    data["checks"] = checks(data["plants"], data.get("gains", "default") != "default")
     data["exact"] = exact_table(data["plants"])
     path.write_text(json.dumps(data, indent=1))
     fig = report.stem.replace("-", "_") + ".png"

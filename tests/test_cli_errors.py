@@ -95,8 +95,7 @@ CASES = [
      "--references: 'x' is not allowed; allowed: star, logo, spiral"),
     (["calibrate", "--tol", "0"], "--tol: '0' is not allowed; allowed: a finite number > 0"),
     (["scoreboard", "--entries", "x"],
-     "--entries: 'x' is not allowed; allowed: pid, smc, smc_ndo, tuned, agent, ilc, twin, "
-     "twin_lownoise"),
+     "--entries: 'x' is not allowed; allowed: pid, smc, smc_ndo, tuned, agent, ilc, twin"),
     (["scoreboard", "--speeds", "0"],
      "--speeds: '0' is not allowed; allowed: numbers in [1, 100] (×k divides the "
      "calibrated reference's duration by k)"),

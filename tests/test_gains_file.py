@@ -123,3 +123,4 @@ def test_the_shipped_gains_are_what_their_recorded_command_makes(tmp_path):
     assert got["gains"] == want["gains"]
     assert got["study"]["scores"]["chosen_validation"] == pytest.approx(
         made["scores"]["chosen_validation"], rel=1e-9)
+

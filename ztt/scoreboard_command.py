@@ -231,12 +231,12 @@ def add_parsers(sub: Any) -> None:
                        "the test protocol: one table, its JSON and a heat map")
     p.add_argument("--entries", default=None, metavar="LIST",
                    help="comma-separated: pid, smc, smc_ndo (paper gains), tuned, agent, ilc, "
-                        "twin, twin_lownoise (default all but the twin entries, which fit a "
-                        "twin of every plant and learn a plan per cell; a missing shipped "
-                        "file is then skipped with a note)")
+                        "twin (default all but twin, which fits a twin of every plant and "
+                        "learns a plan per cell; a missing shipped file is then skipped with "
+                        "a note)")
     p.add_argument("--gains", action="append", default=None, metavar="FILE|default",
-                   help="tuned gains (a `ztt tune` gains.json, 'default': the shipped "
-                        "file, or 'plan': the shipped loop for a plan); repeat for several")
+                   help="tuned gains (a `ztt tune` gains.json, or 'default': the shipped "
+                        "file); repeat for several")
     p.add_argument("--agent", action="append", default=None, metavar="DIR|default",
                    help="a residual agent (a `ztt train` directory, or 'default': the shipped "
                         "one; an SB3 agent needs the rl extra, a linear one does not); "

@@ -212,9 +212,9 @@ def add_parsers(sub: Any, simulate: Callable[[argparse.Namespace], int],
                    help="closed loop: xK of a calibrated reference (default 1)")
     s.add_argument("--controller", default=None,
                    help=f"closed loop: {', '.join(SIM_CONTROLLERS)}")
-    s.add_argument("--gains", default=None, metavar="FILE|default|plan",
-                   help="closed loop: gains file, 'default' (the shipped tuned SMC-NDO) or "
-                        "'plan' (the shipped loop for a plan); default the paper's")
+    s.add_argument("--gains", default=None, metavar="FILE|default",
+                   help="closed loop: gains file, or 'default' (the shipped tuned SMC-NDO); "
+                        "default the paper's")
     s.add_argument("--feedforward", default=None, metavar="FF.csv",
                    help="closed loop: a feed-forward from `ztt plan` for this reference")
     s.add_argument("--seed", type=int_arg(lo=0), default=0, help="sensor-noise seed (default 0)")
@@ -235,9 +235,9 @@ def add_parsers(sub: Any, simulate: Callable[[argparse.Namespace], int],
                    help="xK of a calibrated reference (default 1)")
     q.add_argument("--controller", default="smc_ndo",
                    help=f"the base: {', '.join(SIM_CONTROLLERS)} (default smc_ndo)")
-    q.add_argument("--gains", default=None, metavar="FILE|default|plan",
-                   help="the base's gains file, 'default' (the shipped tuned SMC-NDO) or "
-                        "'plan' (the shipped loop for a plan); default the paper's")
+    q.add_argument("--gains", default=None, metavar="FILE|default",
+                   help="the base's gains file, or 'default' (the shipped tuned SMC-NDO); "
+                        "default the paper's")
     q.add_argument("--out", required=True, metavar="DIR",
                    help="where feedforward.csv, plan.json and plan.png go")
     q.add_argument("--no-figures", action="store_true", help="skip plan.png")

@@ -26,7 +26,7 @@ BASELINES: tuple[str, ...] = tuple(n for n in CONTROLLERS if n != "none")
 #: Entry kinds.
 KINDS: tuple[str, ...] = ("baseline", "tuned", "agent", "ilc", "twin")
 #: What ``--entries`` selects: a baseline by name, or every entry of a kind.
-SELECTORS: tuple[str, ...] = BASELINES + ("tuned", "agent", "ilc", "twin", "twin_lownoise")
+SELECTORS: tuple[str, ...] = BASELINES + ("tuned", "agent", "ilc", "twin")
 #: What runs without ``--entries``: every kind but ``twin``, whose first run fits a twin
 #: of every plant (``--entries ...,twin`` adds it).
 DEFAULT_SELECTORS: tuple[str, ...] = BASELINES + ("tuned", "agent", "ilc")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from baselines.gains_file import DEFAULT_GAINS, PLAN_GAINS
 from ztt.scoreboard.agent_entries import agent_entries
 from ztt.scoreboard.entries import (
     BASELINES,
@@ -93,12 +92,11 @@ def default_entries(selectors: Sequence[str], gains: Sequence[str], agents: Sequ
             out.append(ilc_entry(ilc_base, ilc_trials, quick=quick, speeds=ilc_speeds))
         except MissingDefaultError as exc:
             notes.append(str(exc))
-    for sel, gains_file in (("twin", DEFAULT_GAINS), ("twin_lownoise", PLAN_GAINS)):
-        if sel in selectors:  # at the ILC entry's speeds (x1 behind the same flag)
-            try:
-                out.append(twin_entry(quick=quick, speeds=ilc_speeds, gains_file=gains_file))
-            except MissingDefaultError as exc:
-                notes.append(str(exc))
+    if "twin" in selectors:  # at the ILC entry's speeds (x1 behind the same flag)
+        try:
+            out.append(twin_entry(quick=quick, speeds=ilc_speeds))
+        except MissingDefaultError as exc:
+            notes.append(str(exc))
     if not out:
         raise ValueError("--entries: nothing to run" + (f" ({'; '.join(notes)})" if notes
                                                         else ""))

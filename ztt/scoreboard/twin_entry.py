@@ -24,7 +24,7 @@ import numpy as np
 
 import ztt_env.twin
 from baselines import Controller, make_controller
-from baselines.gains_file import DEFAULT_GAINS, PLAN_GAINS, gains_path
+from baselines.gains_file import DEFAULT_GAINS, gains_path
 from ztt.scoreboard.entries import Entry, MissingDefaultError, RunMetrics, read_gains
 from ztt.scoreboard.ilc_entry import ILC_SPEEDS
 from ztt_env import StageParams, __version__
@@ -37,8 +37,7 @@ from ztt_env.twin.design import DEFAULT_DURATION_S, DURATION_RANGE_S, design_exp
 from ztt_env.twin.identify import identify
 from ztt_env.twin.records import Record, volts_to_effort
 
-__all__ = ["twin_entry", "twin_of", "twin_cached", "twin_cache_dir", "TWIN_SPEEDS",
-           "LOWNOISE_NAME"]
+__all__ = ["twin_entry", "twin_of", "twin_cached", "twin_cache_dir", "TWIN_SPEEDS"]
 
 #: Hash of the twin package's source (the design and the fit), part of a cached twin's key.
 _TWIN_SOURCE = hashlib.sha256(b"".join(
@@ -134,13 +133,9 @@ class _TwinRunner:
         return RunMetrics(rt, rm, sat, probe, div)
 
 
-#: The row name of the twin entry over the loop for a plan (``--gains plan``).
-LOWNOISE_NAME = "twin-lownoise"
-
-
 def twin_entry(quick: bool = False, speeds: Sequence[float] | None = TWIN_SPEEDS,
                dt: float = DEFAULT_DT, gains_file: str = DEFAULT_GAINS) -> Entry:
-    """Return the twin entry over SMC-NDO with shipped gains.
+    """Return the twin entry over SMC-NDO with a gains file's gains.
 
     Parameters
     ----------
@@ -150,20 +145,19 @@ def twin_entry(quick: bool = False, speeds: Sequence[float] | None = TWIN_SPEEDS
         The speeds it runs at (default :data:`TWIN_SPEEDS`; None: every speed of the run).
     dt : float
         Sample period [s].
-    gains_file : {"default", "plan"}
-        The base's gains: the shipped tuned ones (the row ``twin-tuned-smc_ndo``) or the
-        loop for a plan (:data:`LOWNOISE_NAME`).
+    gains_file : str
+        The base's gains: ``"default"``, the shipped tuned ones (the row
+        ``twin-tuned-smc_ndo``), or a gains file (the row ``twin-<file's stem>``).
 
     Raises
     ------
     MissingDefaultError
-        The gains file is not shipped.
+        No tuned gains are shipped.
     """
-    lownoise = gains_file == PLAN_GAINS
-    name = LOWNOISE_NAME if lownoise else "twin-tuned-smc_ndo"
-    if not gains_path(gains_file).is_file():
-        raise MissingDefaultError(f"{name}: no {'plan' if lownoise else 'tuned'} gains are "
-                                  f"shipped; the entry is skipped")
+    shipped = gains_file == DEFAULT_GAINS
+    name = "twin-tuned-smc_ndo" if shipped else f"twin-{Path(gains_file).stem}"
+    if shipped and not gains_path(gains_file).is_file():
+        raise MissingDefaultError(f"{name}: no tuned gains are shipped; the entry is skipped")
     gains = read_gains(gains_file)["smc_ndo"]
     duration = DURATION_RANGE_S[0] if quick else DEFAULT_DURATION_S
     return Entry(name=name, kind="twin", controller="smc_ndo", gains=gains,
