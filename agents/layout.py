@@ -14,7 +14,6 @@ from typing import Any
 from agents.config import AgentConfig
 from ztt_env.envs import ZTTStageEnv, ZTTStageVectorEnv
 from ztt_env.envs.layout import obs_dim
-from ztt_env.loop import kernels as K
 
 __all__ = ["layout", "env_layout", "config_layout", "check_layout"]
 
@@ -50,7 +49,7 @@ def env_layout(env: ZTTStageEnv | ZTTStageVectorEnv) -> dict[str, Any]:
 
 def config_layout(config: AgentConfig) -> dict[str, Any]:
     """Return the observation layout of the env ``config`` builds (:func:`layout`)."""
-    has_ndo = config.controller().kind == K.KIND_SMC_NDO
+    has_ndo = config.controller().estimates_disturbance
     return layout(has_ndo, config.lookahead, config.control_decimation)
 
 

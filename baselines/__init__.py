@@ -22,18 +22,16 @@ from ztt_env.loop.closed_loop import (
     simulate_batch,
 )
 from ztt_env.loop.controller import Controller, NoController
-from ztt_env.loop.kernels import KIND_NAMES
 from ztt_env.loop.registry import normalise_name
 from ztt_env.params import DEFAULT_DT
 from ztt_env.validation import check_choice
 
-#: Controller classes by name: the name of each one's compiled law
-#: (:data:`ztt_env.loop.kernels.KIND_NAMES`, the one list of the controllers' names).
+#: Controller classes by name (each one's ``name``; its law is the module ``law`` names).
 CONTROLLERS: dict[str, type[Controller]] = {
-    KIND_NAMES[c.kind]: c for c in (NoController, PID, SMC, SMCNDO)}
+    c.name: c for c in (NoController, PID, SMC, SMCNDO)}
 #: Gain classes by controller name.
 GAINS: dict[str, type[Gains]] = {
-    KIND_NAMES[c.kind]: g for c, g in ((PID, PIDGains), (SMC, SMCGains), (SMCNDO, SMCNDOGains))}
+    c.name: g for c, g in ((PID, PIDGains), (SMC, SMCGains), (SMCNDO, SMCNDOGains))}
 
 
 def make_controller(name: str, gains: Gains | dict[str, Any] | None = None,

@@ -11,7 +11,7 @@ reference lookahead at ``τ_m`` ahead; optionally (``hysteresis`` weights)
 also ``(f_k − f̄_k) / U_k`` and ``f̄_k / U_k``, with ``f`` the nominal
 inverse-hysteresis feed-forward of the reference and ``f̄`` its first-order
 low-pass at ``hysteresis_cutoff``
-(:func:`ztt_env.loop.kernels.hysteresis_features`: ``f`` is the effort
+(:func:`baselines.linear_kernels.hysteresis_features`: ``f`` is the effort
 that, added to the nominal ``r / G0``, cancels the nominal Bouc–Wen loop of
 the voltages that effort commands; the reference alone drives it, so it
 sees the input path since the last reversal). With an NDO base the cutoff
@@ -23,7 +23,8 @@ policy fitted on the env's observation are the law's. ``squash`` is ``tanh``
 (SAC, TD3) or a clip to [-1, 1] (PPO), and ``s`` bounds the residual. The
 total effort is ``u_base + u_res``; the NDO sees it.
 
-The law runs inside :func:`ztt_env.loop.kernels.closed_loop`, so
+The law runs inside the compiled closed loop (its law module is
+:mod:`baselines.linear_law` built on the base's law), so
 :func:`baselines.simulate`, :func:`baselines.simulate_batch`, the tuner's
 evaluator and the env (as the base an RL agent learns on) all run it
 compiled, without torch.
@@ -35,7 +36,8 @@ from typing import Any
 
 import numpy as np
 
-from ztt_env.loop import kernels as K
+from baselines import linear_kernels as K
+from ztt_env.loop.codegen import specialise
 from ztt_env.loop.controller import Controller
 from ztt_env.loop.features import (
     EFFORT_SCALE,
@@ -74,7 +76,7 @@ class LinearResidual(Controller):
         Bound ``s`` of the residual per axis [effort units], >= 0.
     lookahead : sequence of int
         Offsets ``τ_m`` of the lookahead samples [plant samples], each >= 1, at
-        most :data:`ztt_env.loop.kernels.MAX_LOOKAHEAD` of them.
+        most :data:`baselines.linear_kernels.MAX_LOOKAHEAD` of them.
     squash : {"tanh", "clip"}
     hysteresis : array_like, shape (3, 2), optional
         Per axis, the weights of the high- and low-passed parts of the
@@ -120,16 +122,22 @@ class LinearResidual(Controller):
         self.hysteresis_cutoff = np.asarray(check_per_axis(
             "hysteresis_cutoff",
             default_cutoff(base) if hysteresis_cutoff is None else hysteresis_cutoff))
-        self.kind = base.kind
         self.name = f"{base.name}+linear"
+        self.estimates_disturbance = base.estimates_disturbance
+        self.env_defaults = base.env_defaults
         super().__init__(base.gains, base.dt, base.anti_windup)
 
+    @property
+    def law(self) -> str:  # type: ignore[override]
+        """Module name of the law: :mod:`baselines.linear_law` built on the base's law."""
+        return specialise("baselines.linear_law", self.base.law).__name__
+
     def pack(self) -> np.ndarray:
-        """Return the base law's packed parameters, shape (N_CTRL,)."""
-        return self.base.pack()
+        """Return the law's packed row: the base's, then the residual block (N_RES,)."""
+        return np.concatenate([self.base.pack(), self.pack_residual()])
 
     def pack_residual(self) -> np.ndarray:
-        """Return the packed residual law, shape (N_RES,), the normalisation folded in."""
+        """Return the packed residual block, shape (N_RES,), the normalisation folded in."""
         rp = np.zeros(K.N_RES)
         rp[K.R_ON] = 1.0
         rp[K.R_SQUASH] = float(SQUASHES.index(self.squash))
@@ -211,7 +219,7 @@ def default_cutoff(base: Controller) -> np.ndarray:
         with an NDO of positive gain, else :data:`HYSTERESIS_CUTOFF_NO_NDO`.
     """
     gains = base.gains
-    if base.kind == K.KIND_SMC_NDO and gains is not None:
+    if base.estimates_disturbance and getattr(gains, "l", None) is not None:
         rate = np.broadcast_to(np.asarray(gains.l, dtype=float), (3,)) / nominal_model().m
         if np.all(rate > 0.0) and np.all(np.isfinite(rate)):
             return rate.copy()
@@ -219,7 +227,7 @@ def default_cutoff(base: Controller) -> np.ndarray:
 
 
 def _pack_hysteresis(rp: np.ndarray, cutoff: np.ndarray, dt: float) -> None:
-    """Write the nominal plant's inverse-hysteresis constants into a packed law ``rp``."""
+    """Write the nominal plant's inverse-hysteresis constants into a packed block ``rp``."""
     p = StageParams()
     a = allocation_matrix(p)  # v - v_bias = A u
     rho = stroke_rho(p)

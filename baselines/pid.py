@@ -1,4 +1,4 @@
-"""PID with anti-windup on amplifier saturation (paper Table 2 gains)."""
+"""PID with anti-windup on amplifier saturation (paper Table 2 gains): its law and gains."""
 
 from __future__ import annotations
 
@@ -6,14 +6,55 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
+from numba import njit
 
 from baselines.base import Gains
-from ztt_env.loop import kernels as K
 from ztt_env.loop.controller import Controller
+from ztt_env.loop.kernels import ZERO3
 from ztt_env.paper import paper_results
 from ztt_env.params import DEFAULT_DT
+from ztt_env.slots import Slots
 
-__all__ = ["PIDGains", "PID"]
+__all__ = ["PIDGains", "PID", "step", "observe", "N_PARAMS", "N_STATE"]
+
+# packed parameters: the law's compiled row
+_P = Slots()
+P_DT = _P.add()  # sample period [s]
+P_AW = _P.add()  # 1: conditional integration (anti-windup)
+P_KP = _P.add(3)  # per axis [effort/m, effort/rad]
+P_KI = _P.add(3)  # [effort/(m s)]
+P_KD = _P.add(3)  # [effort s/m]
+N_PARAMS = _P.size
+# state: the integral of the error per axis [m s, rad s]
+N_STATE = 3
+
+
+@njit(cache=True, error_model="numpy")
+def axis_effort(p: tuple, ax: int, q: float, qd: float, r: float, rd: float, integ: float,
+                sat: float) -> tuple[float, float]:
+    """Return one axis's effort and its new integral (``sat``: the last sample clipped)."""
+    e = q - r
+    ed = qd - rd
+    if not (p[P_AW] != 0.0 and sat != 0.0):
+        integ = integ + e * p[P_DT]
+    return -(p[P_KP + ax] * e + p[P_KI + ax] * integ + p[P_KD + ax] * ed), integ
+
+
+@njit(cache=True, error_model="numpy")
+def step(p: tuple, s: tuple, q: tuple, qd: tuple, r: tuple, rd: tuple, rdd: tuple, sat: float,
+         ref_pos: np.ndarray, ri: int, kr: int) -> tuple:
+    """One sample of the PID law (the interface: :mod:`ztt_env.loop.zero_law`)."""
+    u0, i0 = axis_effort(p, 0, q[0], qd[0], r[0], rd[0], s[0], sat)
+    u1, i1 = axis_effort(p, 1, q[1], qd[1], r[1], rd[1], s[1], sat)
+    u2, i2 = axis_effort(p, 2, q[2], qd[2], r[2], rd[2], s[2], sat)
+    u = (u0, u1, u2)
+    return u, u, ZERO3, (i0, i1, i2)
+
+
+@njit(cache=True)
+def observe(p: tuple, s: tuple, q: tuple, qd: tuple, u: tuple) -> tuple:
+    """Return the state unchanged (the PID has no observer)."""
+    return s
 
 
 @dataclass(frozen=True)
@@ -49,8 +90,9 @@ class PID(Controller):
     on which an amplifier clipped (conditional integration).
     """
 
-    kind = K.KIND_PID
+    law = __name__
     name = "pid"
+    env_defaults = "pid"
 
     def __init__(self, gains: PIDGains | None = None, dt: float = DEFAULT_DT,
                  anti_windup: bool = True) -> None:
@@ -61,8 +103,8 @@ class PID(Controller):
 
     def _fill(self, cp: np.ndarray) -> None:
         g: PIDGains = self.gains  # type: ignore[assignment]
-        for ax in range(3):
-            b = K.C_AXIS + K.C_STRIDE * ax
-            cp[b + K.G_KP] = g.kp[ax]
-            cp[b + K.G_KI] = g.ki[ax]
-            cp[b + K.G_KD] = g.kd[ax]
+        cp[P_DT] = self.dt
+        cp[P_AW] = float(self.anti_windup)
+        cp[P_KP:P_KP + 3] = g.kp
+        cp[P_KI:P_KI + 3] = g.ki
+        cp[P_KD:P_KD + 3] = g.kd

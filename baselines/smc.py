@@ -1,4 +1,4 @@
-"""Sliding-mode control with a PID sliding surface (paper Eqs. 4-6, tanh switching)."""
+"""Sliding-mode control with a PID sliding surface (paper Eqs. 4-6, tanh switching): law, gains."""
 
 from __future__ import annotations
 
@@ -6,14 +6,67 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
+from numba import njit
 
 from baselines.base import Gains
-from ztt_env.loop import kernels as K
 from ztt_env.loop.controller import Controller
+from ztt_env.loop.kernels import ZERO3, tanh
 from ztt_env.paper import paper_results
 from ztt_env.params import DEFAULT_DT
+from ztt_env.slots import Slots
 
-__all__ = ["SMCGains", "SMC"]
+__all__ = ["SMCGains", "SMC", "step", "observe", "N_PARAMS", "N_STATE", "axis_effort"]
+
+# packed parameters: the law's compiled row (per-axis slots: Z, θx, θy)
+_P = Slots()
+P_DT = _P.add()  # sample period [s]
+P_LP = _P.add(3)  # surface gains λp [-], λi [1/s], λd [s]
+P_LI = _P.add(3)
+P_LD = _P.add(3)
+P_A1 = _P.add(3)  # switching gains a1 [effort], a2 [effort]
+P_A2 = _P.add(3)
+P_M = _P.add(3)  # nominal model m, c, k (ztt_env.nominal_model)
+P_C = _P.add(3)
+P_K = _P.add(3)
+P_MLI_LD = _P.add(3)  # derived (packed, so the law does not divide): m λi/λd, m λp/λd
+P_MLP_LD = _P.add(3)
+N_PARAMS = _P.size
+# state: the integral of the error per axis [m s, rad s]
+N_STATE = 3
+
+
+@njit(cache=True, error_model="numpy")
+def axis_effort(p: tuple, ax: int, q: float, qd: float, r: float, rd: float, rdd: float,
+                integ: float) -> tuple[float, float]:
+    """Return one axis's SMC effort (docs/model.md §3) and its new integral.
+
+    ``s = λp e + λi ∫e + λd ė`` and ``u = c x2 + k x1 + m r̈ - m (λi/λd) e
+    - m (λp/λd) ė - a1 s - a2 tanh(s)`` [effort units].
+    """
+    e = q - r
+    ed = qd - rd
+    integ = integ + e * p[P_DT]
+    s = p[P_LP + ax] * e + p[P_LI + ax] * integ + p[P_LD + ax] * ed
+    u = (p[P_C + ax] * qd + p[P_K + ax] * q + p[P_M + ax] * rdd - p[P_MLI_LD + ax] * e
+         - p[P_MLP_LD + ax] * ed - p[P_A1 + ax] * s - p[P_A2 + ax] * tanh(s))
+    return u, integ
+
+
+@njit(cache=True, error_model="numpy")
+def step(p: tuple, s: tuple, q: tuple, qd: tuple, r: tuple, rd: tuple, rdd: tuple, sat: float,
+         ref_pos: np.ndarray, ri: int, kr: int) -> tuple:
+    """One sample of the SMC law (the interface: :mod:`ztt_env.loop.zero_law`)."""
+    u0, i0 = axis_effort(p, 0, q[0], qd[0], r[0], rd[0], rdd[0], s[0])
+    u1, i1 = axis_effort(p, 1, q[1], qd[1], r[1], rd[1], rdd[1], s[1])
+    u2, i2 = axis_effort(p, 2, q[2], qd[2], r[2], rd[2], rdd[2], s[2])
+    u = (u0, u1, u2)
+    return u, u, ZERO3, (i0, i1, i2)
+
+
+@njit(cache=True)
+def observe(p: tuple, s: tuple, q: tuple, qd: tuple, u: tuple) -> tuple:
+    """Return the state unchanged (the SMC has no observer)."""
+    return s
 
 
 @dataclass(frozen=True)
@@ -57,8 +110,9 @@ class SMC(Controller):
     nominal model from the paper's transfer functions.
     """
 
-    kind = K.KIND_SMC
+    law = __name__
     name = "smc"
+    env_defaults = "smc"
     gains_type: ClassVar[type[Gains]] = SMCGains
 
     def __init__(self, gains: Gains | None = None, dt: float = DEFAULT_DT,
@@ -71,10 +125,16 @@ class SMC(Controller):
 
     def _fill(self, cp: np.ndarray) -> None:
         g = self.gains
-        for ax in range(3):
-            b = K.C_AXIS + K.C_STRIDE * ax
-            cp[b + K.G_LP] = g.lambda_p[ax]  # type: ignore[union-attr]
-            cp[b + K.G_LI] = g.lambda_i[ax]  # type: ignore[union-attr]
-            cp[b + K.G_LD] = g.lambda_d[ax]  # type: ignore[union-attr]
-            cp[b + K.G_A1] = g.a1[ax]  # type: ignore[union-attr]
-            cp[b + K.G_A2] = g.a2[ax]  # type: ignore[union-attr]
+        cp[P_DT] = self.dt
+        cp[P_LP:P_LP + 3] = g.lambda_p  # type: ignore[union-attr]
+        cp[P_LI:P_LI + 3] = g.lambda_i  # type: ignore[union-attr]
+        cp[P_LD:P_LD + 3] = g.lambda_d  # type: ignore[union-attr]
+        cp[P_A1:P_A1 + 3] = g.a1  # type: ignore[union-attr]
+        cp[P_A2:P_A2 + 3] = g.a2  # type: ignore[union-attr]
+        m = np.asarray(self.model.m, dtype=np.float64)
+        cp[P_M:P_M + 3] = m
+        cp[P_C:P_C + 3] = self.model.c
+        cp[P_K:P_K + 3] = self.model.k
+        with np.errstate(divide="ignore", invalid="ignore"):  # IEEE, as the loop would get
+            cp[P_MLI_LD:P_MLI_LD + 3] = m * (cp[P_LI:P_LI + 3] / cp[P_LD:P_LD + 3])
+            cp[P_MLP_LD:P_MLP_LD + 3] = m * (cp[P_LP:P_LP + 3] / cp[P_LD:P_LD + 3])

@@ -1,4 +1,4 @@
-"""SMC with the nonlinear disturbance observer (paper Eqs. 9-14)."""
+"""SMC with the nonlinear disturbance observer (paper Eqs. 9-14): its law and gains."""
 
 from __future__ import annotations
 
@@ -6,12 +6,64 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
+from numba import njit
 
-from baselines.smc import SMC, SMCGains
-from ztt_env.loop import kernels as K
+from baselines import smc
+from baselines.smc import SMC, SMCGains, axis_effort
 from ztt_env.paper import paper_results
+from ztt_env.slots import Slots
 
-__all__ = ["SMCNDOGains", "SMCNDO"]
+__all__ = ["SMCNDOGains", "SMCNDO", "step", "observe", "N_PARAMS", "N_STATE"]
+
+# packed parameters: the SMC's row (baselines.smc), then the observer's, per axis
+_P = Slots(smc.N_PARAMS)
+P_L = _P.add(3)  # observer gain l [effort s/m]
+P_L_M = _P.add(3)  # derived: l/m, c/m, k/m
+P_C_M = _P.add(3)
+P_K_M = _P.add(3)
+N_PARAMS = _P.size
+# state: the error integral (3), then the observer's z (3) [effort units]
+S_Z = 3
+N_STATE = 6
+
+
+@njit(cache=True, error_model="numpy")
+def step(p: tuple, s: tuple, q: tuple, qd: tuple, r: tuple, rd: tuple, rdd: tuple, sat: float,
+         ref_pos: np.ndarray, ri: int, kr: int) -> tuple:
+    """One sample of SMC-NDO: the SMC's effort minus ``d̂ = z + l x2`` (interface: zero_law)."""
+    u0, i0 = axis_effort(p, 0, q[0], qd[0], r[0], rd[0], rdd[0], s[0])
+    u1, i1 = axis_effort(p, 1, q[1], qd[1], r[1], rd[1], rdd[1], s[1])
+    u2, i2 = axis_effort(p, 2, q[2], qd[2], r[2], rd[2], rdd[2], s[2])
+    d0 = s[S_Z] + p[P_L] * qd[0]
+    d1 = s[S_Z + 1] + p[P_L + 1] * qd[1]
+    d2 = s[S_Z + 2] + p[P_L + 2] * qd[2]
+    u0 -= d0
+    u1 -= d1
+    u2 -= d2
+    u = (u0, u1, u2)
+    return u, u, (d0, d1, d2), (i0, i1, i2, s[S_Z], s[S_Z + 1], s[S_Z + 2])
+
+
+@njit(cache=True, error_model="numpy")
+def axis_observer(p: tuple, ax: int, q: float, qd: float, u: float, z: float) -> float:
+    """Return the observer state ``z`` of one axis one sample on (forward Euler).
+
+    ``z' = -(l/m) z - (l/m)(l x2) - l f(x) - (l/m) u`` with
+    ``f = -(c/m) x2 - (k/m) x1``; ``u`` is the total effort applied.
+    """
+    lgain = p[P_L + ax]
+    lm = p[P_L_M + ax]
+    f = -p[P_C_M + ax] * qd - p[P_K_M + ax] * q
+    zdot = -lm * z - lm * (lgain * qd) - lgain * f - lm * u
+    return z + p[smc.P_DT] * zdot
+
+
+@njit(cache=True, error_model="numpy")
+def observe(p: tuple, s: tuple, q: tuple, qd: tuple, u: tuple) -> tuple:
+    """Advance the observer with the total effort ``u`` applied over the sample."""
+    return (s[0], s[1], s[2], axis_observer(p, 0, q[0], qd[0], u[0], s[S_Z]),
+            axis_observer(p, 1, q[1], qd[1], u[1], s[S_Z + 1]),
+            axis_observer(p, 2, q[2], qd[2], u[2], s[S_Z + 2]))
 
 
 @dataclass(frozen=True)
@@ -37,16 +89,22 @@ class SMCNDO(SMC):
 
     ``z' = -(l/m) z - (l/m)(l x2) - l f(x) - (l/m) u`` with
     ``f = -(c/m) x2 - (k/m) x1``, integrated by forward Euler at ``dt``; ``u``
-    is the total effort applied (base plus any residual), passed through
-    :meth:`observe`. The law and the observer are the compiled
-    :func:`ztt_env.loop.kernels.law_core` and :func:`~ztt_env.loop.kernels.ndo_core`.
+    is the total effort applied (base plus any added effort), passed through
+    :meth:`observe`. The law and the observer are this module's compiled
+    :func:`step` and :func:`observe`.
     """
 
-    kind = K.KIND_SMC_NDO
+    law = __name__
     name = "smc_ndo"
+    env_defaults = "smc_ndo"
     gains_type = SMCNDOGains
+    estimates_disturbance = True
 
     def _fill(self, cp: np.ndarray) -> None:
         super()._fill(cp)
-        for ax in range(3):
-            cp[K.C_AXIS + K.C_STRIDE * ax + K.G_L] = self.gains.l[ax]  # type: ignore[union-attr]
+        m = np.asarray(self.model.m, dtype=np.float64)
+        cp[P_L:P_L + 3] = self.gains.l  # type: ignore[union-attr]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cp[P_L_M:P_L_M + 3] = cp[P_L:P_L + 3] / m
+            cp[P_C_M:P_C_M + 3] = np.asarray(self.model.c, dtype=np.float64) / m
+            cp[P_K_M:P_K_M + 3] = np.asarray(self.model.k, dtype=np.float64) / m

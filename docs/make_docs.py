@@ -240,7 +240,7 @@ def entry_points_text() -> str:
     """Return the ``ztt.controllers`` entry points of ``pyproject.toml``, header included.
 
     One line per controller of :data:`baselines.CONTROLLERS` (whose names are
-    those of the compiled laws, ``ztt_env.loop.kernels.KIND_NAMES``), then the
+    each class's ``name``), then the
     shipped tuned SMC-NDO (:func:`baselines.gains_file.tuned_smc_ndo`).
     """
     lines = [ENTRY_POINTS_HEADER]

@@ -345,7 +345,7 @@ def test_phased_path_equals_serial_path_in_every_case() -> None:
     disturbance = rng.normal(0.0, 0.01, (n, total, 3))
     guard = 3e-6  # PID's and no control's errors pass 3.5 µrad here, the SMCs' stay below 2.8
     pos, vel, acc = (np.ascontiguousarray(a[None]) for a in (ref.pos, ref.vel, ref.acc))
-    paths = {"serial": K._closed_loop_serial, "phased": K._closed_loop_phased}
+    paths = {"serial": "closed_loop_serial", "phased": "closed_loop_phased"}
     batches = {key: LoopBatch(params, ctrls, resolve_seeds(np.arange(n), n)) for key in paths}
     zeros = np.zeros(n, dtype=np.int64)
     ms = np.full(n, ref.metric_start, dtype=np.int64)
@@ -354,13 +354,15 @@ def test_phased_path_equals_serial_path_in_every_case() -> None:
         chunk = min(1 + step % 3, total - k)
         res = residual[:, k:k + chunk] if step % 2 else residual[:, k:k + 1]  # per sample / held
         out = {}
-        for key, kern in paths.items():
+        for key, path in paths.items():
             b = batches[key]
             rec = [np.zeros((n, chunk, 3)) for _ in range(4)]
             flags, dhat = np.zeros((n, chunk), dtype=np.int8), np.zeros((n, chunk, 3))
-            kern(b.pp, b.st, b.cp, b.rp, b.cs, pos, vel, acc, zeros, np.full(n, k), chunk,
-                 np.ascontiguousarray(res), np.ascontiguousarray(disturbance[:, k:k + chunk]),
-                 ms, guard, b.acc, *rec, flags, dhat)
+            for mod, idx in b.groups:  # each law's loop on its members
+                getattr(mod, path)(idx, b.pp, b.st, b.cp, b.cs, pos, vel, acc, zeros,
+                                   np.full(n, k), chunk, np.ascontiguousarray(res),
+                                   np.ascontiguousarray(disturbance[:, k:k + chunk]), ms, guard,
+                                   b.acc, *rec, flags, dhat)
             out[key] = [*rec, flags, dhat, b.acc, b.cs, *b.st]
         for a, b in zip(out["serial"], out["phased"], strict=True):
             assert np.array_equal(a, b)

@@ -260,15 +260,16 @@ def test_random_is_not_offered_as_a_fixed_reference() -> None:
 
 
 def test_the_controllers_entry_points_are_written_from_baselines() -> None:
-    """``pyproject.toml`` registers exactly :data:`baselines.CONTROLLERS`, each under the name
-    of its compiled law (``ztt_env.loop.kernels.KIND_NAMES``)."""
+    """``pyproject.toml`` registers exactly :data:`baselines.CONTROLLERS`, each under its
+    class's ``name``, and each class's law is a module of ``baselines`` (or the zero law)."""
     from baselines import CONTROLLERS
-    from ztt_env.loop.kernels import KIND_NAMES
+    from ztt_env.loop.codegen import ZERO_LAW
 
     text = (ROOT / "pyproject.toml").read_text(encoding="utf-8")
     assert MAKE_DOCS.entry_points_text() in text, "run python docs/make_docs.py"
-    assert list(CONTROLLERS) == list(KIND_NAMES)
-    assert all(KIND_NAMES[cls.kind] == name for name, cls in CONTROLLERS.items())
+    assert all(cls.name == name for name, cls in CONTROLLERS.items())
+    assert all(cls.law == ZERO_LAW or cls.law.startswith("baselines.")
+               for cls in CONTROLLERS.values())
 
 
 def test_the_readme_result_tables_are_written_from_their_json() -> None:

@@ -16,7 +16,7 @@ from agents.linear.agent import LINEAR_FILE, lookahead_offsets
 from agents.linear.fit import fit_linear_residual
 from agents.linear.train import train_linear
 from baselines import LinearResidual, make_controller, simulate
-from ztt_env.loop import kernels as K
+from baselines import linear_kernels as K
 from ztt_env.params import StageParams
 from ztt_env.protocol import random_references, reference_seeds, training_plants
 

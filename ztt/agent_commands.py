@@ -20,10 +20,10 @@ from pathlib import Path
 from typing import Any
 
 from baselines.gains_file import DEFAULT_GAINS, read_gains_file
+from baselines.linear_kernels import MAX_LOOKAHEAD
 from ztt.args import UsageError, choice_arg, in_flag, in_flags, int_arg, not_allowed
 from ztt_env import StageParams
 from ztt_env.console import log_stderr
-from ztt_env.loop.kernels import MAX_LOOKAHEAD
 from ztt_env.protocol import MAX_SEED
 from ztt_env.references import SHAPE_OPTIONS, make_reference
 

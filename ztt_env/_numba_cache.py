@@ -27,7 +27,8 @@ from pathlib import Path
 
 from numba.core import caching
 
-__all__ = ["ZTTCacheLocator", "cache_dir", "install_cache_locator", "has_compiled_kernels"]
+__all__ = ["ZTTCacheLocator", "cache_dir", "generated_dir", "install_cache_locator",
+           "has_compiled_kernels"]
 
 _PACKAGES = ("ztt_env", "baselines")
 _ROOT = Path(__file__).resolve().parent.parent
@@ -69,6 +70,17 @@ def cache_dir() -> Path:
     return target
 
 
+def generated_dir() -> Path:
+    """Return the directory of the generated loop modules, ``cache_dir() / "laws"``.
+
+    :mod:`ztt_env.loop.codegen` writes there the closed loop built for each
+    law; their compiled kernels are cached beside them, under the same key.
+    """
+    target = cache_dir() / "laws"
+    target.mkdir(parents=True, exist_ok=True)
+    return target
+
+
 def has_compiled_kernels() -> bool:
     """Whether :func:`cache_dir` holds compiled kernels (False: the first run compiles them)."""
     try:
@@ -78,10 +90,11 @@ def has_compiled_kernels() -> bool:
 
 
 def _ours(py_file: str) -> bool:
+    path = Path(py_file).resolve()
     try:
-        rel = Path(py_file).resolve().relative_to(_ROOT)
-    except ValueError:
-        return False
+        rel = path.relative_to(_ROOT)
+    except ValueError:  # a generated loop module (ztt_env.loop.codegen) is ours too
+        return path.parent == generated_dir().resolve()
     return len(rel.parts) > 1 and rel.parts[0] in _PACKAGES
 
 

@@ -111,7 +111,7 @@ class _Runs:
         self.base, self.refs, self.plants = base, list(refs), list(plants)
         self.seeds = [int(s) for s in seeds]
         self.scale, self.lookahead, self.squash = scale, lookahead, squash
-        self.has_ndo = base.kind == K.KIND_SMC_NDO
+        self.has_ndo = base.estimates_disturbance
         #: Per axis, the law's input slots the fit weighs (then the hysteresis pair).
         self.slots = [_ERR, _VEL, _UB] + ([_DH] if self.has_ndo else []) + [
             _N_FIXED + m for m in range(len(lookahead))]

@@ -44,7 +44,8 @@ smc_ndo    13.9 µrad   0.327, 20.3, 0.843      3e-5         0.33, 21, 0.85    0
 (SMC-NDO's θx true RMSE on these curves: median 1.9 µrad, 95th percentile
 4.5 µrad nominal, 5.4 µrad randomised.) A :class:`ztt_env.loop.Controller`
 instance (e.g. tuned gains, or a base with a linear residual law) takes the
-defaults of its law (:data:`ztt_env.loop.kernels.KIND_NAMES`); the
+defaults its :attr:`~ztt_env.loop.Controller.env_defaults` names (a law of
+your own without a row here: those of ``none``, the loosest bound); the
 bound stays hard whatever the scale (actions are clipped to [-1, 1]).
 """
 
@@ -53,18 +54,19 @@ from __future__ import annotations
 from types import MappingProxyType
 
 from ztt_env.loop.controller import Controller
-from ztt_env.loop.kernels import KIND_NAMES
 from ztt_env.validation import check_choice
 
 __all__ = ["ERROR_BOUND", "CANCEL_EFFORT", "EXPLORATION_FRACTION", "RESIDUAL_SCALE",
-           "default_error_bound", "default_cancel_effort", "default_residual_scale"]
+           "default_error_bound", "default_cancel_effort", "default_residual_scale", "BASES"]
 
-#: Default safety bound on the true error [m or rad], per base controller (by law, in the
-#: order of :data:`~ztt_env.loop.kernels.KIND_NAMES`: none, pid, smc, smc_ndo).
-ERROR_BOUND = MappingProxyType(dict(zip(KIND_NAMES, (8e-4, 7e-4, 2e-4, 3e-5), strict=True)))
+#: The base controllers measured here, by name.
+BASES: tuple[str, ...] = ("none", "pid", "smc", "smc_ndo")
+#: Default safety bound on the true error [m or rad], per base controller (in the order of
+#: :data:`BASES`).
+ERROR_BOUND = MappingProxyType(dict(zip(BASES, (8e-4, 7e-4, 2e-4, 3e-5), strict=True)))
 #: Effort that cancels the base's own error on 95 % of the training curves, per axis
 #: (Z, θx, θy) [effort units], per base controller (by law, as :data:`ERROR_BOUND`).
-CANCEL_EFFORT = MappingProxyType(dict(zip(KIND_NAMES, (
+CANCEL_EFFORT = MappingProxyType(dict(zip(BASES, (
     (16.0, 740.0, 200.0),
     (9.2, 540.0, 91.0),
     (1.2, 110.0, 13.0),
@@ -80,9 +82,9 @@ RESIDUAL_SCALE = MappingProxyType({
 
 
 def _check(base: str | Controller) -> str:
-    """Return the key of ``base``'s defaults: a law's name, or a Controller's law."""
+    """Return the key of ``base``'s defaults: a name, or a Controller's ``env_defaults``."""
     if isinstance(base, Controller):
-        return KIND_NAMES[base.kind]
+        return base.env_defaults if base.env_defaults in ERROR_BOUND else "none"
     return check_choice("base controller", base, sorted(ERROR_BOUND))
 
 

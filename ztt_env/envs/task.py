@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from functools import lru_cache
 from pathlib import Path
+from types import ModuleType
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -55,10 +56,9 @@ from ztt_env.envs.task_kernel import (
     TERMINATION_PENALTY,
     VEL_SCALE,
     observe_into,
-    task_step,
 )
 from ztt_env.loop import LoopBatch
-from ztt_env.loop import kernels as K
+from ztt_env.loop.codegen import specialise
 from ztt_env.loop.registry import resolve_controller
 from ztt_env.metrics import DISPLAY_SCALE, DISPLAY_UNITS
 from ztt_env.params import DT_TOLERANCE, RandomizationSpec, StageParams
@@ -78,6 +78,8 @@ __all__ = ["TaskConfig", "StageTask", "StepOutput", "RESET_OPTIONS", "ERROR_SCAL
 
 #: Keys ``reset(options=...)`` accepts.
 RESET_OPTIONS: tuple[str, ...] = ("reference", "plant_params")
+#: The template of the compiled agent step (built for each base law by codegen.specialise).
+_TASK_KERNEL = "ztt_env.envs.task_kernel"
 # keys of reference_options fixed by the env itself
 _RESERVED_REFERENCE_OPTIONS = {"seed": "drawn per episode from the split",
                                "dt": "the plant's dt",
@@ -294,10 +296,11 @@ class StageTask:
         self.dt = p.dt
         self.decim = int(config.control_decimation)
         self.controller = resolve_controller(config.base_controller, p.dt)
-        self.has_ndo = self.controller.kind == K.KIND_SMC_NDO
-        self.is_none = self.controller.kind == K.KIND_NONE
+        self.has_ndo = self.controller.estimates_disturbance
         self.batch = LoopBatch([p] * self.n, [self.controller] * self.n,
                                np.zeros(self.n, dtype=np.uint64))
+        self._members = self.batch.groups[0][1]  # every member: one law
+        self._kernel: ModuleType | None = None
         self.scale = np.asarray(config.residual_scale)
         self.weights = np.asarray(config.reward_weights) / np.sum(config.reward_weights)
         self.random_ref = isinstance(config.reference, str) and config.reference == "random"
@@ -343,6 +346,17 @@ class StageTask:
         self.settings[CFG_REWARD_TRUE] = float(config.reward_pose == "true")
         self.settings[CFG_LOOKAHEAD:] = self.la_offsets
         self._st = tuple(self.batch.st)  # the plant-state arrays (updated in place)
+
+    @property
+    def kernel(self) -> ModuleType:
+        """The compiled agent step built for the base's law (``task_kernel``'s copy)."""
+        if self._kernel is None:
+            self._kernel = specialise(_TASK_KERNEL, self.controller.law)
+        return self._kernel
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Return the state to pickle: all but the kernel module (built again on use)."""
+        return {**self.__dict__, "_kernel": None}
 
     # ------------------------------------------------- views of the kernel's arrays
     # (properties, not attributes: a view would come back as a copy from a pickle)
@@ -566,7 +580,7 @@ class StageTask:
         obs = np.empty((n, self.obs_dim), dtype=np.float32)
         out = np.empty((n, N_OUT))
         flags = np.empty((n, 2), dtype=bool)
-        code = task_step(b.pp, *self._st, b.cp, b.rp, b.cs, b.acc,
+        code = self.kernel.task_step(self._members, b.pp, *self._st, b.cp, b.cs, b.acc,
                          self.bank, self.bank_meta, self.member, self.settings, self.episode,
                          action, obs, out, flags)
         if code >= 0:

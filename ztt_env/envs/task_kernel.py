@@ -2,16 +2,16 @@
 
 One call of :func:`task_step` advances every member of the batch by the
 decimation window (the closed loop of
-:func:`ztt_env.loop.kernels.closed_loop_window` with the action held as
-residual) and writes the reward, the window's RMS errors, the termination and
+:func:`ztt_env.loop.loop_kernels.closed_loop_window` with the action held as
+added effort) and writes the reward, the window's RMS errors, the termination and
 truncation flags and the next observation into preallocated arrays, so the
 env does no per-step numpy work of its own.
 
 Its arguments come in three groups, each a few packed arrays whose slots are
 named in :mod:`ztt_env.envs.layout` (as the loop names its own):
 
-- the loop batch's arrays (:class:`ztt_env.loop.LoopBatch`): packed plants,
-  the plant state's 8 fields, packed controllers and residual laws, the
+- the loop batch's arrays (:class:`ztt_env.loop.LoopBatch`): its members'
+  rows, packed plants, the plant state's 8 fields, packed laws, the
   controller state and the running metrics;
 - the task's arrays: the reference ``bank`` and its rows (``bank_meta``), each
   member's row and sample (``member``), the ``settings`` and each member's
@@ -27,6 +27,10 @@ The step's parts are small compiled functions a reader can take one at a
 time: :func:`first_non_finite`, :func:`hold_action`, :func:`window_errors`,
 :func:`add_to_episode`, :func:`step_reward`, :func:`is_terminated` and
 :func:`observe_into`.
+
+Like the loop, this module is a template: it imports the zero law's loop, and
+:func:`ztt_env.loop.codegen.specialise` writes the copy that imports the
+base controller's (:attr:`ztt_env.envs.task.StageTask.kernel`).
 """
 
 from __future__ import annotations
@@ -67,6 +71,7 @@ from ztt_env.envs.layout import (
 )
 from ztt_env.loop import kernels as K
 from ztt_env.loop.features import EFFORT_SCALE, ERROR_SCALE, LOOKAHEAD_SCALE, VEL_SCALE
+from ztt_env.loop.loop_kernels import closed_loop_window
 from ztt_env.plant.state import PlantState
 
 __all__ = ["ERROR_SCALE", "VEL_SCALE", "EFFORT_SCALE", "TERMINATION_PENALTY", "task_step",
@@ -96,11 +101,11 @@ def observe_into(obs: np.ndarray, q_meas: np.ndarray, vel: np.ndarray, cs: np.nd
         Receives ``[(q_meas - r) / ERROR_SCALE, vel / VEL_SCALE,
         u_base / EFFORT_SCALE, d_hat / EFFORT_SCALE, lookahead / amplitude,
         previous action]`` per member (:mod:`ztt_env.envs.layout`; ``d_hat``
-        is 0 for a base without an NDO).
+        is 0 for a base without a disturbance estimate).
     q_meas, vel : numpy.ndarray, shape (n, 3)
         Measured pose [m, rad] and velocity estimate [m/s, rad/s] of the batch.
-    cs : numpy.ndarray, shape (n, N_CSTATE)
-        Controller state (base effort and NDO estimate).
+    cs : numpy.ndarray, shape (n, >= S_LAW)
+        Controller state (its header: the base effort and disturbance estimate).
     bank : numpy.ndarray, shape (3, T, n_rows, 3)
         Reference bank (SI), sample-major; only its positions are read.
     bank_meta : numpy.ndarray of int64, shape (2, n_rows)
@@ -128,7 +133,7 @@ def observe_into(obs: np.ndarray, q_meas: np.ndarray, vel: np.ndarray, cs: np.nd
         for j in range(3):
             obs[i, OBS_VEL + j] = vel[i, j] * _INV_VS[j]
             obs[i, OBS_UBASE + j] = cs[i, K.S_UBASE + j] * _INV_EF[j]
-            obs[i, OBS_DHAT + j] = cs[i, K.S_DHAT + j] * _INV_EF[j]  # 0 without an NDO
+            obs[i, OBS_DHAT + j] = cs[i, K.S_DHAT + j] * _INV_EF[j]  # 0 without an estimate
         o = OBS_LOOKAHEAD
         for m in range(n_la):
             idx = min(kk + int(settings[CFG_LOOKAHEAD + m]), last)
@@ -251,10 +256,9 @@ def step_reward(err_ms: np.ndarray, settings: np.ndarray, episode: np.ndarray, i
 
 
 @njit(cache=True, error_model="numpy")
-def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
+def task_step(idx: np.ndarray, pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
               v_lag: np.ndarray, h: np.ndarray, q_meas: np.ndarray, vel: np.ndarray,
-              rng: np.ndarray, cp: np.ndarray, rp: np.ndarray, cs: np.ndarray,
-              acc: np.ndarray,
+              rng: np.ndarray, cp: np.ndarray, cs: np.ndarray, acc: np.ndarray,
               bank: np.ndarray, bank_meta: np.ndarray, member: np.ndarray,
               settings: np.ndarray, episode: np.ndarray,
               action: np.ndarray, obs: np.ndarray, out: np.ndarray, flags: np.ndarray) -> int:
@@ -262,13 +266,14 @@ def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
 
     Parameters
     ----------
-    pp, x, xdot, v, v_lag, h, q_meas, vel, rng, cp, rp, cs, acc : numpy.ndarray
+    idx : numpy.ndarray of int64, shape (n,)
+        The members' rows (all of them: the env's batch runs one law).
+    pp, x, xdot, v, v_lag, h, q_meas, vel, rng, cp, cs, acc : numpy.ndarray
         The loop batch's arrays (:class:`ztt_env.loop.LoopBatch`), advanced
         in place: packed plant parameters (n, N_PARAMS), the fields of its
-        :class:`~ztt_env.plant.state.PlantState` one by one, packed
-        controllers (n, N_CTRL) and linear residual laws (n, N_RES), the
-        controller state (n, N_CSTATE) and the running metrics (n, N_ACC),
-        which receive the window's.
+        :class:`~ztt_env.plant.state.PlantState` one by one, the packed law
+        (n, its N_PARAMS), the controller state (n, S_LAW + its N_STATE) and
+        the running metrics (n, N_ACC), which receive the window's.
     bank : numpy.ndarray, shape (3, T, n_rows, 3)
         Reference bank (SI): positions, velocities, accelerations, sample-major.
     bank_meta : numpy.ndarray of int64, shape (2, n_rows)
@@ -312,8 +317,8 @@ def task_step(pp: np.ndarray, x: np.ndarray, xdot: np.ndarray, v: np.ndarray,
     k = member[M_SAMPLE]
     acc[:] = 0.0
     pst = PlantState(x, xdot, v, v_lag, h, q_meas, vel, rng)
-    K.closed_loop_window(pp, pst, cp, rp, cs, bank_pos, bank_vel, bank_acc, ref_idx, k, decim,
-                         residual, settings[CFG_BOUND], acc)
+    closed_loop_window(idx, pp, pst, cp, cs, bank_pos, bank_vel, bank_acc, ref_idx, k, decim,
+                       residual, settings[CFG_BOUND], acc)
     bank_len = bank_meta[ROW_LEN]
     bank_start = bank_meta[ROW_START]
     err_ms = np.empty(6)

@@ -9,6 +9,7 @@ import numpy as np
 
 from ztt_env.loop import kernels as K
 from ztt_env.loop.accumulators import accumulated_metrics
+from ztt_env.loop.codegen import loop_module
 from ztt_env.loop.controller import Controller
 from ztt_env.metrics import TrackingMetrics, tracking_metrics
 from ztt_env.params import DT_TOLERANCE, StageParams
@@ -34,8 +35,10 @@ class LoopBatch:
     """Plants and controllers of a batch, with their state, stepped in closed loop.
 
     This is the low-level object the runners and the Gymnasium env share: it
-    owns packed parameters and explicit state and advances them through
-    :func:`ztt_env.loop.kernels.closed_loop`.
+    owns packed parameters and explicit state and advances them through each
+    law's compiled loop (:func:`ztt_env.loop.codegen.loop_module`): the
+    members of one law form a group, and each group runs its law's kernel on
+    its rows of the batch's arrays.
 
     Parameters
     ----------
@@ -43,6 +46,16 @@ class LoopBatch:
     controllers : sequence of Controller, length n_envs
     seeds : numpy.ndarray of uint64, shape (n_envs,)
         Generator states (see :func:`ztt_env.plant.api.resolve_seeds`).
+
+    Attributes
+    ----------
+    cp : numpy.ndarray, shape (n_envs, max N_PARAMS of the laws)
+        Packed law parameters, one row per member (zeros past its law's own).
+    cs : numpy.ndarray, shape (n_envs, S_LAW + max N_STATE of the laws)
+        Controller state: the loop's header (:mod:`ztt_env.loop.kernels`), then
+        the law's.
+    groups : list of (module, numpy.ndarray of int64)
+        Each law's compiled loop and the rows of its members.
     """
 
     def __init__(self, params: Sequence[StageParams], controllers: Sequence[Controller],
@@ -51,27 +64,38 @@ class LoopBatch:
             raise ValueError(f"{len(params)} plants but {len(controllers)} controllers")
         self.n_envs = len(params)
         self.pp = pack_batch(list(params))
+        self.cs = np.zeros((self.n_envs, K.S_LAW))
         self.set_controllers(controllers)
         self.st: PlantState = empty_state(self.n_envs)
-        self.cs = np.zeros((self.n_envs, K.N_CSTATE))
         self.acc = np.zeros((self.n_envs, K.N_ACC))
         self._empty3 = np.zeros((self.n_envs, 0, 3))
         self._empty2 = np.zeros((self.n_envs, 0), dtype=np.int8)
         self.reset_all(seeds)
 
     def set_controllers(self, controllers: Sequence[Controller]) -> None:
-        """Pack one controller per member (its law's parameters and its linear residual).
+        """Pack one controller per member and group the members by law.
 
-        The state is not touched: call :meth:`reset_all` before a new run.
+        The state is not touched (but widened, zeroed, if a new law needs more
+        of it): call :meth:`reset_all` before a new run.
         """
         if len(controllers) != self.n_envs:
             raise ValueError(f"{len(controllers)} controllers for a batch of {self.n_envs}")
-        packed: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # each object packed once
-        for c in controllers:
+        packed: dict[int, np.ndarray] = {}  # each object packed once
+        laws: dict[str, list[int]] = {}
+        for i, c in enumerate(controllers):
             if id(c) not in packed:
-                packed[id(c)] = (c.pack(), c.pack_residual())
-        self.cp = np.stack([packed[id(c)][0] for c in controllers])
-        self.rp = np.stack([packed[id(c)][1] for c in controllers])
+                packed[id(c)] = c.pack()
+            laws.setdefault(c.law, []).append(i)
+        width = max(packed[id(c)].shape[0] for c in controllers) if controllers else 0
+        self.cp = np.zeros((self.n_envs, width))
+        for i, c in enumerate(controllers):
+            row = packed[id(c)]
+            self.cp[i, :row.shape[0]] = row
+        self.groups = [(loop_module(law), np.array(rows, dtype=np.int64))
+                       for law, rows in laws.items()]
+        n_state = K.S_LAW + max((m.LAW_N_STATE for m, _ in self.groups), default=0)
+        if self.cs.shape[1] != n_state:
+            self.cs = np.zeros((self.n_envs, n_state))
 
     def reset_all(self, seeds: np.ndarray) -> None:
         """Reset every plant (at rest, zero pose) and controller with new generator states."""
@@ -95,7 +119,10 @@ class LoopBatch:
             metric_start: np.ndarray, guard: float = DEFAULT_GUARD,
             record: bool = False,
             disturbance: np.ndarray | None = None) -> dict[str, np.ndarray] | None:
-        """Advance every member by ``n_steps`` samples (see :func:`kernels.closed_loop`).
+        """Advance every member by ``n_steps`` samples (see ``loop_kernels.closed_loop``).
+
+        ``residual`` (n_envs, R, 3) is the effort added to each member's law
+        (its observer sees it) [effort units].
 
         Returns
         -------
@@ -114,13 +141,14 @@ class LoopBatch:
             flags = self._empty2
             dhat = self._empty3
         dist = self._empty3 if disturbance is None else disturbance
-        # K.use_phased is K.closed_loop's own choice (its Python form: no dispatch cost per
-        # env step); calling the chosen path directly compiles only the path a caller uses
-        phased = K.use_phased.py_func(n, int(n_steps))
-        kern = K._closed_loop_phased if phased else K._closed_loop_serial
-        kern(self.pp, self.st, self.cp, self.rp, self.cs, ref_pos, ref_vel, ref_acc, ref_idx,
-             k0, int(n_steps), residual, dist, metric_start, float(guard), self.acc,
-             recs[0], recs[1], recs[2], recs[3], flags, dhat)
+        for mod, idx in self.groups:
+            # K.use_phased is closed_loop's own choice (its Python form: no dispatch cost
+            # per env step); calling the chosen path directly compiles only the path used
+            phased = K.use_phased.py_func(idx.shape[0], int(n_steps))
+            kern = mod.closed_loop_phased if phased else mod.closed_loop_serial
+            kern(idx, self.pp, self.st, self.cp, self.cs, ref_pos, ref_vel, ref_acc, ref_idx,
+                 k0, int(n_steps), residual, dist, metric_start, float(guard), self.acc,
+                 recs[0], recs[1], recs[2], recs[3], flags, dhat)
         if not record:
             return None
         return {"q_true": recs[0], "q_meas": recs[1], "effort": recs[2], "volts": recs[3],
@@ -223,7 +251,7 @@ def _metrics_from_acc(a: np.ndarray, n_window: int) -> TrackingMetrics | None:
     Parameters
     ----------
     a : numpy.ndarray, shape (N_ACC,)
-        Accumulators of one run (:mod:`ztt_env.loop.kernels` ``A_*`` columns).
+        Accumulators of one run (``A_*`` columns of :mod:`ztt_env.loop.kernels`).
     n_window : int
         Samples from the metric start to the end of the reference.
     """

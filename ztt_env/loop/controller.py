@@ -1,21 +1,23 @@
 """The interface of a controller in the compiled loop (what the loop and the env need).
 
-A controller is a law the compiled closed loop knows by an integer code
-(:data:`ztt_env.loop.kernels.KIND_PID` ...) plus its packed parameters
-(:meth:`Controller.pack`). The paper's controllers, their gains and their
-factories live above this layer, in :mod:`baselines`; this module defines only
-what every controller shares, so that the simulator and the Gymnasium env can
-run any of them without importing :mod:`baselines`.
+A controller is a compiled law (a module: :mod:`ztt_env.loop.zero_law` says
+what it defines) plus its packed parameters (:meth:`Controller.pack`). The
+paper's controllers, their laws, gains and factories live above this layer, in
+:mod:`baselines`; this module defines only what every controller shares, so
+that the simulator and the Gymnasium env can run any of them without
+importing :mod:`baselines`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from types import ModuleType
 from typing import Any, ClassVar
 
 import numpy as np
 
 from ztt_env.loop import kernels as K
+from ztt_env.loop.codegen import ZERO_LAW, law_module, loop_module
 from ztt_env.params import DEFAULT_DT, NominalModel, nominal_model
 from ztt_env.validation import check_number
 
@@ -23,20 +25,27 @@ __all__ = ["Controller", "NoController"]
 
 
 class Controller:
-    """A per-axis baseline controller (docs/model.md §3).
+    """A per-axis controller of the stage: a compiled law and its gains (docs/model.md §3).
 
-    Subclasses set :attr:`kind` (the code of the compiled law) and implement
-    :meth:`_fill` (write their gains into the packed vector). The law itself
-    exists once, compiled (:func:`ztt_env.loop.kernels.law_core` and
-    :func:`~ztt_env.loop.kernels.ndo_core`): the closed loop runs it and
-    :meth:`__call__` / :meth:`observe` call it one sample at a time.
+    Subclasses set :attr:`law` (the module name of their compiled law) and
+    :attr:`name`, and implement :meth:`_fill` (write their gains into the
+    packed row) or :meth:`pack`. The law exists once, compiled: the closed
+    loop runs it and :meth:`__call__` / :meth:`observe` call it one sample at
+    a time.
 
-    The nominal model ``m, c, k`` always comes from the paper's identified
-    transfer functions (:func:`ztt_env.nominal_model`), never from the plant.
+    The nominal model ``m, c, k`` (:attr:`model`) always comes from the
+    paper's identified transfer functions (:func:`ztt_env.nominal_model`),
+    never from the plant.
     """
 
-    kind: ClassVar[int] = K.KIND_NONE
+    #: Module name of the compiled law.
+    law: ClassVar[str] = ZERO_LAW
     name: ClassVar[str] = "none"
+    #: Whether the law reports a disturbance estimate (the env's observation shows it).
+    estimates_disturbance: ClassVar[bool] = False
+    #: The base whose env defaults (error bound, residual scale) this controller takes
+    #: (``ztt_env.envs.defaults``; a name not measured there: those of ``"none"``).
+    env_defaults: ClassVar[str] = "none"
 
     def __init__(self, gains: Any = None, dt: float = DEFAULT_DT,
                  anti_windup: bool = True) -> None:
@@ -46,36 +55,24 @@ class Controller:
         self.model: NominalModel = nominal_model()
         self.reset()
 
+    def law_module(self) -> ModuleType:
+        """Return the module of the compiled law (``step``, ``observe``, ``N_PARAMS``, ...)."""
+        return law_module(self.law)
+
     # ------------------------------------------------------------------ packing
     def pack(self) -> np.ndarray:
-        """Return the packed parameters for the compiled loop, shape (N_CTRL,)."""
-        cp = np.zeros(K.N_CTRL)
-        cp[K.C_KIND] = self.kind
-        cp[K.C_DT] = self.dt
-        cp[K.C_AW] = float(self.anti_windup)
-        for ax in range(3):
-            g = K.C_AXIS + K.C_STRIDE * ax
-            cp[g + K.G_M] = self.model.m[ax]
-            cp[g + K.G_C] = self.model.c[ax]
-            cp[g + K.G_K] = self.model.k[ax]
+        """Return the packed parameters for the compiled law, shape (N_PARAMS,)."""
+        cp = np.zeros(self.law_module().N_PARAMS)
         self._fill(cp)
-        return K.finish_pack(cp)
-
-    def pack_residual(self) -> np.ndarray:
-        """Return the packed linear residual law, shape (N_RES,): none (zeros) by default.
-
-        A controller that adds a compiled linear law to its base (see
-        :func:`ztt_env.loop.kernels.residual_core`) returns its row here.
-        """
-        return np.zeros(K.N_RES)
+        return cp
 
     def _fill(self, cp: np.ndarray) -> None:  # noqa: B027 - optional hook
         """Write the gains into ``cp`` (the base controller has none)."""
 
     # ------------------------------------------------------------- Python law
     def reset(self) -> None:
-        """Clear the controller state (integrators, observer)."""
-        self.state = np.zeros(K.N_CSTATE)
+        """Clear the controller state (the loop's header and the law's state)."""
+        self.state = np.zeros(K.S_LAW + self.law_module().N_STATE)
 
     def __call__(self, q_meas: Sequence[float], vel: Sequence[float], ref_pos: Sequence[float],
                  ref_vel: Sequence[float], ref_acc: Sequence[float]) -> np.ndarray:
@@ -108,34 +105,34 @@ class Controller:
         q, qd, r, rd, rdd = x
         self._last = (q, qd)
         u = np.empty(3)
-        K.law_step(self._packed(), q, qd, r, rd, rdd, self.state, u)
+        loop_module(self.law).py_step(self._packed(), self.state[None], q, qd, r, rd, rdd, u)
         return u
 
     def observe(self, applied_effort: Sequence[float], saturated: bool) -> None:
         """Tell the controller the effort applied over the sample and whether it clipped.
 
-        Advances the disturbance observer (SMC-NDO) with the total effort
-        applied, as the closed loop does after each plant step.
+        Advances the law's observer, if it has one (a disturbance observer), with
+        the total effort applied, as the closed loop does after each plant step.
         """
         self.state[K.S_SATPREV] = 1.0 if saturated else 0.0
-        if self.kind != K.KIND_SMC_NDO:
-            return
         u = np.array(applied_effort, dtype=float)
         if u.shape != (3,) or not np.all(np.isfinite(u)):
             raise ValueError(f"applied_effort={u!r} must be 3 finite values")
-        K.ndo_step(self._packed(), *self._last, u, self.state)
+        if not hasattr(self, "_last"):
+            return  # no sample yet: nothing to observe
+        loop_module(self.law).py_observe(self._packed(), self.state[None], *self._last, u)
 
     def _packed(self) -> np.ndarray:
-        """Return the packed parameters (N_CTRL,), packed again only when the gains change."""
+        """Return the packed parameters (1, N_PARAMS), packed again only when the gains change."""
         key = (self.gains, self.dt, self.anti_windup)
         if getattr(self, "_pack_key", None) != key:
-            self._pack_cache = self.pack()
+            self._pack_cache = np.ascontiguousarray(self.pack()[None])
             self._pack_key = key
         return self._pack_cache
 
     @property
     def disturbance_estimate(self) -> np.ndarray:
-        """The NDO's current estimate ``d_hat`` (3,) [effort units]; zeros without an NDO."""
+        """The law's disturbance estimate ``d_hat`` (3,) [effort units]; zeros without one."""
         return self.state[K.S_DHAT:K.S_DHAT + 3].copy()
 
     def __repr__(self) -> str:
@@ -143,7 +140,7 @@ class Controller:
 
 
 class NoController(Controller):
-    """No base controller: zero effort (the residual is the whole effort)."""
+    """No base controller: zero effort (the added effort is the whole effort)."""
 
-    kind = K.KIND_NONE
+    law = ZERO_LAW
     name = "none"
