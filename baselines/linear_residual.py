@@ -42,8 +42,6 @@ from ztt_env.loop.controller import Controller
 from ztt_env.loop.features import (
     EFFORT_SCALE,
     ERROR_SCALE,
-    HYSTERESIS_FEATURES,
-    LINEAR_FEATURES,
     LOOKAHEAD_SCALE,
     VEL_SCALE,
 )
@@ -54,10 +52,16 @@ from ztt_env.validation import check_choice, check_per_axis
 #: Cutoff of the hysteresis feed-forward's low-pass for a base without an NDO [rad/s].
 HYSTERESIS_CUTOFF_NO_NDO = 2.0 * np.pi * 20.0
 
-__all__ = ["LinearResidual", "SQUASHES", "HYSTERESIS_CUTOFF_NO_NDO", "default_cutoff"]
+__all__ = ["LinearResidual", "SQUASHES", "HYSTERESIS_CUTOFF_NO_NDO", "default_cutoff",
+           "LINEAR_FEATURES", "HYSTERESIS_FEATURES"]
 
 #: Squashing functions of the law, by name (the packed code is the index).
 SQUASHES: tuple[str, ...] = ("tanh", "clip")
+#: Per-axis inputs of the law, before its lookahead samples.
+LINEAR_FEATURES: tuple[str, ...] = ("error", "velocity", "base_effort", "ndo_estimate", "bias")
+#: Per-axis optional inputs of the law: the high- and low-passed parts of the nominal
+#: inverse-hysteresis feed-forward (scale :data:`ztt_env.loop.features.EFFORT_SCALE`).
+HYSTERESIS_FEATURES: tuple[str, ...] = ("hysteresis_high", "hysteresis_low")
 _N_FIXED = len(LINEAR_FEATURES)
 
 

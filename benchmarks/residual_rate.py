@@ -40,6 +40,7 @@ from agents.rollout import replay_env  # noqa: E402
 from baselines import make_controller, simulate  # noqa: E402
 from baselines.gains_file import read_gains_file  # noqa: E402
 from ztt_env.loop import kernels as K  # noqa: E402
+from ztt_env.loop.codegen import loop_module  # noqa: E402
 from ztt_env.protocol import band_references, reference_seeds, training_plants  # noqa: E402
 
 OUT = Path("results") / "residual_rate.json"
@@ -95,8 +96,9 @@ def run(refs: list[Any], plants: list[Any], seeds: list[int], paper: Any, other:
                      refs, plants, seeds)
     task = env.task
     st = task.batch.st
-    cp_p, cp_o = paper.pack(), other.pack()
-    cs_p, cs_o = np.zeros((n, K.N_CSTATE)), np.zeros((n, K.N_CSTATE))
+    law_p, law_o = loop_module(paper.law), loop_module(other.law)  # each law's compiled loop
+    cp_p, cp_o = paper.pack()[None], other.pack()[None]
+    cs_p, cs_o = (np.zeros((n, K.S_LAW + c.law_module().N_STATE)) for c in (paper, other))
     u_p, u_o = np.zeros(3), np.zeros(3)
     length = max(r.n_steps for r in refs)
     res = np.zeros((n, length, 3))
@@ -108,14 +110,14 @@ def run(refs: list[Any], plants: list[Any], seeds: list[int], paper: Any, other:
             ref = refs[i]
             j = min(int(task.k[i]), ref.n_steps - 1)
             q, v = st.q_meas[i].copy(), st.vel[i].copy()
-            K.law_step(cp_p, q, v, ref.pos[j], ref.vel[j], ref.acc[j], cs_p[i], u_p)
-            K.law_step(cp_o, q, v, ref.pos[j], ref.vel[j], ref.acc[j], cs_o[i], u_o)
+            law_p.py_step(cp_p, cs_p[i:i + 1], q, v, ref.pos[j], ref.vel[j], ref.acc[j], u_p)
+            law_o.py_step(cp_o, cs_o[i:i + 1], q, v, ref.pos[j], ref.vel[j], ref.acc[j], u_o)
             if k % decimation == 0:
                 held[i] = np.clip(u_o - u_p, -bound, bound)
             a = held[i] if live[i] else np.zeros(3)
             res[i, k] = a
-            K.ndo_step(cp_p, q, v, u_p + a, cs_p[i])
-            K.ndo_step(cp_o, q, v, u_p + a, cs_o[i])
+            law_p.py_observe(cp_p, cs_p[i:i + 1], q, v, u_p + a)
+            law_o.py_observe(cp_o, cs_o[i:i + 1], q, v, u_p + a)
         _, _, term, trunc, _ = env.step(res[:, k] / BIG)
         stopped |= live & term
         live &= ~(term | trunc)

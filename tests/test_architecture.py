@@ -10,6 +10,9 @@ other import is at module level, where a reader finds a module's dependencies.
 from __future__ import annotations
 
 import ast
+import io
+import re
+import tokenize
 from pathlib import Path
 
 import pytest
@@ -354,14 +357,8 @@ MAX_MODULE_LINES = 800
 #: Longest function [lines, ``def`` to its last line]; a compiled kernel may be longer
 #: if a comment in it says why it stays whole (a comment line with "stays whole").
 MAX_FUNCTION_LINES = 100
-#: Known excesses, each with its reason. ``ztt_env/loop/kernels.py`` is not edited on
-#: this line of work (its closed-loop kernels keep a plant's state in registers over a
-#: run; their split or the "stays whole" comment goes with the next change of that file).
-KNOWN_EXCESS: dict[str, str] = {
-    "ztt_env/loop/kernels.py": "module of 820 lines (the compiled closed loop)",
-    "ztt_env/loop/kernels.py:_closed_loop_serial": "compiled kernel without its comment",
-    "ztt_env/loop/kernels.py:_closed_loop_phased": "compiled kernel without its comment",
-}
+#: Known excesses, each with its reason (none at present).
+KNOWN_EXCESS: dict[str, str] = {}
 
 
 def _compiled(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
@@ -413,3 +410,48 @@ def test_the_size_check_sees_a_long_function_and_the_kernel_that_says_why(
         + "\n@njit(cache=True)\ndef bare():\n" + body
         + "".join("\n" for _ in range(MAX_MODULE_LINES)))
     assert _excesses(tmp_path) == ["ztt_env/a.py", "ztt_env/a.py:long", "ztt_env/a.py:bare"]
+
+
+#: Words of particular laws, which the compiled loop (``ztt_env.loop``) never names: it is
+#: written once for any law (docs/architecture.md), the laws live in ``baselines``.
+LAW_WORDS = ("pid", "smc", "ndo", "hysteresis", "residual")
+#: Where ``ztt_env.loop`` may use one of them: (file, function, word). ``simulate`` keeps its
+#: public argument ``residual`` (an effort added to the law's, e.g. a learned policy's).
+LAW_WORD_EXCEPTIONS = {("ztt_env/loop/closed_loop.py", "simulate", "residual")}
+
+
+def _law_words(path: Path, rel: str) -> list[str]:
+    """The law words in one file's names, strings and comments, outside the exceptions."""
+    text = path.read_text(encoding="utf-8")
+    spans = {fn.name: (fn.lineno, fn.end_lineno) for fn in ast.walk(ast.parse(text))
+             if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef))}
+    out = []
+    for tok in tokenize.generate_tokens(io.StringIO(text).readline):
+        if tok.type not in (tokenize.NAME, tokenize.STRING, tokenize.COMMENT):
+            continue
+        split = re.sub(r"([a-z0-9])([A-Z])", r"\1 \2", tok.string)  # camelCase: two words
+        for word in {w.lower() for w in re.split(r"[^A-Za-z0-9]+", split)} & set(LAW_WORDS):
+            line = tok.start[0]
+            if not any((rel, fn, word) in LAW_WORD_EXCEPTIONS and lo <= line <= hi
+                       for fn, (lo, hi) in spans.items()):
+                out.append(f"{rel}:{line} names {word!r}")
+    return out
+
+
+def test_the_compiled_loop_names_no_law() -> None:
+    """``ztt_env.loop`` (the closed loop, its layouts, the controller interface) names none
+    of the project's laws: PID, SMC, the NDO, the hysteresis features, the residual."""
+    bad = []
+    for m, p in sorted(_modules().items()):
+        if m == "ztt_env.loop" or m.startswith("ztt_env.loop."):
+            bad += _law_words(p, p.relative_to(ROOT).as_posix())
+    assert not bad, "\n".join(bad)
+
+
+def test_the_law_word_check_sees_one(tmp_path: Path) -> None:
+    """The checker itself: a name, a camelCase name, a comment, and the allowed exception."""
+    f = tmp_path / "m.py"
+    f.write_text("def simulate(residual):\n    return residual\n\n"
+                 "def run(addedNdo):  # the PID's\n    window = 1\n    return window\n")
+    assert _law_words(f, "ztt_env/loop/closed_loop.py") == [
+        "ztt_env/loop/closed_loop.py:4 names 'ndo'", "ztt_env/loop/closed_loop.py:4 names 'pid'"]

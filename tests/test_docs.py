@@ -34,6 +34,10 @@ SPAN = re.compile(r"`([^`]+)`")
 FENCE = re.compile(r"^```(\w*)[^\n]*\n(.*?)^```[ \t]*$", re.M | re.S)
 
 
+#: Most lines of the user law of docs/extending.md (issue 30: a law in at most 60 lines).
+MAX_LAW_LINES = 60
+
+
 def _make_docs():
     spec = importlib.util.spec_from_file_location("make_docs", DOCS / "make_docs.py")
     mod = importlib.util.module_from_spec(spec)
@@ -190,16 +194,29 @@ def test_references_md_numbers_are_those_of_the_code() -> None:
         assert f"{band.min_freq:g}–{band.max_freq:g}" in row and f"{band.min_scale:g}" in row
 
 
-def test_extending_md_snippets_run() -> None:
+def test_extending_md_snippets_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every Python block runs in one namespace; a block opened ``python file=NAME.py`` is
+    a module of the user's package: written as ``NAME.py`` on the path, imported by the
+    blocks after it."""
     text = (DOCS / "extending.md").read_text(encoding="utf-8")
-    blocks = [m.group(2) for m in FENCE.finditer(text) if m.group(1) == "python"]
+    blocks = [(m.group(0).split("\n", 1)[0], m.group(2)) for m in FENCE.finditer(text)
+              if m.group(1) == "python"]
     assert len(blocks) >= 6
-    if any("stable_baselines3" in b for b in blocks):
+    if any("stable_baselines3" in b for _, b in blocks):
         pytest.importorskip("stable_baselines3")
+    monkeypatch.syspath_prepend(str(tmp_path))
     namespace: dict = {"__name__": "extending_md"}
-    for block in blocks:
-        exec(compile(block, "docs/extending.md", "exec"), namespace)  # noqa: S102
+    files = []
+    for head, block in blocks:
+        name = re.search(r"file=(\w+\.py)", head)
+        if name:
+            (tmp_path / name.group(1)).write_text(block, encoding="utf-8")
+            files.append(block)
+        else:
+            exec(compile(block, "docs/extending.md", "exec"), namespace)  # noqa: S102
     assert namespace["ctrl"].name == "stiff_pid"
+    assert files and all(len(b.splitlines()) <= MAX_LAW_LINES for b in files)
+    assert namespace["runs"].diverged.tolist() == [False] * 3  # the user law in a batch
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.name)

@@ -20,8 +20,9 @@ from ztt_env.loop.closed_loop import (
     simulate_batch,
 )
 from ztt_env.loop.controller import Controller, NoController
+from ztt_env.loop.kernels import ZERO3
 from ztt_env.loop.registry import controller_by_name, controller_names, resolve_controller
 
 __all__ = ["BatchResult", "ClosedLoopResult", "Controller", "DEFAULT_GUARD", "LoopBatch",
            "NoController", "controller_by_name", "controller_names", "resolve_controller",
-           "simulate", "simulate_batch"]
+           "simulate", "simulate_batch", "ZERO3"]

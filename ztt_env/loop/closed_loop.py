@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 
@@ -55,7 +57,7 @@ class LoopBatch:
         Controller state: the loop's header (:mod:`ztt_env.loop.kernels`), then
         the law's.
     groups : list of (module, numpy.ndarray of int64)
-        Each law's compiled loop and the rows of its members.
+        Each law's compiled loop and the rows of its members (a property).
     """
 
     def __init__(self, params: Sequence[StageParams], controllers: Sequence[Controller],
@@ -91,11 +93,26 @@ class LoopBatch:
         for i, c in enumerate(controllers):
             row = packed[id(c)]
             self.cp[i, :row.shape[0]] = row
-        self.groups = [(loop_module(law), np.array(rows, dtype=np.int64))
-                       for law, rows in laws.items()]
-        n_state = K.S_LAW + max((m.LAW_N_STATE for m, _ in self.groups), default=0)
+        first = {c.law: c for c in reversed(controllers)}  # a controller of each law
+        # the controller, not its law's name, is kept: a law built by codegen is rebuilt
+        # by name in another process (a pickled batch), from the controller
+        self._members = [(first[law], np.array(rows, dtype=np.int64))
+                         for law, rows in laws.items()]
+        self._groups: list[tuple[ModuleType, np.ndarray]] | None = None
+        n_state = K.S_LAW + max((c.law_module().N_STATE for c, _ in self._members), default=0)
         if self.cs.shape[1] != n_state:
             self.cs = np.zeros((self.n_envs, n_state))
+
+    @property
+    def groups(self) -> list[tuple[ModuleType, np.ndarray]]:
+        """Each law's compiled loop (:func:`ztt_env.loop.codegen.loop_module`) and its rows."""
+        if self._groups is None:
+            self._groups = [(loop_module(c.law), rows) for c, rows in self._members]
+        return self._groups
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Return the state to pickle: all but the loop modules (found again on use)."""
+        return {**self.__dict__, "_groups": None}
 
     def reset_all(self, seeds: np.ndarray) -> None:
         """Reset every plant (at rest, zero pose) and controller with new generator states."""
@@ -115,13 +132,13 @@ class LoopBatch:
         self.acc[i] = 0.0
 
     def run(self, ref_pos: np.ndarray, ref_vel: np.ndarray, ref_acc: np.ndarray,
-            ref_idx: np.ndarray, k0: np.ndarray, n_steps: int, residual: np.ndarray,
+            ref_idx: np.ndarray, k0: np.ndarray, n_steps: int, added: np.ndarray,
             metric_start: np.ndarray, guard: float = DEFAULT_GUARD,
             record: bool = False,
             disturbance: np.ndarray | None = None) -> dict[str, np.ndarray] | None:
         """Advance every member by ``n_steps`` samples (see ``loop_kernels.closed_loop``).
 
-        ``residual`` (n_envs, R, 3) is the effort added to each member's law
+        ``added`` (n_envs, R, 3) is the effort added to each member's law
         (its observer sees it) [effort units].
 
         Returns
@@ -147,7 +164,7 @@ class LoopBatch:
             phased = K.use_phased.py_func(idx.shape[0], int(n_steps))
             kern = mod.closed_loop_phased if phased else mod.closed_loop_serial
             kern(idx, self.pp, self.st, self.cp, self.cs, ref_pos, ref_vel, ref_acc, ref_idx,
-                 k0, int(n_steps), residual, dist, metric_start, float(guard), self.acc,
+                 k0, int(n_steps), added, dist, metric_start, float(guard), self.acc,
                  recs[0], recs[1], recs[2], recs[3], flags, dhat)
         if not record:
             return None
@@ -174,7 +191,7 @@ class ClosedLoopResult:
     flags : numpy.ndarray of int8, shape (n_steps,)
         Bit 1 saturation, bit 2 probe out of range.
     d_hat : numpy.ndarray
-        NDO disturbance estimate (zeros without an NDO) [effort units].
+        The law's disturbance estimate (zeros without one) [effort units].
     diverged : bool
         The true error left the guard and the run stopped early (the rest of
         the arrays is zero).
@@ -290,7 +307,7 @@ def simulate(reference: Reference, controller: Controller,
         Sensor-noise seed.
     residual : numpy.ndarray, shape (n_steps, 3), optional
         Additive effort per sample (e.g. a learned correction); the controller
-        knows it (the NDO sees the total effort).
+        knows it (its observer sees the total effort).
     disturbance : numpy.ndarray, shape (n_steps, 3), optional
         Effort added at the plant input that the controller does not know.
     guard : float

@@ -43,7 +43,7 @@ class Controller:
     name: ClassVar[str] = "none"
     #: Whether the law reports a disturbance estimate (the env's observation shows it).
     estimates_disturbance: ClassVar[bool] = False
-    #: The base whose env defaults (error bound, residual scale) this controller takes
+    #: The base whose env defaults (error bound, action scale) this controller takes
     #: (``ztt_env.envs.defaults``; a name not measured there: those of ``"none"``).
     env_defaults: ClassVar[str] = "none"
 

@@ -4,19 +4,21 @@ The env takes its base controller as an object (any
 :class:`ztt_env.loop.controller.Controller`) or as a name. Names are resolved
 through the Python entry-point group :data:`ENTRY_POINT_GROUP`, so that this
 layer names no package above it: the project registers its own controllers
-there in ``pyproject.toml`` (``none``, ``pid``, ``smc``, ``smc_ndo``, each
-built with its default gains, the paper's), and a package of yours can
-register more the same way::
+there in ``pyproject.toml`` (the paper's controllers, each built with its
+default gains), and a package of yours can register more the same way::
 
     [project.entry-points."ztt.controllers"]
     my_law = "my_package.my_module:MyController"
 
 A registered object is called as ``obj(None, dt)`` (gains ``None``: its
 defaults) and must return a :class:`~ztt_env.loop.controller.Controller`.
+:func:`register_controller` registers one in the running process, beside the
+entry points (a script's or a notebook's law, a test's).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import lru_cache
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any
@@ -26,15 +28,60 @@ from ztt_env.params import DEFAULT_DT, DT_TOLERANCE
 from ztt_env.validation import check_choice
 
 __all__ = ["ENTRY_POINT_GROUP", "controller_names", "normalise_name", "controller_by_name",
-           "resolve_controller"]
+           "resolve_controller", "register_controller", "registered_factory"]
 
 #: The entry-point group of controllers known by name.
 ENTRY_POINT_GROUP = "ztt.controllers"
 
 
+#: Controllers registered in this process (:func:`register_controller`), by name.
+_IN_PROCESS: dict[str, Callable[..., Controller]] = {}
+
+
 @lru_cache(maxsize=1)
-def _registered() -> dict[str, EntryPoint]:
+def _entry_points() -> dict[str, EntryPoint]:
     return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def _registered() -> dict[str, Any]:
+    return {**_entry_points(), **_IN_PROCESS}
+
+
+def register_controller(name: str, factory: Callable[..., Controller]) -> None:
+    """Register a controller by name in this process, beside the entry points.
+
+    Parameters
+    ----------
+    name : str
+        Its name (lower case, ``_`` for ``-``); it shadows an entry point of the
+        same name.
+    factory : callable
+        Called as ``factory(gains, dt)`` (``gains=None``: its defaults); returns a
+        :class:`~ztt_env.loop.controller.Controller`. A Controller class is one.
+
+    Raises
+    ------
+    ValueError
+        On a factory that is not callable.
+    """
+    if not callable(factory):
+        raise ValueError(f"factory={factory!r} for controller {name!r} must be callable")
+    _IN_PROCESS[normalise_name(name)] = factory
+
+
+def registered_factory(name: str) -> Callable[..., Controller]:
+    """Return the factory registered under ``name`` (an entry point's object, loaded).
+
+    Raises
+    ------
+    ValueError
+        On a name that is not registered (the message lists the allowed ones).
+    """
+    key = normalise_name(name)
+    reg = _registered()
+    check_choice("controller", key, sorted(reg))
+    obj = reg[key]
+    return obj.load() if isinstance(obj, EntryPoint) else obj
 
 
 def controller_names() -> list[str]:
@@ -53,7 +100,7 @@ def controller_by_name(name: str, dt: float = DEFAULT_DT) -> Controller:
     Parameters
     ----------
     name : str
-        A name of :func:`controller_names` (``"smc-ndo"`` is ``"smc_ndo"``).
+        A name of :func:`controller_names` (``"my-law"`` is ``"my_law"``).
     dt : float
         Sample period [s].
 
@@ -68,8 +115,7 @@ def controller_by_name(name: str, dt: float = DEFAULT_DT) -> Controller:
     if not reg:
         raise ValueError(f"no controller is registered under the entry-point group "
                          f"{ENTRY_POINT_GROUP!r}: install the package (pip install -e .)")
-    check_choice("controller", key, sorted(reg))
-    ctrl = reg[key].load()(None, dt)
+    ctrl = registered_factory(key)(None, dt)
     if not isinstance(ctrl, Controller):
         raise ValueError(f"entry point {key!r} of {ENTRY_POINT_GROUP!r} built "
                          f"{type(ctrl).__name__}, not a Controller")
