@@ -5,7 +5,9 @@ what it adds is here: the layout of its packed block (``R_*``, ``F_*``,
 :data:`N_RES`) and of its state (``L_*``), the nominal inverse-hysteresis
 feed-forward (:func:`hysteresis_features`) and one axis of the residual
 (:func:`residual_axis`). Every function takes the law's packed row ``p`` (a
-tuple) and the offset ``o`` of the block in it.
+tuple) and the offset ``o`` of the block in it; each is inlined into the
+law's step (numba's ``inline="always"``): a call would copy the whole tuple,
+some 120 floats, at every sample.
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ __all__ = ["N_RES", "MAX_LOOKAHEAD", "N_LIN_STATE", "hysteresis_features",
 
 #: Most lookahead samples of the linear residual law.
 MAX_LOOKAHEAD = 8
+if MAX_LOOKAHEAD != 8:  # residual_axis writes the lookahead out, term by term
+    raise ImportError("baselines.linear_kernels.residual_axis is out of date with MAX_LOOKAHEAD")
 
 # The packed block (per plant, N_RES, after the base law's row).
 _R = Slots()
@@ -67,7 +71,7 @@ L_HLP = _L.add(3)  # the low-passed feed-forward, per axis [effort units]
 N_LIN_STATE = _L.size
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _inverse_voltage(p: tuple, o: int, a: int, r0: float, r1: float, r2: float, h: float,
                      v_prev: float) -> tuple[float, float]:
     """Return actuator ``a``'s new nominal Bouc-Wen state and inverse voltage [V]."""
@@ -77,7 +81,7 @@ def _inverse_voltage(p: tuple, o: int, a: int, r0: float, r1: float, r2: float, 
     return bouc_wen_step(h, dv, p[o + R_HBW], p[o + R_HBW + 1], p[o + R_HBW + 2]), v
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def hysteresis_features(p: tuple, o: int, hs: tuple, r0: float, r1: float,
                         r2: float) -> tuple[tuple, tuple]:
     """Advance the law's nominal inverse-hysteresis feed-forward by one sample.
@@ -157,7 +161,15 @@ def hysteresis_feature_series(rp: np.ndarray, pos: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
+def _lookahead(p: tuple, o: int, g: int, m: int, ref_pos: np.ndarray, ri: int, kr: int,
+               ax: int, r0: float) -> float:
+    """Return lookahead term ``m`` of one axis: ``w_m (r(kr + off_m) - r0)`` (index clipped)."""
+    kk = min(kr + int(p[o + R_OFF + m]), ref_pos.shape[1] - 1)
+    return p[g + F_LA + m] * (ref_pos[ri, kk, ax] - r0)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def residual_axis(p: tuple, o: int, ax: int, q: float, qd: float, ub: float, dh: float,
                   hf: float, hl: float, ref_pos: np.ndarray, ri: int, kr: int) -> float:
     """Return the linear residual effort of one axis [effort units].
@@ -190,10 +202,25 @@ def residual_axis(p: tuple, o: int, ax: int, q: float, qd: float, ub: float, dh:
     r0 = ref_pos[ri, kr, ax]
     z = (p[g + F_ERR] * (q - r0) + p[g + F_VEL] * qd + p[g + F_UBASE] * ub
          + p[g + F_DHAT] * dh + p[g + F_BIAS] + p[g + F_HFF] * hf + p[g + F_HLP] * hl)
-    last = ref_pos.shape[1] - 1
-    for m in range(int(p[o + R_NLA])):
-        kk = min(kr + int(p[o + R_OFF + m]), last)
-        z += p[g + F_LA + m] * (ref_pos[ri, kk, ax] - r0)
+    # the lookahead written out, sample by sample: each index into the tuple ``p`` is then a
+    # constant (a loop's would copy the whole tuple to memory at every call)
+    nla = int(p[o + R_NLA])
+    if nla > 0:
+        z += _lookahead(p, o, g, 0, ref_pos, ri, kr, ax, r0)
+    if nla > 1:
+        z += _lookahead(p, o, g, 1, ref_pos, ri, kr, ax, r0)
+    if nla > 2:
+        z += _lookahead(p, o, g, 2, ref_pos, ri, kr, ax, r0)
+    if nla > 3:
+        z += _lookahead(p, o, g, 3, ref_pos, ri, kr, ax, r0)
+    if nla > 4:
+        z += _lookahead(p, o, g, 4, ref_pos, ri, kr, ax, r0)
+    if nla > 5:
+        z += _lookahead(p, o, g, 5, ref_pos, ri, kr, ax, r0)
+    if nla > 6:
+        z += _lookahead(p, o, g, 6, ref_pos, ri, kr, ax, r0)
+    if nla > 7:
+        z += _lookahead(p, o, g, 7, ref_pos, ri, kr, ax, r0)
     if p[o + R_SQUASH] == 0.0:
         a = tanh(z)
     else:

@@ -79,3 +79,56 @@ def test_user_numba_cache_dir_is_kept_and_ours_is_keyed_inside(tmp_path: Path) -
     other = Path(res["other"])
     assert other.parent == user and "ztt" not in other.relative_to(user).parts
     assert any(other.glob("other_mod.twice-*.nbi"))
+
+
+_LAW = textwrap.dedent('''
+    from numba import njit
+    from ztt_env.loop import ZERO3, Controller
+
+    N_PARAMS, N_STATE = 1, 0
+
+    @njit(cache=True)
+    def step(p, s, q, qd, r, rd, rdd, sat, ref_pos, ri, kr):
+        u = (-p[0] * (q[0] - r[0]), -p[0] * (q[1] - r[1]), -p[0] * (q[2] - r[2]))
+        return u, u, ZERO3, s
+
+    @njit(cache=True)
+    def observe(p, s, q, qd, u):
+        return s
+
+    class Stiff(Controller):
+        law, name = __name__, "stiff"
+
+        def _fill(self, cp):
+            cp[0] = 10.0
+''')
+
+_RUN_LAW = textwrap.dedent("""
+    import json, sys
+    sys.path.insert(0, sys.argv[1])
+    from cache_probe_law import Stiff
+    from ztt_env.loop import simulate
+    from ztt_env.loop.codegen import loop_module
+    from ztt_env.references import make_reference
+    simulate(make_reference("star", duration=0.01), Stiff(), seed=0)
+    kern = loop_module(Stiff.law).closed_loop_serial
+    print(json.dumps({"hits": sum(kern.stats.cache_hits.values()),
+                      "misses": sum(kern.stats.cache_misses.values()),
+                      "file": kern.py_func.__code__.co_filename}))
+""")
+
+
+def test_a_laws_loop_is_compiled_once_and_loaded_from_the_disk_cache(tmp_path: Path) -> None:
+    """The loop built for a law of a user's module (ztt_env.loop.codegen) is cached on disk:
+    a second process loads it, compiling nothing, from a file under the keyed cache."""
+    (tmp_path / "cache_probe_law.py").write_text(_LAW)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    runs = []
+    for _ in range(2):
+        out = subprocess.run([sys.executable, "-c", _RUN_LAW, str(tmp_path)], env=env,
+                             cwd=tmp_path, capture_output=True, text=True, timeout=600,
+                             check=False)
+        assert out.returncode == 0, out.stderr
+        runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    assert runs[1]["hits"] >= 1 and runs[1]["misses"] == 0, runs
+    assert Path(runs[1]["file"]).parent == nc.generated_dir(), runs

@@ -2,7 +2,10 @@
 
 Each gain of a law gets a range; gains that span decades are searched
 log-uniformly. The paper's Table 2 gains must lie inside every range: they
-are enqueued as trial 0, so a study's curve starts at the paper.
+are enqueued as trial 0, so a study's curve starts at the paper. A
+registered controller of your own (:mod:`ztt_env.loop.registry`) is tuned
+too if its gain class declares ``ranges`` (``{gain: (low, high)}``, searched
+log-uniformly when ``high / low >= 100``); its default gains are trial 0.
 
 Parameter names are ``<gain>_<axis>`` (``l_theta_y``) per axis, or the bare
 gain name with ``shared=True``.
@@ -15,13 +18,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
-from baselines import GAINS
+from baselines import CONTROLLERS, gains_type
 from baselines.base import Gains
-from ztt_env.loop.registry import normalise_name
+from ztt_env.loop.registry import controller_names, normalise_name
 from ztt_env.paper import AXES
 
 __all__ = ["GainRange", "SearchSpace", "DEFAULT_RANGES", "default_space", "parse_bounds",
-           "CONTROLLER_NAMES"]
+           "CONTROLLER_NAMES", "tunable_names"]
 
 #: Controllers the tuner knows (the keys of :data:`baselines.GAINS`).
 CONTROLLER_NAMES: tuple[str, ...] = ("pid", "smc", "smc_ndo")
@@ -89,12 +92,37 @@ DEFAULT_RANGES = {**DEFAULT_RANGES, "smc_ndo": DEFAULT_RANGES["smc"] + (
     GainRange("l", 10.0, 2e4),)}
 
 
+def tunable_names() -> tuple[str, ...]:
+    """Return the controllers the tuner knows: the paper's, then registered ones with ranges.
+
+    A registered controller of your own is tunable if its gain class declares
+    ``ranges``.
+    """
+    own = []
+    for name in controller_names():
+        if name in CONTROLLERS or name in CONTROLLER_NAMES:
+            continue
+        try:
+            ranges = getattr(gains_type(name), "ranges", None)
+        except ValueError:  # no gain class
+            continue
+        if isinstance(ranges, Mapping):
+            own.append(name)
+    return CONTROLLER_NAMES + tuple(own)
+
+
 def _check_controller(controller: str) -> str:
     key = normalise_name(controller)
-    if key not in CONTROLLER_NAMES:
+    if key not in CONTROLLER_NAMES and key not in tunable_names():
         raise ValueError(f"unknown controller {controller!r}; allowed: "
-                         f"{', '.join(CONTROLLER_NAMES)}")
+                         f"{', '.join(tunable_names())}")
     return key
+
+
+def _declared_ranges(key: str) -> tuple[GainRange, ...]:
+    """Return the search ranges a registered controller's gain class declares (``ranges``)."""
+    return tuple(GainRange(n, float(lo), float(hi), log=lo > 0 and hi / lo >= 100.0)
+                 for n, (lo, hi) in gains_type(key).ranges.items())  # type: ignore[attr-defined]
 
 
 @dataclass(frozen=True)
@@ -117,7 +145,7 @@ class SearchSpace:
     def __post_init__(self) -> None:
         key = _check_controller(self.controller)
         object.__setattr__(self, "controller", key)
-        names = [f.name for f in fields(GAINS[key])]
+        names = [f.name for f in fields(gains_type(key))]
         got = [r.name for r in self.ranges]
         if sorted(got) != sorted(names):
             raise ValueError(f"{key} search space must have one range per gain {names}; "
@@ -132,11 +160,12 @@ class SearchSpace:
     @property
     def gains_type(self) -> type[Gains]:
         """The gain class of the controller."""
-        return GAINS[self.controller]
+        return gains_type(self.controller)
 
     def paper_gains(self) -> Gains:
-        """Return the paper's Table 2 gains of the controller."""
-        return self.gains_type.paper()  # type: ignore[attr-defined]
+        """Return the paper's Table 2 gains of the controller (one of your own: its defaults)."""
+        paper = getattr(self.gains_type, "paper", None)
+        return paper() if paper is not None else self.gains_type()
 
     def param_names(self) -> list[str]:
         """Optuna parameter names, in a fixed order."""
@@ -240,7 +269,8 @@ def default_space(controller: str, shared: bool = False,
         non-positive (log) range, or a range that excludes the paper's gain.
     """
     key = _check_controller(controller)
-    ranges = {r.name: r for r in DEFAULT_RANGES[key]}
+    ranges = {r.name: r for r in (DEFAULT_RANGES[key] if key in DEFAULT_RANGES
+                                  else _declared_ranges(key))}
     for name, (lo, hi) in (bounds or {}).items():
         if name not in ranges:
             raise ValueError(f"unknown {key} gain {name!r}; allowed: "

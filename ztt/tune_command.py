@@ -25,7 +25,7 @@ from typing import Any
 from tuning.choice import choose, feasible_complete
 from tuning.report import write_study_outputs
 from tuning.samplers import PRUNERS
-from tuning.space import CONTROLLER_NAMES, default_space, parse_bounds
+from tuning.space import CONTROLLER_NAMES, default_space, parse_bounds, tunable_names
 from tuning.storage import open_storage
 from tuning.study import (
     MULTI_OBJECTIVES,
@@ -68,8 +68,9 @@ def add_parsers(sub: Any) -> None:
                               if f.default is not dataclasses.MISSING})
     p = sub.add_parser("tune", help="tune a controller's gains with Optuna (train on random "
                        "curves, choose on validation curves)")
-    p.add_argument("controller", type=choice_arg(CONTROLLER_NAMES, normalise_name),
-                   metavar="CONTROLLER", help=f"one of {', '.join(CONTROLLER_NAMES)}")
+    p.add_argument("controller", type=choice_arg(tunable_names(), normalise_name),
+                   metavar="CONTROLLER", help=f"one of {', '.join(CONTROLLER_NAMES)} (or a "
+                   "registered controller whose gains declare ranges)")
     p.add_argument("--n-trials", type=int_arg(lo=1), default=d.n_trials,
                    help=f"total trials of the study, over all workers and reruns ({d.n_trials})")
     p.add_argument("--timeout", type=float_arg(0.0, lo_open=True, unit="[s]"), default=d.timeout,

@@ -18,8 +18,8 @@ observation space; only the lookahead's length changes it
 
 The packed arrays of the task that the compiled step
 (:mod:`ztt_env.envs.task_kernel`) reads and writes have their slots named here
-too, as the loop names its own (``C_*``, ``S_*``, ``A_*`` of
-:mod:`ztt_env.loop.kernels`):
+too, as the loop names its own (``S_*``, ``A_*`` of :mod:`ztt_env.loop.kernels`),
+each declared with its size (:class:`ztt_env.slots.Slots`):
 
 | array | shape | slots |
 |---|---|---|
@@ -34,6 +34,8 @@ too, as the loop names its own (``C_*``, ``S_*``, ``A_*`` of
 
 from __future__ import annotations
 
+from ztt_env.slots import Slots
+
 __all__ = ["OBS_ERROR", "OBS_VEL", "OBS_UBASE", "OBS_DHAT", "OBS_LOOKAHEAD", "obs_dim",
            "lookahead_entry", "prev_action_entry",
            "CFG_SCALE", "CFG_WEIGHTS", "CFG_ACTION_PENALTY", "CFG_BOUND", "CFG_DECIM",
@@ -42,21 +44,23 @@ __all__ = ["OBS_ERROR", "OBS_VEL", "OBS_UBASE", "OBS_DHAT", "OBS_LOOKAHEAD", "ob
            "E_COUNT", "E_RETURN", "N_EPISODE", "O_REWARD", "O_RMS_TRUE", "O_RMS_MEAS", "N_OUT",
            "FL_TERMINATED", "FL_TRUNCATED"]
 
-OBS_ERROR = 0
-OBS_VEL = 3
-OBS_UBASE = 6
-OBS_DHAT = 9
-OBS_LOOKAHEAD = 12
+# the observation's fixed blocks (3 entries each), then the lookahead and the last action
+_OBS = Slots()
+OBS_ERROR = _OBS.add(3)
+OBS_VEL = _OBS.add(3)
+OBS_UBASE = _OBS.add(3)
+OBS_DHAT = _OBS.add(3)
+OBS_LOOKAHEAD = _OBS.size
 
-# the task's settings (float64, fixed at construction); integers are stored exactly,
-# as the loop stores its law's code in the packed controller row
-CFG_SCALE = 0  # 3: residual scale [effort units per unit action]
-CFG_WEIGHTS = 3  # 3: reward weights, normalised to sum 1
-CFG_ACTION_PENALTY = 6  # weight of the squared action in the reward
-CFG_BOUND = 7  # true-pose error that terminates an episode [m or rad]
-CFG_DECIM = 8  # plant samples per agent step
-CFG_REWARD_TRUE = 9  # 1: reward on the true pose, 0: on the measured one
-CFG_LOOKAHEAD = 10  # n_lookahead: lookahead offsets [plant samples]
+# the task's settings (float64, fixed at construction); integers are stored exactly
+_CFG = Slots()
+CFG_SCALE = _CFG.add(3)  # residual scale [effort units per unit action]
+CFG_WEIGHTS = _CFG.add(3)  # reward weights, normalised to sum 1
+CFG_ACTION_PENALTY = _CFG.add()  # weight of the squared action in the reward
+CFG_BOUND = _CFG.add()  # true-pose error that terminates an episode [m or rad]
+CFG_DECIM = _CFG.add()  # plant samples per agent step
+CFG_REWARD_TRUE = _CFG.add()  # 1: reward on the true pose, 0: on the measured one
+CFG_LOOKAHEAD = _CFG.size  # then n_lookahead: lookahead offsets [plant samples]
 
 # the reference bank (float64, sample-major) and its rows' lengths and metric starts (int64)
 (BANK_POS, BANK_VEL, BANK_ACC) = range(3)
@@ -67,18 +71,20 @@ CFG_LOOKAHEAD = 10  # n_lookahead: lookahead offsets [plant samples]
 
 # each member's episode (float64): the last clipped action, then accumulators over the
 # agent steps that began on the reference proper
-E_ACTION = 0  # 3: the last clipped action
-E_SSE_TRUE = 3  # 3: sum of squared true-pose errors [m², rad²]
-E_SSE_MEAS = 6  # 3: sum of squared measured-pose errors
-E_COUNT = 9  # plant samples in those sums
-E_RETURN = 10  # sum of the rewards
-N_EPISODE = 11
+_EP = Slots()
+E_ACTION = _EP.add(3)  # the last clipped action
+E_SSE_TRUE = _EP.add(3)  # sum of squared true-pose errors [m², rad²]
+E_SSE_MEAS = _EP.add(3)  # sum of squared measured-pose errors
+E_COUNT = _EP.add()  # plant samples in those sums
+E_RETURN = _EP.add()  # sum of the rewards
+N_EPISODE = _EP.size
 
 # the step's results (float64), and its flags (bool)
-O_REWARD = 0
-O_RMS_TRUE = 1  # 3: the window's RMS true-pose error [m, rad]
-O_RMS_MEAS = 4  # 3: the window's RMS measured-pose error
-N_OUT = 7
+_OUT = Slots()
+O_REWARD = _OUT.add()
+O_RMS_TRUE = _OUT.add(3)  # the window's RMS true-pose error [m, rad]
+O_RMS_MEAS = _OUT.add(3)  # the window's RMS measured-pose error
+N_OUT = _OUT.size
 (FL_TERMINATED, FL_TRUNCATED) = range(2)
 
 

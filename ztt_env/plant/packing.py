@@ -17,43 +17,45 @@ import scipy.linalg
 from numba import njit
 
 from ztt_env.params import StageParams
+from ztt_env.slots import Slots
 
 __all__ = ["N_PARAMS", "pack_params", "pack_batch", "bouc_wen_span", "stroke_rho",
            "small_signal_stroke_per_volt", "allocation_matrix", "zoh_axis"]
 
-# Index layout of the packed vector (offsets of each block).
-I_A = 0  # allocation matrix A (3x3, row-major): v - v_bias = A u   [V / effort unit]
-I_VBIAS = 9
-I_VMIN = 10
-I_VMAX = 11
-I_LAG_A = 12  # amplifier lag coefficient a = 1 - exp(-2 pi f dt)
-I_BW_ALPHA = 13
-I_BW_BETA = 14
-I_BW_GAMMA = 15
-I_STROKE = 16  # d_p / rho   [m/V]
-I_JTRUE = 17  # J_true (3x3, row-major)  [m or rad per m of actuator]
-I_PHI = 26  # per axis 2x2 ZOH state matrix (row-major), 3 x 4
-I_GAM = 38  # per axis 2x1 ZOH input vector, 3 x 2
-I_GAP0 = 44
-I_RANGE = 45
-I_LSB = 46
-I_NOISE = 47
-I_M = 48  # probe geometry (3x3): gap - gap0 = M q
-I_MINV = 57  # inverse of M
-I_VEL_A = 66  # velocity low-pass coefficient
-I_DT = 67
-I_SW_HYST = 68
-I_SW_CLIP = 69
-I_SW_LAG = 70
-I_SW_NOISE = 71
-I_SW_QUANT = 72
-I_SW_PCLIP = 73
-I_SW_VFILT = 74
-I_QMAX = 75  # top ADC code (2**bits - 1)
+# Index layout of the packed vector: one slot per line with its size, offsets generated.
+_P = Slots()
+I_A = _P.add(9)  # allocation matrix A (3x3, row-major): v - v_bias = A u   [V / effort unit]
+I_VBIAS = _P.add()
+I_VMIN = _P.add()
+I_VMAX = _P.add()
+I_LAG_A = _P.add()  # amplifier lag coefficient a = 1 - exp(-2 pi f dt)
+I_BW_ALPHA = _P.add()
+I_BW_BETA = _P.add()
+I_BW_GAMMA = _P.add()
+I_STROKE = _P.add()  # d_p / rho   [m/V]
+I_JTRUE = _P.add(9)  # J_true (3x3, row-major)  [m or rad per m of actuator]
+I_PHI = _P.add(12)  # per axis 2x2 ZOH state matrix (row-major), 3 x 4
+I_GAM = _P.add(6)  # per axis 2x1 ZOH input vector, 3 x 2
+I_GAP0 = _P.add()
+I_RANGE = _P.add()
+I_LSB = _P.add()
+I_NOISE = _P.add()
+I_M = _P.add(9)  # probe geometry (3x3): gap - gap0 = M q
+I_MINV = _P.add(9)  # inverse of M
+I_VEL_A = _P.add()  # velocity low-pass coefficient
+I_DT = _P.add()
+I_SW_HYST = _P.add()
+I_SW_CLIP = _P.add()
+I_SW_LAG = _P.add()
+I_SW_NOISE = _P.add()
+I_SW_QUANT = _P.add()
+I_SW_PCLIP = _P.add()
+I_SW_VFILT = _P.add()
+I_QMAX = _P.add()  # top ADC code (2**bits - 1)
 # Derived constants (computed once here so the step does not divide).
-I_INV_LSB = 76  # 1 / adc_lsb   [1/m]
-I_INV_DT = 77  # 1 / dt   [1/s]
-N_PARAMS = 78
+I_INV_LSB = _P.add()  # 1 / adc_lsb   [1/m]
+I_INV_DT = _P.add()  # 1 / dt   [1/s]
+N_PARAMS = _P.size
 
 
 @njit(cache=True)
