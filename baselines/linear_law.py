@@ -48,7 +48,7 @@ _HS, _HS_END = _X + L_HH, _X + N_LIN_STATE
 _NO_FEATURES = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def step(p: tuple, s: tuple, q: tuple, qd: tuple, r: tuple, rd: tuple, rdd: tuple, sat: float,
          ref_pos: np.ndarray, ri: int, kr: int) -> tuple:
     """One sample: the base's effort plus the residual (interface: ``ztt_env.loop.zero_law``)."""
@@ -65,7 +65,7 @@ def step(p: tuple, s: tuple, q: tuple, qd: tuple, r: tuple, rd: tuple, rdd: tupl
     return (u[0] + lr0, u[1] + lr1, u[2] + lr2), bu, bd, bs + bu + bd + hs
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def observe(p: tuple, s: tuple, q: tuple, qd: tuple, u: tuple) -> tuple:
     """Advance the base's observer with the total effort applied; keep the law's own state."""
     return base_observe(p[:_O], s[:_X], q, qd, u) + s[_X:]

@@ -29,7 +29,7 @@ N_PARAMS = _P.size
 N_STATE = 3
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def axis_effort(p: tuple, ax: int, q: float, qd: float, r: float, rd: float, integ: float,
                 sat: float) -> tuple[float, float]:
     """Return one axis's effort and its new integral (``sat``: the last sample clipped)."""
@@ -40,7 +40,7 @@ def axis_effort(p: tuple, ax: int, q: float, qd: float, r: float, rd: float, int
     return -(p[P_KP + ax] * e + p[P_KI + ax] * integ + p[P_KD + ax] * ed), integ
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def step(p: tuple, s: tuple, q: tuple, qd: tuple, r: tuple, rd: tuple, rdd: tuple, sat: float,
          ref_pos: np.ndarray, ri: int, kr: int) -> tuple:
     """One sample of the PID law (the interface: :mod:`ztt_env.loop.zero_law`)."""
@@ -51,7 +51,7 @@ def step(p: tuple, s: tuple, q: tuple, qd: tuple, r: tuple, rd: tuple, rdd: tupl
     return u, u, ZERO3, (i0, i1, i2)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def observe(p: tuple, s: tuple, q: tuple, qd: tuple, u: tuple) -> tuple:
     """Return the state unchanged (the PID has no observer)."""
     return s

@@ -35,7 +35,7 @@ N_PARAMS = _P.size
 N_STATE = 3
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def axis_effort(p: tuple, ax: int, q: float, qd: float, r: float, rd: float, rdd: float,
                 integ: float) -> tuple[float, float]:
     """Return one axis's SMC effort (docs/model.md §3) and its new integral.
@@ -52,7 +52,7 @@ def axis_effort(p: tuple, ax: int, q: float, qd: float, r: float, rd: float, rdd
     return u, integ
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def step(p: tuple, s: tuple, q: tuple, qd: tuple, r: tuple, rd: tuple, rdd: tuple, sat: float,
          ref_pos: np.ndarray, ri: int, kr: int) -> tuple:
     """One sample of the SMC law (the interface: :mod:`ztt_env.loop.zero_law`)."""
@@ -63,7 +63,7 @@ def step(p: tuple, s: tuple, q: tuple, qd: tuple, r: tuple, rd: tuple, rdd: tupl
     return u, u, ZERO3, (i0, i1, i2)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def observe(p: tuple, s: tuple, q: tuple, qd: tuple, u: tuple) -> tuple:
     """Return the state unchanged (the SMC has no observer)."""
     return s

@@ -27,7 +27,7 @@ S_Z = 3
 N_STATE = 6
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def step(p: tuple, s: tuple, q: tuple, qd: tuple, r: tuple, rd: tuple, rdd: tuple, sat: float,
          ref_pos: np.ndarray, ri: int, kr: int) -> tuple:
     """One sample of SMC-NDO: the SMC's effort minus ``d̂ = z + l x2`` (interface: zero_law)."""
@@ -44,7 +44,7 @@ def step(p: tuple, s: tuple, q: tuple, qd: tuple, r: tuple, rd: tuple, rdd: tupl
     return u, u, (d0, d1, d2), (i0, i1, i2, s[S_Z], s[S_Z + 1], s[S_Z + 2])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def axis_observer(p: tuple, ax: int, q: float, qd: float, u: float, z: float) -> float:
     """Return the observer state ``z`` of one axis one sample on (forward Euler).
 
@@ -58,7 +58,7 @@ def axis_observer(p: tuple, ax: int, q: float, qd: float, u: float, z: float) ->
     return z + p[smc.P_DT] * zdot
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def observe(p: tuple, s: tuple, q: tuple, qd: tuple, u: tuple) -> tuple:
     """Advance the observer with the total effort ``u`` applied over the sample."""
     return (s[0], s[1], s[2], axis_observer(p, 0, q[0], qd[0], u[0], s[S_Z]),

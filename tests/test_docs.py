@@ -375,3 +375,33 @@ def test_the_doc_command_runner_knows_every_command() -> None:
     for quick in mod.QUICK.values():
         assert f"`{quick}`" in text, quick  # the text gives the quick variant
     assert "source .venv/bin/activate" in keys  # the quick start says how to run the tools
+
+
+def test_the_user_law_of_extending_md_is_tuned_and_scored_by_name(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The law of docs/extending.md, registered by name (``register_controller``), runs in
+    ``ztt tune`` (its gains' declared ranges) and in ``ztt scoreboard --entries``."""
+    pytest.importorskip("optuna")
+    import json
+
+    from ztt.cli import main
+    from ztt_env.loop import registry
+
+    text = (DOCS / "extending.md").read_text(encoding="utf-8")
+    head, block = next((m.group(0).split("\n", 1)[0], m.group(2)) for m in FENCE.finditer(text)
+                       if "file=pi_notch.py" in m.group(0).split("\n", 1)[0])
+    (tmp_path / "pi_notch.py").write_text(block, encoding="utf-8")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    law = importlib.import_module("pi_notch")
+    monkeypatch.setitem(registry._IN_PROCESS, "pi_notch", law.PINotch)
+    tiny = ["--references", "2", "--plants", "2", "--validation", "2", "--validation-plants",
+            "2", "--top-k", "2", "--no-figures", "--no-progress"]
+    assert main(["tune", "pi_notch", "--n-trials", "2", *tiny, "--out",
+                 str(tmp_path / "tune")]) == 0
+    tuned = json.loads((tmp_path / "tune" / "gains.json").read_text())
+    assert set(tuned["pi_notch"]) == {"kp", "ki", "q"}
+    assert main(["scoreboard", "--quick", "--entries", "pi_notch,smc_ndo", "--references",
+                 "logo", "--speeds", "5", "--nominal-only", "--no-figures", "--no-progress",
+                 "--out", str(tmp_path / "sb")]) == 0
+    data = json.loads((tmp_path / "sb" / "scoreboard.json").read_text())
+    assert {e["name"] for e in data["entries"]} == {"pi_notch", "smc_ndo"}

@@ -25,6 +25,7 @@ from ztt.scoreboard import (
     agent_entries,
     base_entries,
     default_entries,
+    own_controllers,
     run_and_report,
     tuned_comparison,
 )
@@ -55,11 +56,12 @@ def parse_entries(text: str) -> list[str]:
         On an empty item or an unknown entry.
     """
     items = _items("--entries", text)
+    allowed = SELECTORS + own_controllers()  # and registered controllers of your own
     for x in items:
-        if x.lower().replace("-", "_") not in SELECTORS:
-            raise ValueError(f"--entries: unknown entry {x!r}; allowed: {', '.join(SELECTORS)}")
+        if x.lower().replace("-", "_") not in allowed:
+            raise ValueError(f"--entries: unknown entry {x!r}; allowed: {', '.join(allowed)}")
     keys = {x.lower().replace("-", "_") for x in items}
-    return [s for s in SELECTORS if s in keys]
+    return [s for s in allowed if s in keys]
 
 
 def parse_speeds(text: str, flag: str = "--speeds") -> list[float]:

@@ -61,6 +61,7 @@ from ztt.scoreboard.entries import (
     Runner,
     base_entries,
     baseline_entry,
+    own_controllers,
     read_gains,
     tuned_comparison,
     tuned_entries,
@@ -89,7 +90,8 @@ from ztt.scoreboard.selection import default_entries
 from ztt.scoreboard.twin_entry import twin_entry
 
 __all__ = [
-    "BASELINES", "KINDS", "SELECTORS", "DEFAULT_SELECTORS", "twin_entry", "PLANT_SETS",
+    "BASELINES", "own_controllers", "KINDS", "SELECTORS", "DEFAULT_SELECTORS", "twin_entry",
+    "PLANT_SETS",
     "QUICK_TIME_SCALE", "quick_time_scale",
     "QUICK_TEST_PLANTS", "NOISE_FLOOR_RATIO", "ILC_TRIALS", "ILC_SPEEDS", "ILC_BASES",
     "DEFAULT_ILC_BASE", "ILC_QUICK_TRIALS", "ILC_QUICK_DESIGN",

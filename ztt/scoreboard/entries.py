@@ -19,6 +19,7 @@ from baselines import CONTROLLERS, Controller, make_controller
 from baselines.gains_file import DEFAULT_GAINS, default_gains_path
 from baselines.gains_file import read_gains as read_gains_any
 from ztt_env import StageParams
+from ztt_env.loop.registry import controller_names
 from ztt_env.references import Reference
 
 #: The paper's baselines, by ztt controller name.
@@ -30,6 +31,15 @@ SELECTORS: tuple[str, ...] = BASELINES + ("tuned", "agent", "ilc", "twin")
 #: What runs without ``--entries``: every kind but ``twin``, whose first run fits a twin
 #: of every plant (``--entries ...,twin`` adds it).
 DEFAULT_SELECTORS: tuple[str, ...] = BASELINES + ("tuned", "agent", "ilc")
+
+
+def own_controllers() -> tuple[str, ...]:
+    """Return the registered controllers of your own (:mod:`ztt_env.loop.registry`).
+
+    An entry may run one by name with its default gains (``--entries pi_notch``),
+    beside :data:`BASELINES`.
+    """
+    return tuple(n for n in controller_names() if n not in CONTROLLERS)
 
 
 class MissingDefaultError(ValueError):
@@ -190,9 +200,9 @@ class Entry:
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ValueError(f"entry kind {self.kind!r}; allowed: {list(KINDS)}")
-        if self.controller not in BASELINES:
+        if self.controller not in BASELINES and self.controller not in own_controllers():
             raise ValueError(f"entry {self.name!r}: controller {self.controller!r}; allowed: "
-                             f"{list(BASELINES)}")
+                             f"{[*BASELINES, *own_controllers()]}")
         if self.kind in ("agent", "ilc", "twin") and self.runner is None:
             raise ValueError(f"entry {self.name!r} of kind {self.kind!r} needs a runner")
 
@@ -233,9 +243,14 @@ class Entry:
 
 
 def baseline_entry(name: str) -> Entry:
-    """Return the baseline entry ``name`` (``pid``, ``smc``, ``smc_ndo``; paper gains)."""
-    if name not in BASELINES:
-        raise ValueError(f"unknown baseline {name!r}; allowed: {list(BASELINES)}")
+    """Return the baseline entry ``name`` (``pid``, ``smc``, ``smc_ndo``: the paper's gains).
+
+    A registered controller of your own (:func:`own_controllers`) runs with
+    its default gains.
+    """
+    if name not in BASELINES and name not in own_controllers():
+        raise ValueError(f"unknown baseline {name!r}; allowed: "
+                         f"{[*BASELINES, *own_controllers()]}")
     return Entry(name=name, kind="baseline", controller=name)
 
 

@@ -10,6 +10,7 @@ from ztt.scoreboard.entries import (
     Entry,
     MissingDefaultError,
     baseline_entry,
+    own_controllers,
     tuned_entries,
 )
 from ztt.scoreboard.ilc_entry import (
@@ -70,7 +71,7 @@ def default_entries(selectors: Sequence[str], gains: Sequence[str], agents: Sequ
         raise ValueError("--agent given but --entries has no 'agent'")
     if agent_names and not agents:
         raise ValueError("--name given without --agent; allowed: one --name per --agent")
-    out = [baseline_entry(s) for s in selectors if s in BASELINES]
+    out = [baseline_entry(s) for s in selectors if s in BASELINES or s in own_controllers()]
     if "tuned" in selectors:
         try:
             out += tuned_entries(list(gains) or ["default"], [e.name for e in out])

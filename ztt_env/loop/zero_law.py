@@ -20,7 +20,9 @@ Every law is a module like this one (docs/extending.md):
 
 The compiled loop (:mod:`ztt_env.loop.loop_kernels`) imports this module's
 ``step`` and ``observe``; :mod:`ztt_env.loop.codegen` writes the same loop
-for any other law.
+for any other law. A small ``step`` is inlined into the loop by LLVM; a
+large one (a packed row of many floats, say over 40) should be compiled with
+``@njit(inline="always")``: a call copies its tuples at every sample.
 """
 
 from __future__ import annotations
