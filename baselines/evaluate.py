@@ -2,7 +2,7 @@
 
 The tuner's inner loop: every member of the batch is one (gain set, reference,
 plant, noise seed) run, all advanced together by the closed-loop kernel of
-:mod:`ztt_env.loop.kernels` (references of one length share a call; plant ``i``
+:mod:`ztt_env.loop.loop_kernels` (references of one length share a call; plant ``i``
 follows reference ``ref_idx[i]``). Nothing is recorded per sample unless the
 chattering is asked for, which records the effort chunk by chunk.
 

@@ -30,7 +30,7 @@ def _law(base: str = "smc_ndo", squash: str = "tanh", size: float = 1.0,
 
 def _numpy_hysteresis(pos: np.ndarray, cutoff: np.ndarray, dt: float = 1e-4) -> np.ndarray:
     """The nominal inverse-hysteresis feed-forward of docs (baselines.linear_residual and
-    ztt_env.loop.kernels.hysteresis_features) in numpy: (T, 6), ``f − f̄`` then ``f̄`` per
+    baselines.linear_kernels.hysteresis_features) in numpy: (T, 6), ``f − f̄`` then ``f̄`` per
     axis."""
     p = StageParams()
     a_mat, rho, g0 = allocation_matrix(p), stroke_rho(p), np.asarray(p.dc_gain)

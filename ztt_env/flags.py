@@ -1,7 +1,7 @@
 """The bits of the per-sample flag word the plant reports (one definition for every layer).
 
 The compiled plant (:mod:`ztt_env.plant.kernel`), the closed loop
-(:mod:`ztt_env.loop.kernels`) and the metrics (:mod:`ztt_env.metrics`) all read
+(:mod:`ztt_env.loop.loop_kernels`) and the metrics (:mod:`ztt_env.metrics`) all read
 these; this module imports nothing, so the metrics need not load numba.
 """
 

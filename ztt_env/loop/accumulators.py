@@ -1,6 +1,6 @@
 """Running-metric accumulators of the compiled loop → tracking statistics (the one conversion).
 
-The closed-loop kernel (:mod:`ztt_env.loop.kernels`) sums, per run, the squared
+The closed-loop kernel (:mod:`ztt_env.loop.loop_kernels`) sums, per run, the squared
 measured and true errors, the squared effort, the maxima and the flag counts
 over the metric window, in columns ``A_*`` of an ``(n_runs, N_ACC)`` array.
 :func:`accumulated_metrics` turns those sums into RMSEs, maxima and counts;

@@ -14,7 +14,7 @@ The chain of docs/model.md §2, for plant ``i`` of a batch:
 Timing convention (python-control's): row ``k`` of every output holds the pose
 at ``t_k = k dt`` and the effort applied over ``[t_k, t_{k+1})``; the state
 then advances to ``t_{k+1}``. The functions here are the building blocks the
-closed-loop kernels of :mod:`ztt_env.loop.kernels` call in the same compiled loop.
+closed-loop kernels of :mod:`ztt_env.loop.loop_kernels` call in the same compiled loop.
 """
 
 from __future__ import annotations
