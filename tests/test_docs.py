@@ -399,7 +399,7 @@ def test_the_user_law_of_extending_md_is_tuned_and_scored_by_name(
     assert main(["tune", "pi_notch", "--n-trials", "2", *tiny, "--out",
                  str(tmp_path / "tune")]) == 0
     tuned = json.loads((tmp_path / "tune" / "gains.json").read_text())
-    assert set(tuned["pi_notch"]) == {"kp", "ki", "q"}
+    assert set(tuned["gains"]["pi_notch"]) == {"kp", "ki", "q"}
     assert main(["scoreboard", "--quick", "--entries", "pi_notch,smc_ndo", "--references",
                  "logo", "--speeds", "5", "--nominal-only", "--no-figures", "--no-progress",
                  "--out", str(tmp_path / "sb")]) == 0
