@@ -19,7 +19,7 @@ from baselines import CONTROLLERS, Controller, make_controller
 from baselines.gains_file import DEFAULT_GAINS, default_gains_path
 from baselines.gains_file import read_gains as read_gains_any
 from ztt_env import StageParams
-from ztt_env.loop.registry import controller_names
+from ztt_env.loop.registry import controller_names, registered_factory
 from ztt_env.references import Reference
 
 #: The paper's baselines, by ztt controller name.
@@ -39,7 +39,17 @@ def own_controllers() -> tuple[str, ...]:
     An entry may run one by name with its default gains (``--entries pi_notch``),
     beside :data:`BASELINES`.
     """
-    return tuple(n for n in controller_names() if n not in CONTROLLERS)
+    return tuple(n for n in controller_names()
+                 if n not in CONTROLLERS and not _of_the_project(n))
+
+
+def _of_the_project(name: str) -> bool:
+    """Return whether the registered controller ``name`` is the project's, not your own.
+
+    The project registers named gain sets of the paper's laws (``tuned_smc_ndo``).
+    """
+    module = getattr(registered_factory(name), "__module__", "") or ""
+    return module.split(".")[0] in ("ztt_env", "baselines", "tuning", "agents", "ztt")
 
 
 class MissingDefaultError(ValueError):
