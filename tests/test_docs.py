@@ -205,6 +205,10 @@ def test_extending_md_snippets_run(tmp_path: Path, monkeypatch: pytest.MonkeyPat
     if any("stable_baselines3" in b for _, b in blocks):
         pytest.importorskip("stable_baselines3")
     monkeypatch.syspath_prepend(str(tmp_path))
+    from ztt_env.loop import registry
+
+    # the page registers a controller by name: for this test only
+    monkeypatch.setattr(registry, "_IN_PROCESS", dict(registry._IN_PROCESS))
     namespace: dict = {"__name__": "extending_md"}
     files = []
     for head, block in blocks:
