@@ -34,6 +34,10 @@ SPAN = re.compile(r"`([^`]+)`")
 FENCE = re.compile(r"^```(\w*)[^\n]*\n(.*?)^```[ \t]*$", re.M | re.S)
 
 
+#: Most lines of the user law of docs/extending.md (issue 30: a law in at most 60 lines).
+MAX_LAW_LINES = 60
+
+
 def _make_docs():
     spec = importlib.util.spec_from_file_location("make_docs", DOCS / "make_docs.py")
     mod = importlib.util.module_from_spec(spec)
@@ -190,16 +194,33 @@ def test_references_md_numbers_are_those_of_the_code() -> None:
         assert f"{band.min_freq:g}–{band.max_freq:g}" in row and f"{band.min_scale:g}" in row
 
 
-def test_extending_md_snippets_run() -> None:
+def test_extending_md_snippets_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every Python block runs in one namespace; a block opened ``python file=NAME.py`` is
+    a module of the user's package: written as ``NAME.py`` on the path, imported by the
+    blocks after it."""
     text = (DOCS / "extending.md").read_text(encoding="utf-8")
-    blocks = [m.group(2) for m in FENCE.finditer(text) if m.group(1) == "python"]
+    blocks = [(m.group(0).split("\n", 1)[0], m.group(2)) for m in FENCE.finditer(text)
+              if m.group(1) == "python"]
     assert len(blocks) >= 6
-    if any("stable_baselines3" in b for b in blocks):
+    if any("stable_baselines3" in b for _, b in blocks):
         pytest.importorskip("stable_baselines3")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    from ztt_env.loop import registry
+
+    # the page registers a controller by name: for this test only
+    monkeypatch.setattr(registry, "_IN_PROCESS", dict(registry._IN_PROCESS))
     namespace: dict = {"__name__": "extending_md"}
-    for block in blocks:
-        exec(compile(block, "docs/extending.md", "exec"), namespace)  # noqa: S102
+    files = []
+    for head, block in blocks:
+        name = re.search(r"file=(\w+\.py)", head)
+        if name:
+            (tmp_path / name.group(1)).write_text(block, encoding="utf-8")
+            files.append(block)
+        else:
+            exec(compile(block, "docs/extending.md", "exec"), namespace)  # noqa: S102
     assert namespace["ctrl"].name == "stiff_pid"
+    assert files and all(len(b.splitlines()) <= MAX_LAW_LINES for b in files)
+    assert namespace["runs"].diverged.tolist() == [False] * 3  # the user law in a batch
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.name)
@@ -260,15 +281,16 @@ def test_random_is_not_offered_as_a_fixed_reference() -> None:
 
 
 def test_the_controllers_entry_points_are_written_from_baselines() -> None:
-    """``pyproject.toml`` registers exactly :data:`baselines.CONTROLLERS`, each under the name
-    of its compiled law (``ztt_env.loop.kernels.KIND_NAMES``)."""
+    """``pyproject.toml`` registers exactly :data:`baselines.CONTROLLERS`, each under its
+    class's ``name``, and each class's law is a module of ``baselines`` (or the zero law)."""
     from baselines import CONTROLLERS
-    from ztt_env.loop.kernels import KIND_NAMES
+    from ztt_env.loop.codegen import ZERO_LAW
 
     text = (ROOT / "pyproject.toml").read_text(encoding="utf-8")
     assert MAKE_DOCS.entry_points_text() in text, "run python docs/make_docs.py"
-    assert list(CONTROLLERS) == list(KIND_NAMES)
-    assert all(KIND_NAMES[cls.kind] == name for name, cls in CONTROLLERS.items())
+    assert all(cls.name == name for name, cls in CONTROLLERS.items())
+    assert all(cls.law == ZERO_LAW or cls.law.startswith("baselines.")
+               for cls in CONTROLLERS.values())
 
 
 def test_the_readme_result_tables_are_written_from_their_json() -> None:
@@ -357,3 +379,33 @@ def test_the_doc_command_runner_knows_every_command() -> None:
     for quick in mod.QUICK.values():
         assert f"`{quick}`" in text, quick  # the text gives the quick variant
     assert "source .venv/bin/activate" in keys  # the quick start says how to run the tools
+
+
+def test_the_user_law_of_extending_md_is_tuned_and_scored_by_name(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The law of docs/extending.md, registered by name (``register_controller``), runs in
+    ``ztt tune`` (its gains' declared ranges) and in ``ztt scoreboard --entries``."""
+    pytest.importorskip("optuna")
+    import json
+
+    from ztt.cli import main
+    from ztt_env.loop import registry
+
+    text = (DOCS / "extending.md").read_text(encoding="utf-8")
+    head, block = next((m.group(0).split("\n", 1)[0], m.group(2)) for m in FENCE.finditer(text)
+                       if "file=pi_notch.py" in m.group(0).split("\n", 1)[0])
+    (tmp_path / "pi_notch.py").write_text(block, encoding="utf-8")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    law = importlib.import_module("pi_notch")
+    monkeypatch.setitem(registry._IN_PROCESS, "pi_notch", law.PINotch)
+    tiny = ["--references", "2", "--plants", "2", "--validation", "2", "--validation-plants",
+            "2", "--top-k", "2", "--no-figures", "--no-progress"]
+    assert main(["tune", "pi_notch", "--n-trials", "2", *tiny, "--out",
+                 str(tmp_path / "tune")]) == 0
+    tuned = json.loads((tmp_path / "tune" / "gains.json").read_text())
+    assert set(tuned["gains"]["pi_notch"]) == {"kp", "ki", "q"}
+    assert main(["scoreboard", "--quick", "--entries", "pi_notch,smc_ndo", "--references",
+                 "logo", "--speeds", "5", "--nominal-only", "--no-figures", "--no-progress",
+                 "--out", str(tmp_path / "sb")]) == 0
+    data = json.loads((tmp_path / "sb" / "scoreboard.json").read_text())
+    assert {e["name"] for e in data["entries"]} == {"pi_notch", "smc_ndo"}
