@@ -90,8 +90,10 @@ def _search(studies: list, space: dict, tuned: dict, obj: PlanObjective, rounds:
         params = {**tuned, **{k: v for t, b in zip(trials, bad, strict=True) if b is None
                               for k, v in t.params.items()}}
         sc = obj(controller_of(params)) if any(b is None for b in bad) else None
+        n_round = max(len(_complete(s)) for s in studies)
         for k, (st, t) in enumerate(zip(studies, trials, strict=True)):
             reason = bad[k] or (sc.reason if sc is not None else None)
+            t.set_user_attr("round", n_round)  # pairs the axes' trials of a round
             t.set_user_attr("round_score", sc.score if sc is not None else float("inf"))
             t.set_user_attr("reason", reason)
             st.tell(t, INFEASIBLE if reason else float(sc.per_axis[k]))
@@ -106,10 +108,13 @@ def _search(studies: list, space: dict, tuned: dict, obj: PlanObjective, rounds:
 
 def _candidates(studies: list, tuned_params: dict) -> dict[str, dict]:
     ranked = [sorted(_complete(s), key=lambda t: t.value) for s in studies]
-    rounds = {}
-    for trials in zip(*(_complete(s) for s in studies), strict=False):
-        sc = trials[0].user_attrs.get("round_score", np.inf)
-        rounds[trials[0].number] = (sc, {k: v for t in trials for k, v in t.params.items()})
+    by_round: dict[int, list] = {}
+    for s in studies:  # a round's trials carry its number (a trial's own, before it was)
+        for t in _complete(s):
+            by_round.setdefault(t.user_attrs.get("round", t.number), []).append(t)
+    rounds = {n: (ts[0].user_attrs.get("round_score", np.inf),
+                  {k: v for t in ts for k, v in t.params.items()})
+              for n, ts in by_round.items() if len(ts) == len(studies)}
     best_round = min(rounds.values(), key=lambda r: r[0])[1]
     out = {"tuned": tuned_params, "best of each axis": {
         k: v for r in ranked for k, v in r[0].params.items()}, "best round": best_round}

@@ -167,8 +167,11 @@ def checks(plants: list[dict], lownoise: bool = False) -> list[dict]:
         ratio = np.array([np.mean(c["twin_ratio"]) for c in cs])
         floor = np.array([np.mean(c["floor_ratio"]) for c in cs])
         bound, rule = _bound(r, sp, floor, lownoise)
-        bad = sum(c["saturated"] + c["probe_out"] + c["diverged"] for c in cs)
+        bad = sum(bool(c["saturated"] or c["probe_out"] or c["diverged"]) for c in cs)
+        nominal = [np.mean(c["twin_ratio"]) for p in plants if p["plant"] == "nominal"
+                   for c in p["cells"] if (c["reference"], c["speed"]) == (r, sp)]
         out.append({"reference": r, "speed": sp, "rule": rule, "plants": len(cs),
+                    "nominal_ratio": float(nominal[0]) if nominal else None,
                     "mean_ratio": float(ratio.mean()), "worst_ratio": float(ratio.max()),
                     "mean_floor": float(floor.mean()),
                     "worst_margin": float((ratio / bound).max()),
@@ -176,7 +179,8 @@ def checks(plants: list[dict], lownoise: bool = False) -> list[dict]:
                         [p for p in plants for c in p["cells"]
                          if (c["reference"], c["speed"]) == (r, sp)], ratio <= bound,
                         strict=True) if not ok],
-                    "bad_runs": int(bad), "pass": bool(np.all(ratio <= bound) and bad == 0)})
+                    "faulty_plants": int(bad),
+                    "pass": bool(np.all(ratio <= bound) and bad == 0)})
     return out
 
 
@@ -203,18 +207,21 @@ def markdown(data: dict) -> str:
     """The report page."""
     g = data.get("gains", "default")
     title = "The twin entry" if g == "default" else "The loop for a plan"
+    cmd = data.get("command", f"python benchmarks/twin_cells.py --gains {g}")
     lines = [f"# {title} on the test cells", "",
-             f"Written by `python benchmarks/twin_cells.py --gains {g}` (its docstring says "
-             "what runs). "
-             "Ratios: mean over plants of the mean over axes of the per-axis true-RMSE "
-             "ratio to the tuned base on the same runs; floor: the base's noise floor.", "",
-             "| reference | speed | plants | rule | mean ratio | worst ratio | mean floor "
-             "| worst ratio / bound | bad runs | pass |", "|---" * 10 + "|"]
+             f"Written by `{cmd}` (its docstring says what runs). "
+             "Ratios: the mean over axes of the per-axis true-RMSE ratio to the tuned base "
+             "on the same runs, on the nominal plant and over the plants (the nominal one "
+             "and the 20 test plants; inf: a run diverged); floor: the base's noise floor; "
+             "faults: plants with a run that diverged, saturated or left the probes' range.",
+             "", "| reference | speed | plants | rule | nominal | mean | worst | mean floor "
+             "| worst / bound | faults | pass |", "|---" * 11 + "|"]
     for c in data["checks"]:
+        nom = "—" if c.get("nominal_ratio") is None else f"{c['nominal_ratio']:.3f}"
         lines.append(f"| {c['reference']} | x{c['speed']:g} | {c['plants']} | {c['rule']} | "
-                     f"{c['mean_ratio']:.3f} | {c['worst_ratio']:.3f} | {c['mean_floor']:.3f} | "
-                     f"{c['worst_margin']:.3f} | {c['bad_runs']} | "
-                     f"{'yes' if c['pass'] else 'no'} |")
+                     f"{nom} | {c['mean_ratio']:.3f} | {c['worst_ratio']:.3f} | "
+                     f"{c['mean_floor']:.3f} | {c['worst_margin']:.3f} | "
+                     f"{c['faulty_plants']} | {'yes' if c['pass'] else 'no'} |")
     if data["exact"]:
         lines += ["", "Exact twins (each plant's own noise-free copy), ratios to the paper's "
                   "SMC-NDO on the same runs:", "",
@@ -283,7 +290,13 @@ def main(argv: list[str] | None = None) -> int:
     path = out / "twin_cells.json"
     if a.report_only:
         return _write(json.loads(path.read_text()), path, out, Path(a.report))
-    done = json.loads(path.read_text())["plants"] if path.is_file() else []
+    old = json.loads(path.read_text()) if path.is_file() else {}
+    run = {"gains": a.gains, "speeds": speeds, "references": refs}
+    for k, v in run.items():  # resume only the same run
+        if old and old.get(k, v) != v:
+            ap.error(f"--{k}: {v!r}, but {path} holds a run with {old.get(k)!r}; give "
+                     "another --out")
+    done = old.get("plants", [])
     have = {p["plant"] for p in done}
     jobs = [("nominal", StageParams(), list(TEST_NOISE_SEEDS), True)]
     jobs += [(f"test {i}", p, [TEST_PLANT_NOISE_SEED], i < a.exact)
@@ -299,9 +312,11 @@ def main(argv: list[str] | None = None) -> int:
         for k, f in enumerate(as_completed(futs), 1):
             rec = f.result()
             done.append(rec)
-            data = {"gains": a.gains, "plants": sorted(done, key=lambda p: (p["plant"] != "nominal",
-                                                         int(p["plant"].split()[-1])
-                                                         if p["plant"] != "nominal" else 0))}
+            data = {**run, "command": " ".join(["python benchmarks/twin_cells.py",
+                                                *(sys.argv[1:] if argv is None else argv)]),
+                    "plants": sorted(done, key=lambda p: (p["plant"] != "nominal",
+                                                          int(p["plant"].split()[-1])
+                                                          if p["plant"] != "nominal" else 0))}
             path.write_text(json.dumps(data, indent=1))
             print(f"[{k}/{len(jobs)}] {rec['plant']}: {rec['time_s']:.0f} s "
                   f"({time.perf_counter() - t0:.0f} s so far)", flush=True)

@@ -44,9 +44,9 @@ def test_a_loop_that_faults_without_a_plan_learns_nothing(tuned) -> None:
 
 
 def test_with_a_plan_the_tuned_loop_keeps_only_the_noise(tuned) -> None:
-    """On a fast curve a plan removes the repeating error, so the ratio to the base
-    alone falls far below 1 (ILC's convergence), and the plan never makes a run worse
-    than about its noise's spread (the plan's trial 0 is the base alone)."""
+    """On a fastest-band curve the base's error is mostly the repeating tracking error,
+    which the plan's learning removes (ILC's convergence): the ratio to the base alone
+    falls well below 1 on every axis."""
     base = make_controller("smc_ndo", tuned)
     fast50 = [b for b in BANDS if b.name == "fast50"]
     out = PlanObjective(base, n_curves=1, n_plants=1, bands=fast50)(base)

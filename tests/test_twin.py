@@ -396,4 +396,4 @@ def test_a_cold_run_says_up_front_how_many_twins_it_fits(tmp_path, monkeypatch):
     from ztt_env.protocol import TWIN_EXPERIMENT_SEED
     from ztt_env.twin.design import DURATION_RANGE_S
     _twin_path(StageParams(), DURATION_RANGE_S[0], TWIN_EXPERIMENT_SEED).write_text("{}")
-    assert "fit" not in plan_text(cfg).split("\n")[-1]  # warm: no fit line
+    assert "first the twin entries fit" not in plan_text(cfg)  # warm: no fit line

@@ -175,11 +175,31 @@ def choose(cfg: TuneConfig, study: Any, validation: ReferenceSet | None = None, 
         vobj = Objective(space, cfg.validation_set() if validation is None else validation,
                          cfg.cvar_alpha, processes=cfg.eval_processes)
     paper_out = vobj.paper_outcome()
+    rows = _rescore(cfg, vobj, cands, paper_out, progress or (lambda _line: None))
+    if objective is None:
+        vobj.close()
+    ok = [(r, t) for r, t in zip(rows, cands, strict=True)
+          if r["validation_score"] is not None and r["validation_feasible"]
+          and r["within_band_limit"]]
+    if not ok:
+        raise ValueError("no re-scored trial is feasible on the validation set"
+                         + ("" if cfg.band_limit is None else
+                            f" and within --band-limit {cfg.band_limit:g}"))
+    best_row, chosen = min(ok, key=lambda rt: rt[0]["validation_score"])
+    return Choice(chosen.number, dict(chosen.params), space.gains_from_params(chosen.params),
+                  float(chosen.values[0]), float(best_row["validation_score"]),
+                  float(paper_out.score), rows,
+                  [{"number": t.number, "values": [float(v) for v in t.values]}
+                   for t in pareto])
+
+
+def _rescore(cfg: TuneConfig, vobj: Objective, cands: list[Any], paper_out: Outcome,
+             say: Callable[[str], None]) -> list[dict[str, Any]]:
+    """Re-score the candidates in order on validation (see :func:`choose`); their rows."""
     names = vobj.refset.band_names()
     rows: list[dict[str, Any]] = []
     best: float | None = None  # best admissible validation score so far
     t0 = last = time.perf_counter()
-    say = progress or (lambda _line: None)
     say(f"  the paper's gains on the validation runs: done ({len(cands)} candidates next)")
     for k, t in enumerate(cands):
         if t.user_attrs.get("paper"):
@@ -200,18 +220,4 @@ def choose(cfg: TuneConfig, study: Any, validation: ReferenceSet | None = None, 
             last = now
             say(f"  candidate {k + 1}/{len(cands)} re-scored; best admissible validation "
                 f"so far {'none' if best is None else f'{best:.4f}'} ({now - t0:.0f} s)")
-    if objective is None:
-        vobj.close()
-    ok = [(r, t) for r, t in zip(rows, cands, strict=True)
-          if r["validation_score"] is not None and r["validation_feasible"]
-          and r["within_band_limit"]]
-    if not ok:
-        raise ValueError("no re-scored trial is feasible on the validation set"
-                         + ("" if cfg.band_limit is None else
-                            f" and within --band-limit {cfg.band_limit:g}"))
-    best_row, chosen = min(ok, key=lambda rt: rt[0]["validation_score"])
-    return Choice(chosen.number, dict(chosen.params), space.gains_from_params(chosen.params),
-                  float(chosen.values[0]), float(best_row["validation_score"]),
-                  float(paper_out.score), rows,
-                  [{"number": t.number, "values": [float(v) for v in t.values]}
-                   for t in pareto])
+    return rows

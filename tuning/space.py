@@ -96,7 +96,8 @@ def tunable_names() -> tuple[str, ...]:
     """Return the controllers the tuner knows: the paper's, then registered ones with ranges.
 
     A registered controller of your own is tunable if its gain class declares
-    ``ranges``.
+    ``ranges``; one that cannot be loaded (a broken entry point) is left out here, so
+    that it fails only when it is asked for.
     """
     own = []
     for name in controller_names():
@@ -104,7 +105,7 @@ def tunable_names() -> tuple[str, ...]:
             continue
         try:
             ranges = getattr(gains_type(name), "ranges", None)
-        except ValueError:  # no gain class
+        except Exception:  # noqa: BLE001 - no gain class, or a package that fails to import
             continue
         if isinstance(ranges, Mapping):
             own.append(name)

@@ -46,9 +46,13 @@ def own_controllers() -> tuple[str, ...]:
 def _of_the_project(name: str) -> bool:
     """Return whether the registered controller ``name`` is the project's, not your own.
 
-    The project registers named gain sets of the paper's laws (``tuned_smc_ndo``).
+    The project registers named gain sets of the paper's laws (``tuned_smc_ndo``). A
+    controller whose package fails to import counts as your own (it fails when run).
     """
-    module = getattr(registered_factory(name), "__module__", "") or ""
+    try:
+        module = getattr(registered_factory(name), "__module__", "") or ""
+    except Exception:  # noqa: BLE001 - a broken entry point of another package
+        return False
     return module.split(".")[0] in ("ztt_env", "baselines", "tuning", "agents", "ztt")
 
 

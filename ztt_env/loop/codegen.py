@@ -9,6 +9,10 @@ directory (:func:`ztt_env._numba_cache.cache_dir`, under ``laws/``) and
 imported from there. Its file name is a hash of its text and of the law
 module's source, so an edited law (or loop) gets a new file and a fresh
 compile, and an unchanged one is loaded from the cache in the next process.
+The hash covers the law's own module file only: a law of yours that calls
+compiled helpers of another module of yours is recompiled when that module
+changes only if the law's module changes too (or the cache directory is
+removed); the project's own laws are covered by the cache directory's key.
 
 A law module that is itself a template (a law that wraps a base law's step,
 as :mod:`baselines.linear_law` does) is built the same way, by

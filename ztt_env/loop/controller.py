@@ -90,6 +90,12 @@ class Controller:
         numpy.ndarray, shape (3,)
             Effort (effort units). Call :meth:`observe` afterwards with the
             effort actually applied and the saturation flag.
+
+        Notes
+        -----
+        The call sees one reference sample, not the reference ahead: a law that reads
+        the reference's future samples (a lookahead) sees them equal to this one here,
+        where the closed loop shows it the whole reference.
         """
         inputs = (q_meas, vel, ref_pos, ref_vel, ref_acc)
         try:
