@@ -34,7 +34,7 @@ SPAN = re.compile(r"`([^`]+)`")
 FENCE = re.compile(r"^```(\w*)[^\n]*\n(.*?)^```[ \t]*$", re.M | re.S)
 
 
-#: Most lines of the user law of docs/extending.md (issue 30: a law in at most 60 lines).
+#: Most lines of the user law of docs/extending.md: a law of your own fits in 60 lines.
 MAX_LAW_LINES = 60
 
 
