@@ -22,8 +22,7 @@ from typing import Any
 
 from baselines import GAINS, SMCNDO, Gains
 
-__all__ = ["DEFAULT_GAINS", "TUNED_SMC_NDO", "default_gains_path", "gains_path",
-           "read_gains",
+__all__ = ["DEFAULT_GAINS", "TUNED_SMC_NDO", "default_gains_path", "read_gains",
            "read_gains_file", "gains_file_metadata", "tuned_smc_ndo"]
 
 #: The name that stands for the shipped tuned gains wherever a gains file is read.
@@ -37,13 +36,12 @@ def default_gains_path() -> Path:
     return Path(str(resources.files("baselines") / "data" / "smc_ndo_tuned.json"))
 
 
-def gains_path(path: str | Path) -> Path:
-    """Return the file ``path`` names: itself, or the shipped file for ``default``."""
+def _resolve(path: str | Path) -> Path:
     return default_gains_path() if str(path) == DEFAULT_GAINS else Path(path)
 
 
 def _load(path: str | Path) -> tuple[Path, Any]:
-    p = gains_path(path)
+    p = _resolve(path)
     if not p.is_file():
         raise ValueError(f"gains file {str(path)!r} does not exist")
     try:

@@ -9,7 +9,8 @@ import numpy as np
 from numba import njit
 
 from baselines import smc
-from baselines.smc import SMC, SMCGains, axis_effort
+from baselines.smc import SMC, SMCGains
+from baselines.smc import step as smc_step
 from ztt_env.paper import paper_results
 from ztt_env.slots import Slots
 
@@ -31,17 +32,12 @@ N_STATE = 6
 def step(p: tuple, s: tuple, q: tuple, qd: tuple, r: tuple, rd: tuple, rdd: tuple, sat: float,
          ref_pos: np.ndarray, ri: int, kr: int) -> tuple:
     """One sample of SMC-NDO: the SMC's effort minus ``d̂ = z + l x2`` (interface: zero_law)."""
-    u0, i0 = axis_effort(p, 0, q[0], qd[0], r[0], rd[0], rdd[0], s[0])
-    u1, i1 = axis_effort(p, 1, q[1], qd[1], r[1], rd[1], rdd[1], s[1])
-    u2, i2 = axis_effort(p, 2, q[2], qd[2], r[2], rd[2], rdd[2], s[2])
+    us, _, _, integ = smc_step(p, s, q, qd, r, rd, rdd, sat, ref_pos, ri, kr)
     d0 = s[S_Z] + p[P_L] * qd[0]
     d1 = s[S_Z + 1] + p[P_L + 1] * qd[1]
     d2 = s[S_Z + 2] + p[P_L + 2] * qd[2]
-    u0 -= d0
-    u1 -= d1
-    u2 -= d2
-    u = (u0, u1, u2)
-    return u, u, (d0, d1, d2), (i0, i1, i2, s[S_Z], s[S_Z + 1], s[S_Z + 2])
+    u = (us[0] - d0, us[1] - d1, us[2] - d2)
+    return u, u, (d0, d1, d2), (integ[0], integ[1], integ[2], s[S_Z], s[S_Z + 1], s[S_Z + 2])
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -39,11 +39,10 @@ import optuna  # noqa: E402
 from baselines import make_controller  # noqa: E402
 from baselines.gains_file import read_gains_file  # noqa: E402
 from tuning.plan_loop import (  # noqa: E402
+    PER_AXIS,
     PlanObjective,
     axis_params,
     controller_of,
-    gains_of,
-    params_of,
     plan_space,
 )
 from tuning.storage import open_storage  # noqa: E402
@@ -139,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     name, tuned_gains = read_gains_file("default")
     base = make_controller(name, gains=tuned_gains)
-    space, tuned_params = plan_space(tuned_gains), params_of(tuned_gains)
+    space, tuned_params = plan_space(tuned_gains), PER_AXIS.params_from_gains(tuned_gains)
     print(f"plan loop: {a.rounds} rounds of 12 plans on training curves, then 4 candidates "
           "x 12 plans on validation curves; about 10-30 s per round on one core",
           flush=True)
@@ -153,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         v = val(controller_of(params))
         rows.append({"candidate": label, "validation": v.score, "feasible": v.feasible,
                      "reason": v.reason, "band_axis": v.band_axis.tolist(),
-                     "bands": val.bands, "gains": gains_of(params)})
+                     "bands": val.bands, "gains": PER_AXIS.gains_from_params(params)})
         print(f"  {label}: validation with a plan {v.score:.3f} over the tuned base alone; "
               f"worst band and axis {np.max(v.band_axis):.3f} "
               f"({time.perf_counter() - t0:.0f} s)", flush=True)

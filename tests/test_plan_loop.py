@@ -9,12 +9,11 @@ from baselines import make_controller
 from baselines.gains_file import read_gains_file
 from tuning.objective import BANDS
 from tuning.plan_loop import (
+    PER_AXIS,
     SPAN_ABOVE,
     SPAN_BELOW,
     PlanObjective,
     controller_of,
-    gains_of,
-    params_of,
     plan_space,
 )
 
@@ -27,16 +26,16 @@ def tuned():
 def test_the_space_spans_the_tuned_gains_per_axis(tuned) -> None:
     space = plan_space(tuned)
     assert len(space) == 6 * 3
+    assert sorted(space) == sorted(PER_AXIS.param_names())  # the tuner's per-axis names
     for key, d in space.items():
-        v = params_of(tuned)[key]
+        v = PER_AXIS.params_from_gains(tuned)[key]
         assert d.log and d.low == pytest.approx(v / SPAN_BELOW) and d.high == pytest.approx(
             v * SPAN_ABOVE)
-    assert gains_of(params_of(tuned)) == {k: list(v) for k, v in tuned.__dict__.items()}
 
 
 def test_a_loop_that_faults_without_a_plan_learns_nothing(tuned) -> None:
     obj = PlanObjective(make_controller("smc_ndo", tuned), n_curves=1, n_plants=1)
-    wild = dict(params_of(tuned))
+    wild = dict(PER_AXIS.params_from_gains(tuned))
     wild.update({k: v * 1e4 for k, v in wild.items() if k.startswith("a1")})  # saturates
     out = obj(controller_of(wild), progress=lambda *_: pytest.fail("a plan was learned"))
     assert not out.feasible and out.reason.startswith("without a plan")

@@ -31,11 +31,17 @@ from baselines import Controller, SMCNDOGains, make_controller
 from baselines.evaluate import Evaluator
 from baselines.plan import plan_feedforward, run_planned
 from tuning.objective import BANDS, Band, reference_set, validation_plant_seed
+from tuning.space import default_space
 from ztt_env.paper import AXES
 from ztt_env.score import run_ratios, score
 
-__all__ = ["PlanObjective", "PlanScore", "plan_space", "controller_of", "gains_of",
-           "params_of", "axis_params", "SPAN_BELOW", "SPAN_ABOVE"]
+__all__ = ["PlanObjective", "PlanScore", "PER_AXIS", "plan_space", "controller_of",
+           "axis_params", "SPAN_BELOW", "SPAN_ABOVE"]
+
+#: The tuner's per-axis SMC-NDO space: its ``<gain>_<axis>`` parameter names, and the
+#: conversions ``gains_from_params`` / ``params_from_gains`` the search uses (its ranges
+#: are :func:`plan_space`'s own).
+PER_AXIS = default_space("smc_ndo")
 
 
 @dataclass(frozen=True)
@@ -61,6 +67,11 @@ class PlanScore:
     band_axis: np.ndarray
     feasible: bool
     reason: str | None
+
+    @classmethod
+    def infeasible(cls, n_bands: int, reason: str) -> PlanScore:
+        """Return the score of an infeasible gain set (every ratio ``inf``)."""
+        return cls(np.inf, np.full(3, np.inf), np.full((n_bands, 3), np.inf), False, reason)
 
 
 class PlanObjective:
@@ -95,8 +106,7 @@ class PlanObjective:
         reason = self.faults([controller]).infeasible_reason(0)
         nb = len(self.bands)
         if reason is not None:
-            return PlanScore(np.inf, np.full(3, np.inf), np.full((nb, 3), np.inf), False,
-                             f"without a plan: {reason}")
+            return PlanScore.infeasible(nb, f"without a plan: {reason}")
         refs, plants = self.set.references, self.set.plants
         rt = np.zeros((len(refs), len(plants), 3))
         for i, ref in enumerate(refs):
@@ -105,8 +115,7 @@ class PlanObjective:
                 res = run_planned(ref, controller, p, plan.offset, plan.effort,
                                   seed=int(self.set.noise_seeds[i, j]))
                 if res.diverged:
-                    return PlanScore(np.inf, np.full(3, np.inf), np.full((nb, 3), np.inf),
-                                     False, "diverged with its plan")
+                    return PlanScore.infeasible(nb, "diverged with its plan")
                 rt[i, j] = res.metrics.rmse_true
                 if progress is not None:
                     progress(i * len(plants) + j + 1, len(refs) * len(plants))
@@ -133,18 +142,6 @@ def plan_space(tuned: SMCNDOGains) -> dict[str, Any]:
             for f in fields(tuned) for ax, v in zip(AXES, getattr(tuned, f.name), strict=True)}
 
 
-def gains_of(params: dict[str, float]) -> dict[str, list[float]]:
-    """Return the gain dict (per-axis lists) of a trial's ``<gain>_<axis>`` parameters."""
-    return {f.name: [float(params[f"{f.name}_{ax}"]) for ax in AXES]
-            for f in fields(SMCNDOGains)}
-
-
-def params_of(gains: SMCNDOGains) -> dict[str, float]:
-    """Return the ``<gain>_<axis>`` parameters of ``gains``."""
-    return {f"{f.name}_{ax}": float(v) for f in fields(gains)
-            for ax, v in zip(AXES, getattr(gains, f.name), strict=True)}
-
-
 def axis_params(params: dict[str, float], ax: str) -> dict[str, float]:
     """Return the parameters of one axis (``<gain>_<ax>``) of a trial's parameters."""
     return {k: v for k, v in params.items() if k.endswith(f"_{ax}")}
@@ -152,4 +149,4 @@ def axis_params(params: dict[str, float], ax: str) -> dict[str, float]:
 
 def controller_of(params: dict[str, float]) -> Controller:
     """Build the SMC-NDO of a trial's parameters."""
-    return make_controller("smc_ndo", SMCNDOGains(**gains_of(params)))
+    return make_controller("smc_ndo", SMCNDOGains(**PER_AXIS.gains_from_params(params)))

@@ -24,7 +24,7 @@ import numpy as np
 
 import ztt_env.twin
 from baselines import Controller, make_controller
-from baselines.gains_file import DEFAULT_GAINS, gains_path
+from baselines.gains_file import DEFAULT_GAINS, default_gains_path
 from ztt.scoreboard.entries import Entry, MissingDefaultError, RunMetrics, read_gains
 from ztt.scoreboard.ilc_entry import ILC_SPEEDS
 from ztt_env import StageParams, __version__
@@ -134,8 +134,8 @@ class _TwinRunner:
 
 
 def twin_entry(quick: bool = False, speeds: Sequence[float] | None = TWIN_SPEEDS,
-               dt: float = DEFAULT_DT, gains_file: str = DEFAULT_GAINS) -> Entry:
-    """Return the twin entry over SMC-NDO with a gains file's gains.
+               dt: float = DEFAULT_DT) -> Entry:
+    """Return the twin entry over SMC-NDO with the shipped tuned gains.
 
     Parameters
     ----------
@@ -145,22 +145,17 @@ def twin_entry(quick: bool = False, speeds: Sequence[float] | None = TWIN_SPEEDS
         The speeds it runs at (default :data:`TWIN_SPEEDS`; None: every speed of the run).
     dt : float
         Sample period [s].
-    gains_file : str
-        The base's gains: ``"default"``, the shipped tuned ones (the row
-        ``twin-tuned-smc_ndo``), or a gains file (the row ``twin-<file's stem>``).
 
     Raises
     ------
     MissingDefaultError
         No tuned gains are shipped.
     """
-    shipped = gains_file == DEFAULT_GAINS
-    name = "twin-tuned-smc_ndo" if shipped else f"twin-{Path(gains_file).stem}"
-    if shipped and not gains_path(gains_file).is_file():
-        raise MissingDefaultError(f"{name}: no tuned gains are shipped; the entry is skipped")
-    gains = read_gains(gains_file)["smc_ndo"]
+    if not default_gains_path().is_file():
+        raise MissingDefaultError("twin: no tuned gains are shipped; the twin entry is skipped")
+    gains = read_gains(DEFAULT_GAINS)["smc_ndo"]
     duration = DURATION_RANGE_S[0] if quick else DEFAULT_DURATION_S
-    return Entry(name=name, kind="twin", controller="smc_ndo", gains=gains,
-                 gains_file=gains_file,
+    return Entry(name="twin-tuned-smc_ndo", kind="twin", controller="smc_ndo", gains=gains,
+                 gains_file=DEFAULT_GAINS,
                  speeds=None if speeds is None else tuple(float(k) for k in speeds),
                  runner=_TwinRunner(make_controller("smc_ndo", gains, dt=dt), duration))
