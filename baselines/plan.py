@@ -10,33 +10,39 @@ shifted by the planned offset, with the planned effort added at the amplifier in
 
 The learning's design is :data:`PLAN_DESIGN`: the ILC's default (chosen on validation
 curves, docs/ilc.md) with the fewest identification repeats it allows, since the repeats
-measure a noise that the twin does not have.
+measure a noise that the twin does not have. It keeps the paired excitation runs and
+the ten trials: on validation curves one run per channel and eight trials score within
+1 % (``python benchmarks/plan_design.py``), but on the logo at ×50 they leave the twin
+entry at 0.35 of the tuned base instead of 0.12 (docs/protocol-record.md).
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from baselines.ilc import (
+    PATHS,
     ILCDesign,
     LearningFilter,
-    identify_closed_loop,
+    identify_closed_loops,
     learning_filter,
     offset_reference,
 )
-from baselines.ilc.runs import rmse_of, split_paths
+from baselines.ilc.runs import Runs, rows_of, run_batch, split_paths
 from ztt_env.files import write_text_atomic
 from ztt_env.loop import ClosedLoopResult, Controller, simulate
 from ztt_env.metrics import DISPLAY_SCALE, tracking_metrics
 from ztt_env.params import StageParams
 from ztt_env.references import Reference
 
-__all__ = ["PLAN_DESIGN", "Plan", "plan_feedforward", "planning_plant", "run_planned",
-           "write_feedforward", "read_feedforward", "FF_COLUMNS"]
+__all__ = ["PLAN_DESIGN", "Plan", "plan_feedforward", "plan_feedforwards", "planning_plant",
+           "run_planned", "run_planned_batch", "write_feedforward", "read_feedforward",
+           "FF_COLUMNS"]
 
 #: The design of a plan's learning (see the module docstring).
 PLAN_DESIGN = ILCDesign(identification_repeats=2)
@@ -106,6 +112,27 @@ def run_planned(reference: Reference, controller: Controller, params: StageParam
     return dataclasses.replace(res, reference=reference, metrics=m)
 
 
+def run_planned_batch(reference: Reference, controller: Controller,
+                      plants: Sequence[StageParams], seeds: Sequence[int],
+                      plans: Sequence[Plan]) -> Runs:
+    """Run :func:`run_planned` of ``plans[i]`` on ``plants[i]`` with ``seeds[i]``, in one batch.
+
+    The compiled batch of :func:`baselines.ilc.runs.run_batch`; runs that share a plan
+    object share its inputs. The metrics are against ``reference`` itself.
+    """
+    uniq = list({id(p): p for p in plans}.values())
+    bad = [p for p in uniq if p.offset.shape != (reference.n_steps, 3)
+           or p.effort.shape != (reference.n_steps, 3)]
+    if bad:
+        raise ValueError(f"a plan has {bad[0].offset.shape[0]} samples; the reference "
+                         f"{reference.name!r} has {reference.n_steps}")
+    pos = {id(p): k for k, p in enumerate(uniq)}
+    x = np.stack([np.concatenate([p.offset, p.effort], axis=1) for p in uniq])
+    rows = np.array([pos[id(p)] for p in plans], dtype=np.int64)
+    return run_batch(reference, controller, list(plants), np.asarray(seeds, dtype=np.int64),
+                     rows_of(x, rows), PATHS)
+
+
 def plan_feedforward(reference: Reference, controller: Controller, twin: StageParams,
                      design: ILCDesign | None = None) -> Plan:
     """Learn a feed-forward for ``reference`` over ``controller`` in ``twin``.
@@ -124,29 +151,77 @@ def plan_feedforward(reference: Reference, controller: Controller, twin: StagePa
     -------
     Plan
     """
+    return plan_feedforwards(reference, controller, [twin], design)[0]
+
+
+#: Values per sample and twin that a group of :func:`plan_feedforwards` keeps: the trial's
+#: error (3), the inputs and the best inputs so far (6 each).
+_VALUES_PER_SAMPLE = 15
+#: Values a group keeps (about 270 MB): twins learn in groups that fit.
+_BATCH_VALUES = 1 << 25
+
+
+def plan_feedforwards(reference: Reference, controller: Controller,
+                      twins: Sequence[StageParams], design: ILCDesign | None = None
+                      ) -> list[Plan]:
+    """Run :func:`plan_feedforward` in each of ``twins``, every trial in one compiled batch.
+
+    Each twin learns with its own identified model and filter, as alone; the twins'
+    identification runs and trials run together (:func:`baselines.ilc.identify_closed_loops`
+    and one batch per trial), in groups whose arrays fit in about 270 MB; each twin's plan
+    is the one it learns alone, to round-off.
+
+    Returns
+    -------
+    list of Plan
+        One per twin, in order.
+    """
     design = PLAN_DESIGN if design is None else design
-    plant = planning_plant(twin)
-    model = identify_closed_loop(reference, controller, plant, design=design)
-    filt = learning_filter(model, design)
-    ms = reference.metric_start
-    x = np.zeros((reference.n_steps, design.n_inputs))
-    rmse = np.full((design.trials + 1, 3), np.nan)
-    best, best_x, best_score = 0, x, np.inf
-    for j in range(design.trials + 1):
-        off, eff = _split(x, design)
-        res = run_planned(reference, controller, plant, off, eff)
-        if res.diverged:
+    plants = [planning_plant(t) for t in twins]
+    group = max(1, _BATCH_VALUES // (_VALUES_PER_SAMPLE * reference.n_steps))
+    out: list[Plan] = []
+    for g in range(0, len(plants), group):
+        out += _plan_group(reference, controller, plants[g:g + group], design)
+    return out
+
+
+def _plan_group(reference: Reference, controller: Controller, plants: list[StageParams],
+                design: ILCDesign) -> list[Plan]:
+    """Learn a plan in each of ``plants`` (noise-free twins), the trials in one batch each."""
+    models = identify_closed_loops(reference, controller, plants, design=design)
+    filts = [learning_filter(m, design) for m in models]
+    n_p, nt = len(plants), design.trials + 1
+    x = np.zeros((n_p, reference.n_steps, design.n_inputs))
+    best_x = x.copy()
+    rmse = np.full((n_p, nt, 3), np.nan)
+    best, best_score = np.zeros(n_p, dtype=np.int64), np.full(n_p, np.inf)
+    active = np.arange(n_p)
+    for j in range(nt):
+        # the twin's measured pose is its true pose (no sensor noise, no ADC)
+        res = run_batch(reference, controller, [plants[k] for k in active],
+                        np.zeros(len(active), dtype=np.int64), rows_of(x, active),
+                        design.paths, errors=j < nt - 1)
+        going = []
+        for a, k in enumerate(active):
+            if res.diverged[a]:
+                continue
+            rmse[k, j] = res.rmse_true[a]
+            score = float(np.mean(rmse[k, j] / rmse[k, 0]))
+            if score < best_score[k]:
+                best[k], best_score[k], best_x[k] = j, score, x[k]
+            if j < nt - 1 and res.error is not None:
+                x[k] = filts[k].update(x[k], res.error[a])
+                going.append(k)
+        del res
+        active = np.asarray(going, dtype=np.int64)
+        if not len(active):
             break
-        e = reference.pos - res.q_meas  # the twin's measured pose is its true pose
-        rmse[j] = rmse_of(reference.pos - res.q_true, ms)
-        score = float(np.mean(rmse[j] / rmse[0]))
-        if score < best_score:
-            best, best_x, best_score = j, x, score
-        if j < design.trials:
-            x = filt.update(x, e)
-    off, eff = _split(best_x, design)
-    return Plan(reference=reference, offset=off, effort=eff, rmse_true=rmse, chosen=best,
-                design=design, filter=filt)
+    plans = []
+    for k in range(n_p):
+        off, eff = _split(best_x[k], design)
+        plans.append(Plan(reference=reference, offset=off, effort=eff, rmse_true=rmse[k],
+                          chosen=int(best[k]), design=design, filter=filts[k]))
+    return plans
 
 
 def write_feedforward(path: str | Path, plan: Plan) -> Path:

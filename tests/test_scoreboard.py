@@ -261,7 +261,7 @@ def test_ilc_training_seeds_are_never_evaluation_seeds() -> None:
 @pytest.fixture(scope="module")
 def ilc_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
     """The default ILC entry (over the shipped tuned gains), --quick, on logo x50: its base
-    is on the board, it runs in the second process, and the run is written with its
+    is on the board, it runs in a process of its own, and the run is written with its
     figures."""
     entry = sb.ilc_entry(quick=True)
     cfg = sb.ScoreboardConfig(entries=[*sb.tuned_entries(["default"]), entry],

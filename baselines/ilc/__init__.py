@@ -76,6 +76,7 @@ from baselines.ilc.identification import (
     ClosedLoopModel,
     identification_runs,
     identify_closed_loop,
+    identify_closed_loops,
 )
 from baselines.ilc.learning_filter import LearningFilter, learning_filter
 from baselines.ilc.signals import offset_reference, q_filter, q_response
@@ -97,6 +98,7 @@ __all__ = [
     "q_filter",
     "identification_runs",
     "identify_closed_loop",
+    "identify_closed_loops",
     "learning_filter",
     "learn_ilc",
     "evaluate_ilc",

@@ -89,6 +89,17 @@ def _chunk_inputs(get: Inputs, n: int, a: int, b: int, paths: tuple[str, ...],
     return off, vel, acc, eff
 
 
+def _sum_squares(x: np.ndarray) -> np.ndarray:
+    """Return the sum over samples of ``x ** 2``, (n_runs, n, 3) -> (n_runs, 3).
+
+    As dot products along the samples (a tenth of the time of ``(x ** 2).sum(axis=1)``).
+    """
+    xt = x.transpose(0, 2, 1)
+    if hasattr(np, "vecdot"):  # NumPy >= 2
+        return np.vecdot(xt, xt)
+    return np.einsum("rkn,rkn->rk", xt, xt)
+
+
 def run_batch(reference: Reference, controller: Controller, plants: Sequence[StageParams],
                seeds: Sequence[int] | np.ndarray, inputs: Inputs | None,
                paths: tuple[str, ...], *, errors: bool = False) -> Runs:
@@ -117,6 +128,7 @@ def run_batch(reference: Reference, controller: Controller, plants: Sequence[Sta
     sse_m, sse_t = np.zeros((n_runs, 3)), np.zeros((n_runs, 3))
     err = np.empty((n_runs, n, 3)) if errors else None
     no_res = np.zeros((n_runs, 0, 3))
+    last = None  # the record of the last chunk, written over by the next
     for a in range(0, n, chunk):
         b = min(n, a + chunk)
         r = reference.pos[a:b]
@@ -132,16 +144,19 @@ def run_batch(reference: Reference, controller: Controller, plants: Sequence[Sta
         out = batch.run(np.ascontiguousarray(pos), np.ascontiguousarray(rv),
                         np.ascontiguousarray(ra), idx, zeros, b - a,
                         no_res if eff is None else eff, np.full(n_runs, ms - a, dtype=np.int64),
-                        DEFAULT_GUARD, record=True)
+                        DEFAULT_GUARD, record="poses", into=last)
         if out is None:
             raise RuntimeError("the compiled loop returned no recorded arrays")
-        em = r[None] - out["q_meas"]
+        em, et = out["q_meas"], out["q_true"]
+        np.subtract(r[None], em, out=em)  # the errors, in the recorded arrays' place
+        np.subtract(r[None], et, out=et)
         w = max(ms - a, 0)
-        sse_m += np.sum(em[:, w:] ** 2, axis=1)
-        sse_t += np.sum((r[None, w:] - out["q_true"][:, w:]) ** 2, axis=1)
+        sse_m += _sum_squares(em[:, w:])
+        sse_t += _sum_squares(et[:, w:])
         if err is not None:
             err[:, a:b] = em
-        del out, em
+        last = out
+        del em, et
     m = accumulated_metrics(batch.acc)
     n_win = max(n - ms, 1)
     return Runs(np.sqrt(sse_m / n_win), np.sqrt(sse_t / n_win),

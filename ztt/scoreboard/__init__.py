@@ -33,7 +33,7 @@ The package's rooms, by job:
 - :mod:`~ztt.scoreboard.estimates`: the units of work and the rough wall time;
 - :mod:`~ztt.scoreboard.runs`: :func:`run_scoreboard` (the controller
   entries of a case run in one :func:`baselines.evaluate.evaluate` call, the
-  others through their runner, ILC in a second process);
+  others through their runner, ILC and twins in processes of their own);
 - :mod:`~ztt.scoreboard.scoring`: the cells and scores;
 - :mod:`~ztt.scoreboard.reports`: ``scoreboard.md``, the terminal tables,
   :func:`write_scoreboard` and :func:`run_and_report`.

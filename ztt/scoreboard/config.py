@@ -68,8 +68,9 @@ class ScoreboardConfig:
     notes : sequence of str
         Lines recorded in the output (e.g. skipped entries).
     ilc_process : bool
-        Run the ILC entries in a second process, beside the other entries,
-        when the machine has two cores or more (default True).
+        Run the ILC and twin entries in processes of their own (up to
+        ``estimates.LEARNED_WORKERS``), beside the other entries, when the
+        machine has two cores or more (default True).
     """
 
     entries: Sequence[Entry]

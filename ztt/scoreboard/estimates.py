@@ -25,14 +25,20 @@ _AGENT_STEP_S = 4e-4            # one step of the vector env and the policy, any
 _AGENT_LOAD_S = 6.0             # import torch and SB3, load an agent
 _ILC_IDENT_RUNS = 52            # identification runs of the default ILC design
 _ILC_QUICK_IDENT_RUNS = 26      # ... of ILC_QUICK_DESIGN
+_PLAN_IDENT_RUNS = 26           # ... of a plan (baselines.plan.PLAN_DESIGN)
+_PLAN_TRIALS = 10               # learning trials of a plan (baselines.plan.PLAN_DESIGN)
+_PLAN_CASE_S = 0.5              # fit and learning filter of one plan
 _ILC_CASE_S = 1.0               # fit and learning filter of one reference
 _ILC_STEP_S = 1.6e-7            # one recorded closed-loop step
 _ILC_UPDATE_S = 1.5e-6          # one learning update, per sample of the trial
-_SPAWN_S = 4.0                  # start the second process, import, load the cached kernels
+_SPAWN_S = 4.0                  # start a learned entries' process, import, load the cached kernels
 _TWIN_FIT_S = 12.0              # play the default experiment on a plant and fit its twin
 
-#: Entry kinds that learn a feed-forward and run in the second process (:func:`parallel`).
+#: Entry kinds that learn a feed-forward and run in processes of their own (:func:`parallel`).
 LEARNED_KINDS: tuple[str, ...] = ("ilc", "twin")
+#: Processes the learned entries' units of work share, beside the rest of the run: two,
+#: so that on two cores the second core is not left idle once the rest is done.
+LEARNED_WORKERS = 2
 
 
 def agent_groups(cases: list[Case], n_runs: int) -> list[list[int]]:
@@ -81,11 +87,13 @@ def work_units(cfg: ScoreboardConfig, cases: list[Case], n_runs: int,
                 policy = 0.0 if compiled else steps * _AGENT_STEP_S  # a policy call per step
                 work.append((e.name, g, policy + replay / _CONTROLLER_STEPS_PER_S))
         else:  # ILC or a twin's plan: identification, trials per learning plant, evaluation
-            twin = e.kind == "twin"  # a plan: two identification repeats, ten trials
-            trials = 10 if twin else (e.trials or 1)
+            # ILC identifies once, on its design plant; a plan, in every learning plant's twin
+            twin = e.kind == "twin"  # a plan: its own identification and trials
+            trials = _PLAN_TRIALS if twin else (e.trials or 1)
             nl = n_runs if n_learn is None else n_learn
-            ident = (_ILC_QUICK_IDENT_RUNS if twin or e.ilc_design == "quick"
-                     else _ILC_IDENT_RUNS)
+            ident = (nl * _PLAN_IDENT_RUNS if twin else _ILC_QUICK_IDENT_RUNS
+                     if e.ilc_design == "quick" else _ILC_IDENT_RUNS)
+            case_s = nl * _PLAN_CASE_S if twin else _ILC_CASE_S
             fits = 0.0 if fitted else cold_fits(e, plants) * _TWIN_FIT_S
             fitted = fitted or twin
             for i, c in enumerate(cases):
@@ -93,7 +101,7 @@ def work_units(cfg: ScoreboardConfig, cases: list[Case], n_runs: int,
                     continue
                 ns = c.reference.n_steps
                 runs = ident + nl * (trials + 1) + n_runs
-                work.append((e.name, [i], fits + _ILC_CASE_S + runs * ns * _ILC_STEP_S
+                work.append((e.name, [i], fits + case_s + runs * ns * _ILC_STEP_S
                              + nl * trials * ns * _ILC_UPDATE_S))
                 fits = 0.0
     return work
@@ -106,7 +114,7 @@ def cold_fits(e: Any, plants: Sequence[StageParams]) -> int:
 
 
 def parallel(cfg: ScoreboardConfig) -> bool:
-    """Whether the ILC and twin entries run in a second process (:func:`_start_remote`)."""
+    """Whether the ILC and twin entries run in processes of their own (:func:`_start_remote`)."""
     return bool(cfg.ilc_process and (os.cpu_count() or 1) >= 2
                 and any(e.kind in LEARNED_KINDS for e in cfg.entries))
 
@@ -116,9 +124,16 @@ def estimate_of(cfg: ScoreboardConfig, cases: list[Case], lay: Layout) -> float:
     load = _AGENT_LOAD_S if any(e.kind == "agent" for e in cfg.entries) else 0.0
     work = work_units(cfg, cases, len(lay.plants), learning_plants(lay.plants), lay.plants)
     ilc = {e.name for e in cfg.entries if e.kind in LEARNED_KINDS}
-    mine = sum(w[2] for w in work if w[0] in ilc)
+    units = [w[2] for w in work if w[0] in ilc]
+    mine = sum(units)
     rest = load + sum(w[2] for w in work if w[0] not in ilc)
-    return max(rest, mine + _SPAWN_S) if parallel(cfg) else rest + mine
+    if not parallel(cfg):
+        return rest + mine
+    # the learned units share their processes; all processes share the cores
+    workers = min(LEARNED_WORKERS, len(units)) or 1
+    cores = min(os.cpu_count() or 1, 1 + workers)
+    return max(rest, mine / workers + _SPAWN_S, max(units, default=0.0) + _SPAWN_S,
+               (rest + mine) / cores + _SPAWN_S)
 
 
 def estimate_seconds(cfg: ScoreboardConfig) -> float:
@@ -150,7 +165,7 @@ def plan_of(cfg: ScoreboardConfig, cases: list[Case], lay: Layout, est: float) -
             f"also noise-free: {len(lay.plants)} runs per entry, reference and speed"
             + (" [quick: numbers not comparable]" if cfg.quick else "")
             + f"\nestimated time: about {_duration_text(est)} (rough: warm numba cache, "
-            + ("ILC and twins in a second process)" if parallel(cfg) else "one core)")
+            + ("ILC and twins in processes of their own)" if parallel(cfg) else "one core)")
             + cold)
 
 

@@ -17,6 +17,7 @@ from ztt.scoreboard.config import Case, Layout, ScoreboardConfig, prepare
 from ztt.scoreboard.entries import Entry, RunMetrics, Runner
 from ztt.scoreboard.estimates import (
     LEARNED_KINDS,
+    LEARNED_WORKERS,
     estimate_of,
     learning_plants,
     parallel,
@@ -50,7 +51,7 @@ def _run_entry(runner: Runner, references: list[Reference], plants: list[StagePa
 def _start_remote(cfg: ScoreboardConfig, work: list[tuple[str, Any, float]],
                   cases: list[Case], lay: Layout
                   ) -> tuple[ProcessPoolExecutor | None, dict[tuple[str, tuple[int, ...]], Any]]:
-    """Start the ILC and twin entries' work in a second process, beside the rest.
+    """Start the ILC and twin entries' work in processes of their own, beside the rest.
 
     (See ``ilc_process``: both learn feed-forwards, and the rest is batched.)
 
@@ -63,7 +64,8 @@ def _start_remote(cfg: ScoreboardConfig, work: list[tuple[str, Any, float]],
     if not (parallel(cfg) and mine and others):
         return None, {}
     # spawn, not fork: the parent may hold threads (the progress bar) and numba's state
-    pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+    pool = ProcessPoolExecutor(max_workers=min(LEARNED_WORKERS, len(mine)),
+                               mp_context=multiprocessing.get_context("spawn"))
     futs = {(k, tuple(key)): pool.submit(_run_entry, ilc[k].runner,
                                          [cases[i].reference for i in key], lay.plants,
                                          lay.seeds) for k, key in mine}
@@ -150,9 +152,9 @@ def _run_controllers(ctl: _Controllers, case: Case, key: int, lay: Layout,
 
 def _run_runner(e: Entry, key: list[int], cases: list[Case], lay: Layout, fut: Any,
                 out: _Results, progress: Callable[[float], None] | None = None) -> None:
-    """Run (or collect from the second process, ``fut``) an entry on the cases ``key``."""
+    """Run (or collect from a learned entries' process, ``fut``) an entry on the cases ``key``."""
     n = len(lay.plants)
-    if fut is not None:  # ran in the second process: its own time
+    if fut is not None:  # ran in a process of its own: its own time
         res, dt_s = fut.result()
     else:
         res, dt_s = _run_entry(e.runner, [cases[i].reference for i in key], lay.plants,

@@ -4,19 +4,21 @@ An entry under test (docs/model.md §7, "Identification"): on each plant it is j
 it runs one identification experiment (``ztt identify``'s default design, its own noise
 seed :data:`~ztt_env.protocol.TWIN_EXPERIMENT_SEED`, never a test seed, never a test
 trajectory), fits a twin to what the probes measured, learns a feed-forward for the test
-reference in that twin (:func:`baselines.plan.plan_feedforward`: every trial in
-simulation), and then runs the base with the plan on the plant with the test seeds.
-A twin depends on the plant and the experiment's seed, not on the reference, so twins are
-cached on disk (:func:`twin_cache_dir`) and a second run fits none.
+reference in that twin (:func:`baselines.plan.plan_feedforwards`: every trial in
+simulation, all plants' twins in one batch), and then runs the base with the plan on the
+plant with the test seeds. A twin depends on the plant and the experiment's seed, not on
+the reference, so twins are cached on disk (:func:`twin_cache_dir`) and a second run fits
+none.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -80,13 +82,32 @@ def twin_of(plant: StageParams, duration: float = DEFAULT_DURATION_S,
     path = _twin_path(plant, duration, seed)
     if path.is_file():
         return StageParams.from_file(path)
-    exp = design_experiment(duration, seed=0, params=plant)
-    res = simulate_open_loop(volts_to_effort(exp.volts, plant), plant, seed=seed)
-    # the fit's template is the paper's stage, as for a user: it knows nothing of the plant
-    twin = identify(Record(t=exp.t, volts=exp.volts, pose=res.q_meas[0])).twin
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(path, twin.to_dict())
+    with _locked(path.with_suffix(".lock")):  # the learned entries' processes fit once
+        if path.is_file():
+            return StageParams.from_file(path)
+        exp = design_experiment(duration, seed=0, params=plant)
+        res = simulate_open_loop(volts_to_effort(exp.volts, plant), plant, seed=seed)
+        # the fit's template is the paper's stage, as for a user: it knows nothing of it
+        twin = identify(Record(t=exp.t, volts=exp.volts, pose=res.q_meas[0])).twin
+        write_json_atomic(path, twin.to_dict())
     return twin
+
+
+@contextlib.contextmanager
+def _locked(path: Path) -> Iterator[None]:
+    """Hold an exclusive lock on the file ``path`` (POSIX ``flock``; elsewhere no lock)."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: two processes may fit the same twin, both correctly
+        yield
+        return
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 class _TwinRunner:
@@ -99,8 +120,8 @@ class _TwinRunner:
     def plan(self) -> Any:
         """Return :mod:`baselines.plan`, imported when the entry runs.
 
-        It pulls the ILC and scipy.signal, and the runner goes to the second process
-        by pickle, which a module does not.
+        It pulls the ILC and scipy.signal, and the runner goes to a learned entries'
+        process by pickle, which a module does not.
         """
         return importlib.import_module("baselines.plan")
 
@@ -114,20 +135,24 @@ class _TwinRunner:
         out = {k: np.zeros((n, 3)) for k in ("rmse_true", "rmse_measured")}
         sat, probe = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
         div = np.zeros(n, dtype=bool)
-        plans: dict[tuple[int, StageParams], tuple[np.ndarray, np.ndarray]] = {}
+        by_ref: dict[int, list[int]] = {}
+        for i, r in enumerate(references):
+            by_ref.setdefault(id(r), []).append(i)
         twins: dict[StageParams, StageParams] = {}
-        for i, (ref, p) in enumerate(zip(references, plants, strict=True)):
-            parent = _parent(p)
-            if parent not in twins:
-                twins[parent] = twin_of(parent, self.duration)
-            key = (id(ref), parent)
-            if key not in plans:
-                plan = self.plan.plan_feedforward(ref, self.base, twins[parent])
-                plans[key] = (plan.offset, plan.effort)
-            res = self.plan.run_planned(ref, self.base, p, *plans[key], seed=int(seeds[i]))
-            m = res.metrics
-            out["rmse_true"][i], out["rmse_measured"][i] = m.rmse_true, m.rmse_measured
-            sat[i], probe[i], div[i] = m.saturation_count, m.probe_out_count, res.diverged
+        for idx in by_ref.values():
+            ref = references[idx[0]]
+            # one plan per plant a run stands for, learned in its twin with the others
+            parents = list(dict.fromkeys(_parent(plants[i]) for i in idx))
+            for p in parents:
+                if p not in twins:
+                    twins[p] = twin_of(p, self.duration)
+            plans = self.plan.plan_feedforwards(ref, self.base, [twins[p] for p in parents])
+            res = self.plan.run_planned_batch(
+                ref, self.base, [plants[i] for i in idx], [int(seeds[i]) for i in idx],
+                [plans[parents.index(_parent(plants[i]))] for i in idx])
+            out["rmse_true"][idx], out["rmse_measured"][idx] = res.rmse_true, res.rmse_measured
+            sat[idx], probe[idx], div[idx] = (res.saturation_count, res.probe_out_count,
+                                              res.diverged)
         rt = np.where(div[:, None], np.inf, out["rmse_true"])
         rm = np.where(div[:, None], np.inf, out["rmse_measured"])
         return RunMetrics(rt, rm, sat, probe, div)

@@ -134,25 +134,47 @@ class LoopBatch:
     def run(self, ref_pos: np.ndarray, ref_vel: np.ndarray, ref_acc: np.ndarray,
             ref_idx: np.ndarray, k0: np.ndarray, n_steps: int, added: np.ndarray,
             metric_start: np.ndarray, guard: float = DEFAULT_GUARD,
-            record: bool = False,
-            disturbance: np.ndarray | None = None) -> dict[str, np.ndarray] | None:
+            record: bool | str = False,
+            disturbance: np.ndarray | None = None,
+            into: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray] | None:
         """Advance every member by ``n_steps`` samples (see ``loop_kernels.closed_loop``).
 
         ``added`` (n_envs, R, 3) is the effort added to each member's law
-        (its observer sees it) [effort units].
+        (its observer sees it) [effort units]. ``record``: True records every array,
+        ``"poses"`` the true and measured pose alone (6 of the 15 values a sample
+        records). ``into``: the record of an earlier call of the same ``n_steps`` and
+        ``record``, zeroed and written over (a chunked run then allocates, and faults in,
+        its record's memory once); any other is not used.
 
         Returns
         -------
         dict or None
             With ``record``: arrays ``q_true, q_meas, effort, volts, d_hat``
-            (n_envs, n_steps, 3) and ``flags`` (n_envs, n_steps).
+            (n_envs, n_steps, 3) and ``flags`` (n_envs, n_steps); with ``"poses"``,
+            ``q_true`` and ``q_meas``.
         """
-        n = self.n_envs
+        if record not in (False, True, "poses"):
+            raise ValueError(f"record={record!r}; allowed: False, True, 'poses'")
+        shape = (self.n_envs, n_steps, 3)
+        poses = record == "poses"
         if record:
-            shape = (n, n_steps, 3)
-            recs = [np.zeros(shape) for _ in range(4)]
-            flags = np.zeros(shape[:2], dtype=np.int8)
-            dhat = np.zeros(shape)
+            keys = {"q_true", "q_meas"} if poses else {"q_true", "q_meas", "effort", "volts",
+                                                      "flags", "d_hat"}
+            old = (into if into is not None and set(into) == keys
+                   and into["q_true"].shape == shape else None)
+            for a in (old or {}).values():
+                a.fill(0)
+
+            def buf(name: str, dtype: type = float, shp: tuple[int, ...] = shape) -> np.ndarray:
+                return old[name] if old is not None else np.zeros(shp, dtype)
+
+            recs = [buf("q_true"), buf("q_meas")]
+            if poses:
+                recs += [self._empty3] * 2
+                flags, dhat = self._empty2, self._empty3
+            else:
+                recs += [buf("effort"), buf("volts")]
+                flags, dhat = buf("flags", np.int8, shape[:2]), buf("d_hat")
         else:  # reuse empty buffers: the env calls this once per agent step
             recs = [self._empty3] * 4
             flags = self._empty2
@@ -168,6 +190,8 @@ class LoopBatch:
                  recs[0], recs[1], recs[2], recs[3], flags, dhat)
         if not record:
             return None
+        if poses:
+            return {"q_true": recs[0], "q_meas": recs[1]}
         return {"q_true": recs[0], "q_meas": recs[1], "effort": recs[2], "volts": recs[3],
                 "flags": flags, "d_hat": dhat}
 

@@ -95,6 +95,7 @@ def closed_loop_serial(idx: np.ndarray, pp: np.ndarray, st: PlantState, cp: np.n
     # stays whole: a plant's and its law's state live in registers over the whole run;
     # split into functions they would go through memory at every sample
     rec = rec_q_true.shape[1] > 0
+    rec_all = rec_u.shape[1] > 0  # the effort, volts, flags and estimate too, not only poses
     t_ref = ref_pos.shape[1]
     la = np.empty(N_ACC)  # local copy of one plant's accumulators
     for i in idx:
@@ -165,6 +166,7 @@ def closed_loop_serial(idx: np.ndarray, pp: np.ndarray, st: PlantState, cp: np.n
                 rec_q_meas[i, k, 0] = q0
                 rec_q_meas[i, k, 1] = q1
                 rec_q_meas[i, k, 2] = q2
+            if rec_all:
                 rec_dhat[i, k, 0] = dh[0]
                 rec_dhat[i, k, 1] = dh[1]
                 rec_dhat[i, k, 2] = dh[2]
@@ -181,7 +183,7 @@ def closed_loop_serial(idx: np.ndarray, pp: np.ndarray, st: PlantState, cp: np.n
                     la[A_SAT] += 1.0
                 if f & FLAG_PROBE:
                     la[A_PROBE] += 1.0
-            if rec:
+            if rec_all:
                 rec_volts[i, k, 0] = sx[6]
                 rec_volts[i, k, 1] = sx[7]
                 rec_volts[i, k, 2] = sx[8]
@@ -213,6 +215,7 @@ def _law_phase(idx: np.ndarray, k: int, st: PlantState, cp: np.ndarray, cs: np.n
     ``uu`` (n_envs, 3) receives each member's total effort [effort units].
     """
     rec = rec_q_true.shape[1] > 0
+    rec_all = rec_u.shape[1] > 0
     t_ref = ref_pos.shape[1]
     for i in idx:
         if acc[i, A_DIVERGED] != 0.0:
@@ -251,6 +254,8 @@ def _law_phase(idx: np.ndarray, k: int, st: PlantState, cp: np.ndarray, cs: np.n
             for ax in range(3):
                 rec_q_true[i, k, ax] = st.x[i, ax]
                 rec_q_meas[i, k, ax] = st.q_meas[i, ax]
+        if rec_all:
+            for ax in range(3):
                 rec_dhat[i, k, ax] = cs[i, S_DHAT + ax]
                 rec_u[i, k, ax] = uu[i, ax]
 
@@ -366,8 +371,9 @@ def closed_loop(idx: np.ndarray, pp: np.ndarray, st: PlantState, cp: np.ndarray,
         Running metrics, accumulated (not reset) here.
     rec_q_true, rec_q_meas, rec_u, rec_volts, rec_dhat : numpy.ndarray
         Shape (n_envs, n_steps, 3) to record every sample, or (n_envs, 0, 3)
-        to record nothing. Row ``k`` holds the pose at ``t_k`` and the effort
-        over ``[t_k, t_{k+1})``.
+        to record nothing; the poses alone when ``rec_u``, ``rec_volts``,
+        ``rec_dhat`` and ``rec_flags`` are empty. Row ``k`` holds the pose at
+        ``t_k`` and the effort over ``[t_k, t_{k+1})``.
     rec_flags : numpy.ndarray of int8, shape (n_envs, n_steps) or (n_envs, 0)
     """
     if not use_phased(idx.shape[0], n_steps):
