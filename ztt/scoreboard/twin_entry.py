@@ -24,6 +24,11 @@ from typing import Any
 
 import numpy as np
 
+try:
+    import fcntl
+except ImportError:  # not POSIX (see _locked)
+    fcntl = None  # type: ignore[assignment]
+
 import ztt_env.twin
 from baselines import Controller, make_controller
 from baselines.gains_file import DEFAULT_GAINS, default_gains_path
@@ -97,9 +102,7 @@ def twin_of(plant: StageParams, duration: float = DEFAULT_DURATION_S,
 @contextlib.contextmanager
 def _locked(path: Path) -> Iterator[None]:
     """Hold an exclusive lock on the file ``path`` (POSIX ``flock``; elsewhere no lock)."""
-    try:
-        import fcntl
-    except ImportError:  # not POSIX: two processes may fit the same twin, both correctly
+    if fcntl is None:  # not POSIX: two processes may fit the same twin, both correctly
         yield
         return
     with open(path, "a") as f:
