@@ -253,11 +253,11 @@ def _identify_group(reference: Reference, controller: Controller, plants: list[S
             sol = eq.solve(np.column_stack([xcorr(eq.p, dy[j], k1, design.fir_length)
                                             for j in range(n_p)] + [np.ones(nlag)]))
             one = sol[:, -1]
+            target = (np.eye(3)[:, i % 3] if design.paths[i // 3] == "reference"
+                      else np.zeros(3))
             for j in range(n_p):
                 h = sol[:, 3 * j:3 * j + 3]
                 if design.integral_action:  # Σ h = target: least squares under that constraint
-                    target = (np.eye(3)[:, i % 3] if design.paths[i // 3] == "reference"
-                              else np.zeros(3))
                     h = h + np.outer(one, (target - h.sum(axis=0)) / one.sum())
                 fir[j, r, :, :, i] = h
         del err

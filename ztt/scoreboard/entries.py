@@ -156,6 +156,17 @@ class Runner(Protocol):
         ...
 
 
+def runs_by_reference(references: Sequence[Reference]) -> list[list[int]]:
+    """Return the indices of the runs of each reference object, in first-seen order.
+
+    A runner that learns per reference (ILC, a plan) learns once for each group.
+    """
+    groups: dict[int, list[int]] = {}
+    for i, r in enumerate(references):
+        groups.setdefault(id(r), []).append(i)
+    return list(groups.values())
+
+
 @dataclass(frozen=True)
 class Entry:
     """One row of the scoreboard.

@@ -21,6 +21,7 @@ from ztt.scoreboard.entries import (
     MissingDefaultError,
     RunMetrics,
     read_gains,
+    runs_by_reference,
 )
 from ztt_env import StageParams
 from ztt_env.params import DEFAULT_DT
@@ -59,11 +60,8 @@ class _ILCRunner:
                  seeds: Sequence[int]) -> RunMetrics:
         n = len(plants)
         train = ilc_training_seeds(n, self.trials)
-        by_ref: dict[int, list[int]] = {}
-        for i, r in enumerate(references):
-            by_ref.setdefault(id(r), []).append(i)
         parts: list[tuple[list[int], RunMetrics]] = []
-        for idx in by_ref.values():
+        for idx in runs_by_reference(references):
             parts.append((idx, RunMetrics.of(
                 self.fn(references[idx[0]], self.base, [plants[i] for i in idx],
                         [int(seeds[i]) for i in idx], trials=self.trials,

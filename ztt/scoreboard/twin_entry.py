@@ -32,7 +32,13 @@ except ImportError:  # not POSIX (see _locked)
 import ztt_env.twin
 from baselines import Controller, make_controller
 from baselines.gains_file import DEFAULT_GAINS, default_gains_path
-from ztt.scoreboard.entries import Entry, MissingDefaultError, RunMetrics, read_gains
+from ztt.scoreboard.entries import (
+    Entry,
+    MissingDefaultError,
+    RunMetrics,
+    read_gains,
+    runs_by_reference,
+)
 from ztt.scoreboard.ilc_entry import ILC_SPEEDS
 from ztt_env import StageParams, __version__
 from ztt_env.files import write_json_atomic
@@ -138,21 +144,19 @@ class _TwinRunner:
         out = {k: np.zeros((n, 3)) for k in ("rmse_true", "rmse_measured")}
         sat, probe = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
         div = np.zeros(n, dtype=bool)
-        by_ref: dict[int, list[int]] = {}
-        for i, r in enumerate(references):
-            by_ref.setdefault(id(r), []).append(i)
         twins: dict[StageParams, StageParams] = {}
-        for idx in by_ref.values():
+        for idx in runs_by_reference(references):
             ref = references[idx[0]]
             # one plan per plant a run stands for, learned in its twin with the others
             parents = list(dict.fromkeys(_parent(plants[i]) for i in idx))
             for p in parents:
                 if p not in twins:
                     twins[p] = twin_of(p, self.duration)
-            plans = self.plan.plan_feedforwards(ref, self.base, [twins[p] for p in parents])
+            plans = dict(zip(parents, self.plan.plan_feedforwards(
+                ref, self.base, [twins[p] for p in parents]), strict=True))
             res = self.plan.run_planned_batch(
                 ref, self.base, [plants[i] for i in idx], [int(seeds[i]) for i in idx],
-                [plans[parents.index(_parent(plants[i]))] for i in idx])
+                [plans[_parent(plants[i])] for i in idx])
             out["rmse_true"][idx], out["rmse_measured"][idx] = res.rmse_true, res.rmse_measured
             sat[idx], probe[idx], div[idx] = (res.saturation_count, res.probe_out_count,
                                               res.diverged)
